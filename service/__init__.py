@@ -1,0 +1,1 @@
+"""Stopy's service layer: FastAPI app, settings, library registry and the `stopy` command line."""

@@ -1,0 +1,29 @@
+"""The `stopy` command line: builds the parser from the sub-command modules and runs one."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Each module in service.commands registers its own sub-command(s).
+COMMAND_MODULES = [
+    "bvh",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="stopy", description="Footstep-driven walking animation.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"service.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

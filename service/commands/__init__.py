@@ -1,0 +1,1 @@
+"""Sub-commands of the `stopy` command line, one module each with a `register(subparsers)`."""

@@ -1,0 +1,19 @@
+"""Shared fixtures: paths to the real CMU capture (tests skip where it is absent)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+CMU_DIR = SHARED_DATA / "cmu"
+CMU_FILES = sorted(CMU_DIR.glob("*.bvh")) if CMU_DIR.is_dir() else []
+
+
+@pytest.fixture
+def cmu_files() -> list[Path]:
+    if not CMU_FILES:
+        pytest.skip("../shared/data/cmu is absent")
+    return CMU_FILES
