@@ -1,0 +1,150 @@
+"""Walking measurement: rig roles, footprints and step parameters measured on a motion.
+
+This is the one measure shared by the generator, pseudo-example refinement, import and walk metrics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from .motion import Motion
+from .skeleton import Skeleton
+
+ROLES = (
+    "hips",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "left_toe",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "right_toe",
+)
+FEET = ("left", "right")
+STEP_PARAMETERS = ("forward_m", "lateral_m", "rise_m", "turn_deg")
+
+
+class RigError(ValueError):
+    """A rig (role -> joint name) that does not fit a skeleton."""
+
+
+def other_foot(foot: str) -> str:
+    if foot not in FEET:
+        raise ValueError(f"foot must be 'left' or 'right', got {foot!r}")
+    return "right" if foot == "left" else "left"
+
+
+def rig_indices(skeleton: Skeleton, rig: Mapping[str, str], roles: Sequence[str] = ROLES) -> dict[str, int]:
+    """Joint index of every role in `roles`; a missing role or joint is a RigError naming it."""
+    out = {}
+    for role in roles:
+        if role not in rig:
+            raise RigError(f"rig has no joint for role {role!r}")
+        try:
+            out[role] = skeleton.index(rig[role])
+        except KeyError:
+            raise RigError(f"rig role {role!r} names joint {rig[role]!r}, which the skeleton lacks") from None
+    return out
+
+
+def footprint(
+    global_positions: np.ndarray, rig_indices: Mapping[str, int], foot: str, ankle_height: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ground point below the ankle (..., 3) and heading of the horizontal ankle->toe vector (...) in radians."""
+    other_foot(foot)
+    gp = np.asarray(global_positions, dtype=float)
+    ankle = gp[..., rig_indices[f"{foot}_ankle"], :]
+    toe = gp[..., rig_indices[f"{foot}_toe"], :]
+    position = ankle - np.array([0.0, float(ankle_height), 0.0])
+    d = toe - ankle
+    return position, np.arctan2(d[..., 0], d[..., 2])
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angle(s) in radians wrapped to [-π, π)."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def step_parameters(
+    stance_pos: np.ndarray, stance_yaw: np.ndarray, landing_pos: np.ndarray, landing_yaw: np.ndarray, swing_foot: str
+) -> np.ndarray:
+    """[forward_m, lateral_m, rise_m, turn_deg] (..., 4) of a landing footprint in the stance footprint's frame.
+
+    Lateral and turn are positive outward (toward the swing foot's side), so a right step is the
+    mirror image of a left step with the same parameters.
+    """
+    other_foot(swing_foot)
+    outward = 1.0 if swing_foot == "left" else -1.0
+    d = np.asarray(landing_pos, dtype=float) - np.asarray(stance_pos, dtype=float)
+    yaw = np.asarray(stance_yaw, dtype=float)
+    s, c = np.sin(yaw), np.cos(yaw)
+    forward = d[..., 0] * s + d[..., 2] * c  # along the stance heading (sin, 0, cos)
+    left = d[..., 0] * c - d[..., 2] * s  # along the stance's left (cos, 0, -sin)
+    turn = np.degrees(wrap_angle(np.asarray(landing_yaw, dtype=float) - yaw))
+    return np.stack([forward, outward * left, d[..., 1], outward * turn], axis=-1)
+
+
+def measure_poses(
+    skeleton: Skeleton,
+    root_positions: np.ndarray,
+    rotations: np.ndarray,
+    rig: Mapping[str, str],
+    swing_foot: str,
+    ankle_height: float,
+    translations: np.ndarray | None = None,
+) -> np.ndarray:
+    """Step parameters (..., 4) from poses at the first and last keytime: root (..., 2, 3), rotations (..., 2, J, 4).
+
+    Batched form of `measure_step`: stance footprint of the other foot at pose 0, landing footprint of
+    the swing foot at pose 1. `translations` (..., 2, J, 3) replaces the skeleton offsets when given.
+    """
+    from .kinematics import forward_kinematics
+
+    idx = rig_indices(skeleton, rig, [f"{f}_{r}" for f in FEET for r in ("ankle", "toe")])
+    rot = np.asarray(rotations, dtype=float)
+    if translations is None:
+        local = np.broadcast_to(skeleton.offsets, rot.shape[:-1] + (3,)).copy()
+    else:
+        local = np.array(translations, dtype=float)
+    local[..., 0, :] = root_positions
+    _, gpos = forward_kinematics(skeleton.parents, local, rot)
+    s_pos, s_yaw = footprint(gpos[..., 0, :, :], idx, other_foot(swing_foot), ankle_height)
+    l_pos, l_yaw = footprint(gpos[..., 1, :, :], idx, swing_foot, ankle_height)
+    return step_parameters(s_pos, s_yaw, l_pos, l_yaw, swing_foot)
+
+
+def measure_step(
+    motion: Motion, keytimes: np.ndarray, rig: Mapping[str, str], swing_foot: str, ankle_height: float
+) -> np.ndarray:
+    """[forward_m, lateral_m, rise_m, turn_deg] of a step: stance foot at K0, swing foot landing at the last keytime."""
+    k = np.asarray(keytimes, dtype=float)
+    root, rot, trans = motion.sample(np.array([k[0], k[-1]]))
+    return measure_poses(motion.skeleton, root, rot, rig, swing_foot, ankle_height, trans)
+
+
+class WalkingStepMeasure:
+    """Error measure for refinement: the step parameters a blended walking step really realises."""
+
+    keytime_indices = (0, -1)  # poses needed: at K0 and at the last keytime
+
+    def __init__(self, rig: Mapping[str, str], ankle_height: float):
+        self.rig = dict(rig)
+        self.ankle_height = float(ankle_height)
+
+    def __call__(
+        self, skeleton: Skeleton, foot: str, root_positions: np.ndarray, rotations: np.ndarray,
+        parameter_names: Sequence[str],
+    ) -> np.ndarray:
+        """Measured values (..., len(parameter_names)) from poses (..., 2, 3) / (..., 2, J, 4) at the keytimes."""
+        full = measure_poses(skeleton, root_positions, rotations, self.rig, foot, self.ankle_height)
+        try:
+            cols = [STEP_PARAMETERS.index(n) for n in parameter_names]
+        except ValueError:
+            raise ValueError(f"walking measure knows only {STEP_PARAMETERS}, got {list(parameter_names)}") from None
+        return full[..., cols]
+
+    def describe(self) -> dict:
+        return {"kind": "walking", "ankle_height": self.ankle_height}
