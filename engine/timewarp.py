@@ -1,0 +1,81 @@
+"""Keytimes and generic time: g_M(t) = i + (t - K_i)/(K_{i+1} - K_i) and its inverse, batched."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+
+class KeytimeError(ValueError):
+    """Keytimes that are not finite, strictly increasing, or not the same count across a library."""
+
+
+def validate_keytimes(keytimes, duration: float | None = None, *, name: str = "keytimes") -> np.ndarray:
+    """Keytimes as a float array (K,), K >= 2, finite, strictly increasing, inside [0, duration] if given."""
+    k = np.asarray(keytimes, dtype=float)
+    if k.ndim != 1 or k.size < 2:
+        raise KeytimeError(f"{name} must be a list of at least 2 times, got shape {k.shape}")
+    if not np.all(np.isfinite(k)):
+        raise KeytimeError(f"{name} must be finite numbers")
+    bad = np.flatnonzero(np.diff(k) <= 0.0)
+    if bad.size:
+        i = int(bad[0])
+        raise KeytimeError(f"{name} must be strictly increasing: K{i}={k[i]:g} >= K{i + 1}={k[i + 1]:g}")
+    if duration is not None and (k[0] < -1e-9 or k[-1] > duration + 1e-9):
+        raise KeytimeError(f"{name} [{k[0]:g}, {k[-1]:g}] s lie outside the clip's [0, {duration:g}] s")
+    return k
+
+
+def stack_keytimes(keytimes: Sequence, names: Sequence[str] | None = None) -> np.ndarray:
+    """Validated keytimes of a library as (n, K); every example must have the same count."""
+    names = list(names) if names is not None else [f"example {i}" for i in range(len(keytimes))]
+    rows = [validate_keytimes(k, name=f"keytimes of {n}") for k, n in zip(keytimes, names)]
+    if not rows:
+        raise KeytimeError("no keytimes given")
+    counts = {r.size for r in rows}
+    if len(counts) > 1:
+        first = rows[0].size
+        odd = next(n for r, n in zip(rows, names) if r.size != first)
+        raise KeytimeError(f"all examples need the same number of keytimes: {names[0]} has {first}, {odd} has "
+                           f"{next(r.size for r in rows if r.size != first)}")
+    return np.stack(rows)
+
+
+def _segment(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Index i of the segment [edges_i, edges_{i+1}) holding x, clamped to the end segments (linear extrapolation)."""
+    inner = edges[..., None, 1:-1]  # (..., 1, K-2)
+    return np.sum(x[..., None] >= inner, axis=-1)
+
+
+def generic_time(times, keytimes) -> np.ndarray:
+    """g_M(t) for times (..., T) and keytimes (..., K) broadcast over the leading axes; -> (..., T).
+
+    Outside [K_0, K_last] the first/last segment extends linearly.
+    """
+    k = np.asarray(keytimes, dtype=float)
+    t = np.asarray(times, dtype=float)
+    t = np.broadcast_to(t, np.broadcast_shapes(t.shape, k.shape[:-1] + (1,)))
+    i = _segment(t, k)
+    k0 = np.take_along_axis(np.broadcast_to(k[..., None, :], i.shape + k.shape[-1:]), i[..., None], -1)[..., 0]
+    k1 = np.take_along_axis(np.broadcast_to(k[..., None, :], i.shape + k.shape[-1:]), i[..., None] + 1, -1)[..., 0]
+    return i + (t - k0) / (k1 - k0)
+
+
+def generic_time_inverse(generic, keytimes) -> np.ndarray:
+    """g_M⁻¹(g) = K_i + (g - i)(K_{i+1} - K_i), i = ⌊g⌋ clamped to the segments; generic (..., T), keytimes (..., K)."""
+    k = np.asarray(keytimes, dtype=float)
+    g = np.asarray(generic, dtype=float)
+    g = np.broadcast_to(g, np.broadcast_shapes(g.shape, k.shape[:-1] + (1,)))
+    i = np.clip(np.floor(g).astype(int), 0, k.shape[-1] - 2)
+    kb = np.broadcast_to(k[..., None, :], i.shape + k.shape[-1:])
+    k0 = np.take_along_axis(kb, i[..., None], -1)[..., 0]
+    k1 = np.take_along_axis(kb, i[..., None] + 1, -1)[..., 0]
+    return k0 + (g - i) * (k1 - k0)
+
+
+def generic_grid(keytime_count: int, samples_per_interval: int) -> np.ndarray:
+    """Uniform generic times 0 .. K-1 with `samples_per_interval` steps per keytime interval (keytimes on the grid)."""
+    if samples_per_interval < 1 or keytime_count < 2:
+        raise ValueError("a generic-time grid needs >= 2 keytimes and >= 1 sample per interval")
+    return np.arange((keytime_count - 1) * samples_per_interval + 1) / samples_per_interval
