@@ -185,9 +185,19 @@ def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def from_euler(angles: np.ndarray, order: str) -> np.ndarray:
     """Quaternions from intrinsic Euler angles (radians) in `order`, e.g. 'ZXY' = Rz·Rx·Ry as in BVH."""
     angles = np.asarray(angles, dtype=float)
-    flat = angles.reshape(-1, 3)
-    q = Rotation.from_euler(order.upper(), flat).as_quat()
-    return q.reshape(angles.shape[:-1] + (4,))
+    order = order.upper()
+    if order not in EULER_ORDERS:
+        raise ValueError(f"Euler order must be one of {', '.join(EULER_ORDERS)}, got {order!r}")
+    # Closed form (much faster than scipy's per-rotation loop): product of the three axis rotations.
+    half = 0.5 * angles
+    c, s = np.cos(half), np.sin(half)
+    q = None
+    for k, axis in enumerate(order):
+        qa = np.zeros(angles.shape[:-1] + (4,))
+        qa[..., "XYZ".index(axis)] = s[..., k]
+        qa[..., 3] = c[..., k]
+        q = qa if q is None else mul(q, qa)
+    return q
 
 
 def to_euler(q: np.ndarray, order: str) -> np.ndarray:

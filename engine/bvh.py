@@ -1,0 +1,462 @@
+"""BVH (Biovision hierarchy) files: a tolerant reader with line-numbered errors, and a writer.
+
+Conventions: Euler angles in the file are degrees, intrinsic, applied in channel order
+('Zrotation Xrotation Yrotation' = Rz·Rx·Ry). Position channels give the joint's local
+translation itself (they replace its OFFSET; an axis without a channel keeps the OFFSET
+value). For the root that translation is `Motion.root_positions`; for other joints with
+position channels it is `Motion.translations`.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import quat
+from .motion import Motion
+from .skeleton import POSITION_CHANNELS, Skeleton
+
+ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
+_CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+
+
+class BVHError(ValueError):
+    """A malformed BVH file; `line` is 1-based (None when no single line is to blame)."""
+
+    def __init__(self, line: int | None, reason: str):
+        self.line = line
+        self.reason = reason
+        super().__init__(f"{line}: {reason}" if line is not None else reason)
+
+    def __str__(self) -> str:
+        return f"{self.line}: {self.reason}" if self.line is not None else self.reason
+
+
+class BVHWarning(UserWarning):
+    """Something odd but accepted (e.g. a declared frame count off by one)."""
+
+    def __init__(self, line: int | None, message: str):
+        self.line = line
+        super().__init__(f"{line}: {message}" if line is not None else message)
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+def read_bvh(source: str | Path | None = None, *, scale: float = 1.0, text: str | None = None) -> Motion:
+    """Read a BVH file (or `text=` content) into a Motion; offsets and positions are multiplied by `scale`."""
+    if text is None:
+        if source is None:
+            raise TypeError("read_bvh needs a path or text=")
+        raw = Path(source).read_bytes()
+        text = raw.decode("utf-8", errors="replace")
+    return parse_bvh(text, scale=scale)
+
+
+def parse_bvh(text: str, scale: float = 1.0) -> Motion:
+    """Parse BVH content into a Motion (see the module docstring for the conventions)."""
+    if not np.isfinite(scale) or scale <= 0:
+        raise ValueError(f"scale must be a positive number, got {scale!r}")
+    # CRLF, lone CR and LF all end a line; line numbers count those breaks.
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    lines = text.split("\n")
+    skeleton, motion_line = _parse_hierarchy(lines)
+    fps, frames_line, frame_time_line, declared = _parse_motion_header(lines, motion_line)
+    first_data = frame_time_line + 1  # 1-based line number of the first frame line
+    data_text = "\n".join(lines[first_data - 1 :])
+    values = _parse_frames(data_text, first_data, skeleton.channel_count, declared, frames_line)
+    return _motion_from_channels(skeleton.scaled(scale) if scale != 1.0 else skeleton, fps, values, scale)
+
+
+def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
+    """Joints from the HIERARCHY section; returns the skeleton and the 0-based index of the MOTION line."""
+    tokens: list[tuple[str, int]] = []  # (token, 1-based line)
+    motion_index = None
+    started = False
+    for i, line in enumerate(lines):
+        words = line.split()
+        if not words:
+            continue
+        head = words[0].upper()
+        if not started:
+            if head != "HIERARCHY":
+                raise BVHError(i + 1, f"expected HIERARCHY, found {words[0]!r}")
+            started = True
+            words = words[1:]
+            if not words:
+                continue
+            head = words[0].upper()
+        if head == "MOTION":
+            motion_index = i
+            break
+        if head in ("ROOT", "JOINT"):
+            # Joint names may contain spaces ('Bip01 L Thigh'): the name is the rest of the line.
+            name = line.strip()[len(words[0]) :].strip()
+            brace = name.endswith("{")
+            if brace:
+                name = name[:-1].rstrip()
+            tokens.append((head, i + 1))
+            tokens.append((name, i + 1))
+            if brace:
+                tokens.append(("{", i + 1))
+            continue
+        tokens.extend((w, i + 1) for w in _split_braces(words))
+    if not started:
+        raise BVHError(None, "empty file: no HIERARCHY")
+    if motion_index is None:
+        last_line = max(i + 1 for i, line in enumerate(lines) if line.strip())
+        _build_skeleton(tokens, last_line, "the end of the file")
+        raise BVHError(last_line, "truncated file: no MOTION section after the hierarchy")
+    return _build_skeleton(tokens, motion_index + 1, "MOTION"), motion_index
+
+
+def _split_braces(words: list[str]) -> list[str]:
+    out = []
+    for w in words:
+        if w != "{" and w != "}" and ("{" in w or "}" in w):
+            out.extend(p for p in re.split(r"([{}])", w) if p)
+        else:
+            out.append(w)
+    return out
+
+
+def _number(tok: tuple[str, int] | None, what: str, end_line: int) -> float:
+    if tok is None:
+        raise BVHError(end_line, f"truncated hierarchy: expected {what}")
+    try:
+        value = float(tok[0])
+    except ValueError:
+        raise BVHError(tok[1], f"{what} is not a number: {tok[0]!r}") from None
+    if not np.isfinite(value):
+        raise BVHError(tok[1], f"{what} is not a finite number: {tok[0]!r}")
+    return value
+
+
+def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -> Skeleton:
+    """Recursive descent over the hierarchy tokens; `motion_line`/`end` locate where the hierarchy stops."""
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    channels: list[tuple[str, ...]] = []
+    end_sites: dict[int, np.ndarray] = {}
+    pos = 0
+
+    def take() -> tuple[str, int] | None:
+        nonlocal pos
+        if pos >= len(tokens):
+            return None
+        pos += 1
+        return tokens[pos - 1]
+
+    def expect(word: str, context: str) -> int:
+        tok = take()
+        if tok is None:
+            raise BVHError(motion_line, f"truncated hierarchy: expected {word!r} {context} before {end}")
+        if tok[0].upper() != word.upper():
+            raise BVHError(tok[1], f"expected {word!r} {context}, found {tok[0]!r}")
+        return tok[1]
+
+    def offset(context: str) -> list[float]:
+        expect("OFFSET", context)
+        return [_number(take(), f"OFFSET {axis} {context}", motion_line) for axis in "xyz"]
+
+    def joint(parent: int, line: int) -> None:
+        name_tok = take()
+        if name_tok is None or not name_tok[0] or name_tok[0] in "{}":
+            raise BVHError(line, "joint without a name")
+        name = name_tok[0]
+        if name in names:
+            raise BVHError(line, f"duplicate joint name {name!r}")
+        context = f"in joint {name!r}"
+        expect("{", context)
+        index = len(names)
+        names.append(name)
+        parents.append(parent)
+        offsets.append(offset(context))
+        tok = take()
+        joint_channels: tuple[str, ...] = ()
+        if tok is not None and tok[0].upper() == "CHANNELS":
+            count_tok = take()
+            count = _number(count_tok, f"channel count {context}", motion_line)
+            if count != int(count) or count < 0:
+                raise BVHError(count_tok[1], f"channel count {context} must be a whole number, got {count_tok[0]!r}")
+            chans = []
+            for _ in range(int(count)):
+                c = take()
+                if c is None:
+                    raise BVHError(motion_line, f"truncated hierarchy: missing channel names {context}")
+                canonical = _CANONICAL_CHANNEL.get(c[0].lower())
+                if canonical is None:
+                    raise BVHError(c[1], f"unknown channel {c[0]!r} {context} (declared {int(count)} channels)")
+                if canonical in chans:
+                    raise BVHError(c[1], f"channel {canonical} repeated {context}")
+                chans.append(canonical)
+            joint_channels = tuple(chans)
+            tok = take()
+        channels.append(joint_channels)
+        while True:
+            if tok is None:
+                raise BVHError(motion_line, f"truncated hierarchy: joint {name!r} is not closed with '}}' before {end}")
+            word = tok[0].upper()
+            if word == "}":
+                return
+            if word == "JOINT":
+                joint(index, tok[1])
+            elif word == "END":
+                site = take()
+                if site is None or site[0].upper() != "SITE":
+                    raise BVHError(tok[1], f"expected 'End Site' {context}")
+                expect("{", f"in the End Site of {name!r}")
+                site_offset = offset(f"in the End Site of {name!r}")
+                if index in end_sites:
+                    warnings.warn(BVHWarning(tok[1], f"joint {name!r} has more than one End Site; keeping the first"), stacklevel=4)
+                else:
+                    end_sites[index] = np.array(site_offset)
+                expect("}", f"closing the End Site of {name!r}")
+            elif word == "ROOT":
+                raise BVHError(tok[1], "a second ROOT inside a joint (unbalanced braces?)")
+            elif word == "{":
+                raise BVHError(tok[1], f"unexpected '{{' {context} (unbalanced braces)")
+            elif word in ("OFFSET", "CHANNELS"):
+                raise BVHError(tok[1], f"{tok[0]} out of place {context}")
+            else:
+                raise BVHError(tok[1], f"unexpected {tok[0]!r} {context}")
+            tok = take()
+
+    first = take()
+    if first is None:
+        raise BVHError(motion_line, f"no ROOT joint before {end}")
+    if first[0] != "ROOT":
+        raise BVHError(first[1], f"expected ROOT, found {first[0]!r}")
+    joint(-1, first[1])
+    extra = take()
+    if extra is not None:
+        if extra[0] == "}":
+            raise BVHError(extra[1], "unbalanced braces: '}' without a matching '{'")
+        if extra[0] == "ROOT":
+            raise BVHError(extra[1], "more than one ROOT is not supported")
+        raise BVHError(extra[1], f"unexpected {extra[0]!r} after the root joint")
+    return Skeleton(names, parents, offsets, channels, end_sites)
+
+
+def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, int, int, int]:
+    """fps, the 1-based lines of 'Frames:' and 'Frame Time:', and the declared frame count."""
+    rest = lines[motion_index].split()[1:]
+    if rest:
+        raise BVHError(motion_index + 1, f"unexpected {rest[0]!r} after MOTION")
+    i = motion_index + 1
+
+    def next_line(what: str) -> int:
+        nonlocal i
+        while i < len(lines) and not lines[i].strip():
+            i += 1
+        if i >= len(lines):
+            raise BVHError(max(i, 1), f"truncated file: missing '{what}' line")
+        i += 1
+        return i  # 1-based line number of the line just taken
+
+    def header_value(label: str, pattern: str, kind: type, what: str) -> tuple[int, str, float]:
+        """(line, the value as written, the value) of a 'Label: value' line."""
+        line = next_line(label)
+        m = re.fullmatch(pattern + r"\s*:\s*(\S*)\s*", lines[line - 1], re.IGNORECASE)
+        if m is None:
+            raise BVHError(line, f"expected '{label} {what}', found {lines[line - 1].strip()!r}")
+        try:
+            return line, m.group(1), kind(m.group(1))
+        except ValueError:
+            raise BVHError(line, f"{label} {m.group(1)!r} is not {what}") from None
+
+    frames_line, _, declared = header_value("Frames:", r"\s*frames", int, "a whole number of frames")
+    if declared < 0:
+        raise BVHError(frames_line, f"negative frame count {declared}")
+    time_line, written, frame_time = header_value("Frame Time:", r"\s*frame\s+time", float, "a number of seconds")
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BVHError(time_line, f"frame time must be positive, got {written}")
+    return _fps_from_frame_time(frame_time, written), frames_line, time_line, declared
+
+
+def _fps_from_frame_time(frame_time: float, written: str) -> float:
+    """1/frame_time, snapped to a whole fps when the file's rounded frame time is exactly that one's."""
+    fps = 1.0 / frame_time
+    whole = round(fps)
+    if whole >= 1:
+        mantissa = written.lower().split("e")[0]
+        decimals = len(mantissa.split(".")[1]) if "." in mantissa and "e" not in written.lower() else None
+        if decimals is not None:
+            if abs(round(1.0 / whole, decimals) - frame_time) <= 1e-12 * frame_time:
+                return float(whole)
+        elif abs(whole * frame_time - 1.0) < 1e-9:
+            return float(whole)
+    return fps
+
+
+_WHITESPACE = np.zeros(256, dtype=bool)
+_WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
+
+
+def _parse_frames(data: str, first_line: int, channel_count: int, declared: int, frames_line: int) -> np.ndarray:
+    """(F, C) channel values from the frame lines, checked line by line without a per-value loop."""
+    raw = np.frombuffer(data.encode("utf-8"), dtype=np.uint8)
+    ws = _WHITESPACE[raw]
+    starts = np.flatnonzero(~ws & np.concatenate([[True], ws[:-1]]))
+    newlines = np.flatnonzero(raw == 10)
+    per_line = np.bincount(np.searchsorted(newlines, starts), minlength=newlines.size + 1)
+    filled = np.flatnonzero(per_line)  # indices of lines holding values (blank lines are skipped)
+    present = filled.size
+    if declared == 0:
+        raise BVHError(frames_line, "Frames: 0 - the file holds no motion")
+    if channel_count == 0:
+        raise BVHError(frames_line, "the hierarchy declares no channels, so there is no motion to read")
+    wrong = filled[per_line[filled] != channel_count]
+    if wrong.size:
+        k = int(wrong[0])
+        raise BVHError(first_line + k, f"motion line has {per_line[k]} values, expected {channel_count} (one per channel)")
+    if present != declared:
+        if abs(present - declared) == 1 and present > 0:
+            warnings.warn(
+                BVHWarning(frames_line, f"declares {declared} frames but {present} frame lines follow; reading {present}"),
+                stacklevel=4,
+            )
+        else:
+            raise BVHError(frames_line, f"declares {declared} frames but {present} frame lines follow")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy warns (not raises) on unparsable text
+            values = np.fromstring(data, dtype=float, sep=" ")
+    except (ValueError, DeprecationWarning):
+        values = None
+    if values is None or values.size != present * channel_count or not np.all(np.isfinite(values)):
+        _raise_bad_number(data, first_line)
+    return values.reshape(present, channel_count)
+
+
+def _raise_bad_number(data: str, first_line: int) -> None:
+    """Slow path, only on failure: find the first line with a token that is not a finite number."""
+    for k, line in enumerate(data.split("\n")):
+        for word in line.split():
+            try:
+                ok = np.isfinite(float(word))
+            except ValueError:
+                ok = False
+            if not ok:
+                raise BVHError(first_line + k, f"not a number: {word!r}")
+    raise BVHError(first_line, "motion values could not be read as numbers")
+
+
+def _motion_from_channels(skeleton: Skeleton, fps: float, values: np.ndarray, scale: float) -> Motion:
+    frames = values.shape[0]
+    J = skeleton.joint_count
+    rotations = quat.identity((frames, J))
+    translations = np.broadcast_to(skeleton.offsets, (frames, J, 3)).copy()
+    by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
+    column = 0
+    general = []  # joints whose rotation channels are not three distinct axes
+    moving = []  # non-root joints with position channels
+    for j, chans in enumerate(skeleton.channels):
+        rot_cols, rot_axes = [], ""
+        for c in chans:
+            if c in POSITION_CHANNELS:
+                translations[:, j, _AXIS[c[0]]] = values[:, column] * scale
+                if j:
+                    moving.append(j)
+            else:
+                rot_cols.append(column)
+                rot_axes += c[0]
+            column += 1
+        if len(rot_axes) == 3:
+            joints, cols = by_order.setdefault(rot_axes, ([], []))
+            joints.append(j)
+            cols.append(rot_cols)
+        elif rot_axes:
+            general.append((j, rot_axes, rot_cols))
+    radians = np.deg2rad(values)
+    for order, (joints, cols) in by_order.items():
+        rotations[:, joints] = quat.from_euler(radians[:, np.array(cols)], order)
+    for j, axes, cols in general:
+        for axis, col in zip(axes, cols):  # intrinsic: each later channel applies in the rotated frame
+            unit = np.eye(3)[_AXIS[axis]]
+            rotations[:, j] = quat.mul(rotations[:, j], quat.from_axis_angle(unit, radians[:, col]))
+    return Motion(skeleton, fps, translations[:, 0], rotations, translations if moving else None)
+
+
+# ---------------------------------------------------------------------------- writing
+
+
+def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | None = None, precision: int = 6) -> str:
+    """BVH text for `motion` (written to `path` too when given).
+
+    `order` is the Euler order for every joint (e.g. 'ZXY'); None keeps each joint's own.
+    `precision` is the number of decimals of every value. Joints whose translation moves
+    (Motion.translations differs from the offset) get position channels.
+    """
+    if order is not None:
+        order = order.upper()
+        if order not in quat.EULER_ORDERS:
+            raise ValueError(f"order must be one of {', '.join(quat.EULER_ORDERS)}, got {order!r}")
+    if not (isinstance(precision, (int, np.integer)) and 0 <= precision <= 15):
+        raise ValueError(f"precision must be a whole number of decimals in 0..15, got {precision!r}")
+    sk = motion.skeleton
+    J, F = sk.joint_count, motion.frame_count
+    if F == 0:
+        raise ValueError("cannot write a motion with no frames")
+    local = motion.local_positions()
+    has_position = [j == 0 or sk.has_position_channels(j) for j in range(J)]
+    if motion.translations is not None:
+        moves = np.any(np.abs(motion.translations - sk.offsets) > 0.5 * 10.0**-precision, axis=0).any(axis=-1)
+        has_position = [h or bool(m) for h, m in zip(has_position, moves)]
+    orders = [order or sk.rotation_order(j) for j in range(J)]
+
+    columns: list[np.ndarray] = []
+    layouts: list[tuple[str, ...]] = []
+    euler = np.empty((F, J, 3))
+    for o in set(orders):
+        joints = [j for j in range(J) if orders[j] == o]
+        euler[:, joints] = np.rad2deg(quat.to_euler(motion.rotations[:, joints], o))
+    for j in range(J):
+        chans: tuple[str, ...] = ()
+        if has_position[j]:
+            chans = POSITION_CHANNELS
+            columns.append(local[:, j])
+        chans += tuple(f"{a}rotation" for a in orders[j])
+        columns.append(euler[:, j])
+        layouts.append(chans)
+    values = np.concatenate(columns, axis=1)
+
+    num = f"%.{precision}f"
+    out = ["HIERARCHY"]
+    children = [[] for _ in range(J)]
+    for j in range(1, J):
+        children[sk.parents[j]].append(j)
+
+    def emit(j: int, depth: int) -> None:
+        pad = "\t" * depth
+        out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}")
+        out.append(pad + "{")
+        out.append(f"{pad}\tOFFSET " + " ".join(num % x for x in sk.offsets[j]))
+        out.append(f"{pad}\tCHANNELS {len(layouts[j])} " + " ".join(layouts[j]))
+        for c in children[j]:
+            emit(c, depth + 1)
+        if j in sk.end_sites:
+            out.append(f"{pad}\tEnd Site")
+            out.append(pad + "\t{")
+            out.append(f"{pad}\t\tOFFSET " + " ".join(num % x for x in sk.end_sites[j]))
+            out.append(pad + "\t}")
+        out.append(pad + "}")
+
+    emit(0, 0)
+    out.append("MOTION")
+    out.append(f"Frames: {F}")
+    out.append(f"Frame Time: {1.0 / motion.fps:.10g}")
+    # One format operation over all values (no per-value Python loop).
+    row = " ".join([num] * values.shape[1]) + "\n"
+    body = (row * F) % tuple(values.ravel().tolist())
+    text = "\n".join(out) + "\n" + body
+    if path is not None:
+        Path(path).write_text(text, newline="\n")
+    return text
