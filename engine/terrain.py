@@ -1,0 +1,125 @@
+"""Ground as a regular heightfield: heights[k][i] at (x0 + i*c, z0 + k*c), bilinear, clamped outside."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+MAX_SAMPLES = 1_000_000  # a 1000 x 1000 grid; larger fields are refused rather than slowly parsed
+
+
+class TerrainError(ValueError):
+    """An invalid terrain description; `.field` names the offending part (e.g. 'heightfield.heights[2][0]')."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"terrain.{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+def _finite_number(value, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TerrainError(field, f"must be a number, got {type(value).__name__}")
+    if not np.isfinite(value):
+        raise TerrainError(field, "must be finite")
+    return float(value)
+
+
+class Terrain:
+    """A heightfield; `height(x, z)` works on arrays of any shape."""
+
+    def __init__(self, origin, cell_m: float, heights):
+        self.origin = np.asarray(origin, dtype=float).reshape(2)
+        self.cell_m = float(cell_m)
+        self.heights = np.asarray(heights, dtype=float)
+        if self.heights.ndim != 2 or self.heights.size == 0:
+            raise TerrainError("heightfield.heights", "must be a non-empty 2-D grid")
+        if not (np.all(np.isfinite(self.origin)) and np.isfinite(self.cell_m) and self.cell_m > 0):
+            raise TerrainError("heightfield", "origin must be finite and cell_m positive")
+        if not np.all(np.isfinite(self.heights)):
+            raise TerrainError("heightfield.heights", "must be finite")
+
+    @classmethod
+    def flat(cls, height: float = 0.0) -> Terrain:
+        return cls([0.0, 0.0], 1.0, [[height]])
+
+    @classmethod
+    def from_spec(cls, spec) -> Terrain | None:
+        """Validate the JSON form `{"heightfield": {"origin", "cell_m", "heights"}}` (or the inner dict).
+
+        None stays None; a Terrain passes through. Errors name the field and, for heights, the index.
+        """
+        if spec is None or isinstance(spec, Terrain):
+            return spec
+        if not isinstance(spec, Mapping):
+            raise TerrainError("heightfield", "terrain must be an object with a 'heightfield'")
+        hf = spec.get("heightfield", spec) if "heightfield" in spec else spec
+        if not isinstance(hf, Mapping):
+            raise TerrainError("heightfield", "must be an object with origin, cell_m and heights")
+        for key in ("origin", "cell_m", "heights"):
+            if key not in hf:
+                raise TerrainError(f"heightfield.{key}", "is required")
+        origin = hf["origin"]
+        if not isinstance(origin, (list, tuple, np.ndarray)) or len(origin) != 2:
+            raise TerrainError("heightfield.origin", "must be [x0, z0]")
+        origin = [_finite_number(v, f"heightfield.origin[{i}]") for i, v in enumerate(origin)]
+        cell = _finite_number(hf["cell_m"], "heightfield.cell_m")
+        if cell <= 0:
+            raise TerrainError("heightfield.cell_m", "must be positive")
+        rows = hf["heights"]
+        if isinstance(rows, np.ndarray):
+            rows = rows.tolist()
+        if not isinstance(rows, (list, tuple)) or not rows:
+            raise TerrainError("heightfield.heights", "must be a non-empty list of rows")
+        width = None
+        for k, row in enumerate(rows):
+            if not isinstance(row, (list, tuple)) or not row:
+                raise TerrainError(f"heightfield.heights[{k}]", "must be a non-empty list of numbers")
+            if width is None:
+                width = len(row)
+                if len(rows) * width > MAX_SAMPLES:
+                    raise TerrainError("heightfield.heights", f"more than {MAX_SAMPLES} samples")
+            elif len(row) != width:
+                raise TerrainError(f"heightfield.heights[{k}]", f"has {len(row)} samples, row 0 has {width}")
+        try:
+            grid = np.array(rows, dtype=float)
+        except (TypeError, ValueError):
+            grid = None
+        if grid is None or not np.all(np.isfinite(grid)):
+            for k, row in enumerate(rows):
+                for i, v in enumerate(row):
+                    _finite_number(v, f"heightfield.heights[{k}][{i}]")
+        return cls(origin, cell, grid)
+
+    def to_spec(self) -> dict:
+        return {
+            "heightfield": {
+                "origin": self.origin.tolist(),
+                "cell_m": self.cell_m,
+                "heights": self.heights.tolist(),
+            }
+        }
+
+    def height(self, x, z) -> np.ndarray:
+        """Ground height at (x, z), bilinear between samples, the edge value beyond the grid."""
+        x = np.asarray(x, dtype=float)
+        z = np.asarray(z, dtype=float)
+        rows, cols = self.heights.shape
+        u = np.clip((x - self.origin[0]) / self.cell_m, 0.0, cols - 1)
+        v = np.clip((z - self.origin[1]) / self.cell_m, 0.0, rows - 1)
+        i0 = np.minimum(np.floor(u).astype(int), max(cols - 2, 0))
+        k0 = np.minimum(np.floor(v).astype(int), max(rows - 2, 0))
+        i1 = np.minimum(i0 + 1, cols - 1)
+        k1 = np.minimum(k0 + 1, rows - 1)
+        a = u - i0
+        b = v - k0
+        h = self.heights
+        bottom = h[k0, i0] * (1.0 - a) + h[k0, i1] * a
+        top = h[k1, i0] * (1.0 - a) + h[k1, i1] * a
+        return bottom * (1.0 - b) + top * b
+
+    def height_at(self, points) -> np.ndarray:
+        """Ground height below points (..., 3) (their x and z)."""
+        p = np.asarray(points, dtype=float)
+        return self.height(p[..., 0], p[..., 2])

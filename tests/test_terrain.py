@@ -1,0 +1,80 @@
+"""Heightfield terrain: bilinear sampling, clamping at the edges, validation naming the field."""
+
+import numpy as np
+import pytest
+
+from engine.terrain import Terrain, TerrainError
+
+
+def spec(heights, origin=(1.0, -2.0), cell=0.5):
+    return {"heightfield": {"origin": list(origin), "cell_m": cell, "heights": heights}}
+
+
+def test_samples_are_hit_exactly_at_their_grid_points():
+    rng = np.random.default_rng(0)
+    grid = rng.normal(size=(4, 6))
+    t = Terrain.from_spec(spec(grid.tolist()))
+    k, i = np.meshgrid(np.arange(4), np.arange(6), indexing="ij")
+    np.testing.assert_allclose(t.height(1.0 + i * 0.5, -2.0 + k * 0.5), grid, atol=1e-12)
+
+
+def test_bilinear_reproduces_a_plane_and_a_saddle():
+    x = 1.0 + 0.5 * np.arange(5)
+    z = -2.0 + 0.5 * np.arange(3)
+    plane = 0.3 * x[None, :] - 0.7 * z[:, None] + 0.1
+    t = Terrain.from_spec(spec(plane.tolist()))
+    rng = np.random.default_rng(1)
+    px, pz = rng.uniform(1.0, 3.0, 50), rng.uniform(-2.0, -1.0, 50)
+    np.testing.assert_allclose(t.height(px, pz), 0.3 * px - 0.7 * pz + 0.1, atol=1e-12)
+    # One cell with corners 0,1 / 1,0: centre is the mean, 0.5.
+    saddle = Terrain([0.0, 0.0], 1.0, [[0.0, 1.0], [1.0, 0.0]])
+    assert saddle.height(0.5, 0.5) == pytest.approx(0.5)
+    assert saddle.height(0.25, 0.0) == pytest.approx(0.25)
+
+
+def test_outside_the_grid_takes_the_nearest_edge_value():
+    t = Terrain([0.0, 0.0], 1.0, [[0.0, 2.0], [4.0, 6.0]])
+    assert t.height(-5.0, -5.0) == pytest.approx(0.0)
+    assert t.height(9.0, 9.0) == pytest.approx(6.0)
+    assert t.height(0.5, 30.0) == pytest.approx(5.0)
+    assert t.height(-1.0, 0.5) == pytest.approx(2.0)
+
+
+def test_single_sample_and_single_row_fields_are_constant_or_one_dimensional():
+    assert Terrain.flat(0.25).height(np.array([[3.0, -7.0]]), 1.0) == pytest.approx(0.25)
+    row = Terrain([0.0, 0.0], 1.0, [[0.0, 1.0, 3.0]])
+    np.testing.assert_allclose(row.height([0.5, 1.5, 5.0], [-1.0, 9.0, 0.0]), [0.5, 2.0, 3.0])
+
+
+def test_height_at_points_and_round_trip_through_spec():
+    t = Terrain.from_spec(spec([[0.0, 1.0], [2.0, 3.0]], origin=(0, 0), cell=1.0))
+    pts = np.array([[0.5, 99.0, 0.5], [1.0, 0.0, 1.0]])
+    np.testing.assert_allclose(t.height_at(pts), [1.5, 3.0])
+    again = Terrain.from_spec(t.to_spec())
+    np.testing.assert_array_equal(again.heights, t.heights)
+    # the inner heightfield object alone is accepted too, a Terrain passes through, None stays None
+    assert Terrain.from_spec(t.to_spec()["heightfield"]).cell_m == 1.0
+    assert Terrain.from_spec(t) is t and Terrain.from_spec(None) is None
+
+
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        ({"heightfield": {"cell_m": 1, "heights": [[0]]}}, "heightfield.origin"),
+        (spec([[0.0]], origin=(0.0,)), "heightfield.origin"),
+        (spec([[0.0]], origin=(0.0, float("nan"))), "heightfield.origin[1]"),
+        (spec([[0.0]], cell=0.0), "heightfield.cell_m"),
+        (spec([[0.0]], cell="1"), "heightfield.cell_m"),
+        (spec([]), "heightfield.heights"),
+        (spec([[0.0, 1.0], [2.0]]), "heightfield.heights[1]"),
+        (spec([[0.0, 1.0], [2.0, float("inf")]]), "heightfield.heights[1][1]"),
+        (spec([[0.0, "x"]]), "heightfield.heights[0][1]"),
+        (spec([[0.0], 5]), "heightfield.heights[1]"),
+        ("flat", "heightfield"),
+    ],
+)
+def test_invalid_terrain_names_the_field(bad, field):
+    with pytest.raises(TerrainError) as err:
+        Terrain.from_spec(bad)
+    assert err.value.field == field
+    assert field in str(err.value)
