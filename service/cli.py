@@ -9,6 +9,8 @@ import sys
 # Each module in service.commands registers its own sub-command(s).
 COMMAND_MODULES = [
     "bvh",
+    "serve",
+    "openapi",
 ]
 
 

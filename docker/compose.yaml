@@ -1,0 +1,19 @@
+# `docker compose -f docker/compose.yaml up --build` from the repository root.
+services:
+  stopy:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: stopy:latest
+    ports:
+      - "127.0.0.1:8000:8000"
+    environment:
+      # Set STOPY_API_KEY in the shell (or an .env file) to enable import and delete.
+      STOPY_API_KEY: ${STOPY_API_KEY:-}
+      STOPY_MAX_FOOTSTEPS: ${STOPY_MAX_FOOTSTEPS:-1000}
+    volumes:
+      - stopy-data:/data
+    restart: unless-stopped
+
+volumes:
+  stopy-data:

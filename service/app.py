@@ -1,0 +1,58 @@
+"""The FastAPI application factory: settings, the library registry loaded at start-up, routers, error handling."""
+
+from __future__ import annotations
+
+import importlib
+from importlib.util import find_spec
+from contextlib import asynccontextmanager
+from typing import AsyncIterator
+
+from fastapi import FastAPI
+from starlette.concurrency import run_in_threadpool
+
+from service.errors import BodyLimits, install_error_handlers
+from service.registry import Registry
+from service.settings import Settings
+
+# Routers, one module per resource under service.routers, each exposing `router`; `viewer` (the page at `/`)
+# is included when its module is present.
+ROUTER_MODULES = ["health", "libraries", "walks", "live"]
+OPTIONAL_ROUTER_MODULES = ["viewer"]
+
+DESCRIPTION = """Footprints in, a natural human walk out.
+
+Send a sequence of footprints (alternating feet) to `/v1/libraries/{id}/walk` and get pose frames
+(JSON, streamed NDJSON) or a BVH file; step interactively over `WS /v1/libraries/{id}/live`.
+Conventions: right-handed, +Y up, metres, seconds, yaw in degrees counter-clockwise from +Z,
+quaternions `[x, y, z, w]`, local joint rotations, root translation in world."""
+
+
+def create_app(settings: Settings | None = None, *, registry: Registry | None = None) -> FastAPI:
+    """Build the app; libraries load when it starts (lifespan), or use a registry handed in already loaded."""
+    settings = settings or Settings()
+    registry = registry or Registry(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await run_in_threadpool(registry.load_all)
+        yield
+
+    app = FastAPI(
+        title="Stopy",
+        version="0.1.0",
+        summary="Footstep-driven walking animation.",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.registry = registry
+    install_error_handlers(app)
+    for name in ROUTER_MODULES + [n for n in OPTIONAL_ROUTER_MODULES if find_spec(f"service.routers.{n}")]:
+        app.include_router(importlib.import_module(f"service.routers.{name}").router)
+    app.add_middleware(
+        BodyLimits,
+        max_body_bytes=settings.max_body_bytes,
+        max_upload_bytes=settings.max_upload_bytes,
+        upload_paths={"/v1/libraries"},
+    )
+    return app

@@ -1,0 +1,50 @@
+"""Request dependencies: the app's settings and registry, a library by id, and the bearer key for writes."""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Path, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from service.registry import Registry
+from service.settings import Settings
+
+LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+_bearer = HTTPBearer(auto_error=False, description="The key set in STOPY_API_KEY.")
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_registry(request: Request) -> Registry:
+    return request.app.state.registry
+
+
+def get_library(
+    library_id: Annotated[str, Path(alias="id", description="Library id, e.g. `default`.", max_length=64)],
+    registry: Annotated[Registry, Depends(get_registry)],
+) -> tuple[str, Any]:
+    library = registry.get(library_id)
+    if library is None:
+        raise HTTPException(404, f"library {library_id!r} not found; known: {sorted(registry.ids())}")
+    return library_id, library
+
+
+def require_api_key(
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    settings: Annotated[Settings, Depends(get_settings)],
+) -> None:
+    if not settings.api_key:
+        raise HTTPException(403, "writes are disabled: the server has no STOPY_API_KEY configured")
+    if credentials is None:
+        raise HTTPException(401, "missing 'Authorization: Bearer <key>' header", headers={"WWW-Authenticate": "Bearer"})
+    if not hmac.compare_digest(credentials.credentials.encode(), settings.api_key.encode()):
+        raise HTTPException(403, "wrong API key")
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+RegistryDep = Annotated[Registry, Depends(get_registry)]
+LibraryDep = Annotated[tuple[str, Any], Depends(get_library)]

@@ -1,0 +1,137 @@
+"""Error answers: every bad input becomes a 4xx whose detail names the field, footstep or line."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from starlette.exceptions import HTTPException
+from starlette.datastructures import Headers
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.payloads import ORJSONResponse
+
+log = logging.getLogger("stopy.service")
+
+
+def field_path(loc: tuple | list) -> str:
+    """`("body", "footsteps", 2, "position", 0)` -> `footsteps[2].position[0]`."""
+    path = ""
+    for part in loc:
+        if part in ("body", "query", "path", "header") and not path:
+            continue
+        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
+    return path or "body"
+
+
+def footstep_of(loc: tuple | list) -> int | None:
+    parts = [p for p in loc if p != "body"]
+    for name, index in zip(parts, parts[1:]):
+        if name in ("footsteps", "footstep") and isinstance(index, int):
+            return index
+    return None
+
+
+def validation_items(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Pydantic errors as `{footstep, field, message, loc, type}` (the input itself is left out)."""
+    items = []
+    for error in errors:
+        loc = list(error.get("loc", ()))
+        items.append(
+            {
+                "footstep": footstep_of(loc),
+                "field": field_path(loc),
+                "message": str(error.get("msg", "invalid")),
+                "loc": loc,
+                "type": error.get("type", "value_error"),
+            }
+        )
+    return items
+
+
+def engine_error_detail(error: Exception) -> Any:
+    """The detail of an engine error: WalkError's list, BVHError's line, else the message."""
+    errors = getattr(error, "errors", None)
+    if isinstance(errors, list) and errors:
+        return errors
+    if hasattr(error, "reason"):
+        return [{"footstep": None, "field": "files", "line": getattr(error, "line", None), "message": str(error)}]
+    return str(error) or type(error).__name__
+
+
+def engine_error_types() -> tuple[type[Exception], ...]:
+    """ValueError (WalkError and the other engine input errors) plus BVHError when the BVH module is there."""
+    types: list[type[Exception]] = [ValueError]
+    try:
+        from engine.bvh import BVHError
+
+        types.append(BVHError)
+    except ImportError:
+        pass
+    return tuple(types)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, error: RequestValidationError) -> ORJSONResponse:
+        return ORJSONResponse({"detail": validation_items(list(error.errors()))}, status_code=422)
+
+    @app.exception_handler(HTTPException)
+    async def _http(request: Request, error: HTTPException) -> ORJSONResponse:
+        return ORJSONResponse({"detail": error.detail}, status_code=error.status_code, headers=error.headers)
+
+    async def _engine(request: Request, error: Exception) -> ORJSONResponse:
+        return ORJSONResponse({"detail": engine_error_detail(error)}, status_code=422)
+
+    for error_type in engine_error_types():
+        app.add_exception_handler(error_type, _engine)
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, error: Exception) -> ORJSONResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return ORJSONResponse({"detail": f"internal error: {type(error).__name__}"}, status_code=500)
+
+
+class BodyTooLarge(HTTPException):
+    def __init__(self, limit: int, setting: str) -> None:
+        super().__init__(413, f"request body is larger than {limit} bytes (the limit set by {setting})")
+
+
+class BodyLimits:
+    """413 for request bodies over the limit, by Content-Length up front and by the bytes actually streamed.
+
+    Uploads (POST to one of `upload_paths`) get their own, larger limit.
+    """
+
+    def __init__(self, app: ASGIApp, *, max_body_bytes: int, max_upload_bytes: int, upload_paths: set[str]) -> None:
+        self.app = app
+        self.max_body_bytes = max_body_bytes
+        self.max_upload_bytes = max_upload_bytes
+        self.upload_paths = upload_paths
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        if scope.get("method") == "POST" and scope.get("path", "").rstrip("/") in self.upload_paths:
+            limit, setting = self.max_upload_bytes, "STOPY_MAX_UPLOAD_BYTES"
+        else:
+            limit, setting = self.max_body_bytes, "STOPY_MAX_BODY_BYTES"
+        declared = Headers(scope=scope).get("content-length", "")
+        if declared.isdigit() and int(declared) > limit:
+            error = BodyTooLarge(limit, setting)
+            response = ORJSONResponse({"detail": error.detail}, status_code=413, headers={"Connection": "close"})
+            return await response(scope, receive, send)
+        received = 0
+
+        async def limited_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > limit:
+                    raise BodyTooLarge(limit, setting)
+            return message
+
+        await self.app(scope, limited_receive, send)

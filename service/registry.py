@@ -1,0 +1,170 @@
+"""The libraries a running service serves: loaded once at start-up, looked up per request, thread-safe."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from service.settings import Settings
+
+DEFAULT_ID = "default"
+TEMP_PREFIX = ".tmp-"
+
+
+@dataclass(frozen=True)
+class LoadFailure:
+    """A library folder that could not be loaded, kept so /health can say why."""
+
+    id: str
+    path: str
+    error: str
+
+
+def _default_library(cache_dir: Path):
+    from engine.procedural import default_library
+
+    return default_library(cache_dir)
+
+
+def _load_folder(folder: Path, cache_dir: Path):
+    from engine.library import Library
+
+    return Library.load(folder, cache_dir=cache_dir)
+
+
+class Registry:
+    """Libraries by id (the built-in `default` plus one per folder of the library dir) and the failures."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        *,
+        default_factory: Callable[[Path], Any] = _default_library,
+        folder_loader: Callable[[Path, Path], Any] = _load_folder,
+    ) -> None:
+        self.settings = settings
+        self._default_factory = default_factory
+        self._folder_loader = folder_loader
+        self._lock = threading.RLock()
+        self._libraries: dict[str, Any] = {}
+        self._folders: dict[str, Path] = {}
+        self._failures: dict[str, LoadFailure] = {}
+        self._loaded = False
+
+    # -- loading -------------------------------------------------------------------------------
+    def load_all(self) -> None:
+        """Load `default` and every library folder, once; a folder that fails is recorded, not raised."""
+        with self._lock:
+            if self._loaded:
+                return
+            self._loaded = True
+        cache_dir = Path(self.settings.cache_dir)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        if self.get(DEFAULT_ID) is None:
+            try:
+                self._put(DEFAULT_ID, self._default_factory(cache_dir), None)
+            except Exception as error:  # the server still starts and says why on /health
+                self._fail(DEFAULT_ID, "<built-in>", error)
+        library_dir = Path(self.settings.library_dir)
+        if not library_dir.is_dir():
+            return
+        for folder in sorted(library_dir.iterdir()):
+            if folder.name.startswith(TEMP_PREFIX):  # left by a write that never finished
+                shutil.rmtree(folder, ignore_errors=True)
+            elif folder.is_dir() and not folder.name.startswith("."):
+                self.load_folder(folder)
+
+    def load_folder(self, folder: Path) -> Any | None:
+        """Load one library folder and serve it under its folder name; None (and a failure) if it breaks."""
+        folder_id = folder.name
+        with self._lock:
+            if folder_id in self._libraries:
+                self._fail(folder_id, str(folder), ValueError(f"library id {folder_id!r} is already taken"))
+                return None
+        try:
+            library = self._folder_loader(folder, Path(self.settings.cache_dir))
+        except Exception as error:
+            self._fail(folder_id, str(folder), error)
+            return None
+        self._put(folder_id, library, folder)
+        return library
+
+    def _put(self, library_id: str, library: Any, folder: Path | None) -> None:
+        with self._lock:
+            self._libraries[library_id] = library
+            if folder is not None:
+                self._folders[library_id] = folder
+            self._failures.pop(library_id, None)
+
+    def _fail(self, library_id: str, path: str, error: BaseException) -> None:
+        with self._lock:
+            self._failures[library_id] = LoadFailure(library_id, path, f"{type(error).__name__}: {error}")
+
+    # -- lookups -------------------------------------------------------------------------------
+    def get(self, library_id: str) -> Any | None:
+        with self._lock:
+            return self._libraries.get(library_id)
+
+    def ids(self) -> list[str]:
+        with self._lock:
+            return list(self._libraries)
+
+    def items(self) -> list[tuple[str, Any]]:
+        with self._lock:
+            return list(self._libraries.items())
+
+    def failures(self) -> list[LoadFailure]:
+        with self._lock:
+            return list(self._failures.values())
+
+    def is_builtin(self, library_id: str) -> bool:
+        return library_id == DEFAULT_ID
+
+    # -- writes ----------------------------------------------------------------------------------
+    def temp_folder(self) -> Path:
+        """A fresh hidden folder inside the library dir (same file system, so the final rename is atomic)."""
+        library_dir = Path(self.settings.library_dir)
+        library_dir.mkdir(parents=True, exist_ok=True)
+        folder = library_dir / f"{TEMP_PREFIX}{uuid.uuid4().hex}"
+        folder.mkdir()
+        return folder
+
+    def publish(self, library_id: str, staged: Path) -> Any:
+        """Rename a fully written staged folder to `<library_dir>/<id>` and serve it; raises if it cannot load."""
+        final = Path(self.settings.library_dir) / library_id
+        with self._lock:
+            if library_id in self._libraries or final.exists():
+                raise FileExistsError(library_id)
+            os.rename(staged, final)
+        library = self.load_folder(final)
+        if library is None:
+            failure = self._failures.pop(library_id, None)
+            self._discard(final)
+            raise ValueError(failure.error if failure else f"library {library_id!r} did not load")
+        return library
+
+    def remove(self, library_id: str) -> bool:
+        """Stop serving an imported library and delete its folder (renamed away first, so it vanishes at once)."""
+        with self._lock:
+            folder = self._folders.pop(library_id, None)
+            library = self._libraries.pop(library_id, None)
+            failure = self._failures.pop(library_id, None)
+        if folder is None and failure is not None:
+            folder = Path(failure.path)
+        if folder is not None and folder.exists():
+            self._discard(folder)
+        return library is not None or failure is not None
+
+    def _discard(self, folder: Path) -> None:
+        trash = folder.with_name(f"{TEMP_PREFIX}{uuid.uuid4().hex}")
+        os.rename(folder, trash)
+        shutil.rmtree(trash, ignore_errors=True)
+
+    @staticmethod
+    def discard_staged(staged: Path) -> None:
+        shutil.rmtree(staged, ignore_errors=True)

@@ -1,0 +1,20 @@
+"""`GET /health`: the server is up, which libraries it serves and which failed to load."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+from fastapi import APIRouter
+
+from service.deps import RegistryDep
+from service.models import HealthOut
+from service.payloads import ORJSONResponse
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=HealthOut, response_class=ORJSONResponse)
+def health(registry: RegistryDep) -> ORJSONResponse:
+    return ORJSONResponse(
+        {"status": "ok", "libraries": sorted(registry.ids()), "failed": [asdict(f) for f in registry.failures()]}
+    )

@@ -1,0 +1,131 @@
+"""Library resources: list, detail, import from uploaded capture, delete."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path, PurePosixPath
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
+from fastapi.responses import Response
+from starlette.concurrency import run_in_threadpool
+
+from service import payloads
+from service.deps import LIBRARY_ID_PATTERN, LibraryDep, RegistryDep, require_api_key
+from service.models import LibraryDetail, LibraryList
+from service.payloads import ORJSONResponse
+from service.registry import Registry
+from service.routers.common import error_responses, invalid
+
+router = APIRouter(prefix="/v1/libraries", tags=["libraries"])
+
+
+@router.get("", response_model=LibraryList, response_class=ORJSONResponse, summary="List libraries")
+def list_libraries(registry: RegistryDep) -> ORJSONResponse:
+    summaries = [payloads.library_summary(library_id, lib) for library_id, lib in sorted(registry.items())]
+    return ORJSONResponse({"libraries": summaries})
+
+
+@router.get(
+    "/{id}",
+    response_model=LibraryDetail,
+    response_class=ORJSONResponse,
+    responses=error_responses(404),
+    summary="Library detail",
+)
+def library_detail(library: LibraryDep) -> ORJSONResponse:
+    library_id, lib = library
+    return ORJSONResponse(payloads.library_detail(library_id, lib))
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=LibraryDetail,
+    response_class=ORJSONResponse,
+    responses=error_responses(401, 403, 409, 413, 422),
+    dependencies=[Depends(require_api_key)],
+    summary="Import capture into a new library",
+)
+async def import_library(
+    registry: RegistryDep,
+    id: Annotated[str, Form(description="The new library's id.", pattern=LIBRARY_ID_PATTERN)],
+    files: Annotated[list[UploadFile], File(description="BVH clips of walking (or the files of a saved library).")],
+    scale: Annotated[float | None, Form(gt=0, le=1000, allow_inf_nan=False, description="Metres per file unit.")] = None,
+    mapping: Annotated[str | None, Form(description="JSON object of rig roles to joint names.")] = None,
+) -> ORJSONResponse:
+    """Cut uploaded walking capture into steps and serve it as library `id` (written atomically)."""
+    if registry.get(id) is not None or registry.is_builtin(id):
+        raise HTTPException(409, f"library {id!r} exists already")
+    roles = _parse_mapping(mapping)
+    uploads = [(upload.filename or "", await upload.read()) for upload in files]
+    staged = registry.temp_folder()
+    try:
+        await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles)
+        library = await run_in_threadpool(_publish, registry, id, staged)
+    finally:
+        Registry.discard_staged(staged)
+    return ORJSONResponse(payloads.library_detail(id, library), status_code=201)
+
+
+@router.delete(
+    "/{id}",
+    status_code=204,
+    response_class=Response,
+    responses=error_responses(401, 403, 404),
+    dependencies=[Depends(require_api_key)],
+    summary="Delete an imported library",
+)
+def delete_library(id: str, registry: RegistryDep) -> Response:
+    if registry.is_builtin(id):
+        raise HTTPException(403, f"the built-in library {id!r} cannot be deleted")
+    if not registry.remove(id):
+        raise HTTPException(404, f"library {id!r} not found")
+    return Response(status_code=204)
+
+
+def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
+    if mapping is None or mapping == "":
+        return None
+    try:
+        roles = json.loads(mapping)
+    except json.JSONDecodeError as error:
+        raise invalid("mapping", f"not JSON: {error}") from error
+    if not isinstance(roles, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in roles.items()):
+        raise invalid("mapping", "must be a JSON object of role -> joint name strings")
+    return roles
+
+
+def _build_library(
+    registry: Registry, staged: Path, library_id: str, uploads: list[tuple[str, bytes]], scale: float | None, roles
+) -> None:
+    """Write the library into `staged`: from BVH clips through the importer, or a saved library's files as they are."""
+    if not uploads:
+        raise invalid("files", "no files uploaded")
+    if all(name.lower().endswith(".bvh") for name, _ in uploads):
+        _import_bvh(registry, staged, library_id, uploads, scale, roles)
+        return
+    for index, (name, content) in enumerate(uploads):
+        target = _safe_relative(name, index)
+        (staged / target).parent.mkdir(parents=True, exist_ok=True)
+        (staged / target).write_bytes(content)
+
+
+def _import_bvh(registry, staged, library_id, uploads, scale, roles) -> None:
+    raise invalid("files", "BVH import is not available in this build; upload a saved library's files")
+
+
+def _safe_relative(name: str, index: int) -> PurePosixPath:
+    path = PurePosixPath(name.replace("\\", "/"))
+    if not name or path.is_absolute() or ".." in path.parts or any(p.startswith(".") for p in path.parts):
+        raise invalid(f"files[{index}]", f"file name {name!r} must be a relative path inside the library")
+    return path
+
+
+def _publish(registry: Registry, library_id: str, staged: Path) -> Any:
+    try:
+        return registry.publish(library_id, staged)
+    except FileExistsError as error:
+        raise HTTPException(409, f"library {library_id!r} exists already") from error
+    except ValueError as error:
+        raise invalid("files", f"the uploaded library does not load: {error}") from error

@@ -1,0 +1,146 @@
+"""Synthesis endpoints: a walk from footsteps (JSON, BVH or streamed NDJSON), one step, and blend weights."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from service.deps import LibraryDep, SettingsDep
+from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
+from service.payloads import ORJSONResponse
+from service.routers.common import MOTION_RESPONSES, error_responses, invalid, motion_answer, stream_answer
+from service.settings import Settings
+
+router = APIRouter(prefix="/v1/libraries/{id}", tags=["walks"])
+
+
+def check_limits(body: WalkRequest, settings: Settings) -> None:
+    if len(body.footsteps) > settings.max_footsteps:
+        raise invalid("footsteps", f"{len(body.footsteps)} footsteps, at most {settings.max_footsteps} are accepted")
+    check_fps(body.fps, settings)
+    if body.terrain is not None:
+        heights = body.terrain.heightfield.heights
+        cells = len(heights) * len(heights[0])
+        if cells > settings.max_terrain_cells:
+            raise invalid("terrain.heightfield.heights", f"{cells} samples, at most {settings.max_terrain_cells}")
+
+
+def check_fps(fps: float, settings: Settings) -> None:
+    if not settings.fps_min <= fps <= settings.fps_max:
+        raise invalid("fps", f"fps must be between {settings.fps_min} and {settings.fps_max}, got {fps:g}")
+
+
+def check_params(library: Any, params: dict[str, float]) -> None:
+    names = [p.name for p in library.parameters]
+    for name in params:
+        if name not in names:
+            raise invalid(f"params.{name}", f"unknown parameter {name!r}; this library has {names}")
+
+
+def walk_arguments(body: WalkRequest) -> tuple[list[dict], dict[str, Any]]:
+    footsteps = [footstep.model_dump() for footstep in body.footsteps]
+    terrain = body.terrain.model_dump() if body.terrain is not None else None
+    options = {"fps": body.fps, "foot_locking": body.foot_locking, "strict": body.strict, "terrain": terrain}
+    return footsteps, options
+
+
+@router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
+def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep) -> Response:
+    """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3."""
+    library_id, lib = library
+    check_limits(body, settings)
+    footsteps, options = walk_arguments(body)
+    if body.format == "ndjson":
+        return stream_walk(library_id, lib, footsteps, options)
+    from engine.walk import synthesize_walk
+
+    result = synthesize_walk(lib, footsteps, **options)
+    return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
+
+
+def stream_walk(library_id: str, lib: Any, footsteps: list[dict], options: dict[str, Any]) -> Response:
+    """NDJSON frames step by step as `iter_walk` makes them; input errors surface before the first byte."""
+    from engine.walk import iter_walk
+
+    chunks = iter_walk(lib, footsteps, **options)
+    first = next(chunks)  # validation runs here, so a bad walk is still a plain 422
+    summary: dict[str, Any] = {"steps": [], "metrics": {}}
+
+    def arrays():
+        for chunk in _chain(first, chunks):
+            frames = _chunk_frames(chunk, summary)
+            if frames is not None:
+                yield frames
+
+    header = {"skeleton": lib.skeleton.to_dict(), "fps": float(options["fps"]), "library": library_id}
+    return stream_answer(header, arrays(), lambda: summary)
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest
+
+
+def _chunk_frames(chunk: Any, summary: dict[str, Any]):
+    """Frames of one `iter_walk` chunk; step info and final metrics are collected into `summary`."""
+    get = chunk.get if isinstance(chunk, dict) else lambda key, default=None: getattr(chunk, key, default)
+    step = get("step")
+    if step is not None:
+        summary["steps"].append(step)
+    metrics = get("metrics")
+    if metrics is not None:
+        summary["metrics"] = metrics
+    root = get("root_positions")
+    if root is None or len(root) == 0:
+        return None
+    return root, get("rotations")
+
+
+@router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")
+def step(body: StepRequest, library: LibraryDep, settings: SettingsDep) -> Response:
+    """One blended step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped."""
+    library_id, lib = library
+    check_fps(body.fps, settings)
+    check_params(lib, body.params)
+    params, clamped = lib.clamp(body.params)
+    blend = lib.blend(params, body.foot)
+    motion = blend.to_motion(body.fps)
+    steps = [
+        {
+            "footstep": 0,
+            "foot": body.foot,
+            "start_frame": 0,
+            "end_frame": motion.frame_count - 1,
+            "params": params,
+            "clamped": bool(clamped),
+        }
+    ]
+    keytimes = blend.keytimes - blend.keytimes[0]
+    metrics = {"duration_s": float(blend.duration), "keytimes_s": keytimes}
+    return motion_answer(body.format, library_id, motion, steps, metrics)
+
+
+@router.post(
+    "/weights",
+    response_model=WeightsOut,
+    response_class=ORJSONResponse,
+    responses=error_responses(404, 413, 422),
+    summary="Example weights for step parameters",
+)
+def weights(body: WeightsRequest, library: LibraryDep) -> ORJSONResponse:
+    """The interpolation weight of every example (names as in the library detail) at the clamped parameters."""
+    library_id, lib = library
+    check_params(lib, body.params)
+    params, clamped = lib.clamp(body.params)
+    pairs = lib.weights(params, body.foot)
+    return ORJSONResponse(
+        {
+            "library": library_id,
+            "foot": body.foot,
+            "params": params,
+            "clamped": bool(clamped),
+            "weights": [{"example": name, "weight": float(weight)} for name, weight in pairs],
+        }
+    )
