@@ -182,6 +182,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         tok = take()
         joint_channels: tuple[str, ...] = ()
         if tok is not None and tok[0].upper() == "CHANNELS":
+            channels_line = tok[1]
             count_tok = take()
             count = _number(count_tok, f"channel count {context}", motion_line)
             if count != int(count) or count < 0:
@@ -192,6 +193,8 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
                 if c is None:
                     raise BVHError(motion_line, f"truncated hierarchy: missing channel names {context}")
                 canonical = _CANONICAL_CHANNEL.get(c[0].lower())
+                if canonical is None and c[1] != channels_line:
+                    raise BVHError(channels_line, f"CHANNELS declares {int(count)} channels {context} but names {len(chans)}")
                 if canonical is None:
                     raise BVHError(c[1], f"unknown channel {c[0]!r} {context} (declared {int(count)} channels)")
                 if canonical in chans:
@@ -341,11 +344,11 @@ def _raise_bad_number(data: str, first_line: int) -> None:
     for k, line in enumerate(data.split("\n")):
         for word in line.split():
             try:
-                ok = np.isfinite(float(word))
+                value = float(word)
             except ValueError:
-                ok = False
-            if not ok:
-                raise BVHError(first_line + k, f"not a number: {word!r}")
+                raise BVHError(first_line + k, f"not a number: {word!r}") from None
+            if not np.isfinite(value):
+                raise BVHError(first_line + k, f"not a finite number: {word!r}")
     raise BVHError(first_line, "motion values could not be read as numbers")
 
 

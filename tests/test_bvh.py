@@ -1,28 +1,376 @@
-"""BVH reader/writer: the CMU capture, odd-but-valid files, malformed files, round trips."""
+"""BVH reader/writer: the CMU capture, odd-but-valid files, malformed files, round trips, units, CLI."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from engine import quat
-from engine.bvh import BVHError, parse_bvh, read_bvh, write_bvh
+from engine.bvh import BVHError, BVHWarning, parse_bvh, read_bvh, write_bvh
+from engine.motion import Motion
+from engine.skeleton import Skeleton
+from engine.units import UNITS, guess_unit
+from service import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CORPUS = Path(__file__).parent / "data" / "bvh"
+VALID = CORPUS / "valid"
+MALFORMED = CORPUS / "malformed"
+
+
+def frame_lines(path: Path) -> list[str]:
+    """The non-blank lines after 'Frame Time', counted without the reader."""
+    lines = path.read_bytes().decode().replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    start = next(i for i, line in enumerate(lines) if line.strip().lower().startswith("frame time"))
+    return [line for line in lines[start + 1 :] if line.strip()]
+
+
+def joint_lines(path: Path) -> list[str]:
+    """Joint names from the ROOT/JOINT lines, read without the reader."""
+    text = path.read_bytes().decode().replace("\r\n", "\n").replace("\r", "\n")
+    words = [line.strip().split(None, 1) for line in text.split("\n")]
+    return [w[1].strip().removesuffix("{").strip() for w in words if len(w) == 2 and w[0] in ("ROOT", "JOINT")]
+
+
+def read_quietly(path: Path, **kw) -> Motion:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BVHWarning)
+        return read_bvh(path, **kw)
+
+
+def assert_same_motion(a: Motion, b: Motion, rot_tol=1e-6, pos_tol=1e-6):
+    assert a.frame_count == b.frame_count
+    assert a.skeleton.joint_count == b.skeleton.joint_count
+    np.testing.assert_allclose(a.skeleton.offsets, b.skeleton.offsets, atol=pos_tol)
+    assert quat.angle_between(a.rotations, b.rotations).max() < rot_tol
+    np.testing.assert_allclose(a.root_positions, b.root_positions, atol=pos_tol)
+    np.testing.assert_allclose(a.local_positions(), b.local_positions(), atol=pos_tol)
+
+
+# ---------------------------------------------------------------------------- CMU files
 
 
 def test_reads_every_cmu_file(cmu_files):
     for path in cmu_files:
-        lines = path.read_text().replace("\r\n", "\n").split("\n")
-        start = next(i for i, line in enumerate(lines) if line.strip().lower().startswith("frame time"))
-        frame_lines = [line for line in lines[start + 1 :] if line.strip()]
+        rows = frame_lines(path)
         m = read_bvh(path)
-        assert m.frame_count == len(frame_lines)
-        assert m.skeleton.channel_count == len(frame_lines[0].split())
+        assert m.frame_count == len(rows)
+        assert m.skeleton.channel_count == len(rows[0].split())
+        assert list(m.skeleton.names) == joint_lines(path)
+        assert m.fps == 120.0
         assert np.allclose(np.linalg.norm(m.rotations, axis=-1), 1.0)
+        # Root channels are the root position itself.
+        np.testing.assert_allclose(m.root_positions[-1], [float(v) for v in rows[-1].split()[:3]])
 
 
-def test_cmu_round_trip(cmu_files):
+def test_cmu_files_keep_their_per_joint_rotation_orders(cmu_files):
+    seen = {}
+    for path in cmu_files:
+        text = path.read_text()
+        declared = ["".join(w[0] for w in line.split()[2:] if w.endswith("rotation")) for line in text.splitlines() if "CHANNELS" in line]
+        sk = read_bvh(path).skeleton
+        seen[path.name] = [sk.rotation_order(j) for j in range(sk.joint_count)]
+        assert seen[path.name] == declared
+    assert {"ZYX", "ZXY"} <= set(seen.get("131_01.bvh", ["ZYX", "ZXY"]))
+
+
+@pytest.mark.parametrize("order", [None, *quat.EULER_ORDERS])
+def test_cmu_round_trip_in_every_order(cmu_files, order):
     for path in cmu_files:
         m = read_bvh(path)
-        back = parse_bvh(write_bvh(m))
-        assert quat.angle_between(m.rotations, back.rotations).max() < 1e-6
-        assert np.abs(m.root_positions - back.root_positions).max() < 1e-6
+        text = write_bvh(m, order=order)
+        back = parse_bvh(text)
+        assert_same_motion(m, back)
+        if order is not None:
+            assert {back.skeleton.rotation_order(j) for j in range(back.skeleton.joint_count)} == {order}
+
+
+# ---------------------------------------------------------------------------- odd but valid
+
+
+def test_base_file_values():
+    m = read_bvh(VALID / "base.bvh")
+    rows = np.array([[float(v) for v in line.split()] for line in frame_lines(VALID / "base.bvh")])
+    assert m.skeleton.names == ("Hips", "Spine", "LeftLeg", "LeftFoot")
+    assert m.fps == 30.0 and m.frame_count == 3
+    np.testing.assert_allclose(m.root_positions, rows[:, :3])
+    expected = [
+        Rotation.from_euler("ZXY", rows[:, 3:6], degrees=True),
+        Rotation.from_euler("ZXY", rows[:, 6:9], degrees=True),
+        Rotation.from_euler("XYZ", rows[:, 9:12], degrees=True),
+        Rotation.from_euler("YZX", rows[:, 12:15], degrees=True),
+    ]
+    for j, r in enumerate(expected):
+        assert quat.angle_between(m.rotations[:, j], r.as_quat()).max() < 1e-9
+    np.testing.assert_allclose(m.skeleton.end_sites[1], [0, 5, 0])
+    np.testing.assert_allclose(m.skeleton.end_sites[3], [0, -2, 4])
+    assert 2 not in m.skeleton.end_sites
+
+
+SAME_AS_BASE = [
+    "crlf.bvh",
+    "cr_only.bvh",
+    "tabs_and_spaces.bvh",
+    "no_final_newline.bvh",
+    "scientific.bvh",
+    "blank_lines_and_trailing_space.bvh",
+    "braces_on_joint_lines.bvh",
+    "names_with_spaces_colons_dots.bvh",
+    "frames_declared_one_more.bvh",
+    "frames_declared_one_less.bvh",
+]
+
+
+@pytest.mark.parametrize("name", SAME_AS_BASE)
+def test_odd_but_valid_file_reads_like_the_plain_one(name):
+    base = read_bvh(VALID / "base.bvh")
+    m = read_quietly(VALID / name)
+    assert_same_motion(base, m, rot_tol=1e-9, pos_tol=1e-9)
+    assert m.fps == base.fps
+    assert list(m.skeleton.names) == joint_lines(VALID / name)
+    assert m.skeleton.end_sites.keys() == base.skeleton.end_sites.keys()
+
+
+def test_names_with_spaces_colons_and_dots():
+    names = read_bvh(VALID / "names_with_spaces_colons_dots.bvh").skeleton.names
+    assert names == ("mixamorig:Hips", "Bip01 Neck", "Bip01 L Thigh.001", "left foot:end.R")
+
+
+def test_text_argument_and_line_endings_from_memory():
+    text = (VALID / "base.bvh").read_text()
+    a = read_bvh(text=text)
+    b = parse_bvh(text.replace("\n", "\r\n"))
+    assert_same_motion(a, b, 1e-12, 1e-12)
+
+
+@pytest.mark.parametrize("name", ["frames_declared_one_more.bvh", "frames_declared_one_less.bvh"])
+def test_frame_count_off_by_one_warns_and_keeps_the_lines_present(name):
+    with pytest.warns(BVHWarning, match=r"declares \d frames but 3 frame lines") as record:
+        m = read_bvh(VALID / name)
+    assert m.frame_count == len(frame_lines(VALID / name)) == 3
+    assert record[0].message.line == 31
+
+
+def test_per_joint_orders_three_channel_root_and_position_channels():
+    path = VALID / "orders_and_position_channels.bvh"
+    m = read_bvh(path)
+    sk = m.skeleton
+    rows = np.array([[float(v) for v in line.split()] for line in frame_lines(path)])
+    assert [sk.rotation_order(j) for j in range(sk.joint_count)] == ["YXZ", "XZY", "ZYX", "ZYX", "YZX", "XYZ"]
+    assert m.fps == 25.0
+    # A root with rotation channels only stays at its offset.
+    np.testing.assert_allclose(m.root_positions, [[1, 2, 3]] * 2)
+    assert m.translations is not None
+    np.testing.assert_allclose(m.translations[:, 1], rows[:, 3:6])  # A: positions before rotations
+    np.testing.assert_allclose(m.translations[:, 3], rows[:, 15:18])  # C: positions after rotations
+    for j in (2, 4, 5):
+        np.testing.assert_allclose(m.translations[:, j], np.broadcast_to(sk.offsets[j], (2, 3)))
+    columns = {0: (0, 3), 1: (6, 9), 2: (9, 12), 3: (12, 15), 4: (18, 21), 5: (21, 24)}
+    for j, (a, b) in columns.items():
+        r = Rotation.from_euler(sk.rotation_order(j), rows[:, a:b], degrees=True)
+        assert quat.angle_between(m.rotations[:, j], r.as_quat()).max() < 1e-9
+    # Forward kinematics honours the moving translations: scipy chain along the parents.
+    for f in range(2):
+        rot = [Rotation.from_quat(m.rotations[f, 0])]
+        pos = [m.root_positions[f]]
+        for j in range(1, sk.joint_count):
+            p = sk.parents[j]
+            pos.append(pos[p] + rot[p].apply(m.translations[f, j]))
+            rot.append(rot[p] * Rotation.from_quat(m.rotations[f, j]))
+        np.testing.assert_allclose(m.global_positions()[f], np.array(pos), atol=1e-9)
+
+
+@pytest.mark.parametrize("order", quat.EULER_ORDERS)
+def test_round_trip_with_position_channels_in_every_order(order, tmp_path):
+    m = read_bvh(VALID / "orders_and_position_channels.bvh")
+    out = tmp_path / "out.bvh"
+    text = write_bvh(m, out, order=order)
+    assert out.read_text() == text
+    back = read_bvh(out)
+    assert_same_motion(m, back)
+    assert back.skeleton.has_position_channels(1) and back.skeleton.has_position_channels(3)
+    assert not back.skeleton.has_position_channels(2)
+
+
+@pytest.mark.parametrize("order", quat.EULER_ORDERS)
+def test_round_trip_near_gimbal_lock(order):
+    sk = Skeleton(["root", "a", "b"], [-1, 0, 1], [[0, 0, 0], [0, 1, 0], [0, 1, 0]])
+    rng = np.random.default_rng(7)
+    angles = rng.uniform(-np.pi, np.pi, (40, 3, 3))
+    angles[:20, :, 1] = np.pi / 2 - rng.uniform(0, 1e-5, (20, 3))  # middle angle at ±90°: gimbal lock
+    angles[20:30, :, 1] = -np.pi / 2
+    rotations = quat.from_euler(angles, order)
+    m = Motion(sk, 60.0, rng.normal(size=(40, 3)), rotations)
+    back = parse_bvh(write_bvh(m, order=order, precision=9))
+    assert_same_motion(m, back)
+
+
+def test_precision_sets_the_decimals():
+    base = read_bvh(VALID / "base.bvh")
+    rng = np.random.default_rng(3)
+    m = Motion(base.skeleton, 30.0, rng.normal(size=(5, 3)), quat.normalize(rng.normal(size=(5, 4, 4))))
+    text = write_bvh(m, precision=2)
+    rows = text.split("Frame Time:")[1].split("\n")[1:-1]
+    assert all(len(v.split(".")[1]) == 2 for row in rows for v in row.split())
+    back = parse_bvh(text)
+    assert quat.angle_between(m.rotations, back.rotations).max() < np.deg2rad(0.02)
+    assert quat.angle_between(m.rotations, back.rotations).max() > 1e-9  # something was really rounded
+    with pytest.raises(ValueError):
+        write_bvh(m, precision=-1)
+    with pytest.raises(ValueError, match="order"):
+        write_bvh(m, order="XXY")
+
+
+def test_scale_multiplies_lengths_only(cmu_files):
+    m = read_bvh(cmu_files[0])
+    s = read_bvh(cmu_files[0], scale=0.01)
+    np.testing.assert_allclose(s.skeleton.offsets, m.skeleton.offsets * 0.01)
+    np.testing.assert_allclose(s.root_positions, m.root_positions * 0.01)
+    np.testing.assert_allclose(s.global_positions(), m.global_positions() * 0.01, atol=1e-12)
+    assert np.array_equal(s.rotations, m.rotations)
+    for j, o in m.skeleton.end_sites.items():
+        np.testing.assert_allclose(s.skeleton.end_sites[j], o * 0.01)
+    sc = read_bvh(VALID / "orders_and_position_channels.bvh", scale=2.0)
+    np.testing.assert_allclose(sc.translations, read_bvh(VALID / "orders_and_position_channels.bvh").translations * 2.0)
+    with pytest.raises(ValueError):
+        read_bvh(cmu_files[0], scale=0)
+
+
+# ---------------------------------------------------------------------------- malformed
+
+# file -> (line to blame, start of the reason)
+MALFORMED_CASES = {
+    "truncated_hierarchy.bvh": (17, "truncated hierarchy: joint 'LeftLeg' is not closed"),
+    "unclosed_joint_before_motion.bvh": (29, "truncated hierarchy: joint 'Hips' is not closed"),
+    "extra_closing_brace.bvh": (30, "unbalanced braces"),
+    "missing_opening_brace.bvh": (16, "expected '{' in joint 'LeftLeg'"),
+    "offset_not_a_number.bvh": (17, "OFFSET y in joint 'LeftLeg' is not a number: 'minus2'"),
+    "motion_not_a_number.bvh": (34, "not a number: '1.8.0'"),
+    "motion_nan.bvh": (34, "not a finite number: 'nan'"),
+    "motion_line_short.bvh": (34, "motion line has 14 values, expected 15"),
+    "motion_line_long.bvh": (35, "motion line has 16 values, expected 15"),
+    "frames_zero.bvh": (31, "Frames: 0"),
+    "frame_time_zero.bvh": (32, "frame time must be positive"),
+    "frame_time_negative.bvh": (32, "frame time must be positive"),
+    "frames_far_off.bvh": (31, "declares 10 frames but 3 frame lines follow"),
+    "unknown_channel.bvh": (18, "unknown channel 'Wrotation'"),
+    "channel_count_too_high.bvh": (9, "CHANNELS declares 4 channels in joint 'Spine' but names 3"),
+    "missing_frame_time.bvh": (32, "expected 'Frame Time:"),
+    "no_hierarchy_keyword.bvh": (1, "expected HIERARCHY"),
+}
+
+
+def test_every_malformed_file_has_a_case():
+    assert sorted(p.name for p in MALFORMED.glob("*.bvh")) == sorted(MALFORMED_CASES)
+
+
+@pytest.mark.parametrize("name", sorted(MALFORMED_CASES))
+def test_malformed_file_fails_with_its_line(name):
+    line, reason = MALFORMED_CASES[name]
+    with pytest.raises(BVHError) as info:
+        read_bvh(MALFORMED / name)
+    e = info.value
+    assert isinstance(e, ValueError)
+    assert (e.line, e.reason[: len(reason)]) == (line, reason)
+    assert str(e) == f"{line}: {e.reason}"
+
+
+def test_errors_in_memory_text_count_lines_across_line_endings():
+    text = (MALFORMED / "motion_line_short.bvh").read_text()
+    for newline in ("\r\n", "\r"):
+        with pytest.raises(BVHError) as info:
+            parse_bvh(text.replace("\n", newline))
+        assert info.value.line == 34
+
+
+# ---------------------------------------------------------------------------- units
+
+
+def test_guess_unit_on_cmu_and_rescaled_skeletons(cmu_files):
+    for path in cmu_files:
+        sk = read_bvh(path).skeleton
+        g = guess_unit(sk)
+        expected = "cm" if path.name.startswith("03_") else "CMU unit"  # 03_01 is a cm (DAZ) export
+        assert g.unit_name == expected, g.message
+        assert 0.75 < g.leg_length * g.scale_to_m < 1.0
+        assert expected in g.message and f"{g.leg_length:.4g}" in g.message
+        assert len(g.leg_joints) == 3 and all(n in sk.names for n in g.leg_joints)
+        for name in ("m", "cm", "mm", "inch"):
+            other = guess_unit(sk.scaled(g.scale_to_m / UNITS[name]))
+            assert other.unit_name == name, other.message
+            assert other.leg_length == pytest.approx(g.leg_length * g.scale_to_m / UNITS[name])
+    cmu = [p for p in cmu_files if p.name.startswith("131")][0]
+    assert guess_unit(read_bvh(cmu).skeleton).scale_to_m == pytest.approx(0.05644, abs=1e-5)
+
+
+# ---------------------------------------------------------------------------- CLI
+
+
+def stopy(*args: str) -> subprocess.CompletedProcess:
+    """Run the CLI in this process (fast); the malformed-file test also runs the real executable."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(list(args))
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
+
+
+def stopy_process(*args: str) -> subprocess.CompletedProcess:
+    script = Path(sys.executable).with_name("stopy")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "service.cli"]
+    return subprocess.run([*command, *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_cli_info_reports_true_counts(cmu_files):
+    for path in cmu_files:
+        res = stopy("bvh", "info", str(path))
+        assert res.returncode == 0, res.stderr
+        out = json.loads(res.stdout)
+        rows = frame_lines(path)
+        assert out["frames"] == len(rows)
+        assert out["joint_names"] == joint_lines(path)
+        assert out["joints"] == len(joint_lines(path))
+        assert out["channels"] == len(rows[0].split())
+        assert out["fps"] == pytest.approx(1.0 / float(path.read_text().split("Frame Time:")[1].split()[0]), rel=1e-4)
+        assert "positions" not in out
+
+
+def test_cli_info_frame_positions(cmu_files):
+    path = cmu_files[-1]
+    m = read_bvh(path)
+    res = stopy("bvh", "info", str(path), "--frame", "17")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert list(out["positions"]) == list(m.skeleton.names)
+    np.testing.assert_allclose(np.array(list(out["positions"].values())), m.global_positions()[17], atol=1e-9)
+    # The root is at its channel values: the first three numbers of frame 17.
+    np.testing.assert_allclose(out["positions"][m.skeleton.names[0]], [float(v) for v in frame_lines(path)[17].split()[:3]])
+    res = stopy("bvh", "info", str(path), "--frame", str(m.frame_count))
+    assert res.returncode == 2 and "outside" in res.stderr
+
+
+@pytest.mark.parametrize("name", ["motion_line_short.bvh", "truncated_hierarchy.bvh"])
+def test_cli_malformed_file_exits_2_with_file_and_line(name):
+    path = MALFORMED / name
+    res = stopy_process("bvh", "info", str(path))
+    line, reason = MALFORMED_CASES[name]
+    assert res.returncode == 2
+    assert res.stdout == ""
+    assert res.stderr.startswith(f"{path}:{line}: {reason}")
+
+
+def test_cli_warns_on_off_by_one_and_missing_file():
+    res = stopy("bvh", "info", str(VALID / "frames_declared_one_more.bvh"))
+    assert res.returncode == 0 and json.loads(res.stdout)["frames"] == 3
+    assert f"{VALID / 'frames_declared_one_more.bvh'}:31: declares 4 frames" in res.stderr
+    res = stopy("bvh", "info", str(VALID / "does_not_exist.bvh"))
+    assert res.returncode == 2 and "does_not_exist.bvh" in res.stderr
