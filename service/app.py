@@ -17,7 +17,7 @@ from service.settings import Settings
 # Routers, one module per resource under service.routers, each exposing `router`; `viewer` (the page at `/`)
 # is included when its module is present.
 ROUTER_MODULES = ["health", "libraries", "walks", "live"]
-OPTIONAL_ROUTER_MODULES = ["viewer"]
+OPTIONAL_ROUTER_MODULES = ["viewer", "courses"]
 
 DESCRIPTION = """Footprints in, a natural human walk out.
 
