@@ -359,7 +359,7 @@
     canvas: $("view"), library: $("library"), libraryInfo: $("library-info"), course: $("course"),
     loadCourse: $("load-course"), footsteps: $("footsteps"), walk: $("walk"), clear: $("clear"),
     footLocking: $("foot-locking"), autoWalk: $("auto-walk"), follow: $("follow"), play: $("play"),
-    scrub: $("scrub"), time: $("time"), metrics: $("metrics").tBodies[0], stepsInfo: $("steps-info"),
+    scrub: $("scrub"), time: $("time"), timeline: $("timeline"), metrics: $("metrics").tBodies[0], stepsInfo: $("steps-info"),
     status: $("status"),
   };
   const COLORS = {
@@ -485,7 +485,7 @@
     const centre = scale(add(b.min, b.max), 0.5);
     const extent = Math.max(b.max[0] - b.min[0], b.max[2] - b.min[2], 2);
     state.camera.target = [centre[0], centre[1] + 0.9, centre[2]];
-    state.camera.distance = Math.min(Math.max(extent * 0.9, 4), 60);
+    state.camera.distance = Math.min(Math.max(extent * 0.9, 4.5), 60);
   }
 
   async function loadCourse(name) {
@@ -566,8 +566,24 @@
     state.time = start;
     setPlaying(true);
     showMetrics(walk.metrics || {});
+    showTimeline(walk);
     const clamped = walk.steps.filter((s) => s.clamped).length;
     ui.stepsInfo.textContent = `${walk.steps.length} steps` + (clamped ? `, ${clamped} clamped to the library's range` : "");
+  }
+
+  /** One bar per step along the clip, coloured by the swing foot. */
+  function showTimeline(walk) {
+    const last = Math.max(walk.frame_count - 1, 1);
+    ui.timeline.replaceChildren(...walk.steps.map((step) => {
+      const bar = document.createElement("span");
+      bar.className = `${step.foot}${step.clamped ? " clamped" : ""}`;
+      bar.style.left = `${(100 * step.start_frame) / last}%`;
+      bar.style.width = `${(100 * Math.max(step.end_frame - step.start_frame, 1)) / last}%`;
+      const params = Object.entries(step.params || {}).map(([k, v]) => `${k} ${typeof v === "number" ? v.toFixed(3) : v}`);
+      bar.title = `footstep ${step.footstep} (${step.foot}), frames ${step.start_frame}–${step.end_frame}` +
+        (params.length ? `\n${params.join(", ")}` : "") + (step.clamped ? "\nclamped to the library's range" : "");
+      return bar;
+    }));
   }
 
   /** Capsule radius scaled to the character's rest height (1.75 m gets 2.2 cm). */
@@ -716,6 +732,11 @@
       if (state.walk) state.time = Number(ui.scrub.value) / state.walk.fps;
     });
     ui.walk.addEventListener("click", () => requestWalk());
+    document.addEventListener("keydown", (e) => {
+      if (e.code !== "Space" || e.target.closest("textarea, select, input, button") || !state.walk) return;
+      e.preventDefault();
+      setPlaying(!state.playing);
+    });
     ui.loadCourse.addEventListener("click", () => loadCourse(ui.course.value));
     ui.course.addEventListener("change", () => loadCourse(ui.course.value));
     ui.library.addEventListener("change", () => { describeLibrary(); requestWalk(); });
@@ -728,6 +749,7 @@
       state.walkToken++;
       ui.scrub.disabled = ui.play.disabled = true;
       ui.metrics.replaceChildren();
+      ui.timeline.replaceChildren();
       ui.stepsInfo.textContent = "";
       ui.time.textContent = "no walk yet";
       const fresh = { footsteps: [], fps: course.fps || 60 };
