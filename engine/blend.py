@@ -1,0 +1,189 @@
+"""Weighted combination of example motions in generic time (SEED §3): an exact path and a grid fast path.
+
+Both bring every example's quaternion into the hemisphere of one per-joint reference before summing,
+so weights may be negative (extrapolation) and q/-q never cancel.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from . import quat
+from .motion import Motion
+from .skeleton import Skeleton
+from .timewarp import generic_grid, generic_time, generic_time_inverse, stack_keytimes
+
+Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def align_examples(rotations: np.ndarray) -> np.ndarray:
+    """Quaternions (n, ..., 4) of n examples, each flipped into the hemisphere of their common reference.
+
+    The reference is the normalised sum after aligning to example 0: one deterministic rule shared by
+    the exact and the fast path.
+    """
+    rot = np.asarray(rotations, dtype=float)
+    ref = quat.normalize(np.sum(quat.align_hemisphere(rot, rot[0]), axis=0))
+    return quat.align_hemisphere(rot, ref)
+
+
+def weighted_pose(weights: np.ndarray, roots: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Σ w_l·root_l and normalise(Σ w_l·q_l) of hemisphere-aligned examples: roots (n, ..., 3), rotations (n, ..., 4)."""
+    w = np.asarray(weights, dtype=float)
+    root = np.tensordot(w, roots, axes=1)
+    rot = quat.normalize(np.tensordot(w, rotations, axes=1))
+    return root, rot
+
+
+class StepBlend:
+    """One blended step: its keytimes (K,) and a pose sampler evaluable at any times (seconds)."""
+
+    def __init__(self, skeleton: Skeleton, keytimes: np.ndarray, sampler: Sampler, weights: np.ndarray | None = None):
+        self.skeleton = skeleton
+        self.keytimes = np.asarray(keytimes, dtype=float)
+        self.weights = weights
+        self._sampler = sampler
+
+    @property
+    def duration(self) -> float:
+        return float(self.keytimes[-1] - self.keytimes[0])
+
+    def sample(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """Root positions (T, 3) and local rotations (T, J, 4) at `times` (T,) on the blend's own clock."""
+        return self._sampler(np.atleast_1d(np.asarray(times, dtype=float)))
+
+    def frame_times(self, fps: float) -> np.ndarray:
+        """K_0 + i/fps for i = 0 .. round(duration·fps): the last frame lands on the last keytime."""
+        count = int(round(self.duration * fps)) + 1
+        return np.minimum(self.keytimes[0] + np.arange(count) / fps, self.keytimes[-1])
+
+    def to_motion(self, fps: float) -> Motion:
+        """Frames at K_0, K_0 + 1/fps, ... covering [K_0, K_last]."""
+        root, rot = self.sample(self.frame_times(fps))
+        return Motion(self.skeleton, fps, root, rot)
+
+
+def blend_exact(
+    motions: Sequence[Motion], keytimes: np.ndarray, weights: np.ndarray, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """SEED §3 at `times` (T,): keytimes Σ w K, g0 = g_M(t), poses M_l(g_l⁻¹(g0)), weighted sums, normalise."""
+    k = np.asarray(keytimes, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    g0 = generic_time(times, w @ k)
+    example_times = generic_time_inverse(g0, k)  # (n, T)
+    samples = [m.sample(t) for m, t in zip(motions, example_times)]
+    roots = np.stack([s[0] for s in samples])
+    rots = align_examples(np.stack([s[1] for s in samples]))
+    return weighted_pose(w, roots, rots)
+
+
+def exact_step(skeleton: Skeleton, motions: Sequence[Motion], keytimes: np.ndarray, weights: np.ndarray) -> StepBlend:
+    k = np.asarray(keytimes, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    return StepBlend(skeleton, w @ k, lambda t: blend_exact(motions, k, w, t), w)
+
+
+def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, per_frame: int = 4,
+                              low: int = 16, high: int = 256) -> int:
+    """Grid density giving `per_frame` grid samples per source frame in every example's longest interval.
+
+    The exact path follows each clip's frames (slerp between them, so kinks at every frame); a grid this
+    dense keeps the fast path's linear interpolation within a small fraction of one frame's motion.
+    """
+    fps = np.array([m.fps for m in motions])
+    frames = (np.diff(np.asarray(keytimes, dtype=float), axis=1) * fps[:, None]).max()
+    return int(np.clip(np.ceil(per_frame * frames), low, high))
+
+
+class GenericGrid:
+    """Examples resampled once onto a shared generic-time grid, hemispheres fixed: rows of one matrix X.
+
+    Row l of `matrix` holds example l's keytimes (K), root positions (S·3) and aligned rotations (S·J·4),
+    so a blend of any weights is one weighted sum w·X.
+    """
+
+    def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval: int | None = None):
+        k = stack_keytimes(keytimes)
+        self.skeleton = motions[0].skeleton
+        if samples_per_interval is None:
+            samples_per_interval = auto_samples_per_interval(motions, k)
+        self.samples_per_interval = int(samples_per_interval)
+        self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
+        example_times = generic_time_inverse(self.generic, k)  # (n, S)
+        samples = [m.sample(t) for m, t in zip(motions, example_times)]
+        roots = np.stack([s[0] for s in samples])
+        rots = align_examples(quat.unroll(np.stack([s[1] for s in samples]), axis=1))
+        self.keytime_count = k.shape[1]
+        self.joint_count = rots.shape[2]
+        n = k.shape[0]
+        self.matrix = np.concatenate([k, roots.reshape(n, -1), rots.reshape(n, -1)], axis=1)
+
+    @property
+    def sample_count(self) -> int:
+        return self.generic.size
+
+    def split(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A (combined) row (..., F) -> keytimes (..., K), roots (..., S, 3), unnormalised rotations (..., S, J, 4)."""
+        kc, s, j = self.keytime_count, self.sample_count, self.joint_count
+        lead = row.shape[:-1]
+        keys = row[..., :kc]
+        roots = row[..., kc : kc + 3 * s].reshape(lead + (s, 3))
+        rots = row[..., kc + 3 * s :].reshape(lead + (s, j, 4))
+        return keys, roots, rots
+
+    def keytime_poses(self, row: np.ndarray, indices: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Roots (..., len(indices), 3) and normalised rotations (..., len(indices), J, 4) at keytimes `indices`."""
+        _, roots, rots = self.split(row)
+        at = [(i % self.keytime_count) * self.samples_per_interval for i in indices]
+        return roots[..., at, :], quat.normalize(rots[..., at, :, :])
+
+    def keytime_examples(self, indices: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Every example's aligned pose at keytimes `indices`: roots (n, T, 3), rotations (n, T, J, 4)."""
+        return self.keytime_poses(self.matrix, indices)
+
+    def step(self, row: np.ndarray, weights: np.ndarray | None = None) -> StepBlend:
+        """The StepBlend of one combined row w·X (F,)."""
+        keys, roots, rots = self.split(np.asarray(row, dtype=float))
+        return StepBlend(self.skeleton, keys, grid_sampler(keys, roots, quat.normalize(rots), self.samples_per_interval), weights)
+
+    def blend(self, weights: np.ndarray) -> StepBlend:
+        w = np.asarray(weights, dtype=float)
+        return self.step(w @ self.matrix, w)
+
+
+def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, samples_per_interval: int) -> Sampler:
+    """Sampler of a blended grid: linear in generic time between grid samples (nlerp for rotations)."""
+    last = roots.shape[0] - 1
+
+    def sample(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.clip(generic_time(times, keytimes) * samples_per_interval, 0.0, last)
+        i0 = np.minimum(np.floor(x).astype(int), max(last - 1, 0))
+        i1 = np.minimum(i0 + 1, last)
+        f = (x - i0)[:, None]
+        root = roots[i0] + f * (roots[i1] - roots[i0])
+        q0, q1 = rotations[i0], quat.align_hemisphere(rotations[i1], rotations[i0])
+        rot = quat.normalize(q0 + f[..., None] * (q1 - q0))
+        return root, rot
+
+    return sample
+
+
+class FastBlender:
+    """Fast path: with aX = a·X and rX = r·X precomputed, Σ w_i(p)·X_i = A(p)·aX + R(p)·rX over active RBFs only."""
+
+    def __init__(self, grid: GenericGrid, weights):
+        self.grid = grid
+        self.weights = weights
+        self.ax = weights.a @ grid.matrix  # (d'+1, F)
+        self.rx = weights.r @ grid.matrix  # (N, F)
+
+    def row(self, params: np.ndarray) -> np.ndarray:
+        """Blended grid row (F,) for one parameter point (d,): cost O((d' + active RBFs)·F)."""
+        lin, rbf = self.weights.basis(np.asarray(params, dtype=float))
+        active = np.flatnonzero(rbf)
+        return lin @ self.ax + rbf[active] @ self.rx[active]
+
+    def step(self, params: np.ndarray) -> StepBlend:
+        return self.grid.step(self.row(params))

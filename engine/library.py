@@ -1,0 +1,564 @@
+"""Step libraries: examples with parameters and keytimes, mirrored to the other foot, with a fitted and
+refined interpolator per foot that is cached on disk by content hash. Not specific to walking.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import tempfile
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import quat
+from .blend import FastBlender, GenericGrid, StepBlend, exact_step
+from .gait import FEET, WalkingStepMeasure
+from .motion import Motion
+from .refine import RefineSettings, refine
+from .skeleton import Skeleton
+from .timewarp import stack_keytimes, validate_keytimes
+from .weights import CardinalWeights
+
+ALGORITHM_VERSION = 1  # bump when fitting, refinement or the grid change what a cache file holds
+LIBRARY_FILE = "library.json"
+FORMAT = "stopy-library/1"
+
+
+class LibraryError(ValueError):
+    """A library that cannot be built or read, with the reason."""
+
+
+@dataclass
+class ParameterSpec:
+    name: str
+    unit: str
+    min: float
+    max: float
+    typical: float
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "unit": self.unit, "min": self.min, "max": self.max, "typical": self.typical}
+
+
+@dataclass
+class Example:
+    """`foot` is the swing foot (or a generic variant label); `params` in the order of Library.parameters."""
+
+    name: str
+    foot: str
+    params: np.ndarray
+    keytimes: np.ndarray
+    motion: Motion
+    mirror_of: str | None = None  # the example this one is the mirror image of
+
+
+@dataclass
+class PseudoExample:
+    params: np.ndarray  # (d,)
+    weights: np.ndarray  # (n,) target weights of the foot's examples
+
+
+# ---------------------------------------------------------------------------------------------- mirroring
+_SIDE_PATTERNS = [
+    (re.compile(r"Left"), "Left", "Right"),
+    (re.compile(r"left"), "left", "right"),
+    (re.compile(r"LEFT"), "LEFT", "RIGHT"),
+    (re.compile(r"(?<![A-Za-z])L(?=[_.\-]|[A-Z][a-z])"), "L", "R"),  # L_Arm, L.Arm, LThigh
+    (re.compile(r"(?<=[_.\-])L$"), "L", "R"),  # Arm_L, Arm.L
+    (re.compile(r"(?<![A-Za-z])l(?=[A-Z])"), "l", "r"),  # lThigh, lShldr
+]
+
+
+def _swap_side(name: str) -> list[str]:
+    """Candidate mirror names: every way of swapping one side marker (left <-> right) in `name`."""
+    out = []
+    for pattern, left, right in _SIDE_PATTERNS:
+        other = re.compile(pattern.pattern.replace(left, right))
+        for pat, new in ((pattern, right), (other, left)):
+            for m in pat.finditer(name):
+                out.append(name[: m.start()] + new + name[m.end() :])
+    return out
+
+
+def mirror_joint_map(names: Sequence[str]) -> np.ndarray:
+    """For each joint, the index of its left/right partner by name (itself when it has none)."""
+    index = {n: i for i, n in enumerate(names)}
+    out = np.arange(len(names))
+    for i, n in enumerate(names):
+        partner = next((index[c] for c in _swap_side(n) if c in index and c != n), None)
+        if partner is not None:
+            out[i] = partner
+    return out
+
+
+def mirror_motion(motion: Motion, joint_map: np.ndarray | None = None) -> Motion:
+    """Reflection across the sagittal (YZ) plane: positions x -> -x, quaternions (x,y,z,w) -> (x,-y,-z,w),
+    left and right joints exchanged. Exact for a skeleton whose rest pose is itself symmetric."""
+    jm = mirror_joint_map(motion.skeleton.names) if joint_map is None else joint_map
+    flip_v = np.array([-1.0, 1.0, 1.0])
+    flip_q = np.array([1.0, -1.0, -1.0, 1.0])
+    trans = None if motion.translations is None else motion.translations[:, jm] * flip_v
+    return Motion(motion.skeleton, motion.fps, motion.root_positions * flip_v, motion.rotations[:, jm] * flip_q, trans)
+
+
+def mirror_example(example: Example, joint_map: np.ndarray | None = None) -> Example:
+    """The same step for the other foot; parameters are outward-positive, so they stay the same."""
+    other = "right" if example.foot == "left" else "left"
+    return Example(f"{example.name}.mirrored", other, example.params.copy(), example.keytimes.copy(),
+                   mirror_motion(example.motion, joint_map), mirror_of=example.name)
+
+
+# ---------------------------------------------------------------------------------------------- interpolator
+class FootInterpolator:
+    """One foot's examples, their generic-time grid, weights (with pseudo-examples) and the fast blender."""
+
+    def __init__(self, foot: str, examples: list[Example], weights: CardinalWeights, grid: GenericGrid,
+                 pseudo_points: np.ndarray, pseudo_weights: np.ndarray, report: dict):
+        self.foot = foot
+        self.examples = examples
+        self.weights = weights
+        self.grid = grid
+        self.fast = FastBlender(grid, weights)
+        self.pseudo = [PseudoExample(p, w) for p, w in zip(pseudo_points, pseudo_weights)]
+        self.pseudo_points = np.asarray(pseudo_points, dtype=float).reshape(-1, len(examples[0].params))
+        self.pseudo_weights = np.asarray(pseudo_weights, dtype=float).reshape(-1, len(examples))
+        self.report = report
+        self.keytimes = np.stack([e.keytimes for e in examples])
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        prefix = f"{self.foot}/"
+        out = self.weights.to_arrays(prefix)
+        out[prefix + "pseudo_points"] = self.pseudo_points
+        out[prefix + "pseudo_weights"] = self.pseudo_weights
+        out[prefix + "report"] = np.array(json.dumps(self.report))
+        return out
+
+
+def _realised_function(grid: GenericGrid, measure, foot: str, names: list[str]):
+    """weights (C, n) -> what the blends with those weights measure as, (C, d); blends only the needed poses."""
+    roots, rots = grid.keytime_examples(measure.keytime_indices)
+
+    def realised(w: np.ndarray) -> np.ndarray:
+        w = np.atleast_2d(w)
+        root = np.tensordot(w, roots, axes=1)
+        rot = quat.normalize(np.tensordot(w, rots, axes=1))
+        return measure(grid.skeleton, foot, root, rot, names)
+
+    return realised
+
+
+# ---------------------------------------------------------------------------------------------- library
+class Library:
+    """A family of example motions (a walking step, a reach, ...) interpolated by parameters, per foot."""
+
+    def __init__(self):  # use Library.build or Library.load
+        self.id = ""
+        self.title = ""
+        self.skeleton: Skeleton | None = None
+        self.fps = 0.0
+        self.parameters: list[ParameterSpec] = []
+        self.examples: list[Example] = []
+        self.rig: dict[str, str] = {}
+        self.ankle_height: float | None = None
+        self.interpolation: dict = {}
+        self.settings: dict = {}
+        self.cache_hit = False
+        self._feet: dict[str, FootInterpolator] = {}
+        self._hash = ""
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def build(
+        cls,
+        id: str,
+        title: str,
+        skeleton: Skeleton,
+        examples: Sequence[Example],
+        parameters: Sequence[ParameterSpec],
+        rig: Mapping[str, str] | None = None,
+        *,
+        fps: float | None = None,
+        ankle_height: float | None = None,
+        mirror: bool | None = None,
+        samples_per_interval: int = 48,
+        refine_settings: RefineSettings | None = None,
+        error_measure="auto",
+        cache_dir: str | os.PathLike | None = None,
+    ) -> Library:
+        """Validate, mirror, fit and refine (or take the fit from the cache).
+
+        mirror: None mirrors one foot's examples to a foot that has none; True adds the mirror images
+        of every example to the other foot as well; False never mirrors.
+        error_measure: "auto" = the walking measure when the rig names both feet and an ankle height is
+        given, else no refinement; None = no refinement; or an object with `keytime_indices` and
+        `__call__(skeleton, foot, roots, rotations, parameter_names)`.
+        """
+        lib = cls()
+        lib.id, lib.title, lib.skeleton = str(id), str(title), skeleton
+        lib.parameters = [p if isinstance(p, ParameterSpec) else ParameterSpec(**p) for p in parameters]
+        lib.rig = dict(rig or {})
+        lib.ankle_height = None if ankle_height is None else float(ankle_height)
+        examples = list(examples)
+        _validate(skeleton, examples, lib.parameters)
+        lib.fps = float(fps or examples[0].motion.fps)
+        measure = _resolve_measure(error_measure, lib.rig, lib.ankle_height)
+        settings = refine_settings or RefineSettings()
+        lib.settings = {
+            "mirror": mirror,
+            "samples_per_interval": int(samples_per_interval),
+            "refine": settings.to_dict(),
+            "error_measure": None if measure is None else _describe(measure),
+        }
+        lib.examples = _with_mirrors(examples, mirror)
+        lib._hash = lib._compute_hash()
+        cached = _read_cache(cache_dir, lib._hash)
+        names = [p.name for p in lib.parameters]
+        for foot in FEET:
+            foot_examples = [e for e in lib.examples if e.foot == foot]
+            if not foot_examples:
+                continue
+            grid = GenericGrid([e.motion for e in foot_examples], np.stack([e.keytimes for e in foot_examples]),
+                               samples_per_interval)
+            if cached is not None and f"{foot}/a" in cached:
+                prefix = f"{foot}/"
+                weights = CardinalWeights.from_arrays(cached, prefix)
+                interp = FootInterpolator(foot, foot_examples, weights, grid, cached[prefix + "pseudo_points"],
+                                          cached[prefix + "pseudo_weights"], json.loads(str(cached[prefix + "report"])))
+            else:
+                interp = _fit_foot(lib, foot, foot_examples, grid, measure, settings, names)
+            lib._feet[foot] = interp
+        lib.cache_hit = cached is not None
+        if cached is None:
+            _write_cache(cache_dir, lib._hash, lib._feet.values())
+        lib.interpolation = _summarise(lib._feet)
+        return lib
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def feet(self) -> dict[str, dict[str, str]]:
+        """Ankle and toe joint names per foot (from the rig), for the feet the rig names."""
+        return {
+            f: {"ankle": self.rig[f"{f}_ankle"], "toe": self.rig[f"{f}_toe"]}
+            for f in FEET
+            if f"{f}_ankle" in self.rig and f"{f}_toe" in self.rig
+        }
+
+    @property
+    def pseudo_examples(self) -> dict[str, list[PseudoExample]]:
+        return {f: interp.pseudo for f, interp in self._feet.items()}
+
+    @property
+    def parameter_names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    def examples_for(self, foot: str) -> list[Example]:
+        return self._interp(foot).examples
+
+    def clamp(self, params: Mapping[str, float]) -> tuple[dict[str, float], bool]:
+        """Every parameter of the spec, missing ones at `typical`, clamped to [min, max]; -> (values, clamped?).
+        Names the library does not know are ignored (a library may vary only some parameters)."""
+        out, clamped = {}, False
+        for spec in self.parameters:
+            v = float(params.get(spec.name, spec.typical))
+            if not np.isfinite(v):
+                raise LibraryError(f"parameter {spec.name} must be a finite number, got {v}")
+            c = min(max(v, spec.min), spec.max)
+            clamped |= c != v
+            out[spec.name] = c
+        return out, clamped
+
+    def vector(self, params: Mapping[str, float]) -> np.ndarray:
+        """Parameter vector in the library's order; missing names take the spec's typical value."""
+        out = np.empty(len(self.parameters))
+        for i, spec in enumerate(self.parameters):
+            v = params.get(spec.name, spec.typical)
+            try:
+                out[i] = float(v)
+            except (TypeError, ValueError):
+                raise LibraryError(f"parameter {spec.name} must be a number, got {v!r}") from None
+            if not np.isfinite(out[i]):
+                raise LibraryError(f"parameter {spec.name} must be a finite number, got {v!r}")
+        return out
+
+    def weight_vector(self, params: Mapping[str, float], foot: str) -> np.ndarray:
+        return self._interp(foot).weights(self.vector(params))
+
+    def weights(self, params: Mapping[str, float], foot: str) -> list[tuple[str, float]]:
+        """(example name, weight) for the foot's examples; weights sum to 1 and may be negative."""
+        interp = self._interp(foot)
+        w = interp.weights(self.vector(params))
+        return [(e.name, float(x)) for e, x in zip(interp.examples, w)]
+
+    def blend(self, params: Mapping[str, float], foot: str, *, exact: bool = False) -> StepBlend:
+        """The blended step for `params` (not clamped: extrapolates beyond the examples)."""
+        interp = self._interp(foot)
+        p = self.vector(params)
+        if exact:
+            w = interp.weights(p)
+            return exact_step(self.skeleton, [e.motion for e in interp.examples], interp.keytimes, w)
+        return interp.fast.step(p)
+
+    def content_hash(self) -> str:
+        return self._hash
+
+    def _interp(self, foot: str) -> FootInterpolator:
+        try:
+            return self._feet[foot]
+        except KeyError:
+            raise LibraryError(f"library {self.id!r} has no examples for foot {foot!r} "
+                               f"(it has {sorted(self._feet)})") from None
+
+    def _compute_hash(self) -> str:
+        h = hashlib.sha256()
+        head = {
+            "format": FORMAT,
+            "skeleton": self.skeleton.to_dict(),
+            "parameters": [p.to_dict() for p in self.parameters],
+            "rig": self.rig,
+            "ankle_height": self.ankle_height,
+            "settings": self.settings,
+        }
+        h.update(json.dumps(head, sort_keys=True).encode())
+        for e in self.examples:
+            h.update(json.dumps([e.name, e.foot, e.mirror_of, e.motion.fps]).encode())
+            for arr in (e.params, e.keytimes, e.motion.root_positions, e.motion.rotations, e.motion.translations):
+                if arr is not None:
+                    h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+        return h.hexdigest()
+
+    # ------------------------------------------------------------------ files
+    def save(self, folder: str | os.PathLike) -> Path:
+        """`library.json` plus one BVH clip per own (not mirrored) example under `clips/`."""
+        from .bvh import write_bvh
+
+        folder = Path(folder)
+        (folder / "clips").mkdir(parents=True, exist_ok=True)
+        entries = []
+        for e in self.examples:
+            if e.mirror_of is not None:
+                continue
+            clip = f"clips/{_safe_name(e.name)}.bvh"
+            write_bvh(e.motion, folder / clip, precision=6)
+            entries.append({
+                "name": e.name, "foot": e.foot, "clip": clip,
+                "params": {n: float(v) for n, v in zip(self.parameter_names, e.params)},
+                "keytimes_s": [float(k) for k in e.keytimes],
+            })
+        doc = {
+            "format": FORMAT,
+            "id": self.id,
+            "title": self.title,
+            "fps": self.fps,
+            "parameters": [p.to_dict() for p in self.parameters],
+            "rig": self.rig,
+            "ankle_height": self.ankle_height,
+            "settings": self.settings,
+            "examples": entries,
+            "interpolation": self.interpolation,
+        }
+        (folder / LIBRARY_FILE).write_text(json.dumps(doc, indent=1))
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | os.PathLike, cache_dir: str | os.PathLike | None = None, *, error_measure="auto") -> Library:
+        """Read a saved library; the interpolator comes from `cache_dir` when its content hash is there.
+
+        A custom (non-walking) error measure is not stored: pass it again, or the library is fitted
+        without refinement when it is not in the cache.
+        """
+        from .bvh import read_bvh
+
+        folder = Path(folder)
+        path = folder / LIBRARY_FILE
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise LibraryError(f"{folder} holds no {LIBRARY_FILE}") from None
+        except json.JSONDecodeError as e:
+            raise LibraryError(f"{path}: not valid JSON ({e})") from None
+        try:
+            parameters = [ParameterSpec(**p) for p in doc["parameters"]]
+            names = [p.name for p in parameters]
+            examples, skeleton = [], None
+            for entry in doc["examples"]:
+                motion = read_bvh(folder / entry["clip"])
+                if skeleton is None:
+                    skeleton = motion.skeleton
+                missing = [n for n in names if n not in entry["params"]]
+                if missing:
+                    raise LibraryError(f"example {entry['name']} lacks parameters {missing}")
+                examples.append(Example(entry["name"], entry["foot"], np.array([float(entry["params"][n]) for n in names]),
+                                        np.asarray(entry["keytimes_s"], dtype=float), motion))
+            settings = doc.get("settings", {})
+        except (KeyError, TypeError) as e:
+            raise LibraryError(f"{path}: missing or malformed field {e}") from None
+        if not examples:
+            raise LibraryError(f"{path}: no examples")
+        stored_measure = settings.get("error_measure")
+        measure = error_measure
+        if error_measure == "auto":
+            if stored_measure is None:
+                measure = None
+            elif stored_measure.get("kind") == "walking":
+                measure = "auto"
+            else:
+                measure = _StoredMeasure(stored_measure)  # only its description; fitted if the cache has it
+        refine_settings = RefineSettings(**settings["refine"]) if "refine" in settings else None
+        return cls.build(
+            doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, doc.get("rig", {}),
+            fps=doc.get("fps"), ankle_height=doc.get("ankle_height"), mirror=settings.get("mirror"),
+            samples_per_interval=settings.get("samples_per_interval", 48), refine_settings=refine_settings,
+            error_measure=measure, cache_dir=cache_dir,
+        )
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+class _StoredMeasure:
+    """Stands for a custom measure known only by its description: it keeps the content hash stable."""
+
+    keytime_indices = ()
+
+    def __init__(self, description: dict):
+        self.description = description
+
+    def describe(self) -> dict:
+        return self.description
+
+    def __call__(self, *args):
+        raise LibraryError(f"error measure {self.description} is not available here; pass error_measure=")
+
+
+def _describe(measure) -> dict:
+    if hasattr(measure, "describe"):
+        return measure.describe()
+    return {"kind": type(measure).__qualname__}
+
+
+def _resolve_measure(error_measure, rig: Mapping[str, str], ankle_height: float | None):
+    if isinstance(error_measure, str):
+        if error_measure != "auto":
+            raise LibraryError(f"error_measure must be 'auto', None or a measure object, got {error_measure!r}")
+        roles = [f"{f}_{r}" for f in FEET for r in ("ankle", "toe")]
+        if ankle_height is not None and all(r in rig for r in roles):
+            return WalkingStepMeasure(rig, ankle_height)
+        return None
+    return error_measure
+
+
+def _validate(skeleton: Skeleton, examples: list[Example], parameters: list[ParameterSpec]) -> None:
+    if not examples:
+        raise LibraryError("a library needs at least one example")
+    if not parameters:
+        raise LibraryError("a library needs at least one parameter")
+    seen = set()
+    d = len(parameters)
+    for e in examples:
+        if e.name in seen:
+            raise LibraryError(f"two examples are named {e.name!r}")
+        seen.add(e.name)
+        if e.foot not in FEET:
+            raise LibraryError(f"example {e.name}: foot must be 'left' or 'right', got {e.foot!r}")
+        e.params = np.asarray(e.params, dtype=float).reshape(-1)
+        if e.params.shape != (d,) or not np.all(np.isfinite(e.params)):
+            raise LibraryError(f"example {e.name}: params must be {d} finite numbers, got {e.params.tolist()}")
+        if e.motion.skeleton.names != skeleton.names:
+            raise LibraryError(f"example {e.name}: its skeleton's joints differ from the library's")
+        e.keytimes = validate_keytimes(e.keytimes, e.motion.duration, name=f"keytimes of {e.name}")
+    stack_keytimes([e.keytimes for e in examples], [e.name for e in examples])
+    for spec in parameters:
+        if not spec.min <= spec.typical <= spec.max:
+            raise LibraryError(f"parameter {spec.name}: need min <= typical <= max, got {spec.min}, {spec.typical}, {spec.max}")
+
+
+def _with_mirrors(examples: list[Example], mirror: bool | None) -> list[Example]:
+    if mirror is False:
+        return list(examples)
+    present = {e.foot for e in examples}
+    jm = mirror_joint_map(examples[0].motion.skeleton.names)
+    out = list(examples)
+    for e in examples:
+        other = "right" if e.foot == "left" else "left"
+        if mirror is True or other not in present:
+            out.append(mirror_example(e, jm))
+    return out
+
+
+def _fit_foot(lib: Library, foot: str, examples: list[Example], grid: GenericGrid, measure, settings: RefineSettings,
+              names: list[str]) -> FootInterpolator:
+    points = np.stack([e.params for e in examples])
+    ex_names = [e.name for e in examples]
+    if measure is None or isinstance(measure, _StoredMeasure):
+        if isinstance(measure, _StoredMeasure):
+            warnings.warn(f"library {lib.id}: error measure {measure.description} not available, fitted without refinement")
+        weights = CardinalWeights.fit(points, names=ex_names, dimension_names=names)
+        report = {"refined": False, "pseudo_example_count": 0, "max_error_before": None, "max_error_after": None,
+                  "mean_error_before": None, "mean_error_after": None}
+        return FootInterpolator(foot, examples, weights, grid, np.zeros((0, points.shape[1])),
+                                np.zeros((0, len(examples))), report)
+    lo = np.array([p.min for p in lib.parameters])
+    hi = np.array([p.max for p in lib.parameters])
+    result = refine(points, _realised_function(grid, measure, foot, names), lo, hi, settings,
+                    names=ex_names, dimension_names=names)
+    report = {"refined": True, **result.report, "parameters": names}
+    return FootInterpolator(foot, examples, result.weights, grid, result.pseudo_points, result.pseudo_weights, report)
+
+
+def _summarise(feet: Mapping[str, FootInterpolator]) -> dict:
+    """Library-wide figures (max over feet, mean of the feet's means) plus each foot's report."""
+    reports = {f: i.report for f, i in feet.items()}
+    out: dict = {"pseudo_example_count": sum(i.pseudo_points.shape[0] for i in feet.values()),
+                 "algorithm_version": ALGORITHM_VERSION}
+    for key, how in (("max_error_before", max), ("max_error_after", max),
+                     ("mean_error_before", np.mean), ("mean_error_after", np.mean)):
+        vals = [r.get(key) for r in reports.values() if r.get(key) is not None]
+        out[key] = float(how(vals)) if vals else None
+    out["error_unit"] = next((r["error_unit"] for r in reports.values() if "error_unit" in r), None)
+    out["feet"] = reports
+    return out
+
+
+def _cache_path(cache_dir, content_hash: str) -> Path:
+    return Path(cache_dir) / f"interp-{content_hash[:40]}-v{ALGORITHM_VERSION}.npz"
+
+
+def _read_cache(cache_dir, content_hash: str):
+    if cache_dir is None:
+        return None
+    path = _cache_path(cache_dir, content_hash)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError) as e:  # a damaged cache file is refitted, not fatal
+        warnings.warn(f"ignoring unreadable interpolator cache {path}: {e}")
+        return None
+
+
+def _write_cache(cache_dir, content_hash: str, interps) -> None:
+    if cache_dir is None:
+        return
+    path = _cache_path(cache_dir, content_hash)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {}
+    for interp in interps:
+        arrays.update(interp.to_arrays())
+    # write-then-rename so a concurrent reader never sees half a file
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _safe_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "clip"

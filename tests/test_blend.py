@@ -1,0 +1,113 @@
+"""Generic-time blending: corresponding poses, weighted keytimes, analytic rotation sums, fast vs exact bound."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engine import quat
+from engine.blend import FastBlender, GenericGrid, align_examples, blend_exact, exact_step
+from engine.motion import Motion
+from engine.skeleton import Skeleton
+from engine.timewarp import generic_time
+from engine.weights import CardinalWeights
+from interp_toys import swing_example
+
+Y = np.array([0.0, 1.0, 0.0])
+# The fast path's stated bound against the exact path (the issue allows up to 1e-3 rad and 1 mm).
+FAST_BOUND_RAD = 1e-3
+FAST_BOUND_M = 1e-3
+
+
+def ramp_motion(keytimes, height: float, fps: float = 100.0) -> Motion:
+    """Root x = generic time; root y = height; one joint yaw = 0.3·generic time (a known function of g)."""
+    k = np.asarray(keytimes, dtype=float)
+    t = np.arange(int(round(k[-1] * fps)) + 1) / fps
+    g = generic_time(t, k)
+    sk = Skeleton(("Root", "Tip"), [-1, 0], [[0, 0, 0], [0, 1, 0]])
+    rot = quat.identity((t.size, 2))
+    rot[:, 1] = quat.from_axis_angle(Y, 0.3 * g)
+    return Motion(sk, fps, np.stack([g, np.full_like(g, height), np.zeros_like(g)], -1), rot)
+
+
+def test_two_examples_blend_corresponding_poses_not_same_clock():
+    ka, kb = np.array([0.0, 0.2, 1.0]), np.array([0.0, 0.6, 1.4])
+    a, b = ramp_motion(ka, 1.0), ramp_motion(kb, 3.0)
+    w = np.array([0.25, 0.75])
+    step = exact_step(a.skeleton, [a, b], np.stack([ka, kb]), w)
+    np.testing.assert_allclose(step.keytimes, 0.25 * ka + 0.75 * kb)
+    t = np.linspace(0.0, step.keytimes[-1], 57)
+    root, rot = step.sample(t)
+    g = generic_time(t, step.keytimes)
+    # both examples are at generic time g, so x = g and y = the weighted heights
+    np.testing.assert_allclose(root[:, 0], g, atol=1e-12)
+    np.testing.assert_allclose(root[:, 1], 0.25 * 1.0 + 0.75 * 3.0, atol=1e-12)
+    np.testing.assert_allclose(quat.angle_between(rot[:, 1], quat.from_axis_angle(Y, 0.3 * g)), 0.0, atol=1e-7)
+    # a same-clock blend would differ: example a is at generic time g_a(t) != g_b(t)
+    same_clock = 0.25 * generic_time(t, ka) + 0.75 * generic_time(np.minimum(t, kb[-1]), kb)
+    assert np.abs(same_clock - g).max() > 0.05
+
+
+def test_rotation_sum_matches_the_analytic_normalised_sum_and_negative_weights():
+    thetas = np.array([0.1, 0.7, -0.4])
+    sk = Skeleton(("Root", "Tip"), [-1, 0], [[0, 0, 0], [0, 1, 0]])
+    motions = []
+    for th in thetas:
+        rot = quat.identity((11, 2))
+        rot[:, 1] = -quat.from_axis_angle(Y, np.full(11, th))  # sign flips must not matter
+        motions.append(Motion(sk, 10, np.zeros((11, 3)), rot))
+    k = np.tile([0.0, 0.5, 1.0], (3, 1))
+    for w in (np.array([0.2, 0.5, 0.3]), np.array([1.4, -0.6, 0.2])):
+        _, rot = blend_exact(motions, k, w, np.array([0.3]))
+        expect = 2 * np.arctan2(w @ np.sin(thetas / 2), w @ np.cos(thetas / 2))
+        np.testing.assert_allclose(quat.angle_between(rot[0, 1], quat.from_axis_angle(Y, expect)), 0.0, atol=1e-7)
+
+
+def test_hemisphere_alignment_rule():
+    q = quat.from_axis_angle(np.tile(Y, (4, 1)), np.array([0.0, 0.5, 1.0, 1.5]))
+    q[[1, 3]] *= -1
+    al = align_examples(q)
+    assert np.all(al @ al[0] > 0)
+
+
+def swing_library(n=12, joints=6):
+    rng = np.random.default_rng(2)
+    params = rng.uniform([0.5, -1.0], [1.5, 1.0], size=(n, 2))
+    ex = [
+        swing_example(p, duration=0.5 + 0.3 * rng.uniform(), keytimes_frac=[0, 0.15 + 0.1 * rng.uniform(), 0.55, 1.0],
+                      joints=joints, name=f"s{i}")
+        for i, p in enumerate(params)
+    ]
+    return params, ex
+
+
+def test_fast_path_stays_within_the_stated_bound_of_the_exact_path():
+    params, ex = swing_library()
+    motions = [e.motion for e in ex]
+    keys = np.stack([e.keytimes for e in ex])
+    weights = CardinalWeights.fit(params)
+    grid = GenericGrid(motions, keys)  # automatic density
+    fast = FastBlender(grid, weights)
+    worst_rad = worst_m = 0.0
+    for p in np.random.default_rng(3).uniform([0.4, -1.1], [1.6, 1.1], size=(10, 2)):  # includes extrapolation
+        w = weights(p)
+        exact = exact_step(motions[0].skeleton, motions, keys, w)
+        quick = fast.step(p)
+        np.testing.assert_allclose(quick.keytimes, exact.keytimes, atol=1e-12)
+        t = np.linspace(exact.keytimes[0], exact.keytimes[-1], 301)
+        re, qe = exact.sample(t)
+        rf, qf = quick.sample(t)
+        worst_rad = max(worst_rad, quat.angle_between(qe, qf).max())
+        worst_m = max(worst_m, np.linalg.norm(re - rf, axis=-1).max())
+        # the fast row equals the plain weighted sum of the grid rows
+        np.testing.assert_allclose(fast.row(p), w @ grid.matrix, atol=1e-9)
+    assert worst_rad <= FAST_BOUND_RAD and worst_m <= FAST_BOUND_M, (worst_rad, worst_m)
+
+
+def test_to_motion_covers_the_keytimes():
+    _, ex = swing_library(n=4)
+    keys = np.stack([e.keytimes for e in ex])
+    step = exact_step(ex[0].motion.skeleton, [e.motion for e in ex], keys, np.full(4, 0.25))
+    m = step.to_motion(60)
+    assert m.frame_count == int(round(step.duration * 60)) + 1
+    root, _ = step.sample([step.keytimes[0], step.keytimes[-1]])
+    np.testing.assert_allclose(m.root_positions[[0, -1]], root, atol=1e-9)

@@ -1,0 +1,157 @@
+"""Step libraries: analytic reproduction, mirroring, clamp/weights API, content hash, save/load, interpolator cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine import library as library_module
+from engine import quat
+from engine.library import Example, Library, LibraryError, ParameterSpec, mirror_joint_map, mirror_motion
+from engine.motion import Motion
+from engine.skeleton import Skeleton
+from engine.weights import CardinalWeights
+from interp_toys import REACH_PARAMETERS, HandPositionMeasure, arm_skeleton, reach_examples
+
+X = np.array([1.0, 0.0, 0.0])
+SPECS = [ParameterSpec("a", "m", 0.0, 1.0, 0.5), ParameterSpec("b", "deg", -20.0, 20.0, 0.0)]
+
+
+def linear_example(a: float, b: float, name: str, duration: float = 0.5) -> Example:
+    """Root position and keytimes linear in (a, b); the joint's generic-time angle curve shifts with a."""
+    sk = Skeleton(("Root", "Tip"), [-1, 0], [[0, 0, 0], [0, 1, 0]])
+    fps = 100.0
+    t = np.arange(int(round(duration * fps)) + 1) / fps
+    s = t / t[-1]
+    rot = quat.identity((t.size, 2))
+    rot[:, 1] = quat.from_axis_angle(X, 0.2 * s + 0.01 * b)
+    root = np.stack([a * s, 0.9 + 0.001 * b * np.ones_like(s), 0.2 * s], -1)
+    return Example(name, "left", np.array([a, b]), np.array([0.0, 0.4 * t[-1], t[-1]]), Motion(sk, fps, root, rot))
+
+
+def linear_library(**kw) -> Library:
+    ex = [linear_example(a, b, f"e{i}{j}", duration=0.5 + 0.2 * a + 0.005 * b)
+          for i, a in enumerate((0.0, 0.5, 1.0)) for j, b in enumerate((-20.0, 0.0, 20.0))]
+    return Library.build("lin", "Linear", ex[0].motion.skeleton, ex, SPECS, mirror=False, **kw)
+
+
+def test_linear_quantities_are_reproduced_exactly():
+    lib = linear_library()
+    p = {"a": 0.3, "b": 7.0}
+    w = lib.weight_vector(p, "left")
+    keys = np.stack([e.keytimes for e in lib.examples])
+    step = lib.blend(p, "left", exact=True)
+    np.testing.assert_allclose(step.keytimes, w @ keys, atol=1e-12)
+    # a clip's duration is a linear function of the parameters here, so the blend's is that function's value
+    np.testing.assert_allclose(step.keytimes[-1], 0.5 + 0.2 * 0.3 + 0.005 * 7.0, atol=1e-2)  # frame rounding
+    root, _ = step.sample(step.keytimes[[0, 2]])
+    np.testing.assert_allclose(root[1], [0.3, 0.9 + 0.007, 0.2], atol=1e-9)  # root end point linear in (a, b)
+    assert abs(sum(x for _, x in lib.weights(p, "left")) - 1.0) < 1e-9
+
+
+def test_weights_clamp_and_missing_parameters():
+    lib = linear_library()
+    names = [n for n, _ in lib.weights({"a": 0.5}, "left")]
+    assert names == [e.name for e in lib.examples]
+    np.testing.assert_allclose(dict(lib.weights({"a": 0.5}, "left"))["e11"], 1.0, atol=1e-9)  # b takes typical 0
+    values, clamped = lib.clamp({"a": 1.5, "b": -3.0, "unknown": 1.0})
+    assert values == {"a": 1.0, "b": -3.0} and clamped
+    assert lib.clamp({"a": 0.2})[0] == {"a": 0.2, "b": 0.0} and not lib.clamp({"a": 0.2})[1]
+    with pytest.raises(LibraryError, match="right"):
+        lib.blend({}, "right")
+    with pytest.raises(LibraryError, match="parameter a must be a number"):
+        lib.weights({"a": "x"}, "left")
+
+
+def test_mirroring_maps_sides_and_reflects():
+    names = ["Hips", "LeftUpLeg", "RightUpLeg", "Spine", "lShldr", "rShldr", "Arm_L", "Arm_R", "Left"]
+    jm = mirror_joint_map(names)
+    assert [names[i] for i in jm] == ["Hips", "RightUpLeg", "LeftUpLeg", "Spine", "rShldr", "lShldr", "Arm_R", "Arm_L", "Left"]
+    sk = Skeleton(("Hips", "LeftLeg", "RightLeg"), [-1, 0, 0], [[0, 0, 0], [0.1, 0, 0], [-0.1, 0, 0]])
+    rot = quat.normalize(np.random.default_rng(0).normal(size=(4, 3, 4)))
+    m = Motion(sk, 30, np.random.default_rng(1).normal(size=(4, 3)), rot)
+    mm = mirror_motion(m)
+    gp, gm = m.global_positions(), mm.global_positions()
+    # the mirror's left leg is where the original's right leg was, reflected in x
+    np.testing.assert_allclose(gm[:, 1], gp[:, 2] * [-1, 1, 1], atol=1e-12)
+    np.testing.assert_allclose(mirror_motion(mm).rotations, m.rotations)
+
+
+def test_mirrored_foot_is_filled_automatically():
+    ex = reach_examples(3)
+    lib = Library.build("reach", "Reach", arm_skeleton(), ex, REACH_PARAMETERS, error_measure=None)
+    assert {e.foot for e in lib.examples} == {"left", "right"} and len(lib.examples) == 18
+    right = lib.blend({"target_x": 0.1, "target_z": 0.3}, "right")
+    left = lib.blend({"target_x": 0.1, "target_z": 0.3}, "left")
+    (_, rr), (_, rl) = right.sample([0.3]), left.sample([0.3])
+    np.testing.assert_allclose(rr, rl * [1, -1, -1, 1], atol=1e-12)
+    assert dict(lib.weights({"target_x": 0.35, "target_z": 0.12}, "right"))["reach_20.mirrored"] == pytest.approx(1.0)
+
+
+def test_content_hash_follows_the_content():
+    a, b = linear_library().content_hash(), linear_library().content_hash()
+    assert a == b and len(a) == 64
+    ex = [linear_example(0.0, -20.0, "x"), linear_example(1.0, -20.0, "y"), linear_example(0.0, 20.0, "z")]
+    h1 = Library.build("t", "T", ex[0].motion.skeleton, ex, SPECS, mirror=False).content_hash()
+    ex[1].motion.root_positions[3, 0] += 1e-6
+    assert Library.build("t", "T", ex[0].motion.skeleton, ex, SPECS, mirror=False).content_hash() != h1
+
+
+def test_bad_libraries_are_refused_with_reasons():
+    ex = [linear_example(0.0, 0.0, "x"), linear_example(1.0, 0.0, "x")]
+    with pytest.raises(LibraryError, match="two examples are named 'x'"):
+        Library.build("t", "T", ex[0].motion.skeleton, ex, SPECS)
+    ex[1].name = "y"
+    ex[1].keytimes = np.array([0.0, 0.1])
+    with pytest.raises(ValueError, match="same number of keytimes"):
+        Library.build("t", "T", ex[0].motion.skeleton, ex, SPECS)
+    ex[1].keytimes = np.array([0.0, 0.2, 9.0])
+    with pytest.raises(ValueError, match="outside the clip"):
+        Library.build("t", "T", ex[0].motion.skeleton, ex, SPECS)
+    ex[1] = linear_example(0.0, 0.0, "y")
+    with pytest.raises(ValueError, match="x and y have the same parameters"):
+        Library.build("t", "T", ex[0].motion.skeleton, ex, SPECS, mirror=False)
+
+
+def test_cache_hit_skips_fitting_and_gives_identical_weights(tmp_path, monkeypatch):
+    def build():
+        return Library.build("reach", "Reach", arm_skeleton(), reach_examples(4), REACH_PARAMETERS, mirror=False,
+                             error_measure=HandPositionMeasure(), cache_dir=tmp_path)
+
+    first = build()
+    assert not first.cache_hit and list(tmp_path.glob("*.npz"))
+    probe = {"target_x": 0.123, "target_z": 0.271}
+
+    def no_fit(*a, **k):
+        raise AssertionError("refitted although the cache holds this library")
+
+    monkeypatch.setattr(CardinalWeights, "fit", no_fit)
+    monkeypatch.setattr(library_module, "refine", no_fit)
+    second = build()
+    assert second.cache_hit
+    assert np.array_equal(second.weight_vector(probe, "left"), first.weight_vector(probe, "left"))
+    assert second.interpolation == first.interpolation
+    assert len(second.pseudo_examples["left"]) == len(first.pseudo_examples["left"]) > 0
+    r1, q1 = first.blend(probe, "left").sample([0.2, 0.4])
+    r2, q2 = second.blend(probe, "left").sample([0.2, 0.4])
+    assert np.array_equal(r1, r2) and np.array_equal(q1, q2)
+
+
+def test_save_and_load_round_trip_with_cache(tmp_path, monkeypatch):
+    lib = Library.build("reach", "Reach", arm_skeleton(), reach_examples(3), REACH_PARAMETERS, mirror=False,
+                        error_measure=HandPositionMeasure())
+    folder = lib.save(tmp_path / "reach")
+    assert (folder / "library.json").is_file() and len(list((folder / "clips").glob("*.bvh"))) == 9
+    cache = tmp_path / "cache"
+    loaded = Library.load(folder, cache, error_measure=HandPositionMeasure())
+    assert loaded.parameter_names == lib.parameter_names and len(loaded.examples) == 9
+    probe = {"target_x": -0.2, "target_z": 0.2}
+    np.testing.assert_allclose(loaded.weight_vector(probe, "left"), lib.weight_vector(probe, "left"), atol=1e-4)
+    assert loaded.interpolation["pseudo_example_count"] > 0
+
+    monkeypatch.setattr(CardinalWeights, "fit", lambda *a, **k: pytest.fail("refitted on the second load"))
+    again = Library.load(folder, cache)  # no measure passed: the cached refinement is still used
+    assert again.cache_hit
+    assert np.array_equal(again.weight_vector(probe, "left"), loaded.weight_vector(probe, "left"))
+    with pytest.raises(LibraryError, match="no library.json"):
+        Library.load(tmp_path / "nowhere")
