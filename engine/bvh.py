@@ -49,28 +49,45 @@ class BVHWarning(UserWarning):
 
 def read_bvh(source: str | Path | None = None, *, scale: float = 1.0, text: str | None = None) -> Motion:
     """Read a BVH file (or `text=` content) into a Motion; offsets and positions are multiplied by `scale`."""
-    if text is None:
-        if source is None:
-            raise TypeError("read_bvh needs a path or text=")
-        raw = Path(source).read_bytes()
-        text = raw.decode("utf-8", errors="replace")
-    return parse_bvh(text, scale=scale)
+    if text is not None:
+        return parse_bvh(text, scale=scale)
+    if source is None:
+        raise TypeError("read_bvh needs a path or text=")
+    return _parse(Path(source).read_bytes(), scale)
 
 
-def parse_bvh(text: str, scale: float = 1.0) -> Motion:
+def parse_bvh(text: str | bytes, scale: float = 1.0) -> Motion:
     """Parse BVH content into a Motion (see the module docstring for the conventions)."""
+    return _parse(text.encode("utf-8") if isinstance(text, str) else bytes(text), scale)
+
+
+# MOTION at the start of a line (after blanks); CRLF, lone CR and LF all end a line.
+_MOTION_KEYWORD = re.compile(rb"(?:\A|(?<=[\r\n]))[ \t]*MOTION(?=[ \t\r\n]|\Z)", re.IGNORECASE)
+_ONE_LINE = re.compile(rb"[^\r\n]*(?:\r\n|\r|\n|\Z)")
+
+
+def _parse(data: bytes, scale: float) -> Motion:
     if not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"scale must be a positive number, got {scale!r}")
-    # CRLF, lone CR and LF all end a line; line numbers count those breaks.
-    text = text.replace("\r\n", "\n").replace("\r", "\n")
-    if text.startswith("\ufeff"):
-        text = text[1:]
-    lines = text.split("\n")
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    # Only the small text before the frames goes through Python strings; the frames stay bytes.
+    found = _MOTION_KEYWORD.search(data)
+    cut = found.end() if found else len(data)
+    lines = data[:cut].decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    pos, header_lines = cut, 0
+    while found and pos < len(data) and header_lines < 2:  # the rest of the MOTION line, Frames:, Frame Time:
+        line = _ONE_LINE.match(data, pos)
+        content = line.group().rstrip(b"\r\n").decode("utf-8", errors="replace")
+        if pos == cut:
+            lines[-1] += content
+        else:
+            lines.append(content)
+            header_lines += bool(content.strip())
+        pos = line.end()
     skeleton, motion_line = _parse_hierarchy(lines)
     fps, frames_line, frame_time_line, declared = _parse_motion_header(lines, motion_line)
-    first_data = frame_time_line + 1  # 1-based line number of the first frame line
-    data_text = "\n".join(lines[first_data - 1 :])
-    values = _parse_frames(data_text, first_data, skeleton.channel_count, declared, frames_line)
+    values = _parse_frames(data[pos:], frame_time_line + 1, skeleton.channel_count, declared, frames_line)
     return _motion_from_channels(skeleton.scaled(scale) if scale != 1.0 else skeleton, fps, values, scale)
 
 
@@ -299,24 +316,37 @@ def _fps_from_frame_time(frame_time: float, written: str) -> float:
     return fps
 
 
-_WHITESPACE = np.zeros(256, dtype=bool)
-_WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
+# Byte classes of the frame lines.
+_SPACE, _DIGIT, _DOT, _SIGN, _EXPONENT, _OTHER = range(6)
+_BYTE_CLASS = np.full(256, _OTHER, dtype=np.uint8)
+_BYTE_CLASS[[9, 10, 11, 12, 13, 32]] = _SPACE
+_BYTE_CLASS[48:58] = _DIGIT
+_BYTE_CLASS[ord(".")] = _DOT
+_BYTE_CLASS[[ord("-"), ord("+")]] = _SIGN
+_BYTE_CLASS[[ord("e"), ord("E")]] = _EXPONENT
+_POW10 = 10.0 ** np.arange(23)
 
 
-def _parse_frames(data: str, first_line: int, channel_count: int, declared: int, frames_line: int) -> np.ndarray:
+def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: int, frames_line: int) -> np.ndarray:
     """(F, C) channel values from the frame lines, checked line by line without a per-value loop."""
-    raw = np.frombuffer(data.encode("utf-8"), dtype=np.uint8)
-    ws = _WHITESPACE[raw]
-    starts = np.flatnonzero(~ws & np.concatenate([[True], ws[:-1]]))
-    newlines = np.flatnonzero(raw == 10)
-    per_line = np.bincount(np.searchsorted(newlines, starts), minlength=newlines.size + 1)
-    filled = np.flatnonzero(per_line)  # indices of lines holding values (blank lines are skipped)
-    present = filled.size
+    raw = np.frombuffer(block, dtype=np.uint8)
+    cls = _BYTE_CLASS[raw]
+    edges = np.diff((cls != _SPACE).view(np.int8), prepend=np.int8(0), append=np.int8(0))
+    starts = np.flatnonzero(edges == 1)  # first byte of each token
+    lengths = np.flatnonzero(edges == -1) - starts
+    breaks = np.flatnonzero(raw == 10)
+    if 13 in block:  # a lone CR ends a line too (CR LF is one break)
+        lone_cr = raw == 13
+        lone_cr[:-1] &= raw[1:] != 10
+        breaks = np.flatnonzero((raw == 10) | lone_cr)
+    per_line = np.bincount(np.searchsorted(breaks, starts), minlength=breaks.size + 1)
+    value_lines = np.flatnonzero(per_line)  # blank lines are skipped
+    present = value_lines.size
     if declared == 0:
         raise BVHError(frames_line, "Frames: 0 - the file holds no motion")
     if channel_count == 0:
         raise BVHError(frames_line, "the hierarchy declares no channels, so there is no motion to read")
-    wrong = filled[per_line[filled] != channel_count]
+    wrong = value_lines[per_line[value_lines] != channel_count]
     if wrong.size:
         k = int(wrong[0])
         raise BVHError(first_line + k, f"motion line has {per_line[k]} values, expected {channel_count} (one per channel)")
@@ -328,20 +358,60 @@ def _parse_frames(data: str, first_line: int, channel_count: int, declared: int,
             )
         else:
             raise BVHError(frames_line, f"declares {declared} frames but {present} frame lines follow")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # numpy warns (not raises) on unparsable text
-            values = np.fromstring(data, dtype=float, sep=" ")
-    except (ValueError, DeprecationWarning):
-        values = None
+    values = _decimals(raw, cls, starts, lengths)
+    if values is None:  # exponents, long mantissas or bad tokens: the general conversion
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # numpy warns (not raises) on unparsable text
+                values = np.fromstring(block.decode("utf-8", errors="replace"), dtype=float, sep=" ")
+        except (ValueError, DeprecationWarning):
+            values = None
     if values is None or values.size != present * channel_count or not np.all(np.isfinite(values)):
-        _raise_bad_number(data, first_line)
+        _raise_bad_number(block, first_line)
     return values.reshape(present, channel_count)
 
 
-def _raise_bad_number(data: str, first_line: int) -> None:
+def _decimals(raw: np.ndarray, cls: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray | None:
+    """Values of plain decimal tokens ([-+]digits[.digits], at most 15 digits), or None if any other.
+
+    Tokens are laid out as columns of a (width, tokens) byte matrix and read by Horner's
+    rule one character position at a time. The integer mantissa is exact in float64, so
+    one division by a power of ten gives the correctly rounded double, as strtod does.
+    """
+    if starts.size == 0 or np.any(cls >= _EXPONENT):
+        return None
+    sign = cls == _SIGN
+    if np.any(sign[1:] & (cls[:-1] != _SPACE)) or np.any(sign[-1:]):  # a sign inside or ending a token
+        return None
+    width = int(lengths.max())
+    if width > 17:
+        return None
+    padded = np.concatenate([raw, np.full(width, 32, dtype=np.uint8)])
+    column = np.arange(width)[:, None]
+    chars = padded[starts[None, :] + column]
+    inside = column < lengths[None, :]
+    digit_value = chars - np.uint8(48)  # wraps around for non-digits
+    digit = (digit_value < 10) & inside
+    dot = (chars == 46) & inside
+    dot_count = np.count_nonzero(dot, axis=0)
+    has_sign = sign[starts]
+    digit_count = lengths - has_sign - dot_count
+    if dot_count.max() > 1 or digit_count.min() < 1 or digit_count.max() > 15:
+        return None
+    mantissa = np.zeros(starts.size)
+    for c in range(width):
+        mantissa = np.where(digit[c], mantissa * 10.0 + digit_value[c], mantissa)
+    # Only digits follow the dot in a valid token, so the decimals are what lies after it.
+    fraction = np.where(dot_count > 0, lengths - 1 - np.argmax(dot, axis=0), 0)
+    values = mantissa / _POW10[fraction]
+    values[raw[starts] == 45] *= -1.0
+    return values
+
+
+def _raise_bad_number(block: bytes, first_line: int) -> None:
     """Slow path, only on failure: find the first line with a token that is not a finite number."""
-    for k, line in enumerate(data.split("\n")):
+    text = block.decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n")
+    for k, line in enumerate(text.split("\n")):
         for word in line.split():
             try:
                 value = float(word)

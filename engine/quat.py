@@ -188,15 +188,20 @@ def from_euler(angles: np.ndarray, order: str) -> np.ndarray:
     order = order.upper()
     if order not in EULER_ORDERS:
         raise ValueError(f"Euler order must be one of {', '.join(EULER_ORDERS)}, got {order!r}")
-    # Closed form (much faster than scipy's per-rotation loop): product of the three axis rotations.
+    # Closed form of q_i(a)·q_j(b)·q_k(c) for the axes i, j, k of the order (much faster than
+    # scipy's per-rotation loop); sigma = +1 when (i, j, k) is a cyclic permutation of XYZ.
+    i, j, k = ("XYZ".index(a) for a in order)
+    sigma = 1.0 if order in ("XYZ", "YZX", "ZXY") else -1.0
     half = 0.5 * angles
     c, s = np.cos(half), np.sin(half)
-    q = None
-    for k, axis in enumerate(order):
-        qa = np.zeros(angles.shape[:-1] + (4,))
-        qa[..., "XYZ".index(axis)] = s[..., k]
-        qa[..., 3] = c[..., k]
-        q = qa if q is None else mul(q, qa)
+    c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
+    s1, s2, s3 = s[..., 0], s[..., 1], s[..., 2]
+    w, x, y, z = c1 * c2, s1 * c2, c1 * s2, sigma * s1 * s2  # q_i·q_j = w + x e_i + y e_j + z e_k
+    q = np.empty(angles.shape[:-1] + (4,))
+    q[..., 3] = c3 * w - s3 * z
+    q[..., i] = c3 * x + sigma * s3 * y
+    q[..., j] = c3 * y - sigma * s3 * x
+    q[..., k] = c3 * z + s3 * w
     return q
 
 
