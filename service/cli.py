@@ -11,6 +11,7 @@ COMMAND_MODULES = [
     "bvh",
     "serve",
     "openapi",
+    "importer",
 ]
 
 

@@ -1,0 +1,174 @@
+"""Captured clips made ready for import: rig roles recognised from joint names (or given), metres, clean ends.
+
+Knows CMU MotionBuilder (LeftUpLeg/LeftLeg/LeftFoot/LeftToeBase), CMU 3ds Max (LeftHip/LeftKnee/LeftAnkle/
+LeftToe), DAZ-style (lThigh/lShin/lFoot) and lower-case variants, Mixamo's `mixamorig:` prefix, `_l`/`.L` suffixes.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+
+import numpy as np
+
+from . import quat
+from .gait import FEET, ROLES
+from .motion import Motion
+from .skeleton import Skeleton
+from .units import guess_unit
+
+
+class CaptureError(ValueError):
+    """Capture that cannot be imported; the message says why."""
+
+
+# Leg parts and the names conventions give them, best first (compared after dropping side, case, separators).
+PART_NAMES = {
+    "hip": ("upleg", "thigh", "upperleg", "hip", "femur"),
+    "knee": ("leg", "knee", "shin", "calf", "lowerleg", "loleg", "tibia"),
+    "ankle": ("foot", "ankle"),
+    "toe": ("toebase", "toe", "toes", "ball", "toe0"),
+}
+SIDE_WORDS = {"left": ("left", "l"), "right": ("right", "r")}
+NAMESPACE = re.compile(r"^.*[:|]")  # mixamorig:LeftFoot, Armature|LeftFoot
+PREFIXES = ("mixamorig", "bip01", "bip001", "def")
+
+
+def compact(name: str) -> str:
+    """A joint name without namespace, known rig prefixes, case and separators: 'mixamorig:Left_Foot' -> 'leftfoot'."""
+    s = re.sub(r"[^a-z0-9]", "", NAMESPACE.sub("", name).lower())
+    for p in PREFIXES:
+        if s.startswith(p) and len(s) > len(p):
+            s = s[len(p):]
+    return s
+
+
+def name_forms(side: str, part: str) -> set[str]:
+    """Compact names a joint of this side and part can have: leftfoot, lfoot, footleft, footl."""
+    out = set()
+    for word in SIDE_WORDS[side]:
+        out |= {word + part, part + word}
+    return out
+
+
+def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Role -> joint name for every gait role; entries of `mapping` win. Toe roles may stay missing
+    (see `with_toe_joints`). Raises CaptureError naming the roles it could not find."""
+    mapping = dict(mapping or {})
+    unknown = sorted(set(mapping) - set(ROLES))
+    if unknown:
+        raise CaptureError(f"mapping has unknown role(s) {unknown}; roles are {list(ROLES)}")
+    for role, joint in mapping.items():
+        if not isinstance(joint, str) or joint not in skeleton.names:
+            raise CaptureError(f"mapping gives joint {joint!r} for role {role!r}, but the skeleton has no such joint")
+    by_compact: dict[str, int] = {}
+    for j, n in enumerate(skeleton.names):
+        by_compact.setdefault(compact(n), j)
+    rig: dict[str, str] = {}
+    for foot in FEET:
+        for part, words in PART_NAMES.items():
+            role = f"{foot}_{part}"
+            if role in mapping:
+                rig[role] = mapping[role]
+                continue
+            for w in words:
+                hit = next((by_compact[f] for f in sorted(name_forms(foot, w)) if f in by_compact), None)
+                if hit is not None:
+                    rig[role] = skeleton.names[hit]
+                    break
+    missing = [r for r in ROLES if r != "hips" and not r.endswith("_toe") and r not in rig]
+    if missing:
+        raise CaptureError(
+            f"cannot recognise the rig: no joint found for {', '.join(missing)} (looked for names such as "
+            "LeftUpLeg/LeftLeg/LeftFoot, LeftHip/LeftKnee/LeftAnkle, lThigh/lShin/lFoot, mixamorig:LeftFoot); "
+            f"joints are {list(skeleton.names)[:40]}; pass a mapping of roles to joint names, e.g. "
+            '{"left_hip": "...", "left_knee": "...", "left_ankle": "...", "left_toe": "...", "right_hip": ...}'
+        )
+    for foot in FEET:
+        chain = [skeleton.index(rig[f"{foot}_{p}"]) for p in ("hip", "knee", "ankle")]
+        if not (chain[0] in skeleton.chain(chain[1]) and chain[1] in skeleton.chain(chain[2])):
+            raise CaptureError(
+                f"the {foot} leg joints {[skeleton.names[j] for j in chain]} are not a chain hip -> knee -> ankle"
+            )
+        toe = rig.get(f"{foot}_toe")
+        if toe is not None and chain[2] not in skeleton.chain(skeleton.index(toe)):
+            raise CaptureError(f"{foot}_toe joint {toe!r} is not below the {foot} ankle {rig[f'{foot}_ankle']!r}")
+    if "hips" in mapping:
+        rig["hips"] = mapping["hips"]
+    else:  # the pelvis is where the two legs meet
+        left, right = (skeleton.chain(skeleton.index(rig[f"{f}_hip"])) for f in FEET)
+        common = [j for j in left if j in right]
+        rig["hips"] = skeleton.names[common[-1] if common else 0]
+    return {r: rig[r] for r in ROLES if r in rig}
+
+
+def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dict[str, str], list[str]]:
+    """Add a fixed toe joint at the ankle's end site for a foot whose rig has no toe (DAZ-style feet).
+
+    The footprint's heading needs a point ahead of the ankle. Returns (motion, full rig, notes).
+    """
+    rig = dict(rig)
+    sk = motion.skeleton
+    names, parents, offsets = list(sk.names), list(sk.parents), list(sk.offsets)
+    channels, ends = list(sk.channels), dict(sk.end_sites)
+    notes = []
+    for foot in FEET:
+        if f"{foot}_toe" in rig:
+            continue
+        ankle = sk.index(rig[f"{foot}_ankle"])
+        if ankle not in ends:
+            raise CaptureError(
+                f"the {foot} foot {sk.names[ankle]!r} has no toe joint and no end site: "
+                f"pass a mapping with {foot}_toe"
+            )
+        name = f"{sk.names[ankle]}_toe"
+        names.append(name)
+        parents.append(ankle)
+        offsets.append(ends.pop(ankle))
+        channels.append(("Zrotation", "Xrotation", "Yrotation"))
+        rig[f"{foot}_toe"] = name
+        notes.append(f"{foot} foot has no toe joint: added {name!r} at the end site of {sk.names[ankle]!r}")
+    if not notes:
+        return motion, {r: rig[r] for r in ROLES}, notes
+    new = Skeleton(names, parents, offsets, channels, ends)
+    added = len(names) - sk.joint_count
+    rot = np.concatenate([motion.rotations, quat.identity((motion.frame_count, added))], axis=1)
+    trans = None
+    if motion.translations is not None:
+        trans = np.concatenate([motion.translations, np.broadcast_to(new.offsets[sk.joint_count:], (motion.frame_count, added, 3))], axis=1)
+    return Motion(new, motion.fps, motion.root_positions, rot, trans), {r: rig[r] for r in ROLES}, notes
+
+
+def scaled_motion(motion: Motion, scale: float) -> Motion:
+    """The same motion with every length multiplied by `scale`."""
+    trans = None if motion.translations is None else motion.translations * scale
+    return Motion(motion.skeleton.scaled(scale), motion.fps, motion.root_positions * scale, motion.rotations, trans)
+
+
+def unit_scale(skeleton: Skeleton, scale: float | None) -> tuple[float, str]:
+    """Metres per file unit: the given one, or guessed from the leg length; with a sentence saying which."""
+    if scale is not None:
+        if not (np.isfinite(scale) and scale > 0):
+            raise CaptureError(f"scale must be a positive number of metres per file unit, got {scale!r}")
+        return float(scale), f"scale {scale:g} m per unit as given"
+    guess = guess_unit(skeleton)
+    return guess.scale_to_m, guess.message
+
+
+def trim_glitches(motion: Motion, factor: float = 3.0, min_speed: float = 5.0, edge_s: float = 0.1) -> tuple[Motion, int, int]:
+    """Drop frames at either end that jump (a rest pose or a tracking glitch before the take starts).
+
+    A jump is a frame-to-frame joint speed above `min_speed` m/s and `factor` times the clip's median.
+    Returns (trimmed motion, frames dropped at the start, frames dropped at the end).
+    """
+    if motion.frame_count < 4:
+        return motion, 0, 0
+    g = motion.global_positions()
+    jump = np.linalg.norm(np.diff(g, axis=0), axis=-1).max(axis=1) * motion.fps  # (F-1,)
+    bad = jump > max(min_speed, factor * float(np.median(jump)))
+    edge = max(1, int(round(edge_s * motion.fps)))
+    head = np.flatnonzero(bad[:edge])
+    tail = np.flatnonzero(bad[::-1][:edge])
+    start = int(head[-1]) + 1 if head.size else 0
+    drop_end = int(tail[-1]) + 1 if tail.size else 0
+    return motion[start : motion.frame_count - drop_end], start, drop_end

@@ -1,0 +1,178 @@
+"""Import of raw walking capture (BVH clips) into a step library, with a summary of what was kept and why."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from .bvh import parse_bvh
+from .capture import CaptureError, recognise_rig, scaled_motion, trim_glitches, unit_scale, with_toe_joints
+from .contacts import ContactSettings, detect_foot_contacts
+from .gait import FEET, STEP_PARAMETERS, measure_step
+from .library import Example, Library, ParameterSpec, mirror_example
+from .motion import Motion
+from .segment import SteadySettings, Step, ankle_height_from_contacts, find_steps, foot_points, merge_near_duplicates
+
+__all__ = ["CaptureError", "import_capture"]
+
+UNITS = {"forward_m": "m", "lateral_m": "m", "rise_m": "m", "turn_deg": "deg"}
+# A parameter varies in the library only when the examples spread at least this much along it.
+MIN_SPREAD = {"forward_m": 0.02, "lateral_m": 0.01, "rise_m": 0.01, "turn_deg": 1.5}
+MIN_SECONDS = 0.5  # a clip shorter than this cannot hold a step
+
+
+def import_capture(
+    clips: Sequence[tuple[str, str]],
+    *,
+    library_id: str,
+    scale: float | None = None,
+    mapping: Mapping[str, str] | None = None,
+    cache_dir=None,
+    title: str | None = None,
+    contact_settings: ContactSettings | None = None,
+    steady_settings: SteadySettings | None = None,
+) -> tuple[Library, dict]:
+    """Build a walking-step library from BVH clips given as (name, BVH text).
+
+    Stable interface (the CLI `stopy import` and HTTP `POST /v1/libraries` call it):
+    `scale` is metres per file unit (None: guessed from the leg length), `mapping` is role -> joint name
+    (roles of engine.gait.ROLES; given entries override recognition). Returns the library and a JSON-able
+    summary: steps found/accepted/merged/rejected (with reasons), parameter ranges, interpolation errors
+    before/after refinement. Raises CaptureError (a ValueError) with a message saying why on bad input.
+    Nothing is written except the interpolator cache in `cache_dir`.
+    """
+    if not isinstance(library_id, str) or not library_id.strip():
+        raise CaptureError("library id must be a non-empty string")
+    if not clips:
+        raise CaptureError("no clips given: pass one or more BVH files")
+    motions = [_parse(name, text) for name, text in clips]
+    first_name, first = motions[0]
+    for name, m in motions[1:]:
+        _same_skeleton(first_name, first, name, m)
+    rig = recognise_rig(first.skeleton, mapping)
+    metres, unit_message = unit_scale(first.skeleton, scale)
+    notes = [unit_message]
+    prepared = []
+    for name, m in motions:
+        m, rig_full, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
+        m, cut_start, cut_end = trim_glitches(m)
+        if cut_start or cut_end:
+            notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
+        if m.frame_count < MIN_SECONDS * m.fps:
+            raise CaptureError(f"{name}: only {m.frame_count} usable frames ({m.duration:.2f} s); a step needs at least {MIN_SECONDS} s")
+        prepared.append((name, m, cut_start))
+    notes += toe_notes
+    rig = rig_full
+    found = []
+    clip_reports = []
+    per_clip = []
+    for name, m, offset in prepared:
+        points = foot_points(m, rig)
+        contacts = {f: detect_foot_contacts(*points[f], m.fps, f, contact_settings) for f in FEET}
+        per_clip.append((name, m, offset, points, contacts))
+    heights = [h for *_, pts, c in per_clip if (h := ankle_height_from_contacts(pts, c)) is not None]
+    if not heights:
+        raise CaptureError("no foot ever stands still on the ground in these clips: not walking capture")
+    ankle_height = float(np.median(heights))
+    for name, m, offset, points, contacts in per_clip:
+        steps = find_steps(name, m, rig, contacts, ankle_height, steady_settings, offset)
+        found += steps
+        clip_reports.append({
+            "name": name, "frames": m.frame_count + offset, "fps": round(m.fps, 4),
+            "heel_strikes": {f: (contacts[f].strikes + offset).tolist() for f in FEET},
+            "toe_offs": {f: (contacts[f].toe_offs + offset).tolist() for f in FEET},
+            "steps_found": len(steps), "steps_accepted": sum(s.reason is None for s in steps),
+        })
+    accepted = [s for s in found if s.reason is None]
+    rejected = [s for s in found if s.reason is not None]
+    if not accepted:
+        why = "; ".join(f"{s.name}: {s.reason}" for s in rejected[:8]) or "no heel strikes found (the feet never lift and land)"
+        raise CaptureError(f"no steady walking steps in the clips ({len(found)} step(s) found): {why}")
+    kept = merge_near_duplicates(found)
+    examples = [Example(s.name, s.swing_foot, s.params.copy(), s.keytimes.copy(), s.motion) for s in kept]
+    mirrored = _mirror_missing_side(examples, rig, ankle_height)
+    examples += mirrored
+    parameters = _parameter_specs(examples)
+    names = [p.name for p in parameters]
+    cols = [STEP_PARAMETERS.index(n) for n in names]
+    lib_examples = [Example(e.name, e.foot, e.params[cols], e.keytimes, e.motion) for e in examples]
+    library = Library.build(
+        library_id, title or f"{library_id} (imported capture)", lib_examples[0].motion.skeleton, lib_examples,
+        parameters, rig, ankle_height=ankle_height, mirror=False, cache_dir=cache_dir,
+    )
+    summary = {
+        "library": library_id,
+        "unit": unit_message,
+        "scale_to_m": metres,
+        "rig": rig,
+        "ankle_height_m": round(ankle_height, 4),
+        "notes": notes,
+        "clips": clip_reports,
+        "steps_found": len(found),
+        "steps_accepted": len(accepted),
+        "steps_merged": len(accepted) - len(kept),
+        "steps_rejected": [s.describe() for s in rejected],
+        "accepted": [s.describe() for s in accepted],
+        "mirrored": [e.name for e in mirrored],
+        "example_count": len(lib_examples),
+        "parameters": [p.to_dict() for p in parameters],
+        "held_at_typical": {n: round(float(np.median([e.params[STEP_PARAMETERS.index(n)] for e in examples])), 4)
+                            for n in STEP_PARAMETERS if n not in names},
+        "interpolation": library.interpolation,
+    }
+    return library, summary
+
+
+def _parse(name: str, text: str) -> tuple[str, Motion]:
+    if not isinstance(text, str) or not text.strip():
+        raise CaptureError(f"{name}: empty file")
+    try:
+        motion = parse_bvh(text)
+    except ValueError as e:  # BVHError is a ValueError with "LINE: reason"
+        raise CaptureError(f"{name}: not a readable BVH file: {e}") from None
+    if motion.frame_count < 3:
+        raise CaptureError(f"{name}: has {motion.frame_count} frame(s); walking capture needs at least {MIN_SECONDS} s")
+    return name, motion
+
+
+def _same_skeleton(name_a: str, a: Motion, name_b: str, b: Motion) -> None:
+    sa, sb = a.skeleton, b.skeleton
+    if sa.names != sb.names or not np.array_equal(sa.parents, sb.parents):
+        raise CaptureError(f"{name_b} has another skeleton than {name_a} (joints differ): import them as separate libraries")
+    size = np.abs(sa.offsets).max()
+    if np.abs(sa.offsets - sb.offsets).max() > 0.01 * size:
+        raise CaptureError(f"{name_b} has other bone lengths than {name_a} (another performer?): import them separately")
+    if abs(a.fps - b.fps) > 1e-3 * a.fps:
+        raise CaptureError(f"{name_b} runs at {b.fps:g} fps and {name_a} at {a.fps:g}: give clips of one frame rate")
+
+
+def _mirror_missing_side(examples: list[Example], rig: Mapping[str, str], ankle_height: float) -> list[Example]:
+    """Mirror images (Library's mirroring) for a foot without examples, re-measured on the real skeleton."""
+    present = {e.foot for e in examples}
+    out = []
+    for e in examples:
+        if e.foot in present and len(present) == 2:
+            continue
+        m = mirror_example(e)
+        # Re-measured: a captured skeleton is not exactly symmetric. Stored as an example of its own
+        # (mirror_of cleared) so a saved library keeps that foot.
+        params = measure_step(m.motion, m.keytimes, rig, m.foot, ankle_height)
+        out.append(Example(m.name, m.foot, params, m.keytimes, m.motion))
+    return out
+
+
+def _parameter_specs(examples: list[Example]) -> list[ParameterSpec]:
+    """Parameters the examples really vary (forward always), ranges from the examples."""
+    p = np.stack([e.params for e in examples])
+    specs = []
+    per_foot = min(sum(e.foot == f for e in examples) for f in FEET)
+    for k, name in enumerate(STEP_PARAMETERS):
+        lo, hi = float(p[:, k].min()), float(p[:, k].max())
+        if name != "forward_m" and (hi - lo < MIN_SPREAD[name] or len(specs) >= max(1, per_foot - 1)):
+            continue
+        if hi - lo < MIN_SPREAD[name]:
+            mid = 0.5 * (lo + hi)
+            lo, hi = mid - MIN_SPREAD[name] / 2, mid + MIN_SPREAD[name] / 2
+        specs.append(ParameterSpec(name, UNITS[name], lo, hi, float(np.clip(np.median(p[:, k]), lo, hi))))
+    return specs

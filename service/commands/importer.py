@@ -1,0 +1,117 @@
+"""`stopy import CLIP.bvh... --id NAME [--scale S] [--map JSON]`: capture -> a step library in the library folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from engine.importer import CaptureError, import_capture
+
+LIBRARY_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("import", help="import walking capture (BVH) into a new step library")
+    p.add_argument("clips", nargs="+", metavar="CLIP.bvh", help="BVH files of one performer and skeleton")
+    p.add_argument("--id", required=True, dest="library_id", help="library id (letters, digits, _ . -)")
+    p.add_argument("--title", default=None, help="human-readable title")
+    p.add_argument("--scale", type=float, default=None, help="metres per file unit (default: guessed from the leg)")
+    p.add_argument("--map", default=None, dest="mapping", metavar="JSON",
+                   help='rig roles -> joint names, e.g. \'{"left_ankle": "L_Foot", ...}\' (or @file.json)')
+    p.add_argument("--replace", action="store_true", help="replace an existing library of that id")
+    p.set_defaults(run=run)
+
+
+def folders() -> tuple[Path, Path]:
+    """Library and cache folders, from the settings the server reads too (STOPY_LIBRARY_DIR, STOPY_CACHE_DIR)."""
+    from service.settings import Settings
+
+    s = Settings()
+    return Path(s.library_dir), Path(s.cache_dir)
+
+
+def fail(message: str) -> int:
+    print(f"stopy import: {message}", file=sys.stderr)
+    return 2
+
+
+def parse_mapping(text: str | None) -> dict | None:
+    if text is None:
+        return None
+    if text.startswith("@"):
+        text = Path(text[1:]).read_text()
+    value = json.loads(text)
+    if not isinstance(value, dict):
+        raise ValueError("--map must be a JSON object of role -> joint name")
+    return value
+
+
+def run(args) -> int:
+    if not LIBRARY_ID.match(args.library_id):
+        return fail(f"library id {args.library_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
+    try:
+        mapping = parse_mapping(args.mapping)
+    except (OSError, ValueError) as e:
+        return fail(f"--map is not valid: {e}")
+    clips = []
+    for path in args.clips:
+        try:
+            clips.append((Path(path).name, Path(path).read_bytes().decode("utf-8", errors="replace")))
+        except OSError as e:
+            return fail(f"cannot read {path}: {e.strerror or e}")
+    target_root, cache = folders()
+    target = target_root / args.library_id
+    if target.exists() and not args.replace:
+        return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
+    try:
+        library, summary = import_capture(clips, library_id=args.library_id, scale=args.scale, mapping=mapping,
+                                          cache_dir=cache, title=args.title)
+    except CaptureError as e:
+        return fail(str(e))
+    target_root.mkdir(parents=True, exist_ok=True)
+    # Written beside the target, then renamed: a reader never sees a half-written library.
+    tmp = Path(tempfile.mkdtemp(prefix=f".{args.library_id}.", dir=target_root))
+    try:
+        library.save(tmp)
+        (tmp / "import_summary.json").write_text(json.dumps(summary, indent=1, default=float))
+        old = None
+        if target.exists():
+            old = target_root / f".{args.library_id}.old.{os.getpid()}"
+            os.rename(target, old)
+        os.rename(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    print(format_summary(summary, target))
+    return 0
+
+
+def format_summary(summary: dict, target: Path) -> str:
+    """The import summary as readable text."""
+    lines = [f"library {summary['library']!r} written to {target}", summary["unit"]]
+    lines += [f"note: {n}" for n in summary["notes"][1:]]
+    lines.append(f"ankle height {summary['ankle_height_m']} m; rig {json.dumps(summary['rig'])}")
+    for c in summary["clips"]:
+        lines.append(f"{c['name']}: {c['frames']} frames, {c['steps_found']} steps found, {c['steps_accepted']} accepted")
+    lines.append(f"steps found {summary['steps_found']}, accepted {summary['steps_accepted']} "
+                 f"(merged as near-duplicates {summary['steps_merged']}), rejected {len(summary['steps_rejected'])}")
+    for s in summary["steps_rejected"]:
+        lines.append(f"  rejected {s['name']} ({s['swing_foot']} swing): {s['reason']}")
+    if summary["mirrored"]:
+        lines.append(f"mirrored to fill a missing side: {', '.join(summary['mirrored'])}")
+    lines.append(f"examples {summary['example_count']}; parameters:")
+    for p in summary["parameters"]:
+        lines.append(f"  {p['name']}: {p['min']:.3f} .. {p['max']:.3f} {p['unit']} (typical {p['typical']:.3f})")
+    for n, v in summary["held_at_typical"].items():
+        lines.append(f"  {n}: held at {v}")
+    i = summary["interpolation"]
+    lines.append(f"interpolation error before/after refinement: max {i.get('max_error_before')} -> {i.get('max_error_after')}, "
+                 f"mean {i.get('mean_error_before')} -> {i.get('mean_error_after')} ({i.get('error_unit', '')})")
+    return "\n".join(lines)
