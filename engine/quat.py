@@ -106,7 +106,9 @@ def log(q: np.ndarray) -> np.ndarray:
     half = np.arctan2(s, q[..., 3])
     # half/sin(half) -> 1 as s -> 0
     scale = np.where(s > 1e-12, half / np.where(s > 1e-12, s, 1.0), 1.0)
-    return q[..., :3] * scale[..., None]
+    v = q[..., :3] * scale[..., None]
+    # q = -1 is a half turn of the 4-sphere about any axis: pick +X so exp(log(q)) = q.
+    return np.where(((s <= 1e-12) & (q[..., 3] < 0))[..., None], [np.pi, 0.0, 0.0], v)
 
 
 def exp(v: np.ndarray) -> np.ndarray:
