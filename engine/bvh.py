@@ -316,30 +316,22 @@ def _fps_from_frame_time(frame_time: float, written: str) -> float:
     return fps
 
 
-# Byte classes of the frame lines.
-_SPACE, _DIGIT, _DOT, _SIGN, _EXPONENT, _OTHER = range(6)
-_BYTE_CLASS = np.full(256, _OTHER, dtype=np.uint8)
-_BYTE_CLASS[[9, 10, 11, 12, 13, 32]] = _SPACE
-_BYTE_CLASS[48:58] = _DIGIT
-_BYTE_CLASS[ord(".")] = _DOT
-_BYTE_CLASS[[ord("-"), ord("+")]] = _SIGN
-_BYTE_CLASS[[ord("e"), ord("E")]] = _EXPONENT
 _POW10 = 10.0 ** np.arange(23)
 
 
 def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: int, frames_line: int) -> np.ndarray:
     """(F, C) channel values from the frame lines, checked line by line without a per-value loop."""
     raw = np.frombuffer(block, dtype=np.uint8)
-    cls = _BYTE_CLASS[raw]
-    edges = np.diff((cls != _SPACE).view(np.int8), prepend=np.int8(0), append=np.int8(0))
-    starts = np.flatnonzero(edges == 1)  # first byte of each token
-    lengths = np.flatnonzero(edges == -1) - starts
+    filled = raw > 32  # tab, LF, VT, FF, CR and space are <= 32 (other control bytes are caught below)
+    edges = np.flatnonzero(np.diff(filled.view(np.int8), prepend=np.int8(0), append=np.int8(0)))
+    starts = edges[0::2]  # first byte of each token
+    lengths = edges[1::2] - starts
     breaks = np.flatnonzero(raw == 10)
     if 13 in block:  # a lone CR ends a line too (CR LF is one break)
         lone_cr = raw == 13
         lone_cr[:-1] &= raw[1:] != 10
         breaks = np.flatnonzero((raw == 10) | lone_cr)
-    per_line = np.bincount(np.searchsorted(breaks, starts), minlength=breaks.size + 1)
+    per_line = np.diff(np.searchsorted(starts, breaks), prepend=0, append=starts.size)
     value_lines = np.flatnonzero(per_line)  # blank lines are skipped
     present = value_lines.size
     if declared == 0:
@@ -358,7 +350,7 @@ def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: i
             )
         else:
             raise BVHError(frames_line, f"declares {declared} frames but {present} frame lines follow")
-    values = _decimals(raw, cls, starts, lengths)
+    values = _decimals(raw, filled, starts, lengths)
     if values is None:  # exponents, long mantissas or bad tokens: the general conversion
         try:
             with warnings.catch_warnings():
@@ -371,38 +363,40 @@ def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: i
     return values.reshape(present, channel_count)
 
 
-def _decimals(raw: np.ndarray, cls: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray | None:
+def _decimals(raw: np.ndarray, filled: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray | None:
     """Values of plain decimal tokens ([-+]digits[.digits], at most 15 digits), or None if any other.
 
     Tokens are laid out as columns of a (width, tokens) byte matrix and read by Horner's
     rule one character position at a time. The integer mantissa is exact in float64, so
     one division by a power of ten gives the correctly rounded double, as strtod does.
     """
-    if starts.size == 0 or np.any(cls >= _EXPONENT):
+    if starts.size == 0:
         return None
-    sign = cls == _SIGN
-    if np.any(sign[1:] & (cls[:-1] != _SPACE)) or np.any(sign[-1:]):  # a sign inside or ending a token
+    # Only digits, '.', '-', '+' and blanks: letters (exponents, nan) and control bytes go the general way.
+    if np.any((raw > 57) | ((raw < 48) & filled & (raw != 46) & (raw != 45) & (raw != 43)) | ((raw < 32) & ((raw < 9) | (raw > 13)))):
+        return None
+    sign = (raw == 45) | (raw == 43)
+    if np.any(sign[1:] & filled[:-1]):  # a sign inside a token
         return None
     width = int(lengths.max())
     if width > 17:
         return None
     padded = np.concatenate([raw, np.full(width, 32, dtype=np.uint8)])
-    column = np.arange(width)[:, None]
-    chars = padded[starts[None, :] + column]
-    inside = column < lengths[None, :]
+    chars = padded[starts[None, :] + np.arange(width)[:, None]]
+    inside = np.arange(width)[:, None] < lengths[None, :]
     digit_value = chars - np.uint8(48)  # wraps around for non-digits
     digit = (digit_value < 10) & inside
     dot = (chars == 46) & inside
-    dot_count = np.count_nonzero(dot, axis=0)
-    has_sign = sign[starts]
-    digit_count = lengths - has_sign - dot_count
-    if dot_count.max() > 1 or digit_count.min() < 1 or digit_count.max() > 15:
-        return None
     mantissa = np.zeros(starts.size)
+    dots = np.zeros(starts.size, dtype=np.int8)
+    fraction = np.zeros(starts.size, dtype=np.int8)
     for c in range(width):
         mantissa = np.where(digit[c], mantissa * 10.0 + digit_value[c], mantissa)
-    # Only digits follow the dot in a valid token, so the decimals are what lies after it.
-    fraction = np.where(dot_count > 0, lengths - 1 - np.argmax(dot, axis=0), 0)
+        dots += dot[c]
+        fraction += digit[c] & (dots > 0)
+    digit_count = lengths - sign[starts] - dots
+    if dots.max() > 1 or digit_count.min() < 1 or digit_count.max() > 15:
+        return None
     values = mantissa / _POW10[fraction]
     values[raw[starts] == 45] *= -1.0
     return values
