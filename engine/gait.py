@@ -56,8 +56,10 @@ def footprint(
     """Ground point below the ankle (..., 3) and heading of the horizontal ankle->toe vector (...) in radians."""
     other_foot(foot)
     gp = np.asarray(global_positions, dtype=float)
-    ankle = gp[..., rig_indices[f"{foot}_ankle"], :]
-    toe = gp[..., rig_indices[f"{foot}_toe"], :]
+    return _ground_point(gp[..., rig_indices[f"{foot}_ankle"], :], gp[..., rig_indices[f"{foot}_toe"], :], ankle_height)
+
+
+def _ground_point(ankle: np.ndarray, toe: np.ndarray, ankle_height: float) -> tuple[np.ndarray, np.ndarray]:
     position = ankle - np.array([0.0, float(ankle_height), 0.0])
     d = toe - ankle
     return position, np.arctan2(d[..., 0], d[..., 2])
@@ -87,6 +89,37 @@ def step_parameters(
     return np.stack([forward, outward * left, d[..., 1], outward * turn], axis=-1)
 
 
+def _matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def chain_positions(
+    skeleton: Skeleton, root_positions: np.ndarray, rotations: np.ndarray, local_positions: np.ndarray,
+    joints: Sequence[int],
+) -> dict[int, np.ndarray]:
+    """Global positions (..., 3) of `joints` only, by forward kinematics along their chains from the root.
+
+    Measuring a step needs four joints out of ~25, so this skips every other branch of the skeleton.
+    """
+    needed = sorted({c for j in joints for c in skeleton.chain(int(j))})
+    mats = _matrices(rotations[..., needed, :])
+    grot, gpos = {}, {}
+    for k, j in enumerate(needed):
+        p = int(skeleton.parents[j])
+        if p < 0:
+            grot[j], gpos[j] = mats[..., k, :, :], root_positions
+        else:
+            gpos[j] = gpos[p] + np.einsum("...ij,...j->...i", grot[p], local_positions[..., j, :])
+            grot[j] = grot[p] @ mats[..., k, :, :]
+    return {int(j): gpos[int(j)] for j in joints}
+
+
 def measure_poses(
     skeleton: Skeleton,
     root_positions: np.ndarray,
@@ -101,18 +134,17 @@ def measure_poses(
     Batched form of `measure_step`: stance footprint of the other foot at pose 0, landing footprint of
     the swing foot at pose 1. `translations` (..., 2, J, 3) replaces the skeleton offsets when given.
     """
-    from .kinematics import forward_kinematics
-
     idx = rig_indices(skeleton, rig, [f"{f}_{r}" for f in FEET for r in ("ankle", "toe")])
     rot = np.asarray(rotations, dtype=float)
     if translations is None:
-        local = np.broadcast_to(skeleton.offsets, rot.shape[:-1] + (3,)).copy()
+        local = np.broadcast_to(skeleton.offsets, rot.shape[:-1] + (3,))
     else:
-        local = np.array(translations, dtype=float)
-    local[..., 0, :] = root_positions
-    _, gpos = forward_kinematics(skeleton.parents, local, rot)
-    s_pos, s_yaw = footprint(gpos[..., 0, :, :], idx, other_foot(swing_foot), ankle_height)
-    l_pos, l_yaw = footprint(gpos[..., 1, :, :], idx, swing_foot, ankle_height)
+        local = np.asarray(translations, dtype=float)
+    gpos = chain_positions(skeleton, np.asarray(root_positions, dtype=float), rot, local, list(idx.values()))
+    stance = other_foot(swing_foot)
+    s_pos, s_yaw = _ground_point(gpos[idx[f"{stance}_ankle"]][..., 0, :], gpos[idx[f"{stance}_toe"]][..., 0, :], ankle_height)
+    l_pos, l_yaw = _ground_point(gpos[idx[f"{swing_foot}_ankle"]][..., 1, :], gpos[idx[f"{swing_foot}_toe"]][..., 1, :],
+                                 ankle_height)
     return step_parameters(s_pos, s_yaw, l_pos, l_yaw, swing_foot)
 
 
@@ -129,6 +161,7 @@ class WalkingStepMeasure:
     """Error measure for refinement: the step parameters a blended walking step really realises."""
 
     keytime_indices = (0, -1)  # poses needed: at K0 and at the last keytime
+    mirror_symmetric = True  # outward-positive parameters: a mirrored step measures the same
 
     def __init__(self, rig: Mapping[str, str], ankle_height: float):
         self.rig = dict(rig)

@@ -225,11 +225,19 @@ class Library:
                 continue
             grid = GenericGrid([e.motion for e in foot_examples], np.stack([e.keytimes for e in foot_examples]),
                                samples_per_interval)
+            twin = lib._feet.get("left") if foot == "right" else None
             if cached is not None and f"{foot}/a" in cached:
                 prefix = f"{foot}/"
                 weights = CardinalWeights.from_arrays(cached, prefix)
                 interp = FootInterpolator(foot, foot_examples, weights, grid, cached[prefix + "pseudo_points"],
                                           cached[prefix + "pseudo_weights"], json.loads(str(cached[prefix + "report"])))
+            elif twin is not None and _mirrors_of(foot_examples, twin.examples) and (
+                measure is None or getattr(measure, "mirror_symmetric", False)
+            ):
+                # the mirror images of the other foot's examples, measured by a mirror-symmetric measure:
+                # the same points and the same refinement, so reuse them
+                interp = FootInterpolator(foot, foot_examples, twin.weights, grid, twin.pseudo_points,
+                                          twin.pseudo_weights, {**twin.report, "mirrored_from": twin.foot})
             else:
                 interp = _fit_foot(lib, foot, foot_examples, grid, measure, settings, names)
             lib._feet[foot] = interp
@@ -487,6 +495,13 @@ def _with_mirrors(examples: list[Example], mirror: bool | None) -> list[Example]
         if mirror is True or other not in present:
             out.append(mirror_example(e, jm))
     return out
+
+
+def _mirrors_of(examples: list[Example], others: list[Example]) -> bool:
+    """True when `examples` are exactly the mirror images of `others`, in order."""
+    return len(examples) == len(others) and all(
+        e.mirror_of == o.name and np.array_equal(e.params, o.params) for e, o in zip(examples, others)
+    )
 
 
 def _fit_foot(lib: Library, foot: str, examples: list[Example], grid: GenericGrid, measure, settings: RefineSettings,

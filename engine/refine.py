@@ -22,10 +22,13 @@ class RefineSettings:
     """Candidates and validation points are unscrambled Halton points, so refinement is deterministic."""
 
     tolerance: float = 0.005  # stop when the worst candidate error (range-normalised) is below this
-    max_pseudo_examples: int | None = None  # None: half the example count, at least 8
-    candidates_per_dimension: int = 64
+    max_pseudo_examples: int | None = None  # None: as many as there are examples, at least 8
+    candidates_per_dimension: int = 128
     newton_iterations: int = 6
     min_separation: float = 0.25  # fraction of the median example spacing a pseudo-example keeps from others
+    batch: int = 16  # pseudo-examples inserted per refit (halved when a batch makes the worst case worse)
+    max_rounds: int = 60
+    patience: int = 6  # stop after this many rejected rounds in a row
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -53,32 +56,41 @@ def parameter_errors(realised: np.ndarray, target: np.ndarray, kept: np.ndarray,
     return np.linalg.norm((realised[..., kept] - target[..., kept]) / scale, axis=-1)
 
 
-def solve_realising_point(
-    weights: CardinalWeights, realised: Realised, target: np.ndarray, iterations: int
-) -> tuple[np.ndarray, float]:
-    """The p' whose blend realises `target` (Newton with a finite-difference Jacobian); -> (p', its error)."""
+def solve_realising_points(
+    weights: CardinalWeights, realised: Realised, targets: np.ndarray, iterations: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each target (B, d), the p' whose blend realises it: Newton steps with a finite-difference Jacobian,
+    all targets in one batch; -> (best p' (B, d), its error (B,))."""
     kept, scale = weights.kept, weights.scale
+    targets = np.atleast_2d(np.asarray(targets, dtype=float))
+    b, d = targets.shape
     dk = int(kept.sum())
-    x = target.copy()
     h = 1e-4 * scale
-    best_x, best_err = x.copy(), np.inf
+    offsets = np.zeros((dk + 1, d))
+    offsets[1:, kept] = np.diag(h)
+    x = targets.copy()
+    best_x, best_err = x.copy(), np.full(b, np.inf)
     for _ in range(iterations + 1):
-        probes = np.repeat(x[None], dk + 1, axis=0)
-        probes[1:, kept] += np.diag(h)
-        got = realised(weights(probes))
-        err = parameter_errors(got[0], target, kept, scale)
-        if err < best_err:
-            best_x, best_err = x.copy(), float(err)
-        elif err > 2 * best_err:  # diverging: go back halfway
-            x = 0.5 * (x + best_x)
-            continue
-        if err < 1e-9:
+        probes = x[:, None, :] + offsets  # (B, dk+1, d)
+        got = realised(weights(probes.reshape(-1, d))).reshape(b, dk + 1, -1)
+        err = parameter_errors(got[:, 0], targets, kept, scale)
+        better = err < best_err
+        best_x[better], best_err[better] = x[better], err[better]
+        if np.all(best_err < 1e-9):
             break
-        jac = ((got[1:, kept] - got[0, kept]) / h[:, None]).T  # d(realised)/d(p'), (d', d')
-        step = np.linalg.lstsq(jac, target[kept] - got[0, kept], rcond=None)[0]
-        x = x.copy()
-        x[kept] += step
+        jac = np.swapaxes((got[:, 1:][..., kept] - got[:, :1][..., kept]) / h[None, :, None], 1, 2)  # (B, dk, dk)
+        residual = targets[:, kept] - got[:, 0][:, kept]
+        step = np.einsum("bij,bj->bi", np.linalg.pinv(jac), residual)
+        # from a point worse than the best so far, step halfway back instead (damping)
+        x = np.where(better[:, None], x, 0.5 * (x + best_x))
+        x[:, kept] += np.where(better[:, None], step, 0.0)
     return best_x, best_err
+
+
+def solve_realising_point(weights: CardinalWeights, realised: Realised, target: np.ndarray, iterations: int):
+    """Single-target form of `solve_realising_points`; -> (p', its error)."""
+    x, err = solve_realising_points(weights, realised, np.asarray(target, dtype=float)[None], iterations)
+    return x[0], float(err[0])
 
 
 def _stats(errors: np.ndarray) -> tuple[float, float]:
@@ -111,7 +123,7 @@ def refine(
     lo = np.where(kept, np.minimum(domain_lo, p.min(axis=0)), fixed)
     hi = np.where(kept, np.maximum(domain_hi, p.max(axis=0)), fixed)
     budget = settings.max_pseudo_examples
-    budget = max(8, n // 2) if budget is None else int(budget)
+    budget = max(8, n) if budget is None else int(budget)
     count = max(16, settings.candidates_per_dimension * max(dk, 1))
     candidates = halton_points(lo, hi, count, skip=1)  # skip the box corner, usually an example
     validation = halton_points(lo, hi, count, skip=1 + count)
@@ -133,36 +145,54 @@ def refine(
     pseudo_points = np.zeros((0, d))
     pseudo_weights = np.zeros((0, n))
     history = [float(cand_err.max())]
-    attempts = 0
-    while dk and pseudo_points.shape[0] < budget and attempts < 4 * budget:
-        open_err = np.where(blocked, -np.inf, cand_err)
-        i = int(np.argmax(open_err))
-        if not open_err[i] > settings.tolerance:
+    batch = max(1, settings.batch)
+    rounds = rejected = 0
+    skipped = {"too_close": 0, "unrealisable": 0, "made_worse": 0}
+    while dk and pseudo_points.shape[0] < budget and rounds < settings.max_rounds and rejected < settings.patience:
+        rounds += 1
+        # the worst open candidates, each far enough from every point and from each other
+        taken = scaled(np.vstack([p, pseudo_points]))
+        chosen = []
+        for i in np.argsort(-np.where(blocked, -np.inf, cand_err), kind="stable"):
+            if blocked[i] or not cand_err[i] > settings.tolerance or len(chosen) >= min(batch, budget - len(pseudo_points)):
+                break
+            if np.linalg.norm(taken - scaled(candidates[i]), axis=-1).min() < min_sep:
+                blocked[i] = True
+                skipped["too_close"] += 1
+                continue
+            chosen.append(i)
+            taken = np.vstack([taken, scaled(candidates[i])])
+        if not chosen:
             break
-        all_points = np.vstack([p, pseudo_points])
-        if np.linalg.norm(scaled(all_points) - scaled(candidates[i]), axis=-1).min() < min_sep:
-            blocked[i] = True
+        chosen = np.array(chosen)
+        p_prime, achieved = solve_realising_points(current, realised, candidates[chosen], settings.newton_iterations)
+        useful = achieved < 0.5 * cand_err[chosen]  # else the blend cannot realise this point better: leave it
+        blocked[chosen[~useful]] = True
+        skipped["unrealisable"] += int((~useful).sum())
+        if not useful.any():
             continue
-        attempts += 1
-        target = candidates[i]
-        p_prime, achieved = solve_realising_point(current, realised, target, settings.newton_iterations)
-        if not achieved < 0.5 * cand_err[i]:  # the blend cannot realise this point better: leave it
-            blocked[i] = True
-            continue
-        w_star = current(p_prime)
+        targets = candidates[chosen[useful]]
+        w_star = current(p_prime[useful])
         trial = fit(
-            np.vstack([all_points, target]),
+            np.vstack([p, pseudo_points, targets]),
             np.vstack([np.eye(n), pseudo_weights, w_star]),
             names=names,
             dimension_names=dimension_names,
             example_count=n,
         )
         trial_err = errors(trial, candidates)
-        blocked[i] = True
-        # keep only insertions that do not make the worst case worse (radii of neighbours shrink)
+        # keep only insertions that do not make the worst case worse; on a rejected batch retry smaller
         if not (trial_err.max() <= cand_err.max() and trial_err.mean() < cand_err.mean()):
+            rejected += 1
+            if batch > 1:
+                batch = max(1, batch // 2)
+            else:
+                blocked[chosen] = True
+                skipped["made_worse"] += len(chosen)
             continue
-        pseudo_points = np.vstack([pseudo_points, target])
+        blocked[chosen] = True
+        rejected = 0
+        pseudo_points = np.vstack([pseudo_points, targets])
         pseudo_weights = np.vstack([pseudo_weights, w_star])
         current, cand_err = trial, trial_err
         history.append(float(cand_err.max()))
@@ -189,6 +219,8 @@ def refine(
         "candidate_count": int(count),
         "validation_count": int(count),
         "worst_candidate_history": history,
+        "rounds": rounds,
+        "skipped_candidates": skipped,
         "domain": {"lo": lo.tolist(), "hi": hi.tolist()},
     }
     return RefineResult(current, pseudo_points, pseudo_weights, report)

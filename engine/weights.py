@@ -104,7 +104,15 @@ class CardinalWeights:
             raise WeightsError("the examples' parameter points lie in a lower-dimensional plane; vary them independently")
         a = np.linalg.lstsq(basis, v[:n], rcond=None)[0]  # (d'+1, n), P·a = I in the least-squares sense
 
-        radii = 2.0 * dist.min(axis=1) if n_pts > 1 else np.ones(1)
+        # An example's radius is twice the distance to its nearest other example, so inserting
+        # pseudo-examples leaves the examples' own RBFs alone; a pseudo-example's radius is twice the
+        # distance to its nearest other point of any kind.
+        if n_pts == 1:
+            radii = np.ones(1)
+        elif n > 1:
+            radii = np.concatenate([2.0 * dist[:n, :n].min(axis=1), 2.0 * dist[n:].min(axis=1)])
+        else:
+            radii = 2.0 * dist.min(axis=1)
         full = np.concatenate([np.ones((n_pts, 1)), scaled], axis=1)
         residual = v - full @ a
         np.fill_diagonal(dist, 0.0)

@@ -65,3 +65,20 @@ def test_rig_errors_name_the_role():
         rig_indices(legs(), {**RIG, "left_toe": "Nope"})
     with pytest.raises(ValueError, match="foot"):
         step_parameters(np.zeros(3), 0.0, np.zeros(3), 0.0, "middle")
+
+
+def test_chain_positions_match_full_forward_kinematics():
+    from engine.gait import chain_positions
+
+    sk = legs()
+    rng = np.random.default_rng(4)
+    rot = quat.normalize(rng.normal(size=(5, 2, sk.joint_count, 4)))
+    root = rng.normal(size=(5, 2, 3))
+    local = np.broadcast_to(sk.offsets, rot.shape[:-1] + (3,)).copy()
+    local[..., 0, :] = root
+    from engine.kinematics import forward_kinematics
+
+    _, full = forward_kinematics(sk.parents, local, rot)
+    got = chain_positions(sk, root, rot, local, [3, 8])
+    np.testing.assert_allclose(got[3], full[..., 3, :], atol=1e-12)
+    np.testing.assert_allclose(got[8], full[..., 8, :], atol=1e-12)
