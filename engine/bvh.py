@@ -74,11 +74,11 @@ def _parse(data: bytes, scale: float) -> Motion:
     # Only the small text before the frames goes through Python strings; the frames stay bytes.
     found = _MOTION_KEYWORD.search(data)
     cut = found.end() if found else len(data)
-    lines = data[:cut].decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    lines = _decode(data[:cut]).replace("\r\n", "\n").replace("\r", "\n").split("\n")
     pos, header_lines = cut, 0
     while found and pos < len(data) and header_lines < 2:  # the rest of the MOTION line, Frames:, Frame Time:
         line = _ONE_LINE.match(data, pos)
-        content = line.group().rstrip(b"\r\n").decode("utf-8", errors="replace")
+        content = _decode(line.group().rstrip(b"\r\n"))
         if pos == cut:
             lines[-1] += content
         else:
@@ -89,6 +89,14 @@ def _parse(data: bytes, scale: float) -> Motion:
     fps, frames_line, frame_time_line, declared = _parse_motion_header(lines, motion_line)
     values = _parse_frames(data[pos:], frame_time_line + 1, skeleton.channel_count, declared, frames_line)
     return _motion_from_channels(skeleton.scaled(scale) if scale != 1.0 else skeleton, fps, values, scale)
+
+
+def _decode(raw: bytes) -> str:
+    """UTF-8, or Latin-1 for files from exporters that write names in a legacy code page."""
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
 
 
 def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
@@ -302,17 +310,24 @@ def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, in
 
 
 def _fps_from_frame_time(frame_time: float, written: str) -> float:
-    """1/frame_time, snapped to a whole fps when the file's rounded frame time is exactly that one's."""
+    """1/frame_time, snapped to a whole fps when the written frame time is that one's, rounded.
+
+    '.0083333' is 1/120 cut to 7 decimals, so the clip is 120 fps, not 120.0005. A frame time
+    with fewer than 3 significant digits ('0.007') is taken literally unless it is exact.
+    """
     fps = 1.0 / frame_time
     whole = round(fps)
-    if whole >= 1:
-        mantissa = written.lower().split("e")[0]
-        decimals = len(mantissa.split(".")[1]) if "." in mantissa and "e" not in written.lower() else None
-        if decimals is not None:
-            if abs(round(1.0 / whole, decimals) - frame_time) <= 1e-12 * frame_time:
-                return float(whole)
-        elif abs(whole * frame_time - 1.0) < 1e-9:
-            return float(whole)
+    if whole < 1:
+        return fps
+    if abs(whole * frame_time - 1.0) < 1e-12:
+        return float(whole)
+    mantissa = written.lstrip("+").lower()
+    if "e" in mantissa or "." not in mantissa:
+        return fps
+    decimals = len(mantissa.split(".")[1])
+    significant = len(mantissa.replace(".", "").lstrip("0"))
+    if significant >= 3 and abs(round(1.0 / whole, decimals) - frame_time) <= 1e-12 * frame_time:
+        return float(whole)
     return fps
 
 
@@ -519,7 +534,7 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
     emit(0, 0)
     out.append("MOTION")
     out.append(f"Frames: {F}")
-    out.append(f"Frame Time: {1.0 / motion.fps:.10g}")
+    out.append(f"Frame Time: {1.0 / motion.fps!r}")  # shortest text that reads back as the same double
     # One format operation over all values (no per-value Python loop).
     row = " ".join([num] * values.shape[1]) + "\n"
     body = (row * F) % tuple(values.ravel().tolist())

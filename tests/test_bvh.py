@@ -246,6 +246,34 @@ def test_scale_multiplies_lengths_only(cmu_files):
         read_bvh(cmu_files[0], scale=0)
 
 
+def test_fewer_than_three_rotation_channels_compose_in_channel_order():
+    text = (VALID / "base.bvh").read_text()
+    text = text.replace("CHANNELS 3 Xrotation Yrotation Zrotation", "CHANNELS 2 Yrotation Xrotation")
+    text = text.replace("CHANNELS 3 Yrotation Zrotation Xrotation", "CHANNELS 1 Zrotation")
+    rows = [line.split() for line in text.split("Frame Time:")[1].split("\n")[1:] if line.strip()]
+    rows = [r[:9] + r[9:11] + r[12:13] for r in rows]  # drop the removed channels' values
+    m = parse_bvh(text.split("Frame Time:")[0] + "Frame Time: 0.0333333\n" + "\n".join(" ".join(r) for r in rows))
+    values = np.array(rows, dtype=float)
+    expected_leg = Rotation.from_euler("YX", values[:, 9:11], degrees=True).as_quat()
+    expected_foot = Rotation.from_euler("Z", values[:, 11:12], degrees=True).as_quat()
+    assert quat.angle_between(m.rotations[:, 2], expected_leg).max() < 1e-9
+    assert quat.angle_between(m.rotations[:, 3], expected_foot).max() < 1e-9
+    assert m.skeleton.channel_count == 12
+
+
+@pytest.mark.parametrize("fps", [120.0, 30.0, 29.97, 24.0, 1000 / 7])
+def test_fps_survives_a_round_trip(fps):
+    m = read_bvh(VALID / "base.bvh")
+    back = parse_bvh(write_bvh(Motion(m.skeleton, fps, m.root_positions, m.rotations)))
+    assert back.fps == pytest.approx(fps, rel=1e-15)
+
+
+def test_legacy_code_page_names():
+    text = (VALID / "base.bvh").read_text().replace("JOINT Spine", "JOINT R\u00fccken")
+    m = parse_bvh(text.encode("latin-1"))
+    assert m.skeleton.names[1] == "R\u00fccken"
+
+
 # ---------------------------------------------------------------------------- malformed
 
 # file -> (line to blame, start of the reason)
