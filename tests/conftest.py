@@ -17,3 +17,11 @@ def cmu_files() -> list[Path]:
     if not CMU_FILES:
         pytest.skip("../shared/data/cmu is absent")
     return CMU_FILES
+
+
+@pytest.fixture(scope="session")
+def default_library(tmp_path_factory):
+    """The built-in procedural `default` library, built once per test session into a temporary cache."""
+    from engine.procedural import default_library as build
+
+    return build(tmp_path_factory.mktemp("default-library-cache"))

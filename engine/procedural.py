@@ -1,0 +1,654 @@
+"""Procedural walking steps on the built-in humanoid, for any step parameters and either foot.
+
+Every pose is evaluated from time arrays on a virtual steady-state walk (the same step repeated,
+mirrored foot to foot), so the end of a step is the start of the next one with the same parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+from . import quat
+from .gait import STEP_PARAMETERS, other_foot
+from .humanoid import (
+    ANKLE_HEIGHT,
+    BALL_POINT,
+    HEEL_POINT,
+    HIP_DROP,
+    HIP_WIDTH,
+    HUMANOID_RIG,
+    SHIN_LENGTH,
+    THIGH_LENGTH,
+    TOE_JOINT,
+    TOE_TIP,
+    humanoid_skeleton,
+)
+from .kinematics import forward_kinematics, two_bone_ik_local
+from .motion import Motion
+
+__all__ = [
+    "ANKLE_HEIGHT",
+    "HUMANOID_RIG",
+    "TYPICAL_PARAMS",
+    "StepParameterError",
+    "default_library",
+    "generate_step",
+    "humanoid_skeleton",
+    "step_duration",
+    "step_transform",
+]
+
+TYPICAL_PARAMS = {"forward_m": 0.7, "lateral_m": 0.12, "rise_m": 0.0, "turn_deg": 0.0}
+
+# Phases of one foot's cycle, in units of the step duration: contact from heel strike (0) to toe-off
+# (1 + TOE_OFF), flight until the next heel strike (2).
+FOOT_FLAT = 0.2  # heel strike roll-down done: foot flat
+HEEL_OFF = 0.7  # heel rises in terminal stance, before the other foot lands
+MID_STANCE = 0.5  # pelvis over the stance foot
+TOE_OFF = 0.2  # K1 of the next step: 20 % into the step, end of double support
+FLIGHT = 1.0 - TOE_OFF
+
+TOE_TIP_POINT = TOE_JOINT + TOE_TIP  # toe tip relative to the ankle with the toe joint straight
+def _reach(knee_deg: float) -> float:
+    return float(np.sqrt(THIGH_LENGTH**2 + SHIN_LENGTH**2 + 2 * THIGH_LENGTH * SHIN_LENGTH * np.cos(np.radians(knee_deg))))
+
+
+HEEL_STRIKE_KNEE = 15.0
+FLIGHT_KNEE = 20.0  # least knee flexion in mid-swing  # degrees of knee flexion when the heel strikes
+MIN_KNEE = 10.0  # least knee flexion in stance
+TOE_OFF_KNEE = 25.0  # knee flexion at toe-off
+PRE_SWING = 0.4  # the knee starts flexing this long (step fractions) before toe-off
+MAX_REACH = _reach(MIN_KNEE)  # the pelvis drops so that no leg in reach of its ankle straightens further
+STANCE_REACH = _reach(9.0)  # hip to ankle at mid-stance, before the drop
+LANDING_FORWARD = 0.3  # heel-strike forward speed of the ankle, relative to its mean flight speed
+LANDING_DOWN = 0.3  # m/s, heel-strike downward speed of the ankle
+ARM_DOWN = np.radians(80.0)  # arms hang 10° away from the body
+
+
+class StepParameterError(ValueError):
+    """Step parameters that are unknown, not finite, or a foot that is neither 'left' nor 'right'."""
+
+
+def _params(params: Mapping[str, float]) -> dict[str, float]:
+    unknown = set(params) - set(STEP_PARAMETERS)
+    if unknown:
+        raise StepParameterError(f"unknown step parameter(s) {sorted(unknown)}; known: {list(STEP_PARAMETERS)}")
+    out = dict(TYPICAL_PARAMS)
+    for name, value in params.items():
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise StepParameterError(f"{name} must be a number, got {value!r}") from None
+        if not np.isfinite(v):
+            raise StepParameterError(f"{name} must be finite, got {value!r}")
+        out[name] = v
+    if abs(out["turn_deg"]) >= 120.0:
+        raise StepParameterError(f"turn_deg must lie within ±120°, got {out['turn_deg']:g}")
+    return out
+
+
+def _smooth_relu(x, width: float):
+    return 0.5 * (x + np.sqrt(np.square(x) + width * width))
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def step_duration(params: Mapping[str, float]) -> float:
+    """Seconds from heel strike to heel strike: about 0.5-0.6 s on level ground (cadence 100-120 steps/min),
+    longer for longer, wider and turning steps, and clearly longer on stairs (up or down)."""
+    p = _params(params)
+    length = np.clip(p["forward_m"], 0.0, 1.2)
+    return float(
+        0.47
+        + 0.15 * length
+        + 0.08 * abs(p["lateral_m"] - TYPICAL_PARAMS["lateral_m"])
+        + 1.5 * abs(p["rise_m"])
+        + 0.1 * min(abs(p["turn_deg"]), 90.0) / 45.0
+    )
+
+
+def step_transform(params: Mapping[str, float], foot: str) -> tuple[np.ndarray, float]:
+    """Landing footprint (position (3,), yaw radians) in the stance footprint's frame for swing `foot`."""
+    p = _params(params)
+    out = 1.0 if other_foot(other_foot(foot)) == "left" else -1.0  # validates the name
+    return np.array([out * p["lateral_m"], p["rise_m"], p["forward_m"]]), out * np.radians(p["turn_deg"])
+
+
+def _rotate_y(yaw, v):
+    c, s = np.cos(yaw), np.sin(yaw)
+    v = np.asarray(v, dtype=float)
+    return np.stack([c * v[..., 0] + s * v[..., 2], v[..., 1], -s * v[..., 0] + c * v[..., 2]], axis=-1)
+
+
+def _compose(a, b):
+    return a[0] + _rotate_y(a[1], b[0]), a[1] + b[1]
+
+
+def _inverse(a):
+    return -_rotate_y(-a[1], a[0]), -a[1]
+
+
+def _virtual_footprints(params: dict, foot: str) -> dict[int, tuple[np.ndarray, float]]:
+    """Footprints j = -3..3 of the steady-state walk, j = 0 the stance footprint (origin), j = 1 the landing."""
+    t_swing = step_transform(params, foot)  # from a stance-foot footprint to the next swing-foot footprint
+    t_stance = step_transform(params, other_foot(foot))
+    prints = {0: (np.zeros(3), 0.0)}
+    for j in (1, 2, 3):
+        prints[j] = _compose(prints[j - 1], t_swing if j % 2 else t_stance)
+    for j in (-1, -2, -3):
+        prints[j] = _compose(prints[j + 1], _inverse(t_stance if j % 2 else t_swing))
+    return prints
+
+
+@dataclass(frozen=True)
+class _Style:
+    """Scalars of one step derived from its parameters (angles in radians, lengths in metres)."""
+
+    duration: float
+    heel_strike_pitch: float  # foot pitch at heel strike (negative = toe up)
+    toe_off_pitch: float  # heel-up pitch at toe-off
+    clearance: float  # swing foot's lowest point above the higher ground, at the swing's peak
+    peak_at: float  # fraction of the flight where the swing foot is highest
+    bob: float  # pelvis vertical excursion, peak to peak
+    sway: float  # pelvis shift toward the stance foot at mid-stance
+    pelvis_yaw: float
+    pelvis_roll: float
+    lean: float
+    head_pitch: float
+    arm_swing: float
+    elbow: float
+
+    @classmethod
+    def of(cls, p: dict) -> _Style:
+        length = float(np.clip(p["forward_m"], 0.0, 1.2))
+        rise = p["rise_m"]
+        speed = np.clip(length / 0.7, 0.3, 1.4)
+        level = 1.0 / (1.0 + (rise / 0.08) ** 2)
+        hs = -np.radians(6.0 + 14.0 * np.clip((length - 0.2) / 0.7, 0.0, 1.0)) * level
+        hs += np.radians(10.0) * (1.0 - level) * (rise < 0)  # stepping down lands toe first
+        return cls(
+            duration=step_duration(p),
+            heel_strike_pitch=float(hs),
+            toe_off_pitch=float(np.radians(38.0 + 22.0 * np.clip(length / 0.9, 0.0, 1.0))),
+            clearance=0.035 + 0.12 * abs(rise),
+            peak_at=float(0.5 - 0.05 * np.tanh(rise / 0.08)),
+            bob=float(0.02 * speed / (1.0 + (rise / 0.15) ** 2)),
+            sway=0.012 + 0.08 * float(np.clip(p["lateral_m"], 0.0, 0.5)),
+            pelvis_yaw=float(np.radians(4.5) * speed),
+            pelvis_roll=float(np.radians(4.0)),
+            lean=float(np.radians(3.0 + 3.0 * (speed - 1.0) + 45.0 * _smooth_relu(rise, 0.02))),
+            head_pitch=float(np.radians(6.0 + 30.0 * _smooth_relu(-rise, 0.02) + 10.0 * _smooth_relu(rise, 0.02))),
+            arm_swing=float(np.radians(18.0) * speed / (1.0 + (rise / 0.2) ** 2)),
+            elbow=float(np.radians(20.0 + 10.0 * speed)),
+        )
+
+
+def _rot_x(angle):
+    angle = np.asarray(angle, dtype=float)
+    return quat.from_axis_angle(np.broadcast_to([1.0, 0.0, 0.0], angle.shape + (3,)), angle)
+
+
+def _rot_z(angle):
+    angle = np.asarray(angle, dtype=float)
+    return quat.from_axis_angle(np.broadcast_to([0.0, 0.0, 1.0], angle.shape + (3,)), angle)
+
+
+def _pitch_point(pitch, point):
+    """Foot-local `point` (3,) rotated by the foot's pitch (about its +X) -> (..., 3)."""
+    c, s = np.cos(pitch)[..., None], np.sin(pitch)[..., None]
+    y, z = point[1], point[2]
+    return np.concatenate([np.full(c.shape, point[0]), y * c - z * s, y * s + z * c], axis=-1)
+
+
+def _contact_pitch(c, style: _Style):
+    """Foot pitch during contact phase c in [0, 1 + TOE_OFF]: roll-down, flat, heel-off."""
+    roll = style.heel_strike_pitch * (1.0 - _smoothstep(c / FOOT_FLAT))
+    x = np.clip((c - HEEL_OFF) / (1.0 + TOE_OFF - HEEL_OFF), 0.0, 1.0)
+    heel = style.toe_off_pitch * x * x * x
+    return np.where(c < HEEL_OFF, roll, heel)
+
+
+def _contact_ankle(c, style: _Style):
+    """Ankle in its footprint's frame during contact: over the footprint while rolling down (lowest
+    point on the ground), then rotating about the ball (toe flat) after heel-off."""
+    pitch = _contact_pitch(c, style)
+    rolling = np.maximum(-_pitch_point(pitch, HEEL_POINT)[..., 1], -_pitch_point(pitch, TOE_TIP_POINT)[..., 1])
+    rolling = np.stack([np.zeros_like(pitch), rolling, np.zeros_like(pitch)], axis=-1)
+    toe_ground = np.array([0.0, TOE_JOINT[1] + ANKLE_HEIGHT, TOE_JOINT[2]])  # the toe joint stays put
+    pivot = toe_ground - _pitch_point(pitch, TOE_JOINT)
+    return np.where((c < HEEL_OFF)[..., None], rolling, pivot), pitch
+
+
+def _lowest_offset(pitch, toe_bend):
+    """Height of the foot's lowest point (heel, ball, toe tip) below the ankle for pitch and toe bend."""
+    heel = _pitch_point(pitch, HEEL_POINT)[..., 1]
+    ball = _pitch_point(pitch, BALL_POINT)[..., 1]
+    toe_joint = _pitch_point(pitch, TOE_JOINT)
+    tip = toe_joint[..., 1] + _pitch_point(pitch + toe_bend, TOE_TIP)[..., 1]
+    return -np.minimum(np.minimum(heel, ball), tip)
+
+
+def _foot_track(tau, start, end, style: _Style):
+    """Ankle position (T, 3), foot pitch, foot yaw and toe bend (T,) for a foot whose contact at
+    footprint `start` begins at tau = 0, flies at tau in [1 + TOE_OFF, 2) and lands on `end` at tau = 2."""
+    tau = np.asarray(tau, dtype=float)
+    (pa, ya), (pb, yb) = start, end
+    a_local, a_pitch = _contact_ankle(np.minimum(tau, 1.0 + TOE_OFF), style)
+    b_local, b_pitch = _contact_ankle(np.maximum(tau - 2.0, 0.0), style)
+    a_ankle = pa + _rotate_y(ya, a_local)
+    b_ankle = pb + _rotate_y(yb, b_local)
+    toe_a = np.where(tau >= HEEL_OFF, -a_pitch, 0.0)
+
+    # Flight: Hermite curves from the toe-off state to the heel-strike state.
+    h = 1e-4
+    p1l, p1h = _contact_ankle(np.array([1.0 + TOE_OFF - h, 1.0 + TOE_OFF]), style)[0]
+    ankle1 = pa + _rotate_y(ya, p1h)
+    vel1 = _rotate_y(ya, (p1h - p1l) / h) * FLIGHT  # per unit of flight fraction
+    ankle3 = pb + _rotate_y(yb, _contact_ankle(np.array(0.0), style)[0])
+    u = np.clip((tau - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
+    knots = np.array([0.0, 1.0])
+    # The heel arrives still moving forward and down (then stops on contact): the swing leg's reach
+    # grows until the strike instead of the knee snapping straight before it.
+    travel = ankle3 - ankle1
+    travel[1] = 0.0
+    flight_s = FLIGHT * style.duration
+    vel3 = LANDING_FORWARD * travel / flight_s + np.array([0.0, -LANDING_DOWN, 0.0])
+    vel3 = vel3 * flight_s
+    horiz = CubicHermiteSpline(knots, np.stack([ankle1, ankle3]), np.stack([vel1, vel3]))(u)
+
+    # Keep the swing ankle clear of the stance ankle (at the origin) where the feet pass.
+    d = ankle3[[0, 2]] - ankle1[[0, 2]]
+    normal = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
+    sep = float(np.dot(ankle1[[0, 2]], normal))
+    if sep < 0.0:
+        normal, sep = -normal, -sep
+    bulge = _smooth_relu(0.11 - sep, 0.02) * np.sin(np.pi * u) ** 2
+    horiz[:, 0] += bulge * normal[0]
+    horiz[:, 2] += bulge * normal[1]
+
+    pitch_curve = CubicHermiteSpline(
+        [0.0, 0.5, 1.0],
+        [style.toe_off_pitch, np.radians(5.0), style.heel_strike_pitch],
+        [3.0 * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
+    )
+    flight_pitch = pitch_curve(u)
+    toe_hold = 1.0 - _smoothstep(u / 0.5)  # the toe stays level while it is near the ground
+    flight_toe = -flight_pitch * toe_hold
+
+    # Vertical: rise from toe-off to the peak (lowest foot point `clearance` above the higher ground),
+    # then down to the heel strike; the peak comes early on climbs and late on descents.
+    upk = style.peak_at
+    pitch_pk = float(pitch_curve(upk))
+    toe_pk = -pitch_pk * (1.0 - _smoothstep(upk / 0.5))
+    y_peak = max(pa[1], pb[1]) + style.clearance + float(_lowest_offset(np.array(pitch_pk), np.array(toe_pk)))
+    y_peak = max(y_peak, ankle1[1] + 0.02)
+    vert = CubicHermiteSpline([0.0, upk, 1.0], [ankle1[1], y_peak, ankle3[1]], [vel1[1], 0.0, vel3[1]])(u)
+    # Safety lift where the pitched foot would graze the ground (take-off ground first, landing ground
+    # later), fading in after toe-off and out before the heel strike.
+    floor = pa[1] + (pb[1] - pa[1]) * _smoothstep((u - 0.3) / 0.4)
+    graze = floor + _lowest_offset(flight_pitch, flight_toe) - vert
+    fade = _smoothstep(u / 0.1) * _smoothstep((1.0 - u) / 0.1)
+    vert = vert + fade * _soft_clearance(graze + 0.01, 0.01)
+    flight_ankle = np.stack([horiz[:, 0], vert, horiz[:, 2]], axis=-1)
+    flight_yaw = ya + (np.angle(np.exp(1j * (yb - ya)))) * _smoothstep(u)
+
+    in_a = tau < 1.0 + TOE_OFF
+    in_b = tau >= 2.0
+    ankle = np.where(in_a[:, None], a_ankle, np.where(in_b[:, None], b_ankle, flight_ankle))
+    pitch = np.where(in_a, a_pitch, np.where(in_b, b_pitch, flight_pitch))
+    yaw = np.where(in_a, ya, np.where(in_b, yb, flight_yaw))
+    toe = np.where(in_a, toe_a, np.where(in_b, 0.0, flight_toe))
+    return ankle, pitch, yaw, toe
+
+
+def _flight_pass_fraction(start, end, style: _Style) -> float:
+    """Fraction of the flight at which the swing ankle passes the stance ankle (z = 0), along its path."""
+    tau = 1.0 + TOE_OFF + FLIGHT * np.linspace(0.0, 1.0, 401)
+    z = _foot_track(tau, start, end, style)[0][:, 2]
+    u = np.linspace(0.0, 1.0, 401)
+    crossing = np.flatnonzero((z[:-1] < 0.0) & (z[1:] >= 0.0))
+    if crossing.size == 0:
+        return 0.5
+    i = int(crossing[0])
+    return float(u[i] + (u[i + 1] - u[i]) * (-z[i]) / (z[i + 1] - z[i]))
+
+
+def _catmull_rom(points: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Uniform Catmull-Rom through `points` (N, ...) at knot positions s (T,) in [1, N-2]."""
+    i = np.clip(np.floor(s).astype(int), 1, len(points) - 3)
+    f = (s - i)[:, None]
+    p0, p1, p2, p3 = points[i - 1], points[i], points[i + 1], points[i + 2]
+    m1, m2 = 0.5 * (p2 - p0), 0.5 * (p3 - p1)
+    f2, f3 = f * f, f * f * f
+    return (2 * f3 - 3 * f2 + 1) * p1 + (f3 - 2 * f2 + f) * m1 + (-2 * f3 + 3 * f2) * p2 + (f3 - f2) * m2
+
+
+def _soft_clearance(d: np.ndarray, width: float = 0.015) -> np.ndarray:
+    """>= max(0, d), exactly 0 for d <= -width, d for d >= width, a quadratic blend between (C1)."""
+    ramp = np.square(d + width) / (4.0 * width)
+    return np.where(d <= -width, 0.0, np.where(d >= width, d, ramp))
+
+
+def _contact_reach(tau: np.ndarray) -> np.ndarray:
+    """Longest hip-ankle distance allowed at a foot's cycle phase: knee >= MIN_KNEE in stance, rising to
+    TOE_OFF_KNEE at toe-off (pre-swing knee flexion)."""
+    x = _smoothstep((np.asarray(tau) - (1.0 + TOE_OFF - PRE_SWING)) / PRE_SWING)
+    knee = np.radians(MIN_KNEE + (TOE_OFF_KNEE - MIN_KNEE) * x)
+    return np.sqrt(THIGH_LENGTH**2 + SHIN_LENGTH**2 + 2 * THIGH_LENGTH * SHIN_LENGTH * np.cos(knee))
+
+
+def _periodic_envelope(x: np.ndarray, reach: float = 0.1, sigma: float = 0.05) -> np.ndarray:
+    """A smooth curve >= x over one period (x[-1] repeats x[0]): running max over ±reach of the period,
+    then Gaussian smoothing (sigma, fraction of the period), both wrapping around. Steady-state steps
+    repeat with this period, so the result joins smoothly onto the next step."""
+    n = x.size - 1
+    if n < 4:
+        return x
+    cyc = x[:-1]
+    width = 2 * int(np.ceil(reach * n)) + 1
+    env = maximum_filter1d(cyc, size=width, mode="wrap")
+    env = gaussian_filter1d(env, sigma * n, mode="wrap")
+    env = np.maximum(env, cyc)  # smoothing the running max keeps it above x but for rounding
+    return np.append(env, env[0])
+
+
+def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
+    """A step with the LEFT foot swinging (stance: right foot at the origin)."""
+    skel = humanoid_skeleton()
+    style = _Style.of(p)
+    frames = max(int(round(style.duration * fps)), 4)
+    duration = frames / fps  # whole frames, so the heel strike K3 is the last frame exactly
+    t = np.arange(frames + 1) / fps
+    fp = _virtual_footprints(p, "left")
+    stance, swing = fp[0], fp[-1]
+
+    k2 = TOE_OFF + FLIGHT * _flight_pass_fraction(swing, fp[1], style)
+    keytimes = np.array([0.0, TOE_OFF, k2, 1.0]) * duration
+    tau = t / duration
+
+    r_ankle, r_pitch, r_yaw, r_toe = _foot_track(tau, stance, fp[2], style)
+    l_ankle, l_pitch, l_yaw, l_toe = _foot_track(tau + 1.0, swing, fp[1], style)
+
+    # Pelvis: Catmull-Rom through mid-stance points over each footprint (pushed toward the midline,
+    # sway toward the stance foot), one knot per step, footprint 0's mid-step; plus the pendulum bob.
+    js = np.arange(-2, 3)
+    pos = {j: fp[j][0] for j in range(-3, 4)}
+    mids = []
+    for j in js:
+        mid = 0.5 * pos[j] + 0.25 * (pos[j - 1] + pos[j + 1])
+        side = pos[j] - mid
+        side[1] = 0.0
+        n = np.linalg.norm(side)
+        side = side / n if n > 1e-6 else np.array([1.0 if j % 2 else -1.0, 0.0, 0.0])
+        point = mid + style.sway * side
+        point[1] = pos[j][1] + ANKLE_HEIGHT + STANCE_REACH + HIP_DROP
+        mids.append(point)
+    mids = np.array(mids)
+    s = 1.5 + tau  # knot index of footprint 0 is 2 in `mids`, reached at tau = MID_STANCE
+    root = _catmull_rom(mids, s)
+    phase = 2.0 * np.pi * (tau - MID_STANCE)
+    root[:, 1] -= style.bob * 0.5 * (1.0 - np.cos(phase))
+
+    heading = 0.5 * np.radians(p["turn_deg"])  # steady state: every step's heading is halfway between its feet
+    cyc = np.pi * tau
+    pelvis_yaw = heading + style.pelvis_yaw * np.cos(cyc)
+    pelvis_rot = quat.mul(
+        quat.from_yaw(pelvis_yaw), quat.mul(_rot_x(np.full_like(t, 0.3 * style.lean)), _rot_z(-style.pelvis_roll * np.sin(cyc)))
+    )
+
+    # Double support: dip the pelvis (periodically, centred on the heel strikes) as far as the landing
+    # leg needs to arrive with the knee bent HEEL_STRIKE_KNEE; then, as a safety, lower it wherever a
+    # leg would still have to straighten beyond MAX_REACH.
+    def shortfall(root_y, reach_l, reach_r):
+        out = []
+        for side, ankle, reach in ((1.0, l_ankle, reach_l), (-1.0, r_ankle, reach_r)):
+            hip = np.column_stack([root[:, 0], root_y, root[:, 2]])
+            hip = hip + quat.mul_vec(pelvis_rot, np.array([side * HIP_WIDTH, -HIP_DROP, 0.0]))
+            d = hip - ankle
+            horiz = np.hypot(d[:, 0], d[:, 2])
+            out.append(d[:, 1] - np.sqrt(np.maximum(reach**2 - horiz**2, 1e-6)))
+        return out
+
+    # In flight the swing foot's exact place does not matter: pull its target toward the hip where the
+    # leg would straighten (knee >= FLIGHT_KNEE), fading out toward toe-off and heel strike, instead of
+    # dragging the pelvis down.
+    u = np.clip((tau + 1.0 - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
+    free = _smoothstep(u / 0.15) * _smoothstep((1.0 - u) / 0.3)
+    hip = root + quat.mul_vec(pelvis_rot, np.array([HIP_WIDTH, -HIP_DROP, 0.0]))
+    reach = np.linalg.norm(l_ankle - hip, axis=-1)
+    limit = _reach(FLIGHT_KNEE)
+    capped = reach - _soft_clearance(reach - limit, 0.03)
+    scale = 1.0 + free * (capped / np.maximum(reach, 1e-9) - 1.0)
+    l_ankle = hip + (l_ankle - hip) * scale[:, None]
+
+    landing_short = max(float(shortfall(root[:, 1], _reach(HEEL_STRIKE_KNEE), MAX_REACH)[0][-1]), 0.0)
+    root[:, 1] -= landing_short * (0.5 + 0.5 * np.cos(2.0 * np.pi * tau)) ** 2
+    drops = shortfall(root[:, 1], _contact_reach(tau + 1.0), _contact_reach(tau))
+    root[:, 1] -= _periodic_envelope(np.maximum(_soft_clearance(drops[0]), _soft_clearance(drops[1])))
+
+    rotations = quat.identity((t.size, skel.joint_count))
+    J = skel.index
+    rotations[:, J("Hips")] = pelvis_rot
+
+    # Spine counter-rotates and leans; the head stays level, looking along the heading.
+    thorax = quat.mul(quat.from_yaw(heading - 0.7 * style.pelvis_yaw * np.cos(cyc)), _rot_x(np.full_like(t, style.lean)))
+    spine = quat.mul(quat.inv(pelvis_rot), thorax)
+    for name in ("Spine", "Spine1", "Spine2"):
+        rotations[:, J(name)] = quat.slerp(quat.identity(t.size), spine, np.full(t.size, 1.0 / 3.0))
+    head = quat.mul(quat.from_yaw(np.full_like(t, heading)), _rot_x(np.full_like(t, style.head_pitch)))
+    neck = quat.mul(quat.inv(thorax), head)
+    for name in ("Neck", "Head"):
+        rotations[:, J(name)] = quat.slerp(quat.identity(t.size), neck, np.full(t.size, 0.5))
+
+    # Arms swing opposite to the legs (left arm forward while the right leg is forward, at K0).
+    swing = style.arm_swing * np.cos(cyc)
+    back = 0.7 * style.lean  # arms hang closer to vertical when the trunk leans
+    for side, flex in ((1.0, swing), (-1.0, -swing)):
+        arm = quat.mul(_rot_x(back - flex), _rot_z(np.full_like(t, -side * ARM_DOWN)))
+        elbow_axis = quat.mul_vec(_rot_z(side * ARM_DOWN), np.array([1.0, 0.0, 0.0]))
+        bend = style.elbow * (1.0 + 0.4 * flex / max(style.arm_swing, 1e-6))
+        prefix = "Left" if side > 0 else "Right"
+        rotations[:, J(prefix + "Arm")] = arm
+        rotations[:, J(prefix + "ForeArm")] = quat.from_axis_angle(np.broadcast_to(elbow_axis, (t.size, 3)), -bend)
+
+    # Legs: two-bone IK to the ankle targets, knees toward the feet's headings; then feet and toes.
+    local = np.broadcast_to(skel.offsets, (t.size, skel.joint_count, 3)).copy()
+    local[:, 0] = root
+    for prefix, ankle, pitch, yaw, toe in (
+        ("Left", l_ankle, l_pitch, l_yaw, l_toe),
+        ("Right", r_ankle, r_pitch, r_yaw, r_toe),
+    ):
+        hip_j, knee_j, foot_j, toe_j = (J(prefix + n) for n in ("UpLeg", "Leg", "Foot", "ToeBase"))
+        prebend = _rot_x(np.full_like(t, 0.3))
+        hip_pos = root + quat.mul_vec(pelvis_rot, skel.offsets[hip_j])
+        knee_pos = hip_pos + quat.mul_vec(pelvis_rot, skel.offsets[knee_j])
+        knee_rot = quat.mul(pelvis_rot, prebend)
+        ankle_pos = knee_pos + quat.mul_vec(knee_rot, skel.offsets[foot_j])
+        pole = np.stack([np.sin(yaw), np.zeros_like(yaw), np.cos(yaw)], axis=-1)
+        hip_local, knee_local = two_bone_ik_local(
+            pelvis_rot, pelvis_rot, knee_rot, hip_pos, knee_pos, ankle_pos, ankle, pole
+        )
+        rotations[:, hip_j] = hip_local
+        rotations[:, knee_j] = knee_local
+        knee_global = quat.mul(pelvis_rot, quat.mul(hip_local, knee_local))
+        foot_global = quat.mul(quat.from_yaw(yaw), _rot_x(pitch))
+        rotations[:, foot_j] = quat.mul(quat.inv(knee_global), foot_global)
+        rotations[:, toe_j] = _rot_x(toe)
+
+    rotations = quat.unroll(quat.normalize(rotations), axis=0)
+    return Motion(skel, fps, root, rotations), keytimes
+
+
+def generate_step(params: Mapping[str, float], foot: str, fps: float = 60.0) -> tuple[Motion, np.ndarray]:
+    """One walking step in the stance frame (stance footprint at the origin, ground y = 0, facing +Z).
+
+    `foot` is the swing foot, landing on the footprint given by `params` (forward_m, lateral_m, rise_m,
+    turn_deg as in DESIGN, outward-positive; missing ones take TYPICAL_PARAMS). Returns the motion
+    (frames at 0, 1/fps, ..., the last on the heel strike) and keytimes K0..K3 in seconds.
+    """
+    try:
+        other_foot(foot)
+    except ValueError as e:
+        raise StepParameterError(str(e)) from None
+    if not (np.isfinite(fps) and fps >= 10.0):
+        raise StepParameterError(f"fps must be at least 10, got {fps!r}")
+    p = _params(params)
+    motion, keytimes = _left_step(p, float(fps))
+    if foot == "right":
+        from .library import mirror_motion
+
+        motion = mirror_motion(motion)
+    return motion, keytimes
+
+
+# ---------------------------------------------------------------------------------------------- default library
+DEFAULT_ID = "default"
+DEFAULT_FPS = 60.0
+# Grid levels per parameter (left-foot examples; the library mirrors them to the right foot). Chosen by
+# measured held-out interpolation error, see bench/bench_default_library.py.
+DEFAULT_GRID = {
+    "forward_m": (0.3, 0.6, 0.9),
+    "lateral_m": (0.05, 0.2, 0.35),
+    "rise_m": (-0.3, 0.0, 0.3),
+    "turn_deg": (-45.0, 0.0, 45.0),
+}
+PARAMETER_UNITS = {"forward_m": "m", "lateral_m": "m", "rise_m": "m", "turn_deg": "deg"}
+
+
+def default_parameters(grid: Mapping[str, tuple] = DEFAULT_GRID):
+    from .library import ParameterSpec
+
+    return [
+        ParameterSpec(n, PARAMETER_UNITS[n], float(min(grid[n])), float(max(grid[n])),
+                      float(np.clip(TYPICAL_PARAMS[n], min(grid[n]), max(grid[n]))))
+        for n in STEP_PARAMETERS
+    ]
+
+
+def default_examples(grid: Mapping[str, tuple] = DEFAULT_GRID, fps: float = DEFAULT_FPS, foot: str = "left"):
+    """One generated example per grid point (full factorial), for `foot`."""
+    from .library import Example
+
+    levels = np.meshgrid(*[np.asarray(grid[n], dtype=float) for n in STEP_PARAMETERS], indexing="ij")
+    points = np.stack([lv.ravel() for lv in levels], axis=-1)
+    out = []
+    for point in points:
+        params = dict(zip(STEP_PARAMETERS, point))
+        motion, keytimes = generate_step(params, foot, fps)
+        name = "step_" + "_".join(f"{n.split('_')[0]}{v:+g}" for n, v in params.items())
+        out.append(Example(name, foot, point.copy(), keytimes, motion))
+    return out
+
+
+def default_library(cache_dir=None, *, grid: Mapping[str, tuple] | None = None, fps: float = DEFAULT_FPS):
+    """The built-in `default` library: generated steps on DEFAULT_GRID, mirrored, fitted and refined by
+    engine.library; the fit is cached in `cache_dir` by content hash, so later builds only regenerate
+    the (deterministic) examples."""
+    from .library import Library
+
+    grid = DEFAULT_GRID if grid is None else grid
+    return Library.build(
+        DEFAULT_ID,
+        "Procedural walking steps (built in)",
+        humanoid_skeleton(),
+        default_examples(grid, fps),
+        default_parameters(grid),
+        HUMANOID_RIG,
+        fps=fps,
+        ankle_height=ANKLE_HEIGHT,
+        cache_dir=cache_dir,
+    )
+
+
+def root_relative_positions(root: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """Global joint positions minus the root position, (T, J, 3), of poses on the humanoid."""
+    skel = humanoid_skeleton()
+    local = np.broadcast_to(skel.offsets, rotations.shape[:-1] + (3,)).copy()
+    local[..., 0, :] = 0.0
+    return forward_kinematics(skel.parents, local, rotations)[1]
+
+
+def interpolation_error(library, points: np.ndarray, foot: str = "left", samples: int = 61) -> np.ndarray:
+    """RMS root-relative joint-position error (m) per parameter point (N, 4) of the library's blended
+    step against the generator's true step, both sampled at the same generic times."""
+    from .timewarp import generic_time_inverse
+
+    names = [p.name for p in library.parameters]
+    g = np.linspace(0.0, 3.0, samples)
+    out = []
+    for point in np.atleast_2d(points):
+        params = dict(zip(names, point))
+        truth, keys = generate_step(params, foot, library.fps)
+        blend = library.blend(params, foot)
+        true_root, true_rot, _ = truth.sample(generic_time_inverse(g, keys))
+        b_root, b_rot = blend.sample(generic_time_inverse(g, blend.keytimes))
+        d = root_relative_positions(b_root, b_rot) - root_relative_positions(true_root, true_rot)
+        out.append(np.sqrt(np.mean(np.sum(d * d, axis=-1))))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------------------------------------- checks
+def foot_lowest_points(global_rotations: np.ndarray, global_positions: np.ndarray, prefix: str) -> np.ndarray:
+    """Height (T,) of the lowest of heel, ball and toe tip of the humanoid's `prefix` ('Left'/'Right') foot."""
+    skel = humanoid_skeleton()
+    foot, toe = skel.index(prefix + "Foot"), skel.index(prefix + "ToeBase")
+    heel = global_positions[:, foot] + quat.mul_vec(global_rotations[:, foot], HEEL_POINT)
+    ball = global_positions[:, foot] + quat.mul_vec(global_rotations[:, foot], BALL_POINT)
+    tip = global_positions[:, toe] + quat.mul_vec(global_rotations[:, toe], skel.end_sites[toe])
+    return np.minimum(np.minimum(heel[:, 1], ball[:, 1]), tip[:, 1])
+
+
+def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping[str, float]) -> dict[str, float]:
+    """Plausibility figures of one step on the humanoid (generated or blended), in metres and degrees.
+
+    stance_drift_m: stance ankle's horizontal travel from heel strike until heel-off (HEEL_OFF of the step);
+    swing_clearance_m: highest lowest-point of the swing foot in flight above the higher of its two grounds
+    (i-2 at -rise in steady state, i at +rise); penetration_m: deepest foot point below its ground (stance
+    foot: 0; swing foot: its take-off ground before K1, the lower of both in flight, its landing ground at
+    K3); knee_min_deg/knee_max_deg: signed knee flexion (negative = hyperextension); max_speed_deg_s and
+    max_knee_speed_deg_s: joint angular speeds between frames.
+    """
+    p = _params(params)
+    k = np.asarray(keytimes, dtype=float)
+    grot, gpos = motion.global_transforms()
+    t = motion.times
+    swing = "Left" if foot == "left" else "Right"
+    stance = "Right" if foot == "left" else "Left"
+    skel = motion.skeleton
+    rise = p["rise_m"]
+    g_from, g_to = -rise, rise
+
+    heel_off = k[0] + HEEL_OFF * (k[-1] - k[0])
+    ankle = gpos[:, skel.index(stance + "Foot")]
+    early = t <= heel_off + 1e-9
+    drift = np.linalg.norm((ankle[early] - ankle[0])[:, [0, 2]], axis=-1).max()
+
+    low_swing = foot_lowest_points(grot, gpos, swing)
+    low_stance = foot_lowest_points(grot, gpos, stance)
+    flight = (t > k[1] + 1e-9) & (t < k[-1] - 1e-9)
+    ground = np.where(t <= k[1] + 1e-9, g_from, np.where(flight, min(g_from, g_to), g_to))
+    penetration = max(float(np.max(ground - low_swing)), float(np.max(-low_stance)), 0.0)
+    clearance = float(low_swing[flight].max() - max(g_from, g_to)) if flight.any() else 0.0
+
+    knees = [quat.to_scaled_axis(motion.rotations[:, skel.index(s + "Leg")])[:, 0] for s in ("Left", "Right")]
+    knees = np.degrees(np.stack(knees))
+    rel = quat.mul(quat.inv(motion.rotations[:-1]), motion.rotations[1:])
+    speed = np.degrees(quat.angle(rel)) * motion.fps
+    knee_cols = [skel.index("LeftLeg"), skel.index("RightLeg")]
+    return {
+        "stance_drift_m": float(drift),
+        "swing_clearance_m": clearance,
+        "penetration_m": penetration,
+        "knee_min_deg": float(knees.min()),
+        "knee_max_deg": float(knees.max()),
+        "max_speed_deg_s": float(speed.max()),
+        "max_knee_speed_deg_s": float(speed[:, knee_cols].max()),
+    }

@@ -1,0 +1,62 @@
+"""Analytic two-bone IK: the end reaches reachable targets, the middle joint stays a hinge toward the pole."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from engine import quat
+from engine.kinematics import forward_kinematics, two_bone_ik, two_bone_ik_local
+
+
+def _leg(n, rng, bend=0.3):
+    """Random hip orientations with a knee bent about the thigh's local X: globals and joint positions."""
+    parent = quat.normalize(rng.normal(size=(n, 4)) * [0.2, 0.2, 0.2, 1.0])
+    hip_local = quat.normalize(rng.normal(size=(n, 4)) * [0.3, 0.3, 0.3, 1.0])
+    knee_local = quat.from_axis_angle(np.broadcast_to([1.0, 0.0, 0.0], (n, 3)), np.full(n, bend))
+    parents = np.array([-1, 0, 1, 2])
+    offsets = np.array([[0.0, 0.0, 0.0], [0.0, -0.05, 0.0], [0.0, -0.43, 0.0], [0.0, -0.42, 0.0]])
+    local = np.broadcast_to(offsets, (n, 4, 3)).copy()
+    rots = np.stack([parent, hip_local, knee_local, quat.identity(n)], axis=1)
+    grot, gpos = forward_kinematics(parents, local, rots)
+    return parents, local, rots, grot, gpos
+
+
+def test_end_reaches_reachable_targets_and_knee_stays_a_hinge():
+    rng = np.random.default_rng(3)
+    n = 200
+    parents, local, rots, grot, gpos = _leg(n, rng)
+    hip, knee, ankle = gpos[:, 1], gpos[:, 2], gpos[:, 3]
+    direction = quat.normalize(rng.normal(size=(n, 4)))
+    target = hip + quat.mul_vec(direction, [0.0, -1.0, 0.0]) * rng.uniform(0.2, 0.84, (n, 1))
+    pole = np.broadcast_to([0.0, 0.0, 1.0], (n, 3))
+    new_hip, new_knee = two_bone_ik_local(grot[:, 0], grot[:, 1], grot[:, 2], hip, knee, ankle, target, pole)
+    rots2 = rots.copy()
+    rots2[:, 1], rots2[:, 2] = new_hip, new_knee
+    grot2, gpos2 = forward_kinematics(parents, local, rots2)
+    assert np.abs(gpos2[:, 3] - target).max() < 1e-9
+    axis = quat.to_scaled_axis(new_knee)
+    assert np.abs(axis[:, 1:]).max() < 1e-9  # still a pure rotation about the knee's own X axis
+    # The knee lies on the pole's side of the hip-target line.
+    u = (target - hip) / np.linalg.norm(target - hip, axis=-1, keepdims=True)
+    k = gpos2[:, 2] - hip
+    k_perp = k - np.sum(k * u, axis=-1, keepdims=True) * u
+    p_perp = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
+    ok = np.linalg.norm(p_perp, axis=-1) > 0.3
+    cos = np.sum(k_perp * p_perp, axis=-1) / (np.linalg.norm(k_perp, axis=-1) * np.linalg.norm(p_perp, axis=-1))
+    assert np.all(cos[ok] > 0.999)
+
+
+def test_unreachable_target_stretches_toward_it_and_straight_chain_bends_toward_pole():
+    hip = np.zeros(3)
+    knee = np.array([0.0, -0.43, 0.0])
+    ankle = np.array([0.0, -0.85, 0.0])
+    far = np.array([0.0, -2.0, 0.5])
+    root_delta, mid_delta = two_bone_ik(hip, knee, ankle, far, np.array([0.0, 0.0, 1.0]))
+    end = quat.mul_vec(root_delta, knee) + quat.mul_vec(quat.mul(root_delta, mid_delta), ankle - knee)
+    assert np.allclose(end / np.linalg.norm(end), far / np.linalg.norm(far), atol=1e-6)
+    near = np.array([0.0, -0.6, 0.0])
+    root_delta, mid_delta = two_bone_ik(hip, knee, ankle, near, np.array([0.0, 0.0, 1.0]))
+    new_knee = quat.mul_vec(root_delta, knee)
+    end = new_knee + quat.mul_vec(quat.mul(root_delta, mid_delta), ankle - knee)
+    assert np.allclose(end, near, atol=1e-9)
+    assert new_knee[2] > 0.1  # bent forward, toward the pole
