@@ -1,0 +1,166 @@
+"""Foot locking: a post-process that pins standing feet to their footprints and lifts swing feet over terrain.
+
+Each leg is solved by analytic two-bone IK (hip-knee-ankle); the foot's global rotation is then set
+directly, so the ankle joint absorbs the change. Weights blend every correction in and out smoothly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import quat
+from .gait import FEET, rig_indices
+from .kinematics import two_bone_ik
+from .skeleton import Skeleton
+
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Leg:
+    """Joint indices of one leg, the knee's bend direction in the thigh frame and the foot's contact points."""
+
+    foot: str
+    hip: int
+    knee: int
+    ankle: int
+    toe: int
+    chain: tuple[int, ...]  # root ... hip, knee, ankle
+    pole_local: np.ndarray  # direction the knee points, in the thigh's (hip joint's) frame
+    heel_local: np.ndarray  # sole point below the ankle, in the foot's frame
+    toe_tip: np.ndarray | None  # toe end-site offset in the toe's frame
+
+
+@dataclass
+class FootTarget:
+    """Where one foot should be, per frame: ankle position and foot global rotation, a weight and a lift.
+
+    Weight 0 keeps the input pose, 1 reaches the target; `lift` (metres) raises the ankle on top.
+    """
+
+    ankle: np.ndarray  # (F, 3)
+    rotation: np.ndarray  # (F, 4)
+    weight: np.ndarray  # (F,)
+    lift: np.ndarray | None = None  # (F,)
+
+
+def chain_to(parents: np.ndarray, joint: int) -> tuple[int, ...]:
+    out = []
+    while joint >= 0:
+        out.append(int(joint))
+        joint = int(parents[joint])
+    return tuple(out[::-1])
+
+
+def chain_transforms(
+    skeleton: Skeleton, chain: tuple[int, ...], root_positions: np.ndarray, rotations: np.ndarray
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Global rotations and positions of the joints of `chain` (root first) only: cheaper than full FK."""
+    grot = {chain[0]: rotations[..., chain[0], :]}
+    gpos = {chain[0]: root_positions}
+    for p, j in zip(chain[:-1], chain[1:]):
+        gpos[j] = quat.mul_vec(grot[p], skeleton.offsets[j]) + gpos[p]
+        grot[j] = quat.mul(grot[p], rotations[..., j, :])
+    return grot, gpos
+
+
+def make_legs(
+    skeleton: Skeleton,
+    rig: Mapping[str, str],
+    ankle_height: float,
+    flat_foot_rotation: Mapping[str, np.ndarray],
+    sample_rotations: np.ndarray | None = None,
+    sample_root: np.ndarray | None = None,
+) -> dict[str, Leg]:
+    """Legs of a rig. `flat_foot_rotation[foot]` is the foot's global rotation when it stands flat at yaw 0
+    (gives the sole point below the ankle); sample frames, when given, show which way the knee bends."""
+    idx = rig_indices(skeleton, rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")])
+    legs = {}
+    for foot in FEET:
+        hip, knee, ankle, toe = (idx[f"{foot}_{r}"] for r in ("hip", "knee", "ankle", "toe"))
+        chain = chain_to(skeleton.parents, ankle)
+        if chain[-3:] != (hip, knee, ankle):
+            raise ValueError(f"{foot} leg: ankle's parent must be the knee and the knee's the hip")
+        pole = np.array([0.0, 0.0, 1.0])
+        if sample_rotations is not None:
+            root = np.zeros(sample_rotations.shape[:-2] + (3,)) if sample_root is None else sample_root
+            grot, gpos = chain_transforms(skeleton, chain, root, sample_rotations)
+            a, b, c = gpos[hip], gpos[knee], gpos[ankle]
+            axis = (c - a) / np.maximum(np.linalg.norm(c - a, axis=-1, keepdims=True), 1e-12)
+            off = (b - a) - np.sum((b - a) * axis, axis=-1, keepdims=True) * axis
+            local = quat.mul_vec(quat.inv(grot[hip]), off)
+            weight = np.linalg.norm(off, axis=-1)
+            if np.sum(weight) > 1e-6:
+                pole = np.sum(local, axis=tuple(range(local.ndim - 1)))
+                pole = pole / max(np.linalg.norm(pole), 1e-12)
+        heel = quat.mul_vec(quat.inv(np.asarray(flat_foot_rotation[foot], dtype=float)), -float(ankle_height) * UP)
+        tip = skeleton.end_sites.get(toe)
+        legs[foot] = Leg(foot, hip, knee, ankle, toe, chain, pole, heel, None if tip is None else np.asarray(tip))
+    return legs
+
+
+def foot_points(
+    skeleton: Skeleton, leg: Leg, root_positions: np.ndarray, rotations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ankle (F, 3), foot global rotation (F, 4) and contact points (F, P, 3): heel, toe joint, toe tip."""
+    grot, gpos = chain_transforms(skeleton, leg.chain, root_positions, rotations)
+    ankle, foot_rot = gpos[leg.ankle], grot[leg.ankle]
+    heel = ankle + quat.mul_vec(foot_rot, leg.heel_local)
+    toe = ankle + quat.mul_vec(foot_rot, skeleton.offsets[leg.toe])
+    points = [heel, toe]
+    if leg.toe_tip is not None:
+        points.append(toe + quat.mul_vec(quat.mul(foot_rot, rotations[..., leg.toe, :]), leg.toe_tip))
+    return ankle, foot_rot, np.stack(points, axis=-2)
+
+
+def lock_legs(
+    skeleton: Skeleton,
+    legs: Mapping[str, Leg],
+    root_positions: np.ndarray,
+    rotations: np.ndarray,
+    targets: Mapping[str, FootTarget],
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """New local rotations (F, J, 4) with each targeted leg solved, and per foot the distance (F,) by which
+    the ankle still misses its target (non-zero only where the leg cannot reach: it is then stretched)."""
+    rotations = np.array(rotations, dtype=float)
+    missing = {}
+    for foot, target in targets.items():
+        leg = legs[foot]
+        grot, gpos = chain_transforms(skeleton, leg.chain, root_positions, rotations)
+        a, b, c = gpos[leg.hip], gpos[leg.knee], gpos[leg.ankle]
+        w = np.clip(np.asarray(target.weight, dtype=float), 0.0, 1.0)
+        goal = c + w[..., None] * (np.asarray(target.ankle) - c)
+        if target.lift is not None:
+            goal = goal + np.asarray(target.lift)[..., None] * UP
+        goal_rot = quat.slerp(grot[leg.ankle], target.rotation, w)
+        pole = quat.mul_vec(grot[leg.hip], leg.pole_local)
+        root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
+        new_hip = quat.mul(root_delta, grot[leg.hip])
+        new_knee = quat.mul(root_delta, quat.mul(mid_delta, grot[leg.knee]))
+        parent = grot[int(skeleton.parents[leg.hip])]
+        rotations[..., leg.hip, :] = quat.mul(quat.inv(parent), new_hip)
+        rotations[..., leg.knee, :] = quat.mul(quat.inv(new_hip), new_knee)
+        rotations[..., leg.ankle, :] = quat.normalize(quat.mul(quat.inv(new_knee), goal_rot))
+        reached = a + quat.mul_vec(new_hip, skeleton.offsets[leg.knee]) + quat.mul_vec(new_knee, skeleton.offsets[leg.ankle])
+        missing[foot] = np.linalg.norm(reached - goal, axis=-1)
+    return rotations, missing
+
+
+def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:
+    """A smooth lift (F,) that is at least `required` (F,) everywhere: running max, then a Hann average.
+
+    Averaging over ±h of a ±h running max never drops below the centre value, so clearance is kept.
+    """
+    r = np.maximum(np.asarray(required, dtype=float), 0.0)
+    h = int(half_width)
+    if h < 1 or not np.any(r > 0):
+        return r
+    padded = np.pad(r, h)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
+    peak = np.pad(windows.max(axis=-1), h, mode="edge")
+    kernel = np.hanning(2 * h + 3)[1:-1]
+    kernel /= kernel.sum()
+    return np.convolve(peak, kernel, mode="valid")

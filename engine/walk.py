@@ -1,0 +1,750 @@
+"""Walk synthesis (SEED §6): footprints in, one continuous walk out — steps blended from a library,
+placed at their stance footprints, joined by offset smoothing on one clock, then feet locked by leg IK.
+
+How a walk is cut into steps: footstep 0 is planted (heel strike) at frame 0; step i (i = 1 .. n-1)
+lands footstep i with the other foot standing on footstep i-1. Step 1's swing foot starts from where
+the blended step puts it (the library's steady-state mirror behind footstep 0), so the walk begins in
+stride and every listed footprint is stood on; the last frame is the heel strike on footstep n-1.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import quat
+from .footlock import FootTarget, Leg, chain_to, chain_transforms, foot_points, lock_legs, make_legs, smooth_lift
+from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
+from .motion import Motion
+from .terrain import Terrain, TerrainError
+
+MIN_FOOTSTEPS = 3
+MAX_FOOTSTEPS = 1000
+FPS_RANGE = (1.0, 1000.0)
+BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
+LOCK_FADE_S = 0.12  # foot-lock weight fades out after toe-off and in before heel strike over this long
+SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
+PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
+REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered
+UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
+FLAT_TOLERANCE_M = 0.0005  # a standing foot is flat while ankle and toe are this close to their lowest
+# Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
+# when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
+FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
+PARAMETER_FIELD = {"forward_m": "position", "lateral_m": "position", "rise_m": "position", "turn_deg": "yaw_deg"}
+
+
+class WalkError(ValueError):
+    """Invalid walk input; `.errors` lists every problem as {"footstep": i | None, "field", "message"}."""
+
+    def __init__(self, errors: Sequence[Mapping]):
+        self.errors = [dict(e) for e in errors]
+        super().__init__("; ".join(_describe_error(e) for e in self.errors) or "invalid walk")
+
+
+def _describe_error(e: Mapping) -> str:
+    where = f"footsteps[{e['footstep']}].{e['field']}" if e.get("footstep") is not None else e["field"]
+    return f"{where}: {e['message']}"
+
+
+def _error(index, field_name, message) -> dict:
+    return {"footstep": index, "field": field_name, "message": message}
+
+
+# ---------------------------------------------------------------------------------------- input
+
+
+@dataclass(frozen=True)
+class Footstep:
+    """A validated footprint: index in the walk, foot, ground point (3,) and heading (radians)."""
+
+    index: int
+    foot: str
+    position: np.ndarray
+    yaw: float
+
+    def to_dict(self) -> dict:
+        return {"foot": self.foot, "position": [float(v) for v in self.position], "yaw_deg": float(np.degrees(self.yaw))}
+
+
+def _field(raw, name, default=None):
+    if isinstance(raw, Mapping):
+        return raw.get(name, default)
+    return getattr(raw, name, default)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
+    """One footstep {"foot", "position": [x, y, z], "yaw_deg"}; y may be null: the terrain's height there
+    (0 without a terrain). Raises WalkError listing every bad field of this footstep."""
+    errors = []
+    if not isinstance(raw, Mapping) and not hasattr(raw, "foot"):
+        raise WalkError([_error(index, "footstep", "must be an object with foot, position and yaw_deg")])
+    foot = _field(raw, "foot")
+    if foot not in FEET:
+        errors.append(_error(index, "foot", f"must be 'left' or 'right', got {foot!r}"))
+    pos = _field(raw, "position")
+    xyz = None
+    if not isinstance(pos, (list, tuple, np.ndarray)) or len(pos) != 3:
+        errors.append(_error(index, "position", "must be [x, y, z] (y may be null to take the terrain height)"))
+    else:
+        bad = [k for k, v in enumerate(pos) if not (k == 1 and v is None) and not (_is_number(v) and np.isfinite(v))]
+        if bad:
+            errors.append(_error(index, "position", f"component(s) {bad} must be finite numbers, got {list(pos)}"))
+        else:
+            y = pos[1]
+            if y is None:
+                y = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
+            xyz = np.array([float(pos[0]), float(y), float(pos[2])])
+    yaw = _field(raw, "yaw_deg", None)
+    if not (_is_number(yaw) and np.isfinite(yaw)):
+        errors.append(_error(index, "yaw_deg", f"must be a finite number of degrees, got {yaw!r}"))
+    if errors:
+        raise WalkError(errors)
+    return Footstep(index, foot, xyz, float(np.radians(yaw)))
+
+
+def check_sequence(footsteps: Sequence[Footstep]) -> list[dict]:
+    """Errors of the sequence as a whole: alternation of feet (counts are checked by the caller)."""
+    return [
+        _error(b.index, "foot", f"feet must alternate: footsteps {a.index} and {b.index} are both {b.foot}")
+        for a, b in zip(footsteps[:-1], footsteps[1:])
+        if a.foot == b.foot
+    ]
+
+
+@dataclass
+class StepPlan:
+    """What step i (landing footstep i from stance footstep i-1) asks of the library."""
+
+    footstep: int
+    foot: str  # the swing foot, landing on footstep `footstep`
+    requested: dict  # all four measured parameters
+    params: dict  # the library's parameters, clamped to its domain
+    clamped: bool
+
+
+def hard_limits(library) -> dict[str, tuple[float, float]]:
+    """Per parameter, the range beyond which a step is impossible: the domain widened by its width
+    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m."""
+    out = dict(FALLBACK_HARD_LIMITS)
+    for spec in library.parameters:
+        width = spec.max - spec.min
+        out[spec.name] = (spec.min - max(width, abs(spec.min)), spec.max + max(width, abs(spec.max)))
+    return out
+
+
+def plan_step(library, stance: Footstep, landing: Footstep, limits=None) -> tuple[StepPlan, list[dict]]:
+    """Parameters of the step stance -> landing (engine.gait.step_parameters), clamped by the library;
+    errors for parameters no human could reach."""
+    values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
+    requested = {name: float(v) for name, v in zip(STEP_PARAMETERS, values)}
+    errors = []
+    for name, (lo, hi) in (limits or hard_limits(library)).items():
+        v = requested.get(name)
+        if v is not None and not lo <= v <= hi:
+            unit = "°" if name.endswith("_deg") else " m"
+            errors.append(_error(landing.index, PARAMETER_FIELD.get(name, "position"),
+                                 f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
+                                 f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
+    known = {spec.name for spec in library.parameters}
+    params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
+    return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
+
+
+def _clamp_error(library, plan: StepPlan) -> dict:
+    parts = []
+    for spec in library.parameters:
+        v = plan.requested.get(spec.name, spec.typical)
+        if not spec.min <= v <= spec.max:
+            parts.append(f"{spec.name} = {v:.3g} outside [{spec.min:g}, {spec.max:g}]")
+    return _error(plan.footstep, "position", "step outside the library's domain (strict): " + ", ".join(parts))
+
+
+def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
+    """Every input problem at once -> WalkError; else (footsteps, step plans, terrain)."""
+    errors = []
+    try:
+        terrain = Terrain.from_spec(terrain)
+    except TerrainError as e:
+        errors.append(_error(None, f"terrain.{e.field}", e.message))
+        terrain = None
+    if not (_is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        errors.append(_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}, got {fps!r}"))
+    if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
+        raise WalkError(errors + [_error(None, "footsteps", "must be a list of footsteps")])
+    raw = list(footsteps)
+    if not MIN_FOOTSTEPS <= len(raw) <= MAX_FOOTSTEPS:
+        errors.append(_error(None, "footsteps", f"{len(raw)} footsteps; a walk needs {MIN_FOOTSTEPS} to {MAX_FOOTSTEPS}"))
+        if len(raw) > MAX_FOOTSTEPS:
+            raise WalkError(errors)
+    parsed = []
+    for i, r in enumerate(raw):
+        try:
+            parsed.append(parse_footstep(r, i, terrain))
+        except WalkError as e:
+            errors.extend(e.errors)
+    plans = []
+    if len(parsed) == len(raw):
+        errors.extend(check_sequence(parsed))
+        limits = hard_limits(library)
+        for a, b in zip(parsed[:-1], parsed[1:]):
+            if a.foot == b.foot:
+                continue
+            plan, errs = plan_step(library, a, b, limits)
+            errors.extend(errs)
+            if strict and plan.clamped:
+                errors.append(_clamp_error(library, plan))
+            plans.append(plan)
+    if errors:
+        raise WalkError(errors)
+    return parsed, plans, terrain
+
+
+# ---------------------------------------------------------------------------------------- output
+
+
+@dataclass
+class WalkChunk:
+    """The frames of one step as soon as it is synthesised (`metrics` only on the closing chunk)."""
+
+    footstep: int
+    foot: str
+    start_frame: int
+    root_positions: np.ndarray  # (k, 3)
+    rotations: np.ndarray  # (k, J, 4)
+    params: dict
+    clamped: bool
+    step: dict | None = None  # the step's entry of Walk.steps, on the chunk that completes it
+    metrics: dict | None = None
+
+    def get(self, key, default=None):
+        return getattr(self, key, default)
+
+
+@dataclass
+class Walk:
+    motion: Motion
+    steps: list[dict]
+    metrics: dict
+    footsteps: list[dict] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------------- helpers
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+_STANCE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def library_legs(library) -> dict[str, Leg]:
+    """Legs of the library's rig; the flat foot and the knee direction come from one typical step per foot."""
+    try:
+        return _STANCE_CACHE[library]
+    except (KeyError, TypeError):
+        pass
+    if library.ankle_height is None:
+        raise ValueError("the library has no ankle height: walks need one")
+    typical = {spec.name: spec.typical for spec in library.parameters}
+    flat, samples = {}, []
+    for swing in FEET:
+        blend = library.blend(typical, swing)
+        k0, k3 = blend.keytimes[0], blend.keytimes[-1]
+        times = k0 + (k3 - k0) * np.linspace(0.0, 1.0, 21)
+        root, rot = blend.sample(times)
+        samples.append((root, rot))
+        stance = other_foot(swing)
+        ankle = library.skeleton.index(library.rig[f"{stance}_ankle"])
+        grot, _ = chain_transforms(library.skeleton, chain_to(library.skeleton.parents, ankle), root, rot)
+        flat[stance] = grot[ankle][10]  # mid-stance (the stance frame has yaw 0)
+    root = np.concatenate([s[0] for s in samples])
+    rot = np.concatenate([s[1] for s in samples])
+    legs = make_legs(library.skeleton, library.rig, library.ankle_height, flat, rot, root)
+    try:
+        _STANCE_CACHE[library] = legs
+    except TypeError:
+        pass
+    return legs
+
+
+def _place(yaw_q, origin, pos, rot):
+    """Rigid placement of positions (..., 3) and global rotations (..., 4) at a footprint's yaw and origin."""
+    return origin + quat.mul_vec(yaw_q, pos), quat.mul(yaw_q, rot)
+
+
+# ---------------------------------------------------------------------------------------- synthesis
+
+
+@dataclass
+class _FootEnd:
+    ankle: np.ndarray  # (3,) world
+    rotation: np.ndarray  # (4,)
+
+
+class WalkSynthesizer:
+    """Builds a walk one footstep at a time (causal: step i uses footsteps <= i only).
+
+    `add(footstep)` validates it against the previous ones and returns the new step's frames (None for
+    footstep 0); `finish()` returns the closing frame and the metrics; `walk()` the whole Walk.
+    A footstep that fails validation raises WalkError and leaves the state unchanged.
+    """
+
+    def __init__(self, library, *, fps: float = 60.0, foot_locking: bool = True, strict: bool = False,
+                 terrain=None, blend_window_s: float = BLEND_WINDOW_S):
+        errors = []
+        try:
+            self.terrain = Terrain.from_spec(terrain)
+        except TerrainError as e:
+            errors.append(_error(None, f"terrain.{e.field}", e.message))
+        if not (_is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+            errors.append(_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}"))
+        if errors:
+            raise WalkError(errors)
+        self.library = library
+        self.skeleton = library.skeleton
+        self.fps = float(fps)
+        self.foot_locking = bool(foot_locking)
+        self.strict = bool(strict)
+        self.blend_window_s = float(blend_window_s)
+        self.legs = library_legs(library)
+        self.limits = hard_limits(library)
+        self.footsteps: list[Footstep] = []
+        self.steps: list[dict] = []
+        self.clock = 0.0  # start time of the next step
+        self.frame_count = 0
+        self.closed = False
+        self._end_pose = None  # (root (3,), rotations (J, 4)) placed, at the end of the last step
+        self._foot_end: dict[str, _FootEnd] = {}
+        self._context = None  # the last step's inputs: `finish` emits its closing frame from them
+        self._drop_end = 0.0  # root lowered at the end of the last step (so legs reach), carried on
+        self._chunks_root: list[np.ndarray] = []
+        self._chunks_rot: list[np.ndarray] = []
+        self._frame_info: list[dict] = []
+
+    # -------------------------------------------------------------- public
+    def add(self, footstep, *, last: bool = False) -> WalkChunk | None:
+        if self.closed:
+            raise WalkError([_error(len(self.footsteps), "footstep", "the walk is already finished")])
+        index = len(self.footsteps)
+        if index >= MAX_FOOTSTEPS:
+            raise WalkError([_error(index, "footstep", f"at most {MAX_FOOTSTEPS} footsteps per walk")])
+        fs = parse_footstep(footstep, index, self.terrain)
+        if index == 0:
+            self.footsteps.append(fs)
+            return None
+        prev = self.footsteps[-1]
+        errors = check_sequence([prev, fs])
+        if errors:
+            raise WalkError(errors)
+        plan, errors = plan_step(self.library, prev, fs, self.limits)
+        if self.strict and plan.clamped:
+            errors.append(_clamp_error(self.library, plan))
+        if errors:
+            raise WalkError(errors)
+        self.footsteps.append(fs)
+        return self._synthesize(plan, last=last)
+
+    def add_planned(self, fs: Footstep, plan: StepPlan | None, last: bool) -> WalkChunk | None:
+        """`add` for input already checked by `validate_walk`."""
+        self.footsteps.append(fs)
+        return None if plan is None else self._synthesize(plan, last=last)
+
+    def finish(self) -> WalkChunk:
+        """Close the walk: the frame on the last heel strike (if not yet sent) and the metrics."""
+        if len(self.footsteps) < MIN_FOOTSTEPS and not self.closed:
+            raise WalkError([_error(None, "footsteps", f"{len(self.footsteps)} footsteps; a walk needs at least {MIN_FOOTSTEPS}")])
+        chunk = None
+        if not self.closed:
+            chunk = self._closing_frame()
+            self.closed = True
+        metrics = self.metrics()
+        if chunk is None:
+            last = self.steps[-1]
+            chunk = WalkChunk(last["footstep"], last["foot"], self.frame_count, np.zeros((0, 3)),
+                              np.zeros((0, self.skeleton.joint_count, 4)), last["params"], last["clamped"])
+        chunk.metrics = metrics
+        return chunk
+
+    def motion(self) -> Motion:
+        root = np.concatenate(self._chunks_root) if self._chunks_root else np.zeros((0, 3))
+        rot = np.concatenate(self._chunks_rot) if self._chunks_rot else np.zeros((0, self.skeleton.joint_count, 4))
+        return Motion(self.skeleton, self.fps, root, rot)
+
+    def walk(self) -> Walk:
+        if not self.closed:
+            self.finish()
+        return Walk(self.motion(), [dict(s) for s in self.steps], self.metrics(),
+                    [f.to_dict() for f in self.footsteps])
+
+    # -------------------------------------------------------------- one step
+    def _synthesize(self, plan: StepPlan, last: bool) -> WalkChunk:
+        stance, landing = self.footsteps[-2], self.footsteps[-1]
+        blend = self.library.blend(plan.params, plan.foot)
+        k = np.asarray(blend.keytimes, dtype=float)
+        duration = float(k[-1] - k[0])
+        t_start, t_end = self.clock, self.clock + duration
+        first = self.frame_count
+        stop = max(int(np.ceil(t_end * self.fps - 1e-9)), first)  # frames first .. stop-1 lie in [t_start, t_end)
+        if last:
+            stop += 1  # the closing frame: heel strike on the last footprint (held if it falls between frames)
+        context = (plan, blend, stance, landing, t_start, self._end_pose, self._foot_end.get(plan.foot), self._drop_end)
+        root_out, rot_out, info, end_pose, stance_end = self._step_frames(context, np.arange(first, stop))
+        self._context = context
+        self._end_pose = end_pose
+        self._drop_end = info["drop_end"]
+        self._foot_end[other_foot(plan.foot)] = stance_end
+        self._commit(root_out, rot_out, info)
+        self.frame_count = stop
+        self.clock = t_end
+        step = {
+            "footstep": plan.footstep,
+            "foot": plan.foot,
+            "start_frame": int(first),
+            "end_frame": int(stop - 1),  # inclusive; the next step starts at end_frame + 1
+            "params": dict(plan.params),
+            "clamped": plan.clamped,
+            "requested": dict(plan.requested),
+            "duration_s": duration,
+        }
+        self.steps.append(step)
+        if last:
+            self.closed = True
+        return WalkChunk(plan.footstep, plan.foot, int(first), root_out, rot_out, dict(plan.params), plan.clamped, step)
+
+    def _closing_frame(self) -> WalkChunk | None:
+        """The frame on the last heel strike, when the walk was fed without `last=True`."""
+        if self._context is None:
+            return None
+        frame = self.frame_count
+        root_out, rot_out, info, _, _ = self._step_frames(self._context, np.array([frame]), closing=True)
+        self._commit(root_out, rot_out, info)
+        self.frame_count += 1
+        step = self.steps[-1]
+        step["end_frame"] = frame
+        return WalkChunk(step["footstep"], step["foot"], frame, root_out, rot_out, step["params"], step["clamped"], step)
+
+    def _commit(self, root_out, rot_out, info):
+        if len(rot_out):
+            prev = self._chunks_rot[-1][-1] if self._chunks_rot and len(self._chunks_rot[-1]) else None
+            if prev is not None:
+                rot_out[:] = quat.unroll(np.concatenate([prev[None], rot_out]), axis=0)[1:]
+            else:
+                rot_out[:] = quat.unroll(rot_out, axis=0)
+        self._chunks_root.append(root_out)
+        self._chunks_rot.append(rot_out)
+        self._frame_info.append(info)
+
+    def _step_frames(self, context, frames: np.ndarray, closing: bool = False):
+        """Frames (global indices) of one step: blended, placed, offset-smoothed, feet locked."""
+        plan, blend, stance, landing, t_start, prev_end, swing_start, prev_drop = context
+        k = np.asarray(blend.keytimes, dtype=float)
+        k0, k3 = float(k[0]), float(k[-1])
+        n = len(frames)
+        local = np.clip(k0 + frames / self.fps - t_start, k0, k3)
+        root_raw, rot_raw = blend.sample(np.concatenate([local, [k0, k3]]))
+        yaw_q = quat.from_yaw(stance.yaw)
+
+        # Place at the stance footprint: root translation and root rotation by its yaw and position.
+        root = stance.position + quat.mul_vec(yaw_q, root_raw)
+        rot = np.array(rot_raw, dtype=float)
+        rot[:, 0] = quat.mul(yaw_q, rot[:, 0])
+        end_pose = (root[-1].copy(), rot[-1].copy())
+
+        # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), f falling smoothly from 1 to 0.
+        root_out, rot_out = root[:n].copy(), rot[:n].copy()
+        if prev_end is not None and n:
+            window = max(min(self.blend_window_s, k3 - k0), 1e-6)
+            f = 1.0 - _smoothstep((local - k0) / window)
+            d_root = prev_end[0] - root[-2]
+            d_rot = quat.align_hemisphere(quat.mul(prev_end[1], quat.inv(rot[-2])), quat.identity())
+            root_out += f[:, None] * d_root
+            partial = quat.slerp(quat.identity(d_rot.shape[:-1]), d_rot, np.broadcast_to(f[:, None], (n, d_rot.shape[0])))
+            rot_out = quat.mul(partial, rot_out)
+
+        swing, stance_foot = plan.foot, other_foot(plan.foot)
+        feet = self._foot_tracks(root_raw, rot_raw, yaw_q, stance.position)
+        targets, info = self._targets(plan, feet, local, k, stance, landing, swing_start)
+        info["drop_end"] = 0.0
+        if self.foot_locking and n:
+            reach_weight = {stance_foot: np.ones(n), swing: info.pop("w_on")}
+            window = max(min(self.blend_window_s, k3 - k0), 1e-6)
+            carried = prev_drop * (1.0 - _smoothstep((local - k0) / window))
+            drop = np.maximum(self._reach_drop(targets, reach_weight, root_out, rot_out), carried)
+            root_out[:, 1] -= drop
+            info["drop_end"] = float(drop[-1])
+            if self.terrain is not None:
+                targets[swing].lift = self._swing_lift(targets[swing], root_out, rot_out, swing)
+            rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets)
+            info["missing"] = missing
+        else:
+            info.pop("w_on")
+            info["missing"] = {f: np.zeros(n) for f in FEET}
+        stance_end = _FootEnd(feet[stance_foot][0][-1], feet[stance_foot][1][-1])
+        return root_out, rot_out, info, end_pose, stance_end
+
+    def _foot_tracks(self, root_raw, rot_raw, yaw_q, origin):
+        """Per foot: placed ankle (T+2, 3) and foot rotation (T+2, 4) of the blended step, and its raw ankle/toe heights."""
+        out = {}
+        for foot, leg in self.legs.items():
+            grot, gpos = chain_transforms(self.skeleton, leg.chain, root_raw, rot_raw)
+            ankle, rot = gpos[leg.ankle], grot[leg.ankle]
+            toe_y = (ankle + quat.mul_vec(rot, self.skeleton.offsets[leg.toe]))[:, 1]
+            pos, frot = _place(yaw_q, origin, ankle, rot)
+            out[foot] = (pos, frot, ankle[:, 1], toe_y)
+        return out
+
+    def _targets(self, plan, feet, local, k, stance, landing, start):
+        """Foot-lock targets for this step's frames, and which footprint each foot stands on (for metrics)."""
+        n = len(local)
+        swing, stance_foot = plan.foot, other_foot(plan.foot)
+        k0, k1, k3 = float(k[0]), float(k[1]), float(k[-1])
+        fade = max(min(LOCK_FADE_S, 0.45 * (k3 - k1)), 1e-6)
+        # Stance foot: the blended step's own stance foot, placed on its footprint (heel/toe roll kept).
+        s_pos, s_rot, s_raw_y, s_toe_y = feet[stance_foot]
+        targets = {stance_foot: FootTarget(s_pos[:n], s_rot[:n], np.ones(n))}
+        # Swing foot, before toe-off: its own roll-off motion carried over from where it stood at the
+        # end of the previous step (continuity), then after toe-off free, then landing on its footprint.
+        g_pos, g_rot = feet[swing][0], feet[swing][1]
+        if start is None:
+            start = _FootEnd(g_pos[-2], g_rot[-2])
+        carry = quat.mul(start.rotation, quat.inv(g_rot[-2]))
+        off_pos = start.ankle + quat.mul_vec(carry, g_pos[:n] - g_pos[-2])
+        off_rot = quat.mul(carry, g_rot[:n])
+        # Landing: move the blended landing onto the requested footprint (the interpolation error).
+        toe_off = self.skeleton.offsets[self.legs[swing].toe]
+        land_ankle, land_rot = g_pos[-1], g_rot[-1]
+        toe_dir = quat.mul_vec(land_rot, toe_off)
+        land_yaw = np.arctan2(toe_dir[0], toe_dir[2])
+        lift_at_strike = (feet[stance_foot][0][-2][1] - self.library.ankle_height) - stance.position[1]
+        turn = quat.from_yaw(landing.yaw - land_yaw)
+        goal = landing.position + np.array([0.0, self.library.ankle_height + lift_at_strike, 0.0])
+        on_pos = goal + quat.mul_vec(turn, g_pos[:n] - land_ankle)
+        on_rot = quat.mul(turn, g_rot[:n])
+        w_off = 1.0 - _smoothstep((local - k1) / fade)
+        w_on = _smoothstep((local - (k3 - fade)) / fade)
+        weight = np.clip(w_off + w_on, 0.0, 1.0)
+        use_off = w_off >= w_on
+        ankle = np.where(use_off[:, None], off_pos, on_pos)
+        rotation = np.where(use_off[:, None], off_rot, on_rot)
+        targets[swing] = FootTarget(ankle, rotation, weight)
+        # Standing footprints: the stance foot on footstep i-1 (flat while ankle and toe are at their
+        # lowest), the swing foot on i-2 until toe-off, and on i at the heel strike.
+        flat = (s_raw_y[:n] <= s_raw_y.min() + FLAT_TOLERANCE_M) & (s_toe_y[:n] <= s_toe_y.min() + FLAT_TOLERANCE_M)
+        on = {
+            stance_foot: np.full(n, stance.index),
+            swing: np.where(local <= k1, landing.index - 2, np.where(local >= k3 - 1e-9, landing.index, -1)),
+        }
+        info = {"on": on, "flat": {stance_foot: flat, swing: np.zeros(n, bool)}, "weight": {f: targets[f].weight for f in FEET},
+                "footstep": plan.footstep, "w_on": w_on,
+                "phase": {stance_foot: np.full(n, PHASES.index("stance")),
+                          swing: np.select([local <= k1, w_on > 0.0], [PHASES.index("roll-off"), PHASES.index("landing")],
+                                           PHASES.index("swing"))}}
+        return targets, info
+
+    def _reach_drop(self, targets, reach_weight, root, rot) -> np.ndarray:
+        """How far (F,) to lower the root so every standing or landing ankle target is within reach
+        (at most REACH_FRACTION of the straight leg), smoothed so it never pops."""
+        need = np.zeros(len(root))
+        for foot, w in reach_weight.items():
+            leg, target = self.legs[foot], targets[foot]
+            grot, gpos = chain_transforms(self.skeleton, leg.chain, root, rot)
+            hip, ankle = gpos[leg.hip], gpos[leg.ankle]
+            goal = ankle + (target.weight[:, None]) * (target.ankle - ankle)
+            reach = REACH_FRACTION * (np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
+            d = goal - hip
+            horizontal2 = d[:, 0] ** 2 + d[:, 2] ** 2
+            allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - horizontal2, 0.0))
+            need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
+        return smooth_lift(need, max(int(round(0.08 * self.fps)), 1))
+
+    def _swing_lift(self, target: FootTarget, root, rot, foot) -> np.ndarray:
+        """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain."""
+        leg = self.legs[foot]
+        ankle, frot, _ = foot_points(self.skeleton, leg, root, rot)
+        w = target.weight
+        pos = ankle + w[:, None] * (target.ankle - ankle)
+        r = quat.slerp(frot, target.rotation, w)
+        toe = pos + quat.mul_vec(r, self.skeleton.offsets[leg.toe])
+        pts = [pos + quat.mul_vec(r, leg.heel_local), toe]
+        if leg.toe_tip is not None:
+            pts.append(toe + quat.mul_vec(quat.mul(r, rot[:, leg.toe]), leg.toe_tip))
+        pts = np.stack(pts, axis=1)
+        free = 1.0 - w
+        # Clearance shrinks to zero as the foot settles on its footprint; none once it stands.
+        need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * free[:, None] - pts[..., 1], axis=1)
+        required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
+        half = max(int(round(0.04 * self.fps)), 1)
+        return smooth_lift(required, half) * _smoothstep(free / 0.15)
+
+    # -------------------------------------------------------------- metrics
+    def metrics(self) -> dict:
+        return walk_metrics(self)
+
+
+# ---------------------------------------------------------------------------------------- metrics
+
+
+def _stats(values: np.ndarray) -> tuple[float | None, float | None]:
+    if values.size == 0:
+        return None, None
+    return float(np.max(values)), float(np.mean(values))
+
+
+def walk_metrics(synth: WalkSynthesizer) -> dict:
+    """Quality measured on the output frames themselves (forward kinematics of the final motion)."""
+    motion = synth.motion()
+    n = motion.frame_count
+    if n == 0:
+        return {"frame_count": 0}
+    info = synth._frame_info
+    on = {f: np.concatenate([i["on"][f] for i in info]) for f in FEET}
+    flat = {f: np.concatenate([i["flat"][f] for i in info]) for f in FEET}
+    weight = {f: np.concatenate([i["weight"][f] for i in info]) for f in FEET}
+    missing = {f: np.concatenate([i["missing"][f] for i in info]) for f in FEET}
+    owner = np.concatenate([np.full(len(i["weight"][FEET[0]]), i["footstep"]) for i in info])
+    phase = {f: np.concatenate([i["phase"][f] for i in info]) for f in FEET}
+    ankles, points = {}, {}
+    for foot, leg in synth.legs.items():
+        ankle, _, pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations)
+        ankles[foot], points[foot] = ankle, pts
+
+    per_footstep = []
+    all_h, all_v, skates = [], [], []
+    for fs in synth.footsteps:
+        foot = fs.foot
+        standing = on[foot] == fs.index
+        sel = standing & flat[foot]
+        entry = {"footstep": fs.index, "foot": foot, "flat_frames": int(sel.sum())}
+        if not sel.any():
+            sel = standing  # e.g. the last footprint: only its heel-strike frame
+            entry["vertical_max_m"] = entry["vertical_mean_m"] = None
+        else:
+            lowest = np.minimum(ankles[foot][sel, 1], points[foot][sel, 1:, 1].min(axis=1)) if points[foot].shape[1] > 2 \
+                else points[foot][sel, :, 1].min(axis=1)
+            v = np.abs(lowest - fs.position[1])
+            entry["vertical_max_m"], entry["vertical_mean_m"] = _stats(v)
+            all_v.append(v)
+            a = ankles[foot][sel]
+            entry["skate_m"] = float(np.max(np.linalg.norm(a - a[0], axis=-1)))
+            skates.append(entry["skate_m"])
+        if sel.any():
+            h = np.linalg.norm(ankles[foot][sel][:, [0, 2]] - fs.position[[0, 2]], axis=-1)
+            entry["horizontal_max_m"], entry["horizontal_mean_m"] = _stats(h)
+            all_h.append(h)
+        per_footstep.append(entry)
+    all_h = np.concatenate(all_h) if all_h else np.zeros(0)
+    all_v = np.concatenate(all_v) if all_v else np.zeros(0)
+
+    # Join smoothness: the fastest joint (incl. the root's world rotation) per frame pair.
+    speed = np.zeros(0)
+    if n > 1:
+        speed = np.degrees(np.max(quat.angle_between(motion.rotations[1:], motion.rotations[:-1]), axis=1)) * synth.fps
+    join_pairs = np.zeros(len(speed), bool)
+    for step in synth.steps[1:]:
+        b = step["start_frame"]
+        join_pairs[max(b - 2, 0): min(b + 1, len(speed))] = True
+    join_max = float(speed[join_pairs].max()) if join_pairs.any() else 0.0
+    inside_max = float(speed[~join_pairs].max()) if (~join_pairs).any() else 0.0
+
+    unreachable = []
+    for foot in FEET:
+        bad = (missing[foot] > UNREACHABLE_M) & (weight[foot] > 0.5)
+        for step_index, ph in sorted(set(zip(owner[bad].tolist(), phase[foot][bad].tolist()))):
+            sel = bad & (owner == step_index) & (phase[foot] == ph)
+            unreachable.append({"step": int(step_index), "foot": foot, "phase": PHASES[ph], "frames": int(sel.sum()),
+                                "max_gap_m": float(missing[foot][sel].max())})
+
+    h_max, h_mean = _stats(all_h)
+    v_max, v_mean = _stats(all_v)
+    metrics = {
+        "frame_count": int(n),
+        "duration_s": float((n - 1) / synth.fps),
+        "foot_locking": synth.foot_locking,
+        "footprint_horizontal_max_m": h_max,
+        "footprint_horizontal_mean_m": h_mean,
+        "footprint_vertical_max_m": v_max,
+        "footprint_vertical_mean_m": v_mean,
+        "foot_skate_max_m": max(skates) if skates else None,
+        "join_angular_speed_max_deg_s": join_max,
+        "inside_angular_speed_max_deg_s": inside_max,
+        "join_to_inside_ratio": join_max / inside_max if inside_max > 0 else None,
+        "unreachable": unreachable,
+        "footprints": per_footstep,
+    }
+    if synth.terrain is not None:
+        depth = {}
+        for foot in FEET:
+            pts = points[foot]
+            depth[foot] = np.max(synth.terrain.height_at(pts) - pts[..., 1], axis=1)
+        everywhere = max(float(depth[f].max()) for f in FEET)
+        swinging = [depth[f][(phase[f] == PHASES.index("swing")) & (weight[f] < 0.5)] for f in FEET]
+        swinging = np.concatenate(swinging)
+        metrics["terrain_penetration_max_m"] = max(everywhere, 0.0)
+        metrics["swing_terrain_penetration_max_m"] = max(float(swinging.max()), 0.0) if swinging.size else 0.0
+    return metrics
+
+
+# ---------------------------------------------------------------------------------------- entry points
+
+
+class WalkStream(Iterator[WalkChunk]):
+    """Chunks of a walk, one per step, as each is synthesised; the last chunk carries the metrics.
+
+    A list of footsteps is validated as a whole when the stream is made (every error at once); any
+    other iterable (e.g. footsteps arriving live) is validated footstep by footstep as it is consumed.
+    """
+
+    def __init__(self, library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options):
+        if isinstance(footsteps, Sequence) and not isinstance(footsteps, (str, bytes)):
+            parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
+            self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
+                                               terrain=terrain, **options)
+            self._chunks = self._planned(parsed, plans)
+        else:
+            self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
+                                               terrain=terrain, **options)
+            self._chunks = self._live(footsteps)
+
+    def _planned(self, parsed, plans):
+        synth = self.synthesizer
+        synth.add_planned(parsed[0], None, False)
+        for fs, plan in zip(parsed[1:], plans):
+            yield synth.add_planned(fs, plan, fs.index == len(parsed) - 1)
+        yield synth.finish()
+
+    def _live(self, footsteps):
+        synth = self.synthesizer
+        for raw in footsteps:
+            chunk = synth.add(raw)
+            if chunk is not None:
+                yield chunk
+        yield synth.finish()
+
+    def __next__(self) -> WalkChunk:
+        return next(self._chunks)
+
+    def walk(self) -> Walk:
+        for _ in self:
+            pass
+        return self.synthesizer.walk()
+
+
+def iter_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options) -> WalkStream:
+    """Per-step chunks of the walk along `footsteps` (see WalkStream); input errors raise WalkError here."""
+    return WalkStream(library, footsteps, fps=fps, foot_locking=foot_locking, strict=strict, terrain=terrain, **options)
+
+
+def synthesize_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options) -> Walk:
+    """The whole walk along `footsteps` (built by consuming `iter_walk`)."""
+    return iter_walk(library, footsteps, fps=fps, foot_locking=foot_locking, strict=strict, terrain=terrain,
+                     **options).walk()

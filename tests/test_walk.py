@@ -1,0 +1,334 @@
+"""Walk synthesis: validation, timing on one clock, streaming, and quality on every example course,
+measured from the output frames by forward kinematics (not from the reported metrics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from engine import quat
+from engine.walk import MAX_FOOTSTEPS, WalkError, WalkSynthesizer, iter_walk, synthesize_walk
+from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
+
+COURSES = course_names()
+
+
+def straight(n=6, step=0.65, width=0.1, y=0.0):
+    return [
+        {"foot": "left" if i % 2 == 0 else "right", "position": [width if i % 2 == 0 else -width, y, step * i],
+         "yaw_deg": 0.0}
+        for i in range(n)
+    ]
+
+
+def errors_of(call) -> list[dict]:
+    with pytest.raises(WalkError) as err:
+        call()
+    assert err.value.errors, "a WalkError always lists its errors"
+    return err.value.errors
+
+
+@pytest.fixture(scope="session")
+def course_walks(library):
+    """Every example course, with and without foot locking (synthesised once per session)."""
+    out = {}
+    for name in COURSES:
+        course = load_course(name)
+        for locking in (True, False):
+            out[name, locking] = synthesize_walk(library, course["footsteps"], fps=course.get("fps", 60),
+                                                 foot_locking=locking, terrain=course.get("terrain"))
+    return out
+
+
+# ------------------------------------------------------------------------------------ validation
+
+
+def test_too_few_and_too_many_footsteps_are_refused(library):
+    e = errors_of(lambda: synthesize_walk(library, straight(2)))
+    assert e[0]["footstep"] is None and e[0]["field"] == "footsteps" and "2 footsteps" in e[0]["message"]
+    e = errors_of(lambda: synthesize_walk(library, straight(MAX_FOOTSTEPS + 1, step=0.5)))
+    assert e[0]["field"] == "footsteps" and str(MAX_FOOTSTEPS) in e[0]["message"]
+
+
+def test_every_bad_field_is_named_with_its_footstep(library):
+    steps = straight(6)
+    steps[1]["position"] = [0.0, float("nan"), 0.6]
+    steps[2]["yaw_deg"] = float("inf")
+    steps[3]["foot"] = "middle"
+    steps[4]["position"] = [1.0, 2.0]
+    e = errors_of(lambda: synthesize_walk(library, steps))
+    got = {(x["footstep"], x["field"]) for x in e}
+    assert got == {(1, "position"), (2, "yaw_deg"), (3, "foot"), (4, "position")}
+
+
+def test_feet_must_alternate(library):
+    steps = straight(5)
+    steps[3]["foot"] = "left"
+    steps[3]["position"][0] = 0.1
+    e = errors_of(lambda: synthesize_walk(library, steps))
+    assert [(x["footstep"], x["field"]) for x in e if x["field"] == "foot"][:1] == [(3, "foot")]
+    assert "alternate" in e[0]["message"]
+
+
+def test_impossible_steps_are_errors_naming_the_footstep(library):
+    steps = straight(5)
+    steps[3]["position"][2] = steps[2]["position"][2] + 3.0  # 3 m in one step
+    steps[4]["position"][2] = steps[3]["position"][2] + 0.6
+    e = errors_of(lambda: synthesize_walk(library, steps))
+    assert any(x["footstep"] == 3 and "impossible" in x["message"] for x in e)
+    steps = straight(4)
+    steps[2]["yaw_deg"] = 150.0
+    e = errors_of(lambda: synthesize_walk(library, steps))
+    assert any(x["footstep"] == 2 and x["field"] == "yaw_deg" for x in e)
+
+
+def test_out_of_domain_steps_are_clamped_and_flagged_or_strict_errors(library):
+    steps = straight(6)
+    steps[2]["position"][2] = steps[1]["position"][2] + 1.05  # longer than the domain's 0.9 m
+    for i in range(3, 6):
+        steps[i]["position"][2] = steps[i - 1]["position"][2] + 0.65
+    steps[4]["position"][1] = 0.4  # a 0.4 m rise, the domain stops at 0.3
+    walk = synthesize_walk(library, steps)
+    flagged = [s["footstep"] for s in walk.steps if s["clamped"]]
+    assert flagged == [2, 4, 5]  # 5 comes back down 0.4 m
+    assert walk.steps[1]["params"]["forward_m"] == pytest.approx(max(p.max for p in library.parameters if p.name == "forward_m"))
+    e = errors_of(lambda: synthesize_walk(library, steps, strict=True))
+    assert sorted(x["footstep"] for x in e) == [2, 4, 5]
+    assert all("strict" in x["message"] for x in e)
+
+
+def test_missing_heights_come_from_the_terrain_or_zero(library):
+    steps = straight(4)
+    for s in steps:
+        s["position"][1] = None
+    terrain = {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 1.0, "heights": [[0.05, 0.05], [0.05, 0.05]]}}
+    walk = synthesize_walk(library, steps, terrain=terrain)
+    assert [f["position"][1] for f in walk.footsteps] == pytest.approx([0.05] * 4)
+    walk = synthesize_walk(library, steps)
+    assert [f["position"][1] for f in walk.footsteps] == [0.0] * 4
+
+
+def test_bad_terrain_and_fps_are_named(library):
+    e = errors_of(lambda: synthesize_walk(library, straight(4), terrain={"heightfield": {"origin": [0, 0], "cell_m": -1, "heights": [[0]]}}))
+    assert e[0]["field"] == "terrain.heightfield.cell_m"
+    e = errors_of(lambda: synthesize_walk(library, straight(4), fps=0))
+    assert e[0]["field"] == "fps"
+
+
+footstep_value = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none(), st.text(max_size=3))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(index=st.integers(0, 5), field=st.sampled_from(["foot", "position", "yaw_deg", "swap"]), data=st.data())
+def test_property_invalid_courses_get_an_error_naming_the_footstep(library, index, field, data):
+    steps = straight(6)
+    if field == "foot":
+        steps[index]["foot"] = data.draw(st.text(max_size=5).filter(lambda s: s not in ("left", "right")))
+    elif field == "position":
+        bad = data.draw(st.one_of(st.just(float("nan")), st.just(float("inf")), st.text(max_size=2)))
+        steps[index]["position"][data.draw(st.sampled_from([0, 2]))] = bad
+    elif field == "yaw_deg":
+        steps[index]["yaw_deg"] = data.draw(st.one_of(st.just(float("nan")), st.just(-float("inf")), st.none(), st.text(max_size=2)))
+    else:
+        index = max(index, 1)
+        steps[index]["foot"] = steps[index - 1]["foot"]
+        field = "foot"
+    e = errors_of(lambda: synthesize_walk(library, steps))
+    assert any(x["footstep"] == index and x["field"] == field for x in e)
+
+
+# ------------------------------------------------------------------------------------ timing
+
+
+@pytest.mark.parametrize("fps", [60, 37, 24])
+def test_one_clock_no_dropped_or_doubled_time(library, fps):
+    steps = straight(7)
+    steps[3]["position"][2] += 0.1  # uneven step durations
+    walk = synthesize_walk(library, steps, fps=fps, foot_locking=False)
+    starts = [s["start_frame"] for s in walk.steps]
+    durations = np.array([s["duration_s"] for s in walk.steps])
+    boundaries = np.concatenate([[0.0], np.cumsum(durations)])
+    # each step owns exactly the frames k whose time k/fps lies in [T_i, T_i+1); the last frame closes the walk
+    np.testing.assert_array_equal(starts, np.ceil(boundaries[:-1] * fps - 1e-9).astype(int))
+    assert walk.motion.frame_count == int(np.ceil(boundaries[-1] * fps - 1e-9)) + 1
+    for a, b in zip(walk.steps[:-1], walk.steps[1:]):
+        assert b["start_frame"] == a["end_frame"] + 1
+    assert walk.steps[-1]["end_frame"] == walk.motion.frame_count - 1
+    assert walk.motion.fps == fps
+
+
+def test_offset_smoothing_leaves_no_jump_at_joins(library):
+    steps = straight(8)
+    for i, s in enumerate(steps):  # a varied walk so consecutive steps really differ
+        s["position"][2] += 0.08 * np.sin(1.7 * i)
+        s["yaw_deg"] = 8.0 * np.sin(1.3 * i)
+    walk = synthesize_walk(library, steps, foot_locking=False)
+    root = walk.motion.root_positions
+    speed = np.linalg.norm(np.diff(root, axis=0), axis=-1) * walk.motion.fps
+    joins = [s["start_frame"] for s in walk.steps[1:]]
+    assert speed[[j - 1 for j in joins]].max() < 1.5 * np.median(speed)  # no root jump
+    ang = np.degrees(quat.angle_between(walk.motion.rotations[1:], walk.motion.rotations[:-1])).max(axis=1) * walk.motion.fps
+    inside = np.delete(ang, [j - 1 for j in joins])
+    assert ang[[j - 1 for j in joins]].max() <= 1.5 * inside.max()
+
+
+# ------------------------------------------------------------------------------------ streaming
+
+
+def test_chunks_concatenate_to_the_walk_and_the_last_carries_metrics(library):
+    steps = straight(6)
+    chunks = list(iter_walk(library, steps, fps=50))
+    walk = synthesize_walk(library, steps, fps=50)
+    root = np.concatenate([c.root_positions for c in chunks])
+    np.testing.assert_allclose(root, walk.motion.root_positions, atol=1e-12)
+    assert [c.footstep for c in chunks if len(c.root_positions)] == [s["footstep"] for s in walk.steps]
+    assert chunks[-1].metrics is not None and all(c.metrics is None for c in chunks[:-1])
+    assert chunks[0].start_frame == 0 and chunks[1].start_frame == len(chunks[0].root_positions)
+
+
+def test_live_footsteps_are_causal_and_give_the_same_walk(library):
+    steps = straight(6)
+    seen = []
+
+    def arriving():
+        for s in steps:
+            seen.append(s)
+            yield s
+
+    stream = iter_walk(library, arriving(), fps=60)
+    first = next(stream)
+    assert first.footstep == 1 and len(seen) == 2  # step 1 needs footsteps 0 and 1 only
+    walk = stream.walk()
+    reference = synthesize_walk(library, steps, fps=60)
+    np.testing.assert_allclose(walk.motion.rotations, reference.motion.rotations, atol=1e-9)
+    assert walk.steps == reference.steps
+
+
+def test_a_bad_live_footstep_is_refused_and_the_walk_goes_on(library):
+    synth = WalkSynthesizer(library, fps=60)
+    steps = straight(5)
+    assert synth.add(steps[0]) is None
+    synth.add(steps[1])
+    with pytest.raises(WalkError) as err:
+        synth.add({"foot": "right", "position": [0, 0, 1.3], "yaw_deg": 0})  # same foot twice
+    assert err.value.errors[0]["footstep"] == 2
+    for s in steps[2:]:
+        chunk = synth.add(s)
+        assert chunk.footstep == len(synth.footsteps) - 1
+    walk = synth.walk()
+    assert [s["footstep"] for s in walk.steps] == [1, 2, 3, 4]
+    assert walk.motion.frame_count == walk.steps[-1]["end_frame"] + 1
+
+
+# ------------------------------------------------------------------------------------ quality per course
+
+
+def foot_geometry(motion, library, foot):
+    sk = motion.skeleton
+    gp = global_positions(motion)
+    ankle = gp[:, sk.index(library.rig[f"{foot}_ankle"])]
+    toe_j = sk.index(library.rig[f"{foot}_toe"])
+    toe = gp[:, toe_j]
+    pts = [ankle, toe]
+    if toe_j in sk.end_sites:
+        grot = motion.global_transforms()[0]
+        pts.append(toe + quat.mul_vec(grot[:, toe_j], sk.end_sites[toe_j]))
+    return ankle, np.stack(pts, axis=1)
+
+
+def mid_stance_frames(walk, j):
+    """Frames of the flat middle of footprint j's stance: 30-60 % of the step that stands on it."""
+    step = next(s for s in walk.steps if s["footstep"] == j + 1)
+    a, b = step["start_frame"], step["end_frame"]
+    return np.arange(a + int(np.ceil(0.3 * (b - a))), a + int(0.6 * (b - a)) + 1)
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_course_with_foot_locking_plants_every_foot(course_walks, library, name):
+    walk = course_walks[name, True]
+    geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
+    worst_h = worst_v = worst_skate = 0.0
+    for j, fp in enumerate(walk.footsteps[:-1]):
+        frames = mid_stance_frames(walk, j)
+        assert len(frames) >= 5
+        ankle, pts = (g[frames] for g in geometry[fp["foot"]])
+        target = np.array(fp["position"])
+        worst_h = max(worst_h, np.linalg.norm(ankle[:, [0, 2]] - target[[0, 2]], axis=-1).max())
+        lowest = np.minimum(ankle[:, 1], pts[:, :, 1].min(axis=1))
+        worst_v = max(worst_v, np.abs(lowest - target[1]).max())
+        worst_skate = max(worst_skate, np.linalg.norm(ankle - ankle[0], axis=-1).max())
+    assert worst_h <= 0.01, f"{name}: ankle {worst_h * 100:.2f} cm off its footprint"
+    assert worst_v <= 0.01, f"{name}: foot {worst_v * 100:.2f} cm off its footprint's height"
+    assert worst_skate <= 0.005, f"{name}: standing ankle drifts {worst_skate * 1000:.1f} mm"
+    # the last footprint is reached at the closing heel strike
+    last = walk.footsteps[-1]
+    ankle = geometry[last["foot"]][0][-1]
+    assert np.linalg.norm(ankle[[0, 2]] - np.array(last["position"])[[0, 2]]) <= 0.01
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_course_joins_are_no_faster_than_inside_steps(course_walks, name):
+    for locking in (True, False):
+        walk = course_walks[name, locking]
+        rot = walk.motion.rotations
+        speed = np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps
+        near = np.zeros(len(speed), bool)
+        for s in walk.steps[1:]:
+            near[s["start_frame"] - 2: s["start_frame"] + 1] = True
+        ratio = speed[near].max() / speed[~near].max()
+        if locking:
+            assert ratio <= 1.5, f"{name}: joins {ratio:.2f}x the fastest inside a step"
+        assert walk.metrics["join_to_inside_ratio"] == pytest.approx(ratio, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
+def test_course_swing_foot_stays_above_the_terrain(course_walks, library, name):
+    from engine.terrain import Terrain
+
+    terrain = Terrain.from_spec(load_course(name)["terrain"])
+    walk = course_walks[name, True]
+    worst = 0.0
+    for s in walk.steps:
+        a, b = s["start_frame"], s["end_frame"]
+        frames = np.arange(a + int(0.45 * (b - a)), a + int(0.8 * (b - a)))  # mid-swing, well clear of contacts
+        _, pts = foot_geometry(walk.motion, library, s["foot"])
+        worst = max(worst, (terrain.height_at(pts[frames]) - pts[frames][..., 1]).max())
+    assert worst <= 0.002, f"{name}: swing foot {worst * 1000:.1f} mm into the ground"
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_metrics_are_reported_with_and_without_foot_locking(course_walks, name):
+    for locking in (True, False):
+        m = course_walks[name, locking].metrics
+        assert m["foot_locking"] is locking
+        for key in ("footprint_horizontal_max_m", "footprint_vertical_max_m", "foot_skate_max_m",
+                    "join_angular_speed_max_deg_s", "inside_angular_speed_max_deg_s"):
+            assert np.isfinite(m[key]) and m[key] >= 0
+        assert len(m["footprints"]) == len(course_walks[name, locking].footsteps)
+        if "terrain" in load_course(name):
+            assert "terrain_penetration_max_m" in m
+    locked, free = course_walks[name, True].metrics, course_walks[name, False].metrics
+    assert locked["footprint_horizontal_max_m"] <= free["footprint_horizontal_max_m"] + 1e-9
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), n=st.integers(3, 7))
+def test_property_random_valid_courses_never_crash_and_stay_planted(library, seed, n):
+    rng = np.random.default_rng(seed)
+    centre, heading, steps = np.zeros(2), 0.0, []
+    for i in range(n):
+        foot = "left" if i % 2 == 0 else "right"
+        side = 1.0 if foot == "left" else -1.0
+        left = np.array([np.cos(heading), -np.sin(heading)])
+        x, z = centre + side * 0.1 * left
+        steps.append({"foot": foot, "position": [float(x), float(rng.uniform(-0.1, 0.1)), float(z)],
+                      "yaw_deg": float(np.degrees(heading))})
+        heading += np.radians(rng.uniform(-15, 15))
+        centre = centre + rng.uniform(0.4, 0.8) * np.array([np.sin(heading), np.cos(heading)])
+    walk = synthesize_walk(library, steps, fps=30)
+    assert np.all(np.isfinite(walk.motion.rotations)) and np.all(np.isfinite(walk.motion.root_positions))
+    m = walk.metrics
+    assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
+    assert m["foot_skate_max_m"] <= 0.005

@@ -1,0 +1,80 @@
+"""`stopy walk`: BVH and JSON output; the BVH read back by an independent reader (bvhio) stands on the footprints."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from service import cli
+from service.commands import walk as walk_command
+from walk_support import EXAMPLES, default_library_ready, library, load_course  # noqa: F401 (fixture)
+
+
+@pytest.fixture
+def stopy(monkeypatch, library):  # noqa: F811
+    """Run `stopy ...` in-process with the test session's library."""
+    if not default_library_ready():
+        monkeypatch.setattr(walk_command, "load_library", lambda library_id, settings=None: library)
+
+    def run(*argv):
+        return cli.main(list(argv))
+
+    return run
+
+
+def test_walk_is_a_registered_command():
+    assert "walk" in cli.COMMAND_MODULES
+    args = cli.build_parser().parse_args(["walk", "c.json", "-o", "o.bvh", "--fps", "30", "--library", "mine"])
+    assert args.fps == 30 and args.library == "mine" and args.output == "o.bvh"
+
+
+def test_bvh_ankles_stand_on_the_footprints_in_an_independent_reader(stopy, tmp_path, capsys):
+    import bvhio
+
+    course = EXAMPLES / "stairs.json"
+    assert stopy("walk", str(course), "-o", str(tmp_path / "w.json")) == 0
+    answer = json.loads((tmp_path / "w.json").read_text())
+    assert stopy("walk", str(course), "-o", str(tmp_path / "w.bvh")) == 0
+    assert "frames" in capsys.readouterr().err
+    root = bvhio.readAsHierarchy(str(tmp_path / "w.bvh"))
+    footsteps = load_course("stairs")["footsteps"]
+    feet = {"left": root.filter("LeftFoot")[0], "right": root.filter("RightFoot")[0]}
+    checked = 0
+    for step in answer["steps"]:
+        j = step["footstep"] - 1  # the footprint this step stands on
+        a, b = step["start_frame"], step["end_frame"]
+        root.loadPose(int(round(a + 0.45 * (b - a))))
+        fp = footsteps[j]
+        ankle = np.array(list(feet[fp["foot"]].PositionWorld))
+        target = np.array(fp["position"], dtype=float)
+        assert np.linalg.norm(ankle[[0, 2]] - target[[0, 2]]) <= 0.01, f"footprint {j}: ankle at {ankle}"
+        assert abs(ankle[1] - 0.08 - target[1]) <= 0.01  # a flat foot's ankle 8 cm above its footprint
+        checked += 1
+    assert checked == len(footsteps) - 1
+    assert answer["frame_count"] == len(answer["root_positions"])
+
+
+def test_json_output_holds_frames_steps_and_metrics(stopy, tmp_path, capsys):
+    out = tmp_path / "walk.json"
+    assert stopy("walk", str(EXAMPLES / "straight.json"), "-o", str(out), "--fps", "30", "--metrics") == 0
+    printed = json.loads(capsys.readouterr().out)
+    answer = json.loads(out.read_text())
+    assert answer["fps"] == 30 and answer["frame_count"] == len(answer["rotations"])
+    assert np.array(answer["rotations"]).shape[1:] == (len(answer["skeleton"]["joints"]), 4)
+    assert [s["footstep"] for s in answer["steps"]] == list(range(1, 12))
+    assert printed["frame_count"] == answer["frame_count"] and printed["foot_skate_max_m"] <= 0.005
+
+
+def test_invalid_course_exits_2_naming_the_footstep(stopy, tmp_path, capsys):
+    course = load_course("straight")
+    course["footsteps"][4]["foot"] = course["footsteps"][3]["foot"]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(course))
+    assert stopy("walk", str(path), "-o", str(tmp_path / "o.bvh")) == 2
+    assert "footsteps[4].foot" in capsys.readouterr().err
+    assert not (tmp_path / "o.bvh").exists()
+    assert stopy("walk", str(path), "-o", str(tmp_path / "o.txt")) == 2
+    (tmp_path / "broken.json").write_text("{")
+    assert stopy("walk", str(tmp_path / "broken.json"), "-o", str(tmp_path / "o.bvh")) == 2

@@ -1,0 +1,106 @@
+"""Helpers for the walk tests: a library-like adapter over the procedural generator (the true step for any
+parameters), course loading, and measurements taken from output frames by forward kinematics."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine.kinematics import forward_kinematics
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@dataclass
+class Spec:
+    name: str
+    unit: str
+    min: float
+    max: float
+    typical: float
+
+
+class TrueStep:
+    def __init__(self, motion, keytimes):
+        self.motion, self.keytimes = motion, np.asarray(keytimes, dtype=float)
+
+    @property
+    def duration(self):
+        return float(self.keytimes[-1] - self.keytimes[0])
+
+    def sample(self, times):
+        root, rot, _ = self.motion.sample(np.atleast_1d(times))
+        return root, rot
+
+
+class ProceduralSteps:
+    """Library-like: blend(params, foot) is the generator's true step (no interpolation error)."""
+
+    def __init__(self, fps: float = 120.0):
+        from engine.procedural import ANKLE_HEIGHT, HUMANOID_RIG, humanoid_skeleton
+
+        self.skeleton = humanoid_skeleton()
+        self.rig = dict(HUMANOID_RIG)
+        self.ankle_height = ANKLE_HEIGHT
+        self.feet = {f: {"ankle": self.rig[f"{f}_ankle"], "toe": self.rig[f"{f}_toe"]} for f in ("left", "right")}
+        self.parameters = [
+            Spec("forward_m", "m", 0.3, 0.9, 0.7),
+            Spec("lateral_m", "m", 0.05, 0.35, 0.12),
+            Spec("rise_m", "m", -0.3, 0.3, 0.0),
+            Spec("turn_deg", "deg", -45.0, 45.0, 0.0),
+        ]
+        self.fps = fps
+
+    def clamp(self, params):
+        out, clamped = {}, False
+        for s in self.parameters:
+            v = float(params.get(s.name, s.typical))
+            c = min(max(v, s.min), s.max)
+            clamped |= c != v
+            out[s.name] = c
+        return out, clamped
+
+    def blend(self, params, foot, exact=False):
+        key = tuple(round(float(params.get(s.name, s.typical)), 9) for s in self.parameters)
+        return _true_step(key, foot, self.fps)
+
+
+@lru_cache(maxsize=4096)
+def _true_step(key, foot, fps):
+    from engine.procedural import generate_step
+
+    params = dict(zip(("forward_m", "lateral_m", "rise_m", "turn_deg"), key))
+    return TrueStep(*generate_step(params, foot, fps))
+
+
+def load_course(name: str) -> dict:
+    return json.loads((EXAMPLES / f"{name}.json").read_text())
+
+
+def course_names() -> list[str]:
+    return sorted(p.stem for p in EXAMPLES.glob("*.json"))
+
+
+def global_positions(motion) -> np.ndarray:
+    return forward_kinematics(motion.skeleton.parents, motion.local_positions(), motion.rotations)[1]
+
+
+def default_library_ready() -> bool:
+    try:
+        import engine.default_library  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.fixture(scope="session")
+def library(request):
+    """The built-in default library when it exists, else the generator's true steps behind the same interface."""
+    if not default_library_ready():
+        return ProceduralSteps()
+    return request.getfixturevalue("default_library")
