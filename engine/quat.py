@@ -176,12 +176,17 @@ def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-12)
     v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
     c = np.cross(u, v)
-    w = 1.0 + np.sum(u * v, axis=-1, keepdims=True)
-    # Opposite directions: any axis perpendicular to u.
+    d = np.sum(u * v, axis=-1, keepdims=True)
+    c2 = np.sum(c * c, axis=-1, keepdims=True)
+    # w = 1 + cos: near-opposite directions lose it to cancellation, so there use the equal
+    # |u × v|² / (1 − cos) (as (1 + cos)(1 − cos) = sin²).
+    w = np.where(d >= 0.0, 1.0 + d, c2 / np.maximum(1.0 - d, 1.0))
+    # Exactly opposite directions: any axis perpendicular to u.
     ortho = np.cross(u, np.where(np.abs(u[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
-    opposite = w < 1e-9
+    opposite = (d < 0.0) & (c2 < 1e-30)
     q = np.where(opposite, np.concatenate([ortho, np.zeros_like(w)], axis=-1), np.concatenate([c, w], axis=-1))
-    return normalize(q)
+    # Not `normalize`: its floor would distort the tiny (but exact in direction) near-opposite q.
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def from_euler(angles: np.ndarray, order: str) -> np.ndarray:
