@@ -172,3 +172,30 @@ def trim_glitches(motion: Motion, factor: float = 3.0, min_speed: float = 5.0, e
     start = int(head[-1]) + 1 if head.size else 0
     drop_end = int(tail[-1]) + 1 if tail.size else 0
     return motion[start : motion.frame_count - drop_end], start, drop_end
+
+
+def symmetric_motion(motion: Motion) -> tuple[Motion, float]:
+    """The motion on a left/right symmetric skeleton (partner bones averaged, midline joints centred).
+
+    Mirroring a step onto the other foot is exact only on a symmetric rest pose; captured skeletons
+    differ by a centimetre or so between sides. Returns (motion, largest offset change in metres).
+    """
+    from .library import mirror_joint_map
+
+    sk = motion.skeleton
+    partner = mirror_joint_map(sk.names)
+    flip = np.array([-1.0, 1.0, 1.0])
+    offsets = 0.5 * (sk.offsets + sk.offsets[partner] * flip)
+    ends = {}
+    for j, o in sk.end_sites.items():
+        p = int(partner[j])
+        ends[j] = 0.5 * (o + sk.end_sites.get(p, o * flip) * flip)
+    offsets[0] = sk.offsets[0]  # the root's rest offset is replaced by its position channels anyway
+    change = float(np.abs(offsets - sk.offsets).max()) if sk.joint_count else 0.0
+    new = Skeleton(sk.names, sk.parents, offsets, sk.channels, ends)
+    trans = None
+    if motion.translations is not None:
+        trans = motion.translations.copy()
+        moving = [j for j in range(1, sk.joint_count) if not sk.has_position_channels(j)]
+        trans[:, moving] = offsets[moving]
+    return Motion(new, motion.fps, motion.root_positions, motion.rotations, trans), change

@@ -22,6 +22,8 @@ class ContactSettings:
     planted_height: float = 0.05  # m above the local ground: higher than this is in the air whatever the speed
     min_contact_s: float = 0.06  # shorter contacts are noise
     min_swing_s: float = 0.04  # shorter swings are noise
+    settle_speed: float = 0.25  # m/s: after a strike the ankle has settled (foot flat) once slower than this
+    settle_s: float = 0.1  # ... looked for this long after the strike
     min_lift: float = 0.04  # m: a swing whose foot rises less than this (or never moves fast) is a slide
 
 
@@ -34,6 +36,7 @@ class FootContacts:
     intervals: list[tuple[int, int]]
     strikes: np.ndarray  # frames where a contact starts after a lifted swing (heel strikes)
     toe_offs: np.ndarray  # frames where a contact ends (last planted frame + 1)
+    settled: np.ndarray  # per strike, the frame its ankle has come to rest (the foot stands flat)
     slides: list[tuple[int, int]] = field(default_factory=list)  # unlifted moves merged into contacts
 
 
@@ -104,7 +107,15 @@ def detect_foot_contacts(
     intervals = runs(planted)
     strikes = np.array([a for a, _ in intervals if a > 0], dtype=int)
     toe_offs = np.array([b + 1 for _, b in intervals if b < F - 1], dtype=int)
-    return FootContacts(foot, planted, intervals, strikes, toe_offs, slides)
+    settled = np.array([_settle(ankle_speed, a, b, fps, s) for a, b in intervals if a > 0], dtype=int)
+    return FootContacts(foot, planted, intervals, strikes, toe_offs, settled, slides)
+
+
+def _settle(ankle_speed: np.ndarray, start: int, end: int, fps: float, s: ContactSettings) -> int:
+    """First frame of the contact [start, end] whose ankle is at rest; the slowest frame if none is, soon."""
+    window = ankle_speed[start : min(end, start + int(round(s.settle_s * fps))) + 1]
+    slow = np.flatnonzero(window < s.settle_speed)
+    return start + int(slow[0] if slow.size else np.argmin(window))
 
 
 def _drop_short(mask: np.ndarray, min_len: int, value: bool) -> np.ndarray:

@@ -7,7 +7,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from .bvh import parse_bvh
-from .capture import CaptureError, recognise_rig, scaled_motion, trim_glitches, unit_scale, with_toe_joints
+from .capture import (CaptureError, recognise_rig, scaled_motion, symmetric_motion, trim_glitches, unit_scale,
+                      with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step
 from .library import Example, Library, ParameterSpec, mirror_example
@@ -17,8 +18,10 @@ from .segment import SteadySettings, Step, ankle_height_from_contacts, find_step
 __all__ = ["CaptureError", "import_capture"]
 
 UNITS = {"forward_m": "m", "lateral_m": "m", "rise_m": "m", "turn_deg": "deg"}
-# A parameter varies in the library only when the examples spread at least this much along it.
-MIN_SPREAD = {"forward_m": 0.02, "lateral_m": 0.01, "rise_m": 0.01, "turn_deg": 1.5}
+# A parameter varies in the library only when the examples spread at least this much along it; less is
+# capture noise, and a domain that narrow would make walks refuse ordinary steps (stairs, curves).
+MIN_SPREAD = {"forward_m": 0.02, "lateral_m": 0.05, "rise_m": 0.08, "turn_deg": 10.0}
+DUPLICATE_TOLERANCE = np.array([0.03, 0.02, 0.02, 3.0])  # forward, lateral, rise m; turn deg
 MIN_SECONDS = 0.5  # a clip shorter than this cannot hold a step
 
 
@@ -56,6 +59,9 @@ def import_capture(
     prepared = []
     for name, m in motions:
         m, rig_full, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
+        m, change = symmetric_motion(m)
+        if change > 0.005:
+            notes.append(f"{name}: left and right bones averaged (up to {100 * change:.1f} cm) so mirror images are exact")
         m, cut_start, cut_end = trim_glitches(m)
         if cut_start or cut_end:
             notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
@@ -89,9 +95,9 @@ def import_capture(
     if not accepted:
         why = "; ".join(f"{s.name}: {s.reason}" for s in rejected[:8]) or "no heel strikes found (the feet never lift and land)"
         raise CaptureError(f"no steady walking steps in the clips ({len(found)} step(s) found): {why}")
-    kept = merge_near_duplicates(found)
+    kept = merge_near_duplicates(found, DUPLICATE_TOLERANCE)
     examples = [Example(s.name, s.swing_foot, s.params.copy(), s.keytimes.copy(), s.motion) for s in kept]
-    mirrored = _mirror_missing_side(examples, rig, ankle_height)
+    mirrored = _mirrors(examples, rig, ankle_height)
     examples += mirrored
     parameters = _parameter_specs(examples)
     names = [p.name for p in parameters]
@@ -147,17 +153,21 @@ def _same_skeleton(name_a: str, a: Motion, name_b: str, b: Motion) -> None:
         raise CaptureError(f"{name_b} runs at {b.fps:g} fps and {name_a} at {a.fps:g}: give clips of one frame rate")
 
 
-def _mirror_missing_side(examples: list[Example], rig: Mapping[str, str], ankle_height: float) -> list[Example]:
-    """Mirror images (Library's mirroring) for a foot without examples, re-measured on the real skeleton."""
-    present = {e.foot for e in examples}
-    out = []
+def _mirrors(examples: list[Example], rig: Mapping[str, str], ankle_height: float) -> list[Example]:
+    """Mirror images (Library's mirroring) of every example for the other foot, re-measured on the real
+    skeleton (capture is not exactly symmetric), minus those that nearly duplicate a step of that foot.
+
+    Mirroring all of them, not only into a missing side, gives both feet the whole parameter domain:
+    captured steps are few, and a foot blending two close examples would extrapolate over the rest.
+    Stored as examples of their own (mirror_of cleared) so a saved library keeps them.
+    """
+    out: list[Example] = []
     for e in examples:
-        if e.foot in present and len(present) == 2:
-            continue
         m = mirror_example(e)
-        # Re-measured: a captured skeleton is not exactly symmetric. Stored as an example of its own
-        # (mirror_of cleared) so a saved library keeps that foot.
         params = measure_step(m.motion, m.keytimes, rig, m.foot, ankle_height)
+        same_foot = [x.params for x in examples + out if x.foot == m.foot]
+        if any(np.all(np.abs(params - p) <= DUPLICATE_TOLERANCE) for p in same_foot):
+            continue
         out.append(Example(m.name, m.foot, params, m.keytimes, m.motion))
     return out
 

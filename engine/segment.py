@@ -11,6 +11,7 @@ import numpy as np
 
 from . import quat
 from .contacts import FootContacts
+from .footlock import FootTarget, chain_transforms, lock_legs, make_legs
 from .gait import STEP_PARAMETERS, footprint, measure_step, rig_indices
 from .motion import Motion
 
@@ -40,6 +41,7 @@ class Step:
     reason: str | None = None
     motion: Motion | None = None  # frames K0..K3 in the stance frame (accepted steps only)
     merged_into: str | None = None
+    skate: float = 0.0  # metres of stance-foot skate removed
 
     @property
     def name(self) -> str:
@@ -98,9 +100,14 @@ def find_steps(
     gpos = motion.global_positions()
     idx = rig_indices(motion.skeleton, rig)
     hips = gpos[:, idx["hips"]]
-    strikes = sorted((int(f), foot) for foot, c in contacts.items() for f in c.strikes)
+    # A step runs from the stance foot standing to the swing foot standing: each heel strike's settled
+    # frame (the ankle at rest, foot flat), where the ankle is over its footprint.
+    strikes = sorted((int(f), int(h), foot) for foot, c in contacts.items() for f, h in zip(c.settled, c.strikes))
     steps = []
-    for (k0, stance), (k3, swing) in zip(strikes[:-1], strikes[1:]):
+    for (k0, h0, stance), (k3, h3, swing) in zip(strikes[:-1], strikes[1:]):
+        # A settled frame stays before the other foot's toe-off, so both feet stand at K0 and at K3.
+        k0 = _before_lift(k0, h0, contacts[swing].toe_offs)
+        k3 = _before_lift(k3, h3, contacts[stance].toe_offs)
         frames = np.array([k0, np.nan, np.nan, k3], dtype=float)
         step = Step(clip, swing, frames + frame_offset, (frames - k0) / fps, np.full(4, np.nan))
         steps.append(step)
@@ -111,11 +118,17 @@ def find_steps(
             step.reason = f"the {swing} foot lands twice in a row (hop or shuffle of the other foot)"
             continue
         step.reason = _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, s, k0, k3,
-                                      stance, swing, frame_offset)
+                                      stance, swing, frame_offset, min(h3, k3))
     return steps
 
 
-def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, s, k0, k3, stance, swing, offset):
+def _before_lift(settled: int, strike: int, other_toe_offs: np.ndarray) -> int:
+    early = [int(f) - 1 for f in other_toe_offs if strike < f <= settled]
+    return max(strike, early[0]) if early else settled
+
+
+def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, s, k0, k3, stance, swing, offset,
+                    strike3):
     fps = motion.fps
     duration = (k3 - k0) / fps
     sw, st = contacts[swing].planted, contacts[stance].planted
@@ -163,12 +176,39 @@ def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, 
         return f"the hips slow from {v_first:.2f} to {v_last:.2f} m/s (stopping)"
     if v_first < s.min_speed_ratio * v_last:
         return f"the hips speed up from {v_first:.2f} to {v_last:.2f} m/s (starting)"
-    ground = gpos[k1 : k3 + 1, idx[f"{stance}_ankle"]][:, [0, 2]]
-    slide = float(np.linalg.norm(ground - ground[0], axis=1).max())
+    # Rolling onto the toe moves the ankle, not the toe; landing moves the toe, not the ankle: a slide
+    # moves both. Displacements from mid single support.
+    mid = (k1 + strike3) // 2
+    points = gpos[k1 : strike3 + 1][:, [idx[f"{stance}_ankle"], idx[f"{stance}_toe"]]][..., [0, 2]]
+    slide = float(np.linalg.norm(points - gpos[mid, [idx[f"{stance}_ankle"], idx[f"{stance}_toe"]]][:, [0, 2]], axis=-1).min(axis=1).max())
     if slide > s.max_stance_slide_m:
         return f"the stance foot slides {100 * slide:.0f} cm while the other foot swings"
-    step.motion = stance_frame_motion(motion[k0 : k3 + 1], s_pos, float(s_yaw))
+    step.motion, step.skate = pin_stance_foot(stance_frame_motion(motion[k0 : k3 + 1], s_pos, float(s_yaw)),
+                                              rig, stance, ankle_height)
     return None
+
+
+def pin_stance_foot(motion: Motion, rig: Mapping[str, str], stance: str, ankle_height: float,
+                    heel_rise: float = 0.02) -> tuple[Motion, float]:
+    """Capture skate removed: the stance ankle held where it stood at K0 until its heel rises (`heel_rise` m
+    above its lowest), then rolling off from there; by two-bone IK on the stance leg, the foot's own
+    rotation kept. K0 and the swing foot are untouched, so the step's measured parameters stay the same.
+    Returns (motion, largest correction in metres)."""
+    legs = make_legs(motion.skeleton, rig, ankle_height, {f: quat.identity() for f in ("left", "right")},
+                     motion.rotations, motion.root_positions)
+    leg = legs[stance]
+    grot, gpos = chain_transforms(motion.skeleton, leg.chain, motion.root_positions, motion.rotations)
+    ankle, foot_rot = gpos[leg.ankle], grot[leg.ankle]
+    half = max(2, motion.frame_count // 2)
+    rising = np.flatnonzero(ankle[:, 1] > ankle[:half, 1].min() + heel_rise)
+    rising = rising[rising > int(np.argmin(ankle[:half, 1]))]
+    heel_off = int(rising[0]) if rising.size else motion.frame_count
+    offset = ankle[0] - ankle
+    offset[heel_off:] = offset[max(heel_off - 1, 0)]
+    target = FootTarget(ankle + offset, foot_rot, np.ones(motion.frame_count))
+    rotations, _ = lock_legs(motion.skeleton, {stance: leg}, motion.root_positions, motion.rotations, {stance: target})
+    fixed = Motion(motion.skeleton, motion.fps, motion.root_positions, rotations, motion.translations)
+    return fixed, float(np.linalg.norm(offset, axis=-1).max())
 
 
 def merge_near_duplicates(steps: list[Step], tolerance: np.ndarray = np.array([0.03, 0.02, 0.02, 3.0])) -> list[Step]:

@@ -14,7 +14,8 @@ import pytest
 from conftest import CMU_DIR, ROOT
 from engine import quat
 from engine.bvh import parse_bvh, write_bvh
-from engine.capture import CaptureError, recognise_rig, scaled_motion, trim_glitches, unit_scale, with_toe_joints
+from engine.capture import (CaptureError, recognise_rig, scaled_motion, symmetric_motion, trim_glitches, unit_scale,
+                            with_toe_joints)
 from engine.contacts import detect_foot_contacts
 from engine.gait import FEET, footprint, rig_indices, step_parameters
 from engine.importer import import_capture
@@ -120,7 +121,7 @@ def test_heel_strikes_agree_with_hand_annotations(cmu_files):
 def test_accepted_steps_measure_the_footprints_they_came_from(cmu_files):
     lib, summary = cmu_import(("35_01.bvh",))
     assert summary["steps_found"] >= 4 and summary["steps_accepted"] >= 4
-    raw = scaled_motion(parse_bvh(cmu_text("35_01.bvh")), summary["scale_to_m"])
+    raw, _ = symmetric_motion(scaled_motion(parse_bvh(cmu_text("35_01.bvh")), summary["scale_to_m"]))
     raw_g = raw.global_positions()
     idx = rig_indices(raw.skeleton, lib.rig)
     h = lib.ankle_height
