@@ -12,6 +12,7 @@ COMMAND_MODULES = [
     "serve",
     "openapi",
     "importer",
+    "render",
     "walk",
 ]
 

@@ -1,0 +1,36 @@
+"""`stopy render IN.bvh|IN.json -o OUT.png`: a contact sheet (side and top views, footprints) of a motion."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from service.render import RenderError, footprints_from_json, load_motion, render_contact_sheet
+
+
+def register(subparsers) -> None:
+    render = subparsers.add_parser("render", help="draw a step or walk (BVH or motion JSON) as a PNG contact sheet")
+    render.add_argument("input", help="a .bvh file or a motion JSON file (e.g. the answer of `stopy walk`)")
+    render.add_argument("-o", "--output", required=True, help="PNG file to write")
+    render.add_argument("--figures", type=int, default=None, help="number of stick figures (default: one per ~0.18 s)")
+    render.add_argument("--footsteps", default=None,
+                        help="course JSON whose footsteps to draw (default: the input's own, or detected from the feet)")
+    render.add_argument("--title", default=None)
+    render.set_defaults(run=run)
+
+
+def run(args) -> int:
+    try:
+        motion, footprints = load_motion(args.input)
+        if args.footsteps:
+            footprints = footprints_from_json(json.loads(Path(args.footsteps).read_text()))
+        if args.figures is not None and args.figures < 1:
+            raise RenderError("--figures must be at least 1")
+        out = render_contact_sheet(motion, args.output, footprints=footprints, figures=args.figures,
+                                   title=args.title or Path(args.input).name)
+    except (RenderError, OSError, json.JSONDecodeError, ValueError) as e:
+        print(f"stopy render: {e}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0

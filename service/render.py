@@ -1,0 +1,221 @@
+"""Contact sheets of a motion: stick figures at regular times from the side and from above, with footprints."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from engine import quat
+from engine.motion import Motion
+from engine.skeleton import Skeleton
+
+FOOT_BACK, FOOT_FRONT, FOOT_HALF_WIDTH = 0.06, 0.20, 0.045  # footprint outline around the ankle's ground point
+
+
+class RenderError(ValueError):
+    """An input that cannot be drawn (unreadable file, no frames, unknown format)."""
+
+
+@dataclass
+class Footprint:
+    foot: str  # 'left' | 'right'
+    position: np.ndarray  # (3,) ground point below the ankle
+    yaw: float  # radians, heading heel -> toe
+
+
+def motion_from_json(doc: dict) -> Motion:
+    """A Motion from Stopy's motion JSON (a walk or step answer: skeleton, fps, root_positions, rotations)."""
+    try:
+        joints = doc["skeleton"]["joints"]
+        skeleton = Skeleton([j["name"] for j in joints], [j["parent"] for j in joints], [j["offset"] for j in joints])
+        return Motion(skeleton, float(doc["fps"]), np.asarray(doc["root_positions"], dtype=float),
+                      np.asarray(doc["rotations"], dtype=float))
+    except KeyError as e:
+        raise RenderError(f"motion JSON lacks the field {e}") from None
+    except (TypeError, ValueError) as e:
+        raise RenderError(f"motion JSON is malformed: {e}") from None
+
+
+def footprints_from_json(doc: dict) -> list[Footprint]:
+    """Footprints of a course or request (`footsteps: [{foot, position, yaw_deg}]`), if it has any."""
+    out = []
+    for f in doc.get("footsteps") or []:
+        try:
+            out.append(Footprint(str(f["foot"]), np.asarray(f["position"], dtype=float), np.radians(float(f.get("yaw_deg", 0.0)))))
+        except (KeyError, TypeError, ValueError) as e:
+            raise RenderError(f"footstep {len(out)} is malformed: {e}") from None
+    return out
+
+
+def load_motion(path: str | Path) -> tuple[Motion, list[Footprint]]:
+    """A BVH file (any unit; metres assumed unless it looks like centimetres) or a motion JSON file."""
+    path = Path(path)
+    if path.suffix.lower() == ".bvh":
+        from engine.bvh import read_bvh
+        from engine.units import guess_unit
+
+        motion = read_bvh(path)
+        scale = guess_unit(motion.skeleton).scale_to_m
+        if scale != 1.0:
+            motion = read_bvh(path, scale=scale)
+        return motion, []
+    if path.suffix.lower() == ".json":
+        try:
+            doc = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise RenderError(f"{path}: not valid JSON ({e})") from None
+        if "root_positions" not in doc:
+            raise RenderError(f"{path}: no frames (root_positions); render a walk answer, e.g. from `stopy walk`")
+        return motion_from_json(doc), footprints_from_json(doc)
+    raise RenderError(f"{path}: expected a .bvh or .json file")
+
+
+def _foot_joints(skeleton: Skeleton) -> dict[str, tuple[int, int | None]]:
+    """(ankle, toe) joint indices per foot, found by name."""
+    out = {}
+    for side in ("left", "right"):
+        names = [(i, n.lower()) for i, n in enumerate(skeleton.names)]
+        mine = [(i, n) for i, n in names if side in n or n.startswith(side[0]) and n[1:2].isupper()]
+        ankle = next((i for i, n in mine if "foot" in n or "ankle" in n), None)
+        toe = next((i for i, n in mine if "toe" in n), None)
+        if ankle is not None:
+            out[side] = (ankle, toe)
+    return out
+
+
+def detect_footprints(motion: Motion, speed_limit: float = 0.15, min_duration: float = 0.1) -> list[Footprint]:
+    """Footprints where an ankle stays still: mean ankle ground point at the height of the foot's lowest
+    point (ankle, toe joint, their end sites)."""
+    grot, gpos = motion.global_transforms()
+    out = []
+    for foot, (ankle, toe) in _foot_joints(motion.skeleton).items():
+        a = gpos[:, ankle]
+        points = [a] if toe is None else [a, gpos[:, toe]]
+        for j in (ankle, toe):
+            if j is not None and j in motion.skeleton.end_sites:
+                points.append(gpos[:, j] + quat.mul_vec(grot[:, j], motion.skeleton.end_sites[j]))
+        lowest = np.min(np.stack([p[:, 1] for p in points]), axis=0)
+        speed = np.linalg.norm(np.gradient(a[:, [0, 2]], axis=0), axis=-1) * motion.fps
+        still = speed < speed_limit
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(int), [0]])))
+        for start, stop in zip(edges[::2], edges[1::2]):
+            if (stop - start) / motion.fps < min_duration:
+                continue
+            run = slice(start, stop)
+            position = np.array([a[run, 0].mean(), lowest[run].min(), a[run, 2].mean()])
+            yaw = 0.0
+            if toe is not None:
+                d = (gpos[run, toe] - a[run]).mean(axis=0)
+                yaw = float(np.arctan2(d[0], d[2]))
+            out.append(Footprint(foot, position, yaw))
+    out.sort(key=lambda f: f.position[2])
+    return out
+
+
+def _plane_frame(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """Origin and unit 'along' direction (x, z) of the walk's overall horizontal travel."""
+    root = motion.root_positions[:, [0, 2]]
+    d = root[-1] - root[0]
+    if np.linalg.norm(d) < 1e-6:
+        d = np.array([0.0, 1.0])
+    return root[0], d / np.linalg.norm(d)
+
+
+def render_contact_sheet(
+    motion: Motion,
+    out_path: str | Path,
+    *,
+    footprints: Sequence[Footprint] | None = None,
+    figures: int | None = None,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Path:
+    """Write a PNG: side view (distance along the walk vs height) over a top view, figures at regular times."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib import cm
+
+    if motion.frame_count == 0:
+        raise RenderError("the motion has no frames")
+    grot, gpos = motion.global_transforms()
+    skel = motion.skeleton
+    if footprints is None or len(footprints) == 0:
+        footprints = detect_footprints(motion)
+    origin, along = _plane_frame(motion)
+    across = np.array([along[1], -along[0]])  # left of the travel direction (yaw 0: +Z along, +X left)
+
+    def project(p):  # (..., 3) -> along, across, height
+        h = p[..., [0, 2]] - origin
+        return h @ along, h @ across, p[..., 1]
+
+    count = figures or int(np.clip(round(motion.duration / 0.18), 6, 40))
+    frames = np.unique(np.linspace(0, motion.frame_count - 1, count).round().astype(int))
+    bones = [(int(p), j) for j, p in enumerate(skel.parents) if p >= 0]
+    ends = [(j, gpos[:, j] + quat.mul_vec(grot[:, j], off)) for j, off in skel.end_sites.items()]
+    left = {j for j, n in enumerate(skel.names) if "left" in n.lower()}
+
+    every = np.concatenate([gpos.reshape(-1, 3)] + [site for _, site in ends])
+    a_all, c_all, y_all = project(every)
+    fp_points = np.array([fp.position for fp in footprints]).reshape(-1, 3)
+    fa, fc, fy = project(fp_points)
+    margin = 0.25
+    a_lim = (min(a_all.min(), fa.min(initial=np.inf)) - margin, max(a_all.max(), fa.max(initial=-np.inf)) + margin)
+    y_lim = (min(y_all.min(), fy.min(initial=np.inf)) - 0.1, y_all.max() + 0.1)
+    c_half = max(np.abs(c_all).max(), np.abs(fc).max(initial=0.0)) + margin
+    width = a_lim[1] - a_lim[0]
+    scale = float(np.clip(16.0 / width, 0.6, 3.0))  # inches per metre
+    heights = [(y_lim[1] - y_lim[0]) * scale, 2 * c_half * scale]
+    fig, (side, top) = plt.subplots(
+        2, 1, figsize=(width * scale + 1.8, sum(heights) + 1.6), gridspec_kw={"height_ratios": heights}
+    )
+    colours = cm.viridis(np.linspace(0.0, 0.9, frames.size))
+
+    for fp in footprints:
+        heel_to_toe = np.array([np.sin(fp.yaw), 0.0, np.cos(fp.yaw)])
+        sideways = np.array([np.cos(fp.yaw), 0.0, -np.sin(fp.yaw)])
+        corners = np.array([fp.position + heel_to_toe * f + sideways * w
+                            for f, w in ((-FOOT_BACK, -FOOT_HALF_WIDTH), (FOOT_FRONT, -FOOT_HALF_WIDTH * 0.8),
+                                         (FOOT_FRONT, FOOT_HALF_WIDTH * 0.8), (-FOOT_BACK, FOOT_HALF_WIDTH))])
+        a, c, y = project(corners)
+        colour = "tab:blue" if fp.foot == "left" else "tab:red"
+        top.fill(a, c, facecolor=colour, alpha=0.25, edgecolor=colour, linewidth=1.0)
+        side.plot([a.min(), a.max()], [fp.position[1]] * 2, color=colour, linewidth=3, alpha=0.6, solid_capstyle="butt")
+
+    for colour, f in zip(colours, frames):
+        a, c, y = project(gpos[f])
+        for p, j in bones:
+            lw = 1.8 if j in left else 1.2
+            side.plot([a[p], a[j]], [y[p], y[j]], color=colour, linewidth=lw, alpha=0.9)
+            top.plot([a[p], a[j]], [c[p], c[j]], color=colour, linewidth=lw, alpha=0.9)
+        for j, site in ends:
+            ea, ec, ey = project(site[f])
+            side.plot([a[j], ea], [y[j], ey], color=colour, linewidth=1.2, alpha=0.9)
+            top.plot([a[j], ea], [c[j], ec], color=colour, linewidth=1.2, alpha=0.9)
+
+    side.set_xlim(*a_lim)
+    top.set_xlim(*a_lim)
+    side.set_ylim(*y_lim)
+    top.set_ylim(-c_half, c_half)
+    side.set_aspect("equal", adjustable="box")
+    top.set_aspect("equal", adjustable="box")
+    side.set_ylabel("height (m)")
+    top.set_ylabel("left of travel (m)")
+    top.set_xlabel("distance along the walk (m)")
+    side.set_xlabel("distance along the walk (m)")
+    side.set_title("side view", fontsize=9, loc="left")
+    top.set_title("top view (footprints: blue left, red right)", fontsize=9, loc="left")
+    for ax in (side, top):
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+    sm = cm.ScalarMappable(cmap=cm.viridis, norm=matplotlib.colors.Normalize(0.0, motion.duration / 0.9))
+    fig.colorbar(sm, ax=[side, top], fraction=0.02, pad=0.01, label="time (s)")
+    fig.suptitle(title or f"{motion.frame_count} frames at {motion.fps:g} fps, {motion.duration:.2f} s", fontsize=11)
+    out_path = Path(out_path)
+    fig.savefig(out_path, dpi=dpi)
+    plt.close(fig)
+    return out_path

@@ -1,0 +1,84 @@
+"""Contact-sheet renderer and `stopy render`: PNGs from BVH and motion JSON, footprints found, clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from engine import quat
+from engine.bvh import write_bvh
+from engine.motion import Motion
+from engine.procedural import generate_step, step_transform
+from service.cli import main
+from service.render import RenderError, detect_footprints, load_motion, render_contact_sheet
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _walk(steps=4, params=None):
+    """Steps chained by hand (each placed at its stance footprint) and the footprints they land on."""
+    params = params or {}
+    pos, yaw, foot = np.zeros(3), 0.0, "left"
+    roots, rots, prints = [], [], [("right", pos.copy())]
+    for i in range(steps):
+        m, _ = generate_step(params, foot, 60)
+        q = quat.from_yaw(np.full(m.frame_count, yaw))
+        rot = m.rotations.copy()
+        rot[:, 0] = quat.mul(q, rot[:, 0])
+        roots.append((quat.mul_vec(q, m.root_positions) + pos)[1 if i else 0:])
+        rots.append(rot[1 if i else 0:])
+        d, dy = step_transform(params, foot)
+        pos, yaw = pos + quat.mul_vec(quat.from_yaw(yaw), d), yaw + dy
+        prints.append((foot, pos.copy()))
+        foot = "right" if foot == "left" else "left"
+    return Motion(m.skeleton, 60, np.concatenate(roots), quat.unroll(np.concatenate(rots), 0)), prints
+
+
+def test_detected_footprints_are_where_the_feet_stood():
+    motion, prints = _walk(4)
+    found = detect_footprints(motion)
+    for foot, p in prints[1:-1]:  # the first and last are only partly stood on
+        near = [f for f in found if f.foot == foot and np.linalg.norm(f.position[[0, 2]] - p[[0, 2]]) < 0.03]
+        assert near and abs(near[0].position[1] - p[1]) < 0.01 and abs(near[0].yaw) < 0.02
+
+
+def test_contact_sheet_is_a_png(tmp_path):
+    motion, _ = _walk(3, {"rise_m": 0.15, "forward_m": 0.35})
+    out = render_contact_sheet(motion, tmp_path / "sheet.png", figures=8, title="up")
+    data = out.read_bytes()
+    assert data.startswith(PNG_MAGIC) and len(data) > 10_000
+
+
+def test_cli_renders_bvh_and_motion_json(tmp_path, capsys):
+    motion, prints = _walk(3)
+    bvh = tmp_path / "walk.bvh"
+    write_bvh(motion, bvh)
+    assert main(["render", str(bvh), "-o", str(tmp_path / "a.png")]) == 0
+    assert (tmp_path / "a.png").read_bytes().startswith(PNG_MAGIC)
+    doc = {"fps": motion.fps, "skeleton": motion.skeleton.to_dict(), "root_positions": motion.root_positions.tolist(),
+           "rotations": motion.rotations.tolist(),
+           "footsteps": [{"foot": f, "position": p.tolist(), "yaw_deg": 0.0} for f, p in prints]}
+    js = tmp_path / "walk.json"
+    js.write_text(json.dumps(doc))
+    loaded, footprints = load_motion(js)
+    assert np.allclose(loaded.global_positions(), motion.global_positions(), atol=1e-9)
+    assert len(footprints) == len(prints)
+    assert main(["render", str(js), "-o", str(tmp_path / "b.png"), "--figures", "5"]) == 0
+    assert (tmp_path / "b.png").read_bytes().startswith(PNG_MAGIC)
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("walk.txt", "x", "expected a .bvh or .json"),
+    ("walk.json", "{not json", "not valid JSON"),
+    ("walk.json", '{"footsteps": []}', "no frames"),
+    ("walk.json", '{"root_positions": [], "fps": 60}', "lacks the field"),
+])
+def test_cli_reports_bad_input(tmp_path, capsys, name, content, message):
+    path = tmp_path / name
+    path.write_text(content)
+    assert main(["render", str(path), "-o", str(tmp_path / "x.png")]) == 2
+    assert message in capsys.readouterr().err
+    with pytest.raises(RenderError):
+        load_motion(path)
