@@ -21,6 +21,7 @@ from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
 from .motion import Motion
 from .terrain import Terrain, TerrainError
 
+BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectorised); live input goes one by one
 MIN_FOOTSTEPS = 3
 MAX_FOOTSTEPS = 1000
 FPS_RANGE = (1.0, 1000.0)
@@ -285,12 +286,6 @@ def _place(yaw_q, origin, pos, rot):
 # ---------------------------------------------------------------------------------------- synthesis
 
 
-@dataclass
-class _FootEnd:
-    ankle: np.ndarray  # (3,) world
-    rotation: np.ndarray  # (4,)
-
-
 class WalkSynthesizer:
     """Builds a walk one footstep at a time (causal: step i uses footsteps <= i only).
 
@@ -324,9 +319,10 @@ class WalkSynthesizer:
         self.frame_count = 0
         self.closed = False
         self._end_pose = None  # (root (3,), rotations (J, 4)) placed, at the end of the last step
-        self._foot_end: dict[str, _FootEnd] = {}
+        self._foot_end: dict[str, tuple] = {}  # per foot: (ankle, rotation) where it stood at the last step's end
         self._context = None  # the last step's inputs: `finish` emits its closing frame from them
         self._drop_end = 0.0  # root lowered at the end of the last step (so legs reach), carried on
+        self._metrics = None
         self._chunks_root: list[np.ndarray] = []
         self._chunks_rot: list[np.ndarray] = []
         self._frame_info: list[dict] = []
@@ -351,13 +347,18 @@ class WalkSynthesizer:
             errors.append(_clamp_error(self.library, plan))
         if errors:
             raise WalkError(errors)
-        self.footsteps.append(fs)
-        return self._synthesize(plan, last=last)
+        return self.add_planned([fs], [plan], last=last)[0]
 
-    def add_planned(self, fs: Footstep, plan: StepPlan | None, last: bool) -> WalkChunk | None:
-        """`add` for input already checked by `validate_walk`."""
-        self.footsteps.append(fs)
-        return None if plan is None else self._synthesize(plan, last=last)
+    def add_planned(self, footsteps: Sequence[Footstep], plans: Sequence[StepPlan], last: bool = False) -> list[WalkChunk]:
+        """Append footsteps already checked by `validate_walk` (plans: one per footstep after the first of
+        the walk) and synthesise their steps together; one chunk per step. `last` closes the walk."""
+        footsteps = list(footsteps)
+        if not self.footsteps:
+            self.footsteps.append(footsteps.pop(0))
+        self.footsteps.extend(footsteps)
+        if not plans:
+            return []
+        return self._synthesize(list(plans), last)
 
     def finish(self) -> WalkChunk:
         """Close the walk: the frame on the last heel strike (if not yet sent) and the metrics."""
@@ -386,47 +387,56 @@ class WalkSynthesizer:
         return Walk(self.motion(), [dict(s) for s in self.steps], self.metrics(),
                     [f.to_dict() for f in self.footsteps])
 
-    # -------------------------------------------------------------- one step
-    def _synthesize(self, plan: StepPlan, last: bool) -> WalkChunk:
-        stance, landing = self.footsteps[-2], self.footsteps[-1]
-        blend = self.library.blend(plan.params, plan.foot)
-        k = np.asarray(blend.keytimes, dtype=float)
-        duration = float(k[-1] - k[0])
-        t_start, t_end = self.clock, self.clock + duration
-        first = self.frame_count
-        stop = max(int(np.ceil(t_end * self.fps - 1e-9)), first)  # frames first .. stop-1 lie in [t_start, t_end)
+    # -------------------------------------------------------------- steps
+    def _synthesize(self, plans: list[StepPlan], last: bool) -> list[WalkChunk]:
+        count = len(plans)
+        landings = self.footsteps[-count:]
+        stances = self.footsteps[-count - 1:-1]
+        blends = [self.library.blend(p.params, p.foot) for p in plans]
+        keys = np.array([np.asarray(b.keytimes, dtype=float)[[0, 1, -1]] for b in blends])  # K0, K1, K_last
+        durations = keys[:, 2] - keys[:, 0]
+        t_start = self.clock + np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+        t_end = t_start + durations
+        stops = np.maximum.accumulate(np.maximum(np.ceil(t_end * self.fps - 1e-9).astype(int), self.frame_count))
+        firsts = np.concatenate([[self.frame_count], stops[:-1]])
         if last:
-            stop += 1  # the closing frame: heel strike on the last footprint (held if it falls between frames)
-        context = (plan, blend, stance, landing, t_start, self._end_pose, self._foot_end.get(plan.foot), self._drop_end)
-        root_out, rot_out, info, end_pose, stance_end = self._step_frames(context, np.arange(first, stop))
-        self._context = context
-        self._end_pose = end_pose
-        self._drop_end = info["drop_end"]
-        self._foot_end[other_foot(plan.foot)] = stance_end
-        self._commit(root_out, rot_out, info)
-        self.frame_count = stop
-        self.clock = t_end
-        step = {
-            "footstep": plan.footstep,
-            "foot": plan.foot,
-            "start_frame": int(first),
-            "end_frame": int(stop - 1),  # inclusive; the next step starts at end_frame + 1
-            "params": dict(plan.params),
-            "clamped": plan.clamped,
-            "requested": dict(plan.requested),
-            "duration_s": duration,
-        }
-        self.steps.append(step)
+            stops[-1] += 1  # the closing frame: heel strike on the last footprint (held if between frames)
+        batch = _Batch(plans, blends, stances, landings, keys, t_start, firsts, stops)
+        state = (self._end_pose, dict(self._foot_end), self._drop_end)
+        root_out, rot_out, info, ends = self._frames(batch, state)
+        self._end_pose, self._foot_end, self._drop_end = ends["end_pose"], ends["foot_end"], ends["drop_end"]
+        self._context = (batch.select(count - 1), ends["before_last"])
+        chunks = []
+        for s, plan in enumerate(plans):
+            a, b = firsts[s] - firsts[0], stops[s] - firsts[0]
+            self._commit(root_out[a:b], rot_out[a:b], {k: _take(v, slice(a, b)) for k, v in info.items()})
+            step = {
+                "footstep": plan.footstep,
+                "foot": plan.foot,
+                "start_frame": int(firsts[s]),
+                "end_frame": int(stops[s] - 1),  # inclusive; the next step starts at end_frame + 1
+                "params": dict(plan.params),
+                "clamped": plan.clamped,
+                "requested": dict(plan.requested),
+                "duration_s": float(durations[s]),
+            }
+            self.steps.append(step)
+            chunks.append(WalkChunk(plan.footstep, plan.foot, int(firsts[s]), self._chunks_root[-1],
+                                    self._chunks_rot[-1], dict(plan.params), plan.clamped, step))
+        self.frame_count = int(stops[-1])
+        self.clock = float(t_end[-1])
         if last:
             self.closed = True
-        return WalkChunk(plan.footstep, plan.foot, int(first), root_out, rot_out, dict(plan.params), plan.clamped, step)
+        return chunks
 
     def _closing_frame(self) -> WalkChunk | None:
         """The frame on the last heel strike, when the walk was fed without `last=True`."""
         if self._context is None:
             return None
+        batch, state = self._context
         frame = self.frame_count
-        root_out, rot_out, info, _, _ = self._step_frames(self._context, np.array([frame]), closing=True)
+        batch = batch.with_frames(frame, frame + 1)
+        root_out, rot_out, info, _ = self._frames(batch, state)
         self._commit(root_out, rot_out, info)
         self.frame_count += 1
         step = self.steps[-1]
@@ -444,112 +454,137 @@ class WalkSynthesizer:
         self._chunks_rot.append(rot_out)
         self._frame_info.append(info)
 
-    def _step_frames(self, context, frames: np.ndarray, closing: bool = False):
-        """Frames (global indices) of one step: blended, placed, offset-smoothed, feet locked."""
-        plan, blend, stance, landing, t_start, prev_end, swing_start, prev_drop = context
-        k = np.asarray(blend.keytimes, dtype=float)
-        k0, k3 = float(k[0]), float(k[-1])
+    def _frames(self, batch: _Batch, state):
+        """All frames of a batch of consecutive steps: blended, placed, offset-smoothed, feet locked.
+
+        Vectorised over the frames of every step in the batch; per-step quantities are gathered per frame.
+        """
+        prev_end, foot_end, prev_drop = state
+        sk, ah = self.skeleton, float(self.library.ankle_height)
+        S = len(batch.plans)
+        sidx = np.repeat(np.arange(S), batch.stops - batch.firsts)
+        frames = np.arange(batch.firsts[0], batch.stops[-1])
         n = len(frames)
-        local = np.clip(k0 + frames / self.fps - t_start, k0, k3)
-        root_raw, rot_raw = blend.sample(np.concatenate([local, [k0, k3]]))
-        yaw_q = quat.from_yaw(stance.yaw)
+        k0, k1, k3 = (batch.keys[:, i] for i in range(3))
+        local = np.clip(k0[sidx] + frames / self.fps - batch.t_start[sidx], k0[sidx], k3[sidx])
+        parts = [b.sample(np.concatenate([local[sidx == s], [k0[s], k3[s]]])) for s, b in enumerate(batch.blends)]
+        counts = batch.stops - batch.firsts
+        raw_root = np.concatenate([p[0][:c] for p, c in zip(parts, counts)] + [p[0][c:] for p, c in zip(parts, counts)])
+        raw_rot = np.concatenate([p[1][:c] for p, c in zip(parts, counts)] + [p[1][c:] for p, c in zip(parts, counts)])
+        # Rows: n frames, then (start, end) of every step. Which step each row belongs to:
+        row_step = np.concatenate([sidx, np.repeat(np.arange(S), 2)])
+        starts, ends = n + 2 * np.arange(S), n + 2 * np.arange(S) + 1
 
-        # Place at the stance footprint: root translation and root rotation by its yaw and position.
-        root = stance.position + quat.mul_vec(yaw_q, root_raw)
-        rot = np.array(rot_raw, dtype=float)
-        rot[:, 0] = quat.mul(yaw_q, rot[:, 0])
-        end_pose = (root[-1].copy(), rot[-1].copy())
+        # Place each step at its stance footprint: root translation and rotation by its yaw and position.
+        yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[row_step]
+        origin = np.array([f.position for f in batch.stances])[row_step]
+        root = origin + quat.mul_vec(yaw_q, raw_root)
+        rot = raw_rot.copy()
+        rot[:, 0] = quat.mul(yaw_q, raw_rot[:, 0])
 
-        # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), f falling smoothly from 1 to 0.
-        root_out, rot_out = root[:n].copy(), rot[:n].copy()
-        if prev_end is not None and n:
-            window = max(min(self.blend_window_s, k3 - k0), 1e-6)
-            f = 1.0 - _smoothstep((local - k0) / window)
-            d_root = prev_end[0] - root[-2]
-            d_rot = quat.align_hemisphere(quat.mul(prev_end[1], quat.inv(rot[-2])), quat.identity())
-            root_out += f[:, None] * d_root
-            partial = quat.slerp(quat.identity(d_rot.shape[:-1]), d_rot, np.broadcast_to(f[:, None], (n, d_rot.shape[0])))
-            rot_out = quat.mul(partial, rot_out)
+        # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
+        window = np.maximum(np.minimum(self.blend_window_s, k3 - k0), 1e-6)
+        fade_in = 1.0 - _smoothstep((local - k0[sidx]) / window[sidx])
+        prev_root = np.concatenate([[root[starts[0]] if prev_end is None else prev_end[0]], root[ends[:-1]]])
+        prev_rot = np.concatenate([[rot[starts[0]] if prev_end is None else prev_end[1]], rot[ends[:-1]]])
+        d_root = prev_root - root[starts]
+        d_rot = quat.align_hemisphere(quat.mul(prev_rot, quat.inv(rot[starts])), quat.identity())
+        root_out = root[:n] + fade_in[:, None] * d_root[sidx]
+        # A fraction f of the rotation offset: exp(f·log D) (= slerp(identity, D, f)).
+        partial = quat.exp(fade_in[:, None, None] * quat.log(d_rot)[sidx])
+        rot_out = quat.mul(partial, rot[:n])
 
-        swing, stance_foot = plan.foot, other_foot(plan.foot)
-        feet = self._foot_tracks(root_raw, rot_raw, yaw_q, stance.position)
-        targets, info = self._targets(plan, feet, local, k, stance, landing, swing_start)
-        info["drop_end"] = 0.0
-        if self.foot_locking and n:
-            reach_weight = {stance_foot: np.ones(n), swing: info.pop("w_on")}
-            window = max(min(self.blend_window_s, k3 - k0), 1e-6)
-            carried = prev_drop * (1.0 - _smoothstep((local - k0) / window))
-            drop = np.maximum(self._reach_drop(targets, reach_weight, root_out, rot_out), carried)
-            root_out[:, 1] -= drop
-            info["drop_end"] = float(drop[-1])
-            if self.terrain is not None:
-                targets[swing].lift = self._swing_lift(targets[swing], root_out, rot_out, swing)
-            rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets)
-            info["missing"] = missing
-        else:
-            info.pop("w_on")
-            info["missing"] = {f: np.zeros(n) for f in FEET}
-        stance_end = _FootEnd(feet[stance_foot][0][-1], feet[stance_foot][1][-1])
-        return root_out, rot_out, info, end_pose, stance_end
-
-    def _foot_tracks(self, root_raw, rot_raw, yaw_q, origin):
-        """Per foot: placed ankle (T+2, 3) and foot rotation (T+2, 4) of the blended step, and its raw ankle/toe heights."""
-        out = {}
+        # The blended steps' own feet (placed), for targets and bookkeeping.
+        feet = {}
         for foot, leg in self.legs.items():
-            grot, gpos = chain_transforms(self.skeleton, leg.chain, root_raw, rot_raw)
-            ankle, rot = gpos[leg.ankle], grot[leg.ankle]
-            toe_y = (ankle + quat.mul_vec(rot, self.skeleton.offsets[leg.toe]))[:, 1]
-            pos, frot = _place(yaw_q, origin, ankle, rot)
-            out[foot] = (pos, frot, ankle[:, 1], toe_y)
-        return out
+            grot, gpos = chain_transforms(sk, leg.chain, raw_root, raw_rot)
+            a, r = gpos[leg.ankle], grot[leg.ankle]
+            toe_y = a[:, 1] + quat.mul_vec(r, sk.offsets[leg.toe])[:, 1]
+            feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), a[:, 1], toe_y)
 
-    def _targets(self, plan, feet, local, k, stance, landing, start):
-        """Foot-lock targets for this step's frames, and which footprint each foot stands on (for metrics)."""
-        n = len(local)
-        swing, stance_foot = plan.foot, other_foot(plan.foot)
-        k0, k1, k3 = float(k[0]), float(k[1]), float(k[-1])
-        fade = max(min(LOCK_FADE_S, 0.45 * (k3 - k1)), 1e-6)
-        # Stance foot: the blended step's own stance foot, placed on its footprint (heel/toe roll kept).
-        s_pos, s_rot, s_raw_y, s_toe_y = feet[stance_foot]
-        targets = {stance_foot: FootTarget(s_pos[:n], s_rot[:n], np.ones(n))}
-        # Swing foot, before toe-off: its own roll-off motion carried over from where it stood at the
-        # end of the previous step (continuity), then after toe-off free, then landing on its footprint.
-        g_pos, g_rot = feet[swing][0], feet[swing][1]
-        if start is None:
-            start = _FootEnd(g_pos[-2], g_rot[-2])
-        carry = quat.mul(start.rotation, quat.inv(g_rot[-2]))
-        off_pos = start.ankle + quat.mul_vec(carry, g_pos[:n] - g_pos[-2])
-        off_rot = quat.mul(carry, g_rot[:n])
-        # Landing: move the blended landing onto the requested footprint (the interpolation error).
-        toe_off = self.skeleton.offsets[self.legs[swing].toe]
-        land_ankle, land_rot = g_pos[-1], g_rot[-1]
-        toe_dir = quat.mul_vec(land_rot, toe_off)
-        land_yaw = np.arctan2(toe_dir[0], toe_dir[2])
-        lift_at_strike = (feet[stance_foot][0][-2][1] - self.library.ankle_height) - stance.position[1]
-        turn = quat.from_yaw(landing.yaw - land_yaw)
-        goal = landing.position + np.array([0.0, self.library.ankle_height + lift_at_strike, 0.0])
-        on_pos = goal + quat.mul_vec(turn, g_pos[:n] - land_ankle)
-        on_rot = quat.mul(turn, g_rot[:n])
-        w_off = 1.0 - _smoothstep((local - k1) / fade)
-        w_on = _smoothstep((local - (k3 - fade)) / fade)
-        weight = np.clip(w_off + w_on, 0.0, 1.0)
-        use_off = w_off >= w_on
-        ankle = np.where(use_off[:, None], off_pos, on_pos)
-        rotation = np.where(use_off[:, None], off_rot, on_rot)
-        targets[swing] = FootTarget(ankle, rotation, weight)
-        # Standing footprints: the stance foot on footstep i-1 (flat while ankle and toe are at their
-        # lowest), the swing foot on i-2 until toe-off, and on i at the heel strike.
-        flat = (s_raw_y[:n] <= s_raw_y.min() + FLAT_TOLERANCE_M) & (s_toe_y[:n] <= s_toe_y.min() + FLAT_TOLERANCE_M)
-        on = {
-            stance_foot: np.full(n, stance.index),
-            swing: np.where(local <= k1, landing.index - 2, np.where(local >= k3 - 1e-9, landing.index, -1)),
+        swing_left = np.array([p.foot == "left" for p in batch.plans])
+        fade = np.maximum(np.minimum(LOCK_FADE_S, 0.45 * (k3 - k1)), 1e-6)
+        w_off = 1.0 - _smoothstep((local - k1[sidx]) / fade[sidx])
+        w_on = _smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
+        stance_y = np.array([f.position[1] for f in batch.stances])
+        targets, info, reach, new_foot_end = {}, {"footstep": np.array([p.footstep for p in batch.plans])[sidx]}, {}, {}
+        info.update(on={}, flat={}, weight={}, phase={}, missing={})
+        for foot in FEET:
+            is_swing = swing_left if foot == "left" else ~swing_left
+            swing_f = is_swing[sidx]
+            pos, frot, raw_y, toe_y = feet[foot]
+            # Roll-off: this foot's own motion carried over from where it stood at the end of the step
+            # before (continuity); the first step of a walk keeps the blended start.
+            start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
+            for s in range(S):
+                if s > 0:
+                    start_pos[s], start_rot[s] = pos[ends[s - 1]], frot[ends[s - 1]]
+                elif foot in foot_end:
+                    start_pos[s], start_rot[s] = foot_end[foot]
+            carry = quat.mul(start_rot, quat.inv(frot[starts]))
+            off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
+            off_rot = quat.mul(carry[sidx], frot[:n])
+            # Landing: move the blended landing onto the requested footprint (the interpolation error).
+            toe_dir = quat.mul_vec(frot[ends], sk.offsets[self.legs[foot].toe])
+            land_yaw = np.arctan2(toe_dir[:, 0], toe_dir[:, 2])
+            other = feet[other_foot(foot)]
+            strike_lift = other[0][starts][:, 1] - ah - stance_y  # the stance heel's own height at its strike
+            turn = quat.from_yaw(np.array([f.yaw for f in batch.landings]) - land_yaw)
+            goal = np.array([f.position for f in batch.landings]) + np.stack(
+                [np.zeros(S), ah + strike_lift, np.zeros(S)], axis=-1)
+            on_pos = goal[sidx] + quat.mul_vec(turn[sidx], pos[:n] - pos[ends][sidx])
+            on_rot = quat.mul(turn[sidx], frot[:n])
+            use_off = (w_off >= w_on)[:, None]
+            weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
+            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), pos[:n])
+            rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
+            targets[foot] = FootTarget(ankle, rotation, weight)
+            reach[foot] = np.where(swing_f, w_on, 1.0)
+            # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
+            low_y = np.full(S, np.inf)
+            low_toe = np.full(S, np.inf)
+            np.minimum.at(low_y, row_step, raw_y)
+            np.minimum.at(low_toe, row_step, toe_y)
+            flat = (raw_y[:n] <= low_y[sidx] + FLAT_TOLERANCE_M) & (toe_y[:n] <= low_toe[sidx] + FLAT_TOLERANCE_M)
+            stance_index = np.array([f.index for f in batch.stances])[sidx]
+            land_index = np.array([f.index for f in batch.landings])[sidx]
+            rolling = local <= k1[sidx]
+            landed = local >= k3[sidx] - 1e-9
+            info["on"][foot] = np.where(swing_f, np.where(rolling, land_index - 2, np.where(landed, land_index, -1)), stance_index)
+            info["flat"][foot] = ~swing_f & flat
+            info["weight"][foot] = weight
+            info["phase"][foot] = np.where(swing_f, np.select([rolling, w_on > 0.0], [2, 3], 0), 1)
+            last_stance = np.flatnonzero(~is_swing)
+            if len(last_stance):
+                new_foot_end[foot] = (pos[ends[last_stance[-1]]], frot[ends[last_stance[-1]]])
+        before_last = (
+            prev_end if S == 1 else (root[ends[-2]], rot[ends[-2]]),
+            foot_end if S == 1 else {f: (feet[f][0][ends[-2]], feet[f][1][ends[-2]]) for f in FEET},
+            prev_drop,
+        )
+        drop_end = 0.0
+        if self.foot_locking and n:
+            first_step = sidx == 0
+            carried = np.where(first_step, prev_drop * fade_in, 0.0)
+            drop = np.maximum(self._reach_drop(targets, reach, root_out, rot_out), carried)
+            root_out[:, 1] -= drop
+            drop_end = float(drop[-1])
+            if S > 1:
+                before_last = before_last[:2] + (float(drop[sidx == S - 2][-1]) if np.any(sidx == S - 2) else prev_drop,)
+            if self.terrain is not None:
+                for foot in FEET:
+                    swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
+                    targets[foot].lift = np.where(swing_f, self._swing_lift(targets[foot], root_out, rot_out, foot), 0.0)
+            rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets)
+        else:
+            info["missing"] = {f: np.zeros(n) for f in FEET}
+        out_state = {
+            "end_pose": (root[ends[-1]].copy(), rot[ends[-1]].copy()),
+            "foot_end": {**foot_end, **new_foot_end},
+            "drop_end": drop_end,
+            "before_last": before_last,
         }
-        info = {"on": on, "flat": {stance_foot: flat, swing: np.zeros(n, bool)}, "weight": {f: targets[f].weight for f in FEET},
-                "footstep": plan.footstep, "w_on": w_on,
-                "phase": {stance_foot: np.full(n, PHASES.index("stance")),
-                          swing: np.select([local <= k1, w_on > 0.0], [PHASES.index("roll-off"), PHASES.index("landing")],
-                                           PHASES.index("swing"))}}
-        return targets, info
+        return root_out, rot_out, info, out_state
 
     def _reach_drop(self, targets, reach_weight, root, rot) -> np.ndarray:
         """How far (F,) to lower the root so every standing or landing ankle target is within reach
@@ -557,13 +592,12 @@ class WalkSynthesizer:
         need = np.zeros(len(root))
         for foot, w in reach_weight.items():
             leg, target = self.legs[foot], targets[foot]
-            grot, gpos = chain_transforms(self.skeleton, leg.chain, root, rot)
+            _, gpos = chain_transforms(self.skeleton, leg.chain, root, rot)
             hip, ankle = gpos[leg.hip], gpos[leg.ankle]
-            goal = ankle + (target.weight[:, None]) * (target.ankle - ankle)
+            goal = ankle + target.weight[:, None] * (target.ankle - ankle)
             reach = REACH_FRACTION * (np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
             d = goal - hip
-            horizontal2 = d[:, 0] ** 2 + d[:, 2] ** 2
-            allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - horizontal2, 0.0))
+            allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0))
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
         return smooth_lift(need, max(int(round(0.08 * self.fps)), 1))
 
@@ -588,7 +622,40 @@ class WalkSynthesizer:
 
     # -------------------------------------------------------------- metrics
     def metrics(self) -> dict:
+        """Metrics of the frames so far (computed once when the walk is closed)."""
+        if self.closed:
+            if self._metrics is None:
+                self._metrics = walk_metrics(self)
+            return self._metrics
         return walk_metrics(self)
+
+
+def _take(value, sl):
+    if isinstance(value, dict):
+        return {k: v[sl] for k, v in value.items()}
+    return value[sl]
+
+
+@dataclass
+class _Batch:
+    """Consecutive steps synthesised together: plans, blends, footprints, keytimes, clock, frame ranges."""
+
+    plans: list
+    blends: list
+    stances: list
+    landings: list
+    keys: np.ndarray  # (S, 3) K0, K1, K_last
+    t_start: np.ndarray  # (S,)
+    firsts: np.ndarray  # (S,) first frame of each step
+    stops: np.ndarray  # (S,) one past its last frame
+
+    def select(self, s: int) -> _Batch:
+        return _Batch(self.plans[s:s + 1], self.blends[s:s + 1], self.stances[s:s + 1], self.landings[s:s + 1],
+                      self.keys[s:s + 1], self.t_start[s:s + 1], self.firsts[s:s + 1], self.stops[s:s + 1])
+
+    def with_frames(self, first: int, stop: int) -> _Batch:
+        return _Batch(self.plans, self.blends, self.stances, self.landings, self.keys, self.t_start,
+                      np.array([first]), np.array([stop]))
 
 
 # ---------------------------------------------------------------------------------------- metrics
@@ -717,9 +784,9 @@ class WalkStream(Iterator[WalkChunk]):
 
     def _planned(self, parsed, plans):
         synth = self.synthesizer
-        synth.add_planned(parsed[0], None, False)
-        for fs, plan in zip(parsed[1:], plans):
-            yield synth.add_planned(fs, plan, fs.index == len(parsed) - 1)
+        for a in range(0, len(plans), BATCH_STEPS):
+            b = min(a + BATCH_STEPS, len(plans))
+            yield from synth.add_planned(parsed[(0 if a == 0 else a + 1):b + 1], plans[a:b], last=b == len(plans))
         yield synth.finish()
 
     def _live(self, footsteps):
