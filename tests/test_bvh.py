@@ -341,6 +341,20 @@ def test_guess_unit_on_cmu_and_rescaled_skeletons(cmu_files):
     assert guess_unit(read_bvh(cmu).skeleton).scale_to_m == pytest.approx(0.05644, abs=1e-5)
 
 
+def test_guess_unit_on_a_built_leg():
+    # Pelvis, a helper joint on the hip (zero length), thigh 0.44 m, shin 0.42 m, ankle 0.08 m high.
+    names = ["hips", "hip_helper", "thigh", "knee", "ankle", "toe", "spine"]
+    parents = [-1, 0, 1, 2, 3, 4, 0]
+    offsets = [[0, 0.95, 0], [0, 0, 0], [0.1, -0.05, 0], [0, -0.44, 0], [0, -0.42, 0], [0, -0.06, 0.12], [0, 0.1, 0]]
+    sk = Skeleton(names, parents, offsets, end_sites={5: np.array([0.0, -0.02, 0.05])})
+    g = guess_unit(sk)
+    assert g.leg_joints == ("thigh", "knee", "ankle")
+    assert g.leg_length == pytest.approx(0.44 + 0.42 + 0.08)
+    assert (g.unit_name, g.scale_to_m) == ("m", 1.0)
+    for name, per_unit in UNITS.items():
+        assert guess_unit(sk.scaled(1.0 / per_unit)).unit_name == name
+
+
 # ---------------------------------------------------------------------------- CLI
 
 
