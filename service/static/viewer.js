@@ -380,6 +380,8 @@
     camera: { yaw: 0.9, pitch: 0.38, distance: 6, target: [0, 0.9, 0] },
     scene: { ground: null, terrain: null, path: null, boundsKey: "" },
     libraries: [],
+    sceneVersion: 0, // bumped whenever the footprints, the ground or the walk change
+    drawnView: "",
   };
   let renderer;
 
@@ -426,11 +428,18 @@
     const course = Array.isArray(value) ? { footsteps: value } : value;
     if (!course || !Array.isArray(course.footsteps)) throw new Error("footsteps JSON needs a 'footsteps' list");
     course.footsteps.forEach((s, i) => {
-      if (!s || !Array.isArray(s.position) || s.position.length !== 3 || !s.position.every(Number.isFinite)) {
-        throw new Error(`footstep ${i}: position must be [x, y, z] numbers`);
+      const p = s && s.position;
+      if (!Array.isArray(p) || p.length !== 3 || !p.every((v, k) => Number.isFinite(v) || (k === 1 && v === null))) {
+        throw new Error(`footstep ${i}: position must be [x, y, z] numbers (y may be null: on the ground)`);
       }
     });
     return course;
+  }
+
+  /** Where a footstep stands: its position, with a null height taken from the terrain (0 without one). */
+  function groundPoint(step, field) {
+    const [x, y, z] = step.position;
+    return [x, y === null ? terrainHeight(field, x, z) : y, z];
   }
 
   /** Writes a course back, one footstep a line so a long path stays readable. */
@@ -450,12 +459,17 @@
 
   function footprintsBounds(course) {
     const min = [Infinity, Infinity, Infinity], max = [-Infinity, -Infinity, -Infinity];
-    for (const s of course.footsteps) for (let a = 0; a < 3; a++) { min[a] = Math.min(min[a], s.position[a]); max[a] = Math.max(max[a], s.position[a]); }
+    const field = heightfieldOf(course.terrain);
+    for (const s of course.footsteps) {
+      const p = groundPoint(s, field);
+      for (let a = 0; a < 3; a++) { min[a] = Math.min(min[a], p[a]); max[a] = Math.max(max[a], p[a]); }
+    }
     if (!course.footsteps.length) return { min: [-2, 0, -2], max: [2, 0, 2] };
     return { min, max };
   }
 
   function rebuildScene() {
+    state.sceneVersion++;
     const course = state.course || { footsteps: [] };
     const field = heightfieldOf(course.terrain);
     const scene = state.scene;
@@ -476,7 +490,7 @@
     }
     renderer.dispose(scene.path);
     const line = [];
-    course.footsteps.forEach((s, i) => { if (i) line.push(...course.footsteps[i - 1].position, ...s.position); });
+    course.footsteps.forEach((s, i) => { if (i) line.push(...groundPoint(course.footsteps[i - 1], field), ...groundPoint(s, field)); });
     scene.path = line.length ? renderer.mesh({ positions: line.map((v, i) => (i % 3 === 1 ? v + 0.01 : v)), mode: "lines" }) : null;
   }
 
@@ -492,6 +506,7 @@
     if (!name) return;
     try {
       const course = await getJSON(`/v1/courses/${encodeURIComponent(name)}`);
+      state.freshPath = false;
       showCourse(course);
       frameCourse(course);
       await requestWalk();
@@ -552,6 +567,7 @@
   }
 
   function showWalk(walk, course, options) {
+    state.sceneVersion++;
     state.walk = walk;
     state.walkCourse = course;
     state.fk = forwardKinematics(walk.skeleton, walk.root_positions, walk.rotations);
@@ -597,13 +613,14 @@
   function flattenMetrics(metrics, prefix = "", out = []) {
     for (const [key, value] of Object.entries(metrics)) {
       const name = prefix ? `${prefix}.${key}` : key;
-      if (typeof value === "number" || typeof value === "boolean" || typeof value === "string") out.push([name, value]);
+      if (value === null || ["number", "boolean", "string"].includes(typeof value)) out.push([name, value]);
       else if (value && typeof value === "object" && !Array.isArray(value)) flattenMetrics(value, name, out);
     }
     return out;
   }
 
   function formatMetric(name, value) {
+    if (value === null) return "—";
     if (typeof value !== "number") return String(value);
     const leaf = name.split(".").pop();
     if (/_m$/.test(leaf)) return `${(value * 100).toFixed(2)} cm`;
@@ -651,6 +668,22 @@
 
   const FOV = 45 * DEG;
 
+  /** Heading (degrees, 0 = +Z, counter-clockwise) the camera looks along. */
+  function cameraHeading() {
+    const c = state.camera;
+    return Math.atan2(-Math.sin(c.yaw), -Math.cos(c.yaw)) / DEG;
+  }
+
+  /** Page coordinates where a world point shows in the view (the inverse of pickGround). */
+  function screenPoint(p) {
+    const rect = ui.canvas.getBoundingClientRect();
+    const { eye, target } = cameraPose();
+    const m = matMul(perspective(FOV, rect.width / rect.height, 0.05, 500), lookAt(eye, target, [0, 1, 0]));
+    const x = m[0] * p[0] + m[4] * p[1] + m[8] * p[2] + m[12], y = m[1] * p[0] + m[5] * p[1] + m[9] * p[2] + m[13];
+    const w = m[3] * p[0] + m[7] * p[1] + m[11] * p[2] + m[15];
+    return [rect.left + ((x / w + 1) / 2) * rect.width, rect.top + ((1 - y / w) / 2) * rect.height];
+  }
+
   function pickGround(clientX, clientY) {
     const rect = ui.canvas.getBoundingClientRect();
     const nx = ((clientX - rect.left) / rect.width) * 2 - 1, ny = 1 - ((clientY - rect.top) / rect.height) * 2;
@@ -675,15 +708,20 @@
     try { course = parseCourse(); } catch (e) { setStatus(e.message, "error"); return; }
     const steps = course.footsteps, n = steps.length;
     const foot = n ? (steps[n - 1].foot === "left" ? "right" : "left") : "left";
-    // heading along the path: from the same foot's last print; the second print copies the first's
-    let yaw = 0;
+    const round = (v, k) => Math.round(v * k) / k;
+    if (n === 0) state.freshPath = true;
+    // heading along the path: from the same foot's last print toward the new one; until there is
+    // such a print, the direction the camera looks in
+    let yaw = cameraHeading();
     if (n >= 2) {
       const from = steps[n - 2].position;
-      if (Math.hypot(point[0] - from[0], point[2] - from[2]) > 0.01) yaw = Math.atan2(point[0] - from[0], point[2] - from[2]) / DEG;
-      else yaw = steps[n - 1].yaw_deg || 0;
+      yaw = Math.hypot(point[0] - from[0], point[2] - from[2]) > 0.01
+        ? Math.atan2(point[0] - from[0], point[2] - from[2]) / DEG : steps[n - 1].yaw_deg || 0;
     } else if (n === 1) yaw = steps[0].yaw_deg || 0;
-    const round = (v, k) => Math.round(v * k) / k;
-    steps.push({ foot, position: point.map((v) => round(v, 1000)), yaw_deg: round(yaw, 10) });
+    yaw = round(yaw, 10);
+    // on a path laid out from nothing, the third print tells the way: the first two face it too
+    if (n === 2 && state.freshPath) steps[0].yaw_deg = steps[1].yaw_deg = yaw;
+    steps.push({ foot, position: point.map((v) => round(v, 1000)), yaw_deg: yaw });
     showCourse(course);
     if (ui.autoWalk.checked && steps.length >= 3) requestWalk({ fromFootstep: Math.max(steps.length - 3, 2) });
     else setStatus(`footstep ${n} (${foot}) added`);
@@ -747,6 +785,7 @@
       try { course = parseCourse(); } catch (_) { /* start over from nothing */ }
       state.walk = state.fk = null;
       state.walkToken++;
+      state.sceneVersion++;
       ui.scrub.disabled = ui.play.disabled = true;
       ui.metrics.replaceChildren();
       ui.timeline.replaceChildren();
@@ -820,13 +859,14 @@
     const course = state.course;
     if (!course) return;
     const landed = landingFrames();
+    const field = heightfieldOf(course.terrain);
     const gl = renderer.gl;
     gl.depthMask(false);
     course.footsteps.forEach((s, i) => {
       const base = COLORS[s.foot] || COLORS.body;
       const planted = landed[i] !== undefined && frame >= landed[i];
       const alpha = landed[i] === undefined ? 0.45 : planted ? 0.95 : 0.6;
-      renderer.draw(renderer.sole, placeMatrix(add(s.position, [0, 0.006, 0]), (s.yaw_deg || 0) * DEG, 1), [base[0], base[1], base[2], alpha]);
+      renderer.draw(renderer.sole, placeMatrix(add(groundPoint(s, field), [0, 0.006, 0]), (s.yaw_deg || 0) * DEG, 1), [base[0], base[1], base[2], alpha]);
     });
     gl.depthMask(true);
     if (state.scene.path) renderer.draw(state.scene.path, null, COLORS.path, false);
@@ -870,7 +910,12 @@
         cam.target = [cam.target[0] + (root[0] - cam.target[0]) * k, cam.target[1] + (root[1] - cam.target[1]) * k, cam.target[2] + (root[2] - cam.target[2]) * k];
       }
     }
-    const canvas = ui.canvas;
+    const canvas = ui.canvas, cam = state.camera;
+    // draw only when something visible changed: an idle page costs nothing
+    const view = [canvas.width, canvas.height, state.sceneVersion, pose ? state.time : -1, cam.yaw, cam.pitch, cam.distance,
+      ...cam.target.map((v) => Math.round(v * 1e4))].join(" ");
+    if (view === state.drawnView) return;
+    state.drawnView = view;
     const { eye, target } = cameraPose();
     const viewProj = matMul(perspective(FOV, canvas.width / canvas.height, 0.05, 500), lookAt(eye, target, [0, 1, 0]));
     renderer.begin(viewProj, eye, Math.max(30, state.camera.distance * 6));
@@ -902,13 +947,23 @@
       const [libraries, courses] = await Promise.all([getJSON("/v1/libraries"), getJSON("/v1/courses").catch(() => ({ courses: [] }))]);
       state.libraries = libraries.libraries || [];
       ui.library.replaceChildren(...state.libraries.map((l) => new Option(`${l.title || l.id} (${l.id})`, l.id)));
-      const preferred = state.libraries.find((l) => l.id === "default");
+      // ?library=ID picks the library, ?course=NAME the course to walk first (?course= starts an empty path)
+      const query = new URLSearchParams(window.location.search);
+      const preferred = state.libraries.find((l) => l.id === (query.get("library") || "default"));
       if (preferred) ui.library.value = preferred.id;
       describeLibrary();
       const list = courses.courses || [];
-      ui.course.replaceChildren(...list.map((c) => new Option(`${c.title} — ${c.footstep_count} steps${c.has_terrain ? ", terrain" : ""}`, c.name)));
-      if (list.length) {
-        await loadCourse(list[0].name);
+      ui.course.replaceChildren(new Option("— pick a course —", ""),
+        ...list.map((c) => new Option(`${c.title} — ${c.footstep_count} steps${c.has_terrain ? ", terrain" : ""}`, c.name)));
+      const wanted = query.has("course") ? query.get("course") : list.length ? list[0].name : null;
+      if (wanted === "") {
+        showCourse({ footsteps: [], fps: 60 });
+        setStatus("click on the ground to lay out footsteps, or pick a course");
+      } else if (wanted !== null && list.some((c) => c.name === wanted)) {
+        ui.course.value = wanted;
+        await loadCourse(wanted);
+      } else if (wanted !== null) {
+        setStatus(`no course named ${wanted}`, "error");
       } else {
         const course = straightCourse();
         showCourse(course);
@@ -930,6 +985,7 @@
     pause() { setPlaying(false); },
     walkCourse: (course) => { showCourse(course); frameCourse(course); return requestWalk(); },
     camera: state.camera,
+    screenPoint,
   };
 
   start();

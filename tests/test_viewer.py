@@ -1,0 +1,174 @@
+"""The viewer page, driven in headless Chromium against the real server on loopback."""
+
+from __future__ import annotations
+
+import io
+import json
+import socket
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+import uvicorn
+from PIL import Image
+from playwright.sync_api import sync_playwright
+
+from service.app import create_app
+from service.routers.courses import DEFAULT_COURSES_DIR
+from service.settings import Settings
+
+CHROMIUM = Path("/usr/bin/chromium")  # Debian's package; .ci/run installs it
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+    "--use-angle=swiftshader", "--enable-unsafe-swiftshader",  # software WebGL without a GPU
+]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """The real app under uvicorn on a free loopback port, with its own library and cache folders."""
+    root = tmp_path_factory.mktemp("viewer-server")
+    settings = Settings(library_dir=root / "libraries", cache_dir=root / "cache")
+    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=free_port(), log_level="warning")
+    uv = uvicorn.Server(config)
+    thread = threading.Thread(target=uv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 120  # start-up builds (or loads from cache) the default library
+    while not uv.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("the server did not start")
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{config.port}"
+    uv.should_exit = True
+    thread.join(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    assert CHROMIUM.exists(), "install Debian's chromium (apt-get install chromium), as .ci/run does"
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server):
+    """A fresh page on `/?course=` (an empty path, no walk yet), recording everything it logs as an error."""
+    context = browser.new_context(viewport={"width": 900, "height": 560})
+    pg = context.new_page()
+    pg.errors = []
+    pg.on("console", lambda m: pg.errors.append(f"console.{m.type}: {m.text}") if m.type == "error" else None)
+    pg.on("pageerror", lambda e: pg.errors.append(f"pageerror: {e}"))
+    pg.on("requestfailed", lambda r: pg.errors.append(f"request failed: {r.url}"))
+    pg.goto(server + "/?course=")
+    pg.wait_for_function("document.querySelectorAll('#course option').length > 1", timeout=10_000)
+    yield pg
+    context.close()
+
+
+def wait_for_walk(pg, after: int) -> None:
+    """Until the page has shown the answer to a walk request sent after walk number `after`."""
+    pg.wait_for_function(
+        f"Number(document.body.dataset.walkId) > {after} && document.body.dataset.walkState !== 'loading'",
+        timeout=20_000,
+    )
+    assert pg.evaluate("document.body.dataset.walkState") == "ready", pg.inner_text("#status")
+
+
+def flatten(metrics: dict, prefix: str = "") -> dict:
+    """Nested metrics as dotted names -> scalars, the way the page lists them."""
+    out = {}
+    for key, value in metrics.items():
+        name = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict):
+            out.update(flatten(value, name))
+        elif value is None or isinstance(value, (int, float, str, bool)):
+            out[name] = value
+    return out
+
+
+def canvas_pixels(pg) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(pg.locator("#view").screenshot())).convert("RGB"), dtype=int)
+
+
+def shortest_course(server: str) -> dict:
+    courses = httpx.get(server + "/v1/courses").json()["courses"]
+    assert courses, f"no example courses in {DEFAULT_COURSES_DIR}"
+    return min(courses, key=lambda c: c["footstep_count"])
+
+
+def test_page_walks_a_course_and_shows_the_apis_metrics(page, server):
+    course = shortest_course(server)
+    page.select_option("#course", course["name"])
+    wait_for_walk(page, 0)
+
+    # the same request straight to the API
+    body = httpx.get(f"{server}/v1/courses/{course['name']}").json()
+    library = page.input_value("#library")
+    request = {
+        "footsteps": body["footsteps"], "fps": body.get("fps", 60), "format": "json",
+        "foot_locking": True, "strict": bool(body.get("strict", False)), "terrain": body.get("terrain"),
+    }
+    api = httpx.post(f"{server}/v1/libraries/{library}/walk", json=request, timeout=60).json()
+
+    shown = {
+        cell.get_attribute("data-metric"): json.loads(cell.get_attribute("data-value"))
+        for cell in page.locator("#metrics td.value").all()
+    }
+    expected = flatten(api["metrics"])
+    assert expected, "the API answered no metrics"
+    assert set(shown) == set(expected)
+    for name, value in expected.items():
+        assert shown[name] == (value if value is None or isinstance(value, str) else pytest.approx(value, rel=1e-12)), name
+        cell_id = "metric-" + "".join(c if c.isalnum() or c in "_-" else "-" for c in name)  # the stable id
+        assert page.locator(f"#{cell_id}").get_attribute("data-metric") == name
+    assert any("footprint" in name for name in shown) and any("skate" in name for name in shown)
+    assert page.evaluate("window.stopyViewer.walk.frame_count") == api["frame_count"]
+    assert page.locator("#metrics tr.key-metric").count() >= 2
+
+    # the canvas draws, and the drawing changes as the walk plays
+    assert page.evaluate("window.stopyViewer.playing")
+    page.evaluate("window.stopyViewer.setTime(0.1)")
+    t0 = page.evaluate("window.stopyViewer.time")
+    first = canvas_pixels(page)
+    page.wait_for_function(f"window.stopyViewer.time > {t0} + 0.4 || window.stopyViewer.time < {t0}", timeout=10_000)
+    second = canvas_pixels(page)
+    background = first[2, 2]
+    assert (np.abs(first - background).sum(-1) > 30).mean() > 0.05, "the canvas looks empty"
+    changed = (np.abs(first - second).sum(-1) > 30).sum()
+    assert changed > 300, f"only {changed} pixels changed while the walk played"
+
+    assert page.errors == []
+
+
+def test_clicking_the_ground_adds_alternating_footsteps_and_walks_them(page, server):
+    page.uncheck("#follow")
+    # look down the +X axis from behind, so the path below heads +X (yaw 90°)
+    page.evaluate("Object.assign(window.stopyViewer.camera, {yaw: -Math.PI / 2, pitch: 0.7, distance: 4, target: [1, 0, 0]})")
+    wanted = [[0.0, 0.0, -0.1], [0.6, 0.0, 0.1], [1.2, 0.0, -0.1], [1.8, 0.0, 0.1]]
+    for k, point in enumerate(wanted):
+        n = int(page.evaluate("document.body.dataset.walkId"))
+        x, y = page.evaluate(f"window.stopyViewer.screenPoint({point})")
+        page.mouse.click(x, y)
+        steps = json.loads(page.input_value("#footsteps"))["footsteps"]
+        assert len(steps) == k + 1
+        # the click lands where it was aimed (picking inverts the projection), to within a pixel or so
+        assert np.allclose(steps[-1]["position"], point, atol=0.02), (steps[-1]["position"], point)
+    assert [s["foot"] for s in steps] == ["left", "right", "left", "right"]
+    # headings follow the path: the camera's heading first, then from each foot's previous print
+    assert [s["yaw_deg"] for s in steps] == pytest.approx([90, 90, 90, 90], abs=2.5)
+    wait_for_walk(page, n)  # three or more footsteps: the page asked for the walk on its own
+    walked = page.evaluate("window.stopyViewer.walk.steps.map((s) => s.footstep)")
+    assert walked[-1] == len(wanted) - 1, walked  # the walk goes all the way to the last click
+    assert page.errors == []
