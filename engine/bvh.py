@@ -487,7 +487,13 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
     J, F = sk.joint_count, motion.frame_count
     if F == 0:
         raise ValueError("cannot write a motion with no frames")
+    for name in sk.names:
+        if not name.strip() or name != name.strip() or any(c in name for c in "\r\n{}"):
+            raise ValueError(f"joint name {name!r} cannot be written to BVH (blank, padded, or holding a line break or brace)")
     local = motion.local_positions()
+    finite = np.all(np.isfinite(local), axis=(1, 2)) & np.all(np.isfinite(motion.rotations), axis=(1, 2))
+    if not finite.all():
+        raise ValueError(f"frame {int(np.flatnonzero(~finite)[0])} holds a non-finite value; BVH cannot store it")
     has_position = [j == 0 or sk.has_position_channels(j) for j in range(J)]
     if motion.translations is not None:
         moves = np.any(np.abs(motion.translations - sk.offsets) > 0.5 * 10.0**-precision, axis=0).any(axis=-1)
@@ -511,6 +517,7 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
     values = np.concatenate(columns, axis=1)
 
     num = f"%.{precision}f"
+    length = f"%.{max(precision, 6)}f"  # offsets keep at least micro-unit precision
     out = ["HIERARCHY"]
     children = [[] for _ in range(J)]
     for j in range(1, J):
@@ -520,14 +527,14 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
         pad = "\t" * depth
         out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}")
         out.append(pad + "{")
-        out.append(f"{pad}\tOFFSET " + " ".join(num % x for x in sk.offsets[j]))
+        out.append(f"{pad}\tOFFSET " + " ".join(length % x for x in sk.offsets[j]))
         out.append(f"{pad}\tCHANNELS {len(layouts[j])} " + " ".join(layouts[j]))
         for c in children[j]:
             emit(c, depth + 1)
         if j in sk.end_sites:
             out.append(f"{pad}\tEnd Site")
             out.append(pad + "\t{")
-            out.append(f"{pad}\t\tOFFSET " + " ".join(num % x for x in sk.end_sites[j]))
+            out.append(f"{pad}\t\tOFFSET " + " ".join(length % x for x in sk.end_sites[j]))
             out.append(pad + "\t}")
         out.append(pad + "}")
 

@@ -225,8 +225,17 @@ def test_precision_sets_the_decimals():
     back = parse_bvh(text)
     assert quat.angle_between(m.rotations, back.rotations).max() < np.deg2rad(0.02)
     assert quat.angle_between(m.rotations, back.rotations).max() > 1e-9  # something was really rounded
+    assert parse_bvh(text).skeleton == base.skeleton  # offsets keep six decimals
     with pytest.raises(ValueError):
         write_bvh(m, precision=-1)
+    bad = m.rotations.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="frame 3"):
+        write_bvh(Motion(m.skeleton, 30.0, m.root_positions, bad))
+    for name in ["two\nlines", " padded", ""]:
+        sk = Skeleton([name, "b", "c", "d"], m.skeleton.parents, m.skeleton.offsets)
+        with pytest.raises(ValueError, match="joint name"):
+            write_bvh(Motion(sk, 30.0, m.root_positions, m.rotations))
     with pytest.raises(ValueError, match="order"):
         write_bvh(m, order="XXY")
 
