@@ -11,8 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from engine import quat
 
-settings.register_profile("stopy", max_examples=60, deadline=None)
-settings.load_profile("stopy")
+PROPERTY = settings(max_examples=60, deadline=None)  # per test, so other modules keep their own settings
 
 finite = st.floats(-1.0, 1.0, allow_nan=False, allow_subnormal=False)
 raw4 = arrays(np.float64, 4, elements=finite).filter(lambda q: np.linalg.norm(q) > 0.2)
@@ -30,29 +29,34 @@ def same_rotation(a, b, tol=1e-9):
     return np.all(np.abs(np.abs(np.sum(quat.normalize(a) * quat.normalize(b), axis=-1)) - 1.0) < tol)
 
 
+@PROPERTY
 @given(unit, unit, unit)
 def test_composition_is_associative(a, b, c):
     np.testing.assert_allclose(quat.mul(quat.mul(a, b), c), quat.mul(a, quat.mul(b, c)), atol=1e-12)
 
 
+@PROPERTY
 @given(unit)
 def test_identity_is_neutral(q):
     np.testing.assert_allclose(quat.mul(q, quat.identity()), q, atol=1e-15)
     np.testing.assert_allclose(quat.mul(quat.identity(), q), q, atol=1e-15)
 
 
+@PROPERTY
 @given(raw4)
 def test_inverse_of_any_nonzero_quaternion(q):
     np.testing.assert_allclose(quat.mul(q, quat.inv(q)), quat.identity(), atol=1e-12)
     np.testing.assert_allclose(quat.mul(quat.inv(q), q), quat.identity(), atol=1e-12)
 
 
+@PROPERTY
 @given(unit, unit)
 def test_product_matches_scipy_composition_b_first(a, b):
     expected = (Rotation.from_quat(a) * Rotation.from_quat(b)).as_quat()
     assert same_rotation(quat.mul(a, b), expected)
 
 
+@PROPERTY
 @given(unit, unit, vec3)
 def test_rotating_vectors_matches_scipy_and_composes(a, b, v):
     np.testing.assert_allclose(quat.mul_vec(a, v), Rotation.from_quat(a).apply(v), atol=1e-12)
@@ -74,6 +78,7 @@ def test_batched_broadcasting():
     assert quat.mul_vec(a, rng.normal(size=(5, 3))).shape == (3, 5, 3)
 
 
+@PROPERTY
 @given(unit, unit, fraction)
 def test_slerp_end_points_unit_length_and_constant_speed(a, b, t):
     np.testing.assert_allclose(quat.slerp(a, b, 0.0), a, atol=1e-12)
@@ -85,6 +90,7 @@ def test_slerp_end_points_unit_length_and_constant_speed(a, b, t):
     assert quat.angle_between(q, b) == pytest.approx((1 - t) * total, abs=1e-6)
 
 
+@PROPERTY
 @given(unit, unit, fraction)
 def test_lerp_end_points_and_midpoint(a, b, t):
     np.testing.assert_allclose(quat.lerp(a, b, 0.0), a, atol=1e-12)
@@ -94,6 +100,7 @@ def test_lerp_end_points_and_midpoint(a, b, t):
     assert same_rotation(quat.lerp(a, b, 0.5), quat.slerp(a, b, 0.5), tol=1e-9)
 
 
+@PROPERTY
 @given(units, st.integers(0, 2**16))
 def test_slerp_is_batched_with_per_element_t(q, seed):
     rng = np.random.default_rng(seed)
@@ -104,16 +111,19 @@ def test_slerp_is_batched_with_per_element_t(q, seed):
         np.testing.assert_allclose(out[i], quat.slerp(q[i], b[i], t[i]), atol=1e-12)
 
 
+@PROPERTY
 @given(unit)
 def test_log_exp_round_trip(q):
     np.testing.assert_allclose(quat.exp(quat.log(q)), q, atol=1e-12)
 
 
+@PROPERTY
 @given(arrays(np.float64, 3, elements=st.floats(-1.5, 1.5, allow_nan=False)))
 def test_exp_log_round_trip_within_half_turn(v):
     np.testing.assert_allclose(quat.log(quat.exp(v)), v, atol=1e-10)
 
 
+@PROPERTY
 @given(unit)
 def test_scaled_axis_matches_scipy_rotvec(q):
     v = quat.to_scaled_axis(q)
@@ -123,6 +133,7 @@ def test_scaled_axis_matches_scipy_rotvec(q):
     assert same_rotation(quat.from_scaled_axis(v), q)
 
 
+@PROPERTY
 @given(unit)
 def test_axis_angle_round_trip(q):
     axis, angle = quat.to_axis_angle(q)
@@ -132,6 +143,7 @@ def test_axis_angle_round_trip(q):
     assert angle == pytest.approx(quat.angle(q), abs=1e-9)
 
 
+@PROPERTY
 @given(arrays(np.float64, 3, elements=st.floats(-np.pi, np.pi, allow_nan=False)), order)
 def test_from_euler_is_intrinsic_in_channel_order(angles, o):
     assert same_rotation(quat.from_euler(angles, o), Rotation.from_euler(o, angles).as_quat())
@@ -143,6 +155,7 @@ def test_from_euler_is_intrinsic_in_channel_order(angles, o):
     np.testing.assert_allclose(quat.from_euler(angles, o), product, atol=1e-12)
 
 
+@PROPERTY
 @given(unit, order)
 def test_euler_round_trip_in_every_order(q, o):
     e = quat.to_euler(q, o)
@@ -150,6 +163,7 @@ def test_euler_round_trip_in_every_order(q, o):
     assert np.all(np.abs(e) <= np.pi + 1e-12)
 
 
+@PROPERTY
 @given(
     arrays(np.float64, 2, elements=st.floats(-np.pi, np.pi, allow_nan=False)),
     st.floats(-1e-6, 1e-6),
@@ -163,6 +177,7 @@ def test_euler_round_trip_near_gimbal_lock(outer, eps, side, o):
     assert quat.angle_between(q, back) < 1e-6
 
 
+@PROPERTY
 @given(units, st.integers(0, 2**16))
 def test_unroll_makes_sequences_continuous(q, seed):
     rng = np.random.default_rng(seed)
@@ -177,6 +192,7 @@ def test_unroll_makes_sequences_continuous(q, seed):
     assert np.all(np.sum(batch[1:] * batch[:-1], axis=-1) >= 0)
 
 
+@PROPERTY
 @given(units, unit)
 def test_align_hemisphere(q, ref):
     out = quat.align_hemisphere(q, ref)
@@ -184,6 +200,7 @@ def test_align_hemisphere(q, ref):
     assert same_rotation(out, q)
 
 
+@PROPERTY
 @given(st.floats(-10.0, 10.0, allow_nan=False))
 def test_yaw_round_trip(yaw):
     assert np.cos(quat.yaw_of(quat.from_yaw(yaw)) - yaw) == pytest.approx(1.0)
@@ -192,6 +209,7 @@ def test_yaw_round_trip(yaw):
     np.testing.assert_allclose(v, [1.0, 0.0, 0.0], atol=1e-12)
 
 
+@PROPERTY
 @given(vec3.filter(lambda v: np.linalg.norm(v) > 1e-3), vec3.filter(lambda v: np.linalg.norm(v) > 1e-3))
 def test_between_takes_u_to_v(u, v):
     q = quat.between(u, v)
@@ -200,6 +218,7 @@ def test_between_takes_u_to_v(u, v):
     np.testing.assert_allclose(quat.mul_vec(opposite, u), -u, atol=1e-9)
 
 
+@PROPERTY
 @given(unit)
 def test_matrix_conversions_match_scipy(q):
     np.testing.assert_allclose(quat.to_matrix(q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
