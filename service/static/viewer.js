@@ -295,36 +295,52 @@
     return { positions, normals };
   }
 
-  /** The heightfield as lit triangles tinted by height, and its cell lines. */
-  function terrainGeometry(field) {
+  /** The heightfield as lit triangles tinted by height, and its cell lines. Beyond its samples the
+   *  ground keeps the edge heights (DESIGN: clamped outside), so the mesh reaches past the footprints. */
+  function terrainGeometry(field, bounds) {
     const h = field.heights, c = field.cell_m, [x0, z0] = field.origin;
     const rows = h.length, cols = h[0].length;
+    // a coarser stride for huge fields keeps the mesh near 250k cells
+    const stride = Math.max(1, Math.ceil(Math.sqrt((rows * cols) / 250000)));
+    const axis = (origin, count, lo, hi) => {
+      const index = [], coord = [];
+      const pad = 3;
+      if (lo - pad < origin) { index.push(0); coord.push(lo - pad); }
+      for (let i = 0; i < count; i += stride) { index.push(i); coord.push(origin + i * c); }
+      if ((count - 1) % stride) { index.push(count - 1); coord.push(origin + (count - 1) * c); }
+      if (hi + pad > origin + (count - 1) * c) { index.push(count - 1); coord.push(hi + pad); }
+      return { index, coord };
+    };
+    const X = axis(x0, cols, bounds.min[0], bounds.max[0]), Z = axis(z0, rows, bounds.min[2], bounds.max[2]);
+    const height = (i, k) => h[Z.index[k]][X.index[i]];
     let lo = Infinity, hi = -Infinity;
     for (const row of h) for (const v of row) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
     const span = Math.max(hi - lo, 1e-6);
-    const vertex = (i, k) => [x0 + i * c, h[k][i], z0 + k * c];
+    const nx = X.coord.length, nz = Z.coord.length;
+    const vertex = (i, k) => [X.coord[i], height(i, k), Z.coord[k]];
     const normal = (i, k) => {
-      const dx = (h[k][Math.min(i + 1, cols - 1)] - h[k][Math.max(i - 1, 0)]) / (2 * c);
-      const dz = (h[Math.min(k + 1, rows - 1)][i] - h[Math.max(k - 1, 0)][i]) / (2 * c);
+      const i0 = Math.max(i - 1, 0), i1 = Math.min(i + 1, nx - 1), k0 = Math.max(k - 1, 0), k1 = Math.min(k + 1, nz - 1);
+      const dx = (height(i1, k) - height(i0, k)) / (X.coord[i1] - X.coord[i0] || 1);
+      const dz = (height(i, k1) - height(i, k0)) / (Z.coord[k1] - Z.coord[k0] || 1);
       return normalize([-dx, 1, -dz]);
     };
     const tint = (i, k) => {
-      const t = (h[k][i] - lo) / span;
+      const t = (height(i, k) - lo) / span;
       return [0.30 + 0.22 * t, 0.36 + 0.16 * t, 0.30 + 0.08 * t, 1];
     };
     const positions = [], normals = [], colors = [];
-    for (let k = 0; k + 1 < rows; k++) {
-      for (let i = 0; i + 1 < cols; i++) {
+    for (let k = 0; k + 1 < nz; k++) {
+      for (let i = 0; i + 1 < nx; i++) {
         for (const [a, b] of [[i, k], [i, k + 1], [i + 1, k + 1], [i, k], [i + 1, k + 1], [i + 1, k]]) {
           positions.push(...vertex(a, b)); normals.push(...normal(a, b)); colors.push(...tint(a, b));
         }
       }
     }
-    // cell lines, thinned so a fine field does not turn into a solid mesh of lines
-    const every = Math.max(1, Math.round(0.5 / c));
+    // sample lines about every half metre, so a fine field does not turn into a solid mesh of lines
+    const every = Math.max(1, Math.round(0.5 / (c * stride)));
     const lines = [];
-    for (let k = 0; k < rows; k += every) for (let i = 0; i + 1 < cols; i++) lines.push(...vertex(i, k), ...vertex(i + 1, k));
-    for (let i = 0; i < cols; i += every) for (let k = 0; k + 1 < rows; k++) lines.push(...vertex(i, k), ...vertex(i, k + 1));
+    for (let k = 0; k < nz; k += every) for (let i = 0; i + 1 < nx; i++) lines.push(...vertex(i, k), ...vertex(i + 1, k));
+    for (let i = 0; i < nx; i += every) for (let k = 0; k + 1 < nz; k++) lines.push(...vertex(i, k), ...vertex(i, k + 1));
     return {
       surface: { positions, normals, colors },
       lines: { positions: lines, mode: "lines" },
@@ -475,12 +491,13 @@
     const scene = state.scene;
     const bounds = footprintsBounds(course);
     // rebuild the ground only when it has to grow or the terrain changed
-    const key = field ? JSON.stringify(field) : [bounds.min, bounds.max].map((v) => v.map((x) => Math.round(x / 4)).join(",")).join(";");
+    const key = [bounds.min, bounds.max].map((v) => v.map((x) => Math.round(x / 2)).join(",")).join(";") +
+      (field ? JSON.stringify(field) : "");
     if (key !== scene.boundsKey) {
       for (const part of [scene.ground, scene.terrain]) if (part) { renderer.dispose(part.surface); renderer.dispose(part.lines); }
       scene.ground = scene.terrain = null;
       if (field) {
-        const g = terrainGeometry(field);
+        const g = terrainGeometry(field, bounds);
         scene.terrain = { surface: renderer.mesh(g.surface), lines: renderer.mesh(g.lines) };
       } else {
         const g = groundGeometry(bounds);
