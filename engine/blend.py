@@ -13,7 +13,7 @@ import numpy as np
 from . import quat
 from .motion import Motion
 from .skeleton import Skeleton
-from .timewarp import generic_grid, generic_time, generic_time_inverse, stack_keytimes
+from .timewarp import generic_grid, generic_time, generic_time_inverse, grid_position, stack_keytimes
 
 Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -85,16 +85,17 @@ def exact_step(skeleton: Skeleton, motions: Sequence[Motion], keytimes: np.ndarr
     return StepBlend(skeleton, w @ k, lambda t: blend_exact(motions, k, w, t), w)
 
 
-def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, per_frame: int = 4,
-                              low: int = 16, high: int = 256) -> int:
-    """Grid density giving `per_frame` grid samples per source frame in every example's longest interval.
+def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, per_frame: int = 6,
+                              low: int = 8, high: int = 256) -> np.ndarray:
+    """Grid density per keytime interval: `per_frame` grid samples per source frame of the example that
+    spends the most frames in that interval.
 
     The exact path follows each clip's frames (slerp between them, so kinks at every frame); a grid this
     dense keeps the fast path's linear interpolation within a small fraction of one frame's motion.
     """
     fps = np.array([m.fps for m in motions])
-    frames = (np.diff(np.asarray(keytimes, dtype=float), axis=1) * fps[:, None]).max()
-    return int(np.clip(np.ceil(per_frame * frames), low, high))
+    frames = (np.diff(np.asarray(keytimes, dtype=float), axis=1) * fps[:, None]).max(axis=0)
+    return np.clip(np.ceil(per_frame * frames), low, high).astype(int)
 
 
 class GenericGrid:
@@ -104,12 +105,13 @@ class GenericGrid:
     so a blend of any weights is one weighted sum w·X.
     """
 
-    def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval: int | None = None):
+    def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval=None):
         k = stack_keytimes(keytimes)
         self.skeleton = motions[0].skeleton
         if samples_per_interval is None:
             samples_per_interval = auto_samples_per_interval(motions, k)
-        self.samples_per_interval = int(samples_per_interval)
+        # samples in each keytime interval (K-1,)
+        self.samples_per_interval = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (k.shape[1] - 1,)).copy()
         self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
         example_times = generic_time_inverse(self.generic, k)  # (n, S)
         samples = [m.sample(t) for m, t in zip(motions, example_times)]
@@ -136,8 +138,13 @@ class GenericGrid:
     def keytime_poses(self, row: np.ndarray, indices: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """Roots (..., len(indices), 3) and normalised rotations (..., len(indices), J, 4) at keytimes `indices`."""
         _, roots, rots = self.split(row)
-        at = [(i % self.keytime_count) * self.samples_per_interval for i in indices]
+        offsets = np.concatenate([[0], np.cumsum(self.samples_per_interval)])
+        at = [int(offsets[i % self.keytime_count]) for i in indices]
         return roots[..., at, :], quat.normalize(rots[..., at, :, :])
+
+    def release(self) -> None:
+        """Drop the example matrix once the fast blender holds a·X and r·X (it is rebuilt from the clips on load)."""
+        self.matrix = None
 
     def keytime_examples(self, indices: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """Every example's aligned pose at keytimes `indices`: roots (n, T, 3), rotations (n, T, J, 4)."""
@@ -153,12 +160,12 @@ class GenericGrid:
         return self.step(w @ self.matrix, w)
 
 
-def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, samples_per_interval: int) -> Sampler:
+def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, samples_per_interval) -> Sampler:
     """Sampler of a blended grid: linear in generic time between grid samples (nlerp for rotations)."""
     last = roots.shape[0] - 1
 
     def sample(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = np.clip(generic_time(times, keytimes) * samples_per_interval, 0.0, last)
+        x = grid_position(generic_time(times, keytimes), samples_per_interval)
         i0 = np.minimum(np.floor(x).astype(int), max(last - 1, 0))
         i1 = np.minimum(i0 + 1, last)
         f = (x - i0)[:, None]
@@ -173,17 +180,19 @@ def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray,
 class FastBlender:
     """Fast path: with aX = a·X and rX = r·X precomputed, Σ w_i(p)·X_i = A(p)·aX + R(p)·rX over active RBFs only."""
 
-    def __init__(self, grid: GenericGrid, weights):
+    def __init__(self, grid: GenericGrid, weights, dtype=np.float32):
         self.grid = grid
         self.weights = weights
-        self.ax = weights.a @ grid.matrix  # (d'+1, F)
-        self.rx = weights.r @ grid.matrix  # (N, F)
+        # float32 halves the memory of these (N, F) arrays; their rounding (~1e-7) is far below the grid's error
+        self.ax = (weights.a @ grid.matrix).astype(dtype)  # (d'+1, F)
+        self.rx = (weights.r @ grid.matrix).astype(dtype)  # (N, F)
 
     def row(self, params: np.ndarray) -> np.ndarray:
         """Blended grid row (F,) for one parameter point (d,): cost O((d' + active RBFs)·F)."""
         lin, rbf = self.weights.basis(np.asarray(params, dtype=float))
         active = np.flatnonzero(rbf)
-        return lin @ self.ax + rbf[active] @ self.rx[active]
+        row = lin.astype(self.ax.dtype) @ self.ax + rbf[active].astype(self.rx.dtype) @ self.rx[active]
+        return row.astype(float)
 
     def step(self, params: np.ndarray) -> StepBlend:
         return self.grid.step(self.row(params))

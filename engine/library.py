@@ -125,6 +125,7 @@ class FootInterpolator:
         self.weights = weights
         self.grid = grid
         self.fast = FastBlender(grid, weights)
+        grid.release()
         self.pseudo = [PseudoExample(p, w) for p, w in zip(pseudo_points, pseudo_weights)]
         self.pseudo_points = np.asarray(pseudo_points, dtype=float).reshape(-1, len(examples[0].params))
         self.pseudo_weights = np.asarray(pseudo_weights, dtype=float).reshape(-1, len(examples))
@@ -186,7 +187,7 @@ class Library:
         fps: float | None = None,
         ankle_height: float | None = None,
         mirror: bool | None = None,
-        samples_per_interval: int = 48,
+        samples_per_interval: int | None = None,
         refine_settings: RefineSettings | None = None,
         error_measure="auto",
         cache_dir: str | os.PathLike | None = None,
@@ -211,7 +212,7 @@ class Library:
         settings = refine_settings or RefineSettings()
         lib.settings = {
             "mirror": mirror,
-            "samples_per_interval": int(samples_per_interval),
+            "samples_per_interval": None if samples_per_interval is None else np.atleast_1d(samples_per_interval).tolist(),
             "refine": settings.to_dict(),
             "error_measure": None if measure is None else _describe(measure),
         }
@@ -421,7 +422,7 @@ class Library:
         return cls.build(
             doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, doc.get("rig", {}),
             fps=doc.get("fps"), ankle_height=doc.get("ankle_height"), mirror=settings.get("mirror"),
-            samples_per_interval=settings.get("samples_per_interval", 48), refine_settings=refine_settings,
+            samples_per_interval=settings.get("samples_per_interval"), refine_settings=refine_settings,
             error_measure=measure, cache_dir=cache_dir,
         )
 

@@ -74,8 +74,21 @@ def generic_time_inverse(generic, keytimes) -> np.ndarray:
     return k0 + (g - i) * (k1 - k0)
 
 
-def generic_grid(keytime_count: int, samples_per_interval: int) -> np.ndarray:
-    """Uniform generic times 0 .. K-1 with `samples_per_interval` steps per keytime interval (keytimes on the grid)."""
-    if samples_per_interval < 1 or keytime_count < 2:
+def generic_grid(keytime_count: int, samples_per_interval) -> np.ndarray:
+    """Generic times 0 .. K-1 with `samples_per_interval` (one int, or one per interval) uniform steps in
+    each keytime interval; every keytime is on the grid."""
+    counts = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (keytime_count - 1,))
+    if keytime_count < 2 or np.any(counts < 1):
         raise ValueError("a generic-time grid needs >= 2 keytimes and >= 1 sample per interval")
-    return np.arange((keytime_count - 1) * samples_per_interval + 1) / samples_per_interval
+    parts = [i + np.arange(c) / c for i, c in enumerate(counts)]
+    return np.concatenate(parts + [np.array([keytime_count - 1.0])])
+
+
+def grid_position(generic, samples_per_interval) -> np.ndarray:
+    """Fractional index into `generic_grid(K, samples_per_interval)` of generic times (clamped to the grid)."""
+    counts = np.asarray(samples_per_interval, dtype=int)
+    g = np.asarray(generic, dtype=float)
+    k = counts.size + 1
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    i = np.clip(np.floor(g).astype(int), 0, k - 2)
+    return np.clip(offsets[i] + (g - i) * counts[i], 0.0, offsets[-1])

@@ -59,11 +59,13 @@ class CardinalWeights:
         names: Sequence[str] | None = None,
         dimension_names: Sequence[str] | None = None,
         example_count: int | None = None,
+        linear_from: CardinalWeights | None = None,
     ) -> CardinalWeights:
         """Fit on `points` (N, d); `values` (N, n) defaults to the identity (N = n examples).
 
         Raises WeightsError for duplicate points (naming them), non-finite values, or fewer examples
-        than varying dimensions + 1 (the hyperplane would be under-determined).
+        than varying dimensions + 1 (the hyperplane would be under-determined). `linear_from`, a fit on
+        the same examples, lends its scaling and hyperplane (refinement refits only the RBF part).
         """
         p = np.asarray(points, dtype=float)
         if p.ndim != 2 or p.shape[0] == 0:
@@ -99,10 +101,13 @@ class CardinalWeights:
                 f"{n} examples cannot span {dk} varying parameters ({', '.join(np.array(dims)[kept])}); "
                 f"need at least {dk + 1}"
             )
-        basis = np.concatenate([np.ones((n, 1)), scaled[:n]], axis=1)
-        if np.linalg.matrix_rank(basis) < dk + 1:
-            raise WeightsError("the examples' parameter points lie in a lower-dimensional plane; vary them independently")
-        a = np.linalg.lstsq(basis, v[:n], rcond=None)[0]  # (d'+1, n), P·a = I in the least-squares sense
+        if linear_from is not None and linear_from.a.shape == (dk + 1, n) and np.array_equal(linear_from.kept, kept):
+            a = linear_from.a
+        else:
+            basis = np.concatenate([np.ones((n, 1)), scaled[:n]], axis=1)
+            if np.linalg.matrix_rank(basis) < dk + 1:
+                raise WeightsError("the examples' parameter points lie in a lower-dimensional plane; vary them independently")
+            a = np.linalg.lstsq(basis, v[:n], rcond=None)[0]  # (d'+1, n), P·a = I in the least-squares sense
 
         # An example's radius is twice the distance to its nearest other example, so inserting
         # pseudo-examples leaves the examples' own RBFs alone; a pseudo-example's radius is twice the

@@ -92,14 +92,14 @@ def test_fast_path_stays_within_the_stated_bound_of_the_exact_path():
         w = weights(p)
         exact = exact_step(motions[0].skeleton, motions, keys, w)
         quick = fast.step(p)
-        np.testing.assert_allclose(quick.keytimes, exact.keytimes, atol=1e-12)
+        np.testing.assert_allclose(quick.keytimes, exact.keytimes, atol=1e-6)  # a·X, r·X are float32
         t = np.linspace(exact.keytimes[0], exact.keytimes[-1], 301)
         re, qe = exact.sample(t)
         rf, qf = quick.sample(t)
         worst_rad = max(worst_rad, quat.angle_between(qe, qf).max())
         worst_m = max(worst_m, np.linalg.norm(re - rf, axis=-1).max())
         # the fast row equals the plain weighted sum of the grid rows
-        np.testing.assert_allclose(fast.row(p), w @ grid.matrix, atol=1e-9)
+        np.testing.assert_allclose(fast.row(p), w @ grid.matrix, atol=1e-5)
     assert worst_rad <= FAST_BOUND_RAD and worst_m <= FAST_BOUND_M, (worst_rad, worst_m)
 
 
