@@ -179,7 +179,8 @@ def _parameter_specs(examples: list[Example]) -> list[ParameterSpec]:
     per_foot = min(sum(e.foot == f for e in examples) for f in FEET)
     for k, name in enumerate(STEP_PARAMETERS):
         lo, hi = float(p[:, k].min()), float(p[:, k].max())
-        if name != "forward_m" and (hi - lo < MIN_SPREAD[name] or len(specs) >= max(1, per_foot - 1)):
+        # Each varied parameter needs about two examples per foot beyond the first.
+        if name != "forward_m" and (hi - lo < MIN_SPREAD[name] or per_foot < 2 * (len(specs) + 1) + 1):
             continue
         if hi - lo < MIN_SPREAD[name]:
             mid = 0.5 * (lo + hi)

@@ -12,7 +12,7 @@ import numpy as np
 from . import quat
 from .contacts import FootContacts
 from .footlock import FootTarget, chain_transforms, lock_legs, make_legs
-from .gait import STEP_PARAMETERS, footprint, measure_step, rig_indices
+from .gait import STEP_PARAMETERS, footprint, measure_step, rig_indices, step_parameters
 from .motion import Motion
 
 
@@ -166,6 +166,12 @@ def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, 
         return f"moves only {forward:.2f} m forward (a shuffle; steady steps reach {s.min_forward_m} m)"
     if abs(turn) > s.max_turn_deg:
         return f"turns {turn:.0f} deg in one step (turning on the spot; at most {s.max_turn_deg:.0f})"
+    # Where the swing foot starts is the step before's landing: it must have been a steady step too.
+    w_pos, w_yaw = footprint(gpos[k0], idx, swing, ankle_height)
+    before = step_parameters(w_pos, w_yaw, s_pos, s_yaw, stance)
+    if before[0] < s.min_forward_m or abs(before[3]) > s.max_turn_deg:
+        return (f"follows an unsteady step (the swing foot starts {before[0]:.2f} m behind the stance foot, "
+                f"turned {before[3]:.0f} deg)")
     if (k1 - k0) / (k3 - k0) > s.max_double_support:
         return (f"double support lasts {100 * (k1 - k0) / (k3 - k0):.0f}% of the step "
                 f"(steady walking ~20%, at most {100 * s.max_double_support:.0f}%): starting from standing")
@@ -205,10 +211,40 @@ def pin_stance_foot(motion: Motion, rig: Mapping[str, str], stance: str, ankle_h
     heel_off = int(rising[0]) if rising.size else motion.frame_count
     offset = ankle[0] - ankle
     offset[heel_off:] = offset[max(heel_off - 1, 0)]
-    target = FootTarget(ankle + offset, foot_rot, np.ones(motion.frame_count))
+    # The foot held flat too (its mid-stance rotation), eased in from K0 and out after the heel rises.
+    t = np.arange(motion.frame_count)
+    fade = max(2.0, 0.05 * motion.fps)
+    hold = np.clip(np.minimum(t / fade, 1.0 - (t - heel_off) / fade), 0.0, 1.0)
+    hold = hold * hold * (3.0 - 2.0 * hold)
+    flat, flat_frame = _flat_foot(motion, leg, foot_rot, heel_off, ankle_height)
+    rotation = quat.slerp(foot_rot, np.broadcast_to(flat, foot_rot.shape), hold)
+    target = FootTarget(ankle + offset, rotation, np.ones(motion.frame_count))
     rotations, _ = lock_legs(motion.skeleton, {stance: leg}, motion.root_positions, motion.rotations, {stance: target})
+    toe = rotations[:, leg.toe]  # the toe joint held as well, so the toe tip stays on the ground
+    rotations[:, leg.toe] = quat.slerp(toe, np.broadcast_to(toe[flat_frame], toe.shape), hold)
     fixed = Motion(motion.skeleton, motion.fps, motion.root_positions, rotations, motion.translations)
     return fixed, float(np.linalg.norm(offset, axis=-1).max())
+
+
+def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_height: float) -> tuple[np.ndarray, int]:
+    """The stance foot's flat pose: its rotation where the toe tip is lowest before the heel rises, pitched
+    (a few degrees at most) so the toe tip lies `ankle_height` below the ankle, on the footprint's ground."""
+    sk = motion.skeleton
+    tip_end = sk.end_sites.get(leg.toe, np.zeros(3))
+    local_tip = sk.offsets[leg.toe] + quat.mul_vec(motion.rotations[:, leg.toe], tip_end)  # in the foot's frame
+    n = max(heel_off, 1)
+    below = quat.mul_vec(foot_rot[:n], local_tip[:n])[:, 1]
+    f = int(np.argmin(below))
+    rot, tip = foot_rot[f], local_tip[f]
+    forward = quat.mul_vec(rot, tip)
+    axis = np.cross(np.array([0.0, 1.0, 0.0]), forward)
+    if np.linalg.norm(axis) < 1e-9:
+        return rot, f
+    axis = axis / np.linalg.norm(axis)
+    angles = np.radians(np.linspace(-8.0, 8.0, 321))
+    pitched = quat.mul(quat.from_axis_angle(axis, angles), rot)
+    drop = -quat.mul_vec(pitched, tip)[:, 1]
+    return pitched[int(np.argmin(np.abs(drop - ankle_height)))], f
 
 
 def merge_near_duplicates(steps: list[Step], tolerance: np.ndarray = np.array([0.03, 0.02, 0.02, 3.0])) -> list[Step]:
@@ -227,16 +263,17 @@ def merge_near_duplicates(steps: list[Step], tolerance: np.ndarray = np.array([0
 
 
 def ankle_height_from_contacts(points: Mapping[str, tuple[np.ndarray, np.ndarray]], contacts: Mapping[str, FootContacts]) -> float | None:
-    """Median height of the ankle above the foot's lowest point (toe tip) in the middle half of each contact."""
+    """Median over contacts of the ankle's height above the toe tip when the foot stands flat (the frame,
+    early in the contact, where the toe tip is lowest)."""
     values = []
     for foot, c in contacts.items():
         ankle, tip = points[foot]
         for a, b in c.intervals:
-            q = (b - a) // 4
             if b - a < 8:
                 continue
-            sl = slice(a + q, b - q + 1)
-            values.append(ankle[sl, 1] - np.minimum(ankle[sl, 1], tip[sl, 1]))
+            end = a + max(1, int(0.6 * (b - a)))
+            f = a + int(np.argmin(tip[a:end, 1]))
+            values.append(ankle[f, 1] - min(ankle[f, 1], tip[f, 1]))
     if not values:
         return None
-    return float(np.median(np.concatenate(values)))
+    return float(np.median(values))

@@ -19,7 +19,7 @@ from engine.capture import (CaptureError, recognise_rig, scaled_motion, symmetri
 from engine.contacts import detect_foot_contacts
 from engine.gait import FEET, footprint, rig_indices, step_parameters
 from engine.importer import import_capture
-from engine.library import Library
+from engine.library import Example, Library
 from engine.motion import Motion
 from engine.segment import foot_points
 from engine.skeleton import Skeleton
@@ -146,17 +146,55 @@ def test_accepted_steps_measure_the_footprints_they_came_from(cmu_files):
     assert summary["steps_merged"] + lib.examples.__len__() >= summary["steps_accepted"]
 
 
-def test_stylised_clips_are_mostly_rejected_with_reasons_and_the_missing_side_mirrored(cmu_files):
-    lib, summary = cmu_import(("131_01.bvh", "131_02.bvh"))
-    assert summary["steps_found"] >= 15
-    assert len(summary["steps_rejected"]) >= 12
-    reasons = " ".join(s["reason"] for s in summary["steps_rejected"])
-    assert "turning on the spot" in reasons and "lands twice" in reasons
-    assert {e.foot for e in lib.examples} == {"left", "right"}
-    if summary["mirrored"]:
-        m = next(e for e in lib.examples if e.name in summary["mirrored"])
-        orig = next(e for e in lib.examples if e.name == m.name.removesuffix(".mirrored"))
-        assert m.foot != orig.foot and abs(m.params[0] - orig.params[0]) < 0.03
+def test_stylised_and_uneven_clips_hold_no_steady_steps_and_say_why(cmu_files):
+    with pytest.raises(CaptureError) as stylised:
+        import_capture([(n, cmu_text(n)) for n in ("131_01.bvh", "131_02.bvh")], library_id="x")
+    message = str(stylised.value)
+    assert "no steady walking steps" in message and "turning on the spot" in message and "lands twice" in message
+    with pytest.raises(CaptureError, match="both feet are off the ground|hips speed up"):
+        import_capture([("03_01.bvh", cmu_text("03_01.bvh"))], library_id="x")
+
+
+def test_mirrors_are_exact_on_the_symmetrised_skeleton(cmu_files):
+    from engine.importer import _mirrors
+
+    lib, summary = cmu_import(("35_01.bvh",))
+    own = [e for e in lib.examples if not e.name.endswith(".mirrored")]
+    lefts = [e for e in own if e.foot == "left"]
+    full = [Example(e.name, e.foot, np.array(summary_params(summary, e.name)), e.keytimes, e.motion) for e in lefts]
+    mirrored = _mirrors(full, lib.rig, lib.ankle_height)
+    assert mirrored and all(m.foot == "right" for m in mirrored)
+    for m, e in zip(mirrored, full):
+        assert np.allclose(m.params[:3], e.params[:3], atol=1e-3) and abs(m.params[3] - e.params[3]) < 0.2
+
+
+def summary_params(summary: dict, name: str) -> list[float]:
+    return list(next(s for s in summary["accepted"] if s["name"] == name)["params"].values())
+
+
+COURSES = sorted((ROOT / "examples").glob("*.json"))
+
+
+@pytest.mark.skipif(not COURSES, reason="no example courses")
+def test_imported_library_walks_the_example_courses_on_their_footprints(cmu_files):
+    from engine.walk import synthesize_walk
+
+    lib, _ = cmu_import(("35_01.bvh",))
+    spec = {p.name: p for p in lib.parameters}
+    for path in COURSES:
+        course = json.loads(path.read_text())
+        walk = synthesize_walk(lib, course["footsteps"], fps=course.get("fps", 60), foot_locking=True,
+                               terrain=course.get("terrain"))
+        prints = walk.metrics["footprints"]
+        flat = [f for f in prints if f["flat_frames"] > 0]
+        assert len(flat) >= 0.8 * (len(prints) - 2), path.name
+        for f in flat:  # the standing ankle's ground point on its footprint
+            assert f["horizontal_max_m"] <= 0.01, (path.name, f)
+            assert f["skate_m"] <= 0.005, (path.name, f)
+        for step in walk.steps:  # outside the narrow imported domain: clamped and flagged, not refused
+            outside = any(not spec[n].min - 1e-9 <= step["requested"][n] <= spec[n].max + 1e-9 for n in spec)
+            assert step["clamped"] == outside, (path.name, step)
+            assert all(spec[n].min - 1e-9 <= step["params"][n] <= spec[n].max + 1e-9 for n in spec)
 
 
 def motion_text(motion: Motion) -> str:
@@ -189,30 +227,44 @@ def test_refusals_say_why(cmu_files):
 
 
 def run_cli(args, env_dir: Path):
+    """`stopy import ...` as a real process."""
     env = {"STOPY_LIBRARY_DIR": str(env_dir / "libs"), "STOPY_CACHE_DIR": str(env_dir / "cache"), "PATH": "/usr/bin:/bin"}
     return subprocess.run([sys.executable, "-m", "service.cli", "import", *args], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
-def test_cli_import_writes_a_loadable_library_and_refuses_bad_input(cmu_files, tmp_path):
-    hop_dir = tmp_path / "in"
-    hop_dir.mkdir()
-    two = hop_dir / "two.bvh"
+def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, tmp_path, monkeypatch, capsys):
+    from service.cli import main
+
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
+    two = tmp_path / "two.bvh"
     two.write_text(motion_text(parse_bvh(cmu_text("35_01.bvh"))[100:102]))
-    odd = hop_dir / "odd.bvh"
+    odd = tmp_path / "odd.bvh"
     odd.write_text(cmu_text("35_01.bvh").replace("Left", "Port").replace("Right", "Starboard"))
+    tpose = tmp_path / "tpose.bvh"
+    base = parse_bvh(cmu_text("35_01.bvh"))
+    tpose.write_text(motion_text(Motion(base.skeleton, base.fps, np.repeat(base.root_positions[:1], 240, 0),
+                                        np.repeat(base.rotations[:1], 240, 0))))
     for args, needle in (([str(two), "--id", "two"], "frame"), ([str(odd), "--id", "odd"], "mapping"),
-                         ([str(CMU_DIR / "03_01.bvh"), "--id", "rough"], "no steady walking"),
-                         ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", "{bad"], "--map")):
-        r = run_cli(args, tmp_path)
-        assert r.returncode == 2, r.stderr
-        assert needle in r.stderr and r.stdout == ""
+                         ([str(tpose), "--id", "still"], "heel strikes"),
+                         ([str(CMU_DIR / "131_01.bvh"), "--id", "styl"], "turning on the spot"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", "{bad"], "--map"),
+                         ([str(tmp_path / "missing.bvh"), "--id", "x"], "cannot read"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id")):
+        assert main(["import", *args]) == 2
+        out, err = capsys.readouterr()
+        assert needle in err and out == "", (args, err)
         assert not (tmp_path / "libs").exists() or not any((tmp_path / "libs").iterdir())
+
+
+def test_cli_import_writes_a_loadable_library(cmu_files, tmp_path):
     r = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "steps found" in r.stdout and "accepted" in r.stdout
     assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]
     lib = Library.load(tmp_path / "libs" / "walk35", cache_dir=tmp_path / "cache")
     assert {e.foot for e in lib.examples} == {"left", "right"}
+    assert json.loads((tmp_path / "libs" / "walk35" / "import_summary.json").read_text())["steps_accepted"] >= 4
     again = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
     assert again.returncode == 2 and "already exists" in again.stderr
