@@ -13,6 +13,7 @@ COMMAND_MODULES = [
     "openapi",
     "importer",
     "render",
+    "library",
     "walk",
 ]
 

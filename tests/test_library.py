@@ -155,3 +155,28 @@ def test_save_and_load_round_trip_with_cache(tmp_path, monkeypatch):
     assert np.array_equal(again.weight_vector(probe, "left"), loaded.weight_vector(probe, "left"))
     with pytest.raises(LibraryError, match="no library.json"):
         Library.load(tmp_path / "nowhere")
+
+
+def test_cli_library_info_by_path_and_id(tmp_path, monkeypatch, capsys):
+    from service.cli import main
+
+    lib = Library.build("reach", "Reach", arm_skeleton(), reach_examples(3), REACH_PARAMETERS, mirror=False,
+                        error_measure=HandPositionMeasure())
+    folder = lib.save(tmp_path / "libs" / "reach")
+    cache = tmp_path / "cache"
+    fitted = Library.load(folder, cache, error_measure=HandPositionMeasure())  # refined, into the cache
+    monkeypatch.setenv("STOPY_CACHE_DIR", str(cache))
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    assert main(["library", "info", str(folder)]) == 0
+    text = capsys.readouterr().out
+    assert "target_x [m]" in text and "examples: 9 (9 own, 0 mirrored)" in text
+    assert f"pseudo-examples: {fitted.interpolation['pseudo_example_count']}" in text
+    assert f"max  {fitted.interpolation['max_error_before']:.4g} -> {fitted.interpolation['max_error_after']:.4g}" in text
+    assert main(["library", "info", "reach", "--json"]) == 0
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert out["interpolator_from_cache"] and out["example_count"] == 9
+    assert out["max_error_after"] == fitted.interpolation["max_error_after"]
+    assert main(["library", "info", "missing"]) == 2
+    assert "missing" in capsys.readouterr().err
