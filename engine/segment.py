@@ -53,7 +53,7 @@ class Step:
             "swing_foot": self.swing_foot,
             "frames": [round(float(f), 2) for f in self.frames],
             "params": dict(zip(STEP_PARAMETERS, [round(float(p), 4) for p in self.params])),
-            **({"reason": self.reason} if self.reason else {}),
+            **({"reason": self.reason} if self.reason else {"stance_skate_removed_m": round(self.skate, 4)}),
             **({"merged_into": self.merged_into} if self.merged_into else {}),
         }
 

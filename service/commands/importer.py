@@ -105,13 +105,19 @@ def format_summary(summary: dict, target: Path) -> str:
     for s in summary["steps_rejected"]:
         lines.append(f"  rejected {s['name']} ({s['swing_foot']} swing): {s['reason']}")
     if summary["mirrored"]:
-        lines.append(f"mirrored to fill a missing side: {', '.join(summary['mirrored'])}")
+        lines.append(f"mirrored to the other foot: {', '.join(summary['mirrored'])}")
     lines.append(f"examples {summary['example_count']}; parameters:")
     for p in summary["parameters"]:
         lines.append(f"  {p['name']}: {p['min']:.3f} .. {p['max']:.3f} {p['unit']} (typical {p['typical']:.3f})")
     for n, v in summary["held_at_typical"].items():
         lines.append(f"  {n}: held at {v}")
     i = summary["interpolation"]
+    names = [p["name"] for p in summary["parameters"]]
+    for foot, report in sorted(i.get("feet", {}).items()):
+        before, after = report.get("max_abs_error_before"), report.get("max_abs_error_after")
+        if before is not None and after is not None:
+            pairs = ", ".join(f"{n} {b:.4f} -> {a:.4f}" for n, b, a in zip(names, before, after))
+            lines.append(f"  {foot} foot, largest realised-parameter error before -> after refinement: {pairs}")
     lines.append(f"interpolation error before/after refinement: max {i.get('max_error_before')} -> {i.get('max_error_after')}, "
                  f"mean {i.get('mean_error_before')} -> {i.get('mean_error_after')} ({i.get('error_unit', '')})")
     return "\n".join(lines)
