@@ -1,5 +1,8 @@
 """Captured walking cut into steps (heel strike to heel strike): keytimes, parameters, steadiness checks,
-each step normalised into its stance frame; near-duplicates merged.
+each step normalised into its stance frame with its stance foot held flat; near-duplicates merged.
+
+K0 and K3 are the heel strikes once the ankle has settled (a few frames later, foot flat), so the measured
+footprints are where the ankles then stand; K1 is the swing toe-off, K2 the swing ankle passing the stance one.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ class Step:
     motion: Motion | None = None  # frames K0..K3 in the stance frame (accepted steps only)
     merged_into: str | None = None
     skate: float = 0.0  # metres of stance-foot skate removed
+    strikes: tuple[int, int] = (-1, -1)  # the heel strikes (clip frames) whose settled frames are K0 and K3
 
     @property
     def name(self) -> str:
@@ -52,6 +56,7 @@ class Step:
             "name": self.name,
             "swing_foot": self.swing_foot,
             "frames": [round(float(f), 2) for f in self.frames],
+            "heel_strikes": list(self.strikes),
             "params": dict(zip(STEP_PARAMETERS, [round(float(p), 4) for p in self.params])),
             **({"reason": self.reason} if self.reason else {"stance_skate_removed_m": round(self.skate, 4)}),
             **({"merged_into": self.merged_into} if self.merged_into else {}),
@@ -109,7 +114,8 @@ def find_steps(
         k0 = _before_lift(k0, h0, contacts[swing].toe_offs)
         k3 = _before_lift(k3, h3, contacts[stance].toe_offs)
         frames = np.array([k0, np.nan, np.nan, k3], dtype=float)
-        step = Step(clip, swing, frames + frame_offset, (frames - k0) / fps, np.full(4, np.nan))
+        step = Step(clip, swing, frames + frame_offset, (frames - k0) / fps, np.full(4, np.nan),
+                    strikes=(h0 + frame_offset, h3 + frame_offset))
         steps.append(step)
         if k3 - k0 <= 0.05 * fps:
             step.reason = "both feet land together (a jump)"
