@@ -32,6 +32,9 @@ class Leg:
     pole_local: np.ndarray  # direction the knee points, in the thigh's (hip joint's) frame
     heel_local: np.ndarray  # sole point below the ankle, in the foot's frame
     toe_tip: np.ndarray | None  # toe end-site offset in the toe's frame
+    flat_pitch_deg: float = 0.0  # slope of the ankle->toe-joint line when the foot stands flat
+    ball_local: np.ndarray | None = None  # sole point below the toe joint (heel-off pivot), foot frame
+    flat_rotation: np.ndarray | None = None  # foot's global rotation standing flat at yaw 0
 
 
 @dataclass
@@ -96,9 +99,14 @@ def make_legs(
             if np.sum(weight) > 1e-6:
                 pole = np.sum(local, axis=tuple(range(local.ndim - 1)))
                 pole = pole / max(np.linalg.norm(pole), 1e-12)
-        heel = quat.mul_vec(quat.inv(np.asarray(flat_foot_rotation[foot], dtype=float)), -float(ankle_height) * UP)
+        flat = np.asarray(flat_foot_rotation[foot], dtype=float)
+        heel = quat.mul_vec(quat.inv(flat), -float(ankle_height) * UP)
         tip = skeleton.end_sites.get(toe)
-        legs[foot] = Leg(foot, hip, knee, ankle, toe, chain, pole, heel, None if tip is None else np.asarray(tip))
+        d = quat.mul_vec(flat, skeleton.offsets[toe])
+        pitch = float(np.degrees(np.arctan2(d[1], np.hypot(d[0], d[2]))))
+        ball = skeleton.offsets[toe] + quat.mul_vec(quat.inv(flat), -(d[1] + float(ankle_height)) * UP)
+        legs[foot] = Leg(foot, hip, knee, ankle, toe, chain, pole, heel, None if tip is None else np.asarray(tip),
+                         pitch, ball, flat)
     return legs
 
 

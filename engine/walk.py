@@ -31,7 +31,8 @@ SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far ab
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered
 UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
-FLAT_TOLERANCE_M = 0.0005  # a standing foot is flat while ankle and toe are this close to their lowest
+FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
+FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
 FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
@@ -254,7 +255,7 @@ def library_legs(library) -> dict[str, Leg]:
         return _STANCE_CACHE[library]
     except (KeyError, TypeError):
         pass
-    if library.ankle_height is None:
+    if getattr(library, "ankle_height", None) is None:
         raise ValueError("the library has no ankle height: walks need one")
     typical = {spec.name: spec.typical for spec in library.parameters}
     flat, samples = {}, []
@@ -276,6 +277,36 @@ def library_legs(library) -> dict[str, Leg]:
     except TypeError:
         pass
     return legs
+
+
+HEEL_BEHIND = 0.38  # where no heel joint exists: the heel is this fraction of the heel-ball length behind the ankle
+
+
+def sole_points(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray) -> np.ndarray:
+    """Offsets from the ankle (..., P, 3) of the foot's ground-contact points: heel, ball, toe tip."""
+    heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
+    pts = [quat.mul_vec(rotation, heel), quat.mul_vec(rotation, leg.ball_local)]
+    if leg.toe_tip is not None:
+        toe = quat.mul_vec(rotation, skeleton.offsets[leg.toe])
+        pts.append(toe + quat.mul_vec(quat.mul(rotation, toe_rotation), leg.toe_tip))
+    return np.stack(pts, axis=-2)
+
+
+def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray) -> np.ndarray:
+    """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a
+    blended step's foot rotation: its lowest contact point on the ground, over the footprint while the
+    heel is down, rolling about the fixed ball of the foot once the heel is up.
+
+    Blends of fixed stance feet drift and sink a little; this pins the foot without changing how it rolls.
+    """
+    pts = sole_points(leg, skeleton, rotation, toe_rotation)
+    heel = quat.mul_vec(rotation, leg.heel_local)
+    ball = pts[..., 1, :]
+    yaw = quat.from_yaw(quat.yaw_of(rotation))
+    ball_flat = quat.mul_vec(quat.mul(yaw, leg.flat_rotation), leg.ball_local)
+    heel_up = (heel[..., 1] > ball[..., 1])[..., None]
+    xz = np.where(heel_up, ball_flat - ball, 0.0)
+    return np.stack([xz[..., 0], -pts[..., 1].min(axis=-1), xz[..., 2]], axis=-1)
 
 
 def _place(yaw_q, origin, pos, rot):
@@ -499,8 +530,11 @@ class WalkSynthesizer:
         for foot, leg in self.legs.items():
             grot, gpos = chain_transforms(sk, leg.chain, raw_root, raw_rot)
             a, r = gpos[leg.ankle], grot[leg.ankle]
-            toe_y = a[:, 1] + quat.mul_vec(r, sk.offsets[leg.toe])[:, 1]
-            feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), a[:, 1], toe_y)
+            toe = quat.mul_vec(r, sk.offsets[leg.toe])
+            pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
+            stand_raw = standing_ankle(leg, sk, r, raw_rot[:, leg.toe])
+            feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
+                          origin + quat.mul_vec(yaw_q, stand_raw))
 
         swing_left = np.array([p.foot == "left" for p in batch.plans])
         fade = np.maximum(np.minimum(LOCK_FADE_S, 0.45 * (k3 - k1)), 1e-6)
@@ -512,13 +546,13 @@ class WalkSynthesizer:
         for foot in FEET:
             is_swing = swing_left if foot == "left" else ~swing_left
             swing_f = is_swing[sidx]
-            pos, frot, raw_y, toe_y = feet[foot]
+            pos, frot, raw_y, pitch, stand = feet[foot]
             # Roll-off: this foot's own motion carried over from where it stood at the end of the step
             # before (continuity); the first step of a walk keeps the blended start.
             start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
             for s in range(S):
                 if s > 0:
-                    start_pos[s], start_rot[s] = pos[ends[s - 1]], frot[ends[s - 1]]
+                    start_pos[s], start_rot[s] = stand[ends[s - 1]], frot[ends[s - 1]]
                 elif foot in foot_end:
                     start_pos[s], start_rot[s] = foot_end[foot]
             carry = quat.mul(start_rot, quat.inv(frot[starts]))
@@ -527,25 +561,21 @@ class WalkSynthesizer:
             # Landing: move the blended landing onto the requested footprint (the interpolation error).
             toe_dir = quat.mul_vec(frot[ends], sk.offsets[self.legs[foot].toe])
             land_yaw = np.arctan2(toe_dir[:, 0], toe_dir[:, 2])
-            other = feet[other_foot(foot)]
-            strike_lift = other[0][starts][:, 1] - ah - stance_y  # the stance heel's own height at its strike
             turn = quat.from_yaw(np.array([f.yaw for f in batch.landings]) - land_yaw)
-            goal = np.array([f.position for f in batch.landings]) + np.stack(
-                [np.zeros(S), ah + strike_lift, np.zeros(S)], axis=-1)
+            # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
+            goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
             on_pos = goal[sidx] + quat.mul_vec(turn[sidx], pos[:n] - pos[ends][sidx])
             on_rot = quat.mul(turn[sidx], frot[:n])
             use_off = (w_off >= w_on)[:, None]
             weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
-            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), pos[:n])
+            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
             rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
             targets[foot] = FootTarget(ankle, rotation, weight)
             reach[foot] = np.where(swing_f, w_on, 1.0)
             # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
             low_y = np.full(S, np.inf)
-            low_toe = np.full(S, np.inf)
             np.minimum.at(low_y, row_step, raw_y)
-            np.minimum.at(low_toe, row_step, toe_y)
-            flat = (raw_y[:n] <= low_y[sidx] + FLAT_TOLERANCE_M) & (toe_y[:n] <= low_toe[sidx] + FLAT_TOLERANCE_M)
+            flat = (raw_y[:n] <= low_y[sidx] + FLAT_TOLERANCE_M) & (np.abs(pitch[:n]) <= FLAT_PITCH_DEG)
             stance_index = np.array([f.index for f in batch.stances])[sidx]
             land_index = np.array([f.index for f in batch.landings])[sidx]
             rolling = local <= k1[sidx]
@@ -556,10 +586,10 @@ class WalkSynthesizer:
             info["phase"][foot] = np.where(swing_f, np.select([rolling, w_on > 0.0], [2, 3], 0), 1)
             last_stance = np.flatnonzero(~is_swing)
             if len(last_stance):
-                new_foot_end[foot] = (pos[ends[last_stance[-1]]], frot[ends[last_stance[-1]]])
+                new_foot_end[foot] = (stand[ends[last_stance[-1]]], frot[ends[last_stance[-1]]])
         before_last = (
             prev_end if S == 1 else (root[ends[-2]], rot[ends[-2]]),
-            foot_end if S == 1 else {f: (feet[f][0][ends[-2]], feet[f][1][ends[-2]]) for f in FEET},
+            foot_end if S == 1 else {f: (feet[f][4][ends[-2]], feet[f][1][ends[-2]]) for f in FEET},
             prev_drop,
         )
         drop_end = 0.0

@@ -9,14 +9,13 @@ import pytest
 
 from service import cli
 from service.commands import walk as walk_command
-from walk_support import EXAMPLES, default_library_ready, library, load_course  # noqa: F401 (fixture)
+from walk_support import EXAMPLES, library, load_course  # noqa: F401 (fixture)
 
 
 @pytest.fixture
 def stopy(monkeypatch, library):  # noqa: F811
-    """Run `stopy ...` in-process with the test session's library."""
-    if not default_library_ready():
-        monkeypatch.setattr(walk_command, "load_library", lambda library_id, settings=None: library)
+    """Run `stopy ...` in-process with the test session's library (no second build or cache)."""
+    monkeypatch.setattr(walk_command, "load_library", lambda library_id, settings=None: library)
 
     def run(*argv):
         return cli.main(list(argv))

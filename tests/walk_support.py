@@ -90,17 +90,7 @@ def global_positions(motion) -> np.ndarray:
     return forward_kinematics(motion.skeleton.parents, motion.local_positions(), motion.rotations)[1]
 
 
-def default_library_ready() -> bool:
-    try:
-        import engine.default_library  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 @pytest.fixture(scope="session")
-def library(request):
-    """The built-in default library when it exists, else the generator's true steps behind the same interface."""
-    if not default_library_ready():
-        return ProceduralSteps()
-    return request.getfixturevalue("default_library")
+def library(default_library):
+    """The built-in default library (built once per session by the shared fixture)."""
+    return default_library
