@@ -91,7 +91,7 @@ def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) 
                 f"the {foot} leg joints {[skeleton.names[j] for j in chain]} are not a chain hip -> knee -> ankle"
             )
         toe = rig.get(f"{foot}_toe")
-        if toe is not None and chain[2] not in skeleton.chain(skeleton.index(toe)):
+        if toe is not None and (toe == rig[f"{foot}_ankle"] or chain[2] not in skeleton.chain(skeleton.index(toe))):
             raise CaptureError(f"{foot}_toe joint {toe!r} is not below the {foot} ankle {rig[f'{foot}_ankle']!r}")
     if "hips" in mapping:
         rig["hips"] = mapping["hips"]

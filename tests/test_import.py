@@ -85,7 +85,11 @@ def test_unknown_rig_needs_a_mapping_and_a_mapping_overrides():
     assert rig["left_ankle"] == "L_Bone3" and rig["hips"] == "Root"
     # An explicit role wins over recognition.
     mb = leg_skeleton(CONVENTIONS["motionbuilder"])
-    assert recognise_rig(mb, {"left_toe": "LeftFoot"})["left_toe"] == "LeftFoot"
+    assert recognise_rig(mb, {"right_toe": "RightFoot".replace("Foot", "ToeBase")})["right_toe"] == "RightToeBase"
+    with pytest.raises(CaptureError, match="not below"):
+        recognise_rig(mb, {"left_toe": "LeftFoot"})
+    moved = recognise_rig(mb, {"left_ankle": "LeftLeg", "left_knee": "LeftUpLeg", "left_hip": "Hips"})
+    assert moved["left_ankle"] == "LeftLeg" and moved["left_hip"] == "Hips"
     with pytest.raises(CaptureError, match="no such joint"):
         recognise_rig(mb, {"left_ankle": "Nope"})
     with pytest.raises(CaptureError, match="unknown role"):
@@ -142,6 +146,8 @@ def test_accepted_steps_measure_the_footprints_they_came_from(cmu_files):
         lp, ly = footprint(g[-1], lidx, e.foot, h)
         measured = step_parameters(sp, sy, lp, ly, e.foot)
         assert np.allclose(measured[[0]], e.params[:1], atol=1e-6)
+        if not e.name.endswith(".mirrored"):  # all four, as measured on the clip before normalising
+            assert np.allclose(measured, summary_params(summary, e.name), atol=1e-3), e.name
     assert {e.foot for e in lib.examples} == {"left", "right"}
     assert summary["steps_merged"] + lib.examples.__len__() >= summary["steps_accepted"]
 
