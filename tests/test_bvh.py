@@ -304,6 +304,9 @@ MALFORMED_CASES = {
     "channel_count_too_high.bvh": (9, "CHANNELS declares 4 channels in joint 'Spine' but names 3"),
     "missing_frame_time.bvh": (32, "expected 'Frame Time:"),
     "no_hierarchy_keyword.bvh": (1, "expected HIERARCHY"),
+    "frames_not_a_number.bvh": (31, "Frames: 'three' is not a whole number"),
+    "frame_time_not_a_number.bvh": (32, "Frame Time: '1/30' is not a number"),
+    "two_roots.bvh": (30, "more than one ROOT"),
 }
 
 
