@@ -311,9 +311,9 @@ def _foot_track(tau, start, end, style: _Style):
 
 def _flight_pass_fraction(start, end, style: _Style) -> float:
     """Fraction of the flight at which the swing ankle passes the stance ankle (z = 0), along its path."""
-    tau = 1.0 + TOE_OFF + FLIGHT * np.linspace(0.0, 1.0, 401)
+    tau = 1.0 + TOE_OFF + FLIGHT * np.linspace(0.0, 1.0, 201)
     z = _foot_track(tau, start, end, style)[0][:, 2]
-    u = np.linspace(0.0, 1.0, 401)
+    u = np.linspace(0.0, 1.0, 201)
     crossing = np.flatnonzero((z[:-1] < 0.0) & (z[1:] >= 0.0))
     if crossing.size == 0:
         return 0.5
@@ -543,7 +543,7 @@ def default_examples(grid: Mapping[str, tuple] = DEFAULT_GRID, fps: float = DEFA
     for point in points:
         params = dict(zip(STEP_PARAMETERS, point))
         motion, keytimes = generate_step(params, foot, fps)
-        name = "step_" + "_".join(f"{n.split('_')[0]}{v:+g}" for n, v in params.items())
+        name = "step_f{forward_m:.2f}_l{lateral_m:.2f}_r{rise_m:+.2f}_t{turn_deg:+.0f}".format(**params)
         out.append(Example(name, foot, point.copy(), keytimes, motion))
     return out
 

@@ -24,4 +24,6 @@ def default_library(tmp_path_factory):
     """The built-in procedural `default` library, built once per test session into a temporary cache."""
     from engine.procedural import default_library as build
 
-    return build(tmp_path_factory.mktemp("default-library-cache"))
+    cache = tmp_path_factory.getbasetemp() / "default-library-cache"
+    cache.mkdir(exist_ok=True)
+    return build(cache)
