@@ -130,14 +130,20 @@ def lock_legs(
     root_positions: np.ndarray,
     rotations: np.ndarray,
     targets: Mapping[str, FootTarget],
+    transforms: Mapping[str, tuple[dict, dict]] | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """New local rotations (F, J, 4) with each targeted leg solved, and per foot the distance (F,) by which
-    the ankle still misses its target (non-zero only where the leg cannot reach: it is then stretched)."""
+    the ankle still misses its target (non-zero only where the leg cannot reach: it is then stretched).
+
+    `transforms[foot]`, when given, is that leg's `chain_transforms` of the input pose (saves recomputing)."""
     rotations = np.array(rotations, dtype=float)
     missing = {}
     for foot, target in targets.items():
         leg = legs[foot]
-        grot, gpos = chain_transforms(skeleton, leg.chain, root_positions, rotations)
+        if transforms is not None and foot in transforms:
+            grot, gpos = transforms[foot]
+        else:
+            grot, gpos = chain_transforms(skeleton, leg.chain, root_positions, rotations)
         a, b, c = gpos[leg.hip], gpos[leg.knee], gpos[leg.ankle]
         w = np.clip(np.asarray(target.weight, dtype=float), 0.0, 1.0)
         goal = c + w[..., None] * (np.asarray(target.ankle) - c)

@@ -596,16 +596,19 @@ class WalkSynthesizer:
         if self.foot_locking and n:
             first_step = sidx == 0
             carried = np.where(first_step, prev_drop * fade_in, 0.0)
-            drop = np.maximum(self._reach_drop(targets, reach, root_out, rot_out), carried)
+            fk = {foot: chain_transforms(sk, leg.chain, root_out, rot_out) for foot, leg in self.legs.items()}
+            drop = np.maximum(self._reach_drop(targets, reach, fk), carried)
             root_out[:, 1] -= drop
+            down = drop[:, None] * np.array([0.0, 1.0, 0.0])
+            fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
             drop_end = float(drop[-1])
             if S > 1:
                 before_last = before_last[:2] + (float(drop[sidx == S - 2][-1]) if np.any(sidx == S - 2) else prev_drop,)
             if self.terrain is not None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    targets[foot].lift = np.where(swing_f, self._swing_lift(targets[foot], root_out, rot_out, foot), 0.0)
-            rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets)
+                    targets[foot].lift = np.where(swing_f, self._swing_lift(targets[foot], fk[foot], rot_out, foot), 0.0)
+            rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets, fk)
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
         out_state = {
@@ -616,13 +619,13 @@ class WalkSynthesizer:
         }
         return root_out, rot_out, info, out_state
 
-    def _reach_drop(self, targets, reach_weight, root, rot) -> np.ndarray:
+    def _reach_drop(self, targets, reach_weight, fk) -> np.ndarray:
         """How far (F,) to lower the root so every standing or landing ankle target is within reach
-        (at most REACH_FRACTION of the straight leg), smoothed so it never pops."""
-        need = np.zeros(len(root))
+        (at most REACH_FRACTION of the straight leg), smoothed so it never pops. `fk`: legs' chain transforms."""
+        need = 0.0
         for foot, w in reach_weight.items():
             leg, target = self.legs[foot], targets[foot]
-            _, gpos = chain_transforms(self.skeleton, leg.chain, root, rot)
+            gpos = fk[foot][1]
             hip, ankle = gpos[leg.hip], gpos[leg.ankle]
             goal = ankle + target.weight[:, None] * (target.ankle - ankle)
             reach = REACH_FRACTION * (np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
@@ -631,10 +634,10 @@ class WalkSynthesizer:
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
         return smooth_lift(need, max(int(round(0.08 * self.fps)), 1))
 
-    def _swing_lift(self, target: FootTarget, root, rot, foot) -> np.ndarray:
+    def _swing_lift(self, target: FootTarget, fk, rot, foot) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain."""
         leg = self.legs[foot]
-        ankle, frot, _ = foot_points(self.skeleton, leg, root, rot)
+        ankle, frot = fk[1][leg.ankle], fk[0][leg.ankle]
         w = target.weight
         pos = ankle + w[:, None] * (target.ankle - ankle)
         r = quat.slerp(frot, target.rotation, w)
