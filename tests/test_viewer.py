@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import io
 import json
 import socket
@@ -17,6 +18,7 @@ from PIL import Image
 from playwright.sync_api import sync_playwright
 
 from service.app import create_app
+from service.registry import Registry
 from service.routers.courses import DEFAULT_COURSES_DIR
 from service.settings import Settings
 
@@ -35,15 +37,18 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """The real app under uvicorn on a free loopback port, with its own library and cache folders."""
+def server(tmp_path_factory, default_library):
+    """The real app under uvicorn on a free loopback port, with its own library and cache folders;
+    its `default` library is the session's (built once for all tests)."""
     root = tmp_path_factory.mktemp("viewer-server")
     settings = Settings(library_dir=root / "libraries", cache_dir=root / "cache")
-    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=free_port(), log_level="warning")
+    registry = Registry(settings, default_factory=lambda cache_dir: default_library)
+    app = create_app(settings, registry=registry)
+    config = uvicorn.Config(app, host="127.0.0.1", port=free_port(), log_level="warning")
     uv = uvicorn.Server(config)
     thread = threading.Thread(target=uv.run, daemon=True)
     thread.start()
-    deadline = time.monotonic() + 120  # start-up builds (or loads from cache) the default library
+    deadline = time.monotonic() + 60
     while not uv.started:
         if not thread.is_alive() or time.monotonic() > deadline:
             raise RuntimeError("the server did not start")
@@ -99,7 +104,9 @@ def flatten(metrics: dict, prefix: str = "") -> dict:
 
 
 def canvas_pixels(pg) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(pg.locator("#view").screenshot())).convert("RGB"), dtype=int)
+    """What the WebGL canvas holds now (read back by the page itself, as a PNG)."""
+    url = pg.evaluate("document.getElementById('view').toDataURL('image/png')")
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB"), dtype=int)
 
 
 def shortest_course(server: str) -> dict:
@@ -122,17 +129,18 @@ def test_page_walks_a_course_and_shows_the_apis_metrics(page, server):
     }
     api = httpx.post(f"{server}/v1/libraries/{library}/walk", json=request, timeout=60).json()
 
-    shown = {
-        cell.get_attribute("data-metric"): json.loads(cell.get_attribute("data-value"))
-        for cell in page.locator("#metrics td.value").all()
-    }
+    cells = page.evaluate(
+        "[...document.querySelectorAll('#metrics td.value')].map((c) => [c.id, c.dataset.metric, c.dataset.value, c.textContent])"
+    )
+    shown = {name: json.loads(value) for _, name, value, _ in cells}
     expected = flatten(api["metrics"])
     assert expected, "the API answered no metrics"
     assert set(shown) == set(expected)
     for name, value in expected.items():
         assert shown[name] == (value if value is None or isinstance(value, str) else pytest.approx(value, rel=1e-12)), name
-        cell_id = "metric-" + "".join(c if c.isalnum() or c in "_-" else "-" for c in name)  # the stable id
-        assert page.locator(f"#{cell_id}").get_attribute("data-metric") == name
+    for cell_id, name, _, text in cells:
+        assert cell_id == "metric-" + "".join(c if c.isalnum() or c in "_-" else "-" for c in name)  # stable ids
+        assert text.strip(), name
     assert any("footprint" in name for name in shown) and any("skate" in name for name in shown)
     assert page.evaluate("window.stopyViewer.walk.frame_count") == api["frame_count"]
     assert page.locator("#metrics tr.key-metric").count() >= 2
