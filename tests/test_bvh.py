@@ -141,6 +141,28 @@ def test_odd_but_valid_file_reads_like_the_plain_one(name):
     assert m.skeleton.end_sites.keys() == base.skeleton.end_sites.keys()
 
 
+def test_frame_values_read_exactly_as_float_does(monkeypatch):
+    """The vectorised decimal reader gives the very doubles Python's float() gives."""
+    rng = np.random.default_rng(11)
+    x = rng.normal(scale=10.0 ** rng.integers(-3, 5, 3000), size=3000)
+    plain = [f"{v:.{k}f}" for v, k in zip(x, rng.integers(0, 9, x.size))]  # up to 15 digits
+    plain += ["+3", "-0", ".5", "-.25", "5.", "007.250", "-0.000", "123456789012345", "0.00000000000001"]
+    general = [f"{v:.6e}" for v in x[:4]] + ["0.000000000000001", "1234567890123456"]  # exponents, 16 digits
+
+    def bvh_text(tokens):
+        rows = [" ".join(tokens[i : i + 3]) for i in range(0, len(tokens), 3)]
+        header = "HIERARCHY\nROOT r\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n}\n"
+        return header + f"MOTION\nFrames: {len(rows)}\nFrame Time: 0.01\n" + "\n".join(rows)
+
+    def expected(tokens):
+        return np.array([float(t) for t in tokens]).reshape(-1, 3)
+
+    assert np.array_equal(parse_bvh(bvh_text(plain + general)).root_positions, expected(plain + general))
+    # Plain decimals never need the general conversion.
+    monkeypatch.setattr(np, "fromstring", None)
+    assert np.array_equal(parse_bvh(bvh_text(plain)).root_positions, expected(plain))
+
+
 def test_names_with_spaces_colons_and_dots():
     names = read_bvh(VALID / "names_with_spaces_colons_dots.bvh").skeleton.names
     assert names == ("mixamorig:Hips", "Bip01 Neck", "Bip01 L Thigh.001", "left foot:end.R")
