@@ -13,7 +13,7 @@ import numpy as np
 from . import quat
 from .motion import Motion
 from .skeleton import Skeleton
-from .timewarp import generic_grid, generic_time, generic_time_inverse, grid_position, stack_keytimes
+from .timewarp import generic_grid, generic_time, generic_time_inverse, stack_keytimes
 
 Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -98,6 +98,38 @@ def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, p
     return np.clip(np.ceil(per_frame * frames), low, high).astype(int)
 
 
+def adaptive_generic_grid(motions: Sequence[Motion], keytimes: np.ndarray, counts: np.ndarray,
+                          probe_factor: int = 2, floor: float = 0.1) -> np.ndarray:
+    """Generic times with counts[i] samples in keytime interval i, denser where the examples bend most.
+
+    On a probe grid `probe_factor` times finer, the bend is the largest second difference over examples
+    and joints (quaternion components; root in metres); samples equidistribute its square root (the
+    density that evens out linear interpolation error), mixed with a uniform share `floor`.
+    """
+    k = np.asarray(keytimes, dtype=float)
+    fine = generic_grid(k.shape[1], counts * probe_factor)
+    bend = np.zeros(fine.size)
+    for m, t in zip(motions, generic_time_inverse(fine, k)):
+        root, rot, _ = m.sample(t)
+        rot = quat.unroll(rot, axis=0)
+        d2 = np.zeros(fine.size)
+        d2[1:-1] = np.maximum(np.abs(rot[2:] - 2 * rot[1:-1] + rot[:-2]).max(axis=(1, 2)),
+                              np.abs(root[2:] - 2 * root[1:-1] + root[:-2]).max(axis=1))
+        bend = np.maximum(bend, d2)
+    density = np.sqrt(bend)
+    out = []
+    starts = np.concatenate([[0], np.cumsum(counts * probe_factor)])
+    for i, c in enumerate(counts):
+        seg = density[starts[i] : starts[i + 1] + 1]
+        cell = 0.5 * (seg[1:] + seg[:-1])
+        cell = cell + floor * max(cell.mean(), 1e-12)
+        cum = np.concatenate([[0.0], np.cumsum(cell)])
+        cum /= cum[-1]
+        # c samples in [i, i+1): equal shares of the cumulative density
+        out.append(np.interp(np.arange(c) / c, cum, fine[starts[i] : starts[i + 1] + 1]))
+    return np.concatenate(out + [np.array([k.shape[1] - 1.0])])
+
+
 class GenericGrid:
     """Examples resampled once onto a shared generic-time grid, hemispheres fixed: rows of one matrix X.
 
@@ -106,13 +138,17 @@ class GenericGrid:
     """
 
     def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval=None):
+        """`samples_per_interval` (an int or one per keytime interval) gives a uniform grid; None places
+        `auto_samples_per_interval` samples in each interval where the examples' motion bends most."""
         k = stack_keytimes(keytimes)
         self.skeleton = motions[0].skeleton
         if samples_per_interval is None:
-            samples_per_interval = auto_samples_per_interval(motions, k)
-        # samples in each keytime interval (K-1,)
-        self.samples_per_interval = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (k.shape[1] - 1,)).copy()
-        self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
+            self.samples_per_interval = auto_samples_per_interval(motions, k)
+            self.generic = adaptive_generic_grid(motions, k, self.samples_per_interval)
+        else:
+            # samples in each keytime interval (K-1,)
+            self.samples_per_interval = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (k.shape[1] - 1,)).copy()
+            self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
         example_times = generic_time_inverse(self.generic, k)  # (n, S)
         samples = [m.sample(t) for m, t in zip(motions, example_times)]
         roots = np.stack([s[0] for s in samples])
@@ -153,19 +189,21 @@ class GenericGrid:
     def step(self, row: np.ndarray, weights: np.ndarray | None = None) -> StepBlend:
         """The StepBlend of one combined row w·X (F,)."""
         keys, roots, rots = self.split(np.asarray(row, dtype=float))
-        return StepBlend(self.skeleton, keys, grid_sampler(keys, roots, quat.normalize(rots), self.samples_per_interval), weights)
+        return StepBlend(self.skeleton, keys, grid_sampler(keys, roots, quat.normalize(rots), self.generic), weights)
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)
         return self.step(w @ self.matrix, w)
 
 
-def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, samples_per_interval) -> Sampler:
-    """Sampler of a blended grid: linear in generic time between grid samples (nlerp for rotations)."""
+def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, generic: np.ndarray) -> Sampler:
+    """Sampler of a blended grid at generic times `generic` (S,): linear in generic time between grid
+    samples (nlerp for rotations)."""
     last = roots.shape[0] - 1
+    index = np.arange(last + 1, dtype=float)
 
     def sample(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = grid_position(generic_time(times, keytimes), samples_per_interval)
+        x = np.interp(generic_time(times, keytimes), generic, index)
         i0 = np.minimum(np.floor(x).astype(int), max(last - 1, 0))
         i1 = np.minimum(i0 + 1, last)
         f = (x - i0)[:, None]

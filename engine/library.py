@@ -25,7 +25,7 @@ from .skeleton import Skeleton
 from .timewarp import stack_keytimes, validate_keytimes
 from .weights import CardinalWeights
 
-ALGORITHM_VERSION = 1  # bump when fitting, refinement or the grid change what a cache file holds
+ALGORITHM_VERSION = 2  # bump when fitting, refinement or the grid change what a cache file holds
 LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 

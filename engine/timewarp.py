@@ -83,12 +83,3 @@ def generic_grid(keytime_count: int, samples_per_interval) -> np.ndarray:
     parts = [i + np.arange(c) / c for i, c in enumerate(counts)]
     return np.concatenate(parts + [np.array([keytime_count - 1.0])])
 
-
-def grid_position(generic, samples_per_interval) -> np.ndarray:
-    """Fractional index into `generic_grid(K, samples_per_interval)` of generic times (clamped to the grid)."""
-    counts = np.asarray(samples_per_interval, dtype=int)
-    g = np.asarray(generic, dtype=float)
-    k = counts.size + 1
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    i = np.clip(np.floor(g).astype(int), 0, k - 2)
-    return np.clip(offsets[i] + (g - i) * counts[i], 0.0, offsets[-1])

@@ -111,3 +111,16 @@ def test_to_motion_covers_the_keytimes():
     assert m.frame_count == int(round(step.duration * 60)) + 1
     root, _ = step.sample([step.keytimes[0], step.keytimes[-1]])
     np.testing.assert_allclose(m.root_positions[[0, -1]], root, atol=1e-9)
+
+
+def test_adaptive_grid_is_denser_where_the_motion_bends():
+    from engine.blend import adaptive_generic_grid
+
+    _, ex = swing_library(n=3)
+    keys = np.stack([e.keytimes for e in ex])
+    counts = np.array([20, 20, 20])
+    g = adaptive_generic_grid([e.motion for e in ex], keys, counts)
+    assert g.size == 61 and np.all(np.diff(g) > 0)
+    np.testing.assert_allclose(g[[0, 20, 40, 60]], [0, 1, 2, 3])  # keytimes stay on the grid
+    spacing = np.diff(g)
+    assert spacing.max() > 1.5 * spacing.min()  # not uniform: it follows the bend

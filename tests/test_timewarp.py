@@ -58,9 +58,5 @@ def test_library_keytimes_need_one_count():
 
 
 def test_grid_with_counts_per_interval():
-    from engine.timewarp import grid_position
-
     g = generic_grid(4, [2, 4, 1])
     np.testing.assert_allclose(g, [0, 0.5, 1, 1.25, 1.5, 1.75, 2, 3])
-    np.testing.assert_allclose(grid_position(g, [2, 4, 1]), np.arange(8))
-    np.testing.assert_allclose(grid_position([0.25, 2.5, 9.0, -1.0], [2, 4, 1]), [0.5, 6.5, 7.0, 0.0])
