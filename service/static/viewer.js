@@ -429,7 +429,7 @@
       const where = [];
       if (e.footstep !== undefined && e.footstep !== null) where.push(`footstep ${e.footstep}`);
       if (e.field) where.push(e.field);
-      if (Array.isArray(e.loc)) where.push(e.loc.join("."));
+      else if (Array.isArray(e.loc)) where.push(e.loc.filter((part) => part !== "body").join("."));
       return (where.length ? where.join(" ") + ": " : "") + (e.message || e.msg || JSON.stringify(e));
     }).join("\n");
   }
