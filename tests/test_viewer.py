@@ -17,6 +17,8 @@ import uvicorn
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
+from engine.motion import Motion
+from engine.skeleton import Skeleton
 from service.app import create_app
 from service.registry import Registry
 from service.routers.courses import DEFAULT_COURSES_DIR
@@ -143,6 +145,14 @@ def test_page_walks_a_course_and_shows_the_apis_metrics(page, server):
         assert text.strip(), name
     assert any("footprint" in name for name in shown) and any("skate" in name for name in shown)
     assert page.evaluate("window.stopyViewer.walk.frame_count") == api["frame_count"]
+
+    # the page's forward kinematics put every joint where the engine's do
+    joints = api["skeleton"]["joints"]
+    skeleton = Skeleton([j["name"] for j in joints], [j["parent"] for j in joints], [j["offset"] for j in joints])
+    engine_positions = Motion(skeleton, api["fps"], api["root_positions"], api["rotations"]).global_positions()
+    for frame in np.linspace(0, api["frame_count"] - 1, 5).astype(int):
+        page_positions = np.array(page.evaluate(f"window.stopyViewer.jointPositions({frame})"))
+        assert np.allclose(page_positions, engine_positions[frame], atol=1e-4), frame
     assert page.locator("#metrics tr.key-metric").count() >= 2
 
     # the canvas draws, and the drawing changes as the walk plays
@@ -179,4 +189,16 @@ def test_clicking_the_ground_adds_alternating_footsteps_and_walks_them(page, ser
     wait_for_walk(page, n)  # three or more footsteps: the page asked for the walk on its own
     walked = page.evaluate("window.stopyViewer.walk.steps.map((s) => s.footstep)")
     assert walked[-1] == len(wanted) - 1, walked  # the walk goes all the way to the last click
+
+    # at the end of the walk the first two prints lie behind the character, drawn in their foot's colour
+    page.evaluate("window.stopyViewer.pause(); window.stopyViewer.setTime(1e9)")
+    page.wait_for_timeout(200)
+    pixels = canvas_pixels(page)
+    box = page.locator("#view").bounding_box()
+    for step in steps[:2]:
+        heading = np.radians(step["yaw_deg"])
+        sole_centre = np.add(step["position"], [0.065 * np.sin(heading), 0.0, 0.065 * np.cos(heading)])
+        x, y = page.evaluate(f"window.stopyViewer.screenPoint({sole_centre.tolist()})")
+        r, _, b = pixels[int(y - box["y"]) - 1 : int(y - box["y"]) + 2, int(x - box["x"]) - 1 : int(x - box["x"]) + 2].mean((0, 1))
+        assert (b - r if step["foot"] == "left" else r - b) > 80, (step["foot"], r, b)
     assert page.errors == []

@@ -1003,6 +1003,12 @@
     walkCourse: (course) => { showCourse(course); frameCourse(course); return requestWalk(); },
     camera: state.camera,
     screenPoint,
+    /** Global joint positions (J x 3) of a frame of the current walk, from the page's own kinematics. */
+    jointPositions(frame) {
+      if (!state.fk) return null;
+      const { gpos, J } = state.fk;
+      return Array.from({ length: J }, (_, j) => Array.from(gpos.subarray((frame * J + j) * 3, (frame * J + j) * 3 + 3)));
+    },
   };
 
   start();
