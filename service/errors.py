@@ -14,37 +14,41 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from service.payloads import ORJSONResponse
 
 log = logging.getLogger("stopy.service")
+BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a body it cannot decode
 
 
-def field_path(loc: tuple | list) -> str:
-    """`("body", "footsteps", 2, "position", 0)` -> `footsteps[2].position[0]`."""
+def split_location(loc: tuple | list) -> tuple[int | None, str]:
+    """`("body", "footsteps", 2, "position", 0)` -> `(2, "position[0]")`; `("body", "fps")` -> `(None, "fps")`.
+
+    Like the engine's walk errors: inside a footstep the field is relative to it.
+    """
+    parts = list(loc)
+    if parts and parts[0] in ("body", "query", "path", "header"):
+        parts = parts[1:]
+    footstep = None
+    if len(parts) >= 2 and parts[0] == "footsteps" and isinstance(parts[1], int):
+        footstep, parts = parts[1], parts[2:]
     path = ""
-    for part in loc:
-        if part in ("body", "query", "path", "header") and not path:
-            continue
+    for part in parts:
         path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
-    return path or "body"
-
-
-def footstep_of(loc: tuple | list) -> int | None:
-    parts = [p for p in loc if p != "body"]
-    for name, index in zip(parts, parts[1:]):
-        if name in ("footsteps", "footstep") and isinstance(index, int):
-            return index
-    return None
+    return footstep, path or ("footstep" if footstep is not None else "body")
 
 
 def validation_items(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Pydantic errors as `{footstep, field, message, loc, type}` (the input itself is left out)."""
+    """Pydantic errors as `{footstep, field, message}` like the engine's, plus FastAPI's usual `loc, msg, type`
+    (the input itself is left out: it may be large or not JSON-able)."""
     items = []
     for error in errors:
         loc = list(error.get("loc", ()))
+        footstep, field = split_location(loc)
+        message = str(error.get("msg", "invalid"))
         items.append(
             {
-                "footstep": footstep_of(loc),
-                "field": field_path(loc),
-                "message": str(error.get("msg", "invalid")),
+                "footstep": footstep,
+                "field": field,
+                "message": message,
                 "loc": loc,
+                "msg": message,
                 "type": error.get("type", "value_error"),
             }
         )
@@ -80,6 +84,12 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(HTTPException)
     async def _http(request: Request, error: HTTPException) -> ORJSONResponse:
+        if error.status_code == 400 and error.detail == BODY_PARSE_ERROR:  # e.g. bytes that are not UTF-8
+            cause = error.__cause__
+            message = f"the body could not be read: {type(cause).__name__}: {cause}" if cause else BODY_PARSE_ERROR
+            item = {"footstep": None, "field": "body", "message": message, "loc": ["body"], "msg": message,
+                    "type": "body_unreadable"}
+            return ORJSONResponse({"detail": [item]}, status_code=422)
         return ORJSONResponse({"detail": error.detail}, status_code=error.status_code, headers=error.headers)
 
     async def _engine(request: Request, error: Exception) -> ORJSONResponse:

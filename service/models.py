@@ -38,10 +38,10 @@ class Footstep(Strict):
         extra="forbid", json_schema_extra={"examples": [{"foot": "left", "position": [0.1, 0.0, 0.0], "yaw_deg": 0.0}]}
     )
     foot: Foot = Field(description="Which foot stands on this footprint.")
-    position: Annotated[list[Finite], Field(min_length=3, max_length=3)] = Field(
-        description="[x, y, z] in metres, +Y up."
+    position: tuple[Finite, Finite | None, Finite] = Field(
+        description="[x, y, z] in metres, +Y up; y may be null to take the terrain's height there (0 without one)."
     )
-    yaw_deg: Finite = Field(0.0, description="Heading of the foot, degrees, counter-clockwise from +Z.")
+    yaw_deg: Finite = Field(description="Heading of the foot (heel to toe), degrees, counter-clockwise from +Z.")
 
 
 class Heightfield(Strict):

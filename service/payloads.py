@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 import orjson
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse
 
+log = logging.getLogger("stopy.service")
 JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
 
 
@@ -27,10 +29,8 @@ def dumps(payload: Any) -> bytes:
     return orjson.dumps(payload, default=_fallback, option=JSON_OPTIONS)
 
 
-class ORJSONResponse(Response):
+class ORJSONResponse(JSONResponse):
     """JSON written by orjson; numpy arrays go in as they are."""
-
-    media_type = "application/json"
 
     def render(self, content: Any) -> bytes:
         return dumps(content)
@@ -100,12 +100,17 @@ def ndjson_lines(header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, n
     """
     yield dumps({"type": "header", **header}) + b"\n"
     index = 0
-    for root, rotations in chunks:
-        root, rotations = frames(root), frames(rotations)
-        lines = [
-            dumps({"type": "frame", "index": index + f, "root": root[f], "rotations": rotations[f]})
-            for f in range(root.shape[0])
-        ]
-        index += root.shape[0]
-        yield b"\n".join(lines) + b"\n"
+    try:
+        for root, rotations in chunks:
+            root, rotations = frames(root), frames(rotations)
+            lines = [
+                dumps({"type": "frame", "index": index + f, "root": root[f], "rotations": rotations[f]})
+                for f in range(root.shape[0])
+            ]
+            index += root.shape[0]
+            yield b"\n".join(lines) + b"\n"
+    except Exception as error:  # the status line is gone already: say so in the stream and stop
+        log.exception("NDJSON stream failed after %d frames", index)
+        yield dumps({"type": "error", "detail": f"{type(error).__name__}: {error}"}) + b"\n"
+        return
     yield dumps({"type": "end", **end()}) + b"\n"

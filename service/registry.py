@@ -94,6 +94,10 @@ class Registry:
         self._put(folder_id, library, folder)
         return library
 
+    def add(self, library_id: str, library: Any) -> None:
+        """Serve an in-memory library (not written to the library dir) under `library_id`."""
+        self._put(library_id, library, None)
+
     def _put(self, library_id: str, library: Any, folder: Path | None) -> None:
         with self._lock:
             self._libraries[library_id] = library

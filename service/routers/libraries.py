@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
+from engine.importer import import_capture
 from service import payloads
 from service.deps import LIBRARY_ID_PATTERN, LibraryDep, RegistryDep, require_api_key
 from service.models import LibraryDetail, LibraryList
@@ -54,18 +55,23 @@ async def import_library(
     scale: Annotated[float | None, Form(gt=0, le=1000, allow_inf_nan=False, description="Metres per file unit.")] = None,
     mapping: Annotated[str | None, Form(description="JSON object of rig roles to joint names.")] = None,
 ) -> ORJSONResponse:
-    """Cut uploaded walking capture into steps and serve it as library `id` (written atomically)."""
+    """Cut uploaded walking capture (BVH) into steps and serve it as library `id`; the answer's `import` says
+    which steps were kept or rejected and why. The files of a saved library (`library.json`, `clips/...`) are
+    accepted as they are. The library folder is written under a temporary name and renamed when complete."""
     if registry.get(id) is not None or registry.is_builtin(id):
         raise HTTPException(409, f"library {id!r} exists already")
     roles = _parse_mapping(mapping)
     uploads = [(upload.filename or "", await upload.read()) for upload in files]
     staged = registry.temp_folder()
     try:
-        await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles)
+        summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles)
         library = await run_in_threadpool(_publish, registry, id, staged)
     finally:
         Registry.discard_staged(staged)
-    return ORJSONResponse(payloads.library_detail(id, library), status_code=201)
+    detail = payloads.library_detail(id, library)
+    if summary is not None:
+        detail["import"] = summary
+    return ORJSONResponse(detail, status_code=201)
 
 
 @router.delete(
@@ -98,21 +104,34 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
 
 def _build_library(
     registry: Registry, staged: Path, library_id: str, uploads: list[tuple[str, bytes]], scale: float | None, roles
-) -> None:
-    """Write the library into `staged`: from BVH clips through the importer, or a saved library's files as they are."""
+) -> dict[str, Any] | None:
+    """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
         raise invalid("files", "no files uploaded")
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
-        _import_bvh(registry, staged, library_id, uploads, scale, roles)
-        return
+        return _import_bvh(registry, staged, library_id, uploads, scale, roles)
     for index, (name, content) in enumerate(uploads):
         target = _safe_relative(name, index)
         (staged / target).parent.mkdir(parents=True, exist_ok=True)
         (staged / target).write_bytes(content)
+    return None
 
 
-def _import_bvh(registry, staged, library_id, uploads, scale, roles) -> None:
-    raise invalid("files", "BVH import is not available in this build; upload a saved library's files")
+def _import_bvh(registry, staged, library_id, uploads, scale, roles) -> dict[str, Any]:
+    clips = []
+    for index, (name, content) in enumerate(uploads):
+        try:
+            clips.append((name, content.decode("utf-8-sig")))
+        except UnicodeDecodeError as error:
+            raise invalid(f"files[{index}]", f"{name}: not a text BVH file ({error})") from error
+    try:
+        library, summary = import_capture(
+            clips, library_id=library_id, scale=scale, mapping=roles, cache_dir=registry.settings.cache_dir
+        )
+    except ValueError as error:  # CaptureError, BVHError, RigError ...: the input is not usable walking capture
+        raise invalid("files", str(error)) from error
+    library.save(staged)
+    return summary
 
 
 def _safe_relative(name: str, index: int) -> PurePosixPath:

@@ -9,6 +9,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
+from engine.walk import WalkChunk, WalkError, WalkSynthesizer
 from service.errors import engine_error_detail, engine_error_types, validation_items
 from service.models import LiveEnd, LiveFootstep, LiveStart
 from service.payloads import dumps, frames
@@ -19,59 +20,53 @@ router = APIRouter(tags=["live"])
 MESSAGES = {"start": LiveStart, "footstep": LiveFootstep, "end": LiveEnd}
 
 
+def step_message(chunk: WalkChunk) -> dict[str, Any]:
+    return {
+        "type": "step",
+        "footstep": chunk.footstep,
+        "foot": chunk.foot,
+        "start_frame": chunk.start_frame,
+        "end_frame": chunk.start_frame + len(chunk.root_positions) - 1,
+        "root_positions": frames(chunk.root_positions),
+        "rotations": frames(chunk.rotations),
+        "params": chunk.params,
+        "clamped": bool(chunk.clamped),
+    }
+
+
 class LiveWalk:
-    """The footsteps received so far and the frames sent; each new footstep synthesises one more step."""
+    """One live walk: the engine's causal synthesiser, fed a footstep at a time (a bad one changes nothing)."""
 
     def __init__(self, library: Any, start: LiveStart) -> None:
-        self.library = library
-        self.fps = start.fps
-        self.foot_locking = start.foot_locking
-        self.terrain = start.terrain.model_dump() if start.terrain is not None else None
-        self.footsteps = [f.model_dump() for f in start.footsteps]
-        self.frame_count = 0
-        self.steps: list[dict] = []
+        terrain = start.terrain.model_dump() if start.terrain is not None else None
+        self.synthesizer = WalkSynthesizer(library, fps=start.fps, foot_locking=start.foot_locking, terrain=terrain)
+        self.first_steps = [c for c in (self.synthesizer.add(f.model_dump()) for f in start.footsteps) if c is not None]
+
+    @property
+    def footstep_count(self) -> int:
+        return len(self.synthesizer.footsteps)
 
     def add(self, footstep: dict) -> dict[str, Any]:
-        """Synthesise the step that lands on `footstep`; raises the engine's error (nothing changes then)."""
-        from engine.walk import synthesize_walk
+        return step_message(self.synthesizer.add(footstep))
 
-        index = len(self.footsteps)
-        window = self.footsteps[-2:] + [footstep]
-        walk = synthesize_walk(
-            self.library, window, fps=self.fps, foot_locking=self.foot_locking, strict=False, terrain=self.terrain
-        )
-        info = dict(walk.steps[-1])
-        start, end = int(info["start_frame"]), int(info["end_frame"])
-        # Steps share their boundary frame: the first step sends it, later ones start after it.
-        first = start if index == 2 else start + 1
-        root = walk.motion.root_positions[first : end + 1]
-        rotations = walk.motion.rotations[first : end + 1]
-        self.footsteps.append(footstep)
-        message = {
-            "type": "step",
-            "footstep": index,
-            "foot": footstep["foot"],
-            "start_frame": self.frame_count,
-            "end_frame": self.frame_count + len(root) - 1,
-            "root_positions": frames(root),
-            "rotations": frames(rotations),
-            "params": info.get("params", {}),
-            "clamped": bool(info.get("clamped", False)),
-        }
-        self.frame_count += len(root)
-        self.steps.append({k: message[k] for k in ("footstep", "foot", "start_frame", "end_frame", "params", "clamped")})
+    def end(self) -> dict[str, Any]:
+        closing = self.synthesizer.finish()
+        message: dict[str, Any] = {"type": "end", "metrics": closing.metrics, "steps": self.synthesizer.steps}
+        if len(closing.root_positions):  # the frame on the last heel strike
+            message.update(
+                start_frame=closing.start_frame,
+                root_positions=frames(closing.root_positions),
+                rotations=frames(closing.rotations),
+            )
         return message
 
-    def metrics(self) -> dict[str, Any]:
-        return {"step_count": len(self.steps), "frame_count": self.frame_count, "steps": self.steps}
+
+def _error(detail: Any) -> str:
+    return dumps({"type": "error", "detail": detail}).decode()
 
 
-def _error(detail: Any) -> bytes:
-    return dumps({"type": "error", "detail": detail})
-
-
-def parse_message(text: str) -> tuple[str, Any] | bytes:
-    """(type, validated model) or the error message to send back."""
+def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str:
+    """(type, validated model), or the error message to send back."""
     try:
         data = orjson.loads(text)
     except orjson.JSONDecodeError as error:
@@ -82,7 +77,12 @@ def parse_message(text: str) -> tuple[str, Any] | bytes:
     try:
         return kind, MESSAGES[kind].model_validate(data)
     except ValidationError as error:
-        return _error(validation_items(error.errors()))
+        items = validation_items(error.errors())
+        for item in items:
+            if kind == "footstep" and item["loc"][:1] == ["footstep"]:  # name it like the walk does
+                item["footstep"] = next_footstep
+                item["field"] = item["field"].removeprefix("footstep").lstrip(".") or "footstep"
+        return _error(items)
 
 
 @router.websocket("/v1/libraries/{id}/live")
@@ -92,11 +92,11 @@ async def live(websocket: WebSocket, id: str) -> None:
     library = registry.get(id)
     await websocket.accept()
     if library is None:
-        await websocket.send_bytes(_error(f"library {id!r} not found; known: {sorted(registry.ids())}"))
+        await websocket.send_text(_error(f"library {id!r} not found; known: {sorted(registry.ids())}"))
         await websocket.close(code=1008, reason="unknown library")
         return
-    session: LiveWalk | None = None
     engine_errors = engine_error_types()
+    session: LiveWalk | None = None
     try:
         while True:
             message = await websocket.receive()
@@ -105,33 +105,35 @@ async def live(websocket: WebSocket, id: str) -> None:
             text = message.get("text")
             if text is None:
                 text = (message.get("bytes") or b"").decode("utf-8", errors="replace")
-            parsed = parse_message(text)
-            if isinstance(parsed, bytes):
-                await websocket.send_text(parsed.decode())
+            parsed = parse_message(text, session.footstep_count if session else None)
+            if isinstance(parsed, str):
+                await websocket.send_text(parsed)
                 continue
             kind, body = parsed
-            if kind == "start":
-                if not settings.fps_min <= body.fps <= settings.fps_max:
-                    await websocket.send_text(_error(f"fps must be between {settings.fps_min} and {settings.fps_max}").decode())
-                    continue
-                session = LiveWalk(library, body)
-                header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(), "fps": float(body.fps)}
-                await websocket.send_text(dumps(header).decode())
-            elif session is None:
-                await websocket.send_text(_error("send a 'start' message with the first two footsteps first").decode())
-            elif kind == "footstep":
-                if len(session.footsteps) >= settings.max_footsteps:
-                    await websocket.send_text(_error(f"at most {settings.max_footsteps} footsteps per walk").decode())
-                    continue
-                try:
+            try:
+                if kind == "start":
+                    if not settings.fps_min <= body.fps <= settings.fps_max:
+                        raise WalkError([{"footstep": None, "field": "fps",
+                                          "message": f"must be between {settings.fps_min} and {settings.fps_max}"}])
+                    session = await run_in_threadpool(LiveWalk, library, body)
+                    header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
+                              "fps": float(body.fps)}
+                    await websocket.send_text(dumps(header).decode())
+                    for chunk in session.first_steps:
+                        await websocket.send_text(dumps(step_message(chunk)).decode())
+                elif session is None:
+                    await websocket.send_text(_error("send a 'start' message with the first two footsteps first"))
+                elif kind == "footstep":
+                    if session.footstep_count >= settings.max_footsteps:
+                        raise WalkError([{"footstep": session.footstep_count, "field": "footstep",
+                                          "message": f"at most {settings.max_footsteps} footsteps per walk"}])
                     step = await run_in_threadpool(session.add, body.footstep.model_dump())
-                except engine_errors as error:
-                    await websocket.send_text(_error(engine_error_detail(error)).decode())
-                    continue
-                await websocket.send_text(dumps(step).decode())
-            else:  # end
-                await websocket.send_text(dumps({"type": "end", "metrics": session.metrics()}).decode())
-                await websocket.close(code=1000)
-                return
+                    await websocket.send_text(dumps(step).decode())
+                else:
+                    await websocket.send_text(dumps(await run_in_threadpool(session.end)).decode())
+                    await websocket.close(code=1000)
+                    return
+            except engine_errors as error:
+                await websocket.send_text(_error(engine_error_detail(error)))
     except WebSocketDisconnect:
         return

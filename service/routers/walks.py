@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Iterable
 
 from fastapi import APIRouter
 from fastapi.responses import Response
+
+from engine.gait import STEP_PARAMETERS
+from engine.walk import iter_walk, synthesize_walk, validate_walk
 
 from service.deps import LibraryDep, SettingsDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
@@ -33,9 +36,10 @@ def check_fps(fps: float, settings: Settings) -> None:
 
 
 def check_params(library: Any, params: dict[str, float]) -> None:
+    """Unknown names are an error; the step parameters a library holds at their typical value are accepted."""
     names = [p.name for p in library.parameters]
     for name in params:
-        if name not in names:
+        if name not in names and name not in STEP_PARAMETERS:
             raise invalid(f"params.{name}", f"unknown parameter {name!r}; this library has {names}")
 
 
@@ -48,54 +52,38 @@ def walk_arguments(body: WalkRequest) -> tuple[list[dict], dict[str, Any]]:
 
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
 def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep) -> Response:
-    """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3."""
+    """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3.
+
+    `format=ndjson` streams: the frames of each step leave as soon as that step is synthesised.
+    """
     library_id, lib = library
     check_limits(body, settings)
     footsteps, options = walk_arguments(body)
     if body.format == "ndjson":
-        return stream_walk(library_id, lib, footsteps, options)
-    from engine.walk import synthesize_walk
-
+        # Validate the whole walk first (a bad one is a 422 before any frame), then feed the footsteps one at
+        # a time: the engine synthesises a known list in large vectorised batches, an iterator step by step.
+        validate_walk(lib, footsteps, fps=options["fps"], strict=options["strict"], terrain=options["terrain"])
+        return stream_walk(library_id, lib, iter_walk(lib, iter(footsteps), **options), options["fps"])
     result = synthesize_walk(lib, footsteps, **options)
     return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
 
-def stream_walk(library_id: str, lib: Any, footsteps: list[dict], options: dict[str, Any]) -> Response:
-    """NDJSON frames step by step as `iter_walk` makes them; input errors surface before the first byte."""
-    from engine.walk import iter_walk
+def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float) -> Response:
+    """NDJSON: header, the frames of each chunk as `iter_walk` yields it, then steps and metrics."""
+    steps: dict[int, dict] = {}  # by footstep: the closing chunk repeats the last step with its final end_frame
+    metrics: dict[str, Any] = {}
 
-    chunks = iter_walk(lib, footsteps, **options)
-    first = next(chunks)  # validation runs here, so a bad walk is still a plain 422
-    summary: dict[str, Any] = {"steps": [], "metrics": {}}
+    def frames():
+        for chunk in stream:
+            if chunk.step is not None:
+                steps[chunk.step["footstep"]] = chunk.step
+            if chunk.metrics is not None:
+                metrics.update(chunk.metrics)
+            if len(chunk.root_positions):
+                yield chunk.root_positions, chunk.rotations
 
-    def arrays():
-        for chunk in _chain(first, chunks):
-            frames = _chunk_frames(chunk, summary)
-            if frames is not None:
-                yield frames
-
-    header = {"skeleton": lib.skeleton.to_dict(), "fps": float(options["fps"]), "library": library_id}
-    return stream_answer(header, arrays(), lambda: summary)
-
-
-def _chain(first, rest):
-    yield first
-    yield from rest
-
-
-def _chunk_frames(chunk: Any, summary: dict[str, Any]):
-    """Frames of one `iter_walk` chunk; step info and final metrics are collected into `summary`."""
-    get = chunk.get if isinstance(chunk, dict) else lambda key, default=None: getattr(chunk, key, default)
-    step = get("step")
-    if step is not None:
-        summary["steps"].append(step)
-    metrics = get("metrics")
-    if metrics is not None:
-        summary["metrics"] = metrics
-    root = get("root_positions")
-    if root is None or len(root) == 0:
-        return None
-    return root, get("rotations")
+    header = {"skeleton": lib.skeleton.to_dict(), "fps": float(fps), "library": library_id}
+    return stream_answer(header, frames(), lambda: {"steps": list(steps.values()), "metrics": metrics})
 
 
 @router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")

@@ -1,0 +1,241 @@
+"""HTTP endpoints against the real app and the real default library: answers, formats, errors and limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import orjson
+import pytest
+from fastapi.testclient import TestClient
+
+from engine.bvh import parse_bvh
+from engine.walk import synthesize_walk
+from service_support import AUTH, client, curve_course, make_app, make_settings, service_app, service_settings, straight_course  # noqa: F401
+
+WALK = "/v1/libraries/default/walk"
+
+
+def field_of(response) -> list[str]:
+    detail = response.json()["detail"]
+    assert isinstance(detail, list) and detail, detail
+    return [item["field"] for item in detail]
+
+
+# ---- health and libraries -----------------------------------------------------------------------
+def test_health_lists_the_default_library(client):
+    body = client.get("/health").json()
+    assert body["status"] == "ok"
+    assert "default" in body["libraries"]
+    assert body["failed"] == []
+
+
+def test_library_list_and_detail(client, default_library):
+    listing = client.get("/v1/libraries").json()["libraries"]
+    summary = next(item for item in listing if item["id"] == "default")
+    assert summary["example_count"] == len(default_library.examples)
+    assert [p["name"] for p in summary["parameters"]] == [p.name for p in default_library.parameters]
+    for p in summary["parameters"]:
+        assert p["min"] <= p["max"]
+
+    detail = client.get("/v1/libraries/default").json()
+    joints = detail["skeleton"]["joints"]
+    assert len(joints) == default_library.skeleton.joint_count
+    assert joints[0]["parent"] == -1 and all(0 <= j["parent"] < i for i, j in enumerate(joints) if i)
+    names = {j["name"] for j in joints}
+    for foot in ("left", "right"):
+        assert {detail["feet"][foot]["ankle"], detail["feet"][foot]["toe"]} <= names
+    assert len(detail["examples"]) == summary["example_count"]
+    first = detail["examples"][0]
+    assert set(first["params"]) == {p["name"] for p in summary["parameters"]}
+    assert np.all(np.diff(first["keytimes_s"]) > 0)
+    assert "max_error_after" in detail["interpolation"]
+
+
+def test_unknown_library_is_404_naming_it(client):
+    for method, path, body in [
+        ("get", "/v1/libraries/nosuch", None),
+        ("post", "/v1/libraries/nosuch/walk", {"footsteps": straight_course(3)}),
+        ("post", "/v1/libraries/nosuch/step", {"foot": "left"}),
+        ("post", "/v1/libraries/nosuch/weights", {"foot": "left"}),
+    ]:
+        response = client.request(method, path, json=body)
+        assert response.status_code == 404, (path, response.text)
+        assert "nosuch" in response.json()["detail"]
+
+
+# ---- walks ------------------------------------------------------------------------------------
+def test_walk_json_is_the_engine_walk(client, default_library):
+    course = curve_course(8)
+    response = client.post(WALK, json={"footsteps": course, "fps": 50})
+    assert response.status_code == 200, response.text
+    assert response.headers["content-type"].startswith("application/json")
+    body = response.json()
+    expected = synthesize_walk(default_library, course, fps=50)
+    assert body["library"] == "default" and body["fps"] == 50
+    assert body["frame_count"] == expected.motion.frame_count == len(body["root_positions"])
+    rotations = np.asarray(body["rotations"])
+    assert rotations.shape == (body["frame_count"], default_library.skeleton.joint_count, 4)
+    np.testing.assert_allclose(np.asarray(body["root_positions"]), expected.motion.root_positions, atol=1e-9)
+    np.testing.assert_allclose(rotations, expected.motion.rotations, atol=1e-9)
+    assert [s["footstep"] for s in body["steps"]] == [s["footstep"] for s in expected.steps]
+    assert [s["foot"] for s in body["steps"]] == [course[s["footstep"]]["foot"] for s in body["steps"]]
+    assert body["steps"][-1]["footstep"] == len(course) - 1
+    assert body["steps"][-1]["end_frame"] == body["frame_count"] - 1
+    assert len(body["skeleton"]["joints"]) == rotations.shape[1]
+    assert isinstance(body["metrics"], dict) and body["metrics"]
+
+
+def test_walk_bvh_is_a_complete_file(client):
+    json_body = client.post(WALK, json={"footsteps": straight_course(5)}).json()
+    response = client.post(WALK, json={"footsteps": straight_course(5), "format": "bvh"})
+    assert response.status_code == 200
+    assert response.headers["content-type"].startswith("application/x-bvh")
+    motion = parse_bvh(response.text)
+    assert motion.frame_count == json_body["frame_count"]
+    assert motion.fps == pytest.approx(60)
+    np.testing.assert_allclose(motion.root_positions, np.asarray(json_body["root_positions"]), atol=1e-4)
+
+
+def test_walk_ndjson_lines_hold_the_same_frames(client):
+    course = straight_course(6)
+    json_body = client.post(WALK, json={"footsteps": course, "fps": 30}).json()
+    response = client.post(WALK, json={"footsteps": course, "fps": 30, "format": "ndjson"})
+    assert response.status_code == 200
+    assert response.headers["content-type"].startswith("application/x-ndjson")
+    lines = [orjson.loads(line) for line in response.content.splitlines()]
+    header, frames, end = lines[0], lines[1:-1], lines[-1]
+    assert header["type"] == "header" and header["library"] == "default" and header["fps"] == 30
+    assert len(header["skeleton"]["joints"]) == len(json_body["skeleton"]["joints"])
+    assert [f["type"] for f in frames] == ["frame"] * json_body["frame_count"]
+    assert [f["index"] for f in frames] == list(range(json_body["frame_count"]))
+    np.testing.assert_allclose([f["root"] for f in frames], json_body["root_positions"], atol=1e-9)
+    np.testing.assert_allclose([f["rotations"] for f in frames], json_body["rotations"], atol=1e-9)
+    assert end["type"] == "end"
+    assert end["steps"] == json_body["steps"]
+    assert end["metrics"]
+
+
+def test_walk_validation_errors_name_the_field(client):
+    course = straight_course(4)
+    cases = {
+        "footsteps": {"footsteps": course[:2]},
+        "fps": {"footsteps": course, "fps": 500},
+        "format": {"footsteps": course, "format": "fbx"},
+        "colour": {"footsteps": course, "colour": "red"},
+        "terrain.heightfield.heights": {
+            "footsteps": course,
+            "terrain": {"heightfield": {"origin": [0, 0], "cell_m": 0.5, "heights": [[0, 0], [0]]}},
+        },
+    }
+    for field, body in cases.items():
+        response = client.post(WALK, json=body)
+        assert response.status_code == 422, (field, response.text)
+        assert any(f.startswith(field) for f in field_of(response)), (field, response.json())
+    footstep_cases = {
+        (1, "position[0]"): [{**course[1], "position": ["far", 0, 0]}],
+        (2, "foot"): [{**course[2], "foot": "middle"}],
+        (0, "position"): [{**course[0], "position": [0, 0]}],
+        (3, "yaw_deg"): [{"foot": course[3]["foot"], "position": course[3]["position"]}],
+    }
+    for (index, field), replacement in footstep_cases.items():
+        footsteps = course[:index] + replacement + course[index + 1 :]
+        response = client.post(WALK, json={"footsteps": footsteps})
+        assert response.status_code == 422, (field, response.text)
+        items = response.json()["detail"]
+        assert any(i["footstep"] == index and i["field"].startswith(field) for i in items), (field, items)
+
+
+def test_non_finite_numbers_in_raw_json_are_422(client):
+    for token in (b"NaN", b"Infinity", b"1e400"):
+        raw = orjson.dumps({"footsteps": straight_course(3)}).replace(b"0.0", token, 1)
+        response = client.post(WALK, content=raw, headers={"content-type": "application/json"})
+        assert response.status_code == 422, token
+        assert response.json()["detail"][0]["footstep"] == 0
+    broken = client.post(WALK, content=b'{"footsteps": [', headers={"content-type": "application/json"})
+    assert broken.status_code == 422
+
+
+def test_engine_errors_name_the_footstep(client):
+    course = straight_course(5)
+    same_foot = course[:3] + [{**course[3], "foot": course[2]["foot"]}] + course[4:]
+    response = client.post(WALK, json={"footsteps": same_foot})
+    assert response.status_code == 422
+    assert 3 in [item["footstep"] for item in response.json()["detail"]], response.json()
+
+    far = [dict(f) for f in course]
+    far[4]["position"] = [far[4]["position"][0], 0.0, far[3]["position"][2] + 25.0]
+    response = client.post(WALK, json={"footsteps": far})
+    assert response.status_code == 422
+    assert 4 in [item["footstep"] for item in response.json()["detail"]], response.json()
+
+
+def test_strict_walk_refuses_out_of_domain_steps_which_are_clamped_otherwise(client):
+    course = straight_course(5, stride_m=1.15)
+    relaxed = client.post(WALK, json={"footsteps": course})
+    assert relaxed.status_code == 200, relaxed.text
+    assert any(step["clamped"] for step in relaxed.json()["steps"])
+    strict = client.post(WALK, json={"footsteps": course, "strict": True})
+    assert strict.status_code == 422
+    assert {item["footstep"] for item in strict.json()["detail"]} & {2, 3, 4}
+
+
+def test_too_many_footsteps_is_refused(client, service_settings):
+    course = straight_course(service_settings.max_footsteps + 1, stride_m=0.3)
+    response = client.post(WALK, json={"footsteps": course})
+    assert response.status_code == 422
+    assert field_of(response) == ["footsteps"]
+    assert str(service_settings.max_footsteps) in response.json()["detail"][0]["message"]
+
+
+def test_body_too_large_is_413_by_header_and_by_streamed_size(client, service_settings):
+    padding = "x" * (service_settings.max_body_bytes + 10)
+    response = client.post(WALK, content=b'{"pad": "' + padding.encode() + b'"}', headers={"content-type": "application/json"})
+    assert response.status_code == 413
+    assert str(service_settings.max_body_bytes) in response.json()["detail"]
+
+    def chunks():  # no Content-Length: the limit has to count the bytes as they arrive
+        yield b'{"footsteps": [], "pad": "'
+        for _ in range(service_settings.max_body_bytes // 10_000 + 2):
+            yield b"y" * 10_000
+        yield b'"}'
+
+    response = client.post(WALK, content=chunks(), headers={"content-type": "application/json"})
+    assert response.status_code == 413
+
+
+# ---- one step, weights ---------------------------------------------------------------------------
+def test_step_in_its_own_frame_and_clamping(client, default_library):
+    typical = {p.name: p.typical for p in default_library.parameters}
+    response = client.post("/v1/libraries/default/step", json={"foot": "right", "params": typical, "fps": 60})
+    assert response.status_code == 200, response.text
+    body = response.json()
+    step = body["steps"][0]
+    assert step["foot"] == "right" and step["clamped"] is False
+    assert step["end_frame"] == body["frame_count"] - 1 == len(body["rotations"]) - 1
+    expected = default_library.blend(typical, "right").to_motion(60)
+    np.testing.assert_allclose(np.asarray(body["rotations"]), expected.rotations, atol=1e-9)
+
+    forward = default_library.parameters[0]
+    far = client.post("/v1/libraries/default/step", json={"foot": "left", "params": {forward.name: forward.max + 5}})
+    assert far.status_code == 200
+    assert far.json()["steps"][0]["clamped"] is True
+    assert far.json()["steps"][0]["params"][forward.name] == pytest.approx(forward.max)
+
+    bvh = client.post("/v1/libraries/default/step", json={"foot": "left", "format": "bvh"})
+    assert parse_bvh(bvh.text).frame_count == client.post("/v1/libraries/default/step", json={"foot": "left"}).json()["frame_count"]
+
+    unknown = client.post("/v1/libraries/default/step", json={"foot": "left", "params": {"speed": 1.0}})
+    assert unknown.status_code == 422 and field_of(unknown) == ["params.speed"]
+
+
+def test_weights_name_the_examples(client, default_library):
+    example = default_library.examples[0]
+    params = dict(zip([p.name for p in default_library.parameters], map(float, example.params)))
+    response = client.post("/v1/libraries/default/weights", json={"foot": example.foot, "params": params})
+    assert response.status_code == 200, response.text
+    body = response.json()
+    names = {e.name for e in default_library.examples}
+    assert {w["example"] for w in body["weights"]} <= names
+    expected = dict(default_library.weights(params, example.foot))
+    assert {w["example"]: w["weight"] for w in body["weights"]} == pytest.approx(expected)
+    assert sum(w["weight"] for w in body["weights"]) == pytest.approx(1.0, abs=1e-6)
+    assert client.post("/v1/libraries/default/weights", json={"foot": "up"}).status_code == 422

@@ -1,0 +1,183 @@
+"""Library import and delete (bearer key, atomic writes) and a registry that survives broken library folders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from service.settings import Settings
+from service_support import API_KEY, AUTH, make_app, make_settings, straight_course
+
+
+@pytest.fixture
+def fresh(tmp_path, default_library):
+    """A client on empty temporary library and cache folders."""
+    settings = make_settings(tmp_path)
+    with TestClient(make_app(settings, default_library)) as test_client:
+        yield test_client, settings
+
+
+SMALL_GRID = {"forward_m": (0.4, 0.8), "lateral_m": (0.1, 0.25), "rise_m": (0.0,), "turn_deg": (0.0,)}
+
+
+@pytest.fixture(scope="session")
+def saved_library_files(tmp_path_factory) -> list[tuple[str, bytes]]:
+    """A small procedural library written by Library.save, as (relative name, bytes) for a multipart upload."""
+    from engine.procedural import default_library as build
+
+    root = tmp_path_factory.mktemp("saved")
+    build(root / "cache", grid=SMALL_GRID).save(root / "lib")
+    folder = root / "lib"
+    return [(str(p.relative_to(folder)), p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()]
+
+
+def upload(client, library_id, files, headers=AUTH, **fields):
+    multipart = [("files", (name, content, "application/octet-stream")) for name, content in files]
+    return client.post("/v1/libraries", data={"id": library_id, **fields}, files=multipart, headers=headers)
+
+
+def visible_entries(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+
+
+def test_import_serve_and_delete_a_library(fresh, default_library, saved_library_files):
+    client, settings = fresh
+    response = upload(client, "mine", saved_library_files)
+    assert response.status_code == 201, response.text
+    detail = response.json()
+    assert detail["id"] == "mine" and detail["example_count"] > 0
+    assert visible_entries(settings.library_dir) == ["mine"]  # no temporary folder left behind
+    assert "mine" in [s["id"] for s in client.get("/v1/libraries").json()["libraries"]]
+    walk = client.post("/v1/libraries/mine/walk", json={"footsteps": straight_course(4)})
+    assert walk.status_code == 200 and walk.json()["library"] == "mine"
+
+    assert upload(client, "mine", saved_library_files).status_code == 409
+    assert upload(client, "default", saved_library_files).status_code == 409
+
+    with TestClient(make_app(settings, default_library)) as restarted:  # a restart serves it again
+        assert "mine" in restarted.get("/health").json()["libraries"]
+
+    assert client.delete("/v1/libraries/mine", headers=AUTH).status_code == 204
+    assert client.get("/v1/libraries/mine").status_code == 404
+    assert visible_entries(settings.library_dir) == []
+    assert client.delete("/v1/libraries/mine", headers=AUTH).status_code == 404
+
+
+def test_writes_need_the_bearer_key(fresh, saved_library_files):
+    client, _ = fresh
+    assert upload(client, "x", saved_library_files, headers={}).status_code == 401
+    assert upload(client, "x", saved_library_files, headers={"Authorization": "Bearer nope"}).status_code == 403
+    assert client.delete("/v1/libraries/default").status_code == 401
+    assert client.delete("/v1/libraries/default", headers={"Authorization": "Bearer nope"}).status_code == 403
+    builtin = client.delete("/v1/libraries/default", headers=AUTH)
+    assert builtin.status_code == 403 and "built-in" in builtin.json()["detail"]
+
+
+def test_writes_are_refused_without_a_configured_key(tmp_path, default_library, saved_library_files):
+    settings = make_settings(tmp_path, api_key=None)
+    with TestClient(make_app(settings, default_library)) as client:
+        for headers in ({}, AUTH):
+            response = upload(client, "x", saved_library_files, headers=headers)
+            assert response.status_code == 403 and "STOPY_API_KEY" in response.json()["detail"]
+        assert client.delete("/v1/libraries/default", headers=AUTH).status_code == 403
+    assert visible_entries(settings.library_dir) == []
+
+
+def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
+    client, settings = fresh
+    bad_id = upload(client, "../escape", saved_library_files)
+    assert bad_id.status_code == 422 and "id" in bad_id.json()["detail"][0]["field"]
+    traversal = upload(client, "ok", [("../../evil.json", b"{}")])
+    assert traversal.status_code == 422 and traversal.json()["detail"][0]["field"] == "files[0]"
+    garbage = upload(client, "ok", [("library.json", b"not a library")])
+    assert garbage.status_code == 422 and garbage.json()["detail"][0]["field"] == "files"
+    mapping = upload(client, "ok", saved_library_files, mapping="[1, 2]")
+    assert mapping.status_code == 422 and mapping.json()["detail"][0]["field"] == "mapping"
+    assert upload(client, "ok", saved_library_files, scale="-1").status_code == 422
+    assert visible_entries(settings.library_dir) == []
+
+
+def test_upload_limit_is_413(tmp_path, default_library):
+    settings = make_settings(tmp_path, max_upload_bytes=5_000)
+    with TestClient(make_app(settings, default_library)) as client:
+        response = upload(client, "big", [("clip.bvh", b"x" * 10_000)])
+        assert response.status_code == 413
+        assert "STOPY_MAX_UPLOAD_BYTES" in response.json()["detail"]
+    assert visible_entries(settings.library_dir) == []
+
+
+def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, default_library, saved_library_files):
+    settings = make_settings(tmp_path)
+    good = settings.library_dir / "good"
+    for name, content in saved_library_files:
+        (good / name).parent.mkdir(parents=True, exist_ok=True)
+        (good / name).write_bytes(content)
+    broken = settings.library_dir / "broken"
+    broken.mkdir(parents=True)
+    (broken / "library.json").write_text("{ half a library")
+    leftover = settings.library_dir / ".tmp-interrupted"
+    leftover.mkdir()
+    with TestClient(make_app(settings, default_library)) as client:
+        health = client.get("/health").json()
+        assert health["status"] == "ok"
+        assert sorted(health["libraries"]) == ["default", "good"]
+        assert [f["id"] for f in health["failed"]] == ["broken"]
+        assert health["failed"][0]["error"]
+        assert client.get("/v1/libraries/broken").status_code == 404
+        assert client.post("/v1/libraries/good/walk", json={"footsteps": straight_course(3)}).status_code == 200
+        # a broken library can be deleted to clear it
+        assert client.delete("/v1/libraries/broken", headers=AUTH).status_code == 204
+        assert client.get("/health").json()["failed"] == []
+    assert not leftover.exists() and not broken.exists()
+
+
+def test_settings_come_from_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    monkeypatch.setenv("STOPY_API_KEY", API_KEY)
+    monkeypatch.setenv("STOPY_MAX_FOOTSTEPS", "12")
+    settings = Settings()
+    assert settings.library_dir == tmp_path / "libs"
+    assert settings.api_key == API_KEY and settings.max_footsteps == 12
+    monkeypatch.setenv("STOPY_MAX_FOOTSTEPS", "2")
+    with pytest.raises(ValueError):
+        Settings()
+
+
+def test_import_real_capture_over_http(fresh, cmu_files):
+    client, settings = fresh
+    clip = next(p for p in cmu_files if p.name == "35_01.bvh")
+    response = upload(client, "cmu35", [(clip.name, clip.read_bytes())])
+    assert response.status_code == 201, response.text
+    detail = response.json()
+    assert detail["id"] == "cmu35" and detail["example_count"] >= 2
+    report = detail["import"]
+    assert report["steps_accepted"] >= 1 and report["clips"][0]["name"] == clip.name
+    assert {e["name"] for e in detail["examples"]} == {e["name"] for e in client.get("/v1/libraries/cmu35").json()["examples"]}
+    walk = client.post("/v1/libraries/cmu35/walk", json={"footsteps": straight_course(5, stride_m=0.72)})
+    assert walk.status_code == 200, walk.text
+    assert walk.json()["frame_count"] > 0
+    assert visible_entries(settings.library_dir) == ["cmu35"]
+
+
+def test_capture_that_is_not_walking_is_refused(fresh, cmu_files):
+    client, settings = fresh
+    clip = next(p for p in cmu_files if p.name == "35_01.bvh").read_text()
+    header, _, motion = clip.partition("MOTION")
+    frame_lines = motion.strip().splitlines()
+    two_frames = header + "MOTION\nFrames: 2\n" + "\n".join(frame_lines[1:4]) + "\n"  # Frame Time + 2 frames
+    cases = {
+        "short.bvh": two_frames.encode(),  # too short to hold a step
+        "broken.bvh": b"HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n",
+        "binary.bvh": b"\xff\xfe\x00garbage",
+    }
+    for name, content in cases.items():
+        response = upload(client, "nope", [(name, content)])
+        assert response.status_code == 422, (name, response.text)
+        item = response.json()["detail"][0]
+        assert item["field"].startswith("files") and item["message"], item
+    assert visible_entries(settings.library_dir) == []
+    unknown_joint = upload(client, "nope", [("35_01.bvh", clip.encode())], mapping='{"hips": "NoSuchJoint"}')
+    assert unknown_joint.status_code == 422 and "NoSuchJoint" in unknown_joint.json()["detail"][0]["message"]
+    assert visible_entries(settings.library_dir) == []

@@ -1,0 +1,100 @@
+"""`WS /v1/libraries/{id}/live`: header after start, one step message per footstep, errors that keep the line open."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from starlette.websockets import WebSocketDisconnect
+
+from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401
+
+LIVE = "/v1/libraries/default/live"
+
+
+def live_walk(client, course, fps=60):
+    """Run a whole live walk; -> (header, step messages, end message)."""
+    with client.websocket_connect(LIVE) as ws:
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": fps})
+        header = ws.receive_json()
+        steps = [ws.receive_json()]  # the first step lands on footstep 1: known as soon as the walk starts
+        for footstep in course[2:]:
+            ws.send_json({"type": "footstep", "footstep": footstep})
+            steps.append(ws.receive_json())
+        ws.send_json({"type": "end"})
+        end = ws.receive_json()
+    return header, steps, end
+
+
+def test_live_walk_step_by_step(client, default_library):
+    course = curve_course(7)
+    header, steps, end = live_walk(client, course)
+    assert header["type"] == "header" and header["fps"] == 60 and header["library"] == "default"
+    assert len(header["skeleton"]["joints"]) == default_library.skeleton.joint_count
+    next_frame = 0
+    for index, step in enumerate(steps, start=1):
+        assert step["type"] == "step" and step["footstep"] == index, step
+        assert step["foot"] == course[index]["foot"]
+        assert step["start_frame"] == next_frame  # frames continue without gaps or repeats
+        root = np.asarray(step["root_positions"])
+        rotations = np.asarray(step["rotations"])
+        assert root.shape[1:] == (3,) and len(root) > 5
+        assert rotations.shape == (len(root), default_library.skeleton.joint_count, 4)
+        np.testing.assert_allclose(np.linalg.norm(rotations, axis=-1), 1.0, atol=1e-6)
+        assert set(step["params"]) == {p.name for p in default_library.parameters}
+        assert isinstance(step["clamped"], bool)
+        assert step["end_frame"] == next_frame + len(root) - 1
+        next_frame += len(root)
+    assert end["type"] == "end" and end["metrics"]["frame_count"] == next_frame + len(end.get("root_positions", []))
+    assert [s["footstep"] for s in end["steps"]] == list(range(1, len(course)))
+
+
+def test_live_frames_are_the_walk_frames(client):
+    """The live walk is causal, so stepping it one message at a time gives the HTTP walk's frames."""
+    course = straight_course(6)
+    _, steps, end = live_walk(client, course, fps=50)
+    walk = client.post("/v1/libraries/default/walk", json={"footsteps": course, "fps": 50}).json()
+    root = np.concatenate([np.asarray(s["root_positions"]) for s in steps] + [np.reshape(end.get("root_positions", []), (-1, 3))])
+    rotations = np.concatenate([np.asarray(s["rotations"]) for s in steps] + [np.reshape(end.get("rotations", []), (-1,) + np.shape(walk["rotations"])[1:])])
+    np.testing.assert_allclose(root, walk["root_positions"], atol=1e-9)
+    np.testing.assert_allclose(rotations, walk["rotations"], atol=1e-9)
+
+
+def test_bad_messages_get_errors_and_the_connection_stays_usable(client):
+    course = straight_course(5)
+    with client.websocket_connect(LIVE) as ws:
+        ws.send_json({"type": "footstep", "footstep": course[2]})  # before start
+        assert "start" in ws.receive_json()["detail"]
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 1000})
+        assert ws.receive_json()["type"] == "error"
+        ws.send_json({"type": "start", "footsteps": course[:2]})
+        assert ws.receive_json()["type"] == "header"
+        assert ws.receive_json()["footstep"] == 1
+        ws.send_json({"type": "end"})  # too early: a walk needs three footsteps
+        assert ws.receive_json()["detail"][0]["field"] == "footsteps"
+        ws.send_json({"type": "footstep", "footstep": course[2]})
+        assert ws.receive_json()["footstep"] == 2
+
+        ws.send_text("this is not json")
+        assert "JSON" in ws.receive_json()["detail"]
+        ws.send_json({"type": "dance"})
+        assert ws.receive_json()["type"] == "error"
+        ws.send_json({"type": "footstep", "footstep": {**course[3], "position": [0, 0]}})
+        error = ws.receive_json()
+        assert error["type"] == "error" and error["detail"][0]["field"].startswith("position")
+        assert error["detail"][0]["footstep"] == 3
+        ws.send_json({"type": "footstep", "footstep": {**course[3], "foot": course[2]["foot"]}})
+        error = ws.receive_json()
+        assert error["type"] == "error" and error["detail"][0]["footstep"] == 3, error
+
+        ws.send_json({"type": "footstep", "footstep": course[3]})  # still usable: the walk goes on
+        step = ws.receive_json()
+        assert step["type"] == "step" and step["footstep"] == 3
+        ws.send_json({"type": "end"})
+        assert ws.receive_json()["type"] == "end"
+
+
+def test_unknown_library_closes_with_an_error(client):
+    with client.websocket_connect("/v1/libraries/nosuch/live") as ws:
+        assert "nosuch" in ws.receive_json()["detail"]
+        with pytest.raises(WebSocketDisconnect):
+            ws.receive_json()

@@ -1,0 +1,92 @@
+"""On a real uvicorn server over loopback: NDJSON frames reach the client while the walk is still being synthesised."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import httpx
+import orjson
+import pytest
+import uvicorn
+
+from service_support import make_app, make_settings, straight_course
+
+HOLD_S = 0.4  # how long the last step's synthesis is held back once the client has frames
+
+
+class GatedLibrary:
+    """The default library, except that the blend of the last step waits until the client has seen a frame."""
+
+    def __init__(self, library, last_blend: int) -> None:
+        self._library = library
+        self._last_blend = last_blend
+        self.blend_calls = 0
+        self.client_has_frames = threading.Event()
+        self.blend_calls_at_first_frame: int | None = None
+        self.released_at: float | None = None
+
+    def __getattr__(self, name):
+        return getattr(self._library, name)
+
+    def blend(self, params, foot, **kwargs):
+        self.blend_calls += 1
+        if self.blend_calls == self._last_blend:
+            self.client_has_frames.wait(timeout=10)
+            time.sleep(HOLD_S)
+            self.released_at = time.perf_counter()
+        return self._library.blend(params, foot, **kwargs)
+
+
+@pytest.fixture
+def live_server(tmp_path, default_library):
+    """(base url, app) for a uvicorn server on a free loopback port, stopped afterwards."""
+    app = make_app(make_settings(tmp_path), default_library)
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert thread.is_alive() and time.monotonic() < deadline, "server did not start"
+        time.sleep(0.02)
+    yield f"http://127.0.0.1:{sock.getsockname()[1]}", app
+    server.should_exit = True
+    thread.join(timeout=10)
+    sock.close()
+
+
+def test_ndjson_frames_arrive_before_the_walk_is_synthesised(live_server, default_library):
+    base, app = live_server
+    course = straight_course(12)
+    step_count = len(course) - 2
+    gated = GatedLibrary(default_library, last_blend=step_count)
+    app.state.registry.add("gated", gated)
+
+    arrivals: list[tuple[float, dict]] = []
+    with httpx.Client(base_url=base, timeout=30) as http:
+        start = time.perf_counter()
+        with http.stream("POST", "/v1/libraries/gated/walk", json={"footsteps": course, "format": "ndjson"}) as response:
+            assert response.status_code == 200
+            for line in response.iter_lines():
+                if not line:
+                    continue
+                message = orjson.loads(line)
+                arrivals.append((time.perf_counter(), message))
+                if message["type"] == "frame" and not gated.client_has_frames.is_set():
+                    gated.blend_calls_at_first_frame = gated.blend_calls
+                    gated.client_has_frames.set()
+
+    kinds = [m["type"] for _, m in arrivals]
+    assert kinds[0] == "header" and kinds[-1] == "end" and set(kinds[1:-1]) == {"frame"}
+    # the first frames were on the client before the last step was blended
+    assert gated.blend_calls_at_first_frame is not None and gated.blend_calls_at_first_frame < step_count
+    assert gated.released_at is not None
+    first_frame_at = next(t for t, m in arrivals if m["type"] == "frame")
+    assert first_frame_at < gated.released_at <= arrivals[-1][0]
+    print(
+        f"\nNDJSON arrival on loopback: header {arrivals[0][0] - start:.3f} s, first frame {first_frame_at - start:.3f} s, "
+        f"last line {arrivals[-1][0] - start:.3f} s ({len(arrivals)} lines; last step held {HOLD_S} s)"
+    )
