@@ -29,6 +29,7 @@ CHROMIUM_ARGS = [
     "--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
     "--use-angle=swiftshader", "--enable-unsafe-swiftshader",  # software WebGL without a GPU
+    "--disable-dev-shm-usage",  # containers often have a tiny /dev/shm
 ]
 
 

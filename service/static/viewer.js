@@ -573,12 +573,14 @@
       });
       if (token !== state.walkToken) return; // a newer request has been sent meanwhile
       showWalk(walk, course, options);
+      $("metrics").classList.remove("stale");
       setStatus(`${walk.frame_count} frames at ${walk.fps} fps in ${Math.round(performance.now() - started)} ms`);
       document.body.dataset.walkState = "ready";
     } catch (e) {
       if (token !== state.walkToken) return;
       setStatus(`walk refused: ${e.message}`, "error");
       document.body.dataset.walkState = "error";
+      $("metrics").classList.add("stale"); // what is still shown belongs to the previous walk
     }
     document.body.dataset.walkId = String(token);
   }
