@@ -98,6 +98,17 @@ def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, p
     return np.clip(np.ceil(per_frame * frames), low, high).astype(int)
 
 
+def _nlerp_sample(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cheap pose sampling (lerp / unrolled nlerp between frames): enough to see where a motion bends."""
+    f = np.clip(times * motion.fps, 0.0, motion.frame_count - 1)
+    i0 = np.minimum(np.floor(f).astype(int), max(motion.frame_count - 2, 0))
+    i1 = np.minimum(i0 + 1, motion.frame_count - 1)
+    a = (f - i0)[:, None]
+    rot = quat.unroll(motion.rotations, axis=0)
+    root = motion.root_positions[i0] + a * (motion.root_positions[i1] - motion.root_positions[i0])
+    return root, quat.normalize(rot[i0] + a[..., None] * (rot[i1] - rot[i0]))
+
+
 def adaptive_generic_grid(motions: Sequence[Motion], keytimes: np.ndarray, counts: np.ndarray,
                           probe_factor: int = 2, floor: float = 0.1) -> np.ndarray:
     """Generic times with counts[i] samples in keytime interval i, denser where the examples bend most.
@@ -110,8 +121,7 @@ def adaptive_generic_grid(motions: Sequence[Motion], keytimes: np.ndarray, count
     fine = generic_grid(k.shape[1], counts * probe_factor)
     bend = np.zeros(fine.size)
     for m, t in zip(motions, generic_time_inverse(fine, k)):
-        root, rot, _ = m.sample(t)
-        rot = quat.unroll(rot, axis=0)
+        root, rot = _nlerp_sample(m, t)
         d2 = np.zeros(fine.size)
         d2[1:-1] = np.maximum(np.abs(rot[2:] - 2 * rot[1:-1] + rot[:-2]).max(axis=(1, 2)),
                               np.abs(root[2:] - 2 * root[1:-1] + root[:-2]).max(axis=1))
@@ -157,6 +167,21 @@ class GenericGrid:
         self.joint_count = rots.shape[2]
         n = k.shape[0]
         self.matrix = np.concatenate([k, roots.reshape(n, -1), rots.reshape(n, -1)], axis=1)
+
+    def mirrored(self, motions: Sequence[Motion], joint_map: np.ndarray) -> GenericGrid:
+        """The grid of the mirror images `motions` of this grid's examples (x -> -x, left <-> right joints),
+        derived from this one instead of resampling: sampling, unrolling and alignment commute with it."""
+        if self.matrix is None:
+            raise ValueError("the grid's matrix was released")
+        out = object.__new__(GenericGrid)
+        out.__dict__.update(self.__dict__)
+        out.skeleton = motions[0].skeleton
+        keys, roots, rots = self.split(self.matrix)
+        roots = roots * np.array([-1.0, 1.0, 1.0])
+        rots = rots[:, :, joint_map] * np.array([1.0, -1.0, -1.0, 1.0])
+        n = keys.shape[0]
+        out.matrix = np.concatenate([keys, roots.reshape(n, -1), rots.reshape(n, -1)], axis=1)
+        return out
 
     @property
     def sample_count(self) -> int:

@@ -125,7 +125,6 @@ class FootInterpolator:
         self.weights = weights
         self.grid = grid
         self.fast = FastBlender(grid, weights)
-        grid.release()
         self.pseudo = [PseudoExample(p, w) for p, w in zip(pseudo_points, pseudo_weights)]
         self.pseudo_points = np.asarray(pseudo_points, dtype=float).reshape(-1, len(examples[0].params))
         self.pseudo_weights = np.asarray(pseudo_weights, dtype=float).reshape(-1, len(examples))
@@ -220,13 +219,18 @@ class Library:
         lib._hash = lib._compute_hash()
         cached = _read_cache(cache_dir, lib._hash)
         names = [p.name for p in lib.parameters]
+        twin_grid = None
         for foot in FEET:
             foot_examples = [e for e in lib.examples if e.foot == foot]
             if not foot_examples:
                 continue
-            grid = GenericGrid([e.motion for e in foot_examples], np.stack([e.keytimes for e in foot_examples]),
-                               samples_per_interval)
             twin = lib._feet.get("left") if foot == "right" else None
+            if twin is not None and _mirrors_of(foot_examples, twin.examples) and twin_grid is not None:
+                grid = twin_grid.mirrored([e.motion for e in foot_examples], mirror_joint_map(skeleton.names))
+            else:
+                grid = GenericGrid([e.motion for e in foot_examples], np.stack([e.keytimes for e in foot_examples]),
+                                   samples_per_interval)
+            twin_grid = grid if foot == "left" else None
             if cached is not None and f"{foot}/a" in cached:
                 prefix = f"{foot}/"
                 weights = CardinalWeights.from_arrays(cached, prefix)
@@ -242,6 +246,8 @@ class Library:
             else:
                 interp = _fit_foot(lib, foot, foot_examples, grid, measure, settings, names)
             lib._feet[foot] = interp
+        for interp in lib._feet.values():
+            interp.grid.release()  # the fast blender holds a·X and r·X now
         lib.cache_hit = cached is not None
         if cached is None:
             _write_cache(cache_dir, lib._hash, lib._feet.values())

@@ -22,7 +22,7 @@ class RefineSettings:
     """Candidates and validation points are unscrambled Halton points, so refinement is deterministic."""
 
     tolerance: float = 0.005  # stop when the worst candidate error (range-normalised) is below this
-    max_pseudo_examples: int | None = None  # None: half the example count, at least 8
+    max_pseudo_examples: int | None = None  # None: as many as there are examples, at least 8
     candidates_per_dimension: int = 128
     newton_iterations: int = 6
     min_separation: float = 0.25  # fraction of the median example spacing a pseudo-example keeps from others
@@ -123,7 +123,7 @@ def refine(
     lo = np.where(kept, np.minimum(domain_lo, p.min(axis=0)), fixed)
     hi = np.where(kept, np.maximum(domain_hi, p.max(axis=0)), fixed)
     budget = settings.max_pseudo_examples
-    budget = max(8, n // 2) if budget is None else int(budget)
+    budget = max(8, n) if budget is None else int(budget)
     count = max(16, settings.candidates_per_dimension * max(dk, 1))
     candidates = halton_points(lo, hi, count, skip=1)  # skip the box corner, usually an example
     validation = halton_points(lo, hi, count, skip=1 + count)

@@ -180,3 +180,22 @@ def test_cli_library_info_by_path_and_id(tmp_path, monkeypatch, capsys):
     assert out["max_error_after"] == fitted.interpolation["max_error_after"]
     assert main(["library", "info", "missing"]) == 2
     assert "missing" in capsys.readouterr().err
+
+
+def test_mirrored_grid_equals_a_resampled_one():
+    from engine.blend import GenericGrid
+    from engine.library import mirror_example
+
+    ex = [linear_example(a, b, f"e{a}{b}", duration=0.5 + 0.1 * a) for a in (0.0, 1.0) for b in (-20.0, 20.0)]
+    sk = Skeleton(("Hips", "LeftLeg", "RightLeg"), [-1, 0, 0], [[0, 0, 0], [0.1, 0, 0], [-0.1, 0, 0]])
+    rng = np.random.default_rng(5)
+    for e in ex:
+        rot = quat.normalize(rng.normal(size=(e.motion.frame_count, 3, 4)) * 0.1 + [0, 0, 0, 1])
+        e.motion = Motion(sk, e.motion.fps, e.motion.root_positions, rot)
+    mirrors = [mirror_example(e) for e in ex]
+    keys = np.stack([e.keytimes for e in ex])
+    grid = GenericGrid([e.motion for e in ex], keys)
+    direct = GenericGrid([m.motion for m in mirrors], keys)
+    derived = grid.mirrored([m.motion for m in mirrors], mirror_joint_map(sk.names))
+    np.testing.assert_array_equal(direct.generic, derived.generic)
+    np.testing.assert_allclose(direct.matrix, derived.matrix, atol=1e-12)
