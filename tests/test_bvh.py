@@ -434,10 +434,10 @@ def test_cli_info_frame_positions(cmu_files):
     assert res.returncode == 2 and "outside" in res.stderr
 
 
-@pytest.mark.parametrize("name", ["motion_line_short.bvh", "truncated_hierarchy.bvh"])
-def test_cli_malformed_file_exits_2_with_file_and_line(name):
+@pytest.mark.parametrize("name, run", [("motion_line_short.bvh", stopy_process), ("truncated_hierarchy.bvh", stopy)])
+def test_cli_malformed_file_exits_2_with_file_and_line(name, run):
     path = MALFORMED / name
-    res = stopy_process("bvh", "info", str(path))
+    res = run("bvh", "info", str(path))
     line, reason = MALFORMED_CASES[name]
     assert res.returncode == 2
     assert res.stdout == ""
