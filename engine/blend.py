@@ -246,16 +246,20 @@ class FastBlender:
     def __init__(self, grid: GenericGrid, weights, dtype=np.float32):
         self.grid = grid
         self.weights = weights
-        # float32 halves the memory of these (N, F) arrays; their rounding (~1e-7) is far below the grid's error
-        self.ax = (weights.a @ grid.matrix).astype(dtype)  # (d'+1, F)
-        self.rx = (weights.r @ grid.matrix).astype(dtype)  # (N, F)
+        # float32 halves the memory of these (N, F) arrays; their rounding (~1e-7) is far below the grid's
+        # error. The keytime columns stay float64 so step durations are exact.
+        kc = grid.keytime_count
+        self.ak, self.rk = weights.a @ grid.matrix[:, :kc], weights.r @ grid.matrix[:, :kc]
+        self.ax = (weights.a @ grid.matrix[:, kc:]).astype(dtype)  # (d'+1, F - K)
+        self.rx = (weights.r @ grid.matrix[:, kc:]).astype(dtype)  # (N, F - K)
 
     def row(self, params: np.ndarray) -> np.ndarray:
         """Blended grid row (F,) for one parameter point (d,): cost O((d' + active RBFs)·F)."""
         lin, rbf = self.weights.basis(np.asarray(params, dtype=float))
         active = np.flatnonzero(rbf)
-        row = lin.astype(self.ax.dtype) @ self.ax + rbf[active].astype(self.rx.dtype) @ self.rx[active]
-        return row.astype(float)
+        keys = lin @ self.ak + rbf[active] @ self.rk[active]
+        poses = lin.astype(self.ax.dtype) @ self.ax + rbf[active].astype(self.rx.dtype) @ self.rx[active]
+        return np.concatenate([keys, poses.astype(float)])
 
     def step(self, params: np.ndarray) -> StepBlend:
         return self.grid.step(self.row(params))

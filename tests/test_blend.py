@@ -92,7 +92,7 @@ def test_fast_path_stays_within_the_stated_bound_of_the_exact_path():
         w = weights(p)
         exact = exact_step(motions[0].skeleton, motions, keys, w)
         quick = fast.step(p)
-        np.testing.assert_allclose(quick.keytimes, exact.keytimes, atol=1e-6)  # a·X, r·X are float32
+        np.testing.assert_allclose(quick.keytimes, exact.keytimes, atol=1e-12)
         t = np.linspace(exact.keytimes[0], exact.keytimes[-1], 301)
         re, qe = exact.sample(t)
         rf, qf = quick.sample(t)
