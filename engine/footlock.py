@@ -48,6 +48,7 @@ class FootTarget:
     rotation: np.ndarray  # (F, 4)
     weight: np.ndarray  # (F,)
     lift: np.ndarray | None = None  # (F,)
+    softness: np.ndarray | None = None  # (F,) metres: soft reach near full extension (no knee snap)
 
 
 def chain_to(parents: np.ndarray, joint: int) -> tuple[int, ...]:
@@ -149,6 +150,10 @@ def lock_legs(
         goal = c + w[..., None] * (np.asarray(target.ankle) - c)
         if target.lift is not None:
             goal = goal + np.asarray(target.lift)[..., None] * UP
+        wanted = goal
+        if target.softness is not None:
+            goal = soft_reach(a, goal, np.linalg.norm(skeleton.offsets[leg.knee]) + np.linalg.norm(skeleton.offsets[leg.ankle]),
+                              np.asarray(target.softness, dtype=float))
         goal_rot = quat.slerp(grot[leg.ankle], target.rotation, w)
         pole = quat.mul_vec(grot[leg.hip], leg.pole_local)
         root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
@@ -159,8 +164,21 @@ def lock_legs(
         rotations[..., leg.knee, :] = quat.mul(quat.inv(new_hip), new_knee)
         rotations[..., leg.ankle, :] = quat.normalize(quat.mul(quat.inv(new_knee), goal_rot))
         reached = a + quat.mul_vec(new_hip, skeleton.offsets[leg.knee]) + quat.mul_vec(new_knee, skeleton.offsets[leg.ankle])
-        missing[foot] = np.linalg.norm(reached - goal, axis=-1)
+        missing[foot] = np.linalg.norm(reached - wanted, axis=-1)
     return rotations, missing
+
+
+def soft_reach(root: np.ndarray, goal: np.ndarray, length: float, softness: np.ndarray) -> np.ndarray:
+    """Goals (..., 3) pulled toward `root` so a two-bone chain of `length` approaches full extension
+    exponentially (within `softness` of it) instead of snapping straight: the knee never pops."""
+    d_vec = goal - root
+    d = np.linalg.norm(d_vec, axis=-1)
+    s = np.maximum(softness, 1e-9)
+    start = length - s
+    soft = start + s * (1.0 - np.exp(-np.maximum(d - start, 0.0) / s))
+    use = (softness > 0) & (d > start)
+    scale = np.where(use, soft / np.maximum(d, 1e-12), 1.0)
+    return root + d_vec * scale[..., None]
 
 
 def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:

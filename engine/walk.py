@@ -26,9 +26,11 @@ MIN_FOOTSTEPS = 3
 MAX_FOOTSTEPS = 1000
 FPS_RANGE = (1.0, 1000.0)
 BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
-LOCK_FADE_S = 0.12  # foot-lock weight fades out after toe-off and in before heel strike over this long
+LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
+LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long
 SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
+SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered
 UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
@@ -352,6 +354,7 @@ class WalkSynthesizer:
         self._end_pose = None  # (root (3,), rotations (J, 4)) placed, at the end of the last step
         self._foot_end: dict[str, tuple] = {}  # per foot: (ankle, rotation) where it stood at the last step's end
         self._context = None  # the last step's inputs: `finish` emits its closing frame from them
+        self._land_end: dict[str, np.ndarray] = {}  # per foot: its landing rotation at its last heel strike
         self._drop_end = 0.0  # root lowered at the end of the last step (so legs reach), carried on
         self._metrics = None
         self._chunks_root: list[np.ndarray] = []
@@ -433,9 +436,10 @@ class WalkSynthesizer:
         if last:
             stops[-1] += 1  # the closing frame: heel strike on the last footprint (held if between frames)
         batch = _Batch(plans, blends, stances, landings, keys, t_start, firsts, stops)
-        state = (self._end_pose, dict(self._foot_end), self._drop_end)
+        state = (self._end_pose, dict(self._foot_end), self._drop_end, dict(self._land_end))
         root_out, rot_out, info, ends = self._frames(batch, state)
         self._end_pose, self._foot_end, self._drop_end = ends["end_pose"], ends["foot_end"], ends["drop_end"]
+        self._land_end = ends["land_end"]
         self._context = (batch.select(count - 1), ends["before_last"])
         chunks = []
         for s, plan in enumerate(plans):
@@ -490,7 +494,7 @@ class WalkSynthesizer:
 
         Vectorised over the frames of every step in the batch; per-step quantities are gathered per frame.
         """
-        prev_end, foot_end, prev_drop = state
+        prev_end, foot_end, prev_drop, land_end = state
         sk, ah = self.skeleton, float(self.library.ankle_height)
         S = len(batch.plans)
         sidx = np.repeat(np.arange(S), batch.stops - batch.firsts)
@@ -534,19 +538,49 @@ class WalkSynthesizer:
             pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
             stand_raw = standing_ankle(leg, sk, r, raw_rot[:, leg.toe])
             feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
-                          origin + quat.mul_vec(yaw_q, stand_raw))
+                          origin + quat.mul_vec(yaw_q, stand_raw), r)
 
         swing_left = np.array([p.foot == "left" for p in batch.plans])
-        fade = np.maximum(np.minimum(LOCK_FADE_S, 0.45 * (k3 - k1)), 1e-6)
-        w_off = 1.0 - _smoothstep((local - k1[sidx]) / fade[sidx])
+        # Landing corrections: turn each blended landing onto its footprint's yaw.
+        land_yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
+        turn, land_end_rot = {}, {}
+        for foot in FEET:
+            frot = feet[foot][1]
+            toe_dir = quat.mul_vec(frot[ends], sk.offsets[self.legs[foot].toe])
+            turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
+            land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
+        # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
+        # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
+        roll_down = 1.0 - _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])
+        yaw_s = quat.from_yaw(np.array([f.yaw for f in batch.stances]))
+        for foot, leg in self.legs.items():
+            is_stance = ~(swing_left if foot == "left" else ~swing_left)
+            prev = np.concatenate([[land_end.get(foot, feet[foot][1][starts[0]])], land_end_rot[foot][:-1]])
+            d = quat.mul(prev, quat.inv(feet[foot][1][starts]))
+            d_raw = quat.align_hemisphere(quat.mul(quat.inv(yaw_s), quat.mul(d, yaw_s)), quat.identity())
+            f = np.where(is_stance[sidx], roll_down, 0.0)
+            if np.any(f > 0):
+                r = feet[foot][5][:n]
+                r2 = quat.mul(quat.exp(f[:, None] * quat.log(d_raw)[sidx]), r)
+                stand_raw = standing_ankle(leg, sk, r2, raw_rot[:n, leg.toe])
+                pos, frot, raw_y, pitch, stand, _ = feet[foot]
+                yq = yaw_q[:n]
+                stand = np.concatenate([origin[:n] + quat.mul_vec(yq, stand_raw), stand[n:]])
+                frot = np.concatenate([quat.mul(yq, r2), frot[n:]])
+                toe = quat.mul_vec(r2, sk.offsets[leg.toe])
+                pitch = np.concatenate([np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2])))
+                                        - leg.flat_pitch_deg, pitch[n:]])
+                feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
+        fade = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), 1e-6)
+        release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
+        w_off = 1.0 - _smoothstep((local - k1[sidx]) / release[sidx])
         w_on = _smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
-        stance_y = np.array([f.position[1] for f in batch.stances])
         targets, info, reach, new_foot_end = {}, {"footstep": np.array([p.footstep for p in batch.plans])[sidx]}, {}, {}
         info.update(on={}, flat={}, weight={}, phase={}, missing={})
         for foot in FEET:
             is_swing = swing_left if foot == "left" else ~swing_left
             swing_f = is_swing[sidx]
-            pos, frot, raw_y, pitch, stand = feet[foot]
+            pos, frot, raw_y, pitch, stand, _ = feet[foot]
             # Roll-off: this foot's own motion carried over from where it stood at the end of the step
             # before (continuity); the first step of a walk keeps the blended start.
             start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
@@ -558,19 +592,18 @@ class WalkSynthesizer:
             carry = quat.mul(start_rot, quat.inv(frot[starts]))
             off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
             off_rot = quat.mul(carry[sidx], frot[:n])
-            # Landing: move the blended landing onto the requested footprint (the interpolation error).
-            toe_dir = quat.mul_vec(frot[ends], sk.offsets[self.legs[foot].toe])
-            land_yaw = np.arctan2(toe_dir[:, 0], toe_dir[:, 2])
-            turn = quat.from_yaw(np.array([f.yaw for f in batch.landings]) - land_yaw)
+            # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
             goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
-            on_pos = goal[sidx] + quat.mul_vec(turn[sidx], pos[:n] - pos[ends][sidx])
-            on_rot = quat.mul(turn[sidx], frot[:n])
+            on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
+            on_rot = quat.mul(turn[foot][sidx], frot[:n])
             use_off = (w_off >= w_on)[:, None]
             weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
             ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
             rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
-            targets[foot] = FootTarget(ankle, rotation, weight)
+            # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
+            soft = SOFT_REACH_M * _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx]) * (1.0 - w_on)
+            targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
             reach[foot] = np.where(swing_f, w_on, 1.0)
             # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
             low_y = np.full(S, np.inf)
@@ -587,11 +620,12 @@ class WalkSynthesizer:
             last_stance = np.flatnonzero(~is_swing)
             if len(last_stance):
                 new_foot_end[foot] = (stand[ends[last_stance[-1]]], frot[ends[last_stance[-1]]])
-        before_last = (
+        before_last = [
             prev_end if S == 1 else (root[ends[-2]], rot[ends[-2]]),
             foot_end if S == 1 else {f: (feet[f][4][ends[-2]], feet[f][1][ends[-2]]) for f in FEET},
             prev_drop,
-        )
+            land_end if S == 1 else {**land_end, batch.plans[-2].foot: land_end_rot[batch.plans[-2].foot][-2]},
+        ]
         drop_end = 0.0
         if self.foot_locking and n:
             first_step = sidx == 0
@@ -603,11 +637,14 @@ class WalkSynthesizer:
             fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
             drop_end = float(drop[-1])
             if S > 1:
-                before_last = before_last[:2] + (float(drop[sidx == S - 2][-1]) if np.any(sidx == S - 2) else prev_drop,)
+                before_last[2] = float(drop[sidx == S - 2][-1]) if np.any(sidx == S - 2) else prev_drop
             if self.terrain is not None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    targets[foot].lift = np.where(swing_f, self._swing_lift(targets[foot], fk[foot], rot_out, foot), 0.0)
+                    free = np.where(swing_f, 1.0 - w_on, 0.0)  # lift is allowed until the foot lands
+                    after_toe_off = swing_f & (local > k1[sidx])
+                    lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0))
+                    targets[foot].lift = np.where(swing_f, lift, 0.0)
             rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets, fk)
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
@@ -615,7 +652,8 @@ class WalkSynthesizer:
             "end_pose": (root[ends[-1]].copy(), rot[ends[-1]].copy()),
             "foot_end": {**foot_end, **new_foot_end},
             "drop_end": drop_end,
-            "before_last": before_last,
+            "land_end": {**land_end, batch.plans[-1].foot: land_end_rot[batch.plans[-1].foot][-1]},
+            "before_last": tuple(before_last),
         }
         return root_out, rot_out, info, out_state
 
@@ -634,8 +672,9 @@ class WalkSynthesizer:
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
         return smooth_lift(need, max(int(round(0.08 * self.fps)), 1))
 
-    def _swing_lift(self, target: FootTarget, fk, rot, foot) -> np.ndarray:
-        """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain."""
+    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear) -> np.ndarray:
+        """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
+        in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept."""
         leg = self.legs[foot]
         ankle, frot = fk[1][leg.ankle], fk[0][leg.ankle]
         w = target.weight
@@ -646,9 +685,8 @@ class WalkSynthesizer:
         if leg.toe_tip is not None:
             pts.append(toe + quat.mul_vec(quat.mul(r, rot[:, leg.toe]), leg.toe_tip))
         pts = np.stack(pts, axis=1)
-        free = 1.0 - w
         # Clearance shrinks to zero as the foot settles on its footprint; none once it stands.
-        need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * free[:, None] - pts[..., 1], axis=1)
+        need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
         return smooth_lift(required, half) * _smoothstep(free / 0.15)
@@ -787,7 +825,7 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
             pts = points[foot]
             depth[foot] = np.max(synth.terrain.height_at(pts) - pts[..., 1], axis=1)
         everywhere = max(float(depth[f].max()) for f in FEET)
-        swinging = [depth[f][(phase[f] == PHASES.index("swing")) & (weight[f] < 0.5)] for f in FEET]
+        swinging = [depth[f][phase[f] == PHASES.index("swing")] for f in FEET]
         swinging = np.concatenate(swinging)
         metrics["terrain_penetration_max_m"] = max(everywhere, 0.0)
         metrics["swing_terrain_penetration_max_m"] = max(float(swinging.max()), 0.0) if swinging.size else 0.0
