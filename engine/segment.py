@@ -250,7 +250,10 @@ def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_h
     angles = np.radians(np.linspace(-8.0, 8.0, 321))
     pitched = quat.mul(quat.from_axis_angle(axis, angles), rot)
     drop = -quat.mul_vec(pitched, tip)[:, 1]
-    return pitched[int(np.argmin(np.abs(drop - ankle_height)))], f
+    best = pitched[int(np.argmin(np.abs(drop - ankle_height)))]
+    # Heading exactly the footprint's (0 in the stance frame, as at K0), so every example stands alike.
+    toe = quat.mul_vec(best, sk.offsets[leg.toe])
+    return quat.mul(quat.from_yaw(-np.arctan2(toe[0], toe[2])), best), f
 
 
 def merge_near_duplicates(steps: list[Step], tolerance: np.ndarray = np.array([0.03, 0.02, 0.02, 3.0])) -> list[Step]:
