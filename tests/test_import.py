@@ -187,6 +187,7 @@ def test_imported_library_walks_the_example_courses_on_their_footprints(cmu_file
 
     lib, _ = cmu_import(("35_01.bvh",))
     spec = {p.name: p for p in lib.parameters}
+    lidx = rig_indices(lib.skeleton, lib.rig)
     for path in COURSES:
         course = json.loads(path.read_text())
         walk = synthesize_walk(lib, course["footsteps"], fps=course.get("fps", 60), foot_locking=True,
@@ -197,6 +198,15 @@ def test_imported_library_walks_the_example_courses_on_their_footprints(cmu_file
         for f in flat:  # the standing ankle's ground point on its footprint
             assert f["horizontal_max_m"] <= 0.01, (path.name, f)
             assert f["skate_m"] <= 0.005, (path.name, f)
+        # Independently of the walk's own bookkeeping: in the first half of every step the stance foot
+        # stands flat (imported steps hold it until the heel rises), its ankle over its footprint.
+        g = walk.motion.global_positions()
+        for step in walk.steps:
+            fs = course["footsteps"][step["footstep"] - 1]
+            a, b = step["start_frame"], step["end_frame"]
+            ankle = g[a : a + max(1, (b - a + 1) // 2), lidx[f"{fs['foot']}_ankle"]]
+            off = np.linalg.norm(ankle[:, [0, 2]] - np.asarray(fs["position"], dtype=float)[[0, 2]], axis=1)
+            assert off.max() <= 0.01, (path.name, step["footstep"], off.max())
         for step in walk.steps:  # outside the narrow imported domain: clamped and flagged, not refused
             outside = any(not spec[n].min - 1e-9 <= step["requested"][n] <= spec[n].max + 1e-9 for n in spec)
             assert step["clamped"] == outside, (path.name, step)
