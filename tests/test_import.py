@@ -217,6 +217,16 @@ def motion_text(motion: Motion) -> str:
     return write_bvh(motion)
 
 
+def hop_motion(base: Motion) -> Motion:
+    """A standing pose whose root bounces 12 cm every 0.6 s while drifting forward: both feet leave together."""
+    stand = base[150:151]
+    t = np.arange(360) / base.fps
+    phase = (t % 0.6) / 0.6
+    lift = np.where(phase < 0.5, 0.0, np.sin((phase - 0.5) * 2 * np.pi) * 12 / 5.644)
+    root = np.repeat(stand.root_positions, 360, 0) + np.stack([0 * t, lift, t * 3], 1)
+    return Motion(base.skeleton, base.fps, root, np.repeat(stand.rotations, 360, 0))
+
+
 def test_refusals_say_why(cmu_files):
     base = parse_bvh(cmu_text("35_01.bvh"))
     with pytest.raises(CaptureError, match="frame"):
@@ -224,15 +234,8 @@ def test_refusals_say_why(cmu_files):
     tpose = Motion(base.skeleton, base.fps, np.repeat(base.root_positions[:1], 240, 0), np.repeat(base.rotations[:1], 240, 0))
     with pytest.raises(CaptureError, match="not walking|no steady|heel strikes"):
         import_capture([("tpose.bvh", motion_text(tpose))], library_id="x")
-    # A hop: a standing pose whose root bounces 12 cm three times, both feet leaving the ground together.
-    stand = base[150:151]
-    t = np.arange(360) / base.fps
-    phase = (t % 0.6) / 0.6
-    lift = np.where(phase < 0.5, 0.0, np.sin((phase - 0.5) * 2 * np.pi) * 12 / 5.644)
-    root = np.repeat(stand.root_positions, 360, 0) + np.stack([0 * t, lift, t * 3], 1)
-    hop = Motion(base.skeleton, base.fps, root, np.repeat(stand.rotations, 360, 0))
-    with pytest.raises(CaptureError, match="hop|no steady"):
-        import_capture([("hop.bvh", motion_text(hop))], library_id="x")
+    with pytest.raises(CaptureError, match="hop|jump"):
+        import_capture([("hop.bvh", motion_text(hop_motion(base)))], library_id="x")
     renamed = cmu_text("35_01.bvh").replace("Left", "Port").replace("Right", "Starboard")
     with pytest.raises(CaptureError, match="cannot recognise the rig"):
         import_capture([("odd.bvh", renamed)], library_id="x")
@@ -262,7 +265,10 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
     base = parse_bvh(cmu_text("35_01.bvh"))
     tpose.write_text(motion_text(Motion(base.skeleton, base.fps, np.repeat(base.root_positions[:1], 240, 0),
                                         np.repeat(base.rotations[:1], 240, 0))))
+    hop = tmp_path / "hop.bvh"
+    hop.write_text(motion_text(hop_motion(base)))
     for args, needle in (([str(two), "--id", "two"], "frame"), ([str(odd), "--id", "odd"], "mapping"),
+                         ([str(hop), "--id", "hop"], "jump"),
                          ([str(tpose), "--id", "still"], "heel strikes"),
                          ([str(CMU_DIR / "131_01.bvh"), "--id", "styl"], "turning on the spot"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", "{bad"], "--map"),
