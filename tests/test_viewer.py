@@ -107,7 +107,8 @@ def flatten(metrics: dict, prefix: str = "") -> dict:
 
 
 def canvas_pixels(pg) -> np.ndarray:
-    """What the WebGL canvas holds now (read back by the page itself, as a PNG)."""
+    """What the WebGL canvas holds once the page has drawn its current state (read back as a PNG)."""
+    pg.evaluate("new Promise((done) => requestAnimationFrame(() => requestAnimationFrame(done)))")
     url = pg.evaluate("document.getElementById('view').toDataURL('image/png')")
     return np.asarray(Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB"), dtype=int)
 
@@ -156,8 +157,9 @@ def test_page_walks_a_course_and_shows_the_apis_metrics(page, server):
         assert np.allclose(page_positions, engine_positions[frame], atol=1e-4), frame
     assert page.locator("#metrics tr.key-metric").count() >= 2
 
-    # the canvas draws, and the drawing changes as the walk plays
+    # the canvas draws, and the drawing changes as the walk plays (a still camera: only the walk moves)
     assert page.evaluate("window.stopyViewer.playing")
+    page.uncheck("#follow")
     page.evaluate("window.stopyViewer.setTime(0.1)")
     t0 = page.evaluate("window.stopyViewer.time")
     first = canvas_pixels(page)
@@ -193,7 +195,6 @@ def test_clicking_the_ground_adds_alternating_footsteps_and_walks_them(page, ser
 
     # at the end of the walk the first two prints lie behind the character, drawn in their foot's colour
     page.evaluate("window.stopyViewer.pause(); window.stopyViewer.setTime(1e9)")
-    page.wait_for_timeout(200)
     pixels = canvas_pixels(page)
     box = page.locator("#view").bounding_box()
     for step in steps[:2]:
