@@ -1,6 +1,6 @@
 """Parse the CMU BVH files with Stopy and with bvhio in one run; print median times and the ratio.
 
-    .venv/bin/python bench/bench_bvh.py [--repeat N] [--bvhio-repeat N] [FILE.bvh ...]
+    .venv/bin/python bench/bench_bvh.py [--repeat N] [--bvhio-repeat N] [--clock wall|cpu] [FILE.bvh ...]
 
 bvhio's `readAsBvh` is the like-for-like reference: it too returns the joint tree with
 per-frame local positions and quaternion rotations. `readAsHierarchy` (which converts
@@ -10,6 +10,7 @@ further into a transform hierarchy) is shown for context.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -23,12 +24,15 @@ from engine.bvh import read_bvh  # noqa: E402
 CMU_DIR = ROOT.parent / "shared" / "data" / "cmu"
 
 
-def median_seconds(fn, repeat: int) -> float:
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}  # cpu: less disturbed by a busy machine
+
+
+def median_seconds(fn, repeat: int, clock=time.perf_counter) -> float:
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times)
 
 
@@ -38,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=15, help="Stopy runs per file (median)")
     parser.add_argument("--bvhio-repeat", type=int, default=3, help="bvhio runs per file (median)")
     parser.add_argument("--no-hierarchy", action="store_true", help="skip bvhio.readAsHierarchy (slow)")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall", help="wall time or process CPU time")
     args = parser.parse_args(argv)
     try:
         import bvhio
@@ -58,8 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     for path in files:
         motion = read_bvh(path)  # warm-up (and the page cache)
         bvhio.readAsBvh(str(path))
-        stopy_s = median_seconds(lambda: read_bvh(path), args.repeat)
-        bvhio_s = median_seconds(lambda: bvhio.readAsBvh(str(path)), args.bvhio_repeat)
+        clock = CLOCKS[args.clock]
+        stopy_s = median_seconds(lambda: read_bvh(path), args.repeat, clock)
+        bvhio_s = median_seconds(lambda: bvhio.readAsBvh(str(path)), args.bvhio_repeat, clock)
         total_stopy += stopy_s
         total_bvhio += bvhio_s
         row = (
@@ -67,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{stopy_s * 1e3:>9.1f} {bvhio_s * 1e3:>9.1f} {bvhio_s / stopy_s:>6.1f}x"
         )
         if not args.no_hierarchy:
-            hier_s = median_seconds(lambda: bvhio.readAsHierarchy(str(path)), args.bvhio_repeat)
+            hier_s = median_seconds(lambda: bvhio.readAsHierarchy(str(path)), args.bvhio_repeat, clock)
             total_hier += hier_s
             row += f" {hier_s * 1e3:>13.1f} {hier_s / stopy_s:>6.1f}x"
         print(row)
@@ -76,7 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_hierarchy:
         row += f" {total_hier * 1e3:>13.1f} {total_hier / total_stopy:>6.1f}x"
     print(row)
-    print(f"(medians of {args.repeat} Stopy / {args.bvhio_repeat} bvhio runs per file; ratio = bvhio time / Stopy time)")
+    print(
+        f"({args.clock} clock; medians of {args.repeat} Stopy / {args.bvhio_repeat} bvhio runs per file; "
+        f"ratio = bvhio time / Stopy time; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)"
+    )
     return 0
 
 
