@@ -174,16 +174,37 @@ def trim_glitches(motion: Motion, factor: float = 3.0, min_speed: float = 5.0, e
     return motion[start : motion.frame_count - drop_end], start, drop_end
 
 
-def symmetric_motion(motion: Motion) -> tuple[Motion, float]:
+def partner_map(skeleton: Skeleton, rig: Mapping[str, str]) -> np.ndarray | None:
+    """For each joint its left/right partner (itself on the midline): Library's name rules, plus the
+    conventions recognised here (lFoot/rFoot, foot_l/foot_r, ...). None when the legs do not pair up."""
+    from .library import mirror_joint_map
+
+    out = mirror_joint_map(skeleton.names)
+    by_compact = {compact(n): j for j, n in enumerate(skeleton.names)}
+    for j, n in enumerate(skeleton.names):
+        if out[j] != j:
+            continue
+        c = compact(n)
+        for a, b in (("left", "right"), ("right", "left"), ("l", "r"), ("r", "l")):
+            for other in ((b + c[len(a):]) if c.startswith(a) else None, (c[: -len(a)] + b) if c.endswith(a) else None):
+                if other and other != c and other in by_compact:
+                    out[j] = by_compact[other]
+                    break
+            if out[j] != j:
+                break
+    index = skeleton.index
+    legs_pair = all(out[index(rig[f"left_{p}"])] == index(rig[f"right_{p}"]) for p in ("hip", "knee", "ankle", "toe"))
+    symmetric = bool(np.all(out[out] == np.arange(len(out))))
+    return out if legs_pair and symmetric else None
+
+
+def symmetric_motion(motion: Motion, partner: np.ndarray) -> tuple[Motion, float]:
     """The motion on a left/right symmetric skeleton (partner bones averaged, midline joints centred).
 
     Mirroring a step onto the other foot is exact only on a symmetric rest pose; captured skeletons
     differ by a centimetre or so between sides. Returns (motion, largest offset change in metres).
     """
-    from .library import mirror_joint_map
-
     sk = motion.skeleton
-    partner = mirror_joint_map(sk.names)
     flip = np.array([-1.0, 1.0, 1.0])
     offsets = 0.5 * (sk.offsets + sk.offsets[partner] * flip)
     ends = {}

@@ -7,8 +7,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from .bvh import parse_bvh
-from .capture import (CaptureError, recognise_rig, scaled_motion, symmetric_motion, trim_glitches, unit_scale,
-                      with_toe_joints)
+from .capture import (CaptureError, partner_map, recognise_rig, scaled_motion, symmetric_motion, trim_glitches,
+                      unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step
 from .library import Example, Library, ParameterSpec, mirror_example
@@ -57,11 +57,14 @@ def import_capture(
     metres, unit_message = unit_scale(first.skeleton, scale)
     notes = [unit_message]
     prepared = []
+    partner = None
     for name, m in motions:
         m, rig_full, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
-        m, change = symmetric_motion(m)
-        if change > 0.005:
-            notes.append(f"{name}: left and right bones averaged (up to {100 * change:.1f} cm) so mirror images are exact")
+        partner = partner_map(m.skeleton, rig_full)
+        if partner is not None:
+            m, change = symmetric_motion(m, partner)
+            if change > 0.005:
+                notes.append(f"{name}: left and right bones averaged (up to {100 * change:.1f} cm) so mirror images are exact")
         m, cut_start, cut_end = trim_glitches(m)
         if cut_start or cut_end:
             notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
@@ -69,6 +72,8 @@ def import_capture(
             raise CaptureError(f"{name}: only {m.frame_count} usable frames ({m.duration:.2f} s); a step needs at least {MIN_SECONDS} s")
         prepared.append((name, m, cut_start))
     notes += toe_notes
+    if partner is None:
+        notes.append("left and right joints do not pair up by name: no mirroring")
     rig = rig_full
     found = []
     clip_reports = []
@@ -97,7 +102,10 @@ def import_capture(
         raise CaptureError(f"no steady walking steps in the clips ({len(found)} step(s) found): {why}")
     kept = merge_near_duplicates(found, DUPLICATE_TOLERANCE)
     examples = [Example(s.name, s.swing_foot, s.params.copy(), s.keytimes.copy(), s.motion) for s in kept]
-    mirrored = _mirrors(examples, rig, ankle_height)
+    mirrored = [] if partner is None else _mirrors(examples, rig, ankle_height, partner)
+    if not {e.foot for e in examples + mirrored} >= set(FEET):
+        raise CaptureError(f"steady steps were found for the {examples[0].foot} foot only, and the skeleton's "
+                           "left and right joints do not pair up by name to mirror them: pass clips with both")
     examples += mirrored
     parameters = _parameter_specs(examples)
     names = [p.name for p in parameters]
@@ -153,7 +161,7 @@ def _same_skeleton(name_a: str, a: Motion, name_b: str, b: Motion) -> None:
         raise CaptureError(f"{name_b} runs at {b.fps:g} fps and {name_a} at {a.fps:g}: give clips of one frame rate")
 
 
-def _mirrors(examples: list[Example], rig: Mapping[str, str], ankle_height: float) -> list[Example]:
+def _mirrors(examples: list[Example], rig: Mapping[str, str], ankle_height: float, partner: np.ndarray) -> list[Example]:
     """Mirror images (Library's mirroring) of every example for the other foot, re-measured on the real
     skeleton (capture is not exactly symmetric), minus those that nearly duplicate a step of that foot.
 
@@ -163,7 +171,7 @@ def _mirrors(examples: list[Example], rig: Mapping[str, str], ankle_height: floa
     """
     out: list[Example] = []
     for e in examples:
-        m = mirror_example(e)
+        m = mirror_example(e, partner)
         params = measure_step(m.motion, m.keytimes, rig, m.foot, ankle_height)
         same_foot = [x.params for x in examples + out if x.foot == m.foot]
         if any(np.all(np.abs(params - p) <= DUPLICATE_TOLERANCE) for p in same_foot):

@@ -14,7 +14,7 @@ import pytest
 from conftest import CMU_DIR, ROOT
 from engine import quat
 from engine.bvh import parse_bvh, write_bvh
-from engine.capture import (CaptureError, recognise_rig, scaled_motion, symmetric_motion, trim_glitches, unit_scale,
+from engine.capture import (CaptureError, partner_map, recognise_rig, scaled_motion, symmetric_motion, trim_glitches, unit_scale,
                             with_toe_joints)
 from engine.contacts import detect_foot_contacts
 from engine.gait import FEET, footprint, rig_indices, step_parameters
@@ -125,7 +125,8 @@ def test_heel_strikes_agree_with_hand_annotations(cmu_files):
 def test_accepted_steps_measure_the_footprints_they_came_from(cmu_files):
     lib, summary = cmu_import(("35_01.bvh",))
     assert summary["steps_found"] >= 4 and summary["steps_accepted"] >= 4
-    raw, _ = symmetric_motion(scaled_motion(parse_bvh(cmu_text("35_01.bvh")), summary["scale_to_m"]))
+    raw = scaled_motion(parse_bvh(cmu_text("35_01.bvh")), summary["scale_to_m"])
+    raw, _ = symmetric_motion(raw, partner_map(raw.skeleton, lib.rig))
     raw_g = raw.global_positions()
     idx = rig_indices(raw.skeleton, lib.rig)
     h = lib.ankle_height
@@ -168,7 +169,7 @@ def test_mirrors_are_exact_on_the_symmetrised_skeleton(cmu_files):
     own = [e for e in lib.examples if not e.name.endswith(".mirrored")]
     lefts = [e for e in own if e.foot == "left"]
     full = [Example(e.name, e.foot, np.array(summary_params(summary, e.name)), e.keytimes, e.motion) for e in lefts]
-    mirrored = _mirrors(full, lib.rig, lib.ankle_height)
+    mirrored = _mirrors(full, lib.rig, lib.ankle_height, partner_map(lib.skeleton, lib.rig))
     assert mirrored and all(m.foot == "right" for m in mirrored)
     for m, e in zip(mirrored, full):
         assert np.allclose(m.params[:3], e.params[:3], atol=1e-3) and abs(m.params[3] - e.params[3]) < 0.2
@@ -290,3 +291,20 @@ def test_cli_import_writes_a_loadable_library(cmu_files, tmp_path):
     assert json.loads((tmp_path / "libs" / "walk35" / "import_summary.json").read_text())["steps_accepted"] >= 4
     again = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
     assert again.returncode == 2 and "already exists" in again.stderr
+
+
+def test_renamed_rig_imports_the_same_steps(cmu_files):
+    """Suffix-style names (Foot_l / Foot_r) and a Mixamo prefix: same rig roles, same steps, mirrors still exact."""
+    import re
+
+    _, reference = cmu_import(("35_01.bvh",))
+    text = cmu_text("35_01.bvh")
+    suffixed = re.sub(r"(ROOT|JOINT) Right(\S+)", r"\1 \2_r", re.sub(r"(ROOT|JOINT) Left(\S+)", r"\1 \2_l", text))
+    prefixed = re.sub(r"(ROOT|JOINT) (\S+)", r"\1 mixamorig:\2", text)
+    for variant, ankle in ((suffixed, "Foot_l"), (prefixed, "mixamorig:LeftFoot")):
+        lib, summary = import_capture([("renamed.bvh", variant)], library_id="renamed")
+        assert summary["rig"]["left_ankle"] == ankle
+        assert len(summary["mirrored"]) == len(reference["mirrored"])
+        got = [list(s["params"].values()) for s in summary["accepted"]]
+        want = [list(s["params"].values()) for s in reference["accepted"]]
+        assert np.allclose(got, want, atol=1e-9)
