@@ -171,23 +171,27 @@ class _Style:
         length = float(np.clip(p["forward_m"], 0.0, 1.2))
         rise = p["rise_m"]
         speed = np.clip(length / 0.7, 0.3, 1.4)
-        level = 1.0 / (1.0 + (rise / 0.08) ** 2)
+        # Styles change piecewise-linearly with the rise (kink smoothed at level ground), so that blends
+        # between a library's rise levels stay close to the true steps.
+        up = float(np.clip(_smooth_relu(rise, 0.02) / 0.3, 0.0, 1.0))
+        down = float(np.clip(_smooth_relu(-rise, 0.02) / 0.3, 0.0, 1.0))
+        level = 1.0 - up - down
         hs = -np.radians(6.0 + 14.0 * np.clip((length - 0.2) / 0.7, 0.0, 1.0)) * level
-        hs += np.radians(10.0) * (1.0 - level) * (rise < 0)  # stepping down lands toe first
+        hs += np.radians(8.0) * down  # stepping down lands on the forefoot
         return cls(
             duration=step_duration(p),
             heel_strike_pitch=float(hs),
             toe_off_pitch=float(np.radians(38.0 + 22.0 * np.clip(length / 0.9, 0.0, 1.0))),
             clearance=0.035 + 0.12 * abs(rise),
-            peak_at=float(0.5 - 0.05 * np.tanh(rise / 0.08)),
-            bob=float(0.02 * speed / (1.0 + (rise / 0.15) ** 2)),
+            peak_at=float(0.5 - 0.05 * (up - down)),
+            bob=float(0.02 * speed * level),
             sway=0.012 + 0.08 * float(np.clip(p["lateral_m"], 0.0, 0.5)),
             pelvis_yaw=float(np.radians(4.5) * speed),
             pelvis_roll=float(np.radians(4.0)),
-            lean=float(np.radians(3.0 + 3.0 * (speed - 1.0) + 45.0 * _smooth_relu(rise, 0.02))),
-            head_pitch=float(np.radians(6.0 + 30.0 * _smooth_relu(-rise, 0.02) + 10.0 * _smooth_relu(rise, 0.02))),
-            arm_swing=float(np.radians(18.0) * speed / (1.0 + (rise / 0.2) ** 2)),
-            elbow=float(np.radians(20.0 + 10.0 * speed)),
+            lean=float(np.radians(3.0 + 3.0 * (speed - 1.0) + 13.5 * up)),
+            head_pitch=float(np.radians(6.0 + 9.0 * down + 3.0 * up)),
+            arm_swing=float(np.radians(18.0) * speed * (1.0 - 0.5 * (up + down))),
+            elbow=float(np.radians(12.0 + 8.0 * speed)),
         )
 
 
@@ -454,7 +458,7 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
     for side, flex in ((1.0, swing), (-1.0, -swing)):
         arm = quat.mul(_rot_x(back - flex), _rot_z(np.full_like(t, -side * ARM_DOWN)))
         elbow_axis = quat.mul_vec(_rot_z(side * ARM_DOWN), np.array([1.0, 0.0, 0.0]))
-        bend = style.elbow * (1.0 + 0.4 * flex / max(style.arm_swing, 1e-6))
+        bend = style.elbow * (1.0 + 0.5 * flex / max(style.arm_swing, 1e-6))
         prefix = "Left" if side > 0 else "Right"
         rotations[:, J(prefix + "Arm")] = arm
         rotations[:, J(prefix + "ForeArm")] = quat.from_axis_angle(np.broadcast_to(elbow_axis, (t.size, 3)), -bend)

@@ -174,7 +174,7 @@ def render_contact_sheet(
     fig, (side, top) = plt.subplots(
         2, 1, figsize=(width * scale + 1.8, sum(heights) + 1.6), gridspec_kw={"height_ratios": heights}
     )
-    colours = cm.viridis(np.linspace(0.0, 0.9, frames.size))
+    colours = cm.viridis(frames / max(motion.frame_count - 1, 1))
 
     for fp in footprints:
         heel_to_toe = np.array([np.sin(fp.yaw), 0.0, np.cos(fp.yaw)])
@@ -212,7 +212,7 @@ def render_contact_sheet(
     top.set_title("top view (footprints: blue left, red right)", fontsize=9, loc="left")
     for ax in (side, top):
         ax.grid(True, linewidth=0.3, alpha=0.5)
-    sm = cm.ScalarMappable(cmap=cm.viridis, norm=matplotlib.colors.Normalize(0.0, motion.duration / 0.9))
+    sm = cm.ScalarMappable(cmap=cm.viridis, norm=matplotlib.colors.Normalize(0.0, max(motion.duration, 1e-6)))
     fig.colorbar(sm, ax=[side, top], fraction=0.02, pad=0.01, label="time (s)")
     fig.suptitle(title or f"{motion.frame_count} frames at {motion.fps:g} fps, {motion.duration:.2f} s", fontsize=11)
     out_path = Path(out_path)
