@@ -281,7 +281,7 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
         assert not (tmp_path / "libs").exists() or not any((tmp_path / "libs").iterdir())
 
 
-def test_cli_import_writes_a_loadable_library(cmu_files, tmp_path):
+def test_cli_import_writes_a_loadable_library(cmu_files, tmp_path, monkeypatch, capsys):
     r = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "steps found" in r.stdout and "accepted" in r.stdout
@@ -289,8 +289,14 @@ def test_cli_import_writes_a_loadable_library(cmu_files, tmp_path):
     lib = Library.load(tmp_path / "libs" / "walk35", cache_dir=tmp_path / "cache")
     assert {e.foot for e in lib.examples} == {"left", "right"}
     assert json.loads((tmp_path / "libs" / "walk35" / "import_summary.json").read_text())["steps_accepted"] >= 4
-    again = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
-    assert again.returncode == 2 and "already exists" in again.stderr
+    from service.cli import main
+
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
+    assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35"]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35", "--replace"]) == 0
+    assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]  # no temporary folders left
 
 
 def test_renamed_rig_imports_the_same_steps(cmu_files):
