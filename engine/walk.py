@@ -551,7 +551,8 @@ class WalkSynthesizer:
             land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
         # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
         # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
-        roll_down = 1.0 - _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])
+        roll_in = _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
+        roll_down = 1.0 - roll_in
         yaw_s = quat.from_yaw(np.array([f.yaw for f in batch.stances]))
         for foot, leg in self.legs.items():
             is_stance = ~(swing_left if foot == "left" else ~swing_left)
@@ -602,7 +603,7 @@ class WalkSynthesizer:
             ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
             rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
             # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
-            soft = SOFT_REACH_M * _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx]) * (1.0 - w_on)
+            soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
             targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
             reach[foot] = np.where(swing_f, w_on, 1.0)
             # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
@@ -641,7 +642,8 @@ class WalkSynthesizer:
             if self.terrain is not None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    free = np.where(swing_f, 1.0 - w_on, 0.0)  # lift is allowed until the foot lands
+                    # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
+                    free = np.where(swing_f, roll_in * (1.0 - w_on), 0.0)
                     after_toe_off = swing_f & (local > k1[sidx])
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0))
                     targets[foot].lift = np.where(swing_f, lift, 0.0)

@@ -332,3 +332,25 @@ def test_property_random_valid_courses_never_crash_and_stay_planted(library, see
     m = walk.metrics
     assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
     assert m["foot_skate_max_m"] <= 0.005
+
+
+@pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
+def test_no_pops_at_high_frame_rates(library, name):
+    """At 240 fps a one-frame jump stands out: joins stay no faster than inside steps."""
+    course = load_course(name)
+    walk = synthesize_walk(library, course["footsteps"], fps=240, terrain=course["terrain"])
+    rot = walk.motion.rotations
+    speed = np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * 240
+    near = np.zeros(len(speed), bool)
+    for s in walk.steps[1:]:
+        near[s["start_frame"] - 2: s["start_frame"] + 1] = True
+    assert speed[near].max() <= 1.5 * speed[~near].max()
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_foot_locking_adds_no_fast_motion(course_walks, name):
+    def fastest(walk):
+        rot = walk.motion.rotations
+        return (np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps).max()
+
+    assert fastest(course_walks[name, True]) <= 2.0 * fastest(course_walks[name, False])
