@@ -85,17 +85,51 @@ def main() -> int:
                   f"{len({(u['step'], u['foot']) for u in m['unreachable']}):>7}")
 
     steps = twenty_steps()
-    print(f"\nengine time, 20-step walk at 60 fps ({args.library} library, median of {args.repeat})")
-    print(f"{'foot locking':<12} {'frames':>6} {'ms':>8} {'frames/s':>10}")
+    timed = TimedLibrary(library)
+    print(f"\nengine time, 20-step walk at 60 fps ({args.library} library, median of {args.repeat}); "
+          "'blend' = inside library.blend and StepBlend.sample, 'walk' = the rest")
+    print(f"{'foot locking':<12} {'frames':>6} {'total ms':>9} {'frames/s':>9} {'blend ms':>9} {'walk ms':>8} {'walk frames/s':>13}")
     for locking in (False, True):
-        times = []
+        runs = []
         for _ in range(args.repeat + 1):
+            timed.seconds = 0.0
             t = time.perf_counter()
-            w = synthesize_walk(library, steps, fps=60, foot_locking=locking)
-            times.append(time.perf_counter() - t)
-        dt = float(np.median(times[1:]))
-        print(f"{'on' if locking else 'off':<12} {w.motion.frame_count:>6} {1000 * dt:8.2f} {w.motion.frame_count / dt:10.0f}")
+            w = synthesize_walk(timed, steps, fps=60, foot_locking=locking)
+            runs.append((time.perf_counter() - t, timed.seconds))
+        total, blend = np.median(np.array(runs[1:]), axis=0)
+        f = w.motion.frame_count
+        print(f"{'on' if locking else 'off':<12} {f:>6} {1000 * total:9.2f} {f / total:9.0f} {1000 * blend:9.2f} "
+              f"{1000 * (total - blend):8.2f} {f / max(total - blend, 1e-9):13.0f}")
     return 0
+
+
+class TimedLibrary:
+    """A library wrapper that adds up the time spent blending and sampling steps."""
+
+    def __init__(self, library):
+        self._library = library
+        self.seconds = 0.0
+
+    def __getattr__(self, name):
+        return getattr(self._library, name)
+
+    def blend(self, params, foot, **kw):
+        t = time.perf_counter()
+        blend = self._library.blend(params, foot, **kw)
+        self.seconds += time.perf_counter() - t
+        return TimedBlend(blend, self)
+
+
+class TimedBlend:
+    def __init__(self, blend, owner):
+        self._blend, self._owner = blend, owner
+        self.keytimes = blend.keytimes
+
+    def sample(self, times):
+        t = time.perf_counter()
+        out = self._blend.sample(times)
+        self._owner.seconds += time.perf_counter() - t
+        return out
 
 
 if __name__ == "__main__":
