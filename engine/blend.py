@@ -65,24 +65,53 @@ class StepBlend:
         return Motion(self.skeleton, fps, root, rot)
 
 
+class ClipBank:
+    """The frames of many clips in one array, so that all of them are sampled in one batched call
+    (the same lerp / slerp between frames as Motion.sample)."""
+
+    def __init__(self, motions: Sequence[Motion]):
+        counts = np.array([m.frame_count for m in motions])
+        self.counts = counts
+        self.offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.fps = np.array([m.fps for m in motions])
+        self.roots = np.concatenate([m.root_positions for m in motions])
+        self.rotations = np.concatenate([m.rotations for m in motions])
+
+    def __len__(self) -> int:
+        return self.counts.size
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clip l's pose at times[l] (n, T) seconds, clamped to the clip: roots (n, T, 3), rotations (n, T, J, 4)."""
+        counts = self.counts[:, None]
+        f = np.clip(np.asarray(times, dtype=float) * self.fps[:, None], 0.0, counts - 1)
+        i0 = np.minimum(np.floor(f).astype(int), np.maximum(counts - 2, 0))
+        i1 = np.minimum(i0 + 1, counts - 1)
+        a = f - i0
+        g0, g1 = self.offsets[:, None] + i0, self.offsets[:, None] + i1
+        root = self.roots[g0] + a[..., None] * (self.roots[g1] - self.roots[g0])
+        joints = self.rotations.shape[1]
+        rot = quat.slerp(self.rotations[g0], self.rotations[g1], np.broadcast_to(a[..., None], a.shape + (joints,)))
+        return root, rot
+
+
 def blend_exact(
-    motions: Sequence[Motion], keytimes: np.ndarray, weights: np.ndarray, times: np.ndarray
+    motions: Sequence[Motion] | ClipBank, keytimes: np.ndarray, weights: np.ndarray, times: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """SEED §3 at `times` (T,): keytimes Σ w K, g0 = g_M(t), poses M_l(g_l⁻¹(g0)), weighted sums, normalise."""
+    bank = motions if isinstance(motions, ClipBank) else ClipBank(motions)
     k = np.asarray(keytimes, dtype=float)
     w = np.asarray(weights, dtype=float)
     g0 = generic_time(times, w @ k)
-    example_times = generic_time_inverse(g0, k)  # (n, T)
-    samples = [m.sample(t) for m, t in zip(motions, example_times)]
-    roots = np.stack([s[0] for s in samples])
-    rots = align_examples(np.stack([s[1] for s in samples]))
-    return weighted_pose(w, roots, rots)
+    roots, rots = bank.sample(generic_time_inverse(g0, k))  # every example at its own time for g0
+    return weighted_pose(w, roots, align_examples(rots))
 
 
-def exact_step(skeleton: Skeleton, motions: Sequence[Motion], keytimes: np.ndarray, weights: np.ndarray) -> StepBlend:
+def exact_step(skeleton: Skeleton, motions: Sequence[Motion] | ClipBank, keytimes: np.ndarray,
+               weights: np.ndarray) -> StepBlend:
+    bank = motions if isinstance(motions, ClipBank) else ClipBank(motions)
     k = np.asarray(keytimes, dtype=float)
     w = np.asarray(weights, dtype=float)
-    return StepBlend(skeleton, w @ k, lambda t: blend_exact(motions, k, w, t), w)
+    return StepBlend(skeleton, w @ k, lambda t: blend_exact(bank, k, w, t), w)
 
 
 def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, per_frame: int = 6,
@@ -159,10 +188,8 @@ class GenericGrid:
             # samples in each keytime interval (K-1,)
             self.samples_per_interval = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (k.shape[1] - 1,)).copy()
             self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
-        example_times = generic_time_inverse(self.generic, k)  # (n, S)
-        samples = [m.sample(t) for m, t in zip(motions, example_times)]
-        roots = np.stack([s[0] for s in samples])
-        rots = align_examples(quat.unroll(np.stack([s[1] for s in samples]), axis=1))
+        roots, rots = ClipBank(motions).sample(generic_time_inverse(self.generic, k))  # (n, S, ...)
+        rots = align_examples(quat.unroll(rots, axis=1))
         self.keytime_count = k.shape[1]
         self.joint_count = rots.shape[2]
         n = k.shape[0]
@@ -214,7 +241,7 @@ class GenericGrid:
     def step(self, row: np.ndarray, weights: np.ndarray | None = None) -> StepBlend:
         """The StepBlend of one combined row w·X (F,)."""
         keys, roots, rots = self.split(np.asarray(row, dtype=float))
-        return StepBlend(self.skeleton, keys, grid_sampler(keys, roots, quat.normalize(rots), self.generic), weights)
+        return StepBlend(self.skeleton, keys, grid_sampler(keys, roots, rots, self.generic), weights)
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)
@@ -223,7 +250,7 @@ class GenericGrid:
 
 def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, generic: np.ndarray) -> Sampler:
     """Sampler of a blended grid at generic times `generic` (S,): linear in generic time between grid
-    samples (nlerp for rotations)."""
+    samples (nlerp for rotations, which may be unnormalised sums)."""
     last = roots.shape[0] - 1
     index = np.arange(last + 1, dtype=float)
 
@@ -233,7 +260,9 @@ def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray,
         i1 = np.minimum(i0 + 1, last)
         f = (x - i0)[:, None]
         root = roots[i0] + f * (roots[i1] - roots[i0])
-        q0, q1 = rotations[i0], quat.align_hemisphere(rotations[i1], rotations[i0])
+        # normalise only the grid samples in use, not the whole grid
+        q0 = quat.normalize(rotations[i0])
+        q1 = quat.align_hemisphere(quat.normalize(rotations[i1]), q0)
         rot = quat.normalize(q0 + f[..., None] * (q1 - q0))
         return root, rot
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import quat
-from .blend import FastBlender, GenericGrid, StepBlend, exact_step
+from .blend import ClipBank, FastBlender, GenericGrid, StepBlend, exact_step
 from .gait import FEET, WalkingStepMeasure
 from .motion import Motion
 from .refine import RefineSettings, refine
@@ -130,6 +130,7 @@ class FootInterpolator:
         self.pseudo_weights = np.asarray(pseudo_weights, dtype=float).reshape(-1, len(examples))
         self.report = report
         self.keytimes = np.stack([e.keytimes for e in examples])
+        self.clips = ClipBank([e.motion for e in examples])  # for the exact path
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         prefix = f"{self.foot}/"
@@ -316,7 +317,7 @@ class Library:
         p = self.vector(params)
         if exact:
             w = interp.weights(p)
-            return exact_step(self.skeleton, [e.motion for e in interp.examples], interp.keytimes, w)
+            return exact_step(self.skeleton, interp.clips, interp.keytimes, w)
         return interp.fast.step(p)
 
     def content_hash(self) -> str:

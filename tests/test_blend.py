@@ -124,3 +124,16 @@ def test_adaptive_grid_is_denser_where_the_motion_bends():
     np.testing.assert_allclose(g[[0, 20, 40, 60]], [0, 1, 2, 3])  # keytimes stay on the grid
     spacing = np.diff(g)
     assert spacing.max() > 1.5 * spacing.min()  # not uniform: it follows the bend
+
+
+def test_clip_bank_samples_like_motion_sample():
+    from engine.blend import ClipBank
+
+    _, ex = swing_library(n=3)
+    motions = [e.motion for e in ex]
+    times = np.random.default_rng(8).uniform(-0.1, 1.0, size=(3, 17))
+    roots, rots = ClipBank(motions).sample(times)
+    for m, t, r, q in zip(motions, times, roots, rots):
+        er, eq, _ = m.sample(t)
+        np.testing.assert_array_equal(r, er)
+        np.testing.assert_array_equal(q, eq)
