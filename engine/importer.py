@@ -13,7 +13,8 @@ from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step
 from .library import Example, Library, ParameterSpec, mirror_example
 from .motion import Motion
-from .segment import SteadySettings, Step, ankle_height_from_contacts, find_steps, foot_points, merge_near_duplicates
+from .segment import (SteadySettings, Step, ankle_height_from_contacts, find_steps, flat_poses, foot_points,
+                      merge_near_duplicates, pin_stance_foot)
 
 __all__ = ["CaptureError", "import_capture"]
 
@@ -101,6 +102,13 @@ def import_capture(
         why = "; ".join(f"{s.name}: {s.reason}" for s in rejected[:8]) or "no heel strikes found (the feet never lift and land)"
         raise CaptureError(f"no steady walking steps in the clips ({len(found)} step(s) found): {why}")
     kept = merge_near_duplicates(found, DUPLICATE_TOLERANCE)
+    flat = flat_poses(kept, rig, ankle_height, partner)
+    if len(flat) < 2:
+        raise CaptureError(f"steady steps were found for the {kept[0].swing_foot} foot only, and the skeleton's "
+                           "left and right joints do not pair up by name to mirror them: pass clips with both")
+    for s in kept:
+        stance = "right" if s.swing_foot == "left" else "left"
+        s.motion, s.skate = pin_stance_foot(s.motion, rig, stance, ankle_height, flat)
     examples = [Example(s.name, s.swing_foot, s.params.copy(), s.keytimes.copy(), s.motion) for s in kept]
     mirrored = [] if partner is None else _mirrors(examples, rig, ankle_height, partner)
     if not {e.foot for e in examples + mirrored} >= set(FEET):

@@ -195,46 +195,103 @@ def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, 
     slide = float(np.linalg.norm(points - gpos[mid, [idx[f"{stance}_ankle"], idx[f"{stance}_toe"]]][:, [0, 2]], axis=-1).min(axis=1).max())
     if slide > s.max_stance_slide_m:
         return f"the stance foot slides {100 * slide:.0f} cm while the other foot swings"
-    step.motion, step.skate = pin_stance_foot(stance_frame_motion(motion[k0 : k3 + 1], s_pos, float(s_yaw)),
-                                              rig, stance, ankle_height)
+    step.motion = stance_frame_motion(motion[k0 : k3 + 1], s_pos, float(s_yaw))  # feet held flat later
     return None
 
 
+def _heel_off(ankle_y: np.ndarray, heel_rise: float) -> int:
+    """First frame after the lowest one (in the first half) where the ankle has risen `heel_rise` above it."""
+    half = max(2, ankle_y.shape[0] // 2)
+    low = int(np.argmin(ankle_y[:half]))
+    rising = np.flatnonzero(ankle_y > ankle_y[low] + heel_rise)
+    rising = rising[rising > low]
+    return int(rising[0]) if rising.size else ankle_y.shape[0]
+
+
 def pin_stance_foot(motion: Motion, rig: Mapping[str, str], stance: str, ankle_height: float,
-                    heel_rise: float = 0.02) -> tuple[Motion, float]:
-    """Capture skate removed: the stance ankle held where it stood at K0 until its heel rises (`heel_rise` m
-    above its lowest), then rolling off from there; by two-bone IK on the stance leg, the foot's own
-    rotation kept. K0 and the swing foot are untouched, so the step's measured parameters stay the same.
-    Returns (motion, largest correction in metres)."""
+                    flat: Mapping[str, tuple[np.ndarray, np.ndarray]], heel_rise: float = 0.02) -> tuple[Motion, float]:
+    """Capture skate removed and feet flat: the stance ankle held where it stood at K0 until its heel rises
+    (`heel_rise` m above its lowest), then rolling off from there, its foot and toe held in the foot's flat
+    pose meanwhile; the swing foot eased into its flat pose (turned to its landing heading) just before K3,
+    its ankle path untouched. Two-bone IK on the legs. `flat[foot]` = (foot rotation at heading 0, toe local
+    rotation). The ankles at K0 and K3 and both footprint headings stay, so the measured parameters stay.
+    Returns (motion, largest ankle correction in metres)."""
     legs = make_legs(motion.skeleton, rig, ankle_height, {f: quat.identity() for f in ("left", "right")},
                      motion.rotations, motion.root_positions)
-    leg = legs[stance]
+    leg, swing = legs[stance], legs["right" if stance == "left" else "left"]
     grot, gpos = chain_transforms(motion.skeleton, leg.chain, motion.root_positions, motion.rotations)
     ankle, foot_rot = gpos[leg.ankle], grot[leg.ankle]
-    half = max(2, motion.frame_count // 2)
-    rising = np.flatnonzero(ankle[:, 1] > ankle[:half, 1].min() + heel_rise)
-    rising = rising[rising > int(np.argmin(ankle[:half, 1]))]
-    heel_off = int(rising[0]) if rising.size else motion.frame_count
+    heel_off = _heel_off(ankle[:, 1], heel_rise)
     offset = ankle[0] - ankle
     offset[heel_off:] = offset[max(heel_off - 1, 0)]
-    # The foot held flat too (its mid-stance rotation), eased in from K0 and out after the heel rises.
-    t = np.arange(motion.frame_count)
+    n = motion.frame_count
+    t = np.arange(n)
     fade = max(2.0, 0.05 * motion.fps)
-    hold = np.clip(np.minimum(t / fade, 1.0 - (t - heel_off) / fade), 0.0, 1.0)
-    hold = hold * hold * (3.0 - 2.0 * hold)
-    flat, flat_frame = _flat_foot(motion, leg, foot_rot, heel_off, ankle_height)
-    rotation = quat.slerp(foot_rot, np.broadcast_to(flat, foot_rot.shape), hold)
-    target = FootTarget(ankle + offset, rotation, np.ones(motion.frame_count))
-    rotations, _ = lock_legs(motion.skeleton, {stance: leg}, motion.root_positions, motion.rotations, {stance: target})
-    toe = rotations[:, leg.toe]  # the toe joint held as well, so the toe tip stays on the ground
-    rotations[:, leg.toe] = quat.slerp(toe, np.broadcast_to(toe[flat_frame], toe.shape), hold)
+    hold = _smooth(1.0 - (t - heel_off) / fade)  # from K0 (the landing before ends flat) to the heel rise
+    held = quat.slerp(foot_rot, np.broadcast_to(flat[stance][0], (n, 4)), hold)
+    s_rot, s_pos = chain_transforms(motion.skeleton, swing.chain, motion.root_positions, motion.rotations)
+    toe_dir = quat.mul_vec(s_rot[swing.ankle][-1], motion.skeleton.offsets[swing.toe])
+    landing = quat.mul(quat.from_yaw(np.arctan2(toe_dir[0], toe_dir[2])), flat[swing.foot][0])
+    land = _smooth((t - (n - 1 - 2 * fade)) / (2 * fade))
+    targets = {
+        stance: FootTarget(ankle + offset, held, np.ones(n)),
+        swing.foot: FootTarget(s_pos[swing.ankle], quat.slerp(s_rot[swing.ankle], np.broadcast_to(landing, (n, 4)), land), np.ones(n)),
+    }
+    rotations, _ = lock_legs(motion.skeleton, legs, motion.root_positions, motion.rotations, targets)
+    for toe, goal, weight in ((leg.toe, flat[stance][1], hold), (swing.toe, flat[swing.foot][1], land)):
+        rotations[:, toe] = quat.slerp(rotations[:, toe], np.broadcast_to(goal, (n, 4)), weight)  # toe tips down
     fixed = Motion(motion.skeleton, motion.fps, motion.root_positions, rotations, motion.translations)
     return fixed, float(np.linalg.norm(offset, axis=-1).max())
 
 
-def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_height: float) -> tuple[np.ndarray, int]:
-    """The stance foot's flat pose: its rotation where the toe tip is lowest before the heel rises, pitched
-    (a few degrees at most) so the toe tip lies `ankle_height` below the ankle, on the footprint's ground."""
+def flat_poses(steps: list[Step], rig: Mapping[str, str], ankle_height: float, partner: np.ndarray | None,
+               heel_rise: float = 0.02) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """One flat standing pose per foot for all steps: (foot rotation at heading 0, toe local rotation),
+    averaged over the accepted steps' stance feet (with the other foot's mirror images when the skeleton
+    pairs up), pitched so the toe tip lies `ankle_height` below the ankle.
+
+    Every example standing in the same pose keeps blends of them standing flat."""
+    skeleton = steps[0].motion.skeleton
+    legs = make_legs(skeleton, rig, ankle_height, {f: quat.identity() for f in ("left", "right")})
+    poses: dict[str, list] = {"left": [], "right": []}
+    for st in steps:
+        m, leg = st.motion, legs[_other(st.swing_foot)]
+        grot, gpos = chain_transforms(skeleton, leg.chain, m.root_positions, m.rotations)
+        rot, frame = _flat_foot(m, leg, grot[leg.ankle], _heel_off(gpos[leg.ankle][:, 1], heel_rise), ankle_height)
+        poses[leg.foot].append((rot, m.rotations[frame, leg.toe]))
+    flip = np.array([1.0, -1.0, -1.0, 1.0])  # reflection across the YZ plane
+    out = {}
+    for foot in ("left", "right"):
+        own = poses[foot] + ([(r * flip, q * flip) for r, q in poses[_other(foot)]] if partner is not None else [])
+        if not own:
+            continue
+        rot, toe = _mean_quat([r for r, _ in own]), _mean_quat([q for _, q in own])
+        one = Motion(skeleton, steps[0].motion.fps, np.zeros((1, 3)), quat.identity((1, skeleton.joint_count)))
+        one.rotations[0, legs[foot].toe] = toe
+        out[foot] = (_flat_foot(one, legs[foot], rot[None], 1, ankle_height)[0], toe)  # re-pitched after averaging
+    return out
+
+
+def _other(foot: str) -> str:
+    return "right" if foot == "left" else "left"
+
+
+def _mean_quat(qs: list[np.ndarray]) -> np.ndarray:
+    q = np.stack(qs)
+    q = quat.align_hemisphere(q, q[0])
+    return quat.normalize(q.mean(axis=0))
+
+
+def _smooth(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_height: float,
+               heading: float = 0.0) -> tuple[np.ndarray, int]:
+    """A standing foot's flat pose: its rotation where the toe tip is lowest before the heel rises, pitched
+    (a few degrees at most) so the toe tip lies `ankle_height` below the ankle, on the footprint's ground,
+    and turned to face exactly `heading` (its footprint's). Returns (rotation, frame it was taken from)."""
     sk = motion.skeleton
     tip_end = sk.end_sites.get(leg.toe, np.zeros(3))
     local_tip = sk.offsets[leg.toe] + quat.mul_vec(motion.rotations[:, leg.toe], tip_end)  # in the foot's frame
@@ -245,15 +302,15 @@ def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_h
     forward = quat.mul_vec(rot, tip)
     axis = np.cross(np.array([0.0, 1.0, 0.0]), forward)
     if np.linalg.norm(axis) < 1e-9:
-        return rot, f
+        return rot, f  # no sideways axis to pitch about
     axis = axis / np.linalg.norm(axis)
     angles = np.radians(np.linspace(-8.0, 8.0, 321))
     pitched = quat.mul(quat.from_axis_angle(axis, angles), rot)
     drop = -quat.mul_vec(pitched, tip)[:, 1]
     best = pitched[int(np.argmin(np.abs(drop - ankle_height)))]
-    # Heading exactly the footprint's (0 in the stance frame, as at K0), so every example stands alike.
+    # Heading exactly the footprint's, so every example stands alike and the measure does not move.
     toe = quat.mul_vec(best, sk.offsets[leg.toe])
-    return quat.mul(quat.from_yaw(-np.arctan2(toe[0], toe[2])), best), f
+    return quat.mul(quat.from_yaw(heading - np.arctan2(toe[0], toe[2])), best), f
 
 
 def merge_near_duplicates(steps: list[Step], tolerance: np.ndarray = np.array([0.03, 0.02, 0.02, 3.0])) -> list[Step]:
