@@ -199,6 +199,7 @@ def test_imported_library_walks_the_example_courses_on_their_footprints(cmu_file
         for f in flat:  # the standing ankle's ground point on its footprint
             assert f["horizontal_max_m"] <= 0.01, (path.name, f)
             assert f["skate_m"] <= 0.005, (path.name, f)
+            assert f["vertical_max_m"] is None or f["vertical_max_m"] <= 0.01, (path.name, f)
         # Independently of the walk's own bookkeeping: in the first half of every step the stance foot
         # stands flat (imported steps hold it until the heel rises), its ankle over its footprint.
         g = walk.motion.global_positions()
