@@ -1,0 +1,101 @@
+"""Capture import quality on the CMU files: heel strikes against the hand annotations, steps kept and
+rejected, and walks of the example courses with a library imported from 35_01.
+
+    .venv/bin/python bench/import_quality.py
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from engine.bvh import parse_bvh  # noqa: E402
+from engine.capture import (CaptureError, recognise_rig, scaled_motion, trim_glitches, unit_scale,  # noqa: E402
+                            with_toe_joints)
+from engine.contacts import detect_foot_contacts  # noqa: E402
+from engine.gait import FEET, rig_indices  # noqa: E402
+from engine.importer import import_capture  # noqa: E402
+from engine.segment import foot_points  # noqa: E402
+from engine.walk import synthesize_walk  # noqa: E402
+
+CMU_DIR = ROOT.parent / "shared" / "data" / "cmu"
+ANNOTATIONS = json.loads((ROOT / "tests" / "data" / "cmu_contacts.json").read_text())
+
+
+def strikes(text: str) -> dict[str, np.ndarray]:
+    m = parse_bvh(text)
+    rig = recognise_rig(m.skeleton)
+    m, rig, _ = with_toe_joints(scaled_motion(m, unit_scale(m.skeleton, None)[0]), rig)
+    m, start, _ = trim_glitches(m)
+    pts = foot_points(m, rig)
+    return {f: detect_foot_contacts(*pts[f], m.fps, f).strikes + start for f in FEET}
+
+
+def stance_offsets(walk, footsteps, lib) -> np.ndarray:
+    """Per step, the stance ankle's largest horizontal distance from its footprint in the step's first half."""
+    idx = rig_indices(lib.skeleton, lib.rig)
+    g = walk.motion.global_positions()
+    out = []
+    for step in walk.steps:
+        fs = footsteps[step["footstep"] - 1]
+        a, b = step["start_frame"], step["end_frame"]
+        ankle = g[a : a + max(1, (b - a + 1) // 2), idx[f"{fs['foot']}_ankle"]]
+        out.append(np.linalg.norm(ankle[:, [0, 2]] - np.asarray(fs["position"], dtype=float)[[0, 2]], axis=1).max())
+    return np.array(out)
+
+
+def main() -> int:
+    if not CMU_DIR.is_dir():
+        print(f"{CMU_DIR} is absent")
+        return 1
+    print("heel strikes vs hand annotations (120 fps; offsets detected - annotated, frames)")
+    print(f"{'file':12s} {'foot':6s} {'annotated':>9s} {'within 3':>8s} {'max |off|':>9s}  unannotated detections")
+    for name, ann in ANNOTATIONS["files"].items():
+        det = strikes((CMU_DIR / name).read_text())
+        for foot in FEET:
+            d = det[foot]
+            offs = [int(d[np.argmin(np.abs(d - a))] - a) for a in ann[foot]]
+            extra = [int(x) for x in d if min((abs(x - a) for a in ann[foot]), default=999) > 3]
+            print(f"{name:12s} {foot:6s} {len(offs):9d} {sum(abs(o) <= 3 for o in offs):8d} "
+                  f"{max(map(abs, offs), default=0):9d}  {extra} (uncertain: {ann['uncertain'][foot]})")
+    print("\nimport per clip set")
+    lib = None
+    for names in (("35_01.bvh",), ("03_01.bvh",), ("131_01.bvh", "131_02.bvh")):
+        t = time.perf_counter()
+        try:
+            library, summary = import_capture([(n, (CMU_DIR / n).read_text()) for n in names], library_id="bench")
+        except CaptureError as e:
+            print(f"{'+'.join(names):22s} refused in {time.perf_counter() - t:.2f} s: {e}")
+            continue
+        if lib is None:
+            lib = library
+        print(f"{'+'.join(names):22s} found {summary['steps_found']}, accepted {summary['steps_accepted']}, merged "
+              f"{summary['steps_merged']}, rejected {len(summary['steps_rejected'])}, examples {summary['example_count']} "
+              f"({len(summary['mirrored'])} mirrored), {time.perf_counter() - t:.2f} s; parameters "
+              + ", ".join(f"{p['name']} {p['min']:.3f}..{p['max']:.3f}" for p in summary["parameters"]))
+    if lib is None:
+        return 0
+    print("\nwalks of examples/*.json with the 35_01 library (metres; walk metrics + stance-ankle check)")
+    print(f"{'course':14s} {'lock':5s} {'h_max':>7s} {'v_max':>7s} {'skate':>7s} {'stance':>7s} {'clamped':>8s}")
+    for path in sorted((ROOT / "examples").glob("*.json")):
+        course = json.loads(path.read_text())
+        for lock in (True, False):
+            w = synthesize_walk(lib, course["footsteps"], fps=course.get("fps", 60), foot_locking=lock,
+                                terrain=course.get("terrain"))
+            m = w.metrics
+            print(f"{path.stem:14s} {str(lock):5s} {m['footprint_horizontal_max_m']:7.4f} "
+                  f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
+                  f"{stance_offsets(w, course['footsteps'], lib).max():7.4f} "
+                  f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
