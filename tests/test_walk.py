@@ -354,3 +354,35 @@ def test_foot_locking_adds_no_fast_motion(course_walks, name):
         return (np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps).max()
 
     assert fastest(course_walks[name, True]) <= 2.0 * fastest(course_walks[name, False])
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), fps=st.sampled_from([24, 30, 50, 60]))
+def test_property_random_stepping_stones_keep_feet_planted_and_above_ground(library, seed, fps):
+    """Random stones (uneven gaps and heights) as a heightfield; footprint heights come from it."""
+    from engine.terrain import Terrain
+
+    rng = np.random.default_rng(seed)
+    n = 6
+    z = np.concatenate([[0.0], np.cumsum(rng.uniform(0.45, 0.75, n - 1))])
+    tops = np.concatenate([[0.0], rng.uniform(-0.12, 0.12, n - 1)])
+    cell = 0.025
+    xs, zs = -0.5 + cell * np.arange(41), -0.6 + cell * np.arange(int((z[-1] + 1.2) / cell) + 1)
+    heights = np.full((len(zs), len(xs)), -0.3)
+    steps = []
+    for i in range(n):
+        x = 0.1 if i % 2 == 0 else -0.1
+        heights[np.ix_(np.abs(zs - z[i] - 0.075) <= 0.17, np.abs(xs - x) <= 0.13)] = tops[i]
+        steps.append({"foot": "left" if i % 2 == 0 else "right", "position": [x, None, float(z[i])], "yaw_deg": 0.0})
+    terrain = {"heightfield": {"origin": [-0.5, -0.6], "cell_m": cell, "heights": heights.tolist()}}
+    walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
+    np.testing.assert_allclose([f["position"][1] for f in walk.footsteps], tops, atol=1e-9)
+    m = walk.metrics
+    assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
+    assert m["foot_skate_max_m"] <= 0.005
+    ground = Terrain.from_spec(terrain)
+    for s in walk.steps:  # mid-swing feet clear the stones
+        a, b = s["start_frame"], s["end_frame"]
+        frames = np.arange(a + int(0.45 * (b - a)), a + int(0.8 * (b - a)))
+        _, pts = foot_geometry(walk.motion, library, s["foot"])
+        assert (ground.height_at(pts[frames]) - pts[frames][..., 1]).max() <= 0.002
