@@ -315,3 +315,17 @@ def test_renamed_rig_imports_the_same_steps(cmu_files):
         got = [list(s["params"].values()) for s in summary["accepted"]]
         want = [list(s["params"].values()) for s in reference["accepted"]]
         assert np.allclose(got, want, atol=1e-9)
+
+
+def test_contacts_hold_at_lower_frame_rates(cmu_files):
+    """Thresholds are in metres and seconds: the same strikes at 60 and 30 fps (within one frame there)."""
+    base = parse_bvh(cmu_text("35_01.bvh"))[1:]  # without the rest pose in frame 0
+    ann = ANNOTATIONS["files"]["35_01.bvh"]
+    for fps in (60, 30):
+        _, summary = import_capture([("r.bvh", motion_text(base.resample(fps)))], library_id="r")
+        ratio = 120 / fps
+        for foot in FEET:
+            got = (np.array(summary["clips"][0]["heel_strikes"][foot]) + 1 / ratio) * ratio  # back to file frames
+            for frame in ann[foot]:
+                assert np.abs(got - frame).min() <= ratio + 3, (fps, foot, frame, got)
+        assert summary["steps_accepted"] >= 4
