@@ -32,6 +32,7 @@ PART_NAMES = {
 SIDE_WORDS = {"left": ("left", "l"), "right": ("right", "r")}
 NAMESPACE = re.compile(r"^.*[:|]")  # mixamorig:LeftFoot, Armature|LeftFoot
 PREFIXES = ("mixamorig", "bip01", "bip001", "def")
+LEG_RANGE_M = (0.3, 1.6)  # hip to ground of anyone from a toddler to a tall adult
 
 
 def compact(name: str) -> str:
@@ -147,12 +148,18 @@ def scaled_motion(motion: Motion, scale: float) -> Motion:
 
 def unit_scale(skeleton: Skeleton, scale: float | None) -> tuple[float, str]:
     """Metres per file unit: the given one, or guessed from the leg length; with a sentence saying which."""
-    if scale is not None:
-        if not (np.isfinite(scale) and scale > 0):
-            raise CaptureError(f"scale must be a positive number of metres per file unit, got {scale!r}")
-        return float(scale), f"scale {scale:g} m per unit as given"
     guess = guess_unit(skeleton)
-    return guess.scale_to_m, guess.message
+    if scale is None:
+        return guess.scale_to_m, guess.message
+    if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+        raise CaptureError(f"scale must be a positive number of metres per file unit, got {scale!r}")
+    leg = guess.leg_length * scale
+    if guess.leg_length > 0 and not LEG_RANGE_M[0] <= leg <= LEG_RANGE_M[1]:
+        raise CaptureError(
+            f"with scale {scale:g} m per unit the legs are {leg:.3g} m long, not a person's "
+            f"({LEG_RANGE_M[0]}-{LEG_RANGE_M[1]} m); the leg length guess says {guess.scale_to_m:g} ({guess.unit_name})"
+        )
+    return float(scale), f"scale {scale:g} m per unit as given (legs {leg:.2f} m)"
 
 
 def trim_glitches(motion: Motion, factor: float = 3.0, min_speed: float = 5.0, edge_s: float = 0.1) -> tuple[Motion, int, int]:

@@ -243,6 +243,10 @@ def test_refusals_say_why(cmu_files):
         import_capture([("odd.bvh", renamed)], library_id="x")
     with pytest.raises(CaptureError, match="not a readable BVH"):
         import_capture([("bad.bvh", "HIERARCHY\nROOT Hips\n{\n")], library_id="x")
+    with pytest.raises(CaptureError, match="legs are 16.3 m long"):
+        import_capture([("inch.bvh", cmu_text("35_01.bvh"))], library_id="x", scale=1.0)
+    _, given = import_capture([("given.bvh", cmu_text("35_01.bvh"))], library_id="x", scale=0.0254 / 0.45)
+    assert "as given" in given["unit"] and given["steps_accepted"] >= 4
     with pytest.raises(CaptureError, match="another skeleton"):
         import_capture([("a.bvh", cmu_text("35_01.bvh")), ("b.bvh", cmu_text("131_01.bvh"))], library_id="x")
 
