@@ -647,10 +647,18 @@ class WalkSynthesizer:
         ]
         drop_end = 0.0
         if self.foot_locking and n:
-            first_step = sidx == 0
-            carried = np.where(first_step, prev_drop * fade_in, 0.0)
             fk = {foot: chain_transforms(sk, leg.chain, root_out, rot_out) for foot, leg in self.legs.items()}
-            drop = np.maximum(self._reach_drop(targets, reach, fk), carried)
+            need = self._reach_need(targets, reach, fk)
+            # Smoothed step by step (each from its own frames plus the drop carried in), so a walk fed
+            # footstep by footstep gets exactly the frames of one synthesised at once.
+            drop = np.zeros(n)
+            half = max(int(round(0.08 * self.fps)), 1)
+            carry_in = prev_drop
+            for step in range(S):
+                seg = sidx == step
+                if np.any(seg):
+                    drop[seg] = np.maximum(smooth_lift(need[seg], half), carry_in * fade_in[seg])
+                    carry_in = float(drop[seg][-1])
             root_out[:, 1] -= drop
             down = drop[:, None] * np.array([0.0, 1.0, 0.0])
             fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
@@ -677,9 +685,9 @@ class WalkSynthesizer:
         }
         return root_out, rot_out, info, out_state
 
-    def _reach_drop(self, targets, reach_weight, fk) -> np.ndarray:
-        """How far (F,) to lower the root so every standing or landing ankle target is within reach
-        (at most REACH_FRACTION of the straight leg), smoothed so it never pops. `fk`: legs' chain transforms."""
+    def _reach_need(self, targets, reach_weight, fk) -> np.ndarray:
+        """How far (F,) the root must come down so every standing or landing ankle target is within reach
+        (at most REACH_FRACTION of the straight leg). `fk`: the legs' chain transforms."""
         need = 0.0
         for foot, w in reach_weight.items():
             leg, target = self.legs[foot], targets[foot]
@@ -690,7 +698,7 @@ class WalkSynthesizer:
             d = goal - hip
             allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0))
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
-        return smooth_lift(need, max(int(round(0.08 * self.fps)), 1))
+        return np.broadcast_to(need, (len(next(iter(fk.values()))[1][self.legs[FEET[0]].hip]),))
 
     def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
