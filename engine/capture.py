@@ -1,7 +1,8 @@
 """Captured clips made ready for import: rig roles recognised from joint names (or given), metres, clean ends.
 
 Knows CMU MotionBuilder (LeftUpLeg/LeftLeg/LeftFoot/LeftToeBase), CMU 3ds Max (LeftHip/LeftKnee/LeftAnkle/
-LeftToe), DAZ-style (lThigh/lShin/lFoot) and lower-case variants, Mixamo's `mixamorig:` prefix, `_l`/`.L` suffixes.
+LeftToe), DAZ-style (lThigh/lShin/lFoot) and lower-case variants, Mixamo's `mixamorig:` prefix, `_l`/`.L`
+suffixes, 3ds Max Biped (`Bip01 L Thigh`), HumanIK (`Character1_LeftFoot`).
 """
 
 from __future__ import annotations
@@ -31,17 +32,13 @@ PART_NAMES = {
 }
 SIDE_WORDS = {"left": ("left", "l"), "right": ("right", "r")}
 NAMESPACE = re.compile(r"^.*[:|]")  # mixamorig:LeftFoot, Armature|LeftFoot
-PREFIXES = ("mixamorig", "bip01", "bip001", "def")
+PREFIX = re.compile(r"^(mixamorig\d*|bip0*1|character\d*|def)(?=[a-z])")  # Mixamo, 3ds Max Biped, HumanIK, Rigify
 LEG_RANGE_M = (0.3, 1.6)  # hip to ground of anyone from a toddler to a tall adult
 
 
 def compact(name: str) -> str:
     """A joint name without namespace, known rig prefixes, case and separators: 'mixamorig:Left_Foot' -> 'leftfoot'."""
-    s = re.sub(r"[^a-z0-9]", "", NAMESPACE.sub("", name).lower())
-    for p in PREFIXES:
-        if s.startswith(p) and len(s) > len(p):
-            s = s[len(p):]
-    return s
+    return PREFIX.sub("", re.sub(r"[^a-z0-9]", "", NAMESPACE.sub("", name).lower()))
 
 
 def name_forms(side: str, part: str) -> set[str]:

@@ -61,6 +61,10 @@ CONVENTIONS = {
     "daz": {"hips": "hip", "hip": "{s}Thigh", "knee": "{s}Shin", "ankle": "{s}Foot", "toe": "{s}Toe"},
     "daz-lower": {"hips": "hip", "hip": "{s}thigh", "knee": "{s}shin", "ankle": "{s}foot", "toe": "{s}toe"},
     "suffix": {"hips": "pelvis", "hip": "thigh_{s}", "knee": "calf_{s}", "ankle": "foot_{s}", "toe": "ball_{s}"},
+    "biped": {"hips": "Bip01 Pelvis", "hip": "Bip01 {S} Thigh", "knee": "Bip01 {S} Calf", "ankle": "Bip01 {S} Foot",
+              "toe": "Bip01 {S} Toe0"},
+    "humanik": {"hips": "Character1_Hips", "hip": "Character1_{Side}UpLeg", "knee": "Character1_{Side}Leg",
+                "ankle": "Character1_{Side}Foot", "toe": "Character1_{Side}ToeBase"},
 }
 
 
