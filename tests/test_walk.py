@@ -204,6 +204,12 @@ def test_live_footsteps_are_causal_and_give_the_same_walk(library):
     reference = synthesize_walk(library, steps, fps=60)
     np.testing.assert_allclose(walk.motion.rotations, reference.motion.rotations, atol=1e-9)
     assert walk.steps == reference.steps
+    # on stairs too (root lowered to reach, feet lifted over the nosings), up to the lift's smoothing
+    course = load_course("stairs")
+    live = iter_walk(library, iter(course["footsteps"]), terrain=course["terrain"]).walk()
+    whole = synthesize_walk(library, course["footsteps"], terrain=course["terrain"])
+    np.testing.assert_allclose(live.motion.root_positions, whole.motion.root_positions, atol=1e-4)
+    assert np.degrees(quat.angle_between(live.motion.rotations, whole.motion.rotations)).max() < 0.05
 
 
 def test_a_bad_live_footstep_is_refused_and_the_walk_goes_on(library):
