@@ -48,7 +48,7 @@ TYPICAL_PARAMS = {"forward_m": 0.7, "lateral_m": 0.12, "rise_m": 0.0, "turn_deg"
 # Phases of one foot's cycle, in units of the step duration: contact from heel strike (0) to toe-off
 # (1 + TOE_OFF), flight until the next heel strike (2).
 FOOT_FLAT = 0.2  # heel strike roll-down done: foot flat
-HEEL_OFF = 0.7  # heel rises in terminal stance, before the other foot lands
+HEEL_OFF = 0.6  # heel rises in terminal stance, before the other foot lands
 MID_STANCE = 0.5  # pelvis over the stance foot
 TOE_OFF = 0.2  # K1 of the next step: 20 % into the step, end of double support
 FLIGHT = 1.0 - TOE_OFF
@@ -216,7 +216,7 @@ def _contact_pitch(c, style: _Style):
     """Foot pitch during contact phase c in [0, 1 + TOE_OFF]: roll-down, flat, heel-off."""
     roll = style.heel_strike_pitch * (1.0 - _smoothstep(c / FOOT_FLAT))
     x = np.clip((c - HEEL_OFF) / (1.0 + TOE_OFF - HEEL_OFF), 0.0, 1.0)
-    heel = style.toe_off_pitch * x * x * x
+    heel = style.toe_off_pitch * x * x
     return np.where(c < HEEL_OFF, roll, heel)
 
 
@@ -281,17 +281,17 @@ def _foot_track(tau, start, end, style: _Style):
     pitch_curve = CubicHermiteSpline(
         [0.0, 0.5, 1.0],
         [style.toe_off_pitch, np.radians(5.0), style.heel_strike_pitch],
-        [3.0 * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
+        [2.0 * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
     )
     flight_pitch = pitch_curve(u)
-    toe_hold = 1.0 - _smoothstep(u / 0.5)  # the toe stays level while it is near the ground
+    toe_hold = 1.0 - _smoothstep(u / 0.7)  # the toe stays level while it is near the ground
     flight_toe = -flight_pitch * toe_hold
 
     # Vertical: rise from toe-off to the peak (lowest foot point `clearance` above the higher ground),
     # then down to the heel strike; the peak comes early on climbs and late on descents.
     upk = style.peak_at
     pitch_pk = float(pitch_curve(upk))
-    toe_pk = -pitch_pk * (1.0 - _smoothstep(upk / 0.5))
+    toe_pk = -pitch_pk * (1.0 - _smoothstep(upk / 0.7))
     y_peak = max(pa[1], pb[1]) + style.clearance + float(_lowest_offset(np.array(pitch_pk), np.array(toe_pk)))
     y_peak = max(y_peak, ankle1[1] + 0.02)
     vert = CubicHermiteSpline([0.0, upk, 1.0], [ankle1[1], y_peak, ankle3[1]], [vel1[1], 0.0, vel3[1]])(u)
