@@ -513,7 +513,7 @@ class WalkSynthesizer:
         Vectorised over the frames of every step in the batch; per-step quantities are gathered per frame.
         """
         prev_end, foot_end, prev_drop, land_end = state
-        sk, ah = self.skeleton, float(self.library.ankle_height)
+        sk = self.skeleton
         S = len(batch.plans)
         sidx = np.repeat(np.arange(S), batch.stops - batch.firsts)
         frames = np.arange(batch.firsts[0], batch.stops[-1])
@@ -648,7 +648,7 @@ class WalkSynthesizer:
         drop_end = 0.0
         if self.foot_locking and n:
             fk = {foot: chain_transforms(sk, leg.chain, root_out, rot_out) for foot, leg in self.legs.items()}
-            need = self._reach_need(targets, reach, fk)
+            need = self._reach_need(targets, reach, fk, n)
             # Smoothed step by step (each from its own frames plus the drop carried in), so a walk fed
             # footstep by footstep gets exactly the frames of one synthesised at once.
             drop = np.zeros(n)
@@ -685,10 +685,10 @@ class WalkSynthesizer:
         }
         return root_out, rot_out, info, out_state
 
-    def _reach_need(self, targets, reach_weight, fk) -> np.ndarray:
+    def _reach_need(self, targets, reach_weight, fk, n: int) -> np.ndarray:
         """How far (F,) the root must come down so every standing or landing ankle target is within reach
         (at most REACH_FRACTION of the straight leg). `fk`: the legs' chain transforms."""
-        need = 0.0
+        need = np.zeros(n)
         for foot, w in reach_weight.items():
             leg, target = self.legs[foot], targets[foot]
             gpos = fk[foot][1]
@@ -698,7 +698,7 @@ class WalkSynthesizer:
             d = goal - hip
             allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0))
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
-        return np.broadcast_to(need, (len(next(iter(fk.values()))[1][self.legs[FEET[0]].hip]),))
+        return need
 
     def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
