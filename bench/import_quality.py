@@ -16,12 +16,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.bvh import parse_bvh  # noqa: E402
-from engine.capture import (CaptureError, recognise_rig, scaled_motion, trim_glitches, unit_scale,  # noqa: E402
-                            with_toe_joints)
+from engine.capture import CaptureError  # noqa: E402
 from engine.contacts import detect_foot_contacts  # noqa: E402
 from engine.gait import FEET, rig_indices  # noqa: E402
-from engine.importer import import_capture  # noqa: E402
+from engine.importer import import_capture, prepare_clips  # noqa: E402
 from engine.segment import foot_points  # noqa: E402
 from engine.walk import synthesize_walk  # noqa: E402
 
@@ -29,12 +27,10 @@ CMU_DIR = ROOT.parent / "shared" / "data" / "cmu"
 ANNOTATIONS = json.loads((ROOT / "tests" / "data" / "cmu_contacts.json").read_text())
 
 
-def strikes(text: str) -> dict[str, np.ndarray]:
-    m = parse_bvh(text)
-    rig = recognise_rig(m.skeleton)
-    m, rig, _ = with_toe_joints(scaled_motion(m, unit_scale(m.skeleton, None)[0]), rig)
-    m, start, _ = trim_glitches(m)
-    pts = foot_points(m, rig)
+def strikes(name: str, text: str) -> dict[str, np.ndarray]:
+    prep = prepare_clips([(name, text)])
+    _, m, start = prep.clips[0]
+    pts = foot_points(m, prep.rig)
     return {f: detect_foot_contacts(*pts[f], m.fps, f).strikes + start for f in FEET}
 
 
@@ -58,7 +54,7 @@ def main() -> int:
     print("heel strikes vs hand annotations (120 fps; offsets detected - annotated, frames)")
     print(f"{'file':12s} {'foot':6s} {'annotated':>9s} {'within 3':>8s} {'max |off|':>9s}  unannotated detections")
     for name, ann in ANNOTATIONS["files"].items():
-        det = strikes((CMU_DIR / name).read_text())
+        det = strikes(name, (CMU_DIR / name).read_text())
         for foot in FEET:
             d = det[foot]
             offs = [int(d[np.argmin(np.abs(d - a))] - a) for a in ann[foot]]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,10 +14,10 @@ from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step
 from .library import Example, Library, ParameterSpec, mirror_example
 from .motion import Motion
-from .segment import (SteadySettings, Step, ankle_height_from_contacts, find_steps, flat_poses, foot_points,
+from .segment import (SteadySettings, ankle_height_from_contacts, find_steps, flat_poses, foot_points,
                       merge_near_duplicates, pin_stance_foot)
 
-__all__ = ["CaptureError", "import_capture"]
+__all__ = ["CaptureError", "PreparedClips", "import_capture", "prepare_clips"]
 
 UNITS = {"forward_m": "m", "lateral_m": "m", "rise_m": "m", "turn_deg": "deg"}
 # A parameter varies in the library only when the examples spread at least this much along it; less is
@@ -48,38 +49,12 @@ def import_capture(
     """
     if not isinstance(library_id, str) or not library_id.strip():
         raise CaptureError("library id must be a non-empty string")
-    if not clips:
-        raise CaptureError("no clips given: pass one or more BVH files")
-    motions = [_parse(name, text) for name, text in clips]
-    first_name, first = motions[0]
-    for name, m in motions[1:]:
-        _same_skeleton(first_name, first, name, m)
-    rig = recognise_rig(first.skeleton, mapping)
-    metres, unit_message = unit_scale(first.skeleton, scale)
-    notes = [unit_message]
-    prepared = []
-    partner = None
-    for name, m in motions:
-        m, rig_full, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
-        partner = partner_map(m.skeleton, rig_full)
-        if partner is not None:
-            m, change = symmetric_motion(m, partner)
-            if change > 0.005:
-                notes.append(f"{name}: left and right bones averaged (up to {100 * change:.1f} cm) so mirror images are exact")
-        m, cut_start, cut_end = trim_glitches(m)
-        if cut_start or cut_end:
-            notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
-        if m.frame_count < MIN_SECONDS * m.fps:
-            raise CaptureError(f"{name}: only {m.frame_count} usable frames ({m.duration:.2f} s); a step needs at least {MIN_SECONDS} s")
-        prepared.append((name, m, cut_start))
-    notes += toe_notes
-    if partner is None:
-        notes.append("left and right joints do not pair up by name: no mirroring")
-    rig = rig_full
+    prep = prepare_clips(clips, scale=scale, mapping=mapping)
+    rig, partner, notes = prep.rig, prep.partner, prep.notes
     found = []
     clip_reports = []
     per_clip = []
-    for name, m, offset in prepared:
+    for name, m, offset in prep.clips:
         points = foot_points(m, rig)
         contacts = {f: detect_foot_contacts(*points[f], m.fps, f, contact_settings) for f in FEET}
         per_clip.append((name, m, offset, points, contacts))
@@ -125,8 +100,8 @@ def import_capture(
     )
     summary = {
         "library": library_id,
-        "unit": unit_message,
-        "scale_to_m": metres,
+        "unit": prep.unit_message,
+        "scale_to_m": prep.metres,
         "rig": rig,
         "ankle_height_m": round(ankle_height, 4),
         "notes": notes,
@@ -144,6 +119,52 @@ def import_capture(
         "interpolation": library.interpolation,
     }
     return library, summary
+
+
+@dataclass
+class PreparedClips:
+    """Clips in metres on one skeleton (toe joints added where missing, left/right averaged, glitches cut)."""
+
+    clips: list[tuple[str, Motion, int]]  # (name, motion, frames dropped at the start)
+    rig: dict[str, str]
+    partner: np.ndarray | None  # left/right joint pairs, None when they do not pair up
+    metres: float
+    unit_message: str
+    notes: list[str]
+
+
+def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = None,
+                  mapping: Mapping[str, str] | None = None) -> PreparedClips:
+    """Parse, check and normalise (name, BVH text) clips for contact detection and segmentation."""
+    if not clips:
+        raise CaptureError("no clips given: pass one or more BVH files")
+    motions = [_parse(name, text) for name, text in clips]
+    first_name, first = motions[0]
+    for name, m in motions[1:]:
+        _same_skeleton(first_name, first, name, m)
+    rig = recognise_rig(first.skeleton, mapping)
+    metres, unit_message = unit_scale(first.skeleton, scale)
+    notes = [unit_message]
+    prepared = []
+    partner = None
+    toe_notes: list[str] = []
+    for name, m in motions:
+        m, full_rig, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
+        partner = partner_map(m.skeleton, full_rig)
+        if partner is not None:
+            m, change = symmetric_motion(m, partner)
+            if change > 0.005:
+                notes.append(f"{name}: left and right bones averaged (up to {100 * change:.1f} cm) so mirror images are exact")
+        m, cut_start, cut_end = trim_glitches(m)
+        if cut_start or cut_end:
+            notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
+        if m.frame_count < MIN_SECONDS * m.fps:
+            raise CaptureError(f"{name}: only {m.frame_count} usable frames ({m.duration:.2f} s); a step needs at least {MIN_SECONDS} s")
+        prepared.append((name, m, cut_start))
+    notes += toe_notes
+    if partner is None:
+        notes.append("left and right joints do not pair up by name: no mirroring")
+    return PreparedClips(prepared, full_rig, partner, metres, unit_message, notes)
 
 
 def _parse(name: str, text: str) -> tuple[str, Motion]:

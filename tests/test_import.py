@@ -12,13 +12,11 @@ import numpy as np
 import pytest
 
 from conftest import CMU_DIR, ROOT
-from engine import quat
 from engine.bvh import parse_bvh, write_bvh
-from engine.capture import (CaptureError, partner_map, recognise_rig, scaled_motion, symmetric_motion, trim_glitches, unit_scale,
-                            with_toe_joints)
+from engine.capture import CaptureError, partner_map, recognise_rig, scaled_motion, symmetric_motion
 from engine.contacts import detect_foot_contacts
 from engine.gait import FEET, footprint, rig_indices, step_parameters
-from engine.importer import import_capture
+from engine.importer import import_capture, prepare_clips
 from engine.library import Example, Library
 from engine.motion import Motion
 from engine.segment import foot_points
@@ -102,11 +100,9 @@ def test_unknown_rig_needs_a_mapping_and_a_mapping_overrides():
 
 def detected_strikes(name: str) -> dict[str, np.ndarray]:
     """Heel strikes the importer's contact stage finds in a CMU file, in the file's frame numbers."""
-    m = parse_bvh(cmu_text(name))
-    rig = recognise_rig(m.skeleton)
-    m, rig, _ = with_toe_joints(scaled_motion(m, unit_scale(m.skeleton, None)[0]), rig)
-    m, start, _ = trim_glitches(m)
-    pts = foot_points(m, rig)
+    prep = prepare_clips([(name, cmu_text(name))])
+    _, m, start = prep.clips[0]
+    pts = foot_points(m, prep.rig)
     return {f: detect_foot_contacts(*pts[f], m.fps, f).strikes + start for f in FEET}
 
 
