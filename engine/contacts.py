@@ -8,7 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, minimum_filter1d
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.ndimage import gaussian_filter1d
 
 
 @dataclass(frozen=True)
@@ -56,9 +57,16 @@ def speeds(points: np.ndarray, fps: float) -> np.ndarray:
 
 
 def height_over_local_ground(heights: np.ndarray, fps: float, window_s: float) -> np.ndarray:
-    """Height (F, ...) above the lowest height reached within ±window_s: the ground under that point."""
-    size = max(1, int(round(2 * window_s * fps)) | 1)
-    return heights - minimum_filter1d(heights, size, axis=0, mode="nearest")
+    """Height (F, ...) above the ground under a point: the lowest height it reached within `window_s`
+    before, or within `window_s` after, whichever is higher (on a step up the ground ahead counts,
+    on a step down the ground behind)."""
+    n = max(1, int(round(window_s * fps))) + 1
+    x = np.asarray(heights, dtype=float)
+    pad = [(n - 1, n - 1)] + [(0, 0)] * (x.ndim - 1)
+    windows = sliding_window_view(np.pad(x, pad, mode="edge"), n, axis=0)  # (F + n - 1, ..., n)
+    before = windows[: x.shape[0]].min(axis=-1)  # frames t-n+1 .. t
+    after = windows[n - 1 :].min(axis=-1)  # frames t .. t+n-1
+    return x - np.maximum(before, after)
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:

@@ -333,3 +333,38 @@ def test_contacts_hold_at_lower_frame_rates(cmu_files):
             for frame in ann[foot]:
                 assert np.abs(got - frame).min() <= ratio + 3, (fps, foot, frame, got)
         assert summary["steps_accepted"] >= 4
+
+
+def synthetic_foot(fps: float, rng: np.random.Generator, noise_m: float):
+    """A foot stepping 0.7 m every 1.1 s over ground rising and falling by up to 0.2 m, with tracking noise.
+
+    Returns ankle (F, 3), toe tip (F, 3) and the true strike frames."""
+    stance_s, swing_s = 0.7, 0.4
+    grounds = np.array([0.0, 0.12, -0.08, 0.2, 0.05, 0.05])
+    frames, ankle, strikes = 0, [], []
+    for i, g in enumerate(grounds):
+        n = int(round(stance_s * fps))
+        ankle.append(np.tile([0.0, g + 0.08, 0.7 * i], (n, 1)))
+        frames += n
+        if i + 1 < len(grounds):
+            m = int(round(swing_s * fps))
+            s = (np.arange(1, m + 1) / (m + 1))
+            ease = s * s * (3 - 2 * s)
+            y = g + 0.08 + (grounds[i + 1] - g) * ease + 0.12 * np.sin(np.pi * s)
+            ankle.append(np.stack([0 * s, y, 0.7 * (i + ease)], axis=1))
+            frames += m
+            strikes.append(frames)
+    ankle = np.concatenate(ankle)
+    toe = ankle + np.array([0.0, -0.07, 0.15])
+    noise = rng.normal(0.0, noise_m, (2,) + ankle.shape)
+    return ankle + noise[0], toe + noise[1], np.array(strikes)
+
+
+@pytest.mark.parametrize("fps", [120, 60, 30])
+def test_contacts_on_noisy_capture_over_uneven_ground(fps):
+    rng = np.random.default_rng(7)
+    ankle, toe, truth = synthetic_foot(fps, rng, noise_m=0.003)
+    c = detect_foot_contacts(ankle, toe, fps)
+    assert len(c.strikes) == len(truth)  # no noise-made contacts, none lost on the high or low ground
+    assert np.abs(c.strikes - truth).max() <= max(2, round(0.02 * fps))
+    assert len(c.toe_offs) == len(truth)
