@@ -146,7 +146,7 @@ def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, 
     k1 = lifts[0]
     flight = int(np.sum(~sw[k0 : k3 + 1] & ~st[k0 : k3 + 1]))
     if flight:
-        return f"both feet are off the ground for {flight} frames (a hop or a run)"
+        return f"both feet are off the ground for {flight} frames (a hop, a run or a jump down)"
     if not st[k0 : k3 + 1].all():
         return "the stance foot lifts during the step (a hop)"
     # K2: the swing ankle passes the stance ankle along the stance foot's heading.
