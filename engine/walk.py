@@ -36,6 +36,7 @@ import numpy as np
 from . import quat
 from .footlock import FootTarget, Leg, chain_to, chain_transforms, foot_points, lock_legs, make_legs, smooth_lift
 from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
+from .gait import wrap_angle as gait_wrap
 from .motion import Motion
 from .terrain import Terrain, TerrainError
 
@@ -785,7 +786,7 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         ankles[foot], points[foot] = ankle, pts
 
     per_footstep = []
-    all_h, all_v, skates = [], [], []
+    all_h, all_v, skates, yaws = [], [], [], []
     for fs in synth.footsteps:
         foot = fs.foot
         standing = on[foot] == fs.index
@@ -803,6 +804,10 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
             a = ankles[foot][sel]
             entry["skate_m"] = float(np.max(np.linalg.norm(a - a[0], axis=-1)))
             skates.append(entry["skate_m"])
+            heading = points[foot][sel, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw
+            turn = np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs.yaw))
+            entry["yaw_max_deg"] = float(np.max(np.abs(turn)))
+            yaws.append(entry["yaw_max_deg"])
         if sel.any():
             h = np.linalg.norm(ankles[foot][sel][:, [0, 2]] - fs.position[[0, 2]], axis=-1)
             entry["horizontal_max_m"], entry["horizontal_mean_m"] = _stats(h)
@@ -841,6 +846,7 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         "footprint_vertical_max_m": v_max,
         "footprint_vertical_mean_m": v_mean,
         "foot_skate_max_m": max(skates) if skates else None,
+        "footprint_yaw_max_deg": max(yaws) if yaws else None,
         "join_angular_speed_max_deg_s": join_max,
         "inside_angular_speed_max_deg_s": inside_max,
         "join_to_inside_ratio": join_max / inside_max if inside_max > 0 else None,

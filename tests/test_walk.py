@@ -255,12 +255,15 @@ def mid_stance_frames(walk, j):
 def test_course_with_foot_locking_plants_every_foot(course_walks, library, name):
     walk = course_walks[name, True]
     geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
-    worst_h = worst_v = worst_skate = 0.0
+    worst_h = worst_v = worst_skate = worst_yaw = 0.0
     for j, fp in enumerate(walk.footsteps[:-1]):
         frames = mid_stance_frames(walk, j)
         assert len(frames) >= 5
         ankle, pts = (g[frames] for g in geometry[fp["foot"]])
         target = np.array(fp["position"])
+        heading = pts[:, 1] - ankle
+        yaw = np.degrees(np.arctan2(heading[:, 0], heading[:, 2])) - fp["yaw_deg"]
+        worst_yaw = max(worst_yaw, np.abs((yaw + 180.0) % 360.0 - 180.0).max())
         worst_h = max(worst_h, np.linalg.norm(ankle[:, [0, 2]] - target[[0, 2]], axis=-1).max())
         lowest = np.minimum(ankle[:, 1], pts[:, :, 1].min(axis=1))
         worst_v = max(worst_v, np.abs(lowest - target[1]).max())
@@ -268,6 +271,7 @@ def test_course_with_foot_locking_plants_every_foot(course_walks, library, name)
     assert worst_h <= 0.01, f"{name}: ankle {worst_h * 100:.2f} cm off its footprint"
     assert worst_v <= 0.01, f"{name}: foot {worst_v * 100:.2f} cm off its footprint's height"
     assert worst_skate <= 0.005, f"{name}: standing ankle drifts {worst_skate * 1000:.1f} mm"
+    assert worst_yaw <= 2.0, f"{name}: standing foot {worst_yaw:.1f}° off its footprint's heading"
     # the last footprint is reached at the closing heel strike
     last = walk.footsteps[-1]
     ankle = geometry[last["foot"]][0][-1]
