@@ -51,14 +51,6 @@ class FootTarget:
     softness: np.ndarray | None = None  # (F,) metres: soft reach near full extension (no knee snap)
 
 
-def chain_to(parents: np.ndarray, joint: int) -> tuple[int, ...]:
-    out = []
-    while joint >= 0:
-        out.append(int(joint))
-        joint = int(parents[joint])
-    return tuple(out[::-1])
-
-
 def chain_transforms(
     skeleton: Skeleton, chain: tuple[int, ...], root_positions: np.ndarray, rotations: np.ndarray
 ) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
@@ -85,7 +77,7 @@ def make_legs(
     legs = {}
     for foot in FEET:
         hip, knee, ankle, toe = (idx[f"{foot}_{r}"] for r in ("hip", "knee", "ankle", "toe"))
-        chain = chain_to(skeleton.parents, ankle)
+        chain = tuple(skeleton.chain(ankle))
         if chain[-3:] != (hip, knee, ankle):
             raise ValueError(f"{foot} leg: ankle's parent must be the knee and the knee's the hip")
         pole = np.array([0.0, 0.0, 1.0])

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import quat
-from .footlock import FootTarget, Leg, chain_to, chain_transforms, foot_points, lock_legs, make_legs, smooth_lift
+from .footlock import FootTarget, Leg, chain_transforms, foot_points, lock_legs, make_legs, smooth_lift
 from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
 from .gait import wrap_angle as gait_wrap
 from .motion import Motion
@@ -288,7 +288,7 @@ def library_legs(library) -> dict[str, Leg]:
         samples.append((root, rot))
         stance = other_foot(swing)
         ankle = library.skeleton.index(library.rig[f"{stance}_ankle"])
-        grot, _ = chain_transforms(library.skeleton, chain_to(library.skeleton.parents, ankle), root, rot)
+        grot, _ = chain_transforms(library.skeleton, tuple(library.skeleton.chain(ankle)), root, rot)
         flat[stance] = grot[ankle][10]  # mid-stance (the stance frame has yaw 0)
     root = np.concatenate([s[0] for s in samples])
     rot = np.concatenate([s[1] for s in samples])
