@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import os
+import threading
 from importlib.util import find_spec
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
@@ -46,6 +48,8 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     )
     app.state.settings = settings
     app.state.registry = registry
+    # More threads than cores only adds GIL contention and per-thread memory arenas to CPU-bound synthesis.
+    app.state.synthesis_slots = threading.BoundedSemaphore(settings.max_parallel_synthesis or os.cpu_count() or 2)
     install_error_handlers(app)
     for name in ROUTER_MODULES + [n for n in OPTIONAL_ROUTER_MODULES if find_spec(f"service.routers.{n}")]:
         app.include_router(importlib.import_module(f"service.routers.{name}").router)

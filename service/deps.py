@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hmac
+import threading
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Path, Request
@@ -21,6 +22,11 @@ def get_settings(request: Request) -> Settings:
 
 def get_registry(request: Request) -> Registry:
     return request.app.state.registry
+
+
+def get_synthesis_slots(request: Request) -> threading.BoundedSemaphore:
+    """Held while a walk or step is synthesised and serialised (sync endpoints run in the thread pool)."""
+    return request.app.state.synthesis_slots
 
 
 def get_library(
@@ -47,4 +53,5 @@ def require_api_key(
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RegistryDep = Annotated[Registry, Depends(get_registry)]
+SlotsDep = Annotated[threading.BoundedSemaphore, Depends(get_synthesis_slots)]
 LibraryDep = Annotated[tuple[str, Any], Depends(get_library)]

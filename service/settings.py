@@ -23,5 +23,8 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(4_000_000, ge=1024, description="Largest JSON request body.")
     max_upload_bytes: int = Field(64_000_000, ge=1024, description="Largest multipart import body.")
     max_terrain_cells: int = Field(1_000_000, ge=1, description="Most heightfield samples in one terrain.")
+    max_parallel_synthesis: int = Field(
+        0, ge=0, description="Walks/steps synthesised at once (CPU-bound under the GIL); 0 = one per CPU core."
+    )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)

@@ -10,7 +10,7 @@ from fastapi.responses import Response
 from engine.gait import STEP_PARAMETERS
 from engine.walk import iter_walk, synthesize_walk, validate_walk
 
-from service.deps import LibraryDep, SettingsDep
+from service.deps import LibraryDep, SettingsDep, SlotsDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
 from service.payloads import ORJSONResponse
 from service.routers.common import MOTION_RESPONSES, error_responses, invalid, motion_answer, stream_answer
@@ -51,7 +51,7 @@ def walk_arguments(body: WalkRequest) -> tuple[list[dict], dict[str, Any]]:
 
 
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
-def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep) -> Response:
+def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
     """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3.
 
     `format=ndjson` streams: the frames of each step leave as soon as that step is synthesised.
@@ -64,8 +64,9 @@ def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep) -> Respo
         # a time: the engine synthesises a known list in large vectorised batches, an iterator step by step.
         validate_walk(lib, footsteps, fps=options["fps"], strict=options["strict"], terrain=options["terrain"])
         return stream_walk(library_id, lib, iter_walk(lib, iter(footsteps), **options), options["fps"])
-    result = synthesize_walk(lib, footsteps, **options)
-    return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
+    with slots:
+        result = synthesize_walk(lib, footsteps, **options)
+        return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
 
 def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float) -> Response:
@@ -87,14 +88,15 @@ def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float) -> Resp
 
 
 @router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")
-def step(body: StepRequest, library: LibraryDep, settings: SettingsDep) -> Response:
+def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
     """One blended step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped."""
     library_id, lib = library
     check_fps(body.fps, settings)
     check_params(lib, body.params)
     params, clamped = lib.clamp(body.params)
-    blend = lib.blend(params, body.foot)
-    motion = blend.to_motion(body.fps)
+    with slots:
+        blend = lib.blend(params, body.foot)
+        motion = blend.to_motion(body.fps)
     steps = [
         {
             "footstep": 0,

@@ -1,0 +1,75 @@
+"""`stopy openapi` (the committed document matches the app), `stopy serve`, and the Docker files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from service.cli import build_parser
+from service.commands.openapi import openapi_text
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ROOT / "openapi" / "openapi.json"
+
+
+def test_committed_openapi_matches_the_app():
+    assert COMMITTED.is_file(), "openapi/openapi.json is missing: run `stopy openapi`"
+    assert json.loads(COMMITTED.read_text()) == json.loads(openapi_text()), (
+        "openapi/openapi.json drifted from the app: run `stopy openapi` and commit it"
+    )
+
+
+def test_openapi_command_writes_the_document(tmp_path):
+    from service.commands import openapi as command
+
+    target = tmp_path / "out" / "openapi.json"
+    args = build_parser().parse_args(["openapi", "-o", str(target)])
+    assert args.run is command.run
+    assert args.run(args) == 0
+    schema = json.loads(target.read_text())
+    paths = schema["paths"]
+    for path in (
+        "/health",
+        "/v1/libraries",
+        "/v1/libraries/{id}",
+        "/v1/libraries/{id}/walk",
+        "/v1/libraries/{id}/step",
+        "/v1/libraries/{id}/weights",
+    ):
+        assert path in paths, path
+    walk = paths["/v1/libraries/{id}/walk"]["post"]
+    assert set(walk["responses"]["200"]["content"]) == {"application/json", "application/x-bvh", "application/x-ndjson"}
+    body_ref = walk["requestBody"]["content"]["application/json"]["schema"]["$ref"].rsplit("/", 1)[-1]
+    assert schema["components"]["schemas"][body_ref]["examples"], "the walk request carries an example"
+
+
+
+def test_serve_command_defaults_to_loopback(monkeypatch):
+    from service.commands import serve
+
+    calls = []
+    monkeypatch.setattr("uvicorn.run", lambda app, **kwargs: calls.append((app, kwargs)))
+    parser = build_parser()
+    args = parser.parse_args(["serve"])
+    assert (args.host, args.port) == ("127.0.0.1", 8000) and args.run is serve.run
+    assert args.run(parser.parse_args(["serve", "--host", "0.0.0.0", "--port", "8123"])) == 0
+    app, kwargs = calls[0]
+    assert (kwargs["host"], kwargs["port"]) == ("0.0.0.0", 8123)
+    assert {"/health", "/v1/libraries/{id}/walk"} <= set(app.openapi()["paths"])
+
+
+def test_docker_image_runs_the_service_unprivileged_with_a_healthcheck():
+    dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
+    lines = [line.strip() for line in dockerfile.splitlines() if line.strip() and not line.startswith("#")]
+    assert lines[0].startswith("FROM python:") and "slim" in lines[0]
+    users = [line.split()[1] for line in lines if line.startswith("USER ")]
+    assert users and users[-1] not in ("root", "0")
+    healthcheck = next(line for line in lines if line.startswith("HEALTHCHECK"))
+    assert "/health" in dockerfile[dockerfile.index("HEALTHCHECK"):]
+    command = json.loads([line for line in lines if line.startswith("CMD ")][-1].removeprefix("CMD "))
+    assert command[:2] == ["stopy", "serve"] and command[command.index("--host") + 1] == "0.0.0.0"
+    for copied in ("engine", "service", "examples", "pyproject.toml"):
+        assert any(line.startswith("COPY ") and copied in line for line in lines), copied
+    compose = (ROOT / "docker" / "compose.yaml").read_text()
+    assert "dockerfile: docker/Dockerfile" in compose and "8000:8000" in compose
+    assert healthcheck
