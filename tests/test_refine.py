@@ -60,3 +60,28 @@ def test_refine_on_an_analytic_parameter_map():
     target = np.array([0.4, 0.6])
     x, err = solve_realising_point(CardinalWeights.fit(p), realised, target, 8)
     assert err < 1e-6
+
+
+def test_walking_library_refines_with_the_walking_measure_and_mirrors():
+    from engine.library import Example, ParameterSpec
+    from engine.procedural import ANKLE_HEIGHT, HUMANOID_RIG, generate_step, humanoid_skeleton
+
+    examples = []
+    for i, (f, t) in enumerate((f, t) for f in (0.3, 0.6, 0.9) for t in (-40.0, 0.0, 40.0)):
+        motion, keys = generate_step({"forward_m": f, "turn_deg": t}, "left", 30.0)
+        examples.append(Example(f"w{i}", "left", np.array([f, t]), keys, motion))
+    specs = [ParameterSpec("forward_m", "m", 0.3, 0.9, 0.6), ParameterSpec("turn_deg", "deg", -40.0, 40.0, 0.0)]
+    lib = Library.build("walk9", "Walk", humanoid_skeleton(), examples, specs, HUMANOID_RIG, ankle_height=ANKLE_HEIGHT)
+    info = lib.interpolation
+    print({k: info[k] for k in ("max_error_before", "max_error_after", "mean_error_before", "mean_error_after")})
+    assert info["feet"]["left"]["refined"] and info["feet"]["right"]["mirrored_from"] == "left"
+    assert info["max_error_before"] > info["max_error_after"]
+    # the right foot's blend is the mirror image of the left one's, so it measures the same
+    from engine.gait import measure_step
+
+    p = {"forward_m": 0.45, "turn_deg": 25.0}
+    got = {}
+    for foot in ("left", "right"):
+        step = lib.blend(p, foot, exact=True)
+        got[foot] = measure_step(step.to_motion(60), step.keytimes - step.keytimes[0], HUMANOID_RIG, foot, ANKLE_HEIGHT)
+    np.testing.assert_allclose(got["left"], got["right"], atol=1e-6)
