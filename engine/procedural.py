@@ -59,7 +59,8 @@ def _reach(knee_deg: float) -> float:
 
 
 HEEL_STRIKE_KNEE = 15.0
-FLIGHT_KNEE = 20.0  # least knee flexion in mid-swing  # degrees of knee flexion when the heel strikes
+FLIGHT_KNEE = 20.0  # least knee flexion in mid-swing
+ANKLE_RANGE = (-35.0, 45.0)  # degrees of ankle flexion (dorsiflexion negative) the swing foot keeps to  # degrees of knee flexion when the heel strikes
 MIN_KNEE = 10.0  # least knee flexion in stance
 TOE_OFF_KNEE = 25.0  # knee flexion at toe-off
 PRE_SWING = 0.4  # the knee starts flexing this long (step fractions) before toe-off
@@ -240,7 +241,7 @@ def _lowest_offset(pitch, toe_bend):
     return -np.minimum(np.minimum(heel, ball), tip)
 
 
-def _foot_track(tau, start, end, style: _Style):
+def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     """Ankle position (T, 3), foot pitch, foot yaw and toe bend (T,) for a foot whose contact at
     footprint `start` begins at tau = 0, flies at tau in [1 + TOE_OFF, 2) and lands on `end` at tau = 2."""
     tau = np.asarray(tau, dtype=float)
@@ -284,6 +285,8 @@ def _foot_track(tau, start, end, style: _Style):
         [2.0 * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
     )
     flight_pitch = pitch_curve(u)
+    if pitch_offset is not None:  # the ankle kept within its range (see _left_step), zero at the flight's ends
+        flight_pitch = flight_pitch + pitch_offset
     toe_hold = 1.0 - _smoothstep(u / 0.7)  # the toe stays level while it is near the ground
     flight_toe = -flight_pitch * toe_hold
 
@@ -291,6 +294,9 @@ def _foot_track(tau, start, end, style: _Style):
     # then down to the heel strike; the peak comes early on climbs and late on descents.
     upk = style.peak_at
     pitch_pk = float(pitch_curve(upk))
+    in_flight = (u > 0.0) & (u < 1.0)
+    if pitch_offset is not None and in_flight.any():
+        pitch_pk += float(np.interp(upk, u[in_flight], pitch_offset[in_flight]))
     toe_pk = -pitch_pk * (1.0 - _smoothstep(upk / 0.7))
     y_peak = max(pa[1], pb[1]) + style.clearance + float(_lowest_offset(np.array(pitch_pk), np.array(toe_pk)))
     y_peak = max(y_peak, ankle1[1] + 0.02)
@@ -378,115 +384,129 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
     keytimes = np.array([0.0, TOE_OFF, k2, 1.0]) * duration
     tau = t / duration
 
-    r_ankle, r_pitch, r_yaw, r_toe = _foot_track(tau, stance, fp[2], style)
-    l_ankle, l_pitch, l_yaw, l_toe = _foot_track(tau + 1.0, swing, fp[1], style)
+    def solve(l_pitch_offset):
+        r_ankle, r_pitch, r_yaw, r_toe = _foot_track(tau, stance, fp[2], style)
+        l_ankle, l_pitch, l_yaw, l_toe = _foot_track(tau + 1.0, swing, fp[1], style, l_pitch_offset)
 
-    # Pelvis: Catmull-Rom through mid-stance points over each footprint (pushed toward the midline,
-    # sway toward the stance foot), one knot per step, footprint 0's mid-step; plus the pendulum bob.
-    js = np.arange(-2, 3)
-    pos = {j: fp[j][0] for j in range(-3, 4)}
-    mids = []
-    for j in js:
-        mid = 0.5 * pos[j] + 0.25 * (pos[j - 1] + pos[j + 1])
-        side = pos[j] - mid
-        side[1] = 0.0
-        n = np.linalg.norm(side)
-        side = side / n if n > 1e-6 else np.array([1.0 if j % 2 else -1.0, 0.0, 0.0])
-        point = mid + style.sway * side
-        point[1] = pos[j][1] + ANKLE_HEIGHT + STANCE_REACH + HIP_DROP
-        mids.append(point)
-    mids = np.array(mids)
-    s = 1.5 + tau  # knot index of footprint 0 is 2 in `mids`, reached at tau = MID_STANCE
-    root = _catmull_rom(mids, s)
-    phase = 2.0 * np.pi * (tau - MID_STANCE)
-    root[:, 1] -= style.bob * 0.5 * (1.0 - np.cos(phase))
+        # Pelvis: Catmull-Rom through mid-stance points over each footprint (pushed toward the midline,
+        # sway toward the stance foot), one knot per step, footprint 0's mid-step; plus the pendulum bob.
+        js = np.arange(-2, 3)
+        pos = {j: fp[j][0] for j in range(-3, 4)}
+        mids = []
+        for j in js:
+            mid = 0.5 * pos[j] + 0.25 * (pos[j - 1] + pos[j + 1])
+            side = pos[j] - mid
+            side[1] = 0.0
+            n = np.linalg.norm(side)
+            side = side / n if n > 1e-6 else np.array([1.0 if j % 2 else -1.0, 0.0, 0.0])
+            point = mid + style.sway * side
+            point[1] = pos[j][1] + ANKLE_HEIGHT + STANCE_REACH + HIP_DROP
+            mids.append(point)
+        mids = np.array(mids)
+        s = 1.5 + tau  # knot index of footprint 0 is 2 in `mids`, reached at tau = MID_STANCE
+        root = _catmull_rom(mids, s)
+        phase = 2.0 * np.pi * (tau - MID_STANCE)
+        root[:, 1] -= style.bob * 0.5 * (1.0 - np.cos(phase))
 
-    heading = 0.5 * np.radians(p["turn_deg"])  # steady state: every step's heading is halfway between its feet
-    cyc = np.pi * tau
-    pelvis_yaw = heading + style.pelvis_yaw * np.cos(cyc)
-    pelvis_rot = quat.mul(
-        quat.from_yaw(pelvis_yaw), quat.mul(_rot_x(np.full_like(t, 0.3 * style.lean)), _rot_z(-style.pelvis_roll * np.sin(cyc)))
-    )
-
-    # Double support: dip the pelvis (periodically, centred on the heel strikes) as far as the landing
-    # leg needs to arrive with the knee bent HEEL_STRIKE_KNEE; then, as a safety, lower it wherever a
-    # leg would still have to straighten beyond MAX_REACH.
-    def shortfall(root_y, reach_l, reach_r):
-        out = []
-        for side, ankle, reach in ((1.0, l_ankle, reach_l), (-1.0, r_ankle, reach_r)):
-            hip = np.column_stack([root[:, 0], root_y, root[:, 2]])
-            hip = hip + quat.mul_vec(pelvis_rot, np.array([side * HIP_WIDTH, -HIP_DROP, 0.0]))
-            d = hip - ankle
-            horiz = np.hypot(d[:, 0], d[:, 2])
-            out.append(d[:, 1] - np.sqrt(np.maximum(reach**2 - horiz**2, 1e-6)))
-        return out
-
-    # In flight the swing foot's exact place does not matter: pull its target toward the hip where the
-    # leg would straighten (knee >= FLIGHT_KNEE), fading out toward toe-off and heel strike, instead of
-    # dragging the pelvis down.
-    u = np.clip((tau + 1.0 - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
-    free = _smoothstep(u / 0.15) * _smoothstep((1.0 - u) / 0.3)
-    hip = root + quat.mul_vec(pelvis_rot, np.array([HIP_WIDTH, -HIP_DROP, 0.0]))
-    reach = np.linalg.norm(l_ankle - hip, axis=-1)
-    limit = _reach(FLIGHT_KNEE)
-    capped = reach - _soft_clearance(reach - limit, 0.03)
-    scale = 1.0 + free * (capped / np.maximum(reach, 1e-9) - 1.0)
-    l_ankle = hip + (l_ankle - hip) * scale[:, None]
-
-    landing_short = max(float(shortfall(root[:, 1], _reach(HEEL_STRIKE_KNEE), MAX_REACH)[0][-1]), 0.0)
-    root[:, 1] -= landing_short * (0.5 + 0.5 * np.cos(2.0 * np.pi * tau)) ** 2
-    drops = shortfall(root[:, 1], _contact_reach(tau + 1.0), _contact_reach(tau))
-    root[:, 1] -= _periodic_envelope(np.maximum(_soft_clearance(drops[0]), _soft_clearance(drops[1])))
-
-    rotations = quat.identity((t.size, skel.joint_count))
-    J = skel.index
-    rotations[:, J("Hips")] = pelvis_rot
-
-    # Spine counter-rotates and leans; the head stays level, looking along the heading.
-    thorax = quat.mul(quat.from_yaw(heading - 0.7 * style.pelvis_yaw * np.cos(cyc)), _rot_x(np.full_like(t, style.lean)))
-    spine = quat.mul(quat.inv(pelvis_rot), thorax)
-    for name in ("Spine", "Spine1", "Spine2"):
-        rotations[:, J(name)] = quat.slerp(quat.identity(t.size), spine, np.full(t.size, 1.0 / 3.0))
-    head = quat.mul(quat.from_yaw(np.full_like(t, heading)), _rot_x(np.full_like(t, style.head_pitch)))
-    neck = quat.mul(quat.inv(thorax), head)
-    for name in ("Neck", "Head"):
-        rotations[:, J(name)] = quat.slerp(quat.identity(t.size), neck, np.full(t.size, 0.5))
-
-    # Arms swing opposite to the legs (left arm forward while the right leg is forward, at K0).
-    swing = style.arm_swing * np.cos(cyc)
-    back = 0.7 * style.lean  # arms hang closer to vertical when the trunk leans
-    for side, flex in ((1.0, swing), (-1.0, -swing)):
-        arm = quat.mul(_rot_x(back - flex), _rot_z(np.full_like(t, -side * ARM_DOWN)))
-        elbow_axis = quat.mul_vec(_rot_z(side * ARM_DOWN), np.array([1.0, 0.0, 0.0]))
-        bend = style.elbow * (1.0 + 0.5 * flex / max(style.arm_swing, 1e-6))
-        prefix = "Left" if side > 0 else "Right"
-        rotations[:, J(prefix + "Arm")] = arm
-        rotations[:, J(prefix + "ForeArm")] = quat.from_axis_angle(np.broadcast_to(elbow_axis, (t.size, 3)), -bend)
-
-    # Legs: two-bone IK to the ankle targets, knees toward the feet's headings; then feet and toes.
-    local = np.broadcast_to(skel.offsets, (t.size, skel.joint_count, 3)).copy()
-    local[:, 0] = root
-    for prefix, ankle, pitch, yaw, toe in (
-        ("Left", l_ankle, l_pitch, l_yaw, l_toe),
-        ("Right", r_ankle, r_pitch, r_yaw, r_toe),
-    ):
-        hip_j, knee_j, foot_j, toe_j = (J(prefix + n) for n in ("UpLeg", "Leg", "Foot", "ToeBase"))
-        prebend = _rot_x(np.full_like(t, 0.3))
-        hip_pos = root + quat.mul_vec(pelvis_rot, skel.offsets[hip_j])
-        knee_pos = hip_pos + quat.mul_vec(pelvis_rot, skel.offsets[knee_j])
-        knee_rot = quat.mul(pelvis_rot, prebend)
-        ankle_pos = knee_pos + quat.mul_vec(knee_rot, skel.offsets[foot_j])
-        pole = np.stack([np.sin(yaw), np.zeros_like(yaw), np.cos(yaw)], axis=-1)
-        hip_local, knee_local = two_bone_ik_local(
-            pelvis_rot, pelvis_rot, knee_rot, hip_pos, knee_pos, ankle_pos, ankle, pole
+        heading = 0.5 * np.radians(p["turn_deg"])  # steady state: every step's heading is halfway between its feet
+        cyc = np.pi * tau
+        pelvis_yaw = heading + style.pelvis_yaw * np.cos(cyc)
+        pelvis_rot = quat.mul(
+            quat.from_yaw(pelvis_yaw), quat.mul(_rot_x(np.full_like(t, 0.3 * style.lean)), _rot_z(-style.pelvis_roll * np.sin(cyc)))
         )
-        rotations[:, hip_j] = hip_local
-        rotations[:, knee_j] = knee_local
-        knee_global = quat.mul(pelvis_rot, quat.mul(hip_local, knee_local))
-        foot_global = quat.mul(quat.from_yaw(yaw), _rot_x(pitch))
-        rotations[:, foot_j] = quat.mul(quat.inv(knee_global), foot_global)
-        rotations[:, toe_j] = _rot_x(toe)
 
+        # Double support: dip the pelvis (periodically, centred on the heel strikes) as far as the landing
+        # leg needs to arrive with the knee bent HEEL_STRIKE_KNEE; then, as a safety, lower it wherever a
+        # leg would still have to straighten beyond MAX_REACH.
+        def shortfall(root_y, reach_l, reach_r):
+            out = []
+            for side, ankle, reach in ((1.0, l_ankle, reach_l), (-1.0, r_ankle, reach_r)):
+                hip = np.column_stack([root[:, 0], root_y, root[:, 2]])
+                hip = hip + quat.mul_vec(pelvis_rot, np.array([side * HIP_WIDTH, -HIP_DROP, 0.0]))
+                d = hip - ankle
+                horiz = np.hypot(d[:, 0], d[:, 2])
+                out.append(d[:, 1] - np.sqrt(np.maximum(reach**2 - horiz**2, 1e-6)))
+            return out
+
+        # In flight the swing foot's exact place does not matter: pull its target toward the hip where the
+        # leg would straighten (knee >= FLIGHT_KNEE), fading out toward toe-off and heel strike, instead of
+        # dragging the pelvis down.
+        u = np.clip((tau + 1.0 - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
+        free = _smoothstep(u / 0.15) * _smoothstep((1.0 - u) / 0.3)
+        hip = root + quat.mul_vec(pelvis_rot, np.array([HIP_WIDTH, -HIP_DROP, 0.0]))
+        reach = np.linalg.norm(l_ankle - hip, axis=-1)
+        limit = _reach(FLIGHT_KNEE)
+        capped = reach - _soft_clearance(reach - limit, 0.03)
+        scale = 1.0 + free * (capped / np.maximum(reach, 1e-9) - 1.0)
+        l_ankle = hip + (l_ankle - hip) * scale[:, None]
+
+        landing_short = max(float(shortfall(root[:, 1], _reach(HEEL_STRIKE_KNEE), MAX_REACH)[0][-1]), 0.0)
+        root[:, 1] -= landing_short * (0.5 + 0.5 * np.cos(2.0 * np.pi * tau)) ** 2
+        drops = shortfall(root[:, 1], _contact_reach(tau + 1.0), _contact_reach(tau))
+        root[:, 1] -= _periodic_envelope(np.maximum(_soft_clearance(drops[0]), _soft_clearance(drops[1])))
+
+        rotations = quat.identity((t.size, skel.joint_count))
+        J = skel.index
+        rotations[:, J("Hips")] = pelvis_rot
+
+        # Spine counter-rotates and leans; the head stays level, looking along the heading.
+        thorax = quat.mul(quat.from_yaw(heading - 0.7 * style.pelvis_yaw * np.cos(cyc)), _rot_x(np.full_like(t, style.lean)))
+        spine = quat.mul(quat.inv(pelvis_rot), thorax)
+        for name in ("Spine", "Spine1", "Spine2"):
+            rotations[:, J(name)] = quat.slerp(quat.identity(t.size), spine, np.full(t.size, 1.0 / 3.0))
+        head = quat.mul(quat.from_yaw(np.full_like(t, heading)), _rot_x(np.full_like(t, style.head_pitch)))
+        neck = quat.mul(quat.inv(thorax), head)
+        for name in ("Neck", "Head"):
+            rotations[:, J(name)] = quat.slerp(quat.identity(t.size), neck, np.full(t.size, 0.5))
+
+        # Arms swing opposite to the legs (left arm forward while the right leg is forward, at K0).
+        arm_flex = style.arm_swing * np.cos(cyc)
+        back = 0.7 * style.lean  # arms hang closer to vertical when the trunk leans
+        for side, flex in ((1.0, arm_flex), (-1.0, -arm_flex)):
+            arm = quat.mul(_rot_x(back - flex), _rot_z(np.full_like(t, -side * ARM_DOWN)))
+            elbow_axis = quat.mul_vec(_rot_z(side * ARM_DOWN), np.array([1.0, 0.0, 0.0]))
+            bend = style.elbow * (1.0 + 0.5 * flex / max(style.arm_swing, 1e-6))
+            prefix = "Left" if side > 0 else "Right"
+            rotations[:, J(prefix + "Arm")] = arm
+            rotations[:, J(prefix + "ForeArm")] = quat.from_axis_angle(np.broadcast_to(elbow_axis, (t.size, 3)), -bend)
+
+        # Legs: two-bone IK to the ankle targets, knees toward the feet's headings; then feet and toes.
+        local = np.broadcast_to(skel.offsets, (t.size, skel.joint_count, 3)).copy()
+        local[:, 0] = root
+        for prefix, ankle, pitch, yaw, toe in (
+            ("Left", l_ankle, l_pitch, l_yaw, l_toe),
+            ("Right", r_ankle, r_pitch, r_yaw, r_toe),
+        ):
+            hip_j, knee_j, foot_j, toe_j = (J(prefix + n) for n in ("UpLeg", "Leg", "Foot", "ToeBase"))
+            prebend = _rot_x(np.full_like(t, 0.3))
+            hip_pos = root + quat.mul_vec(pelvis_rot, skel.offsets[hip_j])
+            knee_pos = hip_pos + quat.mul_vec(pelvis_rot, skel.offsets[knee_j])
+            knee_rot = quat.mul(pelvis_rot, prebend)
+            ankle_pos = knee_pos + quat.mul_vec(knee_rot, skel.offsets[foot_j])
+            pole = np.stack([np.sin(yaw), np.zeros_like(yaw), np.cos(yaw)], axis=-1)
+            hip_local, knee_local = two_bone_ik_local(
+                pelvis_rot, pelvis_rot, knee_rot, hip_pos, knee_pos, ankle_pos, ankle, pole
+            )
+            rotations[:, hip_j] = hip_local
+            rotations[:, knee_j] = knee_local
+            knee_global = quat.mul(pelvis_rot, quat.mul(hip_local, knee_local))
+            foot_global = quat.mul(quat.from_yaw(yaw), _rot_x(pitch))
+            rotations[:, foot_j] = quat.mul(quat.inv(knee_global), foot_global)
+            rotations[:, toe_j] = _rot_x(toe)
+        return root, rotations
+
+    # The swing foot's pitch is planned in the world; where that would bend the ankle beyond its range
+    # (a level foot under a steeply flexed knee on stairs), the second pass pitches the foot with the shin.
+    root, rotations = solve(None)
+    left_foot = rotations[:, skel.index("LeftFoot")]
+    flex = 2.0 * np.arctan2(left_foot[:, 0], left_foot[:, 3])  # ankle plantarflexion (+) / dorsiflexion (-)
+    flex = np.angle(np.exp(1j * flex))
+    lo, hi, w = np.radians(ANKLE_RANGE[0]), np.radians(ANKLE_RANGE[1]), np.radians(5.0)
+    kept = flex + _soft_clearance(lo - flex, w)
+    kept = kept - _soft_clearance(kept - hi, w)
+    u = np.clip((tau - TOE_OFF) / FLIGHT, 0.0, 1.0)
+    fade = _smoothstep(u / 0.2) * _smoothstep((1.0 - u) / 0.25)
+    root, rotations = solve((kept - flex) * fade)
     rotations = quat.unroll(quat.normalize(rotations), axis=0)
     return Motion(skel, fps, root, rotations), keytimes
 
@@ -617,7 +637,8 @@ def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping
     swing_clearance_m: highest lowest-point of the swing foot in flight above the higher of its two grounds
     (i-2 at -rise in steady state, i at +rise); penetration_m: deepest foot point below its ground (stance
     foot: 0; swing foot: its take-off ground before K1, the lower of both in flight, its landing ground at
-    K3); knee_min_deg/knee_max_deg: signed knee flexion (negative = hyperextension); max_speed_deg_s and
+    K3); knee_min_deg/knee_max_deg: signed knee flexion (negative = hyperextension); ankle_min_deg/
+    ankle_max_deg: ankle flexion about its own axis (dorsiflexion negative); max_speed_deg_s and
     max_knee_speed_deg_s: joint angular speeds between frames.
     """
     p = _params(params)
@@ -644,6 +665,11 @@ def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping
 
     knees = [quat.to_scaled_axis(motion.rotations[:, skel.index(s + "Leg")])[:, 0] for s in ("Left", "Right")]
     knees = np.degrees(np.stack(knees))
+    ankles = []
+    for s in ("Left", "Right"):
+        q = motion.rotations[:, skel.index(s + "Foot")]
+        ankles.append(np.angle(np.exp(2j * np.arctan2(q[:, 0], q[:, 3]))))  # about the ankle's own X
+    ankles = np.degrees(np.stack(ankles))
     rel = quat.mul(quat.inv(motion.rotations[:-1]), motion.rotations[1:])
     speed = np.degrees(quat.angle(rel)) * motion.fps
     knee_cols = [skel.index("LeftLeg"), skel.index("RightLeg")]
@@ -653,6 +679,8 @@ def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping
         "penetration_m": penetration,
         "knee_min_deg": float(knees.min()),
         "knee_max_deg": float(knees.max()),
+        "ankle_min_deg": float(ankles.min()),
+        "ankle_max_deg": float(ankles.max()),
         "max_speed_deg_s": float(speed.max()),
         "max_knee_speed_deg_s": float(speed[:, knee_cols].max()),
     }

@@ -55,7 +55,7 @@ def test_every_example_is_plausible(default_library):
         assert c["stance_drift_m"] < 0.001, (e.name, c)
         assert c["swing_clearance_m"] >= 0.03, (e.name, c)
         assert c["penetration_m"] < 0.001, (e.name, c)
-        assert 0.0 <= c["knee_min_deg"] and c["knee_max_deg"] <= 130.0, (e.name, c)
+        assert 0.0 <= c["knee_min_deg"] and c["knee_max_deg"] <= 140.0, (e.name, c)
         assert c["max_speed_deg_s"] < 1000.0, (e.name, c)
         assert np.allclose(measure_step(e.motion, e.keytimes, HUMANOID_RIG, e.foot, ANKLE_HEIGHT), e.params, atol=1e-6)
 
@@ -78,7 +78,7 @@ def test_interpolated_steps_are_plausible(default_library):
             worst["realised_deg"] = max(worst.get("realised_deg", 0.0), float(abs(got[3] - point[3])))
     print("interpolated-step plausibility (worst of 60):", json.dumps({k: round(v, 4) for k, v in worst.items()}))
     assert worst["knee_min_deg"] >= 0.0
-    assert worst["knee_max_deg"] <= 130.0
+    assert worst["knee_max_deg"] <= 140.0
     assert worst["max_speed_deg_s"] < 1000.0
     assert worst["swing_clearance_m"] >= INTERPOLATED_MIN_CLEARANCE
     assert worst["stance_drift_m"] < INTERPOLATED_MAX_DRIFT

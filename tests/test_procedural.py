@@ -121,7 +121,7 @@ def test_plausibility_across_the_domain(foot):
         assert c["swing_clearance_m"] >= 0.03, (p, c)
         assert c["penetration_m"] < 0.001, (p, c)
         assert c["knee_min_deg"] >= 0.0, (p, c)  # never hyperextended
-        assert c["knee_max_deg"] <= (110.0 if abs(rise) <= 0.2 else 130.0), (p, c)
+        assert c["knee_max_deg"] <= (110.0 if abs(rise) <= 0.2 else 140.0), (p, c)  # 30 cm risers: deep flexion
         assert c["max_speed_deg_s"] < 1000.0, (p, c)  # no pops anywhere in the domain
 
 
@@ -134,6 +134,11 @@ def test_typical_level_walking_is_within_gait_lab_ranges():
         assert 50.0 <= c["knee_max_deg"] <= 70.0, (p, c)  # peak swing knee flexion 60-65°
         if p["forward_m"] <= 0.7:  # pelvis excursion 4-5 cm peak to peak at comfortable step lengths
             assert 0.025 <= np.ptp(motion.root_positions[:, 1]) <= 0.07, (p, np.ptp(motion.root_positions[:, 1]))
+    for p in ({"forward_m": 0.32, "rise_m": 0.17}, {"forward_m": 0.32, "rise_m": -0.17}, {"forward_m": 0.8}):
+        motion, keys = generate_step(p, "left", 60)
+        c = step_checks(motion, keys, "left", p)
+        assert -45.0 <= c["ankle_min_deg"] and c["ankle_max_deg"] <= 50.0, (p, c)  # ankle within its range
+        assert c["knee_max_deg"] <= 100.0, (p, c)  # stairs: swing knee up to 90-100°
     motion, keys = generate_step({}, "left", 60)
     grot, gpos = motion.global_transforms()
     sk = motion.skeleton
