@@ -229,13 +229,6 @@ class HealthOut(BaseModel):
     failed: list[LibraryFailure]
 
 
-class ErrorItem(BaseModel):
-    model_config = ConfigDict(extra="allow")
-    footstep: int | None = None
-    field: str
-    message: str
-
-
 class ErrorOut(BaseModel):
     model_config = ConfigDict(extra="allow")
     detail: Any = Field(description="A message, or a list of {footstep, field, message} / {loc, msg}.")

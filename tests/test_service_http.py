@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import orjson
 import pytest
-from fastapi.testclient import TestClient
 
 from engine.bvh import parse_bvh
 from engine.walk import synthesize_walk
-from service_support import AUTH, client, curve_course, make_app, make_settings, service_app, service_settings, straight_course  # noqa: F401
+from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401 (fixtures)
 
 WALK = "/v1/libraries/default/walk"
 

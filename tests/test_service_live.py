@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
-from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401
+from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401 (fixtures)
 
 LIVE = "/v1/libraries/default/live"
 

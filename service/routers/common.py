@@ -8,6 +8,7 @@ import numpy as np
 from fastapi import HTTPException
 from fastapi.responses import Response, StreamingResponse
 
+from engine.bvh import write_bvh
 from service import payloads
 from service.models import ErrorOut, MotionOut
 
@@ -54,8 +55,6 @@ def motion_answer(
 ) -> Response:
     """A finished motion in the requested format."""
     if fmt == "bvh":
-        from engine.bvh import write_bvh
-
         return Response(write_bvh(motion), media_type=BVH_MEDIA)
     if fmt == "ndjson":
         header = {"skeleton": motion.skeleton.to_dict(), "fps": float(motion.fps), "library": library_id}
@@ -65,5 +64,7 @@ def motion_answer(
     return payloads.ORJSONResponse(payloads.motion_payload(library_id, motion, steps, metrics))
 
 
-def stream_answer(header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, np.ndarray]], end: Callable[[], dict]) -> StreamingResponse:
+def stream_answer(
+    header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, np.ndarray]], end: Callable[[], dict]
+) -> StreamingResponse:
     return StreamingResponse(payloads.ndjson_lines(header, chunks, end), media_type=NDJSON_MEDIA)

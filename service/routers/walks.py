@@ -9,7 +9,6 @@ from fastapi.responses import Response
 
 from engine.gait import STEP_PARAMETERS
 from engine.walk import iter_walk, synthesize_walk, validate_walk
-
 from service.deps import LibraryDep, SettingsDep, SlotsDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
 from service.payloads import ORJSONResponse
