@@ -1,4 +1,4 @@
-"""On a real uvicorn server over loopback: NDJSON frames reach the client while the walk is still being synthesised."""
+"""On a real uvicorn server over loopback: NDJSON frames arrive while the walk is still being synthesised; live WebSocket."""
 
 from __future__ import annotations
 
@@ -90,3 +90,22 @@ def test_ndjson_frames_arrive_before_the_walk_is_synthesised(live_server, defaul
         f"\nNDJSON arrival on loopback: header {arrivals[0][0] - start:.3f} s, first frame {first_frame_at - start:.3f} s, "
         f"last line {arrivals[-1][0] - start:.3f} s ({len(arrivals)} lines; last step held {HOLD_S} s)"
     )
+
+
+def test_live_protocol_over_a_real_websocket(live_server):
+    from websockets.sync.client import connect
+
+    base, _ = live_server
+    course = straight_course(4)
+    with connect(base.replace("http://", "ws://") + "/v1/libraries/default/live", open_timeout=10) as ws:
+        ws.send(orjson.dumps({"type": "start", "footsteps": course[:2], "fps": 30}).decode())
+        assert orjson.loads(ws.recv(timeout=30))["type"] == "header"
+        assert orjson.loads(ws.recv(timeout=30))["footstep"] == 1
+        ws.send(b"\x00 not json")  # a binary frame that is not a message
+        assert orjson.loads(ws.recv(timeout=30))["type"] == "error"
+        for index in (2, 3):
+            ws.send(orjson.dumps({"type": "footstep", "footstep": course[index]}).decode())
+            assert orjson.loads(ws.recv(timeout=30))["footstep"] == index
+        ws.send('{"type": "end"}')
+        end = orjson.loads(ws.recv(timeout=30))
+        assert end["type"] == "end" and [s["footstep"] for s in end["steps"]] == [1, 2, 3]
