@@ -6,10 +6,12 @@ directly, so the ankle joint absorbs the change. Weights blend every correction 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import convolve1d, maximum_filter1d
 
 from . import quat
 from .gait import FEET, rig_indices
@@ -130,33 +132,70 @@ def lock_legs(
 
     `transforms[foot]`, when given, is that leg's `chain_transforms` of the input pose (saves recomputing)."""
     rotations = np.array(rotations, dtype=float)
-    missing = {}
-    for foot, target in targets.items():
+    feet = list(targets)
+    if not feet:
+        return rotations, {}
+    lifted = [targets[f].lift is not None for f in feet]
+    softened = [targets[f].softness is not None for f in feet]
+    if len(set(lifted)) > 1 or len(set(softened)) > 1:  # solve legs of different kinds apart
+        missing = {}
+        for foot in feet:
+            rotations, m = lock_legs(skeleton, legs, root_positions, rotations, {foot: targets[foot]}, transforms)
+            missing.update(m)
+        return rotations, missing
+    # Every leg solved in one batch: arrays (L, ...) with the legs first.
+    fk = []
+    for foot in feet:
         leg = legs[foot]
         if transforms is not None and foot in transforms:
-            grot, gpos = transforms[foot]
+            fk.append(transforms[foot])
         else:
-            grot, gpos = chain_transforms(skeleton, leg.chain, root_positions, rotations)
-        a, b, c = gpos[leg.hip], gpos[leg.knee], gpos[leg.ankle]
-        w = np.clip(np.asarray(target.weight, dtype=float), 0.0, 1.0)
-        goal = c + w[..., None] * (np.asarray(target.ankle) - c)
-        if target.lift is not None:
-            goal = goal + np.asarray(target.lift)[..., None] * UP
-        wanted = goal
-        if target.softness is not None:
-            goal = soft_reach(a, goal, np.linalg.norm(skeleton.offsets[leg.knee]) + np.linalg.norm(skeleton.offsets[leg.ankle]),
-                              np.asarray(target.softness, dtype=float))
-        goal_rot = quat.slerp(grot[leg.ankle], target.rotation, w)
-        pole = quat.mul_vec(grot[leg.hip], leg.pole_local)
-        root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
-        new_hip = quat.mul(root_delta, grot[leg.hip])
-        new_knee = quat.mul(root_delta, quat.mul(mid_delta, grot[leg.knee]))
-        parent = grot[int(skeleton.parents[leg.hip])]
-        rotations[..., leg.hip, :] = quat.mul(quat.inv(parent), new_hip)
-        rotations[..., leg.knee, :] = quat.mul(quat.inv(new_hip), new_knee)
-        rotations[..., leg.ankle, :] = quat.normalize(quat.mul(quat.inv(new_knee), goal_rot))
-        reached = a + quat.mul_vec(new_hip, skeleton.offsets[leg.knee]) + quat.mul_vec(new_knee, skeleton.offsets[leg.ankle])
-        missing[foot] = np.linalg.norm(reached - wanted, axis=-1)
+            fk.append(chain_transforms(skeleton, leg.chain, root_positions, rotations))
+
+    def stacked(get):
+        return np.stack([np.asarray(get(foot, legs[foot], grot, gpos), dtype=float)
+                         for foot, (grot, gpos) in zip(feet, fk)])
+
+    a = stacked(lambda f, leg, grot, gpos: gpos[leg.hip])
+    b = stacked(lambda f, leg, grot, gpos: gpos[leg.knee])
+    c = stacked(lambda f, leg, grot, gpos: gpos[leg.ankle])
+    hip_rot = stacked(lambda f, leg, grot, gpos: grot[leg.hip])
+    knee_rot = stacked(lambda f, leg, grot, gpos: grot[leg.knee])
+    ankle_rot = stacked(lambda f, leg, grot, gpos: grot[leg.ankle])
+    parent = stacked(lambda f, leg, grot, gpos: grot[int(skeleton.parents[leg.hip])])
+    per_leg = (len(feet),) + (1,) * (a.ndim - 2)
+
+    def constant(values):
+        values = np.asarray(values, dtype=float)
+        return values.reshape(per_leg + values.shape[1:])
+
+    thigh = constant([skeleton.offsets[legs[f].knee] for f in feet])
+    shin = constant([skeleton.offsets[legs[f].ankle] for f in feet])
+    w = np.clip(stacked(lambda f, *_: targets[f].weight), 0.0, 1.0)
+    goal = c + w[..., None] * (stacked(lambda f, *_: targets[f].ankle) - c)
+    if lifted[0]:
+        goal = goal + stacked(lambda f, *_: targets[f].lift)[..., None] * UP
+    wanted = goal
+    if softened[0]:
+        length = np.linalg.norm(thigh, axis=-1) + np.linalg.norm(shin, axis=-1)
+        goal = soft_reach(a, goal, length, stacked(lambda f, *_: targets[f].softness))
+    goal_rot = quat.slerp(ankle_rot, stacked(lambda f, *_: targets[f].rotation), w)
+    pole = quat.mul_vec(hip_rot, constant([legs[f].pole_local for f in feet]))
+    root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
+    new_hip = quat.mul(root_delta, hip_rot)
+    new_knee = quat.mul(root_delta, quat.mul(mid_delta, knee_rot))
+    hip_local = quat.mul(quat.inv(parent), new_hip)
+    knee_local = quat.mul(quat.inv(new_hip), new_knee)
+    ankle_local = quat.normalize(quat.mul(quat.inv(new_knee), goal_rot))
+    reached = a + quat.mul_vec(new_hip, thigh) + quat.mul_vec(new_knee, shin)
+    gap = np.linalg.norm(reached - wanted, axis=-1)
+    missing = {}
+    for i, foot in enumerate(feet):
+        leg = legs[foot]
+        rotations[..., leg.hip, :] = hip_local[i]
+        rotations[..., leg.knee, :] = knee_local[i]
+        rotations[..., leg.ankle, :] = ankle_local[i]
+        missing[foot] = gap[i]
     return rotations, missing
 
 
@@ -182,9 +221,12 @@ def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:
     h = int(half_width)
     if h < 1 or not np.any(r > 0):
         return r
-    padded = np.pad(r, h)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
-    peak = np.pad(windows.max(axis=-1), h, mode="edge")
-    kernel = np.hanning(2 * h + 3)[1:-1]
-    kernel /= kernel.sum()
-    return np.convolve(peak, kernel, mode="valid")
+    # Zeros beyond the ends for the running max; the edge value beyond them for the average.
+    peak = maximum_filter1d(r, 2 * h + 1, mode="constant", cval=0.0)
+    return convolve1d(peak, _hann_kernel(h), mode="nearest")
+
+
+@functools.cache
+def _hann_kernel(half_width: int) -> np.ndarray:
+    kernel = np.hanning(2 * half_width + 3)[1:-1]
+    return kernel / kernel.sum()

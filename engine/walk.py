@@ -303,31 +303,57 @@ def library_legs(library) -> dict[str, Leg]:
 HEEL_BEHIND = 0.38  # where no heel joint exists: the heel is this fraction of the heel-ball length behind the ankle
 
 
+def _foot_vectors(leg: Leg, skeleton) -> np.ndarray:
+    """Foot-frame vectors (5, 3) rotated together per frame: sole heel, ball, toe joint, heel below the
+    ankle, and +Z (the foot's heading)."""
+    heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
+    return np.stack([heel, leg.ball_local, skeleton.offsets[leg.toe], leg.heel_local, [0.0, 0.0, 1.0]])
+
+
+def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray):
+    """The foot's contact points (..., P, 3) (heel, ball, toe tip) and its rotated frame vectors (..., 5, 3)."""
+    vec = quat.mul_vec(rotation[..., None, :], _foot_vectors(leg, skeleton))
+    pts = vec[..., :2, :]
+    if leg.toe_tip is not None:
+        tip = vec[..., 2, :] + quat.mul_vec(quat.mul(rotation, toe_rotation), leg.toe_tip)
+        pts = np.concatenate([pts, tip[..., None, :]], axis=-2)
+    return pts, vec
+
+
 def sole_points(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray) -> np.ndarray:
     """Offsets from the ankle (..., P, 3) of the foot's ground-contact points: heel, ball, toe tip."""
-    heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
-    pts = [quat.mul_vec(rotation, heel), quat.mul_vec(rotation, leg.ball_local)]
-    if leg.toe_tip is not None:
-        toe = quat.mul_vec(rotation, skeleton.offsets[leg.toe])
-        pts.append(toe + quat.mul_vec(quat.mul(rotation, toe_rotation), leg.toe_tip))
-    return np.stack(pts, axis=-2)
+    return _rotated_foot(leg, skeleton, rotation, toe_rotation)[0]
 
 
-def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray) -> np.ndarray:
+def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray,
+                   with_toe: bool = False):
     """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a
     blended step's foot rotation: its lowest contact point on the ground, over the footprint while the
     heel is down, rolling about the fixed ball of the foot once the heel is up.
 
     Blends of fixed stance feet drift and sink a little; this pins the foot without changing how it rolls.
+    `with_toe` also returns the ankle->toe-joint vector (..., 3).
     """
-    pts = sole_points(leg, skeleton, rotation, toe_rotation)
-    heel = quat.mul_vec(rotation, leg.heel_local)
-    ball = pts[..., 1, :]
-    yaw = quat.from_yaw(quat.yaw_of(rotation))
-    ball_flat = quat.mul_vec(quat.mul(yaw, leg.flat_rotation), leg.ball_local)
-    heel_up = (heel[..., 1] > ball[..., 1])[..., None]
-    xz = np.where(heel_up, ball_flat - ball, 0.0)
-    return np.stack([xz[..., 0], -pts[..., 1].min(axis=-1), xz[..., 2]], axis=-1)
+    pts, vec = _rotated_foot(leg, skeleton, rotation, toe_rotation)
+    heel, ball = vec[..., 3, :], pts[..., 1, :]
+    # The flat foot's ball turned to the foot's heading (a rotation about +Y by the heading's angle).
+    fwd = vec[..., 4, :]
+    h = np.hypot(fwd[..., 0], fwd[..., 2])
+    level = h > 0.0
+    cos_y = np.where(level, fwd[..., 2] / np.where(level, h, 1.0), 1.0)
+    sin_y = np.where(level, fwd[..., 0] / np.where(level, h, 1.0), 0.0)
+    c = _flat_ball(leg)
+    ball_flat_x = c[0] * cos_y + c[2] * sin_y
+    ball_flat_z = c[2] * cos_y - c[0] * sin_y
+    heel_up = heel[..., 1] > ball[..., 1]
+    stand = np.stack([np.where(heel_up, ball_flat_x - ball[..., 0], 0.0), -pts[..., 1].min(axis=-1),
+                      np.where(heel_up, ball_flat_z - ball[..., 2], 0.0)], axis=-1)
+    return (stand, vec[..., 2, :]) if with_toe else stand
+
+
+def _flat_ball(leg: Leg) -> np.ndarray:
+    """The ball of the foot standing flat at yaw 0, from the ankle (3,)."""
+    return quat.mul_vec(leg.flat_rotation, leg.ball_local)
 
 
 def _place(yaw_q, origin, pos, rot):
@@ -461,9 +487,15 @@ class WalkSynthesizer:
         self._land_end = ends["land_end"]
         self._context = (batch.select(count - 1), ends["before_last"])
         chunks = []
+        # Continuity of the quaternion signs over the whole batch at once (the same signs as step by
+        # step, as long as no step is empty: an empty chunk breaks the chain).
+        whole = bool(np.all(stops > firsts))
+        if whole:
+            self._unroll(rot_out)
         for s, plan in enumerate(plans):
             a, b = firsts[s] - firsts[0], stops[s] - firsts[0]
-            self._commit(root_out[a:b], rot_out[a:b], {k: _take(v, slice(a, b)) for k, v in info.items()})
+            self._commit(root_out[a:b], rot_out[a:b], {k: _take(v, slice(a, b)) for k, v in info.items()},
+                         unrolled=whole)
             step = {
                 "footstep": plan.footstep,
                 "foot": plan.foot,
@@ -497,13 +529,18 @@ class WalkSynthesizer:
         step["end_frame"] = frame
         return WalkChunk(step["footstep"], step["foot"], frame, root_out, rot_out, step["params"], step["clamped"], step)
 
-    def _commit(self, root_out, rot_out, info):
+    def _unroll(self, rot_out):
+        """Flip quaternion signs in place so they continue from the last committed frame."""
         if len(rot_out):
             prev = self._chunks_rot[-1][-1] if self._chunks_rot and len(self._chunks_rot[-1]) else None
             if prev is not None:
                 rot_out[:] = quat.unroll(np.concatenate([prev[None], rot_out]), axis=0)[1:]
             else:
                 rot_out[:] = quat.unroll(rot_out, axis=0)
+
+    def _commit(self, root_out, rot_out, info, unrolled=False):
+        if not unrolled:
+            self._unroll(rot_out)
         self._chunks_root.append(root_out)
         self._chunks_rot.append(rot_out)
         self._frame_info.append(info)
@@ -544,18 +581,25 @@ class WalkSynthesizer:
         d_root = prev_root - root[starts]
         d_rot = quat.align_hemisphere(quat.mul(prev_rot, quat.inv(rot[starts])), quat.identity())
         root_out = root[:n] + fade_in[:, None] * d_root[sidx]
-        # A fraction f of the rotation offset: exp(f·log D) (= slerp(identity, D, f)).
-        partial = quat.exp(fade_in[:, None, None] * quat.log(d_rot)[sidx])
-        rot_out = quat.mul(partial, rot[:n])
+        # A fraction f of the rotation offset: exp(f·log D) (= slerp(identity, D, f)) = (u sin fθ, cos fθ)
+        # for log D = θu; only frames inside the blend window change (exp(0) is the identity).
+        log_d = quat.log(d_rot)
+        half = np.linalg.norm(log_d, axis=-1)
+        axis = log_d / np.where(half > 1e-12, half, 1.0)[..., None]
+        rot_out = rot[:n]
+        fading = np.flatnonzero(fade_in > 0.0)
+        if len(fading):
+            fs, angle = sidx[fading], fade_in[fading, None] * half[sidx[fading]]
+            partial = np.concatenate([axis[fs] * np.sin(angle)[..., None], np.cos(angle)[..., None]], axis=-1)
+            rot_out[fading] = quat.mul(partial, rot_out[fading])
 
         # The blended steps' own feet (placed), for targets and bookkeeping.
         feet = {}
         for foot, leg in self.legs.items():
             grot, gpos = chain_transforms(sk, leg.chain, raw_root, raw_rot)
             a, r = gpos[leg.ankle], grot[leg.ankle]
-            toe = quat.mul_vec(r, sk.offsets[leg.toe])
+            stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True)
             pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
-            stand_raw = standing_ankle(leg, sk, r, raw_rot[:, leg.toe])
             feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
                           origin + quat.mul_vec(yaw_q, stand_raw), r)
 
@@ -582,12 +626,11 @@ class WalkSynthesizer:
             if np.any(f > 0):
                 r = feet[foot][5][:n]
                 r2 = quat.mul(quat.exp(f[:, None] * quat.log(d_raw)[sidx]), r)
-                stand_raw = standing_ankle(leg, sk, r2, raw_rot[:n, leg.toe])
+                stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[:n, leg.toe], with_toe=True)
                 pos, frot, raw_y, pitch, stand, _ = feet[foot]
                 yq = yaw_q[:n]
                 stand = np.concatenate([origin[:n] + quat.mul_vec(yq, stand_raw), stand[n:]])
                 frot = np.concatenate([quat.mul(yq, r2), frot[n:]])
-                toe = quat.mul_vec(r2, sk.offsets[leg.toe])
                 pitch = np.concatenate([np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2])))
                                         - leg.flat_pitch_deg, pitch[n:]])
                 feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
@@ -819,7 +862,11 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
     # Join smoothness: the fastest joint (incl. the root's world rotation) per frame pair.
     speed = np.zeros(0)
     if n > 1:
-        speed = np.degrees(np.max(quat.angle_between(motion.rotations[1:], motion.rotations[:-1]), axis=1)) * synth.fps
+        # angle_between per joint, maximised before the arccos (it decreases with |cos|): one arccos per frame
+        q = motion.rotations
+        norm = np.sqrt(np.einsum("fjk,fjk->fj", q, q))
+        cos = np.abs(np.einsum("fjk,fjk->fj", q[1:], q[:-1])) / np.maximum(norm[1:] * norm[:-1], 1e-24)
+        speed = np.degrees(2.0 * np.arccos(np.clip(np.min(cos, axis=1), 0.0, 1.0))) * synth.fps
     join_pairs = np.zeros(len(speed), bool)
     for step in synth.steps[1:]:
         b = step["start_frame"]
