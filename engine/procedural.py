@@ -6,8 +6,11 @@ mirrored foot to foot), so the end of a step is the start of the next one with t
 
 from __future__ import annotations
 
+import hashlib
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
@@ -572,10 +575,57 @@ def default_examples(grid: Mapping[str, tuple] = DEFAULT_GRID, fps: float = DEFA
     return out
 
 
+def _generator_fingerprint(grid: Mapping[str, tuple], fps: float) -> str:
+    """Hash of the generator's source, the grid and the fps: cached examples are reused only when equal."""
+    h = hashlib.sha256()
+    for module in (__file__, humanoid_skeleton.__code__.co_filename):
+        h.update(Path(module).read_bytes())
+    h.update(repr(sorted((k, tuple(float(x) for x in v)) for k, v in grid.items())).encode())
+    h.update(repr(float(fps)).encode())
+    return h.hexdigest()[:32]
+
+
+def cached_default_examples(cache_dir, grid: Mapping[str, tuple] = DEFAULT_GRID, fps: float = DEFAULT_FPS):
+    """`default_examples`, read from `cache_dir` when generated there before by the same generator."""
+    from .library import Example
+
+    if cache_dir is None:
+        return default_examples(grid, fps)
+    path = Path(cache_dir) / f"default-examples-{_generator_fingerprint(grid, fps)}.npz"
+    skel = humanoid_skeleton()
+    try:
+        with np.load(path) as data:
+            frames = data["frames"]
+            bounds = np.concatenate([[0], np.cumsum(frames)])
+            return [
+                Example(str(name), "left", params, keys, Motion(skel, fps, data["roots"][a:b], data["rotations"][a:b]))
+                for name, params, keys, a, b in zip(data["names"], data["params"], data["keytimes"], bounds[:-1], bounds[1:])
+            ]
+    except (OSError, KeyError, ValueError):
+        pass  # absent or unreadable: generate (and store) afresh
+    examples = default_examples(grid, fps)
+    try:
+        Path(cache_dir).mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        np.savez(
+            tmp,
+            names=np.array([e.name for e in examples]),
+            params=np.stack([e.params for e in examples]),
+            keytimes=np.stack([e.keytimes for e in examples]),
+            frames=np.array([e.motion.frame_count for e in examples]),
+            roots=np.concatenate([e.motion.root_positions for e in examples]),
+            rotations=np.concatenate([e.motion.rotations for e in examples]),
+        )
+        os.replace(tmp, path)  # atomic: concurrent builders never read a half-written file
+    except OSError:
+        pass  # a read-only cache still works, it just does not speed up the next start
+    return examples
+
+
 def default_library(cache_dir=None, *, grid: Mapping[str, tuple] | None = None, fps: float = DEFAULT_FPS):
     """The built-in `default` library: generated steps on DEFAULT_GRID, mirrored, fitted and refined by
-    engine.library; the fit is cached in `cache_dir` by content hash, so later builds only regenerate
-    the (deterministic) examples."""
+    engine.library. Generated on first use; the examples and the fit are cached in `cache_dir` (keyed by
+    the generator's source and by content hash), so later builds skip both."""
     from .library import Library
 
     grid = DEFAULT_GRID if grid is None else grid
@@ -583,7 +633,7 @@ def default_library(cache_dir=None, *, grid: Mapping[str, tuple] | None = None, 
         DEFAULT_ID,
         "Procedural walking steps (built in)",
         humanoid_skeleton(),
-        default_examples(grid, fps),
+        cached_default_examples(cache_dir, grid, fps),
         default_parameters(grid),
         HUMANOID_RIG,
         fps=fps,

@@ -137,9 +137,11 @@ def test_export_of_an_unknown_library_exits_2(tmp_path, capsys, monkeypatch):
 def test_second_build_takes_the_fit_from_the_cache(default_library, tmp_path_factory):
     from engine.procedural import default_library as build
 
-    again = build(tmp_path_factory.getbasetemp() / "default-library-cache")
+    cache = tmp_path_factory.getbasetemp() / "default-library-cache"
+    assert len(list(cache.glob("default-examples-*.npz"))) == 1  # generated once, then read back
+    again = build(cache)
     assert again.cache_hit
-    assert again.content_hash() == default_library.content_hash()
+    assert again.content_hash() == default_library.content_hash()  # the same examples, bit for bit
     assert again.interpolation == default_library.interpolation
 
 
