@@ -1,12 +1,10 @@
 # Stopy service image: `docker build -f docker/Dockerfile -t stopy .` from the repository root.
 FROM python:3.11-slim
 
-# MALLOC_ARENA_MAX: the request threads would otherwise each keep a glibc arena holding freed walk buffers.
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
-    MALLOC_ARENA_MAX=2 \
     STOPY_LIBRARY_DIR=/data/libraries \
     STOPY_CACHE_DIR=/data/cache \
     STOPY_COURSES_DIR=/app/examples
