@@ -1,7 +1,8 @@
 """Service overhead: a 20-step walk at 60 fps in JSON through uvicorn on loopback vs the engine alone.
 
-Prints engine-only time, end-to-end p50/p99 latency and throughput with 1 and 8 concurrent clients, and the
-server's resident memory with the default library loaded before and after 1,000 walk requests.
+Prints engine-only time, end-to-end p50/p99 latency and throughput with 1 and 8 concurrent clients, the NDJSON
+stream's first-frame and last-line times, and the server's resident memory with the default library loaded
+before and after 1,000 walk requests.
 
     .venv/bin/python bench/bench_service.py [--requests 200] [--memory-requests 1000]
 """
@@ -123,6 +124,23 @@ def run_clients(url: str, body: bytes, clients: int, per_client: int) -> tuple[l
     return latencies, time.perf_counter() - t0
 
 
+def ndjson_arrivals(url: str, footsteps: list[dict], repeats: int) -> tuple[list[float], list[float]]:
+    """Seconds to the first frame line and to the last line of a streamed (NDJSON) walk."""
+    body = orjson.dumps({"footsteps": footsteps, "fps": FPS, "format": "ndjson"})
+    first, last = [], []
+    with httpx.Client(timeout=60) as http:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            first_at = None
+            with http.stream("POST", url, content=body, headers={"content-type": "application/json"}) as response:
+                for line in response.iter_lines():
+                    if first_at is None and line.startswith('{"type":"frame"'):
+                        first_at = time.perf_counter() - t0
+            first.append(first_at)
+            last.append(time.perf_counter() - t0)
+    return first, last
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--requests", type=int, default=200, help="requests per concurrency level")
@@ -164,6 +182,10 @@ def main() -> int:
                 )
                 if clients == 1:
                     one_client_ratio = p50 / engine_p50
+            first, last = ndjson_arrivals(url, footsteps, 10)
+            sent += 10
+            print(f"\nNDJSON stream of the same walk: first frame after {statistics.median(first) * 1e3:.0f} ms, "
+                  f"last line after {statistics.median(last) * 1e3:.0f} ms (p50 of 10)", flush=True)
             remaining = args.memory_requests - sent
             if remaining > 0:
                 per_client = math.ceil(remaining / 4)
