@@ -36,12 +36,16 @@ from .motion import Motion
 
 __all__ = [
     "ANKLE_HEIGHT",
+    "DEFAULT_GRID",
     "HUMANOID_RIG",
     "TYPICAL_PARAMS",
     "StepParameterError",
+    "default_examples",
     "default_library",
     "generate_step",
     "humanoid_skeleton",
+    "interpolation_error",
+    "step_checks",
     "step_duration",
     "step_transform",
 ]
@@ -57,18 +61,26 @@ TOE_OFF = 0.2  # K1 of the next step: 20 % into the step, end of double support
 FLIGHT = 1.0 - TOE_OFF
 
 TOE_TIP_POINT = TOE_JOINT + TOE_TIP  # toe tip relative to the ankle with the toe joint straight
+
+# Knee flexion (degrees) the pelvis height and the swing keep to: never straighter than MIN_KNEE in stance
+# (a straight knee is the singular pose where small ankle moves make fast knee turns), HEEL_STRIKE_KNEE
+# when the heel lands, TOE_OFF_KNEE at toe-off after PRE_SWING (step fractions) of flexing, FLIGHT_KNEE in
+# mid-swing.
+MIN_KNEE = 10.0
+HEEL_STRIKE_KNEE = 15.0
+TOE_OFF_KNEE = 25.0
+PRE_SWING = 0.4
+FLIGHT_KNEE = 20.0
+ANKLE_RANGE = (-35.0, 45.0)  # ankle flexion (dorsiflexion negative) the swing foot keeps to, degrees
+
+
 def _reach(knee_deg: float) -> float:
+    """Hip-to-ankle distance of the humanoid's leg with the knee bent `knee_deg`."""
     return float(np.sqrt(THIGH_LENGTH**2 + SHIN_LENGTH**2 + 2 * THIGH_LENGTH * SHIN_LENGTH * np.cos(np.radians(knee_deg))))
 
 
-HEEL_STRIKE_KNEE = 15.0
-FLIGHT_KNEE = 20.0  # least knee flexion in mid-swing
-ANKLE_RANGE = (-35.0, 45.0)  # degrees of ankle flexion (dorsiflexion negative) the swing foot keeps to  # degrees of knee flexion when the heel strikes
-MIN_KNEE = 10.0  # least knee flexion in stance
-TOE_OFF_KNEE = 25.0  # knee flexion at toe-off
-PRE_SWING = 0.4  # the knee starts flexing this long (step fractions) before toe-off
-MAX_REACH = _reach(MIN_KNEE)  # the pelvis drops so that no leg in reach of its ankle straightens further
-STANCE_REACH = _reach(9.0)  # hip to ankle at mid-stance, before the drop
+MAX_REACH = _reach(MIN_KNEE)
+STANCE_REACH = _reach(9.0)  # hip to ankle at mid-stance, before the pelvis drops
 LANDING_FORWARD = 0.3  # heel-strike forward speed of the ankle, relative to its mean flight speed
 LANDING_DOWN = 0.3  # m/s, heel-strike downward speed of the ankle
 ARM_DOWN = np.radians(80.0)  # arms hang 10° away from the body
