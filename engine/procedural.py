@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -613,7 +614,7 @@ def cached_default_examples(cache_dir, grid: Mapping[str, tuple] = DEFAULT_GRID,
                 Example(str(name), "left", params, keys, Motion(skel, fps, data["roots"][a:b], data["rotations"][a:b]))
                 for name, params, keys, a, b in zip(data["names"], data["params"], data["keytimes"], bounds[:-1], bounds[1:])
             ]
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
         pass  # absent or unreadable: generate (and store) afresh
     examples = default_examples(grid, fps)
     try:

@@ -145,6 +145,19 @@ def test_second_build_takes_the_fit_from_the_cache(default_library, tmp_path_fac
     assert again.interpolation == default_library.interpolation
 
 
+def test_a_damaged_example_cache_is_regenerated(tmp_path):
+    from engine.procedural import DEFAULT_FPS, cached_default_examples
+
+    grid = {"forward_m": (0.4, 0.8), "lateral_m": (0.1,), "rise_m": (0.0,), "turn_deg": (0.0,)}
+    first = cached_default_examples(tmp_path, grid, DEFAULT_FPS)
+    (path,) = tmp_path.glob("default-examples-*.npz")
+    path.write_bytes(b"not an npz file")
+    again = cached_default_examples(tmp_path, grid, DEFAULT_FPS)
+    assert [e.name for e in again] == [e.name for e in first]
+    assert all(np.array_equal(a.motion.rotations, b.motion.rotations) for a, b in zip(first, again))
+    assert path.read_bytes()[:2] == b"PK"  # written again
+
+
 # Bounds for raw blends, measured on this grid (3 levels per parameter): linear blending of joint
 # rotations moves a planted foot by up to a few centimetres between grid points (mostly across rise);
 # the walk's foot locking pins it. Tightening these needs a denser grid.
