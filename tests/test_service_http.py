@@ -238,3 +238,24 @@ def test_weights_name_the_examples(client, default_library):
     assert {w["example"]: w["weight"] for w in body["weights"]} == pytest.approx(expected)
     assert sum(w["weight"] for w in body["weights"]) == pytest.approx(1.0, abs=1e-6)
     assert client.post("/v1/libraries/default/weights", json={"foot": "up"}).status_code == 422
+
+
+def test_concurrent_walks_get_their_own_answers(client):
+    from concurrent.futures import ThreadPoolExecutor
+
+    courses = [straight_course(4 + i % 3, stride_m=0.55 + 0.05 * i) for i in range(6)]
+    expected = [client.post(WALK, json={"footsteps": c}).json()["root_positions"] for c in courses]
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        answers = list(pool.map(lambda c: client.post(WALK, json={"footsteps": c}), courses))
+    assert [a.status_code for a in answers] == [200] * len(courses)
+    for answer, roots in zip(answers, expected):
+        np.testing.assert_allclose(answer.json()["root_positions"], roots, atol=1e-12)
+
+
+def test_step_as_ndjson(client):
+    body = client.post("/v1/libraries/default/step", json={"foot": "left"}).json()
+    streamed = client.post("/v1/libraries/default/step", json={"foot": "left", "format": "ndjson"})
+    lines = [orjson.loads(line) for line in streamed.content.splitlines()]
+    assert lines[0]["type"] == "header" and lines[-1]["type"] == "end"
+    np.testing.assert_allclose([f["rotations"] for f in lines[1:-1]], body["rotations"], atol=1e-12)
+    assert lines[-1]["steps"] == body["steps"]
