@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import quat
@@ -110,3 +112,70 @@ def two_bone_ik_local(
     new_root = quat.mul(root_delta, root_rot)
     new_mid = quat.mul(root_delta, quat.mul(mid_delta, mid_rot))
     return quat.mul(quat.inv(parent_rot), new_root), quat.mul(quat.inv(new_root), new_mid)
+
+
+# Quaternion products and rotations of many frames as one matrix product each: the same values as
+# quat.mul / quat.mul_vec (for unit quaternions), several times faster on the (frames, 4) arrays of hot
+# loops. Coefficient tables come from quat itself: a·b = Σ a_i b_j (e_i·e_j); q v q⁻¹ = Σ q_a q_b v_k T_abk.
+_BASIS = np.eye(4)
+_PRODUCT = quat.mul(_BASIS[:, None, :], _BASIS[None, :, :]).reshape(16, 4)
+
+
+def _rotation_table() -> np.ndarray:
+    def form(q, v):  # the rotation as a homogeneous quadratic form in q: |q|² R(q/|q|) v
+        n2 = float(np.dot(q, q))
+        return n2 * quat.mul_vec(q / np.sqrt(n2), v)
+
+    table = np.zeros((4, 4, 3, 3))
+    for k, v in enumerate(np.eye(3)):
+        for a in range(4):
+            table[a, a, k] = form(_BASIS[a], v)
+            for b in range(a + 1, 4):
+                table[a, b, k] = table[b, a, k] = 0.5 * (form(_BASIS[a] + _BASIS[b], v) - table[a, a, k] - form(_BASIS[b], v))
+    return np.round(table, 12)  # the entries are 0 and ±1
+
+
+_ROTATION = _rotation_table()  # [a, b, k, i]
+_MATRIX = np.ascontiguousarray(_ROTATION.transpose(0, 1, 3, 2).reshape(16, 9))  # [ab, 3i + k]
+
+
+def _pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """All products a_i b_j (..., n·m) of the last axes, i major."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=float)[..., :, None], np.asarray(b, dtype=float)[..., None, :])
+    return (a * b).reshape(a.shape[:-2] + (-1,)) if a.ndim > 2 else (a * b).reshape(-1)
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Quaternion product a·b (..., 4) (b applied first), as quat.mul."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        a, b = np.broadcast_arrays(a, b)
+    pairs = np.repeat(a, 4, axis=-1) * np.tile(b, 4)
+    return pairs @ _PRODUCT
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors v (..., 3) rotated by unit quaternions q (..., 4), as quat.mul_vec (same leading shape)."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    if q.shape[:-1] != v.shape[:-1]:
+        shape = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+        q, v = np.broadcast_to(q, shape + (4,)), np.broadcast_to(v, shape + (3,))
+    m = (np.repeat(q, 4, axis=-1) * np.tile(q, 4)) @ _MATRIX  # rotation matrices, row major (..., 9)
+    return m[..., 0::3] * v[..., :1] + m[..., 1::3] * v[..., 1:2] + m[..., 2::3] * v[..., 2:]
+
+
+@functools.lru_cache(maxsize=256)
+def _fixed_table(vectors: bytes, count: int) -> np.ndarray:
+    v = np.frombuffer(vectors, dtype=float).reshape(count, 3)
+    return np.einsum("abki,pk->abpi", _ROTATION, v).reshape(16, 3 * count)
+
+
+def rotate_fixed(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Fixed vectors (3,) or (P, 3) rotated by every quaternion of q (..., 4): (..., 3) or (..., P, 3)."""
+    q = np.asarray(q, dtype=float)
+    v = np.ascontiguousarray(vectors, dtype=float)
+    table = _fixed_table(v.tobytes(), v.size // 3)
+    out = (np.repeat(q, 4, axis=-1) * np.tile(q, 4)) @ table
+    return out.reshape(q.shape[:-1] + v.shape)

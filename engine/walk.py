@@ -37,6 +37,7 @@ from . import quat
 from .footlock import FootTarget, Leg, chain_transforms, foot_points, lock_legs, make_legs, smooth_lift
 from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
 from .gait import wrap_angle as gait_wrap
+from .kinematics import compose, rotate, rotate_fixed
 from .motion import Motion
 from .terrain import Terrain, TerrainError
 
@@ -301,21 +302,30 @@ def library_legs(library) -> dict[str, Leg]:
 
 
 HEEL_BEHIND = 0.38  # where no heel joint exists: the heel is this fraction of the heel-ball length behind the ankle
+_LEG_CONSTANTS: dict[int, tuple] = {}  # id(leg) -> (leg, skeleton, vectors, flat ball): kept alive, so ids stay theirs
 
 
-def _foot_vectors(leg: Leg, skeleton) -> np.ndarray:
-    """Foot-frame vectors (5, 3) rotated together per frame: sole heel, ball, toe joint, heel below the
-    ankle, and +Z (the foot's heading)."""
+def _leg_constants(leg: Leg, skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """Foot-frame vectors (5, 3) rotated together per frame (sole heel, ball, toe joint, heel below the
+    ankle, +Z: the foot's heading) and the ball of the flat foot at yaw 0 from the ankle (3,)."""
+    cached = _LEG_CONSTANTS.get(id(leg))
+    if cached is not None and cached[0] is leg and cached[1] is skeleton:
+        return cached[2], cached[3]
     heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
-    return np.stack([heel, leg.ball_local, skeleton.offsets[leg.toe], leg.heel_local, [0.0, 0.0, 1.0]])
+    vectors = np.stack([heel, leg.ball_local, skeleton.offsets[leg.toe], leg.heel_local, [0.0, 0.0, 1.0]])
+    flat_ball = quat.mul_vec(leg.flat_rotation, leg.ball_local)
+    if len(_LEG_CONSTANTS) > 64:
+        _LEG_CONSTANTS.clear()
+    _LEG_CONSTANTS[id(leg)] = (leg, skeleton, vectors, flat_ball)
+    return vectors, flat_ball
 
 
 def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray):
     """The foot's contact points (..., P, 3) (heel, ball, toe tip) and its rotated frame vectors (..., 5, 3)."""
-    vec = quat.mul_vec(rotation[..., None, :], _foot_vectors(leg, skeleton))
+    vec = rotate_fixed(rotation, _leg_constants(leg, skeleton)[0])
     pts = vec[..., :2, :]
     if leg.toe_tip is not None:
-        tip = vec[..., 2, :] + quat.mul_vec(quat.mul(rotation, toe_rotation), leg.toe_tip)
+        tip = vec[..., 2, :] + rotate_fixed(compose(rotation, toe_rotation), leg.toe_tip)
         pts = np.concatenate([pts, tip[..., None, :]], axis=-2)
     return pts, vec
 
@@ -342,7 +352,7 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     level = h > 0.0
     cos_y = np.where(level, fwd[..., 2] / np.where(level, h, 1.0), 1.0)
     sin_y = np.where(level, fwd[..., 0] / np.where(level, h, 1.0), 0.0)
-    c = _flat_ball(leg)
+    c = _leg_constants(leg, skeleton)[1]
     ball_flat_x = c[0] * cos_y + c[2] * sin_y
     ball_flat_z = c[2] * cos_y - c[0] * sin_y
     heel_up = heel[..., 1] > ball[..., 1]
@@ -351,14 +361,9 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     return (stand, vec[..., 2, :]) if with_toe else stand
 
 
-def _flat_ball(leg: Leg) -> np.ndarray:
-    """The ball of the foot standing flat at yaw 0, from the ankle (3,)."""
-    return quat.mul_vec(leg.flat_rotation, leg.ball_local)
-
-
 def _place(yaw_q, origin, pos, rot):
     """Rigid placement of positions (..., 3) and global rotations (..., 4) at a footprint's yaw and origin."""
-    return origin + quat.mul_vec(yaw_q, pos), quat.mul(yaw_q, rot)
+    return origin + rotate(yaw_q, pos), compose(yaw_q, rot)
 
 
 # ---------------------------------------------------------------------------------------- synthesis
@@ -569,9 +574,9 @@ class WalkSynthesizer:
         # Place each step at its stance footprint: root translation and rotation by its yaw and position.
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[row_step]
         origin = np.array([f.position for f in batch.stances])[row_step]
-        root = origin + quat.mul_vec(yaw_q, raw_root)
+        root = origin + rotate(yaw_q, raw_root)
         rot = raw_rot.copy()
-        rot[:, 0] = quat.mul(yaw_q, raw_rot[:, 0])
+        rot[:, 0] = compose(yaw_q, raw_rot[:, 0])
 
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
         window = np.maximum(np.minimum(self.blend_window_s, k3 - k0), 1e-6)
@@ -600,8 +605,8 @@ class WalkSynthesizer:
             a, r = gpos[leg.ankle], grot[leg.ankle]
             stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True)
             pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
-            feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
-                          origin + quat.mul_vec(yaw_q, stand_raw), r)
+            feet[foot] = (origin + rotate(yaw_q, a), compose(yaw_q, r), stand_raw[:, 1], pitch,
+                          origin + rotate(yaw_q, stand_raw), r)
 
         swing_left = np.array([p.foot == "left" for p in batch.plans])
         # Landing corrections: turn each blended landing onto its footprint's yaw.
@@ -609,9 +614,9 @@ class WalkSynthesizer:
         turn, land_end_rot = {}, {}
         for foot in FEET:
             frot = feet[foot][1]
-            toe_dir = quat.mul_vec(frot[ends], sk.offsets[self.legs[foot].toe])
-            turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
-            land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
+            toe_dir = rotate_fixed(frot[ends], sk.offsets[self.legs[foot].toe])
+            turn[foot] = compose(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
+            land_end_rot[foot] = compose(turn[foot], frot[ends])
         # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
         # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
         roll_in = _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
@@ -620,17 +625,17 @@ class WalkSynthesizer:
         for foot, leg in self.legs.items():
             is_stance = ~(swing_left if foot == "left" else ~swing_left)
             prev = np.concatenate([[land_end.get(foot, feet[foot][1][starts[0]])], land_end_rot[foot][:-1]])
-            d = quat.mul(prev, quat.inv(feet[foot][1][starts]))
-            d_raw = quat.align_hemisphere(quat.mul(quat.inv(yaw_s), quat.mul(d, yaw_s)), quat.identity())
+            d = compose(prev, quat.inv(feet[foot][1][starts]))
+            d_raw = quat.align_hemisphere(compose(quat.inv(yaw_s), compose(d, yaw_s)), quat.identity())
             f = np.where(is_stance[sidx], roll_down, 0.0)
             if np.any(f > 0):
                 r = feet[foot][5][:n]
-                r2 = quat.mul(quat.exp(f[:, None] * quat.log(d_raw)[sidx]), r)
+                r2 = compose(quat.exp(f[:, None] * quat.log(d_raw)[sidx]), r)
                 stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[:n, leg.toe], with_toe=True)
                 pos, frot, raw_y, pitch, stand, _ = feet[foot]
                 yq = yaw_q[:n]
-                stand = np.concatenate([origin[:n] + quat.mul_vec(yq, stand_raw), stand[n:]])
-                frot = np.concatenate([quat.mul(yq, r2), frot[n:]])
+                stand = np.concatenate([origin[:n] + rotate(yq, stand_raw), stand[n:]])
+                frot = np.concatenate([compose(yq, r2), frot[n:]])
                 pitch = np.concatenate([np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2])))
                                         - leg.flat_pitch_deg, pitch[n:]])
                 feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
@@ -652,14 +657,14 @@ class WalkSynthesizer:
                     start_pos[s], start_rot[s] = stand[ends[s - 1]], frot[ends[s - 1]]
                 elif foot in foot_end:
                     start_pos[s], start_rot[s] = foot_end[foot]
-            carry = quat.mul(start_rot, quat.inv(frot[starts]))
-            off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
-            off_rot = quat.mul(carry[sidx], frot[:n])
+            carry = compose(start_rot, quat.inv(frot[starts]))
+            off_pos = start_pos[sidx] + rotate(carry[sidx], pos[:n] - pos[starts][sidx])
+            off_rot = compose(carry[sidx], frot[:n])
             # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
             goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
-            on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
-            on_rot = quat.mul(turn[foot][sidx], frot[:n])
+            on_pos = goal[sidx] + rotate(turn[foot][sidx], pos[:n] - pos[ends][sidx])
+            on_rot = compose(turn[foot][sidx], frot[:n])
             use_off = (w_off >= w_on)[:, None]
             weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
             ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
@@ -752,10 +757,10 @@ class WalkSynthesizer:
         w = target.weight
         pos = ankle + w[:, None] * (target.ankle - ankle)
         r = quat.slerp(frot, target.rotation, w)
-        toe = pos + quat.mul_vec(r, self.skeleton.offsets[leg.toe])
-        pts = [pos + quat.mul_vec(r, leg.heel_local), toe]
+        sole = pos[:, None] + rotate_fixed(r, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
+        pts = [sole[:, 0], sole[:, 1]]
         if leg.toe_tip is not None:
-            pts.append(toe + quat.mul_vec(quat.mul(r, rot[:, leg.toe]), leg.toe_tip))
+            pts.append(sole[:, 1] + rotate_fixed(compose(r, rot[:, leg.toe]), leg.toe_tip))
         pts = np.stack(pts, axis=1)
         # Clearance shrinks to zero as the foot settles on its footprint; none once it stands.
         need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
@@ -828,36 +833,60 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         ankle, _, pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations)
         ankles[foot], points[foot] = ankle, pts
 
-    per_footstep = []
-    all_h, all_v, skates, yaws = [], [], [], []
+    # Per footstep, over its flat frames (or, without any, the frames standing on it), grouped per foot.
+    count = len(synth.footsteps)
+    fs_pos = np.array([fs.position for fs in synth.footsteps]).reshape(-1, 3)
+    fs_yaw = np.array([fs.yaw for fs in synth.footsteps])
+    stats: dict[str, dict] = {}
+    all_h, all_v = [], []
+    for foot in FEET:
+        ankle, pts, o = ankles[foot], points[foot], on[foot]
+        valid = (o >= 0) & (o < count)
+        flat_sel = valid & flat[foot]
+        flat_count = np.bincount(o[flat_sel], minlength=count)
+        use = flat_sel | (valid & (flat_count[np.where(valid, o, 0)] == 0))
+        frames = np.flatnonzero(use)
+        g = o[frames]
+        order = np.argsort(g, kind="stable")
+        frames, g = frames[order], g[order]
+        groups, first = np.unique(g, return_index=True)
+        a = ankle[frames]
+        h = np.linalg.norm(a[:, [0, 2]] - fs_pos[g][:, [0, 2]], axis=-1)
+        lowest = np.minimum(a[:, 1], pts[frames, 1:, 1].min(axis=1)) if pts.shape[1] > 2 else pts[frames, :, 1].min(axis=1)
+        v = np.abs(lowest - fs_pos[g, 1])
+        skate = np.linalg.norm(a - a[first][np.searchsorted(groups, g)], axis=-1)
+        heading = pts[frames, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw
+        turn = np.abs(np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs_yaw[g])))
+        sizes = np.diff(np.append(first, len(g)))
+        reduce = {}
+        if len(g):
+            reduce = {
+                "h_max": np.maximum.reduceat(h, first), "h_mean": np.add.reduceat(h, first) / sizes,
+                "v_max": np.maximum.reduceat(v, first), "v_mean": np.add.reduceat(v, first) / sizes,
+                "skate": np.maximum.reduceat(skate, first), "yaw": np.maximum.reduceat(turn, first),
+            }
+        stats[foot] = {"flat_count": flat_count, "groups": {int(k): i for i, k in enumerate(groups)}, **reduce}
+        all_h.append(h)
+        flat_frames = flat_count[g] > 0
+        all_v.append(v[flat_frames])
+    per_footstep, skates, yaws = [], [], []
     for fs in synth.footsteps:
-        foot = fs.foot
-        standing = on[foot] == fs.index
-        sel = standing & flat[foot]
-        entry = {"footstep": fs.index, "foot": foot, "flat_frames": int(sel.sum())}
-        if not sel.any():
-            sel = standing  # e.g. the last footprint: only its heel-strike frame
-            entry["vertical_max_m"] = entry["vertical_mean_m"] = None
+        st = stats[fs.foot]
+        entry = {"footstep": fs.index, "foot": fs.foot, "flat_frames": int(st["flat_count"][fs.index])}
+        i = st["groups"].get(fs.index)
+        if entry["flat_frames"] == 0:
+            entry["vertical_max_m"] = entry["vertical_mean_m"] = None  # e.g. the last footprint: its heel strike
         else:
-            lowest = np.minimum(ankles[foot][sel, 1], points[foot][sel, 1:, 1].min(axis=1)) if points[foot].shape[1] > 2 \
-                else points[foot][sel, :, 1].min(axis=1)
-            v = np.abs(lowest - fs.position[1])
-            entry["vertical_max_m"], entry["vertical_mean_m"] = _stats(v)
-            all_v.append(v)
-            a = ankles[foot][sel]
-            entry["skate_m"] = float(np.max(np.linalg.norm(a - a[0], axis=-1)))
+            entry["vertical_max_m"], entry["vertical_mean_m"] = float(st["v_max"][i]), float(st["v_mean"][i])
+            entry["skate_m"] = float(st["skate"][i])
             skates.append(entry["skate_m"])
-            heading = points[foot][sel, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw
-            turn = np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs.yaw))
-            entry["yaw_max_deg"] = float(np.max(np.abs(turn)))
+            entry["yaw_max_deg"] = float(st["yaw"][i])
             yaws.append(entry["yaw_max_deg"])
-        if sel.any():
-            h = np.linalg.norm(ankles[foot][sel][:, [0, 2]] - fs.position[[0, 2]], axis=-1)
-            entry["horizontal_max_m"], entry["horizontal_mean_m"] = _stats(h)
-            all_h.append(h)
+        if i is not None:
+            entry["horizontal_max_m"], entry["horizontal_mean_m"] = float(st["h_max"][i]), float(st["h_mean"][i])
         per_footstep.append(entry)
-    all_h = np.concatenate(all_h) if all_h else np.zeros(0)
-    all_v = np.concatenate(all_v) if all_v else np.zeros(0)
+    all_h = np.concatenate(all_h)
+    all_v = np.concatenate(all_v)
 
     # Join smoothness: the fastest joint (incl. the root's world rotation) per frame pair.
     speed = np.zeros(0)
@@ -868,9 +897,10 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         cos = np.abs(np.einsum("fjk,fjk->fj", q[1:], q[:-1])) / np.maximum(norm[1:] * norm[:-1], 1e-24)
         speed = np.degrees(2.0 * np.arccos(np.clip(np.min(cos, axis=1), 0.0, 1.0))) * synth.fps
     join_pairs = np.zeros(len(speed), bool)
-    for step in synth.steps[1:]:
-        b = step["start_frame"]
-        join_pairs[max(b - 2, 0): min(b + 1, len(speed))] = True
+    if len(synth.steps) > 1 and len(speed):
+        starts = np.array([step["start_frame"] for step in synth.steps[1:]])
+        near = (starts[:, None] + np.arange(-2, 1)).ravel()  # the pairs b-2, b-1, b around each join b
+        join_pairs[near[(near >= 0) & (near < len(speed))]] = True
     join_max = float(speed[join_pairs].max()) if join_pairs.any() else 0.0
     inside_max = float(speed[~join_pairs].max()) if (~join_pairs).any() else 0.0
 
