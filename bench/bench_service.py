@@ -4,7 +4,9 @@ Prints engine-only time, end-to-end p50/p99 latency and throughput with 1 and 8 
 stream's first-frame and last-line times, and the server's resident memory with the default library loaded
 before and after 1,000 walk requests.
 
-    .venv/bin/python bench/bench_service.py [--requests 200] [--memory-requests 1000]
+    .venv/bin/python bench/bench_service.py [--requests 100] [--memory-requests 1000]
+
+Engine-only and one-client requests alternate, so both see the same machine load.
 """
 
 from __future__ import annotations
@@ -48,24 +50,35 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))]
 
 
-def engine_times(cache_dir: Path, footsteps: list[dict], repeats: int) -> tuple[list[float], list[float], int]:
-    """(engine-only seconds, engine + orjson seconds, frame count) per repeat, in this process."""
+def interleaved_times(cache_dir: Path, footsteps: list[dict], url: str, body: bytes, rounds: int):
+    """Engine-only time in this process and end-to-end time of one client, alternating so both see the same load.
+
+    -> (engine seconds, engine + orjson seconds, end-to-end seconds, frame count).
+    """
     from engine.procedural import default_library
     from engine.walk import synthesize_walk
     from service.payloads import dumps, motion_payload
 
     library = default_library(cache_dir)
     synthesize_walk(library, footsteps, fps=FPS)  # warm caches
-    engine, serialised = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        walk = synthesize_walk(library, footsteps, fps=FPS)
-        t1 = time.perf_counter()
-        dumps(motion_payload("default", walk.motion, walk.steps, walk.metrics))
-        t2 = time.perf_counter()
-        engine.append(t1 - t0)
-        serialised.append(t2 - t0)
-    return engine, serialised, walk.motion.frame_count
+    engine, serialised, end_to_end = [], [], []
+    headers = {"content-type": "application/json"}
+    with httpx.Client(timeout=60) as http:
+        http.post(url, content=body, headers=headers).raise_for_status()
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            walk = synthesize_walk(library, footsteps, fps=FPS)
+            t1 = time.perf_counter()
+            dumps(motion_payload("default", walk.motion, walk.steps, walk.metrics))
+            t2 = time.perf_counter()
+            response = http.post(url, content=body, headers=headers)
+            response.raise_for_status()
+            _ = response.content
+            t3 = time.perf_counter()
+            engine.append(t1 - t0)
+            serialised.append(t2 - t0)
+            end_to_end.append(t3 - t2)
+    return engine, serialised, end_to_end, walk.motion.frame_count
 
 
 def free_port() -> int:
@@ -141,47 +154,47 @@ def ndjson_arrivals(url: str, footsteps: list[dict], repeats: int) -> tuple[list
     return first, last
 
 
+def row(clients: int, latencies: list[float], wall: float, frames: int, engine_p50: float) -> str:
+    p50, rate = statistics.median(latencies), len(latencies) / wall
+    return (
+        f"| {clients:7d} | {len(latencies):8d} | {p50 * 1e3:6.1f} | {percentile(latencies, 99) * 1e3:6.1f} "
+        f"| {rate:16.2f} | {rate * frames:8.0f} | {p50 / engine_p50:15.2f}x |"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--requests", type=int, default=200, help="requests per concurrency level")
+    parser.add_argument("--requests", type=int, default=100, help="requests per concurrency level")
     parser.add_argument("--memory-requests", type=int, default=1000, help="walk requests before the second RSS reading")
     parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache")
     args = parser.parse_args()
 
     footsteps = course()
     body = orjson.dumps({"footsteps": footsteps, "fps": FPS, "format": "json"})
-    engine, serialised, frames = engine_times(args.cache_dir, footsteps, repeats=max(30, args.requests // 4))
-    engine_p50 = statistics.median(engine)
-    print(f"{STEPS}-step walk at {FPS} fps: {frames} frames", flush=True)
-    print(f"engine only (synthesize_walk, in process):  p50 {engine_p50 * 1e3:7.2f} ms   p99 {percentile(engine, 99) * 1e3:7.2f} ms")
-    print(f"engine + orjson payload (in process):       p50 {statistics.median(serialised) * 1e3:7.2f} ms", flush=True)
-
     port = free_port()
+    url = f"http://127.0.0.1:{port}/v1/libraries/default/walk"
     with tempfile.TemporaryDirectory() as library_dir:
         env = dict(os.environ, STOPY_CACHE_DIR=str(args.cache_dir), STOPY_LIBRARY_DIR=library_dir)
         env.pop("STOPY_API_KEY", None)
         server = start_server(port, env)
         try:
-            url = f"http://127.0.0.1:{port}/v1/libraries/default/walk"
-            answer = httpx.post(url, content=body, headers={"content-type": "application/json"}, timeout=60)
-            answer.raise_for_status()
-            sent = 1
             rss_before = rss_mb(server.pid)
-            print(f"JSON answer {len(answer.content) / 1024:.0f} KiB; server RSS with the default library loaded: "
-                  f"{rss_before:.1f} MB\n", flush=True)
+            engine, serialised, one_client, frames = interleaved_times(args.cache_dir, footsteps, url, body, args.requests)
+            sent = args.requests + 1
+            engine_p50 = statistics.median(engine)
+            size_kb = len(httpx.post(url, content=body, headers={"content-type": "application/json"}, timeout=60).content) / 1024
+            sent += 1
+            print(f"{STEPS}-step walk at {FPS} fps: {frames} frames, JSON answer {size_kb:.0f} KiB")
+            print(f"engine only (synthesize_walk, in process): p50 {engine_p50 * 1e3:6.1f} ms  p99 {percentile(engine, 99) * 1e3:6.1f} ms")
+            print(f"engine + orjson payload (in process):      p50 {statistics.median(serialised) * 1e3:6.1f} ms")
+            print(f"server RSS with the default library loaded: {rss_before:.1f} MB\n")
             print("| clients | requests | p50 ms | p99 ms | throughput req/s | frames/s | p50 / engine p50 |")
-            print("|--------:|---------:|-------:|-------:|-----------------:|---------:|-----------------:|", flush=True)
-            for clients in (1, 8):
-                latencies, wall = run_clients(url, body, clients, max(1, args.requests // clients))
-                sent += len(latencies) + clients  # each client also sends one warm-up request
-                p50, rate = statistics.median(latencies), len(latencies) / wall
-                print(
-                    f"| {clients:7d} | {len(latencies):8d} | {p50 * 1e3:6.2f} | {percentile(latencies, 99) * 1e3:6.2f} "
-                    f"| {rate:16.1f} | {rate * frames:8.0f} | {p50 / engine_p50:15.2f}x |",
-                    flush=True,
-                )
-                if clients == 1:
-                    one_client_ratio = p50 / engine_p50
+            print("|--------:|---------:|-------:|-------:|-----------------:|---------:|-----------------:|")
+            # the 1-client row: requests alternated with the engine-only runs; its wall time is the requests' own
+            print(row(1, one_client, sum(one_client), frames, engine_p50), flush=True)
+            latencies, wall = run_clients(url, body, 8, max(1, args.requests // 8))
+            sent += len(latencies) + 8  # each client also sends one warm-up request
+            print(row(8, latencies, wall, frames, engine_p50), flush=True)
             first, last = ndjson_arrivals(url, footsteps, 10)
             sent += 10
             print(f"\nNDJSON stream of the same walk: first frame after {statistics.median(first) * 1e3:.0f} ms, "
@@ -196,9 +209,10 @@ def main() -> int:
             server.terminate()
             server.wait(timeout=30)
 
-    print(f"\nserver RSS: {rss_before:.1f} MB before, {rss_after:.1f} MB after {sent} walk requests "
+    print(f"server RSS: {rss_before:.1f} MB before, {rss_after:.1f} MB after {sent} walk requests "
           f"({rss_after - rss_before:+.1f} MB)")
-    print(f"end-to-end / engine-only (1 client, p50): {one_client_ratio:.2f}x (target <= 2x)")
+    ratio = statistics.median(one_client) / engine_p50
+    print(f"end-to-end / engine-only (1 client, p50): {ratio:.2f}x (target <= 2x)")
     return 0
 
 
