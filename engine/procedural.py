@@ -237,10 +237,13 @@ def _contact_pitch(c, style: _Style):
     return np.where(c < HEEL_OFF, roll, heel)
 
 
-def _contact_ankle(c, style: _Style):
+def _contact_ankle(c, style: _Style, extra=None):
     """Ankle in its footprint's frame during contact: over the footprint while rolling down (lowest
-    point on the ground), then rotating about the ball (toe flat) after heel-off."""
+    point on the ground), then rotating about the ball (toe flat) after heel-off, the heel raised by
+    `extra` pitch (>= 0 in effect) where given."""
     pitch = _contact_pitch(c, style)
+    if extra is not None:
+        pitch = np.where(c >= HEEL_OFF, np.maximum(pitch + extra, 0.0), pitch)
     rolling = np.maximum(-_pitch_point(pitch, HEEL_POINT)[..., 1], -_pitch_point(pitch, TOE_TIP_POINT)[..., 1])
     rolling = np.stack([np.zeros_like(pitch), rolling, np.zeros_like(pitch)], axis=-1)
     toe_ground = np.array([0.0, TOE_JOINT[1] + ANKLE_HEIGHT, TOE_JOINT[2]])  # the toe joint stays put
@@ -262,7 +265,8 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     footprint `start` begins at tau = 0, flies at tau in [1 + TOE_OFF, 2) and lands on `end` at tau = 2."""
     tau = np.asarray(tau, dtype=float)
     (pa, ya), (pb, yb) = start, end
-    a_local, a_pitch = _contact_ankle(np.minimum(tau, 1.0 + TOE_OFF), style)
+    offset = (lambda x: np.zeros_like(np.asarray(x, dtype=float))) if pitch_offset is None else pitch_offset
+    a_local, a_pitch = _contact_ankle(np.minimum(tau, 1.0 + TOE_OFF), style, offset(np.minimum(tau, 1.0 + TOE_OFF)))
     b_local, b_pitch = _contact_ankle(np.maximum(tau - 2.0, 0.0), style)
     a_ankle = pa + _rotate_y(ya, a_local)
     b_ankle = pb + _rotate_y(yb, b_local)
@@ -270,7 +274,9 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
 
     # Flight: Hermite curves from the toe-off state to the heel-strike state.
     h = 1e-4
-    p1l, p1h = _contact_ankle(np.array([1.0 + TOE_OFF - h, 1.0 + TOE_OFF]), style)[0]
+    off_tau = np.array([1.0 + TOE_OFF - h, 1.0 + TOE_OFF])
+    p1l, p1h = _contact_ankle(off_tau, style, offset(off_tau))[0]
+    pitch1 = _contact_ankle(off_tau, style, offset(off_tau))[1]
     ankle1 = pa + _rotate_y(ya, p1h)
     vel1 = _rotate_y(ya, (p1h - p1l) / h) * FLIGHT  # per unit of flight fraction
     ankle3 = pb + _rotate_y(yb, _contact_ankle(np.array(0.0), style)[0])
@@ -301,8 +307,10 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
         [2.0 * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
     )
     flight_pitch = pitch_curve(u)
-    if pitch_offset is not None:  # the ankle kept within its range (see _left_step), zero at the flight's ends
-        flight_pitch = flight_pitch + pitch_offset
+    # The ankle kept within its range (see _left_step): the toe-off offset fades out over the first
+    # half of the flight, the flight's own offsets (zero at heel strike) add on.
+    toe_off_extra = float(pitch1[1] - _contact_pitch(np.array(1.0 + TOE_OFF), style))
+    flight_pitch = flight_pitch + toe_off_extra * (1.0 - _smoothstep(u / 0.5)) + offset(tau) * (u > 0.0)
     toe_hold = 1.0 - _smoothstep(u / 0.7)  # the toe stays level while it is near the ground
     flight_toe = -flight_pitch * toe_hold
 
@@ -310,9 +318,7 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     # then down to the heel strike; the peak comes early on climbs and late on descents.
     upk = style.peak_at
     pitch_pk = float(pitch_curve(upk))
-    in_flight = (u > 0.0) & (u < 1.0)
-    if pitch_offset is not None and in_flight.any():
-        pitch_pk += float(np.interp(upk, u[in_flight], pitch_offset[in_flight]))
+    pitch_pk += toe_off_extra * (1.0 - float(_smoothstep(upk / 0.5))) + float(offset(np.array(1.0 + TOE_OFF + FLIGHT * upk)))
     toe_pk = -pitch_pk * (1.0 - _smoothstep(upk / 0.7))
     y_peak = max(pa[1], pb[1]) + style.clearance + float(_lowest_offset(np.array(pitch_pk), np.array(toe_pk)))
     y_peak = max(y_peak, ankle1[1] + 0.02)
@@ -400,8 +406,8 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
     keytimes = np.array([0.0, TOE_OFF, k2, 1.0]) * duration
     tau = t / duration
 
-    def solve(l_pitch_offset):
-        r_ankle, r_pitch, r_yaw, r_toe = _foot_track(tau, stance, fp[2], style)
+    def solve(l_pitch_offset, r_pitch_offset):
+        r_ankle, r_pitch, r_yaw, r_toe = _foot_track(tau, stance, fp[2], style, r_pitch_offset)
         l_ankle, l_pitch, l_yaw, l_toe = _foot_track(tau + 1.0, swing, fp[1], style, l_pitch_offset)
 
         # Pelvis: Catmull-Rom through mid-stance points over each footprint (pushed toward the midline,
@@ -513,16 +519,21 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
 
     # The swing foot's pitch is planned in the world; where that would bend the ankle beyond its range
     # (a level foot under a steeply flexed knee on stairs), the second pass pitches the foot with the shin.
-    root, rotations = solve(None)
-    left_foot = rotations[:, skel.index("LeftFoot")]
-    flex = 2.0 * np.arctan2(left_foot[:, 0], left_foot[:, 3])  # ankle plantarflexion (+) / dorsiflexion (-)
-    flex = np.angle(np.exp(1j * flex))
+    root, rotations = solve(None, None)
     lo, hi, w = np.radians(ANKLE_RANGE[0]), np.radians(ANKLE_RANGE[1]), np.radians(5.0)
-    kept = flex + _soft_clearance(lo - flex, w)
-    kept = kept - _soft_clearance(kept - hi, w)
-    u = np.clip((tau - TOE_OFF) / FLIGHT, 0.0, 1.0)
-    fade = _smoothstep(u / 0.2) * _smoothstep((1.0 - u) / 0.25)
-    root, rotations = solve((kept - flex) * fade)
+
+    def ankle_offset(prefix, cycle):
+        """Pitch change (a function of the foot's cycle phase) that keeps its ankle in range, from heel-off
+        through the flight, gone before the heel strike; the same rule for both feet, so steps still chain."""
+        q = rotations[:, skel.index(prefix + "Foot")]
+        flex = np.angle(np.exp(2j * np.arctan2(q[:, 0], q[:, 3])))  # plantarflexion (+) / dorsiflexion (-)
+        kept = flex + _soft_clearance(lo - flex, w)
+        kept = kept - _soft_clearance(kept - hi, w)
+        weight = _smoothstep((cycle - HEEL_OFF) / 0.15) * (1.0 - _smoothstep((cycle - 1.7) / 0.25))
+        delta = (kept - flex) * weight
+        return lambda x: np.interp(x, cycle, delta, left=0.0, right=0.0)
+
+    root, rotations = solve(ankle_offset("Left", tau + 1.0), ankle_offset("Right", tau))
     rotations = quat.unroll(quat.normalize(rotations), axis=0)
     return Motion(skel, fps, root, rotations), keytimes
 
