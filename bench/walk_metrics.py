@@ -1,10 +1,11 @@
 """Walk quality on every example course, with and without foot locking, and engine speed; prints tables.
 
-    .venv/bin/python bench/walk_metrics.py [--library default|true] [--fps 60] [--repeat 5] [COURSE ...]
+    .venv/bin/python bench/walk_metrics.py [--library default|true] [--fps 60] [--repeat 31] [COURSE ...]
 
 `--library true` uses the procedural generator's true step for every parameter set (no interpolation
 error) behind the same interface, to separate interpolation error from joining/locking error.
-The speed table times a 20-step straight-and-turning walk at 60 fps (engine time only, library warm).
+The speed table (bench/bench_walk.py) times a 20-step straight-and-turning walk at 60 fps (engine time only,
+library warm).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 
 def true_steps():
@@ -27,6 +29,19 @@ def true_steps():
     from walk_support import ProceduralSteps
 
     return ProceduralSteps()
+
+
+def load_library(name: str, cache_dir):
+    """'default' (the built-in library, cached in `cache_dir`) or 'true' (the generator's exact steps)."""
+    if name == "true":
+        return true_steps()
+    from engine.procedural import default_library
+
+    Path(cache_dir).mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    library = default_library(cache_dir)
+    print(f"library 'default' ready in {time.perf_counter() - t:.2f} s")
+    return library
 
 
 def twenty_steps() -> list[dict]:
@@ -51,21 +66,13 @@ def main() -> int:
     parser.add_argument("courses", nargs="*", help="course names in examples/ (default: all)")
     parser.add_argument("--library", default="default", choices=["default", "true"])
     parser.add_argument("--fps", type=float, default=None)
-    parser.add_argument("--repeat", type=int, default=5, help="timing runs (median)")
+    parser.add_argument("--repeat", type=int, default=31, help="timing runs per row (median)")
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
     from engine.walk import synthesize_walk
 
-    if args.library == "true":
-        library = true_steps()
-    else:
-        from engine.procedural import default_library
-
-        Path(args.cache_dir).mkdir(parents=True, exist_ok=True)
-        t = time.perf_counter()
-        library = default_library(args.cache_dir)
-        print(f"library 'default' ready in {time.perf_counter() - t:.2f} s")
+    library = load_library(args.library, args.cache_dir)
     names = args.courses or sorted(p.stem for p in (ROOT / "examples").glob("*.json"))
 
     print(f"\nquality per course ({args.library} library): millimetres, joins as x the fastest inside a step")
@@ -84,52 +91,11 @@ def main() -> int:
                   f"{mm(m.get('terrain_penetration_max_m')):>9} {sum(s['clamped'] for s in w.steps):>7} "
                   f"{len({(u['step'], u['foot']) for u in m['unreachable']}):>7}")
 
-    steps = twenty_steps()
-    timed = TimedLibrary(library)
-    print(f"\nengine time, 20-step walk at 60 fps ({args.library} library, median of {args.repeat}); "
-          "'blend' = inside library.blend and StepBlend.sample, 'walk' = the rest")
-    print(f"{'foot locking':<12} {'frames':>6} {'total ms':>9} {'frames/s':>9} {'blend ms':>9} {'walk ms':>8} {'walk frames/s':>13}")
-    for locking in (False, True):
-        runs = []
-        for _ in range(args.repeat + 1):
-            timed.seconds = 0.0
-            t = time.perf_counter()
-            w = synthesize_walk(timed, steps, fps=60, foot_locking=locking)
-            runs.append((time.perf_counter() - t, timed.seconds))
-        total, blend = np.median(np.array(runs[1:]), axis=0)
-        f = w.motion.frame_count
-        print(f"{'on' if locking else 'off':<12} {f:>6} {1000 * total:9.2f} {f / total:9.0f} {1000 * blend:9.2f} "
-              f"{1000 * (total - blend):8.2f} {f / max(total - blend, 1e-9):13.0f}")
+    print()
+    from bench_walk import speed_table
+
+    speed_table(library, args.library, args.repeat)
     return 0
-
-
-class TimedLibrary:
-    """A library wrapper that adds up the time spent blending and sampling steps."""
-
-    def __init__(self, library):
-        self._library = library
-        self.seconds = 0.0
-
-    def __getattr__(self, name):
-        return getattr(self._library, name)
-
-    def blend(self, params, foot, **kw):
-        t = time.perf_counter()
-        blend = self._library.blend(params, foot, **kw)
-        self.seconds += time.perf_counter() - t
-        return TimedBlend(blend, self)
-
-
-class TimedBlend:
-    def __init__(self, blend, owner):
-        self._blend, self._owner = blend, owner
-        self.keytimes = blend.keytimes
-
-    def sample(self, times):
-        t = time.perf_counter()
-        out = self._blend.sample(times)
-        self._owner.seconds += time.perf_counter() - t
-        return out
 
 
 if __name__ == "__main__":

@@ -65,6 +65,31 @@ def chain_transforms(
     return grot, gpos
 
 
+def legs_transforms(
+    skeleton: Skeleton, legs: Mapping[str, Leg], root_positions: np.ndarray, rotations: np.ndarray
+) -> dict[str, tuple[dict[int, np.ndarray], dict[int, np.ndarray]]]:
+    """`chain_transforms` of every leg's chain (per foot), all legs computed together when their chains
+    are equally long. Arrays are (F, ...) frames first."""
+    feet = list(legs)
+    chains = [legs[f].chain for f in feet]
+    if len({len(c) for c in chains}) != 1 or rotations.ndim != 3:
+        return {f: chain_transforms(skeleton, legs[f].chain, root_positions, rotations) for f in feet}
+    width = np.arange(len(feet))
+    levels = np.array(chains).T  # (depth, legs)
+    grot_all = [rotations[:, levels[0]]]
+    gpos_all = [np.repeat(root_positions[:, None], len(feet), axis=1)]
+    for depth in range(1, len(levels)):
+        parent_rot = grot_all[-1]
+        offsets = skeleton.offsets[levels[depth]]
+        gpos_all.append(rotate_fixed(parent_rot, offsets)[:, width, width] + gpos_all[-1])
+        grot_all.append(compose(parent_rot, rotations[:, levels[depth]]))
+    out = {}
+    for i, foot in enumerate(feet):
+        out[foot] = ({int(j): g[:, i] for j, g in zip(levels[:, i], grot_all)},
+                     {int(j): g[:, i] for j, g in zip(levels[:, i], gpos_all)})
+    return out
+
+
 def make_legs(
     skeleton: Skeleton,
     rig: Mapping[str, str],
@@ -106,10 +131,11 @@ def make_legs(
 
 
 def foot_points(
-    skeleton: Skeleton, leg: Leg, root_positions: np.ndarray, rotations: np.ndarray
+    skeleton: Skeleton, leg: Leg, root_positions: np.ndarray, rotations: np.ndarray, transforms=None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ankle (F, 3), foot global rotation (F, 4) and contact points (F, P, 3): heel, toe joint, toe tip."""
-    grot, gpos = chain_transforms(skeleton, leg.chain, root_positions, rotations)
+    """Ankle (F, 3), foot global rotation (F, 4) and contact points (F, P, 3): heel, toe joint, toe tip.
+    `transforms`, when given, is the leg's `chain_transforms` of this pose."""
+    grot, gpos = transforms or chain_transforms(skeleton, leg.chain, root_positions, rotations)
     ankle, foot_rot = gpos[leg.ankle], grot[leg.ankle]
     points = ankle[..., None, :] + rotate_fixed(foot_rot, np.stack([leg.heel_local, skeleton.offsets[leg.toe]]))
     if leg.toe_tip is not None:
@@ -223,6 +249,29 @@ def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:
     # Zeros beyond the ends for the running max; the edge value beyond them for the average.
     peak = maximum_filter1d(r, 2 * h + 1, mode="constant", cval=0.0)
     return convolve1d(peak, _hann_kernel(h), mode="nearest")
+
+
+def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int) -> np.ndarray:
+    """`smooth_lift` of each segment required[bounds[k]:bounds[k+1]] on its own, all at once (F,)."""
+    r = np.maximum(np.asarray(required, dtype=float), 0.0)
+    h = int(half_width)
+    lengths = np.diff(bounds)
+    if h < 1 or not np.any(r > 0) or len(lengths) == 0 or lengths.min() < 1:
+        return np.concatenate([smooth_lift(r[a:b], h) for a, b in zip(bounds[:-1], bounds[1:])] or [r[:0]])
+    # One row per segment, zeros beyond its end (as the running max pads), then its edge value (as the
+    # average pads) over at least h more columns: each row smooths exactly as its segment alone.
+    width = int(lengths.max()) + h
+    column = np.arange(width)
+    inside = column[None, :] < lengths[:, None]
+    rows = np.zeros((len(lengths), width))
+    rows[inside] = r
+    peak = maximum_filter1d(rows, 2 * h + 1, axis=1, mode="constant", cval=0.0)
+    last = peak[np.arange(len(lengths)), lengths - 1]
+    peak = np.where(inside, peak, last[:, None])
+    smooth = convolve1d(peak, _hann_kernel(h), axis=1, mode="nearest")
+    # A segment that needs nothing stays exactly zero (as smooth_lift returns it).
+    smooth[np.max(rows, axis=1) <= 0.0] = 0.0
+    return smooth[inside]
 
 
 @functools.cache

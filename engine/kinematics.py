@@ -80,17 +80,17 @@ def two_bone_ik(
     hinge = np.where(straight[..., None], fallback, hinge)
     mid_delta = quat.from_axis_angle(_unit(hinge), bend_wanted - bend_now)
 
-    end_bent = b + quat.mul_vec(mid_delta, lower)
+    end_bent = b + rotate(mid_delta, lower)
     root_delta = quat.between(end_bent - a, t - a)
     if pole_dir is not None:
         axis = _unit(t - a)
-        knee = quat.mul_vec(root_delta, upper)
+        knee = rotate(root_delta, upper)
         pole = np.asarray(pole_dir, dtype=float)
         k_perp = knee - np.sum(knee * axis, axis=-1, keepdims=True) * axis
         p_perp = pole - np.sum(pole * axis, axis=-1, keepdims=True) * axis
         twist = np.arctan2(np.sum(np.cross(k_perp, p_perp) * axis, axis=-1), np.sum(k_perp * p_perp, axis=-1))
         ok = (np.linalg.norm(k_perp, axis=-1) > 1e-9) & (np.linalg.norm(p_perp, axis=-1) > 1e-9)
-        root_delta = quat.mul(quat.from_axis_angle(axis, np.where(ok, twist, 0.0)), root_delta)
+        root_delta = compose(quat.from_axis_angle(axis, np.where(ok, twist, 0.0)), root_delta)
     return root_delta, mid_delta
 
 

@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import quat
-from .footlock import FootTarget, Leg, chain_transforms, foot_points, lock_legs, make_legs, smooth_lift
+from .footlock import (FootTarget, Leg, chain_transforms, foot_points, legs_transforms, lock_legs, make_legs, smooth_lift,
+                       smooth_lift_segments)
 from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
 from .gait import wrap_angle as gait_wrap
 from .kinematics import compose, rotate, rotate_fixed
@@ -410,6 +411,7 @@ class WalkSynthesizer:
         self._chunks_root: list[np.ndarray] = []
         self._chunks_rot: list[np.ndarray] = []
         self._frame_info: list[dict] = []
+        self._motion = None
 
     # -------------------------------------------------------------- public
     def add(self, footstep, *, last: bool = False) -> WalkChunk | None:
@@ -461,9 +463,14 @@ class WalkSynthesizer:
         return chunk
 
     def motion(self) -> Motion:
+        if self._motion is not None and self._motion.frame_count == self.frame_count:
+            return self._motion
         root = np.concatenate(self._chunks_root) if self._chunks_root else np.zeros((0, 3))
         rot = np.concatenate(self._chunks_rot) if self._chunks_rot else np.zeros((0, self.skeleton.joint_count, 4))
-        return Motion(self.skeleton, self.fps, root, rot)
+        motion = Motion(self.skeleton, self.fps, root, rot)
+        if self.closed:
+            self._motion = motion  # the frames are final
+        return motion
 
     def walk(self) -> Walk:
         if not self.closed:
@@ -497,10 +504,10 @@ class WalkSynthesizer:
         whole = bool(np.all(stops > firsts))
         if whole:
             self._unroll(rot_out)
+        self._frame_info.append(info)  # per frame of the batch, for the metrics
         for s, plan in enumerate(plans):
             a, b = firsts[s] - firsts[0], stops[s] - firsts[0]
-            self._commit(root_out[a:b], rot_out[a:b], {k: _take(v, slice(a, b)) for k, v in info.items()},
-                         unrolled=whole)
+            self._commit(root_out[a:b], rot_out[a:b], None, unrolled=whole)
             step = {
                 "footstep": plan.footstep,
                 "foot": plan.foot,
@@ -548,7 +555,8 @@ class WalkSynthesizer:
             self._unroll(rot_out)
         self._chunks_root.append(root_out)
         self._chunks_rot.append(rot_out)
-        self._frame_info.append(info)
+        if info is not None:
+            self._frame_info.append(info)
 
     def _frames(self, batch: _Batch, state):
         """All frames of a batch of consecutive steps: blended, placed, offset-smoothed, feet locked.
@@ -563,8 +571,9 @@ class WalkSynthesizer:
         n = len(frames)
         k0, k1, k3 = (batch.keys[:, i] for i in range(3))
         local = np.clip(k0[sidx] + frames / self.fps - batch.t_start[sidx], k0[sidx], k3[sidx])
-        parts = [b.sample(np.concatenate([local[sidx == s], [k0[s], k3[s]]])) for s, b in enumerate(batch.blends)]
         counts = batch.stops - batch.firsts
+        bounds = np.concatenate([[0], np.cumsum(counts)])
+        parts = [b.sample(np.concatenate([local[bounds[s]:bounds[s + 1]], [k0[s], k3[s]]])) for s, b in enumerate(batch.blends)]
         raw_root = np.concatenate([p[0][:c] for p, c in zip(parts, counts)] + [p[0][c:] for p, c in zip(parts, counts)])
         raw_rot = np.concatenate([p[1][:c] for p, c in zip(parts, counts)] + [p[1][c:] for p, c in zip(parts, counts)])
         # Rows: n frames, then (start, end) of every step. Which step each row belongs to:
@@ -600,8 +609,9 @@ class WalkSynthesizer:
 
         # The blended steps' own feet (placed), for targets and bookkeeping.
         feet = {}
+        raw_fk = legs_transforms(sk, self.legs, raw_root, raw_rot)
         for foot, leg in self.legs.items():
-            grot, gpos = chain_transforms(sk, leg.chain, raw_root, raw_rot)
+            grot, gpos = raw_fk[foot]
             a, r = gpos[leg.ankle], grot[leg.ankle]
             stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True)
             pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
@@ -652,11 +662,9 @@ class WalkSynthesizer:
             # Roll-off: this foot's own motion carried over from where it stood at the end of the step
             # before (continuity); the first step of a walk keeps the blended start.
             start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
-            for s in range(S):
-                if s > 0:
-                    start_pos[s], start_rot[s] = stand[ends[s - 1]], frot[ends[s - 1]]
-                elif foot in foot_end:
-                    start_pos[s], start_rot[s] = foot_end[foot]
+            start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
+            if foot in foot_end:
+                start_pos[0], start_rot[0] = foot_end[foot]
             carry = compose(start_rot, quat.inv(frot[starts]))
             off_pos = start_pos[sidx] + rotate(carry[sidx], pos[:n] - pos[starts][sidx])
             off_rot = compose(carry[sidx], frot[:n])
@@ -696,24 +704,27 @@ class WalkSynthesizer:
         ]
         drop_end = 0.0
         if self.foot_locking and n:
-            fk = {foot: chain_transforms(sk, leg.chain, root_out, rot_out) for foot, leg in self.legs.items()}
+            fk = legs_transforms(sk, self.legs, root_out, rot_out)
             need = self._reach_need(targets, reach, fk, n)
             # Smoothed step by step (each from its own frames plus the drop carried in), so a walk fed
             # footstep by footstep gets exactly the frames of one synthesised at once.
-            drop = np.zeros(n)
             half = max(int(round(0.08 * self.fps)), 1)
+            smooth = smooth_lift_segments(need, bounds, half)
+            # The drop carried into each step: the previous step's last frame (a recurrence over steps).
+            carry = np.empty(S)
             carry_in = prev_drop
+            last_smooth, last_fade = smooth[np.maximum(bounds[1:] - 1, 0)].tolist(), fade_in[np.maximum(bounds[1:] - 1, 0)].tolist()
             for step in range(S):
-                seg = sidx == step
-                if np.any(seg):
-                    drop[seg] = np.maximum(smooth_lift(need[seg], half), carry_in * fade_in[seg])
-                    carry_in = float(drop[seg][-1])
+                carry[step] = carry_in
+                if bounds[step + 1] > bounds[step]:
+                    carry_in = max(last_smooth[step], carry_in * last_fade[step])
+            drop = np.maximum(smooth, carry[sidx] * fade_in)
             root_out[:, 1] -= drop
             down = drop[:, None] * np.array([0.0, 1.0, 0.0])
             fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
             drop_end = float(drop[-1])
             if S > 1:
-                before_last[2] = float(drop[sidx == S - 2][-1]) if np.any(sidx == S - 2) else prev_drop
+                before_last[2] = float(drop[bounds[S - 1] - 1]) if bounds[S - 1] > bounds[S - 2] else prev_drop
             if self.terrain is not None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
@@ -778,12 +789,6 @@ class WalkSynthesizer:
         return walk_metrics(self)
 
 
-def _take(value, sl):
-    if isinstance(value, dict):
-        return {k: v[sl] for k, v in value.items()}
-    return value[sl]
-
-
 @dataclass
 class _Batch:
     """Consecutive steps synthesised together: plans, blends, footprints, keytimes, clock, frame ranges."""
@@ -829,8 +834,9 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
     owner = np.concatenate([np.full(len(i["weight"][FEET[0]]), i["footstep"]) for i in info])
     phase = {f: np.concatenate([i["phase"][f] for i in info]) for f in FEET}
     ankles, points = {}, {}
+    fk = legs_transforms(synth.skeleton, synth.legs, motion.root_positions, motion.rotations)
     for foot, leg in synth.legs.items():
-        ankle, _, pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations)
+        ankle, _, pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations, fk[foot])
         ankles[foot], points[foot] = ankle, pts
 
     # Per footstep, over its flat frames (or, without any, the frames standing on it), grouped per foot.
