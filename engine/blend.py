@@ -114,13 +114,16 @@ def exact_step(skeleton: Skeleton, motions: Sequence[Motion] | ClipBank, keytime
     return StepBlend(skeleton, w @ k, lambda t: blend_exact(bank, k, w, t), w)
 
 
-def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, per_frame: int = 6,
-                              low: int = 8, high: int = 256) -> np.ndarray:
+def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, per_frame: int = 16,
+                              low: int = 8, high: int = 2048) -> np.ndarray:
     """Grid density per keytime interval: `per_frame` grid samples per source frame of the example that
     spends the most frames in that interval.
 
-    The exact path follows each clip's frames (slerp between them, so kinks at every frame); a grid this
-    dense keeps the fast path's linear interpolation within a small fraction of one frame's motion.
+    The exact path follows each clip's frames (slerp between them, so kinks at every frame); linear
+    interpolation on the grid cuts those kinks by at most about (grid step / 4)·(slope change), so the
+    fast path's error falls in proportion to the grid step. On the built-in library 6 per frame gave up to
+    3e-3 rad at the domain's corners, 12 gave 9.6e-4, 16 gives ~7e-4 (43 MB of float32 poses, shared by
+    both feet); a step's cost does not grow with the density (only the samples in use are blended).
     """
     fps = np.array([m.fps for m in motions])
     frames = (np.diff(np.asarray(keytimes, dtype=float), axis=1) * fps[:, None]).max(axis=0)
@@ -169,14 +172,20 @@ def adaptive_generic_grid(motions: Sequence[Motion], keytimes: np.ndarray, count
     return np.concatenate(out + [np.array([k.shape[1] - 1.0])])
 
 
-class GenericGrid:
-    """Examples resampled once onto a shared generic-time grid, hemispheres fixed: rows of one matrix X.
+GRID_CHUNK = 128  # grid samples resampled at a time while building (bounds the temporary float64 arrays)
 
-    Row l of `matrix` holds example l's keytimes (K), root positions (S·3) and aligned rotations (S·J·4),
-    so a blend of any weights is one weighted sum w·X.
+
+class GenericGrid:
+    """Examples resampled once onto a shared generic-time grid, hemispheres fixed.
+
+    `poses` (S, n, C) float32 holds at each of the S grid samples every example's pose as one row of
+    C = 3 + 4·J columns (root position, then aligned, unnormalised-sum-ready rotations), so the samples a
+    step needs are one `np.take` along axis 0 and their blend is one small weighted sum. A mirrored grid
+    shares `poses` with its twin and applies the reflection (a column permutation and signs) to the sums.
     """
 
-    def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval=None):
+    def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval=None,
+                 dtype=np.float32):
         """`samples_per_interval` (an int or one per keytime interval) gives a uniform grid; None places
         `auto_samples_per_interval` samples in each interval where the examples' motion bends most."""
         k = stack_keytimes(keytimes)
@@ -188,107 +197,131 @@ class GenericGrid:
             # samples in each keytime interval (K-1,)
             self.samples_per_interval = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (k.shape[1] - 1,)).copy()
             self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
-        roots, rots = ClipBank(motions).sample(generic_time_inverse(self.generic, k))  # (n, S, ...)
-        rots = align_examples(quat.unroll(rots, axis=1))
-        self.keytime_count = k.shape[1]
-        self.joint_count = rots.shape[2]
-        n = k.shape[0]
-        self.matrix = np.concatenate([k, roots.reshape(n, -1), rots.reshape(n, -1)], axis=1)
+        self.keytimes = k  # (n, K)
+        self.joint_count = motions[0].skeleton.joint_count
+        self.columns: tuple[np.ndarray, np.ndarray] | None = None  # (permutation, signs) of a mirrored grid
+        n, s = k.shape[0], self.generic.size
+        self.poses = np.empty((s, n, 3 + 4 * self.joint_count), dtype=dtype)
+        at = self.keytime_sample_indices()
+        self.keytime_samples = np.empty((n, k.shape[1], self.poses.shape[2]))  # float64, for refinement
+        bank, previous = ClipBank(motions), None
+        for a in range(0, s, GRID_CHUNK):
+            b = min(a + GRID_CHUNK, s)
+            roots, rots = bank.sample(generic_time_inverse(self.generic[a:b], k))  # (n, s', ...)
+            if previous is not None:  # continue the unrolled signs across chunks
+                rots = quat.unroll(np.concatenate([previous, rots], axis=1), axis=1)[:, 1:]
+            else:
+                rots = quat.unroll(rots, axis=1)
+            previous = rots[:, -1:]
+            rows = np.concatenate([roots, align_examples(rots).reshape(n, b - a, -1)], axis=2)  # (n, s', C)
+            self.poses[a:b] = rows.transpose(1, 0, 2)
+            inside = (at >= a) & (at < b)
+            self.keytime_samples[:, inside] = rows[:, at[inside] - a]
+
+    def keytime_sample_indices(self) -> np.ndarray:
+        """Grid index of each keytime (K,)."""
+        return np.concatenate([[0], np.cumsum(self.samples_per_interval)])
 
     def mirrored(self, motions: Sequence[Motion], joint_map: np.ndarray) -> GenericGrid:
         """The grid of the mirror images `motions` of this grid's examples (x -> -x, left <-> right joints),
-        derived from this one instead of resampling: sampling, unrolling and alignment commute with it."""
-        if self.matrix is None:
-            raise ValueError("the grid's matrix was released")
+        sharing this one's poses: sampling, unrolling, alignment and blending all commute with it."""
         out = object.__new__(GenericGrid)
         out.__dict__.update(self.__dict__)
         out.skeleton = motions[0].skeleton
-        keys, roots, rots = self.split(self.matrix)
-        roots = roots * np.array([-1.0, 1.0, 1.0])
-        rots = rots[:, :, joint_map] * np.array([1.0, -1.0, -1.0, 1.0])
-        n = keys.shape[0]
-        out.matrix = np.concatenate([keys, roots.reshape(n, -1), rots.reshape(n, -1)], axis=1)
+        jm = np.asarray(joint_map, dtype=int)
+        perm = np.concatenate([np.arange(3), 3 + (4 * jm[:, None] + np.arange(4)).ravel()])
+        sign = np.concatenate([[-1.0, 1.0, 1.0], np.tile([1.0, -1.0, -1.0, 1.0], jm.size)])
+        if self.columns is not None:  # the mirror of a mirror: compose
+            perm, sign = self.columns[0][perm], self.columns[1][perm] * sign
+        out.columns = (perm, sign)
+        if self.keytime_samples is not None:
+            out.keytime_samples = self.keytime_samples[..., perm] * sign
         return out
 
     @property
     def sample_count(self) -> int:
         return self.generic.size
 
-    def split(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A (combined) row (..., F) -> keytimes (..., K), roots (..., S, 3), unnormalised rotations (..., S, J, 4)."""
-        kc, s, j = self.keytime_count, self.sample_count, self.joint_count
-        lead = row.shape[:-1]
-        keys = row[..., :kc]
-        roots = row[..., kc : kc + 3 * s].reshape(lead + (s, 3))
-        rots = row[..., kc + 3 * s :].reshape(lead + (s, j, 4))
-        return keys, roots, rots
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the fast-path arrays (shared ones count once per grid)."""
+        return int(self.poses.nbytes + self.generic.nbytes + self.keytimes.nbytes)
 
-    def keytime_poses(self, row: np.ndarray, indices: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-        """Roots (..., len(indices), 3) and normalised rotations (..., len(indices), J, 4) at keytimes `indices`."""
-        _, roots, rots = self.split(row)
-        offsets = np.concatenate([[0], np.cumsum(self.samples_per_interval)])
-        at = [int(offsets[i % self.keytime_count]) for i in indices]
-        return roots[..., at, :], quat.normalize(rots[..., at, :, :])
+    def unmirror(self, rows: np.ndarray) -> np.ndarray:
+        """Rows (..., C) summed from the shared poses -> this grid's own (mirrored when it is a mirror)."""
+        if self.columns is None:
+            return rows
+        return rows[..., self.columns[0]] * self.columns[1]
+
+    def split(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (..., C) -> root positions (..., 3), unnormalised rotations (..., J, 4)."""
+        return rows[..., :3], rows[..., 3:].reshape(rows.shape[:-1] + (self.joint_count, 4))
 
     def release(self) -> None:
-        """Drop the example matrix once the fast blender holds a·X and r·X (it is rebuilt from the clips on load)."""
-        self.matrix = None
+        """Drop the float64 keytime samples once the library is fitted (refinement is their only user)."""
+        self.keytime_samples = None
 
     def keytime_examples(self, indices: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """Every example's aligned pose at keytimes `indices`: roots (n, T, 3), rotations (n, T, J, 4)."""
-        return self.keytime_poses(self.matrix, indices)
+        if self.keytime_samples is None:
+            raise ValueError("the grid's keytime samples were released")
+        kc = self.keytimes.shape[1]
+        roots, rots = self.split(self.keytime_samples[:, [int(i) % kc for i in indices]])
+        return roots, quat.normalize(rots)
 
-    def step(self, row: np.ndarray, weights: np.ndarray | None = None) -> StepBlend:
-        """The StepBlend of one combined row w·X (F,)."""
-        keys, roots, rots = self.split(np.asarray(row, dtype=float))
-        return StepBlend(self.skeleton, keys, grid_sampler(keys, roots, rots, self.generic), weights)
+    def blended_samples(self, weights: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Σ_l w_l·pose_l at grid samples `indices` (T,): roots (T, 3), unnormalised rotations (T, J, 4)."""
+        w = np.asarray(weights, dtype=self.poses.dtype)
+        rows = np.matmul(w, np.take(self.poses, indices, axis=0))  # (T, C): only the samples in use
+        return self.split(self.unmirror(rows.astype(float)))
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)
-        return self.step(w @ self.matrix, w)
+        keys = w @ self.keytimes
+        return StepBlend(self.skeleton, keys, grid_sampler(self, w, keys), w)
 
 
-def grid_sampler(keytimes: np.ndarray, roots: np.ndarray, rotations: np.ndarray, generic: np.ndarray) -> Sampler:
-    """Sampler of a blended grid at generic times `generic` (S,): linear in generic time between grid
-    samples (nlerp for rotations, which may be unnormalised sums)."""
-    last = roots.shape[0] - 1
+def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -> Sampler:
+    """Sampler of the blend with `weights` on `grid`: each time maps to generic time and the two grid
+    samples around it; only those are blended, then lerp (roots) and nlerp of the normalised rotations
+    between them. Times outside [K_0, K_last] hold the end poses."""
+    last = grid.sample_count - 1
     index = np.arange(last + 1, dtype=float)
+    keys = np.asarray(keytimes, dtype=float)
+    key_index = np.arange(keys.size, dtype=float)
 
     def sample(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = np.interp(generic_time(times, keytimes), generic, index)
-        i0 = np.minimum(np.floor(x).astype(int), max(last - 1, 0))
-        i1 = np.minimum(i0 + 1, last)
+        x = np.interp(np.interp(times, keys, key_index), grid.generic, index)  # time -> generic -> grid index
+        i0 = np.minimum(x.astype(int), max(last - 1, 0))
         f = (x - i0)[:, None]
-        root = roots[i0] + f * (roots[i1] - roots[i0])
-        # normalise only the grid samples in use, not the whole grid
-        q0 = quat.normalize(rotations[i0])
-        q1 = quat.align_hemisphere(quat.normalize(rotations[i1]), q0)
-        rot = quat.normalize(q0 + f[..., None] * (q1 - q0))
-        return root, rot
+        roots, rots = grid.blended_samples(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]))
+        t = x.size
+        root = roots[:t] + f * (roots[t:] - roots[:t])
+        # nlerp(q0/|q0|, ±q1/|q1|, f) as one combination a·q0 + b·q1
+        norms = np.sqrt(np.einsum("tjc,tjc->tj", rots, rots))
+        dots = np.einsum("tjc,tjc->tj", rots[:t], rots[t:])
+        a = (1.0 - f) / norms[:t]
+        b = np.where(dots < 0.0, -f, f) / norms[t:]
+        rot = a[..., None] * rots[:t] + b[..., None] * rots[t:]
+        return root, quat.normalize(rot)
 
     return sample
 
 
 class FastBlender:
-    """Fast path: with aX = a·X and rX = r·X precomputed, Σ w_i(p)·X_i = A(p)·aX + R(p)·rX over active RBFs only."""
+    """Fast path: w(p) over the examples, then only the grid samples a step's output times touch are
+    blended (in StepBlend.sample), so a step costs O(n·output frames), not O(n·grid size)."""
 
-    def __init__(self, grid: GenericGrid, weights, dtype=np.float32):
+    def __init__(self, grid: GenericGrid, weights):
         self.grid = grid
         self.weights = weights
-        # float32 halves the memory of these (N, F) arrays; their rounding (~1e-7) is far below the grid's
-        # error. The keytime columns stay float64 so step durations are exact.
-        kc = grid.keytime_count
-        self.ak, self.rk = weights.a @ grid.matrix[:, :kc], weights.r @ grid.matrix[:, :kc]
-        self.ax = (weights.a @ grid.matrix[:, kc:]).astype(dtype)  # (d'+1, F - K)
-        self.rx = (weights.r @ grid.matrix[:, kc:]).astype(dtype)  # (N, F - K)
 
-    def row(self, params: np.ndarray) -> np.ndarray:
-        """Blended grid row (F,) for one parameter point (d,): cost O((d' + active RBFs)·F)."""
-        lin, rbf = self.weights.basis(np.asarray(params, dtype=float))
-        active = np.flatnonzero(rbf)
-        keys = lin @ self.ak + rbf[active] @ self.rk[active]
-        poses = lin.astype(self.ax.dtype) @ self.ax + rbf[active].astype(self.rx.dtype) @ self.rx[active]
-        return np.concatenate([keys, poses.astype(float)])
+    def grid_poses(self, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The whole blended grid for one parameter point (for tests): keytimes (K,), roots (S, 3),
+        unnormalised rotations (S, J, 4)."""
+        w = self.weights(np.asarray(params, dtype=float))
+        roots, rots = self.grid.blended_samples(w, np.arange(self.grid.sample_count))
+        return w @ self.grid.keytimes, roots, rots
 
     def step(self, params: np.ndarray) -> StepBlend:
-        return self.grid.step(self.row(params))
+        return self.grid.blend(self.weights(np.asarray(params, dtype=float)))

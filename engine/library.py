@@ -25,7 +25,7 @@ from .skeleton import Skeleton
 from .timewarp import stack_keytimes, validate_keytimes
 from .weights import CardinalWeights
 
-ALGORITHM_VERSION = 2  # bump when fitting, refinement or the grid change what a cache file holds
+ALGORITHM_VERSION = 3  # bump when fitting, refinement or the grid change what a cache file holds
 LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 
@@ -248,7 +248,7 @@ class Library:
                 interp = _fit_foot(lib, foot, foot_examples, grid, measure, settings, names)
             lib._feet[foot] = interp
         for interp in lib._feet.values():
-            interp.grid.release()  # the fast blender holds a·X and r·X now
+            interp.grid.release()  # fitted: refinement was the only user of the float64 keytime samples
         lib.cache_hit = cached is not None
         if cached is None:
             _write_cache(cache_dir, lib._hash, lib._feet.values())

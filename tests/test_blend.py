@@ -98,8 +98,12 @@ def test_fast_path_stays_within_the_stated_bound_of_the_exact_path():
         rf, qf = quick.sample(t)
         worst_rad = max(worst_rad, quat.angle_between(qe, qf).max())
         worst_m = max(worst_m, np.linalg.norm(re - rf, axis=-1).max())
-        # the fast row equals the plain weighted sum of the grid rows
-        np.testing.assert_allclose(fast.row(p), w @ grid.matrix, atol=1e-5)
+        # the blended grid equals the plain weighted sum of the examples' grid poses
+        keys_f, roots_f, rots_f = fast.grid_poses(p)
+        plain = np.einsum("l,slc->sc", w, grid.poses.astype(float))
+        np.testing.assert_allclose(keys_f, w @ keys, atol=1e-12)
+        np.testing.assert_allclose(roots_f, plain[:, :3], atol=1e-5)
+        np.testing.assert_allclose(rots_f.reshape(len(plain), -1), plain[:, 3:], atol=1e-5)
     assert worst_rad <= FAST_BOUND_RAD and worst_m <= FAST_BOUND_M, (worst_rad, worst_m)
 
 

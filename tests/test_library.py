@@ -198,4 +198,10 @@ def test_mirrored_grid_equals_a_resampled_one():
     direct = GenericGrid([m.motion for m in mirrors], keys)
     derived = grid.mirrored([m.motion for m in mirrors], mirror_joint_map(sk.names))
     np.testing.assert_array_equal(direct.generic, derived.generic)
-    np.testing.assert_allclose(direct.matrix, derived.matrix, atol=1e-12)
+    assert derived.poses is grid.poses  # shared with the twin, reflected when blended
+    w = np.array([0.7, -0.2, 0.4, 0.1])
+    everywhere = np.arange(direct.sample_count)
+    for a, b in zip(direct.blended_samples(w, everywhere), derived.blended_samples(w, everywhere)):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    for a, b in zip(direct.keytime_examples([0, 1, 2]), derived.keytime_examples([0, 1, 2])):
+        np.testing.assert_allclose(a, b, atol=1e-12)
