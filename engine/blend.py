@@ -178,10 +178,13 @@ GRID_CHUNK = 128  # grid samples resampled at a time while building (bounds the 
 class GenericGrid:
     """Examples resampled once onto a shared generic-time grid, hemispheres fixed.
 
-    `poses` (S, n, C) float32 holds at each of the S grid samples every example's pose as one row of
-    C = 3 + 4·J columns (root position, then aligned, unnormalised-sum-ready rotations), so the samples a
+    A pose is one row of C = 3 + 4·J columns (root position, then hemisphere-aligned rotations). `poses`
+    (S, n, V) float32 holds, at each of the S grid samples, every example's values of the V columns that
+    differ between examples (`varying`); the others (joints no example moves differently, e.g. a still
+    arm) are the same for all and kept once in `common` (S, C - V), since Σ w_l·x = (Σ w)·x. The samples a
     step needs are one `np.take` along axis 0 and their blend is one small weighted sum. A mirrored grid
-    shares `poses` with its twin and applies the reflection (a column permutation and signs) to the sums.
+    shares these arrays with its twin and applies the reflection (a column permutation and signs) to the
+    sums.
     """
 
     def __init__(self, motions: Sequence[Motion], keytimes: np.ndarray, samples_per_interval=None,
@@ -201,9 +204,10 @@ class GenericGrid:
         self.joint_count = motions[0].skeleton.joint_count
         self.columns: tuple[np.ndarray, np.ndarray] | None = None  # (permutation, signs) of a mirrored grid
         n, s = k.shape[0], self.generic.size
-        self.poses = np.empty((s, n, 3 + 4 * self.joint_count), dtype=dtype)
+        self.column_count = 3 + 4 * self.joint_count
+        poses = np.empty((s, n, self.column_count), dtype=dtype)
         at = self.keytime_sample_indices()
-        self.keytime_samples = np.empty((n, k.shape[1], self.poses.shape[2]))  # float64, for refinement
+        self.keytime_samples = np.empty((n, k.shape[1], self.column_count))  # float64, for refinement
         bank, previous = ClipBank(motions), None
         for a in range(0, s, GRID_CHUNK):
             b = min(a + GRID_CHUNK, s)
@@ -214,9 +218,13 @@ class GenericGrid:
                 rots = quat.unroll(rots, axis=1)
             previous = rots[:, -1:]
             rows = np.concatenate([roots, align_examples(rots).reshape(n, b - a, -1)], axis=2)  # (n, s', C)
-            self.poses[a:b] = rows.transpose(1, 0, 2)
+            poses[a:b] = rows.transpose(1, 0, 2)
             inside = (at >= a) & (at < b)
             self.keytime_samples[:, inside] = rows[:, at[inside] - a]
+        varying = np.any(poses.max(axis=1) != poses.min(axis=1), axis=0)
+        self.varying, self.constant = np.flatnonzero(varying), np.flatnonzero(~varying)
+        self.poses = np.ascontiguousarray(poses[:, :, self.varying])  # (S, n, V)
+        self.common = np.ascontiguousarray(poses[:, 0, self.constant])  # (S, C - V)
 
     def keytime_sample_indices(self) -> np.ndarray:
         """Grid index of each keytime (K,)."""
@@ -245,7 +253,7 @@ class GenericGrid:
     @property
     def nbytes(self) -> int:
         """Bytes of the fast-path arrays (shared ones count once per grid)."""
-        return int(self.poses.nbytes + self.generic.nbytes + self.keytimes.nbytes)
+        return int(self.poses.nbytes + self.common.nbytes + self.generic.nbytes + self.keytimes.nbytes)
 
     def unmirror(self, rows: np.ndarray) -> np.ndarray:
         """Rows (..., C) summed from the shared poses -> this grid's own (mirrored when it is a mirror)."""
@@ -269,11 +277,22 @@ class GenericGrid:
         roots, rots = self.split(self.keytime_samples[:, [int(i) % kc for i in indices]])
         return roots, quat.normalize(rots)
 
+    def example_poses(self, indices: np.ndarray) -> np.ndarray:
+        """Every example's (unblended) pose rows at grid samples `indices` (T,): (T, n, C), this grid's own."""
+        idx = np.asarray(indices, dtype=int)
+        rows = np.empty((idx.size, self.keytimes.shape[0], self.column_count))
+        rows[..., self.varying] = self.poses[idx]
+        rows[..., self.constant] = self.common[idx][:, None, :]
+        return self.unmirror(rows)
+
     def blended_samples(self, weights: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Σ_l w_l·pose_l at grid samples `indices` (T,): roots (T, 3), unnormalised rotations (T, J, 4)."""
-        w = np.asarray(weights, dtype=self.poses.dtype)
-        rows = np.matmul(w, np.take(self.poses, indices, axis=0))  # (T, C): only the samples in use
-        return self.split(self.unmirror(rows.astype(float)))
+        w = np.asarray(weights, dtype=float)
+        rows = np.empty((len(indices), self.column_count))
+        # only the samples in use, only the columns that differ between examples
+        rows[:, self.varying] = np.matmul(w.astype(self.poses.dtype), np.take(self.poses, indices, axis=0))
+        rows[:, self.constant] = w.sum() * np.take(self.common, indices, axis=0)
+        return self.split(self.unmirror(rows))
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)
@@ -297,13 +316,12 @@ def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -
         roots, rots = grid.blended_samples(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]))
         t = x.size
         root = roots[:t] + f * (roots[t:] - roots[:t])
-        # nlerp(q0/|q0|, ±q1/|q1|, f) as one combination a·q0 + b·q1
-        norms = np.sqrt(np.einsum("tjc,tjc->tj", rots, rots))
-        dots = np.einsum("tjc,tjc->tj", rots[:t], rots[t:])
-        a = (1.0 - f) / norms[:t]
-        b = np.where(dots < 0.0, -f, f) / norms[t:]
-        rot = a[..., None] * rots[:t] + b[..., None] * rots[t:]
-        return root, quat.normalize(rot)
+        # lerp of the two blended (unnormalised) sums along the shorter arc, then normalise: within ~1e-6 rad
+        # of nlerp between the normalised sums, since a sum's norm barely changes over one grid step
+        q0, q1 = rots[:t], rots[t:]
+        g = np.where(np.einsum("tjc,tjc->tj", q0, q1) < 0.0, -f, f)[..., None]
+        rot = q0 * (1.0 - f)[..., None] + g * q1
+        return root, rot / np.maximum(np.sqrt(np.einsum("tjc,tjc->tj", rot, rot)), 1e-12)[..., None]
 
     return sample
 

@@ -100,7 +100,7 @@ def test_fast_path_stays_within_the_stated_bound_of_the_exact_path():
         worst_m = max(worst_m, np.linalg.norm(re - rf, axis=-1).max())
         # the blended grid equals the plain weighted sum of the examples' grid poses
         keys_f, roots_f, rots_f = fast.grid_poses(p)
-        plain = np.einsum("l,slc->sc", w, grid.poses.astype(float))
+        plain = np.einsum("l,slc->sc", w, grid.example_poses(np.arange(grid.sample_count)))
         np.testing.assert_allclose(keys_f, w @ keys, atol=1e-12)
         np.testing.assert_allclose(roots_f, plain[:, :3], atol=1e-5)
         np.testing.assert_allclose(rots_f.reshape(len(plain), -1), plain[:, 3:], atol=1e-5)
