@@ -68,26 +68,8 @@ def chain_transforms(
 def legs_transforms(
     skeleton: Skeleton, legs: Mapping[str, Leg], root_positions: np.ndarray, rotations: np.ndarray
 ) -> dict[str, tuple[dict[int, np.ndarray], dict[int, np.ndarray]]]:
-    """`chain_transforms` of every leg's chain (per foot), all legs computed together when their chains
-    are equally long. Arrays are (F, ...) frames first."""
-    feet = list(legs)
-    chains = [legs[f].chain for f in feet]
-    if len({len(c) for c in chains}) != 1 or rotations.ndim != 3:
-        return {f: chain_transforms(skeleton, legs[f].chain, root_positions, rotations) for f in feet}
-    width = np.arange(len(feet))
-    levels = np.array(chains).T  # (depth, legs)
-    grot_all = [rotations[:, levels[0]]]
-    gpos_all = [np.repeat(root_positions[:, None], len(feet), axis=1)]
-    for depth in range(1, len(levels)):
-        parent_rot = grot_all[-1]
-        offsets = skeleton.offsets[levels[depth]]
-        gpos_all.append(rotate_fixed(parent_rot, offsets)[:, width, width] + gpos_all[-1])
-        grot_all.append(compose(parent_rot, rotations[:, levels[depth]]))
-    out = {}
-    for i, foot in enumerate(feet):
-        out[foot] = ({int(j): g[:, i] for j, g in zip(levels[:, i], grot_all)},
-                     {int(j): g[:, i] for j, g in zip(levels[:, i], gpos_all)})
-    return out
+    """`chain_transforms` of every leg's chain, per foot (leg by leg: stacking the legs was slower)."""
+    return {foot: chain_transforms(skeleton, leg.chain, root_positions, rotations) for foot, leg in legs.items()}
 
 
 def make_legs(
@@ -213,7 +195,8 @@ def lock_legs(
     knee_local = compose(quat.inv(new_hip), new_knee)
     ankle_local = quat.normalize(compose(quat.inv(new_knee), goal_rot))
     reached = a + rotate(new_hip, np.broadcast_to(thigh, a.shape)) + rotate(new_knee, np.broadcast_to(shin, a.shape))
-    gap = np.linalg.norm(reached - wanted, axis=-1)
+    miss = reached - wanted
+    gap = np.sqrt(np.einsum("...k,...k->...", miss, miss))
     missing = {}
     for i, foot in enumerate(feet):
         leg = legs[foot]
@@ -228,7 +211,7 @@ def soft_reach(root: np.ndarray, goal: np.ndarray, length: float, softness: np.n
     """Goals (..., 3) pulled toward `root` so a two-bone chain of `length` approaches full extension
     exponentially (within `softness` of it) instead of snapping straight: the knee never pops."""
     d_vec = goal - root
-    d = np.linalg.norm(d_vec, axis=-1)
+    d = np.sqrt(np.einsum("...k,...k->...", d_vec, d_vec))
     s = np.maximum(softness, 1e-9)
     start = length - s
     soft = start + s * (1.0 - np.exp(-np.maximum(d - start, 0.0) / s))

@@ -41,8 +41,17 @@ def two_bone_angles(upper: np.ndarray, lower: np.ndarray, reach: np.ndarray) -> 
     return np.arccos(np.clip(cos_root, -1.0, 1.0)), np.pi - np.arccos(np.clip(cos_mid, -1.0, 1.0))
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # einsum rather than a sum over the short last axis (several times faster on frame batches)
+    return np.einsum("...k,...k->...", a, b)
+
+
+def _length(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(_dot(v, v))
+
+
 def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+    return v / np.maximum(_length(v), eps)[..., None]
 
 
 def two_bone_ik(
@@ -66,13 +75,13 @@ def two_bone_ik(
     c = np.asarray(end_pos, dtype=float)
     t = np.asarray(target, dtype=float)
     upper, lower = b - a, c - b
-    lu, ll = np.linalg.norm(upper, axis=-1), np.linalg.norm(lower, axis=-1)
-    reach = np.linalg.norm(t - a, axis=-1)
+    lu, ll = _length(upper), _length(lower)
+    reach = _length(t - a)
     _, bend_wanted = two_bone_angles(lu, ll, reach)
-    bend_now = np.arccos(np.clip(np.sum(upper * lower, axis=-1) / np.maximum(lu * ll, 1e-12), -1.0, 1.0))
+    bend_now = np.arccos(np.clip(_dot(upper, lower) / np.maximum(lu * ll, 1e-12), -1.0, 1.0))
 
     hinge = np.cross(upper, lower)
-    straight = np.linalg.norm(hinge, axis=-1) < 1e-6 * np.maximum(lu * ll, 1e-12)
+    straight = _length(hinge) < 1e-6 * np.maximum(lu * ll, 1e-12)
     if pole_dir is not None:
         fallback = np.cross(np.asarray(pole_dir, dtype=float), upper)
     else:
@@ -86,10 +95,10 @@ def two_bone_ik(
         axis = _unit(t - a)
         knee = rotate(root_delta, upper)
         pole = np.asarray(pole_dir, dtype=float)
-        k_perp = knee - np.sum(knee * axis, axis=-1, keepdims=True) * axis
-        p_perp = pole - np.sum(pole * axis, axis=-1, keepdims=True) * axis
-        twist = np.arctan2(np.sum(np.cross(k_perp, p_perp) * axis, axis=-1), np.sum(k_perp * p_perp, axis=-1))
-        ok = (np.linalg.norm(k_perp, axis=-1) > 1e-9) & (np.linalg.norm(p_perp, axis=-1) > 1e-9)
+        k_perp = knee - _dot(knee, axis)[..., None] * axis
+        p_perp = pole - _dot(pole, axis)[..., None] * axis
+        twist = np.arctan2(_dot(np.cross(k_perp, p_perp), axis), _dot(k_perp, p_perp))
+        ok = (_length(k_perp) > 1e-9) & (_length(p_perp) > 1e-9)
         root_delta = compose(quat.from_axis_angle(axis, np.where(ok, twist, 0.0)), root_delta)
     return root_delta, mid_delta
 
@@ -139,10 +148,14 @@ _ROTATION = _rotation_table()  # [a, b, k, i]
 _MATRIX = np.ascontiguousarray(_ROTATION.transpose(0, 1, 3, 2).reshape(16, 9))  # [ab, 3i + k]
 
 
-def _pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """All products a_i b_j (..., n·m) of the last axes, i major."""
-    a, b = np.broadcast_arrays(np.asarray(a, dtype=float)[..., :, None], np.asarray(b, dtype=float)[..., None, :])
-    return (a * b).reshape(a.shape[:-2] + (-1,)) if a.ndim > 2 else (a * b).reshape(-1)
+def _rows(x: np.ndarray, width: int) -> np.ndarray:
+    # 2-D (rows, width): np.repeat and np.tile are several times faster on 2-D arrays than on 3-D ones
+    return x.reshape(-1, width)
+
+
+def _quadratic(q: np.ndarray) -> np.ndarray:
+    """All products q_a q_b (rows, 16) of quaternions (rows, 4)."""
+    return np.repeat(q, 4, axis=1) * np.tile(q, 4)
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -151,19 +164,23 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     if a.shape != b.shape:
         a, b = np.broadcast_arrays(a, b)
-    pairs = np.repeat(a, 4, axis=-1) * np.tile(b, 4)
-    return pairs @ _PRODUCT
+    a2, b2 = _rows(a, 4), _rows(b, 4)
+    return ((np.repeat(a2, 4, axis=1) * np.tile(b2, 4)) @ _PRODUCT).reshape(a.shape)
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors v (..., 3) rotated by unit quaternions q (..., 4), as quat.mul_vec (same leading shape)."""
+    """Vectors v (..., 3) rotated by unit quaternions q (..., 4), as quat.mul_vec."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    if q.shape[:-1] != v.shape[:-1]:
-        shape = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
-        q, v = np.broadcast_to(q, shape + (4,)), np.broadcast_to(v, shape + (3,))
-    m = (np.repeat(q, 4, axis=-1) * np.tile(q, 4)) @ _MATRIX  # rotation matrices, row major (..., 9)
-    return m[..., 0::3] * v[..., :1] + m[..., 1::3] * v[..., 1:2] + m[..., 2::3] * v[..., 2:]
+    shape = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+    if q.shape[:-1] != shape:
+        q = np.broadcast_to(q, shape + (4,))
+    if v.shape[:-1] != shape:
+        v = np.broadcast_to(v, shape + (3,))
+    v2 = _rows(v, 3)
+    m = _quadratic(_rows(q, 4)) @ _MATRIX  # rotation matrices, row major (rows, 9)
+    out = m[:, 0::3] * v2[:, :1] + m[:, 1::3] * v2[:, 1:2] + m[:, 2::3] * v2[:, 2:]
+    return out.reshape(shape + (3,))
 
 
 @functools.lru_cache(maxsize=256)
@@ -177,5 +194,4 @@ def rotate_fixed(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     v = np.ascontiguousarray(vectors, dtype=float)
     table = _fixed_table(v.tobytes(), v.size // 3)
-    out = (np.repeat(q, 4, axis=-1) * np.tile(q, 4)) @ table
-    return out.reshape(q.shape[:-1] + v.shape)
+    return (_quadratic(_rows(q, 4)) @ table).reshape(q.shape[:-1] + v.shape)

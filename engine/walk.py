@@ -542,13 +542,15 @@ class WalkSynthesizer:
         return WalkChunk(step["footstep"], step["foot"], frame, root_out, rot_out, step["params"], step["clamped"], step)
 
     def _unroll(self, rot_out):
-        """Flip quaternion signs in place so they continue from the last committed frame."""
+        """Flip quaternion signs in place so they continue from the last committed frame (as quat.unroll
+        of the frames after it; the parity of the sign changes so far, without summing over a 4-axis)."""
         if len(rot_out):
             prev = self._chunks_rot[-1][-1] if self._chunks_rot and len(self._chunks_rot[-1]) else None
-            if prev is not None:
-                rot_out[:] = quat.unroll(np.concatenate([prev[None], rot_out]), axis=0)[1:]
-            else:
-                rot_out[:] = quat.unroll(rot_out, axis=0)
+            d = np.empty(rot_out.shape[:2])
+            d[0] = 1.0 if prev is None else np.einsum("jk,jk->j", rot_out[0], prev)
+            np.einsum("fjk,fjk->fj", rot_out[1:], rot_out[:-1], out=d[1:])
+            flip = np.logical_xor.accumulate(d < 0.0, axis=0)
+            rot_out[flip] = -rot_out[flip]
 
     def _commit(self, root_out, rot_out, info, unrolled=False):
         if not unrolled:
@@ -857,10 +859,11 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         frames, g = frames[order], g[order]
         groups, first = np.unique(g, return_index=True)
         a = ankle[frames]
-        h = np.linalg.norm(a[:, [0, 2]] - fs_pos[g][:, [0, 2]], axis=-1)
+        h = np.hypot(a[:, 0] - fs_pos[g, 0], a[:, 2] - fs_pos[g, 2])
         lowest = np.minimum(a[:, 1], pts[frames, 1:, 1].min(axis=1)) if pts.shape[1] > 2 else pts[frames, :, 1].min(axis=1)
         v = np.abs(lowest - fs_pos[g, 1])
-        skate = np.linalg.norm(a - a[first][np.searchsorted(groups, g)], axis=-1)
+        drift = a - a[first][np.searchsorted(groups, g)]
+        skate = np.sqrt(np.einsum("fk,fk->f", drift, drift))
         heading = pts[frames, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw
         turn = np.abs(np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs_yaw[g])))
         sizes = np.diff(np.append(first, len(g)))
