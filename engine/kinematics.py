@@ -149,13 +149,16 @@ _MATRIX = np.ascontiguousarray(_ROTATION.transpose(0, 1, 3, 2).reshape(16, 9))  
 
 
 def _rows(x: np.ndarray, width: int) -> np.ndarray:
-    # 2-D (rows, width): np.repeat and np.tile are several times faster on 2-D arrays than on 3-D ones
+    # 2-D (rows, width): gathering the products is several times faster on 2-D arrays than on 3-D ones
     return x.reshape(-1, width)
+
+
+_MAJOR, _MINOR = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)  # (a, b) of the 16 products a_i b_j
 
 
 def _quadratic(q: np.ndarray) -> np.ndarray:
     """All products q_a q_b (rows, 16) of quaternions (rows, 4)."""
-    return np.repeat(q, 4, axis=1) * np.tile(q, 4)
+    return q[:, _MAJOR] * q[:, _MINOR]
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -165,7 +168,7 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if a.shape != b.shape:
         a, b = np.broadcast_arrays(a, b)
     a2, b2 = _rows(a, 4), _rows(b, 4)
-    return ((np.repeat(a2, 4, axis=1) * np.tile(b2, 4)) @ _PRODUCT).reshape(a.shape)
+    return ((a2[:, _MAJOR] * b2[:, _MINOR]) @ _PRODUCT).reshape(a.shape)
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -640,16 +640,15 @@ class WalkSynthesizer:
             d = compose(prev, quat.inv(feet[foot][1][starts]))
             d_raw = quat.align_hemisphere(compose(quat.inv(yaw_s), compose(d, yaw_s)), quat.identity())
             f = np.where(is_stance[sidx], roll_down, 0.0)
-            if np.any(f > 0):
-                r = feet[foot][5][:n]
-                r2 = compose(quat.exp(f[:, None] * quat.log(d_raw)[sidx]), r)
-                stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[:n, leg.toe], with_toe=True)
+            rows = np.flatnonzero(f > 0)  # elsewhere f = 0 leaves the foot as blended
+            if len(rows):
+                r2 = compose(quat.exp(f[rows, None] * quat.log(d_raw)[sidx[rows]]), feet[foot][5][rows])
+                stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[rows, leg.toe], with_toe=True)
                 pos, frot, raw_y, pitch, stand, _ = feet[foot]
-                yq = yaw_q[:n]
-                stand = np.concatenate([origin[:n] + rotate(yq, stand_raw), stand[n:]])
-                frot = np.concatenate([compose(yq, r2), frot[n:]])
-                pitch = np.concatenate([np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2])))
-                                        - leg.flat_pitch_deg, pitch[n:]])
+                stand, frot, pitch = stand.copy(), frot.copy(), pitch.copy()
+                stand[rows] = origin[rows] + rotate(yaw_q[rows], stand_raw)
+                frot[rows] = compose(yaw_q[rows], r2)
+                pitch[rows] = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
                 feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
         fade = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), 1e-6)
         release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
@@ -661,28 +660,29 @@ class WalkSynthesizer:
             is_swing = swing_left if foot == "left" else ~swing_left
             swing_f = is_swing[sidx]
             pos, frot, raw_y, pitch, stand, _ = feet[foot]
-            # Roll-off: this foot's own motion carried over from where it stood at the end of the step
-            # before (continuity); the first step of a walk keeps the blended start.
-            start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
-            start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
-            if foot in foot_end:
-                start_pos[0], start_rot[0] = foot_end[foot]
-            carry = compose(start_rot, quat.inv(frot[starts]))
-            off_pos = start_pos[sidx] + rotate(carry[sidx], pos[:n] - pos[starts][sidx])
-            off_rot = compose(carry[sidx], frot[:n])
-            # Landing: move the blended landing onto the requested footprint (the interpolation error);
-            # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
-            goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
-            on_pos = goal[sidx] + rotate(turn[foot][sidx], pos[:n] - pos[ends][sidx])
-            on_rot = compose(turn[foot][sidx], frot[:n])
-            use_off = (w_off >= w_on)[:, None]
             weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
-            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
-            rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
-            # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
-            soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
-            targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
-            reach[foot] = np.where(swing_f, w_on, 1.0)
+            if self.foot_locking:  # the targets serve the locking only
+                # Roll-off: this foot's own motion carried over from where it stood at the end of the step
+                # before (continuity); the first step of a walk keeps the blended start.
+                start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
+                start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
+                if foot in foot_end:
+                    start_pos[0], start_rot[0] = foot_end[foot]
+                carry = compose(start_rot, quat.inv(frot[starts]))
+                off_pos = start_pos[sidx] + rotate(carry[sidx], pos[:n] - pos[starts][sidx])
+                off_rot = compose(carry[sidx], frot[:n])
+                # Landing: move the blended landing onto the requested footprint (the interpolation error);
+                # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
+                goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
+                on_pos = goal[sidx] + rotate(turn[foot][sidx], pos[:n] - pos[ends][sidx])
+                on_rot = compose(turn[foot][sidx], frot[:n])
+                use_off = (w_off >= w_on)[:, None]
+                ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
+                rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
+                # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
+                soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
+                targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
+                reach[foot] = np.where(swing_f, w_on, 1.0)
             # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
             low_y = np.full(S, np.inf)
             np.minimum.at(low_y, row_step, raw_y)
