@@ -221,7 +221,8 @@ class GenericGrid:
             poses[a:b] = rows.transpose(1, 0, 2)
             inside = (at >= a) & (at < b)
             self.keytime_samples[:, inside] = rows[:, at[inside] - a]
-        varying = np.any(poses.max(axis=1) != poses.min(axis=1), axis=0)
+        # a column whose examples agree to 1e-9 everywhere is common to all (error <= Σ|w|·1e-9)
+        varying = np.any(poses.max(axis=1) - poses.min(axis=1) > 1e-9, axis=0)
         self.varying, self.constant = np.flatnonzero(varying), np.flatnonzero(~varying)
         self.poses = np.ascontiguousarray(poses[:, :, self.varying])  # (S, n, V)
         self.common = np.ascontiguousarray(poses[:, 0, self.constant])  # (S, C - V)
