@@ -159,9 +159,9 @@ def lock_legs(
         else:
             fk.append(chain_transforms(skeleton, leg.chain, root_positions, rotations))
 
-    def stacked(get):
-        return np.stack([np.asarray(get(foot, legs[foot], grot, gpos), dtype=float)
-                         for foot, (grot, gpos) in zip(feet, fk)])
+    def stacked(get):  # legs first; a leg's scalar weight or lift broadcasts over the frames of the others
+        values = [np.asarray(get(foot, legs[foot], grot, gpos), dtype=float) for foot, (grot, gpos) in zip(feet, fk)]
+        return np.stack(values if len({v.shape for v in values}) == 1 else np.broadcast_arrays(*values))
 
     a = stacked(lambda f, leg, grot, gpos: gpos[leg.hip])
     b = stacked(lambda f, leg, grot, gpos: gpos[leg.knee])
