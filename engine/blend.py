@@ -122,7 +122,7 @@ def auto_samples_per_interval(motions: Sequence[Motion], keytimes: np.ndarray, p
     The exact path follows each clip's frames (slerp between them, so kinks at every frame); linear
     interpolation on the grid cuts those kinks by at most about (grid step / 4)·(slope change), so the
     fast path's error falls in proportion to the grid step. On the built-in library 6 per frame gave up to
-    3e-3 rad at the domain's corners, 12 gave 9.6e-4, 16 gives ~7e-4 (43 MB of float32 poses, shared by
+    3e-3 rad at the domain's corners, 12 gave 9.6e-4, 16 gives ~8e-4 (31 MB of float32 poses, shared by
     both feet); a step's cost does not grow with the density (only the samples in use are blended).
     """
     fps = np.array([m.fps for m in motions])
@@ -303,8 +303,8 @@ class GenericGrid:
 
 def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -> Sampler:
     """Sampler of the blend with `weights` on `grid`: each time maps to generic time and the two grid
-    samples around it; only those are blended, then lerp (roots) and nlerp of the normalised rotations
-    between them. Times outside [K_0, K_last] hold the end poses."""
+    samples around it; only those are blended, then lerped (rotations along the shorter arc, then
+    normalised). Times outside [K_0, K_last] hold the end poses."""
     last = grid.sample_count - 1
     index = np.arange(last + 1, dtype=float)
     keys = np.asarray(keytimes, dtype=float)
@@ -317,8 +317,8 @@ def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -
         roots, rots = grid.blended_samples(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]))
         t = x.size
         root = roots[:t] + f * (roots[t:] - roots[:t])
-        # lerp of the two blended (unnormalised) sums along the shorter arc, then normalise: within ~1e-6 rad
-        # of nlerp between the normalised sums, since a sum's norm barely changes over one grid step
+        # lerp of the two blended (unnormalised) sums, then normalise: within 2e-6 rad of nlerp between the
+        # normalised sums on the default library, since a sum's norm barely changes over one grid step
         q0, q1 = rots[:t], rots[t:]
         g = np.where(np.einsum("tjc,tjc->tj", q0, q1) < 0.0, -f, f)[..., None]
         rot = q0 * (1.0 - f)[..., None] + g * q1
