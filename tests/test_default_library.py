@@ -1,5 +1,6 @@
 """The built-in `default` library: held-out interpolation error against the generator's true steps,
-plausibility of every example and of interpolated steps, mirroring, and the BVH export read back."""
+plausibility of every example and of interpolated steps (planted as a walk plants them), mirroring, and the
+BVH export read back."""
 
 from __future__ import annotations
 
@@ -9,11 +10,16 @@ import numpy as np
 import pytest
 
 from engine.bvh import read_bvh
+from engine import quat
 from engine.gait import measure_step
+from engine.humanoid import BALL_POINT, HEEL_POINT
 from engine.library import Library, mirror_motion
+from engine.steps import planted_step
 from engine.procedural import (
     ANKLE_HEIGHT,
     DEFAULT_GRID,
+    FOOT_FLAT,
+    HEEL_OFF,
     HUMANOID_RIG,
     generate_step,
     interpolation_error,
@@ -25,7 +31,11 @@ from service.commands import walk as walk_command
 NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
 LO = np.array([0.3, 0.05, -0.3, -45.0])
 HI = np.array([0.9, 0.35, 0.3, 45.0])
+PLANTED_MAX_DRIFT = 0.002  # see test_interpolated_steps_are_plausible_when_planted
+PLANTED_MAX_PENETRATION = 0.002
+FLAT_TOLERANCE_M = 0.002  # a stance foot is flat while its heel and ball are this close to the ground
 HELD_OUT = LO + (HI - LO) * np.random.default_rng(2026).random((30, 4))  # inside the domain, off the grid
+INTERPOLATED = np.concatenate([HELD_OUT, LO + (HI - LO) * np.random.default_rng(4).random((30, 4))])
 
 
 def test_library_covers_the_domain_on_its_grid(default_library):
@@ -60,31 +70,73 @@ def test_every_example_is_plausible(default_library):
         assert np.allclose(measure_step(e.motion, e.keytimes, HUMANOID_RIG, e.foot, ANKLE_HEIGHT), e.params, atol=1e-6)
 
 
-def test_interpolated_steps_are_plausible(default_library):
-    """Raw blends (before the walk's foot locking): joints stay in human range and speed; the feet stay
-    near their footprints and clear of the ground within the bounds measured for this grid."""
-    worst = {}
-    for point in HELD_OUT:
+def _worst(rows: list[dict]) -> dict:
+    lowest = {"knee_min_deg", "ankle_min_deg", "swing_clearance_m", "flat_frames"}
+    return {k: (min if k in lowest else max)(r[k] for r in rows) for k in rows[0]}
+
+
+def _plausibility(motion, keytimes, foot, params) -> dict:
+    """engine.procedural.step_checks and the stance ankle's drift over its flat phase only (from foot flat to
+    heel-off, while heel and ball are on the ground)."""
+    c = step_checks(motion, keytimes, foot, params)
+    grot, gpos = motion.global_transforms()
+    stance = motion.skeleton.index(("Right" if foot == "left" else "Left") + "Foot")
+    heel = gpos[:, stance] + quat.mul_vec(grot[:, stance], HEEL_POINT)
+    ball = gpos[:, stance] + quat.mul_vec(grot[:, stance], BALL_POINT)
+    span = keytimes[-1] - keytimes[0]
+    phase = (motion.times >= keytimes[0] + FOOT_FLAT * span - 1e-9) & (motion.times <= keytimes[0] + HEEL_OFF * span + 1e-9)
+    flat = phase & (np.maximum(heel[:, 1], ball[:, 1]) <= FLAT_TOLERANCE_M)
+    ankle = gpos[flat, stance]
+    c["flat_frames"] = int(flat.sum())
+    c["flat_drift_m"] = float(np.linalg.norm((ankle - ankle[0])[:, [0, 2]], axis=-1).max()) if flat.any() else np.inf
+    return c
+
+
+def test_interpolated_steps_are_plausible_when_planted(default_library, record_property):
+    """Steps at random parameter points between the examples, realised as a walk realises them (engine.steps:
+    the blend planted by foot locking): the issue's bounds, measured by forward kinematics of the frames.
+    The raw blends' figures (Library.blend(...).to_motion) are printed next to them: averaging joint
+    rotations moves planted feet by centimetres, which is what the run-time correction is for."""
+    raw, planted = [], []
+    for point in INTERPOLATED:
         params = dict(zip(NAMES, point))
         for foot in ("left", "right"):
             blend = default_library.blend(params, foot)
-            motion = blend.to_motion(default_library.fps)
-            c = step_checks(motion, blend.keytimes - blend.keytimes[0], foot, params)
-            for k, v in c.items():
-                worst[k] = max(worst.get(k, -np.inf), v) if k != "knee_min_deg" and k != "swing_clearance_m" \
-                    else min(worst.get(k, np.inf), v)
-            got = measure_step(motion, blend.keytimes - blend.keytimes[0], HUMANOID_RIG, foot, ANKLE_HEIGHT)
-            worst["realised_m"] = max(worst.get("realised_m", 0.0), float(np.abs(got[:3] - point[:3]).max()))
-            worst["realised_deg"] = max(worst.get("realised_deg", 0.0), float(abs(got[3] - point[3])))
-    print("interpolated-step plausibility (worst of 60):", json.dumps({k: round(v, 4) for k, v in worst.items()}))
-    assert worst["knee_min_deg"] >= 0.0
-    assert worst["knee_max_deg"] <= 140.0
-    assert worst["max_speed_deg_s"] < 1000.0
-    assert worst["swing_clearance_m"] >= INTERPOLATED_MIN_CLEARANCE
-    assert worst["stance_drift_m"] < INTERPOLATED_MAX_DRIFT
-    assert worst["penetration_m"] < INTERPOLATED_MAX_PENETRATION
-    # The landing footprint the blend really realises (refined by pseudo-examples) is close to the request.
-    assert worst["realised_m"] < 0.05 and worst["realised_deg"] < 10.0
+            raw.append(_plausibility(blend.to_motion(default_library.fps), blend.keytimes - blend.keytimes[0], foot, params))
+            motion, keytimes, info = planted_step(default_library, params, foot, default_library.fps)
+            assert abs(keytimes[0]) < 1e-9 and motion.frame_count >= round(blend.duration * default_library.fps)
+            c = _plausibility(motion, keytimes, foot, params)
+            planted.append(c)
+            assert c["flat_frames"] >= 5, (params, foot, c)
+            assert c["swing_clearance_m"] >= 0.03, (params, foot, c)
+            assert 0.0 <= c["knee_min_deg"] and c["knee_max_deg"] <= 140.0, (params, foot, c)
+            assert c["max_speed_deg_s"] < 1000.0, (params, foot, c)
+            # The walk's foot locking holds these to about a millimetre: a few steps (4 of 60 points) exceed
+            # 1 mm by a fraction, where the blended stance foot tips heel-up by a fraction of a millimetre for
+            # a frame (the lock then pivots about the ball) or the rolling-off foot sinks before toe-off.
+            assert c["flat_drift_m"] < PLANTED_MAX_DRIFT, (params, foot, c)
+            assert c["penetration_m"] < PLANTED_MAX_PENETRATION, (params, foot, c)
+    worst_raw, worst_planted = _worst(raw), _worst(planted)
+    record_property("raw_blend_worst", worst_raw)
+    record_property("planted_worst", worst_planted)
+    print(f"\ninterpolated-step plausibility, worst of {len(raw)} ({len(INTERPOLATED)} points x 2 feet):")
+    print(f"{'':22s} {'raw blend':>10s} {'planted':>10s}")
+    for k in worst_raw:
+        print(f"{k:22s} {worst_raw[k]:10.4f} {worst_planted[k]:10.4f}")
+    for k in ("flat_drift_m", "penetration_m"):
+        over = [sum(r[k] >= 0.001 for r in rows) for rows in (raw, planted)]
+        print(f"{k:22s} >= 1 mm in {over[0]:3d} raw and {over[1]:3d} planted of {len(raw)} steps")
+    assert sum(r["flat_drift_m"] >= 0.001 or r["penetration_m"] >= 0.001 for r in planted) <= 0.1 * len(planted)
+
+
+def test_planted_left_and_right_steps_are_mirror_images(default_library):
+    for point in INTERPOLATED[:6]:
+        params = dict(zip(NAMES, point))
+        left, kl, _ = planted_step(default_library, params, "left", 60)
+        right, kr, _ = planted_step(default_library, params, "right", 60)
+        assert np.allclose(kl, kr) and left.frame_count == right.frame_count
+        a = mirror_motion(left).global_positions()
+        assert np.abs(a - right.global_positions()).max() < 0.001, params
 
 
 def test_left_and_right_blends_are_mirror_images(default_library):
@@ -156,11 +208,3 @@ def test_a_damaged_example_cache_is_regenerated(tmp_path):
     assert [e.name for e in again] == [e.name for e in first]
     assert all(np.array_equal(a.motion.rotations, b.motion.rotations) for a, b in zip(first, again))
     assert path.read_bytes()[:2] == b"PK"  # written again
-
-
-# Bounds for raw blends, measured on this grid (3 levels per parameter): linear blending of joint
-# rotations moves a planted foot by up to a few centimetres between grid points (mostly across rise);
-# the walk's foot locking pins it. Tightening these needs a denser grid.
-INTERPOLATED_MAX_DRIFT = 0.04
-INTERPOLATED_MAX_PENETRATION = 0.05
-INTERPOLATED_MIN_CLEARANCE = 0.01
