@@ -5,21 +5,20 @@ from __future__ import annotations
 import importlib
 import os
 import threading
-from importlib.util import find_spec
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
 
 from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from service.errors import BodyLimits, install_error_handlers
 from service.registry import Registry
+from service.routers.viewer import STATIC_DIR
 from service.settings import Settings
 
-# Routers, one module per resource under service.routers, each exposing `router`; `viewer` (the page at `/`)
-# is included when its module is present.
-ROUTER_MODULES = ["health", "libraries", "walks", "live"]
-OPTIONAL_ROUTER_MODULES = ["viewer", "courses"]
+# Routers, one module per resource under service.routers, each exposing `router`.
+ROUTER_MODULES = ["health", "libraries", "walks", "live", "courses", "viewer"]
 
 DESCRIPTION = """Footprints in, a natural human walk out.
 
@@ -51,8 +50,9 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     # More threads than cores only adds GIL contention and per-thread memory arenas to CPU-bound synthesis.
     app.state.synthesis_slots = threading.BoundedSemaphore(settings.max_parallel_synthesis or os.cpu_count() or 2)
     install_error_handlers(app)
-    for name in ROUTER_MODULES + [n for n in OPTIONAL_ROUTER_MODULES if find_spec(f"service.routers.{n}")]:
+    for name in ROUTER_MODULES:
         app.include_router(importlib.import_module(f"service.routers.{name}").router)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.add_middleware(
         BodyLimits,
         max_body_bytes=settings.max_body_bytes,

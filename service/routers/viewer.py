@@ -1,4 +1,4 @@
-"""The browser viewer: `/` serves the page, `/static` its script and style (no build step, offline)."""
+"""The browser viewer: `/` serves the page; its script and style live in STATIC_DIR, mounted at `/static` by the app."""
 
 from __future__ import annotations
 
@@ -6,12 +6,10 @@ from pathlib import Path
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
-from fastapi.staticfiles import StaticFiles
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 router = APIRouter()
-router.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
 
 
 @router.get("/", include_in_schema=False)
