@@ -619,12 +619,15 @@ def cached_default_examples(cache_dir, grid: Mapping[str, tuple] = DEFAULT_GRID,
     skel = humanoid_skeleton()
     try:
         with np.load(path) as data:
-            frames = data["frames"]
-            bounds = np.concatenate([[0], np.cumsum(frames)])
-            return [
-                Example(str(name), "left", params, keys, Motion(skel, fps, data["roots"][a:b], data["rotations"][a:b]))
-                for name, params, keys, a, b in zip(data["names"], data["params"], data["keytimes"], bounds[:-1], bounds[1:])
-            ]
+            # Each npz item access decompresses the whole array: read every array once.
+            names, params, keytimes, frames, roots, rotations = (
+                data[k] for k in ("names", "params", "keytimes", "frames", "roots", "rotations")
+            )
+        bounds = np.concatenate([[0], np.cumsum(frames)])
+        return [
+            Example(str(name), "left", p, keys, Motion(skel, fps, roots[a:b].copy(), rotations[a:b].copy()))
+            for name, p, keys, a, b in zip(names, params, keytimes, bounds[:-1], bounds[1:])
+        ]
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
         pass  # absent or unreadable: generate (and store) afresh
     examples = default_examples(grid, fps)
