@@ -93,6 +93,11 @@ class StepRequest(Strict):
     foot: Foot = Field(description="The swing foot.")
     params: Params = Field(default_factory=dict, description="Step parameters by name; missing ones take their typical value.")
     fps: Annotated[float, Field(ge=FPS_MIN, le=FPS_MAX, allow_inf_nan=False)] = 60
+    foot_locking: bool = Field(
+        True,
+        description="Plant the step as a walk does (feet locked on the steady-state footprints by leg IK, swing "
+        "foot over the footprints' levels); false: the raw blend of the examples.",
+    )
     format: Format = "json"
 
 

@@ -7,6 +7,7 @@ import orjson
 import pytest
 
 from engine.bvh import parse_bvh
+from engine.steps import planted_step
 from engine.walk import synthesize_walk
 from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401 (fixtures)
 
@@ -210,8 +211,16 @@ def test_step_in_its_own_frame_and_clamping(client, default_library):
     step = body["steps"][0]
     assert step["foot"] == "right" and step["clamped"] is False
     assert step["end_frame"] == body["frame_count"] - 1 == len(body["rotations"]) - 1
-    expected = default_library.blend(typical, "right").to_motion(60)
+    expected, keytimes, _ = planted_step(default_library, typical, "right", 60)  # planted, as in a walk
     np.testing.assert_allclose(np.asarray(body["rotations"]), expected.rotations, atol=1e-9)
+    np.testing.assert_allclose(body["metrics"]["keytimes_s"], keytimes, atol=1e-12)
+    assert body["metrics"]["foot_locking"] is True and len(body["metrics"]["footprints"]) == 3
+
+    raw = client.post("/v1/libraries/default/step", json={"foot": "right", "params": typical, "foot_locking": False})
+    assert raw.status_code == 200, raw.text
+    blend = default_library.blend(typical, "right")
+    np.testing.assert_allclose(np.asarray(raw.json()["rotations"]), blend.to_motion(60).rotations, atol=1e-9)
+    assert raw.json()["metrics"]["foot_locking"] is False
 
     forward = default_library.parameters[0]
     far = client.post("/v1/libraries/default/step", json={"foot": "left", "params": {forward.name: forward.max + 5}})

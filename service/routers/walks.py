@@ -8,6 +8,7 @@ from fastapi import APIRouter
 from fastapi.responses import Response
 
 from engine.gait import STEP_PARAMETERS
+from engine.steps import planted_step
 from engine.walk import iter_walk, synthesize_walk, validate_walk
 from service.deps import LibraryDep, SettingsDep, SlotsDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
@@ -88,26 +89,29 @@ def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float) -> Resp
 
 @router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")
 def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
-    """One blended step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped."""
+    """One step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped.
+
+    By default planted as in a walk (the blend with its feet locked on the steady-state footprints);
+    `foot_locking: false` gives the raw blend of the examples.
+    """
     library_id, lib = library
     check_fps(body.fps, settings)
     check_params(lib, body.params)
-    params, clamped = lib.clamp(body.params)
     with slots:
-        blend = lib.blend(params, body.foot)
-        motion = blend.to_motion(body.fps)
+        motion, keytimes, info = planted_step(lib, body.params, body.foot, body.fps, foot_locking=body.foot_locking)
     steps = [
         {
             "footstep": 0,
             "foot": body.foot,
             "start_frame": 0,
             "end_frame": motion.frame_count - 1,
-            "params": params,
-            "clamped": bool(clamped),
+            "params": info["params"],
+            "clamped": info["clamped"],
         }
     ]
-    keytimes = blend.keytimes - blend.keytimes[0]
-    metrics = {"duration_s": float(blend.duration), "keytimes_s": keytimes}
+    metrics = {"duration_s": info["duration_s"], "keytimes_s": keytimes, "foot_locking": body.foot_locking}
+    if body.foot_locking:
+        metrics["footprints"] = info["footprints"]
     return motion_answer(body.format, library_id, motion, steps, metrics)
 
 
