@@ -11,6 +11,7 @@ import re
 import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from .weights import CardinalWeights
 ALGORITHM_VERSION = 3  # bump when fitting, refinement or the grid change what a cache file holds
 LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
+SAVE_PRECISION = 6  # decimals of the BVH clips a library is saved as
 
 
 class LibraryError(ValueError):
@@ -207,6 +209,10 @@ class Library:
         lib.ankle_height = None if ankle_height is None else float(ankle_height)
         examples = list(examples)
         _validate(skeleton, examples, lib.parameters)
+        # Fit and hash the examples exactly as `save` writes them, so a saved library loads with the same
+        # content hash and finds its fit in the cache.
+        examples = [e if e.mirror_of is not None else _as_saved(e) for e in examples]
+        lib.skeleton = examples[0].motion.skeleton
         lib.fps = float(fps or examples[0].motion.fps)
         measure = _resolve_measure(error_measure, lib.rig, lib.ankle_height)
         settings = refine_settings or RefineSettings()
@@ -345,7 +351,7 @@ class Library:
             h.update(json.dumps([e.name, e.foot, e.mirror_of, e.motion.fps]).encode())
             for arr in (e.params, e.keytimes, e.motion.root_positions, e.motion.rotations, e.motion.translations):
                 if arr is not None:
-                    h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+                    h.update((np.ascontiguousarray(arr, dtype=np.float64) + 0.0).tobytes())  # + 0.0: -0.0 hashes as 0.0
         return h.hexdigest()
 
     # ------------------------------------------------------------------ files
@@ -360,7 +366,7 @@ class Library:
             if e.mirror_of is not None:
                 continue
             clip = f"clips/{_safe_name(e.name)}.bvh"
-            write_bvh(e.motion, folder / clip, precision=6)
+            write_bvh(e.motion, folder / clip, precision=SAVE_PRECISION)
             entries.append({
                 "name": e.name, "foot": e.foot, "clip": clip,
                 "params": {n: float(v) for n, v in zip(self.parameter_names, e.params)},
@@ -544,6 +550,13 @@ def _summarise(feet: Mapping[str, FootInterpolator]) -> dict:
     out["error_unit"] = next((r["error_unit"] for r in reports.values() if "error_unit" in r), None)
     out["feet"] = reports
     return out
+
+
+def _as_saved(example: Example) -> Example:
+    """The example with its motion as `save` writes and `load` reads it (a BVH round trip at save precision)."""
+    from .bvh import parse_bvh, write_bvh
+
+    return dataclasses.replace(example, motion=parse_bvh(write_bvh(example.motion, precision=SAVE_PRECISION)))
 
 
 def _cache_path(cache_dir, content_hash: str) -> Path:

@@ -205,3 +205,16 @@ def test_mirrored_grid_equals_a_resampled_one():
         np.testing.assert_allclose(a, b, atol=1e-6)
     for a, b in zip(direct.keytime_examples([0, 1, 2]), derived.keytime_examples([0, 1, 2])):
         np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_a_saved_library_loads_with_its_fit_from_the_cache(tmp_path, monkeypatch):
+    # The fit cached when a library is built (e.g. by an import) is found again when the saved folder loads.
+    cache = tmp_path / "cache"
+    lib = Library.build("reach", "Reach", arm_skeleton(), reach_examples(3), REACH_PARAMETERS, mirror=False,
+                        error_measure=HandPositionMeasure(), cache_dir=cache)
+    folder = lib.save(tmp_path / "reach")
+    monkeypatch.setattr(CardinalWeights, "fit", lambda *a, **k: pytest.fail("refitted a library just saved"))
+    loaded = Library.load(folder, cache)
+    assert loaded.cache_hit and loaded.content_hash() == lib.content_hash()
+    probe = {"target_x": 0.05, "target_z": 0.3}
+    assert np.array_equal(loaded.weight_vector(probe, "left"), lib.weight_vector(probe, "left"))
