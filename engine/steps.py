@@ -7,11 +7,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from . import quat
+from .footlock import foot_points
 from .gait import STEP_PARAMETERS, measure_step, other_foot
 from .motion import Motion
 from .terrain import Terrain
-from . import quat
-from .footlock import foot_points
 from .walk import LOCK_FADE_S, SWING_CLEARANCE_M, WalkSynthesizer, library_legs, sole_points, validate_walk
 
 TERRAIN_CELL_M = 0.02  # heightfield spacing: fine enough that the edges between footprint levels are sharp
@@ -106,14 +106,17 @@ def swing_peak(library, motion: Motion, keytimes: np.ndarray, foot: str, terrain
 def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 60.0, *,
                  foot_locking: bool = True) -> tuple[Motion, np.ndarray, dict]:
     """One step of `library` landing the swing `foot` on the footprint given by `params`, realised by the walk
-    synthesiser on the steady-state footprints (engine.walk.synthesize_walk: offset smoothing, foot locking
-    by leg IK, swing feet lifted over the footprints' levels) and cut out of that walk.
+    synthesiser (engine.walk: offset smoothing, foot locking by leg IK, swing feet lifted over terrain) on
+    the steady-state footprints i-2, i-1, i over a terrain of their levels, and cut out of that walk.
+    Where the swing foot would pass less than STEP_CLEARANCE_M above the higher ground, the walk is run
+    again over a small ridge at its highest point, so the lift of the walk raises it there.
 
-    Returns (motion in the stance frame with frames at 0, 1/fps, ... the last on the heel strike, keytimes
-    K0..K_last in seconds from the first frame, info). Parameters the library does not vary take the value
-    the blended step itself realises. `info` holds the clamped `params`, `clamped`, `footprints`
-    ([{foot, position, yaw_deg}] of i-2, i-1, i) and the walk's `metrics`. With `foot_locking=False` it is
-    the raw blend (`Library.blend(...).to_motion(fps)`).
+    Returns (motion in the stance frame, frames at K0 + k/fps with the last on the heel strike (held: less
+    than a frame after the one before, as in a walk), keytimes K0..K_last in seconds from the first frame,
+    info). Parameters the library does not vary take the value the blended step realises. `info` holds the
+    clamped `params`, `clamped`, `duration_s`, `footprints` ([{foot, position, yaw_deg}] of i-2, i-1, i),
+    `ridge` (None or {x, z, height_m}) and the walk's `metrics`. With `foot_locking=False`: the raw blend
+    (`Library.blend(...).to_motion(fps)`).
     """
     known = [spec.name for spec in library.parameters]
     clamped_params, clamped = library.clamp({k: v for k, v in params.items() if k in known})
