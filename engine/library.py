@@ -29,7 +29,7 @@ from .weights import CardinalWeights
 ALGORITHM_VERSION = 3  # bump when fitting, refinement or the grid change what a cache file holds
 LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
-SAVE_PRECISION = 6  # decimals of the BVH clips a library is saved as
+SAVE_PRECISION = 9  # decimals of the BVH clips a library is saved as (fits and hashes see these values)
 
 
 class LibraryError(ValueError):
