@@ -14,10 +14,11 @@ Choices the contract leaves open:
   BLEND_WINDOW_S (capped to the step); root translation adds f·D, every joint rotation is pre-multiplied
   by exp(f·log D) (= slerp(1, D, f)).
 - Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
-  ground, over the footprint while the heel is down, rolling about the ball after heel-off) using the
-  blend's foot rotations; the rolling-off foot continues from where it stood; the landing foot is moved
-  onto its footprint's position and yaw. Weights and offsets fade, standing legs are kept within reach
-  by lowering the root smoothly, swing legs reach softly, and swing feet are lifted over the terrain.
+  ground, over the footprint while the heel is down, rolling about the ball as the heel rises) using the
+  blend's foot rotations; the rolling-off foot continues from where it stood, never below that footprint;
+  the landing foot is moved onto its footprint's position and yaw. Weights and offsets fade, standing legs
+  are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
+  over the terrain.
 - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
   footprint; vertical: lowest of ankle / toe / toe tip vs the footprint's height; skate: the ankle's
@@ -56,6 +57,7 @@ REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it
 UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
+HEEL_RISE_BAND_M = (0.002, 0.008)  # a standing foot turns from heel to ball pivot as its heel rises this far
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
 FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
@@ -340,7 +342,8 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
                    with_toe: bool = False):
     """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a
     blended step's foot rotation: its lowest contact point on the ground, over the footprint while the
-    heel is down, rolling about the fixed ball of the foot once the heel is up.
+    heel is down, rolling about the fixed ball of the foot once the heel is up (blended smoothly between the
+    two as the heel rises HEEL_RISE_BAND_M above the ball).
 
     Blends of fixed stance feet drift and sink a little; this pins the foot without changing how it rolls.
     `with_toe` also returns the ankle->toe-joint vector (..., 3).
@@ -356,9 +359,12 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     c = _leg_constants(leg, skeleton)[1]
     ball_flat_x = c[0] * cos_y + c[2] * sin_y
     ball_flat_z = c[2] * cos_y - c[0] * sin_y
-    heel_up = heel[..., 1] > ball[..., 1]
-    stand = np.stack([np.where(heel_up, ball_flat_x - ball[..., 0], 0.0), -pts[..., 1].min(axis=-1),
-                      np.where(heel_up, ball_flat_z - ball[..., 2], 0.0)], axis=-1)
+    # Heel pivot -> ball pivot as the heel rises above the ball through HEEL_RISE_BAND_M: a blend's flat
+    # foot wobbles by a fraction of a millimetre, which must not move the ankle (no switch at zero).
+    lo, hi = HEEL_RISE_BAND_M
+    on_ball = _smoothstep((heel[..., 1] - ball[..., 1] - lo) / (hi - lo))
+    stand = np.stack([on_ball * (ball_flat_x - ball[..., 0]), -pts[..., 1].min(axis=-1),
+                      on_ball * (ball_flat_z - ball[..., 2])], axis=-1)
     return (stand, vec[..., 2, :]) if with_toe else stand
 
 
@@ -679,6 +685,8 @@ class WalkSynthesizer:
                 use_off = (w_off >= w_on)[:, None]
                 ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
                 rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
+                ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
+                                            np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
                 # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
                 soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
                 targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
@@ -746,6 +754,21 @@ class WalkSynthesizer:
             "before_last": tuple(before_last),
         }
         return root_out, rot_out, info, out_state
+
+    def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:
+        """Ankle targets (F, 3) of a rolling-off foot raised where its heel, ball or toe tip would go below the
+        footprint it pushes off from (blends sink it by a millimetre or so before toe-off); `weight` (F,)
+        fades the floor out after toe-off. The first step's foot has no footprint behind it: left as is."""
+        behind = np.array([f.index - 2 for f in batch.landings])[sidx]
+        rows = np.flatnonzero((weight > 0.0) & (behind >= 0))
+        if not len(rows):
+            return ankle
+        floor = np.array([self.footsteps[i].position[1] for i in behind[rows]])
+        sole = sole_points(self.legs[foot], self.skeleton, rotation[rows], toe_rotation[rows])
+        low = ankle[rows, 1] + sole[..., 1].min(axis=-1)
+        ankle = ankle.copy()
+        ankle[rows, 1] += weight[rows] * np.maximum(floor - low, 0.0)
+        return ankle
 
     def _reach_need(self, targets, reach_weight, fk, n: int) -> np.ndarray:
         """How far (F,) the root must come down so every standing or landing ankle target is within reach

@@ -31,8 +31,8 @@ from service.commands import walk as walk_command
 NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
 LO = np.array([0.3, 0.05, -0.3, -45.0])
 HI = np.array([0.9, 0.35, 0.3, 45.0])
-PLANTED_MAX_DRIFT = 0.002  # see test_interpolated_steps_are_plausible_when_planted
-PLANTED_MAX_PENETRATION = 0.002
+PLANTED_MAX_DRIFT = 0.001  # the issue's bounds: stance ankle drift over the flat phase, foot below its ground
+PLANTED_MAX_PENETRATION = 0.001
 FLAT_TOLERANCE_M = 0.002  # a stance foot is flat while its heel and ball are this close to the ground
 HELD_OUT = LO + (HI - LO) * np.random.default_rng(2026).random((30, 4))  # inside the domain, off the grid
 INTERPOLATED = np.concatenate([HELD_OUT, LO + (HI - LO) * np.random.default_rng(4).random((30, 4))])
@@ -111,9 +111,8 @@ def test_interpolated_steps_are_plausible_when_planted(default_library, record_p
             assert c["swing_clearance_m"] >= 0.03, (params, foot, c)
             assert 0.0 <= c["knee_min_deg"] and c["knee_max_deg"] <= 140.0, (params, foot, c)
             assert c["max_speed_deg_s"] < 1000.0, (params, foot, c)
-            # The walk's foot locking holds these to about a millimetre: a few steps (4 of 60 points) exceed
-            # 1 mm by a fraction, where the blended stance foot tips heel-up by a fraction of a millimetre for
-            # a frame (the lock then pivots about the ball) or the rolling-off foot sinks before toe-off.
+            # Foot locking holds the flat stance ankle still through the blends' sub-millimetre heel wobble
+            # and keeps the rolling-off foot on the ground it pushes off from.
             assert c["flat_drift_m"] < PLANTED_MAX_DRIFT, (params, foot, c)
             assert c["penetration_m"] < PLANTED_MAX_PENETRATION, (params, foot, c)
     worst_raw, worst_planted = _worst(raw), _worst(planted)
@@ -126,7 +125,6 @@ def test_interpolated_steps_are_plausible_when_planted(default_library, record_p
     for k in ("flat_drift_m", "penetration_m"):
         over = [sum(r[k] >= 0.001 for r in rows) for rows in (raw, planted)]
         print(f"{k:22s} >= 1 mm in {over[0]:3d} raw and {over[1]:3d} planted of {len(raw)} steps")
-    assert sum(r["flat_drift_m"] >= 0.001 or r["penetration_m"] >= 0.001 for r in planted) <= 0.1 * len(planted)
 
 
 def test_planted_left_and_right_steps_are_mirror_images(default_library):
