@@ -434,19 +434,15 @@ def _raise_bad_number(block: bytes, first_line: int) -> None:
 def _motion_from_channels(skeleton: Skeleton, fps: float, values: np.ndarray, scale: float) -> Motion:
     frames = values.shape[0]
     J = skeleton.joint_count
-    rotations = quat.identity((frames, J))
-    translations = np.broadcast_to(skeleton.offsets, (frames, J, 3)).copy()
     by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
+    position_columns: list[tuple[int, int, int]] = []  # (joint, axis, column)
     column = 0
     general = []  # joints whose rotation channels are not three distinct axes
-    moving = []  # non-root joints with position channels
     for j, chans in enumerate(skeleton.channels):
         rot_cols, rot_axes = [], ""
         for c in chans:
             if c in POSITION_CHANNELS:
-                translations[:, j, _AXIS[c[0]]] = values[:, column] * scale
-                if j:
-                    moving.append(j)
+                position_columns.append((j, _AXIS[c[0]], column))
             else:
                 rot_cols.append(column)
                 rot_axes += c[0]
@@ -457,13 +453,28 @@ def _motion_from_channels(skeleton: Skeleton, fps: float, values: np.ndarray, sc
             cols.append(rot_cols)
         elif rot_axes:
             general.append((j, rot_axes, rot_cols))
-    radians = np.deg2rad(values)
-    for order, (joints, cols) in by_order.items():
-        rotations[:, joints] = quat.from_euler(radians[:, np.array(cols)], order)
+    moving = any(j for j, _, _ in position_columns)  # non-root joints with position channels
+    # Only the root's translation is per frame unless other joints have position channels too.
+    translations = np.broadcast_to(skeleton.offsets if moving else skeleton.offsets[:1], (frames, J if moving else 1, 3)).copy()
+    for j, axis, col in position_columns:
+        if moving or j == 0:
+            translations[:, j, axis] = values[:, col] * scale
+
+    def radians(cols) -> np.ndarray:
+        angles = values[:, np.array(cols)]
+        return np.deg2rad(angles, out=angles)
+
+    if len(by_order) == 1 and not general and len(next(iter(by_order.values()))[0]) == J:
+        order, (_, cols) = next(iter(by_order.items()))  # every joint in one order: no scatter
+        rotations = quat.from_euler(radians(cols), order)
+    else:
+        rotations = quat.identity((frames, J))
+        for order, (joints, cols) in by_order.items():
+            rotations[:, joints] = quat.from_euler(radians(cols), order)
     for j, axes, cols in general:
         for axis, col in zip(axes, cols):  # intrinsic: each later channel applies in the rotated frame
             unit = np.eye(3)[_AXIS[axis]]
-            rotations[:, j] = quat.mul(rotations[:, j], quat.from_axis_angle(unit, radians[:, col]))
+            rotations[:, j] = quat.mul(rotations[:, j], quat.from_axis_angle(unit, np.deg2rad(values[:, col])))
     return Motion(skeleton, fps, translations[:, 0], rotations, translations if moving else None)
 
 
