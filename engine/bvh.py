@@ -337,8 +337,9 @@ _POW10 = 10.0 ** np.arange(23)
 def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: int, frames_line: int) -> np.ndarray:
     """(F, C) channel values from the frame lines, checked line by line without a per-value loop."""
     raw = np.frombuffer(block, dtype=np.uint8)
-    filled = raw > 32  # tab, LF, VT, FF, CR and space are <= 32 (other control bytes are caught below)
-    edges = np.flatnonzero(np.diff(filled.view(np.int8), prepend=np.int8(0), append=np.int8(0)))
+    padded = np.zeros(raw.size + 2, dtype=bool)  # a blank before and after, so every token opens and closes
+    filled = np.greater(raw, 32, out=padded[1:-1])  # tab, LF, VT, FF, CR and space are <= 32 (other control bytes are caught below)
+    edges = np.flatnonzero(padded[1:] != padded[:-1])
     starts = edges[0::2]  # first byte of each token
     lengths = edges[1::2] - starts
     breaks = np.flatnonzero(raw == 10)
@@ -413,7 +414,7 @@ def _decimals(raw: np.ndarray, filled: np.ndarray, starts: np.ndarray, lengths: 
     if dots.max() > 1 or digit_count.min() < 1 or digit_count.max() > 15:
         return None
     values = mantissa / _POW10[fraction]
-    values[raw[starts] == 45] *= -1.0
+    np.negative(values, out=values, where=raw[starts] == 45)
     return values
 
 
