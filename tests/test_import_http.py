@@ -53,3 +53,27 @@ def test_http_import_refuses_unusable_capture_with_422(fresh, cmu_files, names, 
     assert r.status_code == 422, r.text
     assert needle in r.text
     assert entries(settings.library_dir) == []
+
+
+def test_http_import_refuses_a_hop_a_tpose_two_frames_and_an_unknown_rig(fresh, cmu_files):
+    import numpy as np
+
+    from engine.bvh import parse_bvh, write_bvh
+    from engine.motion import Motion
+    from test_import import hop_motion
+
+    client, settings = fresh
+    text = (CMU_DIR / "35_01.bvh").read_text()
+    base = parse_bvh(text)
+    tpose = Motion(base.skeleton, base.fps, np.repeat(base.root_positions[:1], 240, 0), np.repeat(base.rotations[:1], 240, 0))
+    cases = {
+        "hop": (write_bvh(hop_motion(base)), "jump"),
+        "tpose": (write_bvh(tpose), "heel strikes"),
+        "two": (write_bvh(base[100:102]), "frame"),
+        "odd": (text.replace("Left", "Port").replace("Right", "Starboard"), "mapping"),
+    }
+    for name, (clip, needle) in cases.items():
+        r = client.post("/v1/libraries", data={"id": name}, files=[("files", (f"{name}.bvh", clip.encode(), "text/plain"))],
+                        headers=AUTH)
+        assert r.status_code == 422 and needle in r.text, (name, r.status_code, r.text)
+    assert entries(settings.library_dir) == []
