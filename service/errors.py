@@ -11,6 +11,7 @@ from starlette.exceptions import HTTPException
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from engine.bvh import BVHError
 from service.payloads import ORJSONResponse
 
 log = logging.getLogger("stopy.service")
@@ -66,15 +67,8 @@ def engine_error_detail(error: Exception) -> Any:
 
 
 def engine_error_types() -> tuple[type[Exception], ...]:
-    """ValueError (WalkError and the other engine input errors) plus BVHError when the BVH module is there."""
-    types: list[type[Exception]] = [ValueError]
-    try:
-        from engine.bvh import BVHError
-
-        types.append(BVHError)
-    except ImportError:
-        pass
-    return tuple(types)
+    """ValueError (WalkError and the other engine input errors) plus BVHError."""
+    return (ValueError, BVHError)
 
 
 def install_error_handlers(app: FastAPI) -> None:
