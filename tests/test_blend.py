@@ -13,7 +13,7 @@ from engine.weights import CardinalWeights
 from interp_toys import swing_example
 
 Y = np.array([0.0, 1.0, 0.0])
-# The fast path's stated bound against the exact path (the issue allows up to 1e-3 rad and 1 mm).
+# The fast path's stated bound against the exact path (at most 1e-3 rad and 1 mm).
 FAST_BOUND_RAD = 1e-3
 FAST_BOUND_M = 1e-3
 

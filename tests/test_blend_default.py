@@ -7,7 +7,7 @@ import numpy as np
 
 from engine import quat
 
-# Stated bound of the fast path against the exact path on the default library (issue: <= 1e-3 rad, 1 mm).
+# Stated bound of the fast path against the exact path on the default library (at most 1e-3 rad, 1 mm).
 FAST_BOUND_RAD = 1e-3
 FAST_BOUND_M = 1e-3
 FAST_ARRAYS_BUDGET_BYTES = 60e6  # both feet together

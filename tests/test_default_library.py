@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from engine.bvh import read_bvh
 from engine import quat
@@ -21,7 +20,6 @@ from engine.procedural import (
     FOOT_FLAT,
     HEEL_OFF,
     HUMANOID_RIG,
-    generate_step,
     interpolation_error,
     step_checks,
 )
@@ -31,7 +29,7 @@ from service.commands import walk as walk_command
 NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
 LO = np.array([0.3, 0.05, -0.3, -45.0])
 HI = np.array([0.9, 0.35, 0.3, 45.0])
-PLANTED_MAX_DRIFT = 0.001  # the issue's bounds: stance ankle drift over the flat phase, foot below its ground
+PLANTED_MAX_DRIFT = 0.001  # required bounds: stance ankle drift over the flat phase, foot below its ground
 PLANTED_MAX_PENETRATION = 0.001
 FLAT_TOLERANCE_M = 0.002  # a stance foot is flat while its heel and ball are this close to the ground
 HELD_OUT = LO + (HI - LO) * np.random.default_rng(2026).random((30, 4))  # inside the domain, off the grid
@@ -94,7 +92,7 @@ def _plausibility(motion, keytimes, foot, params) -> dict:
 
 def test_interpolated_steps_are_plausible_when_planted(default_library, record_property):
     """Steps at random parameter points between the examples, realised as a walk realises them (engine.steps:
-    the blend planted by foot locking): the issue's bounds, measured by forward kinematics of the frames.
+    the blend planted by foot locking): the required bounds, measured by forward kinematics of the frames.
     The raw blends' figures (Library.blend(...).to_motion) are printed next to them: averaging joint
     rotations moves planted feet by centimetres, which is what the run-time correction is for."""
     raw, planted = [], []
