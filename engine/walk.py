@@ -1,30 +1,29 @@
 """Walk synthesis (SEED §6): footprints in, one continuous walk out — steps blended from a library,
-placed at their stance footprints, joined by offset smoothing on one clock, then feet locked by leg IK.
+placed at their stance footprints, joined by offset smoothing on one clock, then feet locked by leg IK."""
 
-Choices the contract leaves open:
-- Steps: footstep 0 is planted (heel strike) at frame 0; step i (i = 1 .. n-1) lands footstep i with the
-  other foot on footstep i-1, parameters measured by engine.gait.step_parameters. Step 1's swing foot
-  starts where the blended step puts it (the library's steady-state mirror behind footstep 0), so the
-  walk begins in stride and every listed footprint is stood on flat; the last frame is the heel strike
-  on footstep n-1 (held for less than a frame when it falls between frames).
-- Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
-- Time: step i owns the frames k with k/fps in [T_i, T_i+1) (T = sum of blended step durations), sampled
-  at K0 + k/fps - T_i on the blend's clock: no dropped or doubled time. `end_frame` is inclusive.
-- Offset smoothing: D = previous step's last pose - this step's first pose, faded by 1 - smoothstep over
-  BLEND_WINDOW_S (capped to the step); root translation adds f·D, every joint rotation is pre-multiplied
-  by exp(f·log D) (= slerp(1, D, f)).
-- Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
-  ground, over the footprint while the heel is down, rolling about the ball as the heel rises) using the
-  blend's foot rotations; the rolling-off foot continues from where it stood, never below that footprint;
-  the landing foot is moved onto its footprint's position and yaw. Weights and offsets fade, standing legs
-  are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
-  over the terrain.
-- Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
-  heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
-  footprint; vertical: lowest of ankle / toe / toe tip vs the footprint's height; skate: the ankle's
-  largest distance from where it was at the first flat frame.
-- Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
-"""
+# How the walk is built (conventions of this module):
+# - Steps: footstep 0 is planted (heel strike) at frame 0; step i (i = 1 .. n-1) lands footstep i with the
+#   other foot on footstep i-1, parameters measured by engine.gait.step_parameters. Step 1's swing foot
+#   starts where the blended step puts it (the library's steady-state mirror behind footstep 0), so the
+#   walk begins in stride and every listed footprint is stood on flat; the last frame is the heel strike
+#   on footstep n-1 (held for less than a frame when it falls between frames).
+# - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
+# - Time: step i owns the frames k with k/fps in [T_i, T_i+1) (T = sum of blended step durations), sampled
+#   at K0 + k/fps - T_i on the blend's clock: no dropped or doubled time. `end_frame` is inclusive.
+# - Offset smoothing: D = previous step's last pose - this step's first pose, faded by 1 - smoothstep over
+#   BLEND_WINDOW_S (capped to the step); root translation adds f·D, every joint rotation is pre-multiplied
+#   by exp(f·log D) (= slerp(1, D, f)).
+# - Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
+#   ground, over the footprint while the heel is down, rolling about the ball as the heel rises) using the
+#   blend's foot rotations; the rolling-off foot continues from where it stood, never below that footprint;
+#   the landing foot is moved onto its footprint's position and yaw. Weights and offsets fade, standing legs
+#   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
+#   over the terrain.
+# - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
+#   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
+#   footprint; vertical: lowest of ankle / toe / toe tip vs the footprint's height; skate: the ankle's
+#   largest distance from where it was at the first flat frame.
+# - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
 
 from __future__ import annotations
 
