@@ -1,8 +1,7 @@
-"""Weighted combination of example motions in generic time (SEED §3): an exact path and a grid fast path.
+"""Weighted combination of example motions in generic time (SEED §3): an exact path and a grid fast path."""
 
-Both bring every example's quaternion into the hemisphere of one per-joint reference before summing,
-so weights may be negative (extrapolation) and q/-q never cancel.
-"""
+# Both bring every example's quaternion into the hemisphere of one per-joint reference before summing,
+# so weights may be negative (extrapolation) and q/-q never cancel.
 
 from __future__ import annotations
 

@@ -1,11 +1,10 @@
-"""BVH (Biovision hierarchy) files: a tolerant reader with line-numbered errors, and a writer.
+"""BVH (Biovision hierarchy) files: a tolerant reader with line-numbered errors, and a writer."""
 
-Conventions: Euler angles in the file are degrees, intrinsic, applied in channel order
-('Zrotation Xrotation Yrotation' = Rz·Rx·Ry). Position channels give the joint's local
-translation itself (they replace its OFFSET; an axis without a channel keeps the OFFSET
-value). For the root that translation is `Motion.root_positions`; for other joints with
-position channels it is `Motion.translations`.
-"""
+# Conventions: Euler angles in the file are degrees, intrinsic, applied in channel order
+# ('Zrotation Xrotation Yrotation' = Rz·Rx·Ry). Position channels give the joint's local
+# translation itself (they replace its OFFSET; an axis without a channel keeps the OFFSET
+# value). For the root that translation is `Motion.root_positions`; for other joints with
+# position channels it is `Motion.translations`.
 
 from __future__ import annotations
 

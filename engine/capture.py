@@ -1,9 +1,8 @@
-"""Captured clips made ready for import: rig roles recognised from joint names (or given), metres, clean ends.
+"""Captured clips made ready for import: rig roles recognised from joint names (or given), metres, clean ends."""
 
-Knows CMU MotionBuilder (LeftUpLeg/LeftLeg/LeftFoot/LeftToeBase), CMU 3ds Max (LeftHip/LeftKnee/LeftAnkle/
-LeftToe), DAZ-style (lThigh/lShin/lFoot) and lower-case variants, Mixamo's `mixamorig:` prefix, `_l`/`.L`
-suffixes, 3ds Max Biped (`Bip01 L Thigh`), HumanIK (`Character1_LeftFoot`).
-"""
+# Knows CMU MotionBuilder (LeftUpLeg/LeftLeg/LeftFoot/LeftToeBase), CMU 3ds Max (LeftHip/LeftKnee/LeftAnkle/
+# LeftToe), DAZ-style (lThigh/lShin/lFoot) and lower-case variants, Mixamo's `mixamorig:` prefix, `_l`/`.L`
+# suffixes, 3ds Max Biped (`Bip01 L Thigh`), HumanIK (`Character1_LeftFoot`).
 
 from __future__ import annotations
 

@@ -1,7 +1,6 @@
-"""Foot contact detection on captured motion: speed and height over the local ground, with hysteresis.
+"""Foot contact detection on captured motion: speed and height over the local ground, with hysteresis."""
 
-Heel strikes (a foot coming down after a lifted swing) and toe-offs are the contact starts and ends.
-"""
+# Heel strikes (a foot coming down after a lifted swing) and toe-offs are the contact starts and ends.
 
 from __future__ import annotations
 

@@ -1,8 +1,7 @@
-"""Foot locking: a post-process that pins standing feet to their footprints and lifts swing feet over terrain.
+"""Foot locking: a post-process that pins standing feet to their footprints and lifts swing feet over terrain."""
 
-Each leg is solved by analytic two-bone IK (hip-knee-ankle); the foot's global rotation is then set
-directly, so the ankle joint absorbs the change. Weights blend every correction in and out smoothly.
-"""
+# Each leg is solved by analytic two-bone IK (hip-knee-ankle); the foot's global rotation is then set
+# directly, so the ankle joint absorbs the change. Weights blend every correction in and out smoothly.
 
 from __future__ import annotations
 

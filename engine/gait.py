@@ -1,7 +1,6 @@
-"""Walking measurement: rig roles, footprints and step parameters measured on a motion.
+"""Walking measurement: rig roles, footprints and step parameters measured on a motion."""
 
-This is the one measure shared by the generator, pseudo-example refinement, import and walk metrics.
-"""
+# This is the one measure shared by the generator, pseudo-example refinement, import and walk metrics.
 
 from __future__ import annotations
 

@@ -1,8 +1,7 @@
-"""Procedural walking steps on the built-in humanoid, for any step parameters and either foot.
+"""Procedural walking steps on the built-in humanoid, for any step parameters and either foot."""
 
-Every pose is evaluated from time arrays on a virtual steady-state walk (the same step repeated,
-mirrored foot to foot), so the end of a step is the start of the next one with the same parameters.
-"""
+# Every pose is evaluated from time arrays on a virtual steady-state walk (the same step repeated,
+# mirrored foot to foot), so the end of a step is the start of the next one with the same parameters.
 
 from __future__ import annotations
 

@@ -1,8 +1,7 @@
-"""Pseudo-example refinement (SEED §5): insert points whose target weights make the blend realise them.
+"""Pseudo-example refinement (SEED §5): insert points whose target weights make the blend realise them."""
 
-Generic over the motion family: it sees only parameter points, a fitted CardinalWeights and a
-`realised(weights (C, n)) -> parameters (C, d)` function that blends and measures.
-"""
+# Generic over the motion family: it sees only parameter points, a fitted CardinalWeights and a
+# `realised(weights (C, n)) -> parameters (C, d)` function that blends and measures.
 
 from __future__ import annotations
 

@@ -1,9 +1,8 @@
 """Captured walking cut into steps (heel strike to heel strike): keytimes, parameters, steadiness checks,
-each step normalised into its stance frame with its stance foot held flat; near-duplicates merged.
+each step normalised into its stance frame with its stance foot held flat; near-duplicates merged."""
 
-K0 and K3 are the heel strikes once the ankle has settled (a few frames later, foot flat), so the measured
-footprints are where the ankles then stand; K1 is the swing toe-off, K2 the swing ankle passing the stance one.
-"""
+# K0 and K3 are the heel strikes once the ankle has settled (a few frames later, foot flat), so the measured
+# footprints are where the ankles then stand; K1 is the swing toe-off, K2 the swing ankle passing the stance one.
 
 from __future__ import annotations
 

@@ -1,7 +1,6 @@
-"""Cardinal weights w(p) by scattered interpolation: least-squares hyperplane over [1, p] plus cubic B-spline RBFs.
+"""Cardinal weights w(p) by scattered interpolation: least-squares hyperplane over [1, p] plus cubic B-spline RBFs."""
 
-Parameters are scaled per dimension by the examples' range; a parameter that never varies is dropped.
-"""
+# Parameters are scaled per dimension by the examples' range; a parameter that never varies is dropped.
 
 from __future__ import annotations
 
