@@ -367,11 +367,6 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     return (stand, vec[..., 2, :]) if with_toe else stand
 
 
-def _place(yaw_q, origin, pos, rot):
-    """Rigid placement of positions (..., 3) and global rotations (..., 4) at a footprint's yaw and origin."""
-    return origin + rotate(yaw_q, pos), compose(yaw_q, rot)
-
-
 # ---------------------------------------------------------------------------------------- synthesis
 
 
