@@ -1,6 +1,5 @@
-"""The built-in `default` library: held-out interpolation error against the generator's true steps,
-plausibility of every example and of interpolated steps (planted as a walk plants them), mirroring, and the
-BVH export read back."""
+"""The built-in `default` library: held-out interpolation error against the generator's true steps, plausibility of
+every example and of interpolated steps (planted as a walk plants them), mirroring, and the BVH export read back."""
 
 from __future__ import annotations
 
