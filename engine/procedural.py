@@ -17,6 +17,7 @@ from scipy.interpolate import CubicHermiteSpline
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from . import quat
+from .easing import smoothstep
 from .gait import STEP_PARAMETERS, other_foot
 from .humanoid import (
     ANKLE_HEIGHT,
@@ -111,10 +112,6 @@ def _params(params: Mapping[str, float]) -> dict[str, float]:
 def _smooth_relu(x, width: float):
     return 0.5 * (x + np.sqrt(np.square(x) + width * width))
 
-
-def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 def step_duration(params: Mapping[str, float]) -> float:
@@ -230,7 +227,7 @@ def _pitch_point(pitch, point):
 
 def _contact_pitch(c, style: _Style):
     """Foot pitch during contact phase c in [0, 1 + TOE_OFF]: roll-down, flat, heel-off."""
-    roll = style.heel_strike_pitch * (1.0 - _smoothstep(c / FOOT_FLAT))
+    roll = style.heel_strike_pitch * (1.0 - smoothstep(c / FOOT_FLAT))
     x = np.clip((c - HEEL_OFF) / (1.0 + TOE_OFF - HEEL_OFF), 0.0, 1.0)
     heel = style.toe_off_pitch * x * x
     return np.where(c < HEEL_OFF, roll, heel)
@@ -309,27 +306,27 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     # The ankle kept within its range (see _left_step): the toe-off offset fades out over the first
     # half of the flight, the flight's own offsets (zero at heel strike) add on.
     toe_off_extra = float(pitch1[1] - _contact_pitch(np.array(1.0 + TOE_OFF), style))
-    flight_pitch = flight_pitch + toe_off_extra * (1.0 - _smoothstep(u / 0.5)) + offset(tau) * (u > 0.0)
-    toe_hold = 1.0 - _smoothstep(u / 0.7)  # the toe stays level while it is near the ground
+    flight_pitch = flight_pitch + toe_off_extra * (1.0 - smoothstep(u / 0.5)) + offset(tau) * (u > 0.0)
+    toe_hold = 1.0 - smoothstep(u / 0.7)  # the toe stays level while it is near the ground
     flight_toe = -flight_pitch * toe_hold
 
     # Vertical: rise from toe-off to the peak (lowest foot point `clearance` above the higher ground),
     # then down to the heel strike; the peak comes early on climbs and late on descents.
     upk = style.peak_at
     pitch_pk = float(pitch_curve(upk))
-    pitch_pk += toe_off_extra * (1.0 - float(_smoothstep(upk / 0.5))) + float(offset(np.array(1.0 + TOE_OFF + FLIGHT * upk)))
-    toe_pk = -pitch_pk * (1.0 - _smoothstep(upk / 0.7))
+    pitch_pk += toe_off_extra * (1.0 - float(smoothstep(upk / 0.5))) + float(offset(np.array(1.0 + TOE_OFF + FLIGHT * upk)))
+    toe_pk = -pitch_pk * (1.0 - smoothstep(upk / 0.7))
     y_peak = max(pa[1], pb[1]) + style.clearance + float(_lowest_offset(np.array(pitch_pk), np.array(toe_pk)))
     y_peak = max(y_peak, ankle1[1] + 0.02)
     vert = CubicHermiteSpline([0.0, upk, 1.0], [ankle1[1], y_peak, ankle3[1]], [vel1[1], 0.0, vel3[1]])(u)
     # Safety lift where the pitched foot would graze the ground (take-off ground first, landing ground
     # later), fading in after toe-off and out before the heel strike.
-    floor = pa[1] + (pb[1] - pa[1]) * _smoothstep((u - 0.3) / 0.4)
+    floor = pa[1] + (pb[1] - pa[1]) * smoothstep((u - 0.3) / 0.4)
     graze = floor + _lowest_offset(flight_pitch, flight_toe) - vert
-    fade = _smoothstep(u / 0.1) * _smoothstep((1.0 - u) / 0.1)
+    fade = smoothstep(u / 0.1) * smoothstep((1.0 - u) / 0.1)
     vert = vert + fade * _soft_clearance(graze + 0.01, 0.01)
     flight_ankle = np.stack([horiz[:, 0], vert, horiz[:, 2]], axis=-1)
-    flight_yaw = ya + (np.angle(np.exp(1j * (yb - ya)))) * _smoothstep(u)
+    flight_yaw = ya + (np.angle(np.exp(1j * (yb - ya)))) * smoothstep(u)
 
     in_a = tau < 1.0 + TOE_OFF
     in_b = tau >= 2.0
@@ -371,7 +368,7 @@ def _soft_clearance(d: np.ndarray, width: float = 0.015) -> np.ndarray:
 def _contact_reach(tau: np.ndarray) -> np.ndarray:
     """Longest hip-ankle distance allowed at a foot's cycle phase: knee >= MIN_KNEE in stance, rising to
     TOE_OFF_KNEE at toe-off (pre-swing knee flexion)."""
-    x = _smoothstep((np.asarray(tau) - (1.0 + TOE_OFF - PRE_SWING)) / PRE_SWING)
+    x = smoothstep((np.asarray(tau) - (1.0 + TOE_OFF - PRE_SWING)) / PRE_SWING)
     knee = np.radians(MIN_KNEE + (TOE_OFF_KNEE - MIN_KNEE) * x)
     return np.sqrt(THIGH_LENGTH**2 + SHIN_LENGTH**2 + 2 * THIGH_LENGTH * SHIN_LENGTH * np.cos(knee))
 
@@ -453,7 +450,7 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
         # leg would straighten (knee >= FLIGHT_KNEE), fading out toward toe-off and heel strike, instead of
         # dragging the pelvis down.
         u = np.clip((tau + 1.0 - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
-        free = _smoothstep(u / 0.15) * _smoothstep((1.0 - u) / 0.3)
+        free = smoothstep(u / 0.15) * smoothstep((1.0 - u) / 0.3)
         hip = root + quat.mul_vec(pelvis_rot, np.array([HIP_WIDTH, -HIP_DROP, 0.0]))
         reach = np.linalg.norm(l_ankle - hip, axis=-1)
         limit = _reach(FLIGHT_KNEE)
@@ -528,7 +525,7 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
         flex = np.angle(np.exp(2j * np.arctan2(q[:, 0], q[:, 3])))  # plantarflexion (+) / dorsiflexion (-)
         kept = flex + _soft_clearance(lo - flex, w)
         kept = kept - _soft_clearance(kept - hi, w)
-        weight = _smoothstep((cycle - HEEL_OFF) / 0.15) * (1.0 - _smoothstep((cycle - 1.7) / 0.25))
+        weight = smoothstep((cycle - HEEL_OFF) / 0.15) * (1.0 - smoothstep((cycle - 1.7) / 0.25))
         delta = (kept - flex) * weight
         return lambda x: np.interp(x, cycle, delta, left=0.0, right=0.0)
 

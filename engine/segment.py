@@ -13,6 +13,7 @@ import numpy as np
 
 from . import quat
 from .contacts import FootContacts
+from .easing import smoothstep
 from .footlock import FootTarget, chain_transforms, lock_legs, make_legs
 from .gait import STEP_PARAMETERS, footprint, measure_step, rig_indices, step_parameters
 from .motion import Motion
@@ -226,12 +227,12 @@ def pin_stance_foot(motion: Motion, rig: Mapping[str, str], stance: str, ankle_h
     n = motion.frame_count
     t = np.arange(n)
     fade = max(2.0, 0.05 * motion.fps)
-    hold = _smooth(1.0 - (t - heel_off) / fade)  # from K0 (the landing before ends flat) to the heel rise
+    hold = smoothstep(1.0 - (t - heel_off) / fade)  # from K0 (the landing before ends flat) to the heel rise
     held = quat.slerp(foot_rot, np.broadcast_to(flat[stance][0], (n, 4)), hold)
     s_rot, s_pos = chain_transforms(motion.skeleton, swing.chain, motion.root_positions, motion.rotations)
     toe_dir = quat.mul_vec(s_rot[swing.ankle][-1], motion.skeleton.offsets[swing.toe])
     landing = quat.mul(quat.from_yaw(np.arctan2(toe_dir[0], toe_dir[2])), flat[swing.foot][0])
-    land = _smooth((t - (n - 1 - 2 * fade)) / (2 * fade))
+    land = smoothstep((t - (n - 1 - 2 * fade)) / (2 * fade))
     targets = {
         stance: FootTarget(ankle + offset, held, np.ones(n)),
         swing.foot: FootTarget(s_pos[swing.ankle], quat.slerp(s_rot[swing.ankle], np.broadcast_to(landing, (n, 4)), land), np.ones(n)),
@@ -280,10 +281,6 @@ def _mean_quat(qs: list[np.ndarray]) -> np.ndarray:
     q = quat.align_hemisphere(q, q[0])
     return quat.normalize(q.mean(axis=0))
 
-
-def _smooth(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_height: float,

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import quat
+from .easing import smoothstep
 from .footlock import (FootTarget, Leg, chain_transforms, foot_points, legs_transforms, lock_legs, make_legs, smooth_lift,
                        smooth_lift_segments)
 from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
@@ -265,10 +266,6 @@ class Walk:
 # ---------------------------------------------------------------------------------------- helpers
 
 
-def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
 
 _STANCE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -361,7 +358,7 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     # Heel pivot -> ball pivot as the heel rises above the ball through HEEL_RISE_BAND_M: a blend's flat
     # foot wobbles by a fraction of a millimetre, which must not move the ankle (no switch at zero).
     lo, hi = HEEL_RISE_BAND_M
-    on_ball = _smoothstep((heel[..., 1] - ball[..., 1] - lo) / (hi - lo))
+    on_ball = smoothstep((heel[..., 1] - ball[..., 1] - lo) / (hi - lo))
     stand = np.stack([on_ball * (ball_flat_x - ball[..., 0]), -pts[..., 1].min(axis=-1),
                       on_ball * (ball_flat_z - ball[..., 2])], axis=-1)
     return (stand, vec[..., 2, :]) if with_toe else stand
@@ -591,7 +588,7 @@ class WalkSynthesizer:
 
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
         window = np.maximum(np.minimum(self.blend_window_s, k3 - k0), 1e-6)
-        fade_in = 1.0 - _smoothstep((local - k0[sidx]) / window[sidx])
+        fade_in = 1.0 - smoothstep((local - k0[sidx]) / window[sidx])
         prev_root = np.concatenate([[root[starts[0]] if prev_end is None else prev_end[0]], root[ends[:-1]]])
         prev_rot = np.concatenate([[rot[starts[0]] if prev_end is None else prev_end[1]], rot[ends[:-1]]])
         d_root = prev_root - root[starts]
@@ -631,7 +628,7 @@ class WalkSynthesizer:
             land_end_rot[foot] = compose(turn[foot], frot[ends])
         # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
         # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
-        roll_in = _smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
+        roll_in = smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
         roll_down = 1.0 - roll_in
         yaw_s = quat.from_yaw(np.array([f.yaw for f in batch.stances]))
         for foot, leg in self.legs.items():
@@ -652,8 +649,8 @@ class WalkSynthesizer:
                 feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
         fade = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), 1e-6)
         release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
-        w_off = 1.0 - _smoothstep((local - k1[sidx]) / release[sidx])
-        w_on = _smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
+        w_off = 1.0 - smoothstep((local - k1[sidx]) / release[sidx])
+        w_on = smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
         targets, info, reach, new_foot_end = {}, {"footstep": np.array([p.footstep for p in batch.plans])[sidx]}, {}, {}
         info.update(on={}, flat={}, weight={}, phase={}, missing={})
         for foot in FEET:
@@ -796,7 +793,7 @@ class WalkSynthesizer:
         need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
-        return smooth_lift(required, half) * _smoothstep(free / 0.15)
+        return smooth_lift(required, half) * smoothstep(free / 0.15)
 
     # -------------------------------------------------------------- metrics
     def metrics(self) -> dict:
