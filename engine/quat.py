@@ -10,6 +10,25 @@ from scipy.spatial.transform import Rotation
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 
 
+def _components(x: np.ndarray) -> np.ndarray:
+    """Components first (k, ...) as a view: arithmetic then runs along the batch, not over the short last axis."""
+    return np.moveaxis(x, -1, 0)
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products (...) over the last axis (einsum: several times faster than a sum over it)."""
+    return np.einsum("...k,...k->...", a, b)
+
+
+def scaled(x: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """x (..., k) times scalars s (...) per row, C-ordered like x."""
+    s = np.asarray(s, dtype=float)
+    shape = np.broadcast_shapes(x.shape[:-1], s.shape) + x.shape[-1:]
+    out = np.empty(shape)
+    np.multiply(_components(np.broadcast_to(x, shape)), s, out=_components(out))
+    return out
+
+
 def identity(shape: int | tuple[int, ...] = ()) -> np.ndarray:
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
     q = np.zeros(shape + (4,))
@@ -19,50 +38,64 @@ def identity(shape: int | tuple[int, ...] = ()) -> np.ndarray:
 
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a·b (b applied first)."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ax, ay, az, aw = _components(a)
+    bx, by, bz, bw = _components(b)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
 
 
 def conj(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+    out = np.array(q, dtype=float)
+    out[..., :3] *= -1.0
+    return out
 
 
 def inv(q: np.ndarray) -> np.ndarray:
     """Inverse; for unit quaternions this is the conjugate."""
     q = np.asarray(q, dtype=float)
-    return conj(q) / np.sum(q * q, axis=-1, keepdims=True)
+    out = np.empty_like(q)
+    np.divide(_components(q), dot(q, q), out=_components(out))
+    out[..., :3] *= -1.0
+    return out
 
 
 def normalize(q: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     q = np.asarray(q, dtype=float)
-    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), eps)
+    out = np.empty_like(q)
+    np.divide(_components(q), np.maximum(np.sqrt(dot(q, q)), eps), out=_components(out))
+    return out
 
 
 def mul_vec(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v (..., 3) by unit quaternions q (..., 4): q·(v,0)·q⁻¹."""
+    """Rotate vectors v (..., 3) by unit quaternions q (..., 4): q·(v,0)·q⁻¹ = v + w·t + u × t, t = 2u × v."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    u = q[..., :3]
-    t = 2.0 * np.cross(u, v)
-    return v + q[..., 3:] * t + np.cross(u, t)
+    x, y, z, w = _components(q)
+    vx, vy, vz = _components(v)
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out[..., 0] = vx + w * tx + (y * tz - z * ty)
+    out[..., 1] = vy + w * ty + (z * tx - x * tz)
+    out[..., 2] = vz + w * tz + (x * ty - y * tx)
+    return out
 
 
 def from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation by `angle` radians about `axis` (normalised here)."""
     axis = np.asarray(axis, dtype=float)
-    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
-    half = 0.5 * np.asarray(angle, dtype=float)[..., None]
-    return np.concatenate([axis * np.sin(half), np.cos(half)], axis=-1)
+    half = 0.5 * np.asarray(angle, dtype=float)
+    shape = np.broadcast_shapes(axis.shape[:-1], half.shape)
+    out = np.empty(shape + (4,))
+    np.multiply(_components(np.broadcast_to(axis, shape + (3,))), np.sin(half) / np.maximum(np.sqrt(dot(axis, axis)), 1e-12),
+                out=_components(out[..., :3]))
+    out[..., 3] = np.cos(half)
+    return out
 
 
 def to_axis_angle(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -89,34 +122,42 @@ def yaw_of(q: np.ndarray) -> np.ndarray:
 
 def angle(q: np.ndarray) -> np.ndarray:
     """Rotation angle in [0, π] of (possibly non-unit) quaternions."""
-    q = normalize(q)
-    return 2.0 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3]))
+    q = np.asarray(q, dtype=float)
+    v = q[..., :3]
+    return 2.0 * np.arctan2(np.sqrt(dot(v, v)), np.abs(q[..., 3]))
 
 
 def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle in [0, π] of the rotation taking a to b."""
-    d = np.abs(np.sum(normalize(a) * normalize(b), axis=-1))
+    d = np.abs(dot(normalize(a), normalize(b)))
     return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
 
 
 def log(q: np.ndarray) -> np.ndarray:
     """Rotation vector / 2 (the quaternion logarithm, imaginary part) of unit q."""
     q = normalize(q)
-    s = np.linalg.norm(q[..., :3], axis=-1)
+    v = q[..., :3]
+    s = np.sqrt(dot(v, v))
     half = np.arctan2(s, q[..., 3])
     # half/sin(half) -> 1 as s -> 0
-    scale = np.where(s > 1e-12, half / np.where(s > 1e-12, s, 1.0), 1.0)
-    v = q[..., :3] * scale[..., None]
+    tiny = s <= 1e-12
+    out = scaled(v, np.where(tiny, 1.0, half / np.where(tiny, 1.0, s)))
     # q = -1 is a half turn of the 4-sphere about any axis: pick +X so exp(log(q)) = q.
-    return np.where(((s <= 1e-12) & (q[..., 3] < 0))[..., None], [np.pi, 0.0, 0.0], v)
+    flip = tiny & (q[..., 3] < 0)
+    if np.any(flip):
+        out[flip] = [np.pi, 0.0, 0.0]
+    return out
 
 
 def exp(v: np.ndarray) -> np.ndarray:
     """Inverse of `log`: unit quaternion from a 3-vector (half rotation vector)."""
     v = np.asarray(v, dtype=float)
-    half = np.linalg.norm(v, axis=-1)
-    sinc = np.where(half > 1e-12, np.sin(half) / np.where(half > 1e-12, half, 1.0), 1.0)
-    return np.concatenate([v * sinc[..., None], np.cos(half)[..., None]], axis=-1)
+    half = np.sqrt(dot(v, v))
+    tiny = half <= 1e-12
+    out = np.empty(v.shape[:-1] + (4,))
+    np.multiply(_components(v), np.where(tiny, 1.0, np.sin(half) / np.where(tiny, 1.0, half)), out=_components(out[..., :3]))
+    out[..., 3] = np.cos(half)
+    return out
 
 
 def to_scaled_axis(q: np.ndarray) -> np.ndarray:
@@ -131,8 +172,7 @@ def from_scaled_axis(v: np.ndarray) -> np.ndarray:
 def align_hemisphere(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """Flip q to -q wherever its dot product with `ref` is negative (same rotation)."""
     q = np.asarray(q, dtype=float)
-    d = np.sum(q * np.asarray(ref, dtype=float), axis=-1, keepdims=True)
-    return np.where(d < 0.0, -q, q)
+    return scaled(q, np.where(dot(q, np.asarray(ref, dtype=float)) < 0.0, -1.0, 1.0))
 
 
 def unroll(q: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -140,53 +180,71 @@ def unroll(q: np.ndarray, axis: int = 0) -> np.ndarray:
     q = np.moveaxis(np.asarray(q, dtype=float), axis, 0)
     if q.shape[0] < 2:
         return np.moveaxis(q.copy(), 0, axis)
-    d = np.sum(q[1:] * q[:-1], axis=-1)
-    # Sign of each element relative to the first = product of consecutive flips.
-    signs = np.concatenate([np.ones((1,) + d.shape[1:]), np.cumprod(np.where(d < 0.0, -1.0, 1.0), axis=0)])
-    return np.moveaxis(q * signs[..., None], 0, axis)
+    # Element k flips when an odd number of consecutive pairs up to it point apart.
+    flip = np.logical_xor.accumulate(dot(q[1:], q[:-1]) < 0.0, axis=0)
+    out = q.copy()
+    out[1:][flip] *= -1.0
+    return np.moveaxis(out, 0, axis)
 
 
 def lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Normalised linear interpolation along the shorter arc."""
     a = np.asarray(a, dtype=float)
-    b = align_hemisphere(b, a)
-    t = np.asarray(t, dtype=float)[..., None]
-    return normalize((1.0 - t) * a + t * b)
+    b = np.asarray(b, dtype=float)
+    t = np.asarray(t, dtype=float)
+    tb = np.where(dot(a, b) < 0.0, -t, t)
+    return normalize(_blend_rows(a, 1.0 - t, b, tb))
+
+
+def _blend_rows(a: np.ndarray, wa: np.ndarray, b: np.ndarray, wb: np.ndarray) -> np.ndarray:
+    """wa·a + wb·b (..., k) with per-row weights (...)."""
+    shape = np.broadcast_shapes(a.shape, b.shape, np.shape(wa) + a.shape[-1:], np.shape(wb) + b.shape[-1:])
+    out = np.empty(shape)
+    c = _components(out)
+    np.multiply(_components(np.broadcast_to(a, shape)), wa, out=c)
+    c += _components(np.broadcast_to(b, shape)) * wb
+    return out
 
 
 def slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Spherical linear interpolation a·(a⁻¹b)^t along the shorter arc."""
     a = np.asarray(a, dtype=float)
-    b = align_hemisphere(b, a)
-    t = np.asarray(t, dtype=float)[..., None]
-    d = np.clip(np.sum(a * b, axis=-1, keepdims=True), -1.0, 1.0)
-    theta = np.arccos(d)
+    b = np.asarray(b, dtype=float)
+    t = np.asarray(t, dtype=float)
+    d = dot(a, b)
+    sign = np.where(d < 0.0, -1.0, 1.0)
+    theta = np.arccos(np.clip(np.abs(d), 0.0, 1.0))
     s = np.sin(theta)
     small = s < 1e-9
     safe_s = np.where(small, 1.0, s)
     wa = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe_s)
-    wb = np.where(small, t, np.sin(t * theta) / safe_s)
-    return normalize(wa * a + wb * b)
+    wb = np.where(small, t, np.sin(t * theta) / safe_s) * sign
+    return normalize(_blend_rows(a, wa, b, wb))
 
 
 def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest rotation taking direction u to direction v."""
-    u = np.asarray(u, dtype=float)
-    v = np.asarray(v, dtype=float)
-    u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-12)
-    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-    c = np.cross(u, v)
-    d = np.sum(u * v, axis=-1, keepdims=True)
-    c2 = np.sum(c * c, axis=-1, keepdims=True)
+    u = normalize(np.asarray(u, dtype=float))
+    v = normalize(np.asarray(v, dtype=float))
+    ux, uy, uz = _components(u)
+    vx, vy, vz = _components(v)
+    shape = np.broadcast_shapes(u.shape[:-1], v.shape[:-1])
+    q = np.empty(shape + (4,))
+    q[..., 0], q[..., 1], q[..., 2] = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    d = dot(u, v)
+    c2 = dot(q[..., :3], q[..., :3])
     # w = 1 + cos: near-opposite directions lose it to cancellation, so there use the equal
     # |u × v|² / (1 − cos) (as (1 + cos)(1 − cos) = sin²).
-    w = np.where(d >= 0.0, 1.0 + d, c2 / np.maximum(1.0 - d, 1.0))
+    q[..., 3] = np.where(d >= 0.0, 1.0 + d, c2 / np.maximum(1.0 - d, 1.0))
     # Exactly opposite directions: any axis perpendicular to u.
-    ortho = np.cross(u, np.where(np.abs(u[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     opposite = (d < 0.0) & (c2 < 1e-30)
-    q = np.where(opposite, np.concatenate([ortho, np.zeros_like(w)], axis=-1), np.concatenate([c, w], axis=-1))
+    if np.any(opposite):
+        uo = np.broadcast_to(u, shape + (3,))[opposite]
+        q[opposite] = np.concatenate([np.cross(uo, np.where(np.abs(uo[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])),
+                                      np.zeros(uo.shape[:-1] + (1,))], axis=-1)
     # Not `normalize`: its floor would distort the tiny (but exact in direction) near-opposite q.
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    np.divide(_components(q), np.sqrt(dot(q, q)), out=_components(q))
+    return q
 
 
 def from_euler(angles: np.ndarray, order: str) -> np.ndarray:
