@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_walk.py [--repeat 31] [--blend-ms 0.2] [--library default|true]
 
 Engine time only (library loaded and warm, no service). Each run is split into the library's blend
-(`library.blend` + `StepBlend.sample`) and the walk code (everything else: validation, placement, joining,
+(`library.blend_steps` + `StepBlends.sample`) and the walk code (everything else: validation, placement, joining,
 timing, FK, foot locking, terrain checks, metrics). A second measurement runs the walk code alone with
 every blend sample memoised, which isolates it from the blend's noise. Medians of `--repeat` runs; the
 machine may be busy, so the ratios to the target are the figures to read. Target: 100,000 output frames
@@ -36,22 +36,22 @@ class TimedLibrary:
     def __getattr__(self, name):
         return getattr(self._library, name)
 
-    def blend(self, params, foot, **kw):
+    def blend_steps(self, params, foot):
         t, c = time.perf_counter(), time.process_time()
-        blend = self._library.blend(params, foot, **kw)
+        blends = self._library.blend_steps(params, foot)
         self.wall += time.perf_counter() - t
         self.cpu += time.process_time() - c
-        return TimedBlend(blend, self)
+        return TimedBlends(blends, self)
 
 
-class TimedBlend:
-    def __init__(self, blend, owner):
-        self._blend, self._owner = blend, owner
-        self.keytimes = blend.keytimes
+class TimedBlends:
+    def __init__(self, blends, owner):
+        self._blends, self._owner = blends, owner
+        self.keytimes = blends.keytimes
 
-    def sample(self, times):
+    def sample(self, step, times):
         t, c = time.perf_counter(), time.process_time()
-        out = self._blend.sample(times)
+        out = self._blends.sample(step, times)
         self._owner.wall += time.perf_counter() - t
         self._owner.cpu += time.process_time() - c
         return out
@@ -67,23 +67,23 @@ class MemoLibrary:
     def __getattr__(self, name):
         return getattr(self._library, name)
 
-    def blend(self, params, foot, **kw):
-        key = (tuple(sorted(params.items())), foot, tuple(sorted(kw.items())))
+    def blend_steps(self, params, foot):
+        key = (tuple(tuple(sorted(p.items())) for p in params), foot)
         if key not in self._blends:
-            self._blends[key] = MemoBlend(self._library.blend(params, foot, **kw))
+            self._blends[key] = MemoBlends(self._library.blend_steps(params, foot))
         return self._blends[key]
 
 
-class MemoBlend:
-    def __init__(self, blend):
-        self._blend, self._samples = blend, {}
-        self.keytimes = blend.keytimes
+class MemoBlends:
+    def __init__(self, blends):
+        self._blends, self._samples = blends, {}
+        self.keytimes = blends.keytimes
 
-    def sample(self, times):
-        times = np.asarray(times, dtype=float)
-        key = times.tobytes()
+    def sample(self, step, times):
+        step, times = np.asarray(step), np.asarray(times, dtype=float)
+        key = step.tobytes() + times.tobytes()
         if key not in self._samples:
-            self._samples[key] = self._blend.sample(times)
+            self._samples[key] = self._blends.sample(step, times)
         root, rot = self._samples[key]
         return root.copy(), rot.copy()
 

@@ -64,6 +64,44 @@ class StepBlend:
         return Motion(self.skeleton, fps, root, rot)
 
 
+StepsSampler = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+class StepBlends:
+    """Several blended steps of one foot: keytimes (S, K) and one sampler for all of them, so a walk
+    blends its steps in a few array operations instead of a few per step."""
+
+    def __init__(self, keytimes: np.ndarray, sampler: StepsSampler):
+        self.keytimes = np.asarray(keytimes, dtype=float).reshape(-1, np.shape(keytimes)[-1])
+        self._sampler = sampler
+
+    @classmethod
+    def of(cls, blends: Sequence[StepBlend]) -> StepBlends:
+        """The steps of separately made blends (e.g. a library without a shared grid), sampled one by one."""
+        blends = list(blends)
+
+        def sample(step: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            root = rot = None
+            for s in np.unique(step):
+                rows = np.flatnonzero(step == s)
+                r, q = blends[s].sample(times[rows])
+                if root is None:
+                    root, rot = np.empty((times.size,) + r.shape[1:]), np.empty((times.size,) + q.shape[1:])
+                root[rows], rot[rows] = r, q
+            return root, rot
+
+        return cls(np.stack([b.keytimes for b in blends]), sample)
+
+    def __len__(self) -> int:
+        return self.keytimes.shape[0]
+
+    def sample(self, step, times) -> tuple[np.ndarray, np.ndarray]:
+        """Poses at `times` (T,), each on the clock of its step `step` (T,): roots (T, 3), rotations (T, J, 4)."""
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        step = np.broadcast_to(np.asarray(step, dtype=int), times.shape)
+        return self._sampler(step, times)
+
+
 class ClipBank:
     """The frames of many clips in one array, so that all of them are sampled in one batched call
     (the same lerp / slerp between frames as Motion.sample)."""
@@ -285,43 +323,61 @@ class GenericGrid:
         rows[..., self.constant] = self.common[idx][:, None, :]
         return self.unmirror(rows)
 
-    def blended_samples(self, weights: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Σ_l w_l·pose_l at grid samples `indices` (T,): roots (T, 3), unnormalised rotations (T, J, 4)."""
+    def blended_samples(self, weights: np.ndarray, indices: np.ndarray, step: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Σ_l w_l·pose_l at grid samples `indices` (T,): roots (T, 3), unnormalised rotations (T, J, 4).
+        `weights` is (n,), or (S, n) with `step` (T,) naming the weights of each sample."""
         w = np.asarray(weights, dtype=float)
-        rows = np.empty((len(indices), self.column_count))
-        # only the samples in use, only the columns that differ between examples
-        rows[:, self.varying] = np.matmul(w.astype(self.poses.dtype), np.take(self.poses, indices, axis=0))
-        rows[:, self.constant] = w.sum() * np.take(self.common, indices, axis=0)
+        indices = np.asarray(indices, dtype=int)
+        if step is None:
+            w, step = w[None], np.zeros(indices.size, dtype=int)
+        rows = np.empty((indices.size, self.column_count))
+        # only the samples in use, only the columns that differ between examples; one step at a time
+        # (its samples fit in cache between the gather and the weighted sum)
+        order = np.argsort(step, kind="stable")
+        bounds = np.searchsorted(step[order], np.arange(w.shape[0] + 1))
+        w32 = w.astype(self.poses.dtype)
+        varying = np.empty((indices.size, self.varying.size), dtype=self.poses.dtype)
+        for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+            if b > a:
+                rows_s = order[a:b]
+                varying[rows_s] = np.matmul(w32[s], np.take(self.poses, indices[rows_s], axis=0))
+        rows[:, self.varying] = varying
+        rows[:, self.constant] = quat.scaled(np.take(self.common, indices, axis=0), w.sum(axis=1)[step])
         return self.split(self.unmirror(rows))
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)
-        keys = w @ self.keytimes
-        return StepBlend(self.skeleton, keys, grid_sampler(self, w, keys), w)
+        steps = self.blend_steps(w[None])
+        return StepBlend(self.skeleton, steps.keytimes[0], lambda t: steps.sample(0, t), w)
+
+    def blend_steps(self, weights: np.ndarray) -> StepBlends:
+        """The blends with weights (S, n), one step each."""
+        w = np.atleast_2d(np.asarray(weights, dtype=float))
+        return StepBlends(w @ self.keytimes, grid_sampler(self, w, w @ self.keytimes))
 
 
-def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -> Sampler:
-    """Sampler of the blend with `weights` on `grid`: each time maps to generic time and the two grid
-    samples around it; only those are blended, then lerped (rotations along the shorter arc, then
-    normalised). Times outside [K_0, K_last] hold the end poses."""
+def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -> StepsSampler:
+    """Sampler of the blends with weights (S, n) and keytimes (S, K) on `grid`: each time maps to generic
+    time on its step's keytimes and to the two grid samples around it; only those are blended, then lerped
+    (rotations along the shorter arc, then normalised). Times outside [K_0, K_last] hold the end poses."""
     last = grid.sample_count - 1
     index = np.arange(last + 1, dtype=float)
     keys = np.asarray(keytimes, dtype=float)
-    key_index = np.arange(keys.size, dtype=float)
 
-    def sample(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = np.interp(np.interp(times, keys, key_index), grid.generic, index)  # time -> generic -> grid index
+    def sample(step: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        generic = generic_time(times[:, None], keys[step])[:, 0]
+        x = np.interp(generic, grid.generic, index)  # clamped to the grid: the end poses are held
         i0 = np.minimum(x.astype(int), max(last - 1, 0))
-        f = (x - i0)[:, None]
-        roots, rots = grid.blended_samples(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]))
+        f = x - i0
         t = x.size
-        root = roots[:t] + f * (roots[t:] - roots[:t])
+        roots, rots = grid.blended_samples(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]), np.concatenate([step, step]))
+        root = roots[:t] + f[:, None] * (roots[t:] - roots[:t])
         # lerp of the two blended (unnormalised) sums, then normalise: within 2e-6 rad of nlerp between the
         # normalised sums on the default library, since a sum's norm barely changes over one grid step
         q0, q1 = rots[:t], rots[t:]
-        g = np.where(np.einsum("tjc,tjc->tj", q0, q1) < 0.0, -f, f)[..., None]
-        rot = q0 * (1.0 - f)[..., None] + g * q1
-        return root, rot / np.maximum(np.sqrt(np.einsum("tjc,tjc->tj", rot, rot)), 1e-12)[..., None]
+        g = np.where(quat.dot(q0, q1) < 0.0, -f[:, None], f[:, None])
+        return root, quat.normalize(quat.lincomb(q0, 1.0 - f[:, None], q1, g))
 
     return sample
 
@@ -343,3 +399,7 @@ class FastBlender:
 
     def step(self, params: np.ndarray) -> StepBlend:
         return self.grid.blend(self.weights(np.asarray(params, dtype=float)))
+
+    def steps(self, params: np.ndarray) -> StepBlends:
+        """The blends at parameter points (S, d)."""
+        return self.grid.blend_steps(self.weights(np.atleast_2d(np.asarray(params, dtype=float))))

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import quat
-from .blend import ClipBank, FastBlender, GenericGrid, StepBlend, exact_step
+from .blend import ClipBank, FastBlender, GenericGrid, StepBlend, StepBlends, exact_step
 from .gait import FEET, WalkingStepMeasure
 from .motion import Motion
 from .refine import RefineSettings, refine
@@ -325,6 +325,10 @@ class Library:
             w = interp.weights(p)
             return exact_step(self.skeleton, interp.clips, interp.keytimes, w)
         return interp.fast.step(p)
+
+    def blend_steps(self, params: Sequence[Mapping[str, float]], foot: str) -> StepBlends:
+        """The blended steps of `foot` for several parameter sets at once (the walk's fast path)."""
+        return self._interp(foot).fast.steps(np.stack([self.vector(p) for p in params]))
 
     def content_hash(self) -> str:
         return self._hash

@@ -480,8 +480,17 @@ class WalkSynthesizer:
         count = len(plans)
         landings = self.footsteps[-count:]
         stances = self.footsteps[-count - 1:-1]
-        blends = [self.library.blend(p.params, p.foot) for p in plans]
-        keys = np.array([np.asarray(b.keytimes, dtype=float)[[0, 1, -1]] for b in blends])  # K0, K1, K_last
+        feet = np.array([p.foot for p in plans])
+        blends, index = {}, np.empty(count, dtype=int)  # per swing foot its steps' blends; each step's place there
+        for foot in FEET:
+            mine = np.flatnonzero(feet == foot)
+            if len(mine):
+                blends[foot] = self.library.blend_steps([plans[i].params for i in mine], foot)
+                index[mine] = np.arange(len(mine))
+        keys = np.empty((count, 3))  # K0, K1, K_last
+        for foot, b in blends.items():
+            mine = feet == foot
+            keys[mine] = b.keytimes[index[mine]][:, [0, 1, -1]]
         durations = keys[:, 2] - keys[:, 0]
         t_start = self.clock + np.concatenate([[0.0], np.cumsum(durations)[:-1]])
         t_end = t_start + durations
@@ -489,7 +498,7 @@ class WalkSynthesizer:
         firsts = np.concatenate([[self.frame_count], stops[:-1]])
         if last:
             stops[-1] += 1  # the closing frame: heel strike on the last footprint (held if between frames)
-        batch = _Batch(plans, blends, stances, landings, keys, t_start, firsts, stops)
+        batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops)
         state = (self._end_pose, dict(self._foot_end), self._drop_end, dict(self._land_end))
         root_out, rot_out, info, ends = self._frames(batch, state)
         self._end_pose, self._foot_end, self._drop_end = ends["end_pose"], ends["foot_end"], ends["drop_end"]
@@ -572,11 +581,14 @@ class WalkSynthesizer:
         local = np.clip(k0[sidx] + frames / self.fps - batch.t_start[sidx], k0[sidx], k3[sidx])
         counts = batch.stops - batch.firsts
         bounds = np.concatenate([[0], np.cumsum(counts)])
-        parts = [b.sample(np.concatenate([local[bounds[s]:bounds[s + 1]], [k0[s], k3[s]]])) for s, b in enumerate(batch.blends)]
-        raw_root = np.concatenate([p[0][:c] for p, c in zip(parts, counts)] + [p[0][c:] for p, c in zip(parts, counts)])
-        raw_rot = np.concatenate([p[1][:c] for p, c in zip(parts, counts)] + [p[1][c:] for p, c in zip(parts, counts)])
         # Rows: n frames, then (start, end) of every step. Which step each row belongs to:
         row_step = np.concatenate([sidx, np.repeat(np.arange(S), 2)])
+        row_time = np.concatenate([local, np.stack([k0, k3], axis=1).ravel()])
+        raw_root, raw_rot = np.empty((row_step.size, 3)), np.empty((row_step.size, sk.joint_count, 4))
+        row_foot = np.array([p.foot for p in batch.plans])[row_step]
+        for foot, blends in batch.blends.items():
+            rows = np.flatnonzero(row_foot == foot)
+            raw_root[rows], raw_rot[rows] = blends.sample(batch.index[row_step[rows]], row_time[rows])
         starts, ends = n + 2 * np.arange(S), n + 2 * np.arange(S) + 1
 
         # Place each step at its stance footprint: root translation and rotation by its yaw and position.
@@ -810,7 +822,8 @@ class _Batch:
     """Consecutive steps synthesised together: plans, blends, footprints, keytimes, clock, frame ranges."""
 
     plans: list
-    blends: list
+    blends: dict  # swing foot -> StepBlends of its steps
+    index: np.ndarray  # (S,) each step's place in its foot's StepBlends
     stances: list
     landings: list
     keys: np.ndarray  # (S, 3) K0, K1, K_last
@@ -819,11 +832,11 @@ class _Batch:
     stops: np.ndarray  # (S,) one past its last frame
 
     def select(self, s: int) -> _Batch:
-        return _Batch(self.plans[s:s + 1], self.blends[s:s + 1], self.stances[s:s + 1], self.landings[s:s + 1],
+        return _Batch(self.plans[s:s + 1], self.blends, self.index[s:s + 1], self.stances[s:s + 1], self.landings[s:s + 1],
                       self.keys[s:s + 1], self.t_start[s:s + 1], self.firsts[s:s + 1], self.stops[s:s + 1])
 
     def with_frames(self, first: int, stop: int) -> _Batch:
-        return _Batch(self.plans, self.blends, self.stances, self.landings, self.keys, self.t_start,
+        return _Batch(self.plans, self.blends, self.index, self.stances, self.landings, self.keys, self.t_start,
                       np.array([first]), np.array([stop]))
 
 

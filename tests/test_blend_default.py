@@ -53,3 +53,25 @@ def test_mirrored_foot_shares_the_fast_arrays_and_they_fit_the_budget(default_li
     partner = [names.index(n.replace("Left", "#").replace("Right", "Left").replace("#", "Right")) for n in names]
     np.testing.assert_allclose(rr, rl * [-1.0, 1.0, 1.0], atol=1e-9)
     np.testing.assert_allclose(quat.angle_between(qr, ql[:, partner] * [1.0, -1.0, -1.0, 1.0]), 0.0, atol=1e-6)
+
+
+def test_blending_steps_together_gives_each_step_as_blended_alone(default_library):
+    lib = default_library
+    points = probe_points(lib, 6)
+    params = [dict(zip(lib.parameter_names, p)) for p in points]
+    rng = np.random.default_rng(3)
+    for foot in ("left", "right"):
+        together = lib.blend_steps(params, foot)
+        alone = [lib.blend(p, foot) for p in params]
+        np.testing.assert_allclose(together.keytimes, [b.keytimes for b in alone], rtol=1e-12)
+        # frames of every step shuffled together, with times before K0 and after K_last (held end poses)
+        step = rng.permutation(np.repeat(np.arange(len(params)), 30))
+        k = together.keytimes[step]
+        times = k[:, 0] + (k[:, -1] - k[:, 0]) * rng.uniform(-0.1, 1.1, step.size)
+        root, rot = together.sample(step, times)
+        for s, blend in enumerate(alone):
+            rows = step == s
+            r, q = blend.sample(times[rows])
+            np.testing.assert_allclose(root[rows], r, atol=1e-9)
+            np.testing.assert_allclose(quat.angle_between(rot[rows], q), 0.0, atol=1e-6)
+        assert len(together) == len(params)

@@ -110,7 +110,9 @@ def test_walk_ndjson_lines_hold_the_same_frames(client):
     np.testing.assert_allclose([f["root"] for f in frames], json_body["root_positions"], atol=1e-9)
     np.testing.assert_allclose([f["rotations"] for f in frames], json_body["rotations"], atol=1e-9)
     assert end["type"] == "end"
-    assert end["steps"] == json_body["steps"]
+    # the same steps; durations to rounding (a batch's weights come from one matrix product, a streamed step's from its own)
+    assert [{**st, "duration_s": None} for st in end["steps"]] == [{**st, "duration_s": None} for st in json_body["steps"]]
+    assert [st["duration_s"] for st in end["steps"]] == pytest.approx([st["duration_s"] for st in json_body["steps"]], rel=1e-12)
     assert end["metrics"]
 
 

@@ -17,7 +17,8 @@ HOLD_S = 0.4  # how long the last step's synthesis is held back once the client 
 
 
 class GatedLibrary:
-    """The default library, except that the blend of the last step waits until the client has seen a frame."""
+    """The default library, except that the blend of the last step waits until the client has seen a frame
+    (streamed footstep by footstep, each step is one `blend_steps` call)."""
 
     def __init__(self, library, last_blend: int) -> None:
         self._library = library
@@ -30,13 +31,13 @@ class GatedLibrary:
     def __getattr__(self, name):
         return getattr(self._library, name)
 
-    def blend(self, params, foot, **kwargs):
+    def blend_steps(self, params, foot):
         self.blend_calls += 1
         if self.blend_calls == self._last_blend:
             self.client_has_frames.wait(timeout=10)
             time.sleep(HOLD_S)
             self.released_at = time.perf_counter()
-        return self._library.blend(params, foot, **kwargs)
+        return self._library.blend_steps(params, foot)
 
 
 @pytest.fixture

@@ -203,7 +203,9 @@ def test_live_footsteps_are_causal_and_give_the_same_walk(library):
     walk = stream.walk()
     reference = synthesize_walk(library, steps, fps=60)
     np.testing.assert_allclose(walk.motion.rotations, reference.motion.rotations, atol=1e-9)
-    assert walk.steps == reference.steps
+    # the same steps; durations to rounding (a batch's weights come from one matrix product, a live step's from its own)
+    assert [{**st, "duration_s": None} for st in walk.steps] == [{**st, "duration_s": None} for st in reference.steps]
+    assert [st["duration_s"] for st in walk.steps] == pytest.approx([st["duration_s"] for st in reference.steps], rel=1e-12)
     # on stairs too (root lowered to reach, feet lifted over the nosings), up to the lift's smoothing
     course = load_course("stairs")
     live = iter_walk(library, iter(course["footsteps"]), terrain=course["terrain"]).walk()

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from engine.blend import StepBlends
 from engine.kinematics import forward_kinematics
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -68,6 +69,9 @@ class ProceduralSteps:
     def blend(self, params, foot, exact=False):
         key = tuple(round(float(params.get(s.name, s.typical)), 9) for s in self.parameters)
         return _true_step(key, foot, self.fps)
+
+    def blend_steps(self, params, foot):
+        return StepBlends.of([self.blend(p, foot) for p in params])
 
 
 @lru_cache(maxsize=4096)
