@@ -14,7 +14,7 @@ from scipy.ndimage import convolve1d, maximum_filter1d
 
 from . import quat
 from .gait import FEET, rig_indices
-from .kinematics import compose, rotate, rotate_fixed, two_bone_ik
+from .kinematics import rotate_fixed, two_bone_ik
 from .skeleton import Skeleton
 
 UP = np.array([0.0, 1.0, 0.0])
@@ -60,7 +60,7 @@ def chain_transforms(
     gpos = {chain[0]: root_positions}
     for p, j in zip(chain[:-1], chain[1:]):
         gpos[j] = rotate_fixed(grot[p], skeleton.offsets[j]) + gpos[p]
-        grot[j] = compose(grot[p], rotations[..., j, :])
+        grot[j] = quat.mul(grot[p], rotations[..., j, :])
     return grot, gpos
 
 
@@ -120,7 +120,7 @@ def foot_points(
     ankle, foot_rot = gpos[leg.ankle], grot[leg.ankle]
     points = ankle[..., None, :] + rotate_fixed(foot_rot, np.stack([leg.heel_local, skeleton.offsets[leg.toe]]))
     if leg.toe_tip is not None:
-        tip = points[..., 1, :] + rotate_fixed(compose(foot_rot, rotations[..., leg.toe, :]), leg.toe_tip)
+        tip = points[..., 1, :] + rotate_fixed(quat.mul(foot_rot, rotations[..., leg.toe, :]), leg.toe_tip)
         points = np.concatenate([points, tip[..., None, :]], axis=-2)
     return ankle, foot_rot, points
 
@@ -186,14 +186,14 @@ def lock_legs(
         length = np.linalg.norm(thigh, axis=-1) + np.linalg.norm(shin, axis=-1)
         goal = soft_reach(a, goal, length, stacked(lambda f, *_: targets[f].softness))
     goal_rot = quat.slerp(ankle_rot, stacked(lambda f, *_: targets[f].rotation), w)
-    pole = rotate(hip_rot, np.broadcast_to(constant([legs[f].pole_local for f in feet]), hip_rot.shape[:-1] + (3,)))
+    pole = quat.mul_vec(hip_rot, np.broadcast_to(constant([legs[f].pole_local for f in feet]), hip_rot.shape[:-1] + (3,)))
     root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
-    new_hip = compose(root_delta, hip_rot)
-    new_knee = compose(root_delta, compose(mid_delta, knee_rot))
-    hip_local = compose(quat.inv(parent), new_hip)
-    knee_local = compose(quat.inv(new_hip), new_knee)
-    ankle_local = quat.normalize(compose(quat.inv(new_knee), goal_rot))
-    reached = a + rotate(new_hip, np.broadcast_to(thigh, a.shape)) + rotate(new_knee, np.broadcast_to(shin, a.shape))
+    new_hip = quat.mul(root_delta, hip_rot)
+    new_knee = quat.mul(root_delta, quat.mul(mid_delta, knee_rot))
+    hip_local = quat.mul(quat.inv(parent), new_hip)
+    knee_local = quat.mul(quat.inv(new_hip), new_knee)
+    ankle_local = quat.normalize(quat.mul(quat.inv(new_knee), goal_rot))
+    reached = a + quat.mul_vec(new_hip, np.broadcast_to(thigh, a.shape)) + quat.mul_vec(new_knee, np.broadcast_to(shin, a.shape))
     miss = reached - wanted
     gap = np.sqrt(np.einsum("...k,...k->...", miss, miss))
     missing = {}

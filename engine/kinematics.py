@@ -41,13 +41,8 @@ def two_bone_angles(upper: np.ndarray, lower: np.ndarray, reach: np.ndarray) -> 
     return np.arccos(np.clip(cos_root, -1.0, 1.0)), np.pi - np.arccos(np.clip(cos_mid, -1.0, 1.0))
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    # einsum rather than a sum over the short last axis (several times faster on frame batches)
-    return np.einsum("...k,...k->...", a, b)
-
-
 def _length(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(_dot(v, v))
+    return np.sqrt(quat.dot(v, v))
 
 
 def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
@@ -78,28 +73,28 @@ def two_bone_ik(
     lu, ll = _length(upper), _length(lower)
     reach = _length(t - a)
     _, bend_wanted = two_bone_angles(lu, ll, reach)
-    bend_now = np.arccos(np.clip(_dot(upper, lower) / np.maximum(lu * ll, 1e-12), -1.0, 1.0))
+    bend_now = np.arccos(np.clip(quat.dot(upper, lower) / np.maximum(lu * ll, 1e-12), -1.0, 1.0))
 
-    hinge = np.cross(upper, lower)
+    hinge = quat.cross(upper, lower)
     straight = _length(hinge) < 1e-6 * np.maximum(lu * ll, 1e-12)
     if pole_dir is not None:
-        fallback = np.cross(np.asarray(pole_dir, dtype=float), upper)
+        fallback = quat.cross(np.asarray(pole_dir, dtype=float), upper)
     else:
-        fallback = np.cross(upper, np.where(np.abs(_unit(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+        fallback = quat.cross(upper, np.where(np.abs(_unit(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     hinge = np.where(straight[..., None], fallback, hinge)
     mid_delta = quat.from_axis_angle(_unit(hinge), bend_wanted - bend_now)
 
-    end_bent = b + rotate(mid_delta, lower)
+    end_bent = b + quat.mul_vec(mid_delta, lower)
     root_delta = quat.between(end_bent - a, t - a)
     if pole_dir is not None:
         axis = _unit(t - a)
-        knee = rotate(root_delta, upper)
+        knee = quat.mul_vec(root_delta, upper)
         pole = np.asarray(pole_dir, dtype=float)
-        k_perp = knee - _dot(knee, axis)[..., None] * axis
-        p_perp = pole - _dot(pole, axis)[..., None] * axis
-        twist = np.arctan2(_dot(np.cross(k_perp, p_perp), axis), _dot(k_perp, p_perp))
+        k_perp = knee - quat.dot(knee, axis)[..., None] * axis
+        p_perp = pole - quat.dot(pole, axis)[..., None] * axis
+        twist = np.arctan2(quat.dot(quat.cross(k_perp, p_perp), axis), quat.dot(k_perp, p_perp))
         ok = (_length(k_perp) > 1e-9) & (_length(p_perp) > 1e-9)
-        root_delta = compose(quat.from_axis_angle(axis, np.where(ok, twist, 0.0)), root_delta)
+        root_delta = quat.mul(quat.from_axis_angle(axis, np.where(ok, twist, 0.0)), root_delta)
     return root_delta, mid_delta
 
 
@@ -123,11 +118,10 @@ def two_bone_ik_local(
     return quat.mul(quat.inv(parent_rot), new_root), quat.mul(quat.inv(new_root), new_mid)
 
 
-# Quaternion products and rotations of many frames as one matrix product each: the same values as
-# quat.mul / quat.mul_vec (for unit quaternions), several times faster on the (frames, 4) arrays of hot
-# loops. Coefficient tables come from quat itself: a·b = Σ a_i b_j (e_i·e_j); q v q⁻¹ = Σ q_a q_b v_k T_abk.
+# Fixed vectors rotated by many frames as one matrix product: the same values as quat.mul_vec (for unit
+# quaternions), faster on the (frames, 4) arrays of hot loops. q v q⁻¹ = Σ q_a q_b v_k T_abk, with the
+# table T from quat itself.
 _BASIS = np.eye(4)
-_PRODUCT = quat.mul(_BASIS[:, None, :], _BASIS[None, :, :]).reshape(16, 4)
 
 
 def _rotation_table() -> np.ndarray:
@@ -145,7 +139,6 @@ def _rotation_table() -> np.ndarray:
 
 
 _ROTATION = _rotation_table()  # [a, b, k, i]
-_MATRIX = np.ascontiguousarray(_ROTATION.transpose(0, 1, 3, 2).reshape(16, 9))  # [ab, 3i + k]
 
 
 def _rows(x: np.ndarray, width: int) -> np.ndarray:
@@ -153,37 +146,12 @@ def _rows(x: np.ndarray, width: int) -> np.ndarray:
     return x.reshape(-1, width)
 
 
-_MAJOR, _MINOR = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)  # (a, b) of the 16 products a_i b_j
+_MAJOR, _MINOR = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)  # (a, b) of the 16 products q_a q_b
 
 
 def _quadratic(q: np.ndarray) -> np.ndarray:
     """All products q_a q_b (rows, 16) of quaternions (rows, 4)."""
     return q[:, _MAJOR] * q[:, _MINOR]
-
-
-def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Quaternion product a·b (..., 4) (b applied first), as quat.mul."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    if a.shape != b.shape:
-        a, b = np.broadcast_arrays(a, b)
-    a2, b2 = _rows(a, 4), _rows(b, 4)
-    return ((a2[:, _MAJOR] * b2[:, _MINOR]) @ _PRODUCT).reshape(a.shape)
-
-
-def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors v (..., 3) rotated by unit quaternions q (..., 4), as quat.mul_vec."""
-    q = np.asarray(q, dtype=float)
-    v = np.asarray(v, dtype=float)
-    shape = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
-    if q.shape[:-1] != shape:
-        q = np.broadcast_to(q, shape + (4,))
-    if v.shape[:-1] != shape:
-        v = np.broadcast_to(v, shape + (3,))
-    v2 = _rows(v, 3)
-    m = _quadratic(_rows(q, 4)) @ _MATRIX  # rotation matrices, row major (rows, 9)
-    out = m[:, 0::3] * v2[:, :1] + m[:, 1::3] * v2[:, 1:2] + m[:, 2::3] * v2[:, 2:]
-    return out.reshape(shape + (3,))
 
 
 @functools.lru_cache(maxsize=256)

@@ -12,12 +12,28 @@ EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 
 def _components(x: np.ndarray) -> np.ndarray:
     """Components first (k, ...) as a view: arithmetic then runs along the batch, not over the short last axis."""
-    return np.moveaxis(x, -1, 0)
+    return x.transpose(_LAST_FIRST[x.ndim])
+
+
+_LAST_FIRST = [()] + [(n - 1,) + tuple(range(n - 1)) for n in range(1, 33)]  # axes of x.transpose, by ndim
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot products (...) over the last axis (einsum: several times faster than a sum over it)."""
     return np.einsum("...k,...k->...", a, b)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products (..., 3) of broadcast vectors (component views: several times faster than np.cross)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ax, ay, az = _components(a)
+    bx, by, bz = _components(b)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
 
 
 def scaled(x: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -40,6 +56,15 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a·b (b applied first)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    if a.size + b.size <= 8 * SMALL_BATCH:
+        # few numpy calls (the products a_i b_j, then one small matrix product): call overhead rules here
+        a, b = (np.broadcast_to(x, shape).reshape(-1, 4) for x in (a, b))
+        return ((a[:, _MAJOR] * b[:, _MINOR]) @ _PRODUCT).reshape(shape)
+    return _mul_components(a, b)
+
+
+def _mul_components(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ax, ay, az, aw = _components(a)
     bx, by, bz, bw = _components(b)
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -48,6 +73,11 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
     out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
     return out
+
+
+SMALL_BATCH = 4096  # quaternions up to which `mul` takes the few-calls path (measured crossover ~5,000)
+_MAJOR, _MINOR = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)  # (i, j) of the 16 products a_i b_j
+_PRODUCT = _mul_components(np.eye(4)[:, None, :], np.eye(4)[None, :, :]).reshape(16, 4)  # e_i·e_j
 
 
 def conj(q: np.ndarray) -> np.ndarray:
@@ -226,11 +256,9 @@ def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest rotation taking direction u to direction v."""
     u = normalize(np.asarray(u, dtype=float))
     v = normalize(np.asarray(v, dtype=float))
-    ux, uy, uz = _components(u)
-    vx, vy, vz = _components(v)
     shape = np.broadcast_shapes(u.shape[:-1], v.shape[:-1])
     q = np.empty(shape + (4,))
-    q[..., 0], q[..., 1], q[..., 2] = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    q[..., :3] = cross(u, v)
     d = dot(u, v)
     c2 = dot(q[..., :3], q[..., :3])
     # w = 1 + cos: near-opposite directions lose it to cancellation, so there use the equal
@@ -240,7 +268,7 @@ def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     opposite = (d < 0.0) & (c2 < 1e-30)
     if np.any(opposite):
         uo = np.broadcast_to(u, shape + (3,))[opposite]
-        q[opposite] = np.concatenate([np.cross(uo, np.where(np.abs(uo[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])),
+        q[opposite] = np.concatenate([cross(uo, np.where(np.abs(uo[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])),
                                       np.zeros(uo.shape[:-1] + (1,))], axis=-1)
     # Not `normalize`: its floor would distort the tiny (but exact in direction) near-opposite q.
     np.divide(_components(q), np.sqrt(dot(q, q)), out=_components(q))

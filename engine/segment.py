@@ -296,7 +296,7 @@ def _flat_foot(motion: Motion, leg, foot_rot: np.ndarray, heel_off: int, ankle_h
     f = int(np.argmin(below))
     rot, tip = foot_rot[f], local_tip[f]
     forward = quat.mul_vec(rot, tip)
-    axis = np.cross(np.array([0.0, 1.0, 0.0]), forward)
+    axis = quat.cross(np.array([0.0, 1.0, 0.0]), forward)
     if np.linalg.norm(axis) < 1e-9:
         return rot, f  # no sideways axis to pitch about
     axis = axis / np.linalg.norm(axis)

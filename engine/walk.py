@@ -39,7 +39,7 @@ from .footlock import (FootTarget, Leg, chain_transforms, foot_points, legs_tran
                        smooth_lift_segments)
 from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
 from .gait import wrap_angle as gait_wrap
-from .kinematics import compose, rotate, rotate_fixed
+from .kinematics import rotate_fixed
 from .motion import Motion
 from .terrain import Terrain, TerrainError
 
@@ -324,7 +324,7 @@ def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nda
     vec = rotate_fixed(rotation, _leg_constants(leg, skeleton)[0])
     pts = vec[..., :2, :]
     if leg.toe_tip is not None:
-        tip = vec[..., 2, :] + rotate_fixed(compose(rotation, toe_rotation), leg.toe_tip)
+        tip = vec[..., 2, :] + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip)
         pts = np.concatenate([pts, tip[..., None, :]], axis=-2)
     return pts, vec
 
@@ -594,9 +594,9 @@ class WalkSynthesizer:
         # Place each step at its stance footprint: root translation and rotation by its yaw and position.
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[row_step]
         origin = np.array([f.position for f in batch.stances])[row_step]
-        root = origin + rotate(yaw_q, raw_root)
+        root = origin + quat.mul_vec(yaw_q, raw_root)
         rot = raw_rot.copy()
-        rot[:, 0] = compose(yaw_q, raw_rot[:, 0])
+        rot[:, 0] = quat.mul(yaw_q, raw_rot[:, 0])
 
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
         window = np.maximum(np.minimum(self.blend_window_s, k3 - k0), 1e-6)
@@ -626,8 +626,8 @@ class WalkSynthesizer:
             a, r = gpos[leg.ankle], grot[leg.ankle]
             stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True)
             pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
-            feet[foot] = (origin + rotate(yaw_q, a), compose(yaw_q, r), stand_raw[:, 1], pitch,
-                          origin + rotate(yaw_q, stand_raw), r)
+            feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
+                          origin + quat.mul_vec(yaw_q, stand_raw), r)
 
         swing_left = np.array([p.foot == "left" for p in batch.plans])
         # Landing corrections: turn each blended landing onto its footprint's yaw.
@@ -636,8 +636,8 @@ class WalkSynthesizer:
         for foot in FEET:
             frot = feet[foot][1]
             toe_dir = rotate_fixed(frot[ends], sk.offsets[self.legs[foot].toe])
-            turn[foot] = compose(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
-            land_end_rot[foot] = compose(turn[foot], frot[ends])
+            turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
+            land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
         # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
         # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
         roll_in = smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
@@ -646,17 +646,17 @@ class WalkSynthesizer:
         for foot, leg in self.legs.items():
             is_stance = ~(swing_left if foot == "left" else ~swing_left)
             prev = np.concatenate([[land_end.get(foot, feet[foot][1][starts[0]])], land_end_rot[foot][:-1]])
-            d = compose(prev, quat.inv(feet[foot][1][starts]))
-            d_raw = quat.align_hemisphere(compose(quat.inv(yaw_s), compose(d, yaw_s)), quat.identity())
+            d = quat.mul(prev, quat.inv(feet[foot][1][starts]))
+            d_raw = quat.align_hemisphere(quat.mul(quat.inv(yaw_s), quat.mul(d, yaw_s)), quat.identity())
             f = np.where(is_stance[sidx], roll_down, 0.0)
             rows = np.flatnonzero(f > 0)  # elsewhere f = 0 leaves the foot as blended
             if len(rows):
-                r2 = compose(quat.exp(f[rows, None] * quat.log(d_raw)[sidx[rows]]), feet[foot][5][rows])
+                r2 = quat.mul(quat.exp(f[rows, None] * quat.log(d_raw)[sidx[rows]]), feet[foot][5][rows])
                 stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[rows, leg.toe], with_toe=True)
                 pos, frot, raw_y, pitch, stand, _ = feet[foot]
                 stand, frot, pitch = stand.copy(), frot.copy(), pitch.copy()
-                stand[rows] = origin[rows] + rotate(yaw_q[rows], stand_raw)
-                frot[rows] = compose(yaw_q[rows], r2)
+                stand[rows] = origin[rows] + quat.mul_vec(yaw_q[rows], stand_raw)
+                frot[rows] = quat.mul(yaw_q[rows], r2)
                 pitch[rows] = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
                 feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
         fade = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), 1e-6)
@@ -677,14 +677,14 @@ class WalkSynthesizer:
                 start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
                 if foot in foot_end:
                     start_pos[0], start_rot[0] = foot_end[foot]
-                carry = compose(start_rot, quat.inv(frot[starts]))
-                off_pos = start_pos[sidx] + rotate(carry[sidx], pos[:n] - pos[starts][sidx])
-                off_rot = compose(carry[sidx], frot[:n])
+                carry = quat.mul(start_rot, quat.inv(frot[starts]))
+                off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
+                off_rot = quat.mul(carry[sidx], frot[:n])
                 # Landing: move the blended landing onto the requested footprint (the interpolation error);
                 # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
                 goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
-                on_pos = goal[sidx] + rotate(turn[foot][sidx], pos[:n] - pos[ends][sidx])
-                on_rot = compose(turn[foot][sidx], frot[:n])
+                on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
+                on_rot = quat.mul(turn[foot][sidx], frot[:n])
                 use_off = (w_off >= w_on)[:, None]
                 ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
                 rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
@@ -799,7 +799,7 @@ class WalkSynthesizer:
         sole = pos[:, None] + rotate_fixed(r, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
         pts = [sole[:, 0], sole[:, 1]]
         if leg.toe_tip is not None:
-            pts.append(sole[:, 1] + rotate_fixed(compose(r, rot[:, leg.toe]), leg.toe_tip))
+            pts.append(sole[:, 1] + rotate_fixed(quat.mul(r, rot[:, leg.toe]), leg.toe_tip))
         pts = np.stack(pts, axis=1)
         # Clearance shrinks to zero as the foot settles on its footprint; none once it stands.
         need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)

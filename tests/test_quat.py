@@ -228,3 +228,10 @@ def test_matrix_conversions_match_scipy(q):
 def test_from_euler_rejects_unknown_orders():
     with pytest.raises(ValueError):
         quat.from_euler(np.zeros(3), "XXZ")
+
+
+def test_cross_matches_numpy_and_broadcasts():
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=(7, 1, 3)), rng.normal(size=(5, 3))
+    np.testing.assert_allclose(quat.cross(a, b), np.cross(a, b), atol=1e-15)
+    np.testing.assert_allclose(quat.cross([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0])
