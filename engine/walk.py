@@ -167,10 +167,11 @@ def hard_limits(library) -> dict[str, tuple[float, float]]:
     return out
 
 
-def plan_step(library, stance: Footstep, landing: Footstep, limits=None) -> tuple[StepPlan, list[dict]]:
-    """Parameters of the step stance -> landing (engine.gait.step_parameters), clamped by the library;
-    errors for parameters no human could reach."""
-    values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
+def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=None) -> tuple[StepPlan, list[dict]]:
+    """Parameters of the step stance -> landing (engine.gait.step_parameters, or `values` when measured
+    already), clamped by the library; errors for parameters no human could reach."""
+    if values is None:
+        values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
     requested = {name: float(v) for name, v in zip(STEP_PARAMETERS, values)}
     errors = []
     for name, (lo, hi) in (limits or hard_limits(library)).items():
@@ -183,6 +184,18 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None) -> tupl
     known = {spec.name for spec in library.parameters}
     params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
     return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
+
+
+def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
+    """step_parameters (P, 4) of (stance, landing) pairs, measured together per landing foot."""
+    out = np.empty((len(pairs), len(STEP_PARAMETERS)))
+    for foot in FEET:
+        mine = [k for k, (_, b) in enumerate(pairs) if b.foot == foot]
+        if mine:
+            stance, landing = zip(*(pairs[k] for k in mine))
+            out[mine] = step_parameters(np.array([f.position for f in stance]), np.array([f.yaw for f in stance]),
+                                        np.array([f.position for f in landing]), np.array([f.yaw for f in landing]), foot)
+    return out
 
 
 def _clamp_error(library, plan: StepPlan) -> dict:
@@ -221,10 +234,9 @@ def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
     if len(parsed) == len(raw):
         errors.extend(check_sequence(parsed))
         limits = hard_limits(library)
-        for a, b in zip(parsed[:-1], parsed[1:]):
-            if a.foot == b.foot:
-                continue
-            plan, errs = plan_step(library, a, b, limits)
+        pairs = [(a, b) for a, b in zip(parsed[:-1], parsed[1:]) if a.foot != b.foot]
+        for (a, b), values in zip(pairs, _pair_parameters(pairs)):
+            plan, errs = plan_step(library, a, b, limits, values)
             errors.extend(errs)
             if strict and plan.clamped:
                 errors.append(_clamp_error(library, plan))
