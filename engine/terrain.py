@@ -7,6 +7,14 @@ from collections.abc import Mapping
 import numpy as np
 
 MAX_SAMPLES = 1_000_000  # a 1000 x 1000 grid; larger fields are refused rather than slowly parsed
+# A foot's support plane is read from the ground under its sole: heel, middle and toe along the heading
+# (metres ahead of the ankle's ground point) and both sides of the middle. Ground that bends by more than
+# PLANAR_TOLERANCE_M across the sole (a step's edge, a stone's rim) is no plane: the foot stays level.
+SOLE_ALONG_M = (-0.05, 0.06, 0.17)
+SOLE_ACROSS_M = 0.04
+PLANAR_TOLERANCE_M = 0.004
+MAX_SUPPORT_SLOPE = 0.5  # rise per metre (~27°): steeper ground is not stood on flat-footed
+MIN_SUPPORT_SLOPE = 1e-4  # below this the ground counts as level (e.g. rounding on a flat top)
 
 
 class TerrainError(ValueError):
@@ -118,6 +126,25 @@ class Terrain:
         bottom = h[k0, i0] * (1.0 - a) + h[k0, i1] * a
         top = h[k1, i0] * (1.0 - a) + h[k1, i1] * a
         return bottom * (1.0 - b) + top * b
+
+    def support_slope(self, x: float, z: float, yaw: float) -> np.ndarray:
+        """Slope (dy/dx, dy/dz) (2,) of the plane a foot at ground point (x, z) heading `yaw` stands on:
+        zero where the ground under the sole is not one plane (see PLANAR_TOLERANCE_M)."""
+        ahead = np.array([np.sin(yaw), np.cos(yaw)])
+        side = np.array([np.cos(yaw), -np.sin(yaw)])
+        heel, mid, toe = (np.array([x, z]) + d * ahead for d in SOLE_ALONG_M)
+        pts = np.stack([heel, mid, toe, mid + SOLE_ACROSS_M * side, mid - SOLE_ACROSS_M * side])
+        h = self.height(pts[:, 0], pts[:, 1])
+        (a0, a1, a2), (b0, b1) = SOLE_ALONG_M, (SOLE_ACROSS_M, -SOLE_ACROSS_M)
+        along = (h[2] - h[0]) / (a2 - a0)
+        across = (h[3] - h[4]) / (b0 - b1)
+        # bend: how far the middle lies off the heel-toe line and off the side-side line
+        bend = max(abs(h[1] - (h[0] + along * (a1 - a0))), abs(h[1] - 0.5 * (h[3] + h[4])))
+        if bend > PLANAR_TOLERANCE_M:
+            return np.zeros(2)
+        slope = along * ahead + across * side
+        size = float(np.hypot(*slope))
+        return slope * min(1.0, MAX_SUPPORT_SLOPE / size) if size >= MIN_SUPPORT_SLOPE else np.zeros(2)
 
     def height_at(self, points) -> np.ndarray:
         """Ground height below points (..., 3) (their x and z)."""

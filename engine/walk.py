@@ -15,13 +15,16 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   by exp(f·log D) (= slerp(1, D, f)).
 # - Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
 #   ground, over the footprint while the heel is down, rolling about the ball as the heel rises) using the
-#   blend's foot rotations; the rolling-off foot continues from where it stood, never below that footprint;
-#   the landing foot is moved onto its footprint's position and yaw. Weights and offsets fade, standing legs
+#   blend's foot rotations; on a slope (Footstep.slope, from the terrain under the sole) the standing and
+#   landing foot are tilted onto the plane about the ankle, which stays over the footprint. The rolling-off
+#   foot continues from where it stood, never below that footprint's plane; the landing foot is moved onto
+#   its footprint's position and yaw. Weights and offsets fade, standing legs
 #   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
 #   over the terrain.
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
-#   footprint; vertical: lowest of ankle / toe / toe tip vs the footprint's height; skate: the ankle's
+#   footprint; vertical: lowest of ankle / toe / toe tip above the footprint's plane (level, or the slope
+#   its foot stands on, see Footstep.slope); skate: the ankle's
 #   largest distance from where it was at the first flat frame.
 # - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
 
@@ -57,6 +60,7 @@ REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it
 UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
+ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
 HEEL_RISE_BAND_M = (0.002, 0.008)  # a standing foot turns from heel to ball pivot as its heel rises this far
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
@@ -86,12 +90,14 @@ def _error(index, field_name, message) -> dict:
 
 @dataclass(frozen=True)
 class Footstep:
-    """A validated footprint: index in the walk, foot, ground point (3,) and heading (radians)."""
+    """A validated footprint: index in the walk, foot, ground point (3,), heading (radians) and the slope of
+    the plane the foot stands on (level without a terrain, or where the ground under the sole is no plane)."""
 
     index: int
     foot: str
     position: np.ndarray
     yaw: float
+    slope: np.ndarray = field(default_factory=lambda: np.zeros(2))  # (dy/dx, dy/dz) of the ground it stands on
 
     def to_dict(self) -> dict:
         return {"foot": self.foot, "position": [float(v) for v in self.position], "yaw_deg": float(np.degrees(self.yaw))}
@@ -134,7 +140,11 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
         errors.append(_error(index, "yaw_deg", f"must be a finite number of degrees, got {yaw!r}"))
     if errors:
         raise WalkError(errors)
-    return Footstep(index, foot, xyz, float(np.radians(yaw)))
+    heading = float(np.radians(yaw))
+    slope = np.zeros(2)
+    if terrain is not None and abs(xyz[1] - float(terrain.height(xyz[0], xyz[2]))) <= ON_GROUND_M:
+        slope = terrain.support_slope(xyz[0], xyz[2], heading)
+    return Footstep(index, foot, xyz, heading, slope)
 
 
 def check_sequence(footsteps: Sequence[Footstep]) -> list[dict]:
@@ -347,14 +357,15 @@ def sole_points(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarr
 
 
 def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray,
-                   with_toe: bool = False):
+                   with_toe: bool = False, slope: np.ndarray | None = None):
     """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a
     blended step's foot rotation: its lowest contact point on the ground, over the footprint while the
     heel is down, rolling about the fixed ball of the foot once the heel is up (blended smoothly between the
     two as the heel rises HEEL_RISE_BAND_M above the ball).
 
-    Blends of fixed stance feet drift and sink a little; this pins the foot without changing how it rolls.
-    `with_toe` also returns the ankle->toe-joint vector (..., 3).
+    `slope` (..., 2), in the same frame, makes the ground the plane y = s·(x, z) through the footprint
+    (heights are then measured from it). Blends of fixed stance feet drift and sink a little; this pins the
+    foot without changing how it rolls. `with_toe` also returns the ankle->toe-joint vector (..., 3).
     """
     pts, vec = _rotated_foot(leg, skeleton, rotation, toe_rotation)
     heel, ball = vec[..., 3, :], pts[..., 1, :]
@@ -370,10 +381,24 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     # Heel pivot -> ball pivot as the heel rises above the ball through HEEL_RISE_BAND_M: a blend's flat
     # foot wobbles by a fraction of a millimetre, which must not move the ankle (no switch at zero).
     lo, hi = HEEL_RISE_BAND_M
-    on_ball = smoothstep((heel[..., 1] - ball[..., 1] - lo) / (hi - lo))
-    stand = np.stack([on_ball * (ball_flat_x - ball[..., 0]), -pts[..., 1].min(axis=-1),
-                      on_ball * (ball_flat_z - ball[..., 2])], axis=-1)
+    rise = heel[..., 1] - ball[..., 1]
+    if slope is not None:  # above the plane, not above the ball's level
+        rise = rise - slope[..., 0] * (heel[..., 0] - ball[..., 0]) - slope[..., 1] * (heel[..., 2] - ball[..., 2])
+    on_ball = smoothstep((rise - lo) / (hi - lo))
+    dx, dz = on_ball * (ball_flat_x - ball[..., 0]), on_ball * (ball_flat_z - ball[..., 2])
+    if slope is None:
+        height = -pts[..., 1].min(axis=-1)
+    else:  # the ankle over (dx, dz) as high as puts the lowest contact point on the plane
+        sx, sz = slope[..., 0, None], slope[..., 1, None]
+        height = (sx * (dx[..., None] + pts[..., 0]) + sz * (dz[..., None] + pts[..., 2]) - pts[..., 1]).max(axis=-1)
+    stand = np.stack([dx, height, dz], axis=-1)
     return (stand, vec[..., 2, :]) if with_toe else stand
+
+
+def _pitch_deg(toe: np.ndarray, slope: np.ndarray | None) -> np.ndarray:
+    """Slope (degrees) of ankle->toe-joint vectors (F, 3) above the ground plane of `slope` (F, 2) (level if None)."""
+    rise = toe[:, 1] if slope is None else toe[:, 1] - slope[:, 0] * toe[:, 0] - slope[:, 1] * toe[:, 2]
+    return np.degrees(np.arctan2(rise, np.hypot(toe[:, 0], toe[:, 2])))
 
 
 # ---------------------------------------------------------------------------------------- synthesis
@@ -633,23 +658,48 @@ class WalkSynthesizer:
         # The blended steps' own feet (placed), for targets and bookkeeping.
         feet = {}
         raw_fk = legs_transforms(sk, self.legs, raw_root, raw_rot)
+        # A standing foot on a slope is tilted onto its footprint's plane (about the ankle): the minimal
+        # rotation from +Y to the plane's normal, and the plane's slope, both in the step's own frame.
+        swing_left = np.array([p.foot == "left" for p in batch.plans])
+        stance_slope = np.array([f.slope for f in batch.stances])[row_step]  # (rows, 2), world
+        slopes = {}
+        for foot in FEET:
+            on_it = (~swing_left if foot == "left" else swing_left)[row_step]
+            sloped = np.flatnonzero(on_it & np.any(stance_slope != 0.0, axis=1))
+            slopes[foot] = (sloped, self._tilt(stance_slope[sloped], yaw_q[sloped])) if len(sloped) else None
         for foot, leg in self.legs.items():
             grot, gpos = raw_fk[foot]
             a, r = gpos[leg.ankle], grot[leg.ankle]
-            stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True)
-            pitch = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
+            slope_raw = None
+            if slopes[foot] is not None:
+                sloped, (tilt_raw, s_raw) = slopes[foot]
+                r = r.copy()
+                r[sloped] = quat.mul(tilt_raw, r[sloped])
+                slope_raw = np.zeros((len(r), 2))
+                slope_raw[sloped] = s_raw
+            stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True, slope=slope_raw)
+            pitch = _pitch_deg(toe, slope_raw) - leg.flat_pitch_deg
             feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
-                          origin + quat.mul_vec(yaw_q, stand_raw), r)
+                          origin + quat.mul_vec(yaw_q, stand_raw), r, slope_raw)
 
-        swing_left = np.array([p.foot == "left" for p in batch.plans])
-        # Landing corrections: turn each blended landing onto its footprint's yaw.
+        # Landing corrections: turn each blended landing onto its footprint's yaw (and tilt it onto its
+        # plane); at heel strike the ankle stands over the footprint, its lowest contact point on the plane.
         land_yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
-        turn, land_end_rot = {}, {}
-        for foot in FEET:
+        land_slope = np.array([f.slope for f in batch.landings])
+        land_sloped = np.flatnonzero(np.any(land_slope != 0.0, axis=1))
+        land_tilt = self._tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0]
+        turn, land_end_rot, land_height = {}, {}, {}
+        for foot, leg in self.legs.items():
             frot = feet[foot][1]
-            toe_dir = rotate_fixed(frot[ends], sk.offsets[self.legs[foot].toe])
+            toe_dir = rotate_fixed(frot[ends], sk.offsets[leg.toe])
             turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
+            turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
             land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
+            land_height[foot] = feet[foot][2][ends].copy()
+            if len(land_sloped):
+                pts = sole_points(leg, sk, land_end_rot[foot][land_sloped], raw_rot[ends[land_sloped], leg.toe])
+                sl = land_slope[land_sloped, None, :]
+                land_height[foot][land_sloped] = (sl[..., 0] * pts[..., 0] + sl[..., 1] * pts[..., 2] - pts[..., 1]).max(axis=-1)
         # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
         # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
         roll_in = smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
@@ -664,13 +714,14 @@ class WalkSynthesizer:
             rows = np.flatnonzero(f > 0)  # elsewhere f = 0 leaves the foot as blended
             if len(rows):
                 r2 = quat.mul(quat.exp(f[rows, None] * quat.log(d_raw)[sidx[rows]]), feet[foot][5][rows])
-                stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[rows, leg.toe], with_toe=True)
-                pos, frot, raw_y, pitch, stand, _ = feet[foot]
+                slope_raw = None if feet[foot][6] is None else feet[foot][6][rows]
+                stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[rows, leg.toe], with_toe=True, slope=slope_raw)
+                pos, frot, raw_y, pitch, stand, raw_r, all_slopes = feet[foot]
                 stand, frot, pitch = stand.copy(), frot.copy(), pitch.copy()
                 stand[rows] = origin[rows] + quat.mul_vec(yaw_q[rows], stand_raw)
                 frot[rows] = quat.mul(yaw_q[rows], r2)
-                pitch[rows] = np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2]))) - leg.flat_pitch_deg
-                feet[foot] = (pos, frot, raw_y, pitch, stand, feet[foot][5])
+                pitch[rows] = _pitch_deg(toe, slope_raw) - leg.flat_pitch_deg
+                feet[foot] = (pos, frot, raw_y, pitch, stand, raw_r, all_slopes)
         fade = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), 1e-6)
         release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
         w_off = 1.0 - smoothstep((local - k1[sidx]) / release[sidx])
@@ -680,7 +731,7 @@ class WalkSynthesizer:
         for foot in FEET:
             is_swing = swing_left if foot == "left" else ~swing_left
             swing_f = is_swing[sidx]
-            pos, frot, raw_y, pitch, stand, _ = feet[foot]
+            pos, frot, raw_y, pitch, stand = feet[foot][:5]
             weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
             if self.foot_locking:  # the targets serve the locking only
                 # Roll-off: this foot's own motion carried over from where it stood at the end of the step
@@ -694,7 +745,7 @@ class WalkSynthesizer:
                 off_rot = quat.mul(carry[sidx], frot[:n])
                 # Landing: move the blended landing onto the requested footprint (the interpolation error);
                 # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
-                goal = np.array([f.position for f in batch.landings]) + raw_y[ends, None] * np.array([0.0, 1.0, 0.0])
+                goal = np.array([f.position for f in batch.landings]) + land_height[foot][:, None] * np.array([0.0, 1.0, 0.0])
                 on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
                 on_rot = quat.mul(turn[foot][sidx], frot[:n])
                 use_off = (w_off >= w_on)[:, None]
@@ -770,6 +821,14 @@ class WalkSynthesizer:
         }
         return root_out, rot_out, info, out_state
 
+    @staticmethod
+    def _tilt(slope: np.ndarray, yaw_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For planes of slopes (k, 2) (world) and frames turned by yaw_q (k, 4): the rotations (k, 4) from +Y
+        onto each plane's normal and the slopes (k, 2), both in the turned frame."""
+        raw = quat.mul_vec(quat.inv(yaw_q), np.stack([slope[:, 0], np.zeros(len(slope)), slope[:, 1]], axis=-1))
+        normal = np.stack([-raw[:, 0], np.ones(len(raw)), -raw[:, 2]], axis=-1)
+        return quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal), raw[:, [0, 2]]
+
     def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:
         """Ankle targets (F, 3) of a rolling-off foot raised where its heel, ball or toe tip would go below the
         footprint it pushes off from (blends sink it by a millimetre or so before toe-off); `weight` (F,)
@@ -778,11 +837,17 @@ class WalkSynthesizer:
         rows = np.flatnonzero((weight > 0.0) & (behind >= 0))
         if not len(rows):
             return ankle
-        floor = np.array([self.footsteps[i].position[1] for i in behind[rows]])
+        floor = np.array([self.footsteps[i].position for i in behind[rows]])
+        slope = np.array([self.footsteps[i].slope for i in behind[rows]])
         sole = sole_points(self.legs[foot], self.skeleton, rotation[rows], toe_rotation[rows])
-        low = ankle[rows, 1] + sole[..., 1].min(axis=-1)
+        if np.any(slope != 0.0):  # the footprint's plane under each contact point
+            pts = ankle[rows, None, :] + sole
+            under = floor[:, None, 1] + slope[:, None, 0] * (pts[..., 0] - floor[:, None, 0]) + slope[:, None, 1] * (pts[..., 2] - floor[:, None, 2])
+            below = (under - pts[..., 1]).max(axis=-1)
+        else:
+            below = floor[:, 1] - (ankle[rows, 1] + sole[..., 1].min(axis=-1))
         ankle = ankle.copy()
-        ankle[rows, 1] += weight[rows] * np.maximum(floor - low, 0.0)
+        ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
     def _reach_need(self, targets, reach_weight, fk, n: int) -> np.ndarray:
@@ -884,6 +949,7 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
     count = len(synth.footsteps)
     fs_pos = np.array([fs.position for fs in synth.footsteps]).reshape(-1, 3)
     fs_yaw = np.array([fs.yaw for fs in synth.footsteps])
+    fs_slope = np.array([fs.slope for fs in synth.footsteps]).reshape(-1, 2)
     stats: dict[str, dict] = {}
     all_h, all_v = [], []
     for foot in FEET:
@@ -899,8 +965,13 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         groups, first = np.unique(g, return_index=True)
         a = ankle[frames]
         h = np.hypot(a[:, 0] - fs_pos[g, 0], a[:, 2] - fs_pos[g, 2])
-        lowest = np.minimum(a[:, 1], pts[frames, 1:, 1].min(axis=1)) if pts.shape[1] > 2 else pts[frames, :, 1].min(axis=1)
-        v = np.abs(lowest - fs_pos[g, 1])
+        # the lowest of ankle, toe and toe tip (heel, toe joint without a tip) above the footprint's plane
+        candidates = np.concatenate([a[:, None], pts[frames, 1:]], axis=1) if pts.shape[1] > 2 else pts[frames]
+        above = candidates[..., 1] - fs_pos[g, None, 1]
+        if np.any(fs_slope[g] != 0.0):
+            sl = fs_slope[g, None, :]
+            above = above - sl[..., 0] * (candidates[..., 0] - fs_pos[g, None, 0]) - sl[..., 1] * (candidates[..., 2] - fs_pos[g, None, 2])
+        v = np.abs(above.min(axis=1))
         drift = a - a[first][np.searchsorted(groups, g)]
         skate = np.sqrt(np.einsum("fk,fk->f", drift, drift))
         heading = pts[frames, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw

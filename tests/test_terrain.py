@@ -78,3 +78,19 @@ def test_invalid_terrain_names_the_field(bad, field):
         Terrain.from_spec(bad)
     assert err.value.field == field
     assert field in str(err.value)
+
+
+def test_support_slope_is_the_plane_under_the_sole_and_level_across_edges():
+    from engine.terrain import MAX_SUPPORT_SLOPE
+
+    xs, zs = np.arange(0.0, 4.01, 0.05), np.arange(0.0, 4.01, 0.05)
+    ramp = Terrain([0.0, 0.0], 0.05, 0.06 * xs[None, :] - 0.03 * zs[:, None])  # y = 0.06 x - 0.03 z
+    for yaw in np.radians([0.0, 30.0, 90.0, -135.0]):
+        np.testing.assert_allclose(ramp.support_slope(2.0, 2.0, yaw), [0.06, -0.03], atol=1e-12)
+    # a step's edge under the sole: no plane, the foot stays level
+    step = Terrain([0.0, 0.0], 0.01, np.where(np.arange(0.0, 2.0, 0.01) >= 1.0, 0.17, 0.0)[:, None].repeat(3, axis=1))
+    assert np.all(step.support_slope(0.01, 0.95, 0.0) == 0.0)
+    assert np.all(step.support_slope(0.01, 0.5, 0.0) == 0.0)  # on the flat tread
+    # too steep to stand flat-footed on: capped
+    steep = Terrain([0.0, 0.0], 0.05, 0.9 * zs[:, None].repeat(3, axis=1))
+    assert np.hypot(*steep.support_slope(0.05, 2.0, 0.0)) == pytest.approx(MAX_SUPPORT_SLOPE)

@@ -9,7 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from engine import quat
-from engine.walk import MAX_FOOTSTEPS, WalkError, WalkSynthesizer, iter_walk, synthesize_walk
+from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, iter_walk, library_legs, parse_footstep,
+                         synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
@@ -253,9 +254,24 @@ def mid_stance_frames(walk, j):
     return np.arange(a + int(np.ceil(0.3 * (b - a))), a + int(0.6 * (b - a)) + 1)
 
 
+def footprint_planes(course) -> list[np.ndarray]:
+    """Per footstep the slope (dy/dx, dy/dz) of the ground its foot stands on: the terrain's plane under the
+    sole where there is one (level without a terrain)."""
+    from engine.terrain import Terrain
+
+    terrain = Terrain.from_spec(course.get("terrain"))
+    return [parse_footstep(f, i, terrain).slope for i, f in enumerate(course["footsteps"])]
+
+
+def height_above(points, target, slope):
+    """Heights (...) of points (..., 3) above the plane of `slope` through the footprint `target`."""
+    return points[..., 1] - target[1] - slope[0] * (points[..., 0] - target[0]) - slope[1] * (points[..., 2] - target[2])
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_course_with_foot_locking_plants_every_foot(course_walks, library, name):
     walk = course_walks[name, True]
+    planes = footprint_planes(load_course(name))
     geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
     worst_h = worst_v = worst_skate = worst_yaw = 0.0
     for j, fp in enumerate(walk.footsteps[:-1]):
@@ -267,8 +283,8 @@ def test_course_with_foot_locking_plants_every_foot(course_walks, library, name)
         yaw = np.degrees(np.arctan2(heading[:, 0], heading[:, 2])) - fp["yaw_deg"]
         worst_yaw = max(worst_yaw, np.abs((yaw + 180.0) % 360.0 - 180.0).max())
         worst_h = max(worst_h, np.linalg.norm(ankle[:, [0, 2]] - target[[0, 2]], axis=-1).max())
-        lowest = np.minimum(ankle[:, 1], pts[:, :, 1].min(axis=1))
-        worst_v = max(worst_v, np.abs(lowest - target[1]).max())
+        lowest = height_above(np.concatenate([ankle[:, None], pts], axis=1), target, planes[j]).min(axis=1)
+        worst_v = max(worst_v, np.abs(lowest).max())
         worst_skate = max(worst_skate, np.linalg.norm(ankle - ankle[0], axis=-1).max())
     assert worst_h <= 0.01, f"{name}: ankle {worst_h * 100:.2f} cm off its footprint"
     assert worst_v <= 0.01, f"{name}: foot {worst_v * 100:.2f} cm off its footprint's height"
@@ -278,6 +294,29 @@ def test_course_with_foot_locking_plants_every_foot(course_walks, library, name)
     last = walk.footsteps[-1]
     ankle = geometry[last["foot"]][0][-1]
     assert np.linalg.norm(ankle[[0, 2]] - np.array(last["position"])[[0, 2]]) <= 0.01
+
+
+def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
+    course = load_course("slope")
+    planes = footprint_planes(course)
+    # the ramp's footprints stand on its 8 % grade; the treads and stones are level (edges are no plane)
+    assert max(abs(p[1]) for p in planes) == pytest.approx(0.08, abs=1e-9)
+    assert all(np.all(p == 0.0) for name in ("stairs", "stones") for p in footprint_planes(load_course(name)))
+    walk = course_walks["slope", True]
+    geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
+    worst_below = worst_lift = 0.0
+    for j, fp in enumerate(walk.footsteps[:-1]):
+        if not np.any(planes[j]):
+            continue
+        frames = mid_stance_frames(walk, j)
+        ankle, pts = (g[frames] for g in geometry[fp["foot"]])
+        heel = ankle + quat.mul_vec(walk.motion.global_transforms()[0][frames, library.skeleton.index(library.rig[f"{fp['foot']}_ankle"])],
+                                    library_legs(library)[fp["foot"]].heel_local)
+        above = height_above(np.stack([heel, pts[:, 2]], axis=1), np.array(fp["position"]), planes[j])
+        worst_below = max(worst_below, -above.min())  # heel or toe tip into the slope
+        worst_lift = max(worst_lift, above.max())  # the other end off it: the foot is not tilted
+    assert worst_below <= 0.002, f"a standing foot {worst_below * 1000:.1f} mm into the slope"
+    assert worst_lift <= 0.004, f"a standing foot {worst_lift * 1000:.1f} mm off the slope at heel or toe"
 
 
 @pytest.mark.parametrize("name", COURSES)
