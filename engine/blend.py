@@ -263,6 +263,7 @@ class GenericGrid:
         self.varying, self.constant = np.flatnonzero(varying), np.flatnonzero(~varying)
         self.poses = np.ascontiguousarray(poses[:, :, self.varying])  # (S, n, V)
         self.common = np.ascontiguousarray(poses[:, 0, self.constant])  # (S, C - V)
+        self._destinations = None
 
     def keytime_sample_indices(self) -> np.ndarray:
         """Grid index of each keytime (K,)."""
@@ -280,6 +281,7 @@ class GenericGrid:
         if self.columns is not None:  # the mirror of a mirror: compose
             perm, sign = self.columns[0][perm], self.columns[1][perm] * sign
         out.columns = (perm, sign)
+        out._destinations = None
         if self.keytime_samples is not None:
             out.keytime_samples = self.keytime_samples[..., perm] * sign
         return out
@@ -298,6 +300,20 @@ class GenericGrid:
         if self.columns is None:
             return rows
         return rows[..., self.columns[0]] * self.columns[1]
+
+    def destinations(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None]:
+        """Columns of this grid's own rows that the varying and the constant columns of the shared poses
+        land in, with their signs (None: unchanged): the mirror applied while the sums are written."""
+        if self._destinations is None:
+            if self.columns is None:
+                self._destinations = (self.varying, None, self.constant, None)
+            else:
+                perm, sign = self.columns
+                inverse = np.empty_like(perm)
+                inverse[perm] = np.arange(perm.size)
+                v, c = inverse[self.varying], inverse[self.constant]
+                self._destinations = (v, sign[v], c, sign[c])
+        return self._destinations
 
     def split(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rows (..., C) -> root positions (..., 3), unnormalised rotations (..., J, 4)."""
@@ -342,9 +358,11 @@ class GenericGrid:
             if b > a:
                 rows_s = order[a:b]
                 varying[rows_s] = np.matmul(w32[s], np.take(self.poses, indices[rows_s], axis=0))
-        rows[:, self.varying] = varying
-        rows[:, self.constant] = quat.scaled(np.take(self.common, indices, axis=0), w.sum(axis=1)[step])
-        return self.split(self.unmirror(rows))
+        to_varying, varying_sign, to_constant, constant_sign = self.destinations()
+        rows[:, to_varying] = varying if varying_sign is None else varying * varying_sign
+        common = np.take(self.common, indices, axis=0)
+        rows[:, to_constant] = quat.scaled(common if constant_sign is None else common * constant_sign, w.sum(axis=1)[step])
+        return self.split(rows)
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)

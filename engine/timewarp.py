@@ -44,8 +44,10 @@ def stack_keytimes(keytimes: Sequence, names: Sequence[str] | None = None) -> np
 
 def _segment(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Index i of the segment [edges_i, edges_{i+1}) holding x, clamped to the end segments (linear extrapolation)."""
-    inner = edges[..., None, 1:-1]  # (..., 1, K-2)
-    return np.sum(x[..., None] >= inner, axis=-1)
+    i = np.zeros(np.broadcast_shapes(x.shape, edges.shape[:-1] + (1,)), dtype=int)
+    for e in range(1, edges.shape[-1] - 1):  # a few keytimes: one comparison each
+        i += x >= edges[..., e, None]
+    return i
 
 
 def generic_time(times, keytimes) -> np.ndarray:
@@ -55,10 +57,10 @@ def generic_time(times, keytimes) -> np.ndarray:
     """
     k = np.asarray(keytimes, dtype=float)
     t = np.asarray(times, dtype=float)
-    t = np.broadcast_to(t, np.broadcast_shapes(t.shape, k.shape[:-1] + (1,)))
     i = _segment(t, k)
-    k0 = np.take_along_axis(np.broadcast_to(k[..., None, :], i.shape + k.shape[-1:]), i[..., None], -1)[..., 0]
-    k1 = np.take_along_axis(np.broadcast_to(k[..., None, :], i.shape + k.shape[-1:]), i[..., None] + 1, -1)[..., 0]
+    k = np.broadcast_to(k, i.shape[:-1] + k.shape[-1:])
+    k0 = np.take_along_axis(k, i, -1)
+    k1 = np.take_along_axis(k, i + 1, -1)
     return i + (t - k0) / (k1 - k0)
 
 
@@ -68,9 +70,9 @@ def generic_time_inverse(generic, keytimes) -> np.ndarray:
     g = np.asarray(generic, dtype=float)
     g = np.broadcast_to(g, np.broadcast_shapes(g.shape, k.shape[:-1] + (1,)))
     i = np.clip(np.floor(g).astype(int), 0, k.shape[-1] - 2)
-    kb = np.broadcast_to(k[..., None, :], i.shape + k.shape[-1:])
-    k0 = np.take_along_axis(kb, i[..., None], -1)[..., 0]
-    k1 = np.take_along_axis(kb, i[..., None] + 1, -1)[..., 0]
+    k = np.broadcast_to(k, i.shape[:-1] + k.shape[-1:])
+    k0 = np.take_along_axis(k, i, -1)
+    k1 = np.take_along_axis(k, i + 1, -1)
     return k0 + (g - i) * (k1 - k0)
 
 
