@@ -687,13 +687,14 @@ class WalkSynthesizer:
         land_yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
         land_slope = np.array([f.slope for f in batch.landings])
         land_sloped = np.flatnonzero(np.any(land_slope != 0.0, axis=1))
-        land_tilt = self._tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0]
+        land_tilt = self._tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0] if len(land_sloped) else None
         turn, land_end_rot, land_height = {}, {}, {}
         for foot, leg in self.legs.items():
             frot = feet[foot][1]
             toe_dir = rotate_fixed(frot[ends], sk.offsets[leg.toe])
             turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
-            turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
+            if len(land_sloped):
+                turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
             land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
             land_height[foot] = feet[foot][2][ends].copy()
             if len(land_sloped):
@@ -837,8 +838,10 @@ class WalkSynthesizer:
         rows = np.flatnonzero((weight > 0.0) & (behind >= 0))
         if not len(rows):
             return ankle
-        floor = np.array([self.footsteps[i].position for i in behind[rows]])
-        slope = np.array([self.footsteps[i].slope for i in behind[rows]])
+        seen = sorted(set(behind[rows].tolist()))  # the few footprints pushed off from
+        where = np.searchsorted(seen, behind[rows])
+        floor = np.array([self.footsteps[i].position for i in seen])[where]
+        slope = np.array([self.footsteps[i].slope for i in seen])[where]
         sole = sole_points(self.legs[foot], self.skeleton, rotation[rows], toe_rotation[rows])
         if np.any(slope != 0.0):  # the footprint's plane under each contact point
             pts = ankle[rows, None, :] + sole
