@@ -23,8 +23,8 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   over the terrain.
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
-#   footprint; vertical: lowest of ankle / toe / toe tip above the footprint's plane (level, or the slope
-#   its foot stands on, see Footstep.slope); skate: the ankle's
+#   footprint; vertical: the lowest contact point (heel, toe joint, toe tip) above the footprint's plane
+#   (level, or the slope its foot stands on, see Footstep.slope); skate: the ankle's
 #   largest distance from where it was at the first flat frame.
 # - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
 
@@ -968,8 +968,8 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         groups, first = np.unique(g, return_index=True)
         a = ankle[frames]
         h = np.hypot(a[:, 0] - fs_pos[g, 0], a[:, 2] - fs_pos[g, 2])
-        # the lowest of ankle, toe and toe tip (heel, toe joint without a tip) above the footprint's plane
-        candidates = np.concatenate([a[:, None], pts[frames, 1:]], axis=1) if pts.shape[1] > 2 else pts[frames]
+        # the sole's lowest contact point (heel, toe joint, toe tip) above the footprint's plane
+        candidates = pts[frames]
         above = candidates[..., 1] - fs_pos[g, None, 1]
         if np.any(fs_slope[g] != 0.0):
             sl = fs_slope[g, None, :]
