@@ -1,14 +1,13 @@
 """Engine speed of walk synthesis: a 20-step walk at 60 fps with and without foot locking; prints a table.
 
-    .venv/bin/python bench/bench_walk.py [--repeat 31] [--blend-ms 0.2] [--library default|true]
+    .venv/bin/python bench/bench_walk.py [--repeat 31] [--library default|true]
 
-Engine time only (library loaded and warm, no service). Each run is split into the library's blend
+Engine time only (library loaded and warm, no service). Each walk is split into the library's blend
 (`library.blend_steps` + `StepBlends.sample`) and the walk code (everything else: validation, placement, joining,
-timing, FK, foot locking, terrain checks, metrics). A second measurement runs the walk code alone with
-every blend sample memoised, which isolates it from the blend's noise. Medians of `--repeat` runs; the
-machine may be busy, so the ratios to the target are the figures to read. Target: 100,000 output frames
-per second of engine time; `--blend-ms` is the blend cost per step assumed for the projected total.
-"""
+timing, FK, foot locking, terrain checks, metrics). The walk code is also timed alone, with every blend sample
+memoised. The four configurations run in round robin, `--repeat` rounds, so a slow spell of the (shared)
+machine hits them alike; medians and the best round are printed, and the ratios to the target are the
+figures to read. Target: 100,000 output frames per second of engine time."""
 
 from __future__ import annotations
 
@@ -88,73 +87,78 @@ class MemoBlends:
         return root.copy(), rot.copy()
 
 
-def run(synthesize, library, steps, locking, repeat):
-    """Median wall and CPU seconds of `repeat` walks (after one warm-up), and the walk."""
-    walls, cpus, blend_walls, blend_cpus = [], [], [], []
-    walk = None
-    for i in range(repeat + 1):
-        if isinstance(library, TimedLibrary):
-            library.wall = library.cpu = 0.0
-        t, c = time.perf_counter(), time.process_time()
-        walk = synthesize(library, steps, fps=60, foot_locking=locking)
-        wall, cpu = time.perf_counter() - t, time.process_time() - c
-        if i == 0:
-            continue
-        walls.append(wall)
-        cpus.append(cpu)
-        blend_walls.append(getattr(library, "wall", 0.0))
-        blend_cpus.append(getattr(library, "cpu", 0.0))
-    med = lambda v: float(np.median(v))  # noqa: E731
-    return {"wall": med(walls), "cpu": med(cpus), "min": min(walls), "blend_wall": med(blend_walls),
-            "blend_cpu": med(blend_cpus), "walk_wall": med(np.subtract(walls, blend_walls)),
-            "walk_cpu": med(np.subtract(cpus, blend_cpus))}, walk
+def timed_walk(synthesize, library, steps, locking) -> tuple[dict, object]:
+    """One walk: wall and CPU seconds, and the part of them spent blending (when `library` is timed)."""
+    if isinstance(library, TimedLibrary):
+        library.wall = library.cpu = 0.0
+    t, c = time.perf_counter(), time.process_time()
+    walk = synthesize(library, steps, fps=60, foot_locking=locking)
+    out = {"wall": time.perf_counter() - t, "cpu": time.process_time() - c,
+           "blend_wall": getattr(library, "wall", 0.0), "blend_cpu": getattr(library, "cpu", 0.0)}
+    return out, walk
 
 
-def speed_table(library, label: str, repeat: int = 31, blend_ms: float = 0.2) -> list:
+def speed_table(library, label: str, repeat: int = 31) -> list:
     """Print the speed table for `library` (see the module docstring); returns its rows."""
     from engine.walk import synthesize_walk
     from walk_metrics import twenty_steps
 
     steps = twenty_steps()
     n_steps = len(steps) - 1
-    print(f"engine time of a {n_steps}-step walk at 60 fps ({label} library), median of {repeat} runs; "
-          f"wall ms (CPU ms in brackets)")
-    print(f"{'foot locking':<12} {'frames':>6} {'total ms':>16} {'frames/s':>9} {'blend ms':>15} {'walk ms':>15} "
-          f"{'walk only ms':>12} {'walk frames/s':>13} {'projected ms':>12} {'projected frames/s':>18}")
     timed, memo = TimedLibrary(library), MemoLibrary(library)
+    configs = [(timed, False), (timed, True), (memo, False), (memo, True)]
+    samples = {i: [] for i in range(len(configs))}
+    walks = {}
+    # round robin, so a slow spell of the machine hits every configuration alike
+    for r in range(repeat + 1):
+        for i, (lib, locking) in enumerate(configs):
+            sample, walks[i] = timed_walk(synthesize_walk, lib, steps, locking)
+            if r:
+                samples[i].append(sample)
+
+    def median(i, key):
+        return float(np.median([s[key] for s in samples[i]]))
+
+    def best(i):
+        return float(min(s["wall"] for s in samples[i]))
+
+    print(f"engine time of a {n_steps}-step walk at 60 fps ({label} library), {repeat} rounds; wall ms (CPU ms in "
+          f"brackets): median, and the best round")
+    print(f"{'foot locking':<12} {'frames':>6} {'total ms':>16} {'frames/s':>9} {'best ms':>8} {'best frames/s':>13} "
+          f"{'blend ms':>15} {'walk ms':>15} {'walk only ms':>12}")
     rows = []
     for locking in (False, True):
-        full, walk = run(synthesize_walk, timed, steps, locking, repeat)
-        alone, _ = run(synthesize_walk, memo, steps, locking, repeat)
-        frames = walk.motion.frame_count
-        projected = alone["wall"] + n_steps * blend_ms / 1000.0
-        rows.append((locking, frames, full, alone, projected))
-        print(f"{'on' if locking else 'off':<12} {frames:>6} {1000 * full['wall']:7.2f} ({1000 * full['cpu']:6.2f}) "
-              f"{frames / full['wall']:9.0f} {1000 * full['blend_wall']:6.2f} ({1000 * full['blend_cpu']:6.2f}) "
-              f"{1000 * full['walk_wall']:6.2f} ({1000 * full['walk_cpu']:6.2f}) {1000 * alone['wall']:12.2f} "
-              f"{frames / alone['wall']:13.0f} {1000 * projected:12.2f} {frames / projected:18.0f}")
+        i, m = int(locking), 2 + int(locking)
+        frames = walks[i].motion.frame_count
+        total, blend, alone = median(i, "wall"), median(i, "blend_wall"), median(m, "wall")
+        walk_ms = float(np.median([s["wall"] - s["blend_wall"] for s in samples[i]]))
+        walk_cpu = float(np.median([s["cpu"] - s["blend_cpu"] for s in samples[i]]))
+        rows.append((locking, frames, total, best(i), blend, alone))
+        print(f"{'on' if locking else 'off':<12} {frames:>6} {1000 * total:7.2f} ({1000 * median(i, 'cpu'):6.2f}) "
+              f"{frames / total:9.0f} {1000 * best(i):8.2f} {frames / best(i):13.0f} "
+              f"{1000 * blend:6.2f} ({1000 * median(i, 'blend_cpu'):6.2f}) {1000 * walk_ms:6.2f} ({1000 * walk_cpu:6.2f}) "
+              f"{1000 * alone:12.2f}")
     print(f"\ntarget {TARGET_FPS:,} frames/s: a {rows[0][1]}-frame walk within {1000 * rows[0][1] / TARGET_FPS:.2f} ms of "
-          f"engine time. 'walk only' = walk code with every blend sample memoised; 'projected' = walk only + "
-          f"{n_steps} x {blend_ms:g} ms of blending.")
-    for locking, frames, full, alone, projected in rows:
+          f"engine time. 'blend' = library.blend_steps + StepBlends.sample; 'walk' = everything else; 'walk only' = "
+          f"the walk code with every blend sample memoised.")
+    for locking, frames, total, fastest, blend, alone in rows:
         budget = frames / TARGET_FPS
-        print(f"  locking {'on ' if locking else 'off'}: total {full['wall'] / budget:5.2f}x the target time, "
-              f"projected {projected / budget:5.2f}x; blend {100 * full['blend_wall'] / full['wall']:4.1f}% of the total; "
-              f"walk code alone {alone['wall'] / budget:5.2f}x the whole budget")
+        print(f"  locking {'on ' if locking else 'off'}: median {total / budget:5.2f}x the target time, best round "
+              f"{fastest / budget:5.2f}x; blend {100 * blend / total:4.1f}% of the total; walk code alone "
+              f"{alone / budget:5.2f}x the whole budget")
     return rows
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=31, help="timed runs per row (median)")
-    parser.add_argument("--blend-ms", type=float, default=0.2, help="blend cost per step assumed for the projection")
+    parser.add_argument("--repeat", type=int, default=31, help="timed rounds (median and best)")
     parser.add_argument("--library", default="default", choices=["default", "true"])
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
     from walk_metrics import load_library
 
-    speed_table(load_library(args.library, args.cache_dir), args.library, args.repeat, args.blend_ms)
+    speed_table(load_library(args.library, args.cache_dir), args.library, args.repeat)
     return 0
 
 

@@ -65,6 +65,10 @@ class Heightfield(Strict):
 
 
 class Terrain(Strict):
+    """The ground: swing feet stay above it, missing footprint heights come from it, and a footprint on it
+    stands on its slope (the foot tilts onto the plane under the sole; a step's edge under the sole counts
+    as level)."""
+
     heightfield: Heightfield
 
 
