@@ -1071,26 +1071,32 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
 class WalkStream(Iterator[WalkChunk]):
     """Chunks of a walk, one per step, as each is synthesised; the last chunk carries the metrics.
 
-    A list of footsteps is validated as a whole when the stream is made (every error at once); any
-    other iterable (e.g. footsteps arriving live) is validated footstep by footstep as it is consumed.
+    A list of footsteps is validated as a whole when the stream is made (every error at once) and
+    synthesised in batches of BATCH_STEPS steps, or, with `first_chunk_soon`, of 1, 2, 4, ... steps (the
+    first frames leave after one step's work, the rest nearly as fast as in one batch). Any other iterable
+    (e.g. footsteps arriving live) is validated and synthesised footstep by footstep as it is consumed.
     """
 
-    def __init__(self, library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options):
+    def __init__(self, library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None,
+                 first_chunk_soon=False, **options):
         if isinstance(footsteps, Sequence) and not isinstance(footsteps, (str, bytes)):
             parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
             self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
                                                terrain=terrain, **options)
-            self._chunks = self._planned(parsed, plans)
+            self._chunks = self._planned(parsed, plans, 1 if first_chunk_soon else BATCH_STEPS)
         else:
             self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
                                                terrain=terrain, **options)
             self._chunks = self._live(footsteps)
 
-    def _planned(self, parsed, plans):
+    def _planned(self, parsed, plans, size: int):
+        """Batches of `size` steps, doubling up to BATCH_STEPS (the same frames whatever the batches)."""
         synth = self.synthesizer
-        for a in range(0, len(plans), BATCH_STEPS):
-            b = min(a + BATCH_STEPS, len(plans))
+        a = 0
+        while a < len(plans):
+            b = min(a + size, len(plans))
             yield from synth.add_planned(parsed[(0 if a == 0 else a + 1):b + 1], plans[a:b], last=b == len(plans))
+            a, size = b, min(2 * size, BATCH_STEPS)
         yield synth.finish()
 
     def _live(self, footsteps):
@@ -1110,9 +1116,11 @@ class WalkStream(Iterator[WalkChunk]):
         return self.synthesizer.walk()
 
 
-def iter_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options) -> WalkStream:
+def iter_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None,
+              first_chunk_soon=False, **options) -> WalkStream:
     """Per-step chunks of the walk along `footsteps` (see WalkStream); input errors raise WalkError here."""
-    return WalkStream(library, footsteps, fps=fps, foot_locking=foot_locking, strict=strict, terrain=terrain, **options)
+    return WalkStream(library, footsteps, fps=fps, foot_locking=foot_locking, strict=strict, terrain=terrain,
+                      first_chunk_soon=first_chunk_soon, **options)
 
 
 def synthesize_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options) -> Walk:

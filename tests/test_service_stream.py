@@ -13,16 +13,16 @@ import uvicorn
 
 from service_support import make_app, make_settings, straight_course
 
-HOLD_S = 0.4  # how long the last step's synthesis is held back once the client has frames
+HOLD_S = 0.4  # how long the held blend waits once the client has frames
 
 
 class GatedLibrary:
-    """The default library, except that the blend of the last step waits until the client has seen a frame
-    (streamed footstep by footstep, each step is one `blend_steps` call)."""
+    """The default library, except that one blend (`held_blend`, counting `blend_steps` calls) waits until
+    the client has seen a frame, and then a while longer."""
 
-    def __init__(self, library, last_blend: int) -> None:
+    def __init__(self, library, held_blend: int) -> None:
         self._library = library
-        self._last_blend = last_blend
+        self._held_blend = held_blend
         self.blend_calls = 0
         self.client_has_frames = threading.Event()
         self.blend_calls_at_first_frame: int | None = None
@@ -33,7 +33,7 @@ class GatedLibrary:
 
     def blend_steps(self, params, foot):
         self.blend_calls += 1
-        if self.blend_calls == self._last_blend:
+        if self.blend_calls == self._held_blend:
             self.client_has_frames.wait(timeout=10)
             time.sleep(HOLD_S)
             self.released_at = time.perf_counter()
@@ -62,8 +62,8 @@ def live_server(tmp_path, default_library):
 def test_ndjson_frames_arrive_before_the_walk_is_synthesised(live_server, default_library):
     base, app = live_server
     course = straight_course(12)
-    step_count = len(course) - 2
-    gated = GatedLibrary(default_library, last_blend=step_count)
+    # the first step is synthesised alone, the others after it in growing batches: the second blend is held
+    gated = GatedLibrary(default_library, held_blend=2)
     app.state.registry.add("gated", gated)
 
     arrivals: list[tuple[float, dict]] = []
@@ -82,14 +82,14 @@ def test_ndjson_frames_arrive_before_the_walk_is_synthesised(live_server, defaul
 
     kinds = [m["type"] for _, m in arrivals]
     assert kinds[0] == "header" and kinds[-1] == "end" and set(kinds[1:-1]) == {"frame"}
-    # the first frames were on the client before the last step was blended
-    assert gated.blend_calls_at_first_frame is not None and gated.blend_calls_at_first_frame < step_count
+    # the first frames were on the client before the rest of the walk was blended
+    assert gated.blend_calls_at_first_frame is not None and gated.blend_calls_at_first_frame <= 2 < gated.blend_calls
     assert gated.released_at is not None
     first_frame_at = next(t for t, m in arrivals if m["type"] == "frame")
     assert first_frame_at < gated.released_at <= arrivals[-1][0]
     print(
         f"\nNDJSON arrival on loopback: header {arrivals[0][0] - start:.3f} s, first frame {first_frame_at - start:.3f} s, "
-        f"last line {arrivals[-1][0] - start:.3f} s ({len(arrivals)} lines; last step held {HOLD_S} s)"
+        f"last line {arrivals[-1][0] - start:.3f} s ({len(arrivals)} lines; the second blend held {HOLD_S} s)"
     )
 
 

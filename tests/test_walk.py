@@ -189,6 +189,25 @@ def test_chunks_concatenate_to_the_walk_and_the_last_carries_metrics(library):
     assert chunks[0].start_frame == 0 and chunks[1].start_frame == len(chunks[0].root_positions)
 
 
+def test_a_stream_that_starts_soon_gives_the_same_walk(library, monkeypatch):
+    import engine.walk as walk_module
+
+    steps = straight(12)
+    batches = []
+    add_planned = walk_module.WalkSynthesizer.add_planned
+
+    def recording(self, footsteps, plans, last=False):
+        batches.append(len(plans))
+        return add_planned(self, footsteps, plans, last)
+
+    monkeypatch.setattr(walk_module.WalkSynthesizer, "add_planned", recording)
+    chunks = list(iter_walk(library, steps, first_chunk_soon=True))
+    assert batches == [1, 2, 4, 4]  # the first step alone, then doubling batches
+    reference = synthesize_walk(library, steps)
+    np.testing.assert_allclose(np.concatenate([c.rotations for c in chunks]), reference.motion.rotations, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate([c.root_positions for c in chunks]), reference.motion.root_positions, atol=1e-9)
+
+
 def test_live_footsteps_are_causal_and_give_the_same_walk(library):
     steps = straight(6)
     seen = []

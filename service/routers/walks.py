@@ -9,7 +9,7 @@ from fastapi.responses import Response
 
 from engine.gait import STEP_PARAMETERS
 from engine.steps import planted_step
-from engine.walk import iter_walk, synthesize_walk, validate_walk
+from engine.walk import iter_walk, synthesize_walk
 from service.deps import LibraryDep, SettingsDep, SlotsDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
 from service.payloads import ORJSONResponse
@@ -60,10 +60,9 @@ def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: S
     check_limits(body, settings)
     footsteps, options = walk_arguments(body)
     if body.format == "ndjson":
-        # Validate the whole walk first (a bad one is a 422 before any frame), then feed the footsteps one at
-        # a time: the engine synthesises a known list in large vectorised batches, an iterator step by step.
-        validate_walk(lib, footsteps, fps=options["fps"], strict=options["strict"], terrain=options["terrain"])
-        return stream_walk(library_id, lib, iter_walk(lib, iter(footsteps), **options), options["fps"])
+        # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
+        # leave as soon as that step is synthesised, the rest in growing batches.
+        return stream_walk(library_id, lib, iter_walk(lib, footsteps, first_chunk_soon=True, **options), options["fps"])
     with slots:
         result = synthesize_walk(lib, footsteps, **options)
         return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
