@@ -263,7 +263,7 @@ class GenericGrid:
         self.varying, self.constant = np.flatnonzero(varying), np.flatnonzero(~varying)
         self.poses = np.ascontiguousarray(poses[:, :, self.varying])  # (S, n, V)
         self.common = np.ascontiguousarray(poses[:, 0, self.constant])  # (S, C - V)
-        self._destinations = None
+        self._destinations = self._column_joints = None
 
     def keytime_sample_indices(self) -> np.ndarray:
         """Grid index of each keytime (K,)."""
@@ -339,15 +339,15 @@ class GenericGrid:
         rows[..., self.constant] = self.common[idx][:, None, :]
         return self.unmirror(rows)
 
-    def blended_samples(self, weights: np.ndarray, indices: np.ndarray, step: np.ndarray | None = None
+    def blended_columns(self, weights: np.ndarray, indices: np.ndarray, step: np.ndarray | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:
-        """Σ_l w_l·pose_l at grid samples `indices` (T,): roots (T, 3), unnormalised rotations (T, J, 4).
-        `weights` is (n,), or (S, n) with `step` (T,) naming the weights of each sample."""
+        """Σ_l w_l·pose_l at grid samples `indices` (T,), as the shared poses' varying columns (T, V) float32
+        and constant columns (T, C - V); `assemble` makes poses of them. `weights` is (n,), or (S, n) with
+        `step` (T,) naming the weights of each sample."""
         w = np.asarray(weights, dtype=float)
         indices = np.asarray(indices, dtype=int)
         if step is None:
             w, step = w[None], np.zeros(indices.size, dtype=int)
-        rows = np.empty((indices.size, self.column_count))
         # only the samples in use, only the columns that differ between examples; one step at a time
         # (its samples fit in cache between the gather and the weighted sum)
         order = np.argsort(step, kind="stable")
@@ -358,11 +358,31 @@ class GenericGrid:
             if b > a:
                 rows_s = order[a:b]
                 varying[rows_s] = np.matmul(w32[s], np.take(self.poses, indices[rows_s], axis=0))
+        return varying, quat.scaled(np.take(self.common, indices, axis=0), w.sum(axis=1)[step])
+
+    def assemble(self, varying: np.ndarray, constant: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Columns of `blended_columns` -> this grid's own roots (T, 3), unnormalised rotations (T, J, 4)."""
+        rows = np.empty((varying.shape[0], self.column_count))
         to_varying, varying_sign, to_constant, constant_sign = self.destinations()
         rows[:, to_varying] = varying if varying_sign is None else varying * varying_sign
-        common = np.take(self.common, indices, axis=0)
-        rows[:, to_constant] = quat.scaled(common if constant_sign is None else common * constant_sign, w.sum(axis=1)[step])
+        rows[:, to_constant] = constant if constant_sign is None else constant * constant_sign
         return self.split(rows)
+
+    def blended_samples(self, weights: np.ndarray, indices: np.ndarray, step: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Σ_l w_l·pose_l at grid samples `indices` (T,): roots (T, 3), unnormalised rotations (T, J, 4).
+        `weights` is (n,), or (S, n) with `step` (T,) naming the weights of each sample."""
+        return self.assemble(*self.blended_columns(weights, indices, step))
+
+    def column_joints(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The joint each varying and each constant column belongs to (J for the root position), and the
+        0/1 matrices (V, J + 1), (C - V, J + 1) that sum a row's columns per joint."""
+        if self._column_joints is None:
+            joint = np.concatenate([[self.joint_count] * 3, np.repeat(np.arange(self.joint_count), 4)])
+            jv, jc = joint[self.varying], joint[self.constant]
+            eye = np.eye(self.joint_count + 1)
+            self._column_joints = (jv, jc, eye[jv], eye[jc])
+        return self._column_joints
 
     def blend(self, weights: np.ndarray) -> StepBlend:
         w = np.asarray(weights, dtype=float)
@@ -387,15 +407,25 @@ def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -
         generic = generic_time(times[:, None], keys[step])[:, 0]
         x = np.interp(generic, grid.generic, index)  # clamped to the grid: the end poses are held
         i0 = np.minimum(x.astype(int), max(last - 1, 0))
-        f = x - i0
+        f = (x - i0)[:, None]
         t = x.size
-        roots, rots = grid.blended_samples(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]), np.concatenate([step, step]))
-        root = roots[:t] + f[:, None] * (roots[t:] - roots[:t])
+        varying, constant = grid.blended_columns(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]),
+                                                 np.concatenate([step, step]))
+        v0, v1 = varying[:t].astype(float), varying[t:].astype(float)
+        c0, c1 = constant[:t], constant[t:]
         # lerp of the two blended (unnormalised) sums, then normalise: within 2e-6 rad of nlerp between the
-        # normalised sums on the default library, since a sum's norm barely changes over one grid step
-        q0, q1 = rots[:t], rots[t:]
-        g = np.where(quat.dot(q0, q1) < 0.0, -f[:, None], f[:, None])
-        return root, quat.normalize(quat.lincomb(q0, 1.0 - f[:, None], q1, g))
+        # normalised sums on the default library, since a sum's norm barely changes over one grid step.
+        # Along the shorter arc: a joint whose two sums point apart takes -q1. Their dot products come from
+        # the shared poses' columns (a mirror moves and signs whole rotations, which keeps every dot product).
+        joint_v, joint_c, sum_v, sum_c = grid.column_joints()
+        apart = ((v0 * v1) @ sum_v + (c0 * c1) @ sum_c)[:, :-1] < 0.0  # the root's position never flips
+        if np.any(apart):
+            flip = np.concatenate([apart, np.zeros((t, 1), bool)], axis=1)
+            gv, gc = np.where(flip[:, joint_v], -f, f), np.where(flip[:, joint_c], -f, f)
+        else:
+            gv = gc = f
+        roots, rots = grid.assemble(v0 * (1.0 - f) + gv * v1, c0 * (1.0 - f) + gc * c1)
+        return roots, quat.normalize(rots)
 
     return sample
 
