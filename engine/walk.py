@@ -396,9 +396,12 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
 
 
 def _pitch_deg(toe: np.ndarray, slope: np.ndarray | None) -> np.ndarray:
-    """Slope (degrees) of ankle->toe-joint vectors (F, 3) above the ground plane of `slope` (F, 2) (level if None)."""
-    rise = toe[:, 1] if slope is None else toe[:, 1] - slope[:, 0] * toe[:, 0] - slope[:, 1] * toe[:, 2]
-    return np.degrees(np.arctan2(rise, np.hypot(toe[:, 0], toe[:, 2])))
+    """Angle (degrees) of ankle->toe-joint vectors (F, 3) above the ground plane of `slope` (F, 2) (level if None)."""
+    if slope is None:
+        return np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2])))
+    # against the plane's unit normal (-s_x, 1, -s_z)/|.|: the vertical offset over the run would skew it
+    along_normal = (toe[:, 1] - slope[:, 0] * toe[:, 0] - slope[:, 1] * toe[:, 2]) / np.sqrt(1.0 + quat.dot(slope, slope))
+    return np.degrees(np.arcsin(np.clip(along_normal / np.sqrt(quat.dot(toe, toe)), -1.0, 1.0)))
 
 
 # ---------------------------------------------------------------------------------------- synthesis
@@ -688,14 +691,17 @@ class WalkSynthesizer:
         land_slope = np.array([f.slope for f in batch.landings])
         land_sloped = np.flatnonzero(np.any(land_slope != 0.0, axis=1))
         land_tilt = self._tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0] if len(land_sloped) else None
-        turn, land_end_rot, land_height = {}, {}, {}
+        # (`turn` carries the approach's positions, `land_turn` its rotations: only the foot tilts, the path
+        # it comes along does not)
+        turn, land_turn, land_end_rot, land_height = {}, {}, {}, {}
         for foot, leg in self.legs.items():
             frot = feet[foot][1]
             toe_dir = rotate_fixed(frot[ends], sk.offsets[leg.toe])
-            turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
+            turn[foot] = land_turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
             if len(land_sloped):
-                turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
-            land_end_rot[foot] = quat.mul(turn[foot], frot[ends])
+                land_turn[foot] = turn[foot].copy()
+                land_turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
+            land_end_rot[foot] = quat.mul(land_turn[foot], frot[ends])
             land_height[foot] = feet[foot][2][ends].copy()
             if len(land_sloped):
                 pts = sole_points(leg, sk, land_end_rot[foot][land_sloped], raw_rot[ends[land_sloped], leg.toe])
@@ -748,7 +754,7 @@ class WalkSynthesizer:
                 # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
                 goal = np.array([f.position for f in batch.landings]) + land_height[foot][:, None] * np.array([0.0, 1.0, 0.0])
                 on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
-                on_rot = quat.mul(turn[foot][sidx], frot[:n])
+                on_rot = quat.mul(land_turn[foot][sidx], frot[:n])
                 use_off = (w_off >= w_on)[:, None]
                 ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
                 rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])

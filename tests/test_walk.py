@@ -456,3 +456,40 @@ def test_property_random_stepping_stones_keep_feet_planted_and_above_ground(libr
         frames = np.arange(a + int(0.45 * (b - a)), a + int(0.8 * (b - a)))
         _, pts = foot_geometry(walk.motion, library, s["foot"])
         assert (ground.height_at(pts[frames]) - pts[frames][..., 1]).max() <= 0.002
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000))
+def test_property_random_slopes_keep_standing_feet_on_the_plane(library, seed):
+    """A random plane (grade up to 20 % in any direction) under a random walk; heights come from it."""
+    from engine.terrain import Terrain
+
+    rng = np.random.default_rng(seed)
+    grade = rng.uniform(0.03, 0.2) * np.array([np.sin(a := rng.uniform(-np.pi, np.pi)), np.cos(a)])
+    cell = 0.1
+    xs, zs = -2.0 + cell * np.arange(41), -1.0 + cell * np.arange(61)
+    terrain = Terrain([xs[0], zs[0]], cell, grade[0] * xs[None, :] + grade[1] * zs[:, None])
+    centre, heading, steps = np.zeros(2), 0.0, []
+    for i in range(7):
+        foot = "left" if i % 2 == 0 else "right"
+        left = np.array([np.cos(heading), -np.sin(heading)])
+        x, z = centre + (1.0 if foot == "left" else -1.0) * 0.1 * left
+        steps.append({"foot": foot, "position": [float(x), None, float(z)], "yaw_deg": float(np.degrees(heading))})
+        heading += np.radians(rng.uniform(-10, 10))
+        centre = centre + rng.uniform(0.45, 0.7) * np.array([np.sin(heading), np.cos(heading)])
+    walk = synthesize_walk(library, steps, terrain=terrain.to_spec())
+    m = walk.metrics
+    assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
+    assert m["foot_skate_max_m"] <= 0.005 and m["join_to_inside_ratio"] <= 1.5
+    planes = [parse_footstep(s, i, terrain).slope for i, s in enumerate(steps)]
+    np.testing.assert_allclose(planes, np.broadcast_to(grade, (len(steps), 2)), atol=1e-9)
+    # every standing foot's heel and toe tip on the plane: none into it, neither lifted off it
+    geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
+    grot = walk.motion.global_transforms()[0]
+    for j, fp in enumerate(walk.footsteps[:-1]):
+        frames = mid_stance_frames(walk, j)
+        ankle, pts = (g[frames] for g in geometry[fp["foot"]])
+        leg = library_legs(library)[fp["foot"]]
+        heel = ankle + quat.mul_vec(grot[frames, leg.ankle], leg.heel_local)
+        above = height_above(np.stack([heel, pts[:, 2]], axis=1), np.array(fp["position"]), planes[j])
+        assert above.min() >= -0.002 and above.max() <= 0.004, (j, above.min(), above.max())
