@@ -395,6 +395,14 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     return (stand, vec[..., 2, :]) if with_toe else stand
 
 
+def plane_tilt(slope: np.ndarray, yaw_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For planes of slopes (k, 2) (world) and frames turned by yaw_q (k, 4): the rotations (k, 4) from +Y
+    onto each plane's normal and the slopes (k, 2), both in the turned frame."""
+    raw = quat.mul_vec(quat.inv(yaw_q), np.stack([slope[:, 0], np.zeros(len(slope)), slope[:, 1]], axis=-1))
+    normal = np.stack([-raw[:, 0], np.ones(len(raw)), -raw[:, 2]], axis=-1)
+    return quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal), raw[:, [0, 2]]
+
+
 def _pitch_deg(toe: np.ndarray, slope: np.ndarray | None) -> np.ndarray:
     """Angle (degrees) of ankle->toe-joint vectors (F, 3) above the ground plane of `slope` (F, 2) (level if None)."""
     if slope is None:
@@ -669,7 +677,7 @@ class WalkSynthesizer:
         for foot in FEET:
             on_it = (~swing_left if foot == "left" else swing_left)[row_step]
             sloped = np.flatnonzero(on_it & np.any(stance_slope != 0.0, axis=1))
-            slopes[foot] = (sloped, self._tilt(stance_slope[sloped], yaw_q[sloped])) if len(sloped) else None
+            slopes[foot] = (sloped, plane_tilt(stance_slope[sloped], yaw_q[sloped])) if len(sloped) else None
         for foot, leg in self.legs.items():
             grot, gpos = raw_fk[foot]
             a, r = gpos[leg.ankle], grot[leg.ankle]
@@ -690,7 +698,7 @@ class WalkSynthesizer:
         land_yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
         land_slope = np.array([f.slope for f in batch.landings])
         land_sloped = np.flatnonzero(np.any(land_slope != 0.0, axis=1))
-        land_tilt = self._tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0] if len(land_sloped) else None
+        land_tilt = plane_tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0] if len(land_sloped) else None
         # (`turn` carries the approach's positions, `land_turn` its rotations: only the foot tilts, the path
         # it comes along does not)
         turn, land_turn, land_end_rot, land_height = {}, {}, {}, {}
@@ -827,14 +835,6 @@ class WalkSynthesizer:
             "before_last": tuple(before_last),
         }
         return root_out, rot_out, info, out_state
-
-    @staticmethod
-    def _tilt(slope: np.ndarray, yaw_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For planes of slopes (k, 2) (world) and frames turned by yaw_q (k, 4): the rotations (k, 4) from +Y
-        onto each plane's normal and the slopes (k, 2), both in the turned frame."""
-        raw = quat.mul_vec(quat.inv(yaw_q), np.stack([slope[:, 0], np.zeros(len(slope)), slope[:, 1]], axis=-1))
-        normal = np.stack([-raw[:, 0], np.ones(len(raw)), -raw[:, 2]], axis=-1)
-        return quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal), raw[:, [0, 2]]
 
     def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:
         """Ankle targets (F, 3) of a rolling-off foot raised where its heel, ball or toe tip would go below the
