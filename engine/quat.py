@@ -18,6 +18,17 @@ def _components(x: np.ndarray) -> np.ndarray:
 _LAST_FIRST = [()] + [(n - 1,) + tuple(range(n - 1)) for n in range(1, 33)]  # axes of x.transpose, by ndim
 
 
+def _shape(*shapes: tuple[int, ...]) -> tuple[int, ...]:
+    """np.broadcast_shapes, without its cost in the common case of equal shapes."""
+    first = shapes[0]
+    return first if all(s == first for s in shapes[1:]) else np.broadcast_shapes(*shapes)
+
+
+def _as(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """x broadcast to `shape` (x itself when it has that shape)."""
+    return x if x.shape == shape else np.broadcast_to(x, shape)
+
+
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot products (...) over the last axis (einsum: several times faster than a sum over it)."""
     return np.einsum("...k,...k->...", a, b)
@@ -29,7 +40,7 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     ax, ay, az = _components(a)
     bx, by, bz = _components(b)
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(_shape(a.shape, b.shape))
     out[..., 0] = ay * bz - az * by
     out[..., 1] = az * bx - ax * bz
     out[..., 2] = ax * by - ay * bx
@@ -39,9 +50,9 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def scaled(x: np.ndarray, s: np.ndarray) -> np.ndarray:
     """x (..., k) times scalars s (...) per row, C-ordered like x."""
     s = np.asarray(s, dtype=float)
-    shape = np.broadcast_shapes(x.shape[:-1], s.shape) + x.shape[-1:]
+    shape = _shape(x.shape[:-1], s.shape) + x.shape[-1:]
     out = np.empty(shape)
-    np.multiply(_components(np.broadcast_to(x, shape)), s, out=_components(out))
+    np.multiply(_components(_as(x, shape)), s, out=_components(out))
     return out
 
 
@@ -56,10 +67,10 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a·b (b applied first)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    shape = np.broadcast_shapes(a.shape, b.shape)
+    shape = _shape(a.shape, b.shape)
     if a.size + b.size <= 8 * SMALL_BATCH:
         # few numpy calls (the products a_i b_j, then one small matrix product): call overhead rules here
-        a, b = (np.broadcast_to(x, shape).reshape(-1, 4) for x in (a, b))
+        a, b = _as(a, shape).reshape(-1, 4), _as(b, shape).reshape(-1, 4)
         return ((a[:, _MAJOR] * b[:, _MINOR]) @ _PRODUCT).reshape(shape)
     return _mul_components(a, b)
 
@@ -67,7 +78,7 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _mul_components(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ax, ay, az, aw = _components(a)
     bx, by, bz, bw = _components(b)
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(_shape(a.shape, b.shape))
     out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
     out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
     out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
@@ -109,7 +120,7 @@ def mul_vec(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     x, y, z, w = _components(q)
     vx, vy, vz = _components(v)
     tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    out = np.empty(np.broadcast_shapes(q.shape[:-1], v.shape[:-1]) + (3,))
+    out = np.empty(_shape(q.shape[:-1], v.shape[:-1]) + (3,))
     out[..., 0] = vx + w * tx + (y * tz - z * ty)
     out[..., 1] = vy + w * ty + (z * tx - x * tz)
     out[..., 2] = vz + w * tz + (x * ty - y * tx)
@@ -120,9 +131,9 @@ def from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation by `angle` radians about `axis` (normalised here)."""
     axis = np.asarray(axis, dtype=float)
     half = 0.5 * np.asarray(angle, dtype=float)
-    shape = np.broadcast_shapes(axis.shape[:-1], half.shape)
+    shape = _shape(axis.shape[:-1], half.shape)
     out = np.empty(shape + (4,))
-    np.multiply(_components(np.broadcast_to(axis, shape + (3,))), np.sin(half) / np.maximum(np.sqrt(dot(axis, axis)), 1e-12),
+    np.multiply(_components(_as(axis, shape + (3,))), np.sin(half) / np.maximum(np.sqrt(dot(axis, axis)), 1e-12),
                 out=_components(out[..., :3]))
     out[..., 3] = np.cos(half)
     return out
@@ -228,11 +239,11 @@ def lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def lincomb(a: np.ndarray, wa: np.ndarray, b: np.ndarray, wb: np.ndarray) -> np.ndarray:
     """wa·a + wb·b (..., k) with weights (...) per row (quaternions or vectors)."""
-    shape = np.broadcast_shapes(a.shape, b.shape, np.shape(wa) + a.shape[-1:], np.shape(wb) + b.shape[-1:])
+    shape = _shape(a.shape, b.shape, np.shape(wa) + a.shape[-1:], np.shape(wb) + b.shape[-1:])
     out = np.empty(shape)
     c = _components(out)
-    np.multiply(_components(np.broadcast_to(a, shape)), wa, out=c)
-    c += _components(np.broadcast_to(b, shape)) * wb
+    np.multiply(_components(_as(a, shape)), wa, out=c)
+    c += _components(_as(b, shape)) * wb
     return out
 
 
@@ -256,7 +267,7 @@ def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest rotation taking direction u to direction v."""
     u = normalize(np.asarray(u, dtype=float))
     v = normalize(np.asarray(v, dtype=float))
-    shape = np.broadcast_shapes(u.shape[:-1], v.shape[:-1])
+    shape = _shape(u.shape[:-1], v.shape[:-1])
     q = np.empty(shape + (4,))
     q[..., :3] = cross(u, v)
     d = dot(u, v)
