@@ -54,7 +54,7 @@ def walk_arguments(body: WalkRequest) -> tuple[list[dict], dict[str, Any]]:
 def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
     """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3.
 
-    `format=ndjson` streams: the frames of each step leave as soon as that step is synthesised.
+    `format=ndjson` streams: the first step's frames leave as soon as it is synthesised, the rest batch by batch.
     """
     library_id, lib = library
     check_limits(body, settings)
