@@ -136,15 +136,16 @@ class Terrain:
         pts = np.stack([heel, mid, toe, mid + SOLE_ACROSS_M * side, mid - SOLE_ACROSS_M * side])
         h = self.height(pts[:, 0], pts[:, 1])
         (a0, a1, a2), (b0, b1) = SOLE_ALONG_M, (SOLE_ACROSS_M, -SOLE_ACROSS_M)
-        along = (h[2] - h[0]) / (a2 - a0)
-        across = (h[3] - h[4]) / (b0 - b1)
-        # bend: how far the middle lies off the heel-toe line and off the side-side line
-        bend = max(abs(h[1] - (h[0] + along * (a1 - a0))), abs(h[1] - 0.5 * (h[3] + h[4])))
-        if bend > PLANAR_TOLERANCE_M:
+        with np.errstate(all="ignore"):  # absurd heights overflow: then there is no plane
+            along = (h[2] - h[0]) / (a2 - a0)
+            across = (h[3] - h[4]) / (b0 - b1)
+            # bend: how far the middle lies off the heel-toe line and off the side-side line
+            bend = max(abs(h[1] - (h[0] + along * (a1 - a0))), abs(h[1] - 0.5 * (h[3] + h[4])))
+            slope = along * ahead + across * side
+            size = float(np.hypot(*slope))
+        if not (bend <= PLANAR_TOLERANCE_M and np.isfinite(size) and size >= MIN_SUPPORT_SLOPE):
             return np.zeros(2)
-        slope = along * ahead + across * side
-        size = float(np.hypot(*slope))
-        return slope * min(1.0, MAX_SUPPORT_SLOPE / size) if size >= MIN_SUPPORT_SLOPE else np.zeros(2)
+        return slope * min(1.0, MAX_SUPPORT_SLOPE / size)
 
     def height_at(self, points) -> np.ndarray:
         """Ground height below points (..., 3) (their x and z)."""
