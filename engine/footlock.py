@@ -186,14 +186,14 @@ def lock_legs(
         length = np.linalg.norm(thigh, axis=-1) + np.linalg.norm(shin, axis=-1)
         goal = soft_reach(a, goal, length, stacked(lambda f, *_: targets[f].softness))
     goal_rot = quat.slerp(ankle_rot, stacked(lambda f, *_: targets[f].rotation), w)
-    pole = quat.mul_vec(hip_rot, np.broadcast_to(constant([legs[f].pole_local for f in feet]), hip_rot.shape[:-1] + (3,)))
+    pole = quat.mul_vec(hip_rot, constant([legs[f].pole_local for f in feet]))
     root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
     new_hip = quat.mul(root_delta, hip_rot)
     new_knee = quat.mul(root_delta, quat.mul(mid_delta, knee_rot))
     hip_local = quat.mul(quat.inv(parent), new_hip)
     knee_local = quat.mul(quat.inv(new_hip), new_knee)
     ankle_local = quat.normalize(quat.mul(quat.inv(new_knee), goal_rot))
-    reached = a + quat.mul_vec(new_hip, np.broadcast_to(thigh, a.shape)) + quat.mul_vec(new_knee, np.broadcast_to(shin, a.shape))
+    reached = a + quat.mul_vec(new_hip, thigh) + quat.mul_vec(new_knee, shin)
     miss = reached - wanted
     gap = np.sqrt(np.einsum("...k,...k->...", miss, miss))
     missing = {}

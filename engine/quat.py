@@ -265,21 +265,25 @@ def slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest rotation taking direction u to direction v."""
-    u = normalize(np.asarray(u, dtype=float))
-    v = normalize(np.asarray(v, dtype=float))
+    u = np.asarray(u, dtype=float)
+    v = np.asarray(v, dtype=float)
     shape = _shape(u.shape[:-1], v.shape[:-1])
+    # (u × v, |u||v| + u·v), normalised: the half-way quaternion without normalising u and v first
     q = np.empty(shape + (4,))
     q[..., :3] = cross(u, v)
     d = dot(u, v)
     c2 = dot(q[..., :3], q[..., :3])
-    # w = 1 + cos: near-opposite directions lose it to cancellation, so there use the equal
-    # |u × v|² / (1 − cos) (as (1 + cos)(1 − cos) = sin²).
-    q[..., 3] = np.where(d >= 0.0, 1.0 + d, c2 / np.maximum(1.0 - d, 1.0))
+    lengths = np.sqrt(dot(u, u) * dot(v, v))
+    # near-opposite directions lose |u||v| + u·v to cancellation; there use the equal
+    # |u × v|² / (|u||v| − u·v) (as (|u||v| + u·v)(|u||v| − u·v) = |u × v|²)
+    q[..., 3] = np.where(d >= 0.0, lengths + d, c2 / np.maximum(lengths - d, 1e-300))
+    q[lengths == 0.0] = [0.0, 0.0, 0.0, 1.0]  # no direction given: no rotation
     # Exactly opposite directions: any axis perpendicular to u.
-    opposite = (d < 0.0) & (c2 < 1e-30)
+    opposite = (d < 0.0) & (c2 < 1e-30 * lengths * lengths)
     if np.any(opposite):
         uo = np.broadcast_to(u, shape + (3,))[opposite]
-        q[opposite] = np.concatenate([cross(uo, np.where(np.abs(uo[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])),
+        q[opposite] = np.concatenate([cross(uo, np.where(np.abs(uo[..., :1]) < 0.9 * np.sqrt(dot(uo, uo))[..., None],
+                                                         [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])),
                                       np.zeros(uo.shape[:-1] + (1,))], axis=-1)
     # Not `normalize`: its floor would distort the tiny (but exact in direction) near-opposite q.
     np.divide(_components(q), np.sqrt(dot(q, q)), out=_components(q))
