@@ -58,10 +58,19 @@ def generic_time(times, keytimes) -> np.ndarray:
     k = np.asarray(keytimes, dtype=float)
     t = np.asarray(times, dtype=float)
     i = _segment(t, k)
-    k = np.broadcast_to(k, i.shape[:-1] + k.shape[-1:])
-    k0 = np.take_along_axis(k, i, -1)
-    k1 = np.take_along_axis(k, i + 1, -1)
+    k0, k1 = _bounds(k, i)
     return i + (t - k0) / (k1 - k0)
+
+
+def _bounds(k: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Keytimes K_i and K_{i+1} (..., T) for segment indices i (..., T) of keytimes k (..., K)."""
+    if k.ndim == 1:
+        return k[i], k[i + 1]
+    if k.ndim == 2 and k.shape[0] == i.shape[0]:  # one row of keytimes per row of times (fancy indexing is cheap)
+        rows = np.arange(k.shape[0])[:, None]
+        return k[rows, i], k[rows, i + 1]
+    k = np.broadcast_to(k, i.shape[:-1] + k.shape[-1:])
+    return np.take_along_axis(k, i, -1), np.take_along_axis(k, i + 1, -1)
 
 
 def generic_time_inverse(generic, keytimes) -> np.ndarray:
@@ -70,9 +79,7 @@ def generic_time_inverse(generic, keytimes) -> np.ndarray:
     g = np.asarray(generic, dtype=float)
     g = np.broadcast_to(g, np.broadcast_shapes(g.shape, k.shape[:-1] + (1,)))
     i = np.clip(np.floor(g).astype(int), 0, k.shape[-1] - 2)
-    k = np.broadcast_to(k, i.shape[:-1] + k.shape[-1:])
-    k0 = np.take_along_axis(k, i, -1)
-    k1 = np.take_along_axis(k, i + 1, -1)
+    k0, k1 = _bounds(k, i)
     return k0 + (g - i) * (k1 - k0)
 
 
