@@ -265,6 +265,37 @@ class GenericGrid:
         self.common = np.ascontiguousarray(poses[:, 0, self.constant])  # (S, C - V)
         self._destinations = self._column_joints = None
 
+    ARRAYS = ("samples_per_interval", "generic", "varying", "constant", "poses", "common")
+
+    def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
+        """The fitted grid's arrays (not a mirror's: it shares its twin's), for `from_arrays`."""
+        if self.columns is not None:
+            raise ValueError("a mirrored grid is made from its twin, not stored")
+        return {prefix + k: getattr(self, k) for k in self.ARRAYS}
+
+    @classmethod
+    def from_arrays(cls, motions: Sequence[Motion], keytimes: np.ndarray, arrays, prefix: str = "") -> GenericGrid | None:
+        """The grid of `motions` from arrays of `to_arrays` (no resampling), or None when they do not fit
+        these examples (then build it). It holds no keytime samples: it serves a fitted library."""
+        try:
+            values = {k: np.asarray(arrays[prefix + k]) for k in cls.ARRAYS}
+        except KeyError:
+            return None
+        k = stack_keytimes(keytimes)
+        out = object.__new__(cls)
+        out.skeleton = motions[0].skeleton
+        out.joint_count = out.skeleton.joint_count
+        out.column_count = 3 + 4 * out.joint_count
+        out.keytimes, out.columns, out.keytime_samples = k, None, None
+        out.__dict__.update(values)
+        n, s = k.shape[0], values["generic"].size
+        columns = np.sort(np.concatenate([values["varying"], values["constant"]]))
+        if (values["poses"].shape != (s, n, values["varying"].size) or values["common"].shape != (s, values["constant"].size)
+                or not np.array_equal(columns, np.arange(out.column_count)) or values["samples_per_interval"].size != k.shape[1] - 1):
+            return None
+        out._destinations = out._column_joints = None
+        return out
+
     def keytime_sample_indices(self) -> np.ndarray:
         """Grid index of each keytime (K,)."""
         return np.concatenate([[0], np.cumsum(self.samples_per_interval)])

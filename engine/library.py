@@ -26,7 +26,7 @@ from .skeleton import Skeleton
 from .timewarp import stack_keytimes, validate_keytimes
 from .weights import CardinalWeights
 
-ALGORITHM_VERSION = 3  # bump when fitting, refinement or the grid change what a cache file holds
+ALGORITHM_VERSION = 4  # bump when fitting, refinement or the grid change what a cache file holds
 LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 SAVE_PRECISION = 9  # decimals of the BVH clips a library is saved as (fits and hashes see these values)
@@ -137,6 +137,8 @@ class FootInterpolator:
     def to_arrays(self) -> dict[str, np.ndarray]:
         prefix = f"{self.foot}/"
         out = self.weights.to_arrays(prefix)
+        if self.grid.columns is None:  # a mirrored grid is rebuilt from its twin's
+            out.update(self.grid.to_arrays(prefix + "grid/"))
         out[prefix + "pseudo_points"] = self.pseudo_points
         out[prefix + "pseudo_weights"] = self.pseudo_weights
         out[prefix + "report"] = np.array(json.dumps(self.report))
@@ -232,11 +234,13 @@ class Library:
             if not foot_examples:
                 continue
             twin = lib._feet.get("left") if foot == "right" else None
+            motions, keytimes = [e.motion for e in foot_examples], np.stack([e.keytimes for e in foot_examples])
             if twin is not None and _mirrors_of(foot_examples, twin.examples) and twin_grid is not None:
-                grid = twin_grid.mirrored([e.motion for e in foot_examples], mirror_joint_map(skeleton.names))
+                grid = twin_grid.mirrored(motions, mirror_joint_map(skeleton.names))
             else:
-                grid = GenericGrid([e.motion for e in foot_examples], np.stack([e.keytimes for e in foot_examples]),
-                                   samples_per_interval)
+                grid = None if cached is None else GenericGrid.from_arrays(motions, keytimes, cached, f"{foot}/grid/")
+                if grid is None:
+                    grid = GenericGrid(motions, keytimes, samples_per_interval)
             twin_grid = grid if foot == "left" else None
             if cached is not None and f"{foot}/a" in cached:
                 prefix = f"{foot}/"

@@ -127,6 +127,7 @@ def test_cache_hit_skips_fitting_and_gives_identical_weights(tmp_path, monkeypat
 
     monkeypatch.setattr(CardinalWeights, "fit", no_fit)
     monkeypatch.setattr(library_module, "refine", no_fit)
+    monkeypatch.setattr(library_module.GenericGrid, "__init__", no_fit)  # the grid comes from the cache too
     second = build()
     assert second.cache_hit
     assert np.array_equal(second.weight_vector(probe, "left"), first.weight_vector(probe, "left"))
@@ -218,3 +219,19 @@ def test_a_saved_library_loads_with_its_fit_from_the_cache(tmp_path, monkeypatch
     assert loaded.cache_hit and loaded.content_hash() == lib.content_hash()
     probe = {"target_x": 0.05, "target_z": 0.3}
     assert np.array_equal(loaded.weight_vector(probe, "left"), lib.weight_vector(probe, "left"))
+
+
+def test_a_cached_grid_that_does_not_fit_the_examples_is_rebuilt(tmp_path):
+    from engine.blend import GenericGrid
+
+    lib = Library.build("reach", "Reach", arm_skeleton(), reach_examples(3), REACH_PARAMETERS, mirror=False,
+                        error_measure=None)
+    grid = lib._interp("left").fast.grid
+    motions = [e.motion for e in lib.examples_for("left")]
+    keytimes = np.stack([e.keytimes for e in lib.examples_for("left")])
+    arrays = grid.to_arrays("g/")
+    again = GenericGrid.from_arrays(motions, keytimes, arrays, "g/")
+    assert np.array_equal(again.poses, grid.poses) and np.array_equal(again.generic, grid.generic)
+    assert GenericGrid.from_arrays(motions[:-1], keytimes[:-1], arrays, "g/") is None  # one example fewer
+    assert GenericGrid.from_arrays(motions, keytimes, {**arrays, "g/common": arrays["g/common"][:, :1]}, "g/") is None
+    assert GenericGrid.from_arrays(motions, keytimes, {}, "g/") is None
