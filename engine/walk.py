@@ -18,7 +18,7 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   blend's foot rotations; on a slope (Footstep.slope, from the terrain under the sole) the standing and
 #   landing foot are tilted onto the plane about the ankle, which stays over the footprint. The rolling-off
 #   foot continues from where it stood, never below that footprint's plane; the landing foot is moved onto
-#   its footprint's position and yaw. Weights and offsets fade, standing legs
+#   its footprint's position and yaw. Weights and offsets fade, standing, landing and rolling-off legs
 #   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
 #   over the terrain.
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
@@ -771,7 +771,9 @@ class WalkSynthesizer:
                 # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
                 soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
                 targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
-                reach[foot] = np.where(swing_f, w_on, 1.0)
+                # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
+                # steep climb the body would otherwise rise faster than the trailing foot can push off
+                reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
             # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
             low_y = np.full(S, np.inf)
             np.minimum.at(low_y, row_step, raw_y)
