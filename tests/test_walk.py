@@ -481,6 +481,8 @@ def test_property_random_slopes_keep_standing_feet_on_the_plane(library, seed):
     m = walk.metrics
     assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
     assert m["foot_skate_max_m"] <= 0.005 and m["join_to_inside_ratio"] <= 1.5
+    # a leg that cannot quite reach (the trailing leg on a steep climb) misses by millimetres at most
+    assert max([u["max_gap_m"] for u in m["unreachable"]], default=0.0) <= 0.01
     planes = [parse_footstep(s, i, terrain).slope for i, s in enumerate(steps)]
     np.testing.assert_allclose(planes, np.broadcast_to(grade, (len(steps), 2)), atol=1e-9)
     # every standing foot's heel and toe tip on the plane: none into it, neither lifted off it
