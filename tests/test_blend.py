@@ -141,3 +141,29 @@ def test_clip_bank_samples_like_motion_sample():
         er, eq, _ = m.sample(t)
         np.testing.assert_array_equal(r, er)
         np.testing.assert_array_equal(q, eq)
+
+
+def test_grid_lerp_takes_the_shorter_arc_where_blended_sums_point_apart():
+    """Blended sums of neighbouring grid samples can point apart (q and nearly -q: the same rotation), e.g.
+    where extrapolating weights nearly cancel. The sampler must lerp along the shorter arc, not through the
+    near-zero midpoint. Here every other grid sample of the one example stores its rotation negated."""
+    from engine.timewarp import generic_grid
+
+    sk = Skeleton(("Root", "Tip"), [-1, 0], [[0, 0, 0], [0, 1, 0]])
+    keys = np.array([[0.0, 0.5, 1.0]])
+    generic = generic_grid(3, 8)
+    angle = np.radians(40.0) + 0.1 * generic  # the tip turns slowly about X
+    tip = quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), angle)
+    tip[1::2] *= -1.0
+    poses = np.zeros((generic.size, 1, 11))
+    poses[:, 0, 6] = 1.0  # the root joint: identity
+    poses[:, 0, 7:] = tip
+    arrays = {"samples_per_interval": np.array([8, 8]), "generic": generic, "varying": np.arange(11),
+              "constant": np.arange(0), "poses": poses.astype(np.float32), "common": np.zeros((generic.size, 0))}
+    motion = Motion(sk, 100.0, np.zeros((2, 3)), quat.identity((2, 2)))
+    grid = GenericGrid.from_arrays([motion], keys, arrays)
+    times = 0.25 * (generic[:-1] + generic[1:])  # midway between neighbouring samples (generic g = 2t here)
+    _, rot = grid.blend_steps(np.array([[1.0]])).sample(np.zeros(times.size, int), times)
+    expected = quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(40.0) + 0.1 * 2.0 * times)
+    np.testing.assert_allclose(quat.angle_between(rot[:, 1], expected), 0.0, atol=1e-3)
+    np.testing.assert_allclose(quat.angle_between(rot[:, 0], quat.identity()), 0.0, atol=1e-6)
