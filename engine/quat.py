@@ -86,7 +86,7 @@ def _mul_components(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-SMALL_BATCH = 4096  # quaternions up to which `mul` takes the few-calls path (measured crossover ~5,000)
+SMALL_BATCH = 2048  # quaternions up to which `mul` takes the few-calls path (crossover ~2,000; by 3,000 it is 8x slower)
 _MAJOR, _MINOR = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)  # (i, j) of the 16 products a_i b_j
 _PRODUCT = _mul_components(np.eye(4)[:, None, :], np.eye(4)[None, :, :]).reshape(16, 4)  # e_i·e_j
 
