@@ -234,10 +234,10 @@ def lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     t = np.asarray(t, dtype=float)
     tb = np.where(dot(a, b) < 0.0, -t, t)
-    return normalize(lincomb(a, 1.0 - t, b, tb))
+    return normalize(_lincomb(a, 1.0 - t, b, tb))
 
 
-def lincomb(a: np.ndarray, wa: np.ndarray, b: np.ndarray, wb: np.ndarray) -> np.ndarray:
+def _lincomb(a: np.ndarray, wa: np.ndarray, b: np.ndarray, wb: np.ndarray) -> np.ndarray:
     """wa·a + wb·b (..., k) with weights (...) per row (quaternions or vectors)."""
     shape = _shape(a.shape, b.shape, np.shape(wa) + a.shape[-1:], np.shape(wb) + b.shape[-1:])
     out = np.empty(shape)
@@ -260,7 +260,7 @@ def slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     safe_s = np.where(small, 1.0, s)
     wa = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe_s)
     wb = np.where(small, t, np.sin(t * theta) / safe_s) * sign
-    return normalize(lincomb(a, wa, b, wb))
+    return normalize(_lincomb(a, wa, b, wb))
 
 
 def between(u: np.ndarray, v: np.ndarray) -> np.ndarray:

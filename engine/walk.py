@@ -633,9 +633,9 @@ class WalkSynthesizer:
         row_step = np.concatenate([sidx, np.repeat(np.arange(S), 2)])
         row_time = np.concatenate([local, np.stack([k0, k3], axis=1).ravel()])
         raw_root, raw_rot = np.empty((row_step.size, 3)), np.empty((row_step.size, sk.joint_count, 4))
-        row_foot = np.array([p.foot for p in batch.plans])[row_step]
+        swing_left = np.array([p.foot == "left" for p in batch.plans])  # per step: which foot swings
         for foot, blends in batch.blends.items():
-            rows = np.flatnonzero(row_foot == foot)
+            rows = np.flatnonzero(swing_left[row_step] == (foot == "left"))
             raw_root[rows], raw_rot[rows] = blends.sample(batch.index[row_step[rows]], row_time[rows])
         starts, ends = n + 2 * np.arange(S), n + 2 * np.arange(S) + 1
 
@@ -671,7 +671,6 @@ class WalkSynthesizer:
         raw_fk = legs_transforms(sk, self.legs, raw_root, raw_rot)
         # A standing foot on a slope is tilted onto its footprint's plane (about the ankle): the minimal
         # rotation from +Y to the plane's normal, and the plane's slope, both in the step's own frame.
-        swing_left = np.array([p.foot == "left" for p in batch.plans])
         stance_slope = np.array([f.slope for f in batch.stances])[row_step]  # (rows, 2), world
         slopes = {}
         for foot in FEET:

@@ -25,9 +25,9 @@ from engine.procedural import (
 from service import cli
 from service.commands import walk as walk_command
 
-NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
-LO = np.array([0.3, 0.05, -0.3, -45.0])
-HI = np.array([0.9, 0.35, 0.3, 45.0])
+NAMES = tuple(DEFAULT_GRID)  # the built-in domain: forward, lateral, rise, turn
+LO = np.array([min(DEFAULT_GRID[n]) for n in NAMES])
+HI = np.array([max(DEFAULT_GRID[n]) for n in NAMES])
 PLANTED_MAX_DRIFT = 0.001  # required bounds: stance ankle drift over the flat phase, foot below its ground
 PLANTED_MAX_PENETRATION = 0.001
 FLAT_TOLERANCE_M = 0.002  # a stance foot is flat while its heel and ball are this close to the ground

@@ -13,6 +13,7 @@ from engine.humanoid import HEEL_POINT
 from engine.library import mirror_motion
 from engine.procedural import (
     ANKLE_HEIGHT,
+    DEFAULT_GRID,
     HUMANOID_RIG,
     StepParameterError,
     TYPICAL_PARAMS,
@@ -23,9 +24,9 @@ from engine.procedural import (
     step_transform,
 )
 
-NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
-LO = np.array([0.3, 0.05, -0.3, -45.0])
-HI = np.array([0.9, 0.35, 0.3, 45.0])
+NAMES = tuple(DEFAULT_GRID)  # the built-in domain: forward, lateral, rise, turn
+LO = np.array([min(DEFAULT_GRID[n]) for n in NAMES])
+HI = np.array([max(DEFAULT_GRID[n]) for n in NAMES])
 
 
 def _random_params(count, seed):

@@ -287,6 +287,24 @@ def height_above(points, target, slope):
     return points[..., 1] - target[1] - slope[0] * (points[..., 0] - target[0]) - slope[1] * (points[..., 2] - target[2])
 
 
+def sole_ends_above_planes(walk, library, planes):
+    """Per footstep j (but the last) whose plane is sloped: heights (F, 2) of the standing foot's heel and
+    toe tip above that plane over its mid-stance frames."""
+    geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
+    grot = walk.motion.global_transforms()[0]
+    legs = library_legs(library)
+    out = {}
+    for j, fp in enumerate(walk.footsteps[:-1]):
+        if not np.any(planes[j]):
+            continue
+        frames = mid_stance_frames(walk, j)
+        ankle, pts = (g[frames] for g in geometry[fp["foot"]])
+        leg = legs[fp["foot"]]
+        heel = ankle + quat.mul_vec(grot[frames, leg.ankle], leg.heel_local)
+        out[j] = height_above(np.stack([heel, pts[:, 2]], axis=1), np.array(fp["position"]), planes[j])
+    return out
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_course_with_foot_locking_plants_every_foot(course_walks, library, name):
     walk = course_walks[name, True]
@@ -321,19 +339,10 @@ def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, 
     # the ramp's footprints stand on its 8 % grade; the treads and stones are level (edges are no plane)
     assert max(abs(p[1]) for p in planes) == pytest.approx(0.08, abs=1e-9)
     assert all(np.all(p == 0.0) for name in ("stairs", "stones") for p in footprint_planes(load_course(name)))
-    walk = course_walks["slope", True]
-    geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
-    worst_below = worst_lift = 0.0
-    for j, fp in enumerate(walk.footsteps[:-1]):
-        if not np.any(planes[j]):
-            continue
-        frames = mid_stance_frames(walk, j)
-        ankle, pts = (g[frames] for g in geometry[fp["foot"]])
-        heel = ankle + quat.mul_vec(walk.motion.global_transforms()[0][frames, library.skeleton.index(library.rig[f"{fp['foot']}_ankle"])],
-                                    library_legs(library)[fp["foot"]].heel_local)
-        above = height_above(np.stack([heel, pts[:, 2]], axis=1), np.array(fp["position"]), planes[j])
-        worst_below = max(worst_below, -above.min())  # heel or toe tip into the slope
-        worst_lift = max(worst_lift, above.max())  # the other end off it: the foot is not tilted
+    above = sole_ends_above_planes(course_walks["slope", True], library, planes)
+    assert len(above) >= 8
+    worst_below = max(-a.min() for a in above.values())  # heel or toe tip into the slope
+    worst_lift = max(a.max() for a in above.values())  # the other end off it: the foot is not tilted
     assert worst_below <= 0.002, f"a standing foot {worst_below * 1000:.1f} mm into the slope"
     assert worst_lift <= 0.004, f"a standing foot {worst_lift * 1000:.1f} mm off the slope at heel or toe"
 
@@ -486,12 +495,7 @@ def test_property_random_slopes_keep_standing_feet_on_the_plane(library, seed):
     planes = [parse_footstep(s, i, terrain).slope for i, s in enumerate(steps)]
     np.testing.assert_allclose(planes, np.broadcast_to(grade, (len(steps), 2)), atol=1e-9)
     # every standing foot's heel and toe tip on the plane: none into it, neither lifted off it
-    geometry = {f: foot_geometry(walk.motion, library, f) for f in ("left", "right")}
-    grot = walk.motion.global_transforms()[0]
-    for j, fp in enumerate(walk.footsteps[:-1]):
-        frames = mid_stance_frames(walk, j)
-        ankle, pts = (g[frames] for g in geometry[fp["foot"]])
-        leg = library_legs(library)[fp["foot"]]
-        heel = ankle + quat.mul_vec(grot[frames, leg.ankle], leg.heel_local)
-        above = height_above(np.stack([heel, pts[:, 2]], axis=1), np.array(fp["position"]), planes[j])
-        assert above.min() >= -0.002 and above.max() <= 0.004, (j, above.min(), above.max())
+    above = sole_ends_above_planes(walk, library, planes)
+    assert len(above) == len(steps) - 1
+    for j, a in above.items():
+        assert a.min() >= -0.002 and a.max() <= 0.004, (j, a.min(), a.max())
