@@ -35,6 +35,9 @@ def get_library(
 ) -> tuple[str, Any]:
     library = registry.get(library_id)
     if library is None:
+        failure = registry.failure(library_id)
+        if failure is not None:
+            raise HTTPException(404, f"library {library_id!r} is not served: its folder failed to load ({failure.error})")
         raise HTTPException(404, f"library {library_id!r} not found; known: {sorted(registry.ids())}")
     return library_id, library
 

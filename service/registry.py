@@ -1,9 +1,15 @@
-"""The libraries a running service serves: loaded once at start-up, looked up per request, thread-safe."""
+"""The libraries a running service serves: loaded at start-up and kept in step with the library dir, thread-safe."""
+
+# The library dir is the truth: a folder that appears there (imported by `stopy import`, or by another
+# worker or container sharing the dir) is served on its first lookup, one that disappears stops being
+# served, and one replaced under the same id is reloaded. A folder's identity is its inode and its
+# library.json's modification time, so checking costs a stat or two per lookup.
 
 from __future__ import annotations
 
 import os
 import shutil
+import stat
 import threading
 import uuid
 from dataclasses import dataclass
@@ -54,6 +60,8 @@ class Registry:
         self._libraries: dict[str, Any] = {}
         self._folders: dict[str, Path] = {}
         self._failures: dict[str, LoadFailure] = {}
+        self._stamps: dict[str, tuple | None] = {}  # folder id -> identity of the folder as loaded (or failed)
+        self._load_lock = threading.Lock()  # one folder load at a time (they are rare)
         self._loaded = False
 
     # -- loading -------------------------------------------------------------------------------
@@ -80,19 +88,61 @@ class Registry:
                 self.load_folder(folder)
 
     def load_folder(self, folder: Path) -> Any | None:
-        """Load one library folder and serve it under its folder name; None (and a failure) if it breaks."""
+        """Load one library folder and serve it under its folder name (replacing what was loaded from the
+        same folder before); None (and a failure) if it breaks."""
         folder_id = folder.name
+        stamp = _folder_stamp(folder)
         with self._lock:
-            if folder_id in self._libraries:
+            if folder_id in self._libraries and folder_id not in self._folders:
                 self._fail(folder_id, str(folder), ValueError(f"library id {folder_id!r} is already taken"))
                 return None
         try:
             library = self._folder_loader(folder, Path(self.settings.cache_dir))
         except Exception as error:
+            with self._lock:
+                self._drop(folder_id)
+                self._stamps[folder_id] = stamp
             self._fail(folder_id, str(folder), error)
             return None
         self._put(folder_id, library, folder)
+        with self._lock:
+            self._stamps[folder_id] = stamp
         return library
+
+    def sync(self, library_id: str) -> None:
+        """Bring one folder library in line with the library dir: load it if it appeared or was replaced,
+        stop serving it if it disappeared. The built-in and in-memory libraries are left alone."""
+        if self.is_builtin(library_id) or not _is_folder_name(library_id):
+            return
+        with self._lock:
+            if library_id in self._libraries and library_id not in self._folders:
+                return  # served from memory (Registry.add)
+            known = self._stamps.get(library_id, _UNSEEN)
+        folder = Path(self.settings.library_dir) / library_id
+        if _folder_stamp(folder) == known:
+            return
+        with self._load_lock:
+            stamp = _folder_stamp(folder)
+            with self._lock:
+                if stamp == self._stamps.get(library_id, _UNSEEN):
+                    return  # another thread brought it in line meanwhile
+                if stamp is None:  # deleted elsewhere
+                    self._drop(library_id)
+                    self._failures.pop(library_id, None)
+                    return
+            self.load_folder(folder)
+
+    def refresh(self) -> None:
+        """Sync every folder library, known or new (for listings)."""
+        library_dir = Path(self.settings.library_dir)
+        try:
+            names = {p.name for p in library_dir.iterdir() if _is_folder_name(p.name) and p.is_dir()}
+        except OSError:
+            names = set()
+        with self._lock:
+            known = set(self._stamps)
+        for library_id in sorted(names | known):
+            self.sync(library_id)
 
     def add(self, library_id: str, library: Any) -> None:
         """Serve an in-memory library (not written to the library dir) under `library_id`."""
@@ -105,14 +155,25 @@ class Registry:
                 self._folders[library_id] = folder
             self._failures.pop(library_id, None)
 
+    def _drop(self, library_id: str) -> None:
+        """Forget a folder library (the lock is held)."""
+        self._libraries.pop(library_id, None)
+        self._folders.pop(library_id, None)
+        self._stamps.pop(library_id, None)
+
     def _fail(self, library_id: str, path: str, error: BaseException) -> None:
         with self._lock:
             self._failures[library_id] = LoadFailure(library_id, path, f"{type(error).__name__}: {error}")
 
     # -- lookups -------------------------------------------------------------------------------
     def get(self, library_id: str) -> Any | None:
+        self.sync(library_id)
         with self._lock:
             return self._libraries.get(library_id)
+
+    def failure(self, library_id: str) -> LoadFailure | None:
+        with self._lock:
+            return self._failures.get(library_id)
 
     def ids(self) -> list[str]:
         with self._lock:
@@ -147,7 +208,9 @@ class Registry:
             os.rename(staged, final)
         library = self.load_folder(final)
         if library is None:
-            failure = self._failures.pop(library_id, None)
+            with self._lock:
+                failure = self._failures.pop(library_id, None)
+                self._drop(library_id)
             self._discard(final)
             raise ValueError(failure.error if failure else f"library {library_id!r} did not load")
         return library
@@ -155,8 +218,9 @@ class Registry:
     def remove(self, library_id: str) -> bool:
         """Stop serving an imported library and delete its folder (renamed away first, so it vanishes at once)."""
         with self._lock:
-            folder = self._folders.pop(library_id, None)
-            library = self._libraries.pop(library_id, None)
+            folder = self._folders.get(library_id)
+            library = self._libraries.get(library_id)
+            self._drop(library_id)
             failure = self._failures.pop(library_id, None)
         if folder is None and failure is not None:
             folder = Path(failure.path)
@@ -172,3 +236,26 @@ class Registry:
     @staticmethod
     def discard_staged(staged: Path) -> None:
         shutil.rmtree(staged, ignore_errors=True)
+
+
+_UNSEEN = object()  # a folder id never looked at (unlike None: looked at, and absent)
+
+
+def _is_folder_name(name: str) -> bool:
+    return bool(name) and not name.startswith(".") and "/" not in name and "\\" not in name and name not in ("..",)
+
+
+def _folder_stamp(folder: Path) -> tuple | None:
+    """The identity of a library folder as it is now (None: no such folder)."""
+    try:
+        info = folder.stat()
+    except OSError:
+        return None
+    if not stat.S_ISDIR(info.st_mode):
+        return None
+    try:
+        doc = (folder / "library.json").stat()
+        inner = (doc.st_ino, doc.st_mtime_ns, doc.st_size)
+    except OSError:
+        inner = None
+    return info.st_dev, info.st_ino, inner

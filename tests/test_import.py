@@ -286,22 +286,35 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
         assert not (tmp_path / "libs").exists() or not any((tmp_path / "libs").iterdir())
 
 
-def test_cli_import_writes_a_loadable_library(cmu_files, tmp_path, monkeypatch, capsys):
-    r = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert "steps found" in r.stdout and "accepted" in r.stdout
-    assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]
-    lib = Library.load(tmp_path / "libs" / "walk35", cache_dir=tmp_path / "cache")
-    assert {e.foot for e in lib.examples} == {"left", "right"}
-    assert json.loads((tmp_path / "libs" / "walk35" / "import_summary.json").read_text())["steps_accepted"] >= 4
-    from service.cli import main
+def test_cli_import_writes_a_loadable_library_that_a_running_service_serves(cmu_files, tmp_path, monkeypatch, capsys,
+                                                                            default_library):
+    from fastapi.testclient import TestClient
 
-    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
-    monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
-    assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35"]) == 2
-    assert "already exists" in capsys.readouterr().err
-    assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35", "--replace"]) == 0
-    assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]  # no temporary folders left
+    from service_support import make_app, make_settings, straight_course
+
+    settings = make_settings(tmp_path, library_dir=tmp_path / "libs", cache_dir=tmp_path / "cache")
+    with TestClient(make_app(settings, default_library)) as client:  # started before the import
+        assert client.get("/v1/libraries/walk35").status_code == 404
+        r = run_cli([str(CMU_DIR / "35_01.bvh"), "--id", "walk35"], tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "steps found" in r.stdout and "accepted" in r.stdout
+        assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]
+        lib = Library.load(tmp_path / "libs" / "walk35", cache_dir=tmp_path / "cache")
+        assert {e.foot for e in lib.examples} == {"left", "right"}
+        assert json.loads((tmp_path / "libs" / "walk35" / "import_summary.json").read_text())["steps_accepted"] >= 4
+        served = client.get("/v1/libraries/walk35")  # no restart
+        assert served.status_code == 200 and served.json()["example_count"] == len(lib.examples)
+        walk = client.post("/v1/libraries/walk35/walk", json={"footsteps": straight_course(5, stride_m=0.72)})
+        assert walk.status_code == 200, walk.text
+        from service.cli import main
+
+        monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+        monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
+        assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35"]) == 2
+        assert "already exists" in capsys.readouterr().err
+        assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35", "--replace"]) == 0
+        assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]  # no temporary folders left
+        assert client.get("/v1/libraries/walk35").status_code == 200  # the replacement, reloaded
 
 
 def test_renamed_rig_imports_the_same_steps(cmu_files):

@@ -1,7 +1,9 @@
-"""Library import and delete (bearer key, atomic writes) and a registry that survives broken library folders."""
+"""Library import and delete (bearer key, atomic writes), a registry that survives broken library folders and
+follows the library dir (imports and deletes by other workers or processes)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -31,6 +33,27 @@ def saved_library_files(tmp_path_factory) -> list[tuple[str, bytes]]:
     build(root / "cache", grid=SMALL_GRID).save(root / "lib")
     folder = root / "lib"
     return [(str(p.relative_to(folder)), p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()]
+
+
+@pytest.fixture(scope="session")
+def other_library_files(tmp_path_factory) -> list[tuple[str, bytes]]:
+    """Another small library (more examples than `saved_library_files`), same form."""
+    from engine.procedural import default_library as build
+
+    root = tmp_path_factory.mktemp("other")
+    build(root / "cache", grid={**SMALL_GRID, "forward_m": (0.4, 0.6, 0.8)}).save(root / "lib")
+    folder = root / "lib"
+    return [(str(p.relative_to(folder)), p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()]
+
+
+def write_folder(folder: Path, files) -> None:
+    for name, content in files:
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_bytes(content)
+
+
+def served_ids(client) -> list[str]:
+    return [s["id"] for s in client.get("/v1/libraries").json()["libraries"]]
 
 
 def upload(client, library_id, files, headers=AUTH, **fields):
@@ -181,3 +204,54 @@ def test_capture_that_is_not_walking_is_refused(fresh, cmu_files):
     unknown_joint = upload(client, "nope", [("35_01.bvh", clip.encode())], mapping='{"hips": "NoSuchJoint"}')
     assert unknown_joint.status_code == 422 and "NoSuchJoint" in unknown_joint.json()["detail"][0]["message"]
     assert visible_entries(settings.library_dir) == []
+
+
+def test_workers_sharing_a_library_dir_serve_each_others_imports_and_deletes(
+        tmp_path, default_library, saved_library_files, other_library_files):
+    settings = make_settings(tmp_path)
+    with TestClient(make_app(settings, default_library)) as a, TestClient(make_app(settings, default_library)) as b:
+        assert b.get("/v1/libraries/shared").status_code == 404
+        imported = upload(a, "shared", saved_library_files)
+        assert imported.status_code == 201, imported.text
+        detail = b.get("/v1/libraries/shared")
+        assert detail.status_code == 200 and detail.json()["example_count"] == imported.json()["example_count"]
+        assert "shared" in served_ids(b)
+        assert b.post("/v1/libraries/shared/walk", json={"footsteps": straight_course(4)}).status_code == 200
+        assert upload(b, "shared", saved_library_files).status_code == 409  # the id is taken, wherever it came from
+
+        assert a.delete("/v1/libraries/shared", headers=AUTH).status_code == 204
+        assert b.get("/v1/libraries/shared").status_code == 404
+        assert "shared" not in served_ids(b)
+
+        # the same id imported again elsewhere, with other content: reloaded, not the copy seen before
+        again = upload(b, "shared", other_library_files)
+        assert again.status_code == 201, again.text
+        assert again.json()["example_count"] != imported.json()["example_count"]
+        assert a.get("/v1/libraries/shared").json()["example_count"] == again.json()["example_count"]
+        assert a.delete("/v1/libraries/shared", headers=AUTH).status_code == 204
+        assert visible_entries(settings.library_dir) == []
+
+
+def test_a_folder_written_into_the_library_dir_is_served_without_restart(fresh, saved_library_files):
+    client, settings = fresh
+    staged = settings.library_dir.parent / "staged"
+    write_folder(staged, saved_library_files)
+    settings.library_dir.mkdir(parents=True, exist_ok=True)
+    os.rename(staged, settings.library_dir / "late")  # as `stopy import` publishes
+    assert client.get("/v1/libraries/late").status_code == 200
+    assert client.post("/v1/libraries/late/walk", json={"footsteps": straight_course(3)}).status_code == 200
+
+    bad = settings.library_dir / "bad"
+    bad.mkdir()
+    (bad / "library.json").write_text("{ half a library")
+    missing = client.get("/v1/libraries/bad")
+    assert missing.status_code == 404 and "failed to load" in missing.json()["detail"]
+    assert "bad" not in served_ids(client)
+    assert [f["id"] for f in client.get("/health").json()["failed"]] == ["bad"]
+
+    write_folder(staged, saved_library_files)  # replaced by a good library under the same id
+    os.rename(bad, settings.library_dir.parent / "trash")
+    os.rename(staged, bad)
+    assert client.get("/v1/libraries/bad").status_code == 200
+    assert client.get("/health").json()["failed"] == []
+    assert sorted(served_ids(client)) == ["bad", "default", "late"]

@@ -23,6 +23,7 @@ router = APIRouter(prefix="/v1/libraries", tags=["libraries"])
 
 @router.get("", response_model=LibraryList, response_class=ORJSONResponse, summary="List libraries")
 def list_libraries(registry: RegistryDep) -> ORJSONResponse:
+    registry.refresh()  # libraries imported or deleted elsewhere (CLI, other workers) since the last look
     summaries = [payloads.library_summary(library_id, lib) for library_id, lib in sorted(registry.items())]
     return ORJSONResponse({"libraries": summaries})
 
