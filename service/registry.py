@@ -119,8 +119,9 @@ class Registry:
                 return  # served from memory (Registry.add)
             known = self._stamps.get(library_id, _UNSEEN)
         folder = Path(self.settings.library_dir) / library_id
-        if _folder_stamp(folder) == known:
-            return
+        stamp = _folder_stamp(folder)
+        if stamp == known or (stamp is None and known is _UNSEEN):
+            return  # unchanged, or an id that never had a folder
         with self._load_lock:
             stamp = _folder_stamp(folder)
             with self._lock:
