@@ -21,6 +21,7 @@ from .skeleton import POSITION_CHANNELS, Skeleton
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
+MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
 
 
 class BVHError(ValueError):
@@ -190,7 +191,9 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         expect("OFFSET", context)
         return [_number(take(), f"OFFSET {axis} {context}", motion_line) for axis in "xyz"]
 
-    def joint(parent: int, line: int) -> None:
+    def joint(parent: int, line: int, depth: int) -> None:
+        if depth > MAX_DEPTH:
+            raise BVHError(line, f"joints nested more than {MAX_DEPTH} deep")
         name_tok = take()
         if name_tok is None or not name_tok[0] or name_tok[0] in "{}":
             raise BVHError(line, "joint without a name")
@@ -234,7 +237,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
             if word == "}":
                 return
             if word == "JOINT":
-                joint(index, tok[1])
+                joint(index, tok[1], depth + 1)
             elif word == "END":
                 site = take()
                 if site is None or site[0].upper() != "SITE":
@@ -261,7 +264,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         raise BVHError(motion_line, f"no ROOT joint before {end}")
     if first[0] != "ROOT":
         raise BVHError(first[1], f"expected ROOT, found {first[0]!r}")
-    joint(-1, first[1])
+    joint(-1, first[1], 1)
     extra = take()
     if extra is not None:
         if extra[0] == "}":

@@ -369,11 +369,11 @@ class Library:
 
         folder = Path(folder)
         (folder / "clips").mkdir(parents=True, exist_ok=True)
-        entries = []
+        entries, taken = [], set()
         for e in self.examples:
             if e.mirror_of is not None:
                 continue
-            clip = f"clips/{_safe_name(e.name)}.bvh"
+            clip = f"clips/{_clip_stem(e.name, taken)}.bvh"
             write_bvh(e.motion, folder / clip, precision=SAVE_PRECISION)
             entries.append({
                 "name": e.name, "foot": e.foot, "clip": clip,
@@ -604,5 +604,11 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
         raise
 
 
-def _safe_name(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "clip"
+def _clip_stem(name: str, taken: set[str]) -> str:
+    """A file name for an example's clip: its name made safe, shortened and made unique by a hash of the
+    name where needed (names that differ only in unsafe characters or case must not share a file)."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "clip"
+    if len(stem) > 100 or stem.lower() in taken:
+        stem = f"{stem[:100]}-{hashlib.sha256(name.encode()).hexdigest()[:12]}"
+    taken.add(stem.lower())
+    return stem

@@ -355,6 +355,28 @@ def test_errors_in_memory_text_count_lines_across_line_endings():
         assert info.value.line == 34
 
 
+def chain_bvh(depth: int) -> tuple[str, list[str]]:
+    """A BVH whose joints nest `depth` deep (one chain), one frame of zeros."""
+    lines = ["HIERARCHY", "ROOT J0", "{", "OFFSET 0 0 0", "CHANNELS 3 Xposition Yposition Zposition"]
+    for i in range(1, depth):
+        lines += [f"JOINT J{i}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * depth
+    lines += ["MOTION", "Frames: 1", "Frame Time: 0.0333333", " ".join(["0"] * (3 * depth))]
+    return "\n".join(lines) + "\n", lines
+
+
+def test_joints_nested_too_deep_are_an_error_at_their_line_not_a_crash():
+    from engine.bvh import MAX_DEPTH
+
+    text, _ = chain_bvh(MAX_DEPTH)
+    assert parse_bvh(text).skeleton.joint_count == MAX_DEPTH
+    text, lines = chain_bvh(5000)  # far beyond Python's recursion limit
+    with pytest.raises(BVHError) as info:
+        parse_bvh(text)
+    assert info.value.line == lines.index(f"JOINT J{MAX_DEPTH}") + 1
+    assert info.value.reason == f"joints nested more than {MAX_DEPTH} deep"
+
+
 # ---------------------------------------------------------------------------- units
 
 

@@ -208,6 +208,21 @@ def test_mirrored_grid_equals_a_resampled_one():
         np.testing.assert_allclose(a, b, atol=1e-12)
 
 
+def test_examples_whose_names_sanitise_alike_or_run_long_keep_their_own_clips(tmp_path):
+    ex = reach_examples(3)[:4]
+    names = ["step 1", "step_1", "Step_1", "x" * 300]
+    for e, name in zip(ex, names):
+        e.name = name
+    lib = Library.build("reach", "Reach", arm_skeleton(), ex, REACH_PARAMETERS, mirror=False)
+    folder = lib.save(tmp_path / "reach")
+    clips = sorted(p.name for p in (folder / "clips").glob("*.bvh"))
+    assert len(clips) == 4 and max(len(c) for c in clips) <= 120
+    loaded = Library.load(folder)
+    for name, e in zip(names, ex):
+        mine = next(m for m in loaded.examples if m.name == name)
+        np.testing.assert_allclose(mine.motion.rotations, e.motion.rotations, atol=1e-5)
+
+
 def test_a_saved_library_loads_with_its_fit_from_the_cache(tmp_path, monkeypatch):
     # The fit cached when a library is built (e.g. by an import) is found again when the saved folder loads.
     cache = tmp_path / "cache"

@@ -119,6 +119,15 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     mapping = upload(client, "ok", saved_library_files, mapping="[1, 2]")
     assert mapping.status_code == 422 and mapping.json()["detail"][0]["field"] == "mapping"
     assert upload(client, "ok", saved_library_files, scale="-1").status_code == 422
+    deep = upload(client, "ok", saved_library_files, mapping="[" * 100_000 + "]" * 100_000)
+    assert deep.status_code == 422 and deep.json()["detail"][0]["field"] == "mapping"
+    long_name = upload(client, "ok", [("x" * 300 + ".json", b"{}")])
+    assert long_name.status_code == 422 and "too long" in long_name.json()["detail"][0]["message"]
+    clash = upload(client, "ok", [("a", b"{}"), ("a/b.json", b"{}")])  # a file where a folder must go
+    assert clash.status_code == 422 and clash.json()["detail"][0]["field"] == "files[1]"
+    nested = "HIERARCHY\nROOT J0\n{\nOFFSET 0 0 0\n" + "".join(f"JOINT J{i}\n{{\nOFFSET 0 1 0\n" for i in range(1, 2000))
+    too_deep = upload(client, "ok", [("deep.bvh", nested.encode())])
+    assert too_deep.status_code == 422 and "nested" in too_deep.json()["detail"][0]["message"]
     assert visible_entries(settings.library_dir) == []
 
 

@@ -98,6 +98,8 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
         roles = json.loads(mapping)
     except json.JSONDecodeError as error:
         raise invalid("mapping", f"not JSON: {error}") from error
+    except RecursionError as error:
+        raise invalid("mapping", "nested too deeply: expected an object of role -> joint name strings") from error
     if not isinstance(roles, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in roles.items()):
         raise invalid("mapping", "must be a JSON object of role -> joint name strings")
     return roles
@@ -113,8 +115,11 @@ def _build_library(
         return _import_bvh(registry, staged, library_id, uploads, scale, roles)
     for index, (name, content) in enumerate(uploads):
         target = _safe_relative(name, index)
-        (staged / target).parent.mkdir(parents=True, exist_ok=True)
-        (staged / target).write_bytes(content)
+        try:
+            (staged / target).parent.mkdir(parents=True, exist_ok=True)
+            (staged / target).write_bytes(content)
+        except OSError as error:  # e.g. "a" and "a/b" both uploaded, or a name the file system refuses
+            raise invalid(f"files[{index}]", f"file name {name!r} cannot be stored: {error.strerror or error}") from error
     return None
 
 
@@ -135,10 +140,17 @@ def _import_bvh(registry, staged, library_id, uploads, scale, roles) -> dict[str
     return summary
 
 
+MAX_NAME_BYTES = 255  # per path component, as most file systems allow
+
+
 def _safe_relative(name: str, index: int) -> PurePosixPath:
     path = PurePosixPath(name.replace("\\", "/"))
     if not name or path.is_absolute() or ".." in path.parts or any(p.startswith(".") for p in path.parts):
         raise invalid(f"files[{index}]", f"file name {name!r} must be a relative path inside the library")
+    if len(path.parts) > 8 or any(len(p.encode()) > MAX_NAME_BYTES for p in path.parts):
+        shown = name if len(name) <= 80 else name[:80] + "..."
+        raise invalid(f"files[{index}]", f"file name {shown!r} is too long (at most 8 folders deep, "
+                                         f"{MAX_NAME_BYTES} bytes a part)")
     return path
 
 
