@@ -22,6 +22,7 @@ ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
+MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
 
 
 class BVHError(ValueError):
@@ -104,6 +105,7 @@ def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
     tokens: list[tuple[str, int]] = []  # (token, 1-based line)
     motion_index = None
     started = False
+    joints = 0
     for i, line in enumerate(lines):
         words = line.split()
         if not words:
@@ -121,6 +123,9 @@ def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
             motion_index = i
             break
         if head in ("ROOT", "JOINT"):
+            joints += 1
+            if joints > MAX_JOINTS:  # before tokenising the rest of a huge hierarchy
+                raise BVHError(i + 1, f"more than {MAX_JOINTS} joints")
             # Joint names may contain spaces ('Bip01 L Thigh'): the name is the rest of the line.
             name = line.strip()[len(words[0]) :].strip()
             brace = name.endswith("{")
@@ -166,6 +171,7 @@ def _number(tok: tuple[str, int] | None, what: str, end_line: int) -> float:
 def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -> Skeleton:
     """Recursive descent over the hierarchy tokens; `motion_line`/`end` locate where the hierarchy stops."""
     names: list[str] = []
+    seen: set[str] = set()
     parents: list[int] = []
     offsets: list[list[float]] = []
     channels: list[tuple[str, ...]] = []
@@ -198,8 +204,11 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         if name_tok is None or not name_tok[0] or name_tok[0] in "{}":
             raise BVHError(line, "joint without a name")
         name = name_tok[0]
-        if name in names:
+        if name in seen:
             raise BVHError(line, f"duplicate joint name {name!r}")
+        if len(names) >= MAX_JOINTS:
+            raise BVHError(line, f"more than {MAX_JOINTS} joints")
+        seen.add(name)
         context = f"in joint {name!r}"
         expect("{", context)
         index = len(names)

@@ -365,12 +365,25 @@ def chain_bvh(depth: int) -> tuple[str, list[str]]:
     return "\n".join(lines) + "\n", lines
 
 
+def test_too_many_joints_are_an_error_at_their_line():
+    from engine.bvh import MAX_JOINTS
+
+    lines = ["HIERARCHY", "ROOT J0", "{", "OFFSET 0 0 0", "CHANNELS 3 Xposition Yposition Zposition"]
+    for i in range(1, 3 * MAX_JOINTS):
+        lines += [f"JOINT J{i}", "{", "OFFSET 0 1 0", "End Site", "{", "OFFSET 0 1 0", "}", "}"]
+    lines += ["}", "MOTION", "Frames: 1", "Frame Time: 0.0333333", "0 0 0"]
+    with pytest.raises(BVHError) as info:
+        parse_bvh("\n".join(lines) + "\n")
+    assert info.value.line == lines.index(f"JOINT J{MAX_JOINTS}") + 1
+    assert info.value.reason == f"more than {MAX_JOINTS} joints"
+
+
 def test_joints_nested_too_deep_are_an_error_at_their_line_not_a_crash():
     from engine.bvh import MAX_DEPTH
 
     text, _ = chain_bvh(MAX_DEPTH)
     assert parse_bvh(text).skeleton.joint_count == MAX_DEPTH
-    text, lines = chain_bvh(5000)  # far beyond Python's recursion limit
+    text, lines = chain_bvh(1500)  # beyond Python's recursion limit, within MAX_JOINTS
     with pytest.raises(BVHError) as info:
         parse_bvh(text)
     assert info.value.line == lines.index(f"JOINT J{MAX_DEPTH}") + 1
