@@ -7,6 +7,7 @@ from collections.abc import Mapping
 import numpy as np
 
 MAX_SAMPLES = 1_000_000  # a 1000 x 1000 grid; larger fields are refused rather than slowly parsed
+MAX_ABS_M = 1e6  # heights, the origin and the cell size beyond this many metres are refused (no walk needs them)
 # A foot's support plane is read from the ground under its sole: heel, middle and toe along the heading
 # (metres ahead of the ankle's ground point) and both sides of the middle. Ground that bends by more than
 # PLANAR_TOLERANCE_M across the sole (a step's edge, a stone's rim) is no plane: the foot stays level.
@@ -47,6 +48,12 @@ class Terrain:
             raise TerrainError("heightfield", "origin must be finite and cell_m positive")
         if not np.all(np.isfinite(self.heights)):
             raise TerrainError("heightfield.heights", "must be finite")
+        too_far = np.argwhere(np.abs(self.heights) > MAX_ABS_M)
+        if len(too_far):
+            k, i = too_far[0]
+            raise TerrainError(f"heightfield.heights[{k}][{i}]", f"must lie within ±{MAX_ABS_M:g} m, got {self.heights[k, i]:g}")
+        if np.any(np.abs(self.origin) > MAX_ABS_M) or self.cell_m > MAX_ABS_M:
+            raise TerrainError("heightfield", f"origin and cell_m must lie within ±{MAX_ABS_M:g} m")
 
     @classmethod
     def flat(cls, height: float = 0.0) -> Terrain:

@@ -127,6 +127,10 @@ def test_walk_validation_errors_name_the_field(client):
             "footsteps": course,
             "terrain": {"heightfield": {"origin": [0, 0], "cell_m": 0.5, "heights": [[0, 0], [0]]}},
         },
+        "terrain.heightfield.heights[0][0]": {  # finite, but a walk over it would overflow
+            "footsteps": course,
+            "terrain": {"heightfield": {"origin": [0, 0], "cell_m": 1, "heights": [[1e308]]}},
+        },
     }
     for field, body in cases.items():
         response = client.post(WALK, json=body)

@@ -70,6 +70,8 @@ def test_height_at_points_and_round_trip_through_spec():
         (spec([[0.0, 1.0], [2.0, float("inf")]]), "heightfield.heights[1][1]"),
         (spec([[0.0, "x"]]), "heightfield.heights[0][1]"),
         (spec([[0.0], 5]), "heightfield.heights[1]"),
+        (spec([[0.0, 1.0], [1e308, 0.0]]), "heightfield.heights[1][0]"),  # finite, but overflows a walk
+        (spec([[0.0]], cell=1e300), "heightfield"),
         ("flat", "heightfield"),
     ],
 )
