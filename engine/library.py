@@ -211,6 +211,7 @@ class Library:
         lib.ankle_height = None if ankle_height is None else float(ankle_height)
         examples = list(examples)
         _validate(skeleton, examples, lib.parameters)
+        _validate_settings(examples[0].motion.skeleton, lib.rig, fps, lib.ankle_height)
         # Fit and hash the examples exactly as `save` writes them, so a saved library loads with the same
         # content hash and finds its fit in the cache.
         examples = [e if e.mirror_of is not None else _as_saved(e) for e in examples]
@@ -602,6 +603,17 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_height: float | None) -> None:
+    """The rig names joints of the skeleton; fps and ankle height, when given, are sane positive numbers."""
+    for role, joint in rig.items():
+        if not isinstance(joint, str) or joint not in skeleton.names:
+            raise LibraryError(f"rig role {role!r} names joint {joint!r}, which the skeleton lacks")
+    if fps is not None and not (isinstance(fps, (int, float)) and np.isfinite(fps) and 0 < fps <= 10_000):
+        raise LibraryError(f"fps must be a number of frames per second in (0, 10000], got {fps!r}")
+    if ankle_height is not None and not (np.isfinite(ankle_height) and 0 < ankle_height < 10.0):
+        raise LibraryError(f"ankle_height must be a positive height in metres below 10, got {ankle_height!r}")
 
 
 def _clip_stem(name: str, taken: set[str]) -> str:

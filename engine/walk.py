@@ -40,7 +40,7 @@ from . import quat
 from .easing import smoothstep
 from .footlock import (FootTarget, Leg, chain_transforms, foot_points, legs_transforms, lock_legs, make_legs, smooth_lift,
                        smooth_lift_segments)
-from .gait import FEET, STEP_PARAMETERS, other_foot, step_parameters
+from .gait import FEET, STEP_PARAMETERS, RigError, other_foot, rig_indices, step_parameters
 from .gait import wrap_angle as gait_wrap
 from .kinematics import rotate_fixed
 from .motion import Motion
@@ -300,6 +300,10 @@ def library_legs(library) -> dict[str, Leg]:
         pass
     if getattr(library, "ankle_height", None) is None:
         raise ValueError("the library has no ankle height: walks need one")
+    try:  # every joint a leg needs, named by the rig and present in the skeleton
+        rig_indices(library.skeleton, library.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")])
+    except RigError as e:
+        raise ValueError(f"the library cannot walk: {e}") from None
     typical = {spec.name: spec.typical for spec in library.parameters}
     flat, samples = {}, []
     for swing in FEET:

@@ -264,3 +264,26 @@ def test_a_folder_written_into_the_library_dir_is_served_without_restart(fresh, 
     assert client.get("/v1/libraries/bad").status_code == 200
     assert client.get("/health").json()["failed"] == []
     assert sorted(served_ids(client)) == ["bad", "default", "late"]
+
+
+def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_cannot_walk(fresh, saved_library_files):
+    import json
+
+    client, settings = fresh
+
+    def with_doc(change):
+        doc = json.loads(dict(saved_library_files)["library.json"])
+        change(doc)
+        return [(n, json.dumps(doc).encode() if n == "library.json" else c) for n, c in saved_library_files]
+
+    for key, value, needle in (("ankle_height", float("nan"), "ankle_height"), ("fps", float("nan"), "fps"),
+                               ("fps", -5, "fps"), ("rig", {"left_ankle": "NoSuchJoint"}, "NoSuchJoint")):
+        response = upload(client, "odd", with_doc(lambda d: d.update({key: value})))
+        assert response.status_code == 422, (key, value, response.text)
+        assert needle in response.json()["detail"][0]["message"], response.json()
+    assert visible_entries(settings.library_dir) == []
+
+    legless = upload(client, "legless", with_doc(lambda d: d.pop("rig")))
+    assert legless.status_code == 201, legless.text
+    walk = client.post("/v1/libraries/legless/walk", json={"footsteps": straight_course(3)})
+    assert walk.status_code == 422 and "cannot walk" in walk.text and "left_hip" in walk.text, walk.text
