@@ -208,6 +208,22 @@ def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
     return out
 
 
+def _too_many_frames(footstep: int | None, frames: int, fps: float, max_frames: int) -> dict:
+    return _error(footstep, "footsteps", f"the walk would have {frames} frames at {fps:g} fps, more than the "
+                                         f"{max_frames} allowed: send fewer footsteps or ask for a lower fps")
+
+
+def planned_frame_count(library, plans: Sequence[StepPlan], fps: float) -> int:
+    """Frames of the walk made of `plans` (the closing frame included), from the blends' keytimes alone."""
+    total = 0.0
+    for foot in FEET:
+        mine = [p.params for p in plans if p.foot == foot]
+        if mine:
+            keys = library.blend_steps(mine, foot).keytimes
+            total += float(np.sum(keys[:, -1] - keys[:, 0]))
+    return int(np.ceil(total * fps - 1e-9)) + 1
+
+
 def _clamp_error(library, plan: StepPlan) -> dict:
     parts = []
     for spec in library.parameters:
@@ -428,7 +444,7 @@ class WalkSynthesizer:
     """
 
     def __init__(self, library, *, fps: float = 60.0, foot_locking: bool = True, strict: bool = False,
-                 terrain=None, blend_window_s: float = BLEND_WINDOW_S):
+                 terrain=None, blend_window_s: float = BLEND_WINDOW_S, max_frames: int | None = None):
         errors = []
         try:
             self.terrain = Terrain.from_spec(terrain)
@@ -444,6 +460,7 @@ class WalkSynthesizer:
         self.foot_locking = bool(foot_locking)
         self.strict = bool(strict)
         self.blend_window_s = float(blend_window_s)
+        self.max_frames = None if max_frames is None else int(max_frames)  # a bound on the answer's size
         self.legs = library_legs(library)
         self.limits = hard_limits(library)
         self.footsteps: list[Footstep] = []
@@ -488,12 +505,17 @@ class WalkSynthesizer:
         """Append footsteps already checked by `validate_walk` (plans: one per footstep after the first of
         the walk) and synthesise their steps together; one chunk per step. `last` closes the walk."""
         footsteps = list(footsteps)
+        known = len(self.footsteps)
         if not self.footsteps:
             self.footsteps.append(footsteps.pop(0))
         self.footsteps.extend(footsteps)
         if not plans:
             return []
-        return self._synthesize(list(plans), last)
+        try:
+            return self._synthesize(list(plans), last)
+        except WalkError:
+            del self.footsteps[known:]  # refused (too many frames): the walk stays as it was
+            raise
 
     def finish(self) -> WalkChunk:
         """Close the walk: the frame on the last heel strike (if not yet sent) and the metrics."""
@@ -550,6 +572,9 @@ class WalkSynthesizer:
         firsts = np.concatenate([[self.frame_count], stops[:-1]])
         if last:
             stops[-1] += 1  # the closing frame: heel strike on the last footprint (held if between frames)
+        if self.max_frames is not None and stops[-1] + (not last) > self.max_frames:
+            s = int(np.argmax(stops + (not last) > self.max_frames))
+            raise WalkError([_too_many_frames(plans[s].footstep, int(stops[-1] + (not last)), self.fps, self.max_frames)])
         batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops)
         state = (self._end_pose, dict(self._foot_end), self._drop_end, dict(self._land_end))
         root_out, rot_out, info, ends = self._frames(batch, state)
@@ -1094,6 +1119,11 @@ class WalkStream(Iterator[WalkChunk]):
             parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
             self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
                                                terrain=terrain, **options)
+            limit = self.synthesizer.max_frames
+            if limit is not None:  # refused before any frame is made (a stream must not break off)
+                frames = planned_frame_count(library, plans, fps)
+                if frames > limit:
+                    raise WalkError([_too_many_frames(None, frames, fps, limit)])
             self._chunks = self._planned(parsed, plans, 1 if first_chunk_soon else BATCH_STEPS)
         else:
             self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,

@@ -23,6 +23,9 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(4_000_000, ge=1024, description="Largest JSON request body.")
     max_upload_bytes: int = Field(64_000_000, ge=1024, description="Largest multipart import body.")
     max_terrain_cells: int = Field(1_000_000, ge=1, description="Most heightfield samples in one terrain.")
+    max_frames: int = Field(
+        60_000, ge=2, description="Most frames in one walk (bounds the answer: about 100 MB of JSON at 25 joints)."
+    )
     max_parallel_synthesis: int = Field(
         0, ge=0, description="Walks/steps synthesised at once (CPU-bound under the GIL); 0 = one per CPU core."
     )

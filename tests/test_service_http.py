@@ -274,3 +274,32 @@ def test_step_as_ndjson(client):
     assert lines[0]["type"] == "header" and lines[-1]["type"] == "end"
     np.testing.assert_allclose([f["rotations"] for f in lines[1:-1]], body["rotations"], atol=1e-12)
     assert lines[-1]["steps"] == body["steps"]
+
+
+def test_a_walk_longer_than_max_frames_is_refused_before_any_frame(tmp_path, default_library):
+    from fastapi.testclient import TestClient
+
+    from service_support import make_app, make_settings
+
+    settings = make_settings(tmp_path, max_frames=300)
+    course = straight_course(12)
+    with TestClient(make_app(settings, default_library)) as small:
+        fits = small.post(WALK, json={"footsteps": course[:6], "fps": 60})
+        assert fits.status_code == 200 and fits.json()["frame_count"] <= 300
+        for fmt in ("json", "ndjson", "bvh"):
+            refused = small.post(WALK, json={"footsteps": course, "fps": 60, "format": fmt})
+            assert refused.status_code == 422, (fmt, refused.text)
+            item = refused.json()["detail"][0]
+            assert item["field"] == "footsteps" and "300" in item["message"] and "lower fps" in item["message"]
+        with small.websocket_connect("/v1/libraries/default/live") as ws:
+            ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
+            assert [ws.receive_json()["type"] for _ in range(2)] == ["header", "step"]
+            kinds = []
+            for footstep in course[2:]:
+                ws.send_json({"type": "footstep", "footstep": footstep})
+                kinds.append(ws.receive_json()["type"])
+            refused = kinds.index("error")  # once the walk would pass 300 frames; the walk stays usable
+            assert refused > 0 and set(kinds[:refused]) == {"step"}
+            ws.send_json({"type": "end"})
+            end = ws.receive_json()
+            assert end["type"] == "end" and end["metrics"]["frame_count"] <= 300

@@ -37,9 +37,10 @@ def step_message(chunk: WalkChunk) -> dict[str, Any]:
 class LiveWalk:
     """One live walk: the engine's causal synthesiser, fed a footstep at a time (a bad one changes nothing)."""
 
-    def __init__(self, library: Any, start: LiveStart) -> None:
+    def __init__(self, library: Any, start: LiveStart, max_frames: int | None = None) -> None:
         terrain = start.terrain.model_dump() if start.terrain is not None else None
-        self.synthesizer = WalkSynthesizer(library, fps=start.fps, foot_locking=start.foot_locking, terrain=terrain)
+        self.synthesizer = WalkSynthesizer(library, fps=start.fps, foot_locking=start.foot_locking, terrain=terrain,
+                                           max_frames=max_frames)
         self.first_steps = [c for c in (self.synthesizer.add(f.model_dump()) for f in start.footsteps) if c is not None]
 
     @property
@@ -115,7 +116,7 @@ async def live(websocket: WebSocket, id: str) -> None:
                     if not settings.fps_min <= body.fps <= settings.fps_max:
                         raise WalkError([{"footstep": None, "field": "fps",
                                           "message": f"must be between {settings.fps_min} and {settings.fps_max}"}])
-                    session = await run_in_threadpool(LiveWalk, library, body)
+                    session = await run_in_threadpool(LiveWalk, library, body, settings.max_frames)
                     header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
                               "fps": float(body.fps)}
                     await websocket.send_text(dumps(header).decode())
