@@ -331,6 +331,11 @@ class Library:
             return exact_step(self.skeleton, interp.clips, interp.keytimes, w)
         return interp.fast.step(p)
 
+    def step_keytimes(self, params: Sequence[Mapping[str, float]], foot: str) -> np.ndarray:
+        """Keytimes (S, K) of the blended steps for several parameter sets, without blending any pose."""
+        interp = self._interp(foot)
+        return interp.weights(np.stack([self.vector(p) for p in params])) @ interp.keytimes
+
     def blend_steps(self, params: Sequence[Mapping[str, float]], foot: str) -> StepBlends:
         """The blended steps of `foot` for several parameter sets at once (the walk's fast path)."""
         return self._interp(foot).fast.steps(np.stack([self.vector(p) for p in params]))

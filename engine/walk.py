@@ -219,7 +219,8 @@ def planned_frame_count(library, plans: Sequence[StepPlan], fps: float) -> int:
     for foot in FEET:
         mine = [p.params for p in plans if p.foot == foot]
         if mine:
-            keys = library.blend_steps(mine, foot).keytimes
+            keys = library.step_keytimes(mine, foot) if hasattr(library, "step_keytimes") else \
+                library.blend_steps(mine, foot).keytimes
             total += float(np.sum(keys[:, -1] - keys[:, 0]))
     return int(np.ceil(total * fps - 1e-9)) + 1
 
