@@ -243,14 +243,14 @@ _UNSEEN = object()  # a folder id never looked at (unlike None: looked at, and a
 
 
 def _is_folder_name(name: str) -> bool:
-    return bool(name) and not name.startswith(".") and "/" not in name and "\\" not in name and name not in ("..",)
+    return bool(name) and not name.startswith(".") and not any(c in name for c in "/\\\0")
 
 
 def _folder_stamp(folder: Path) -> tuple | None:
     """The identity of a library folder as it is now (None: no such folder)."""
     try:
         info = folder.stat()
-    except OSError:
+    except (OSError, ValueError):  # ValueError: a name the file system cannot hold (a NUL byte)
         return None
     if not stat.S_ISDIR(info.st_mode):
         return None

@@ -60,6 +60,9 @@ def test_unknown_library_is_404_naming_it(client):
         response = client.request(method, path, json=body)
         assert response.status_code == 404, (path, response.text)
         assert "nosuch" in response.json()["detail"]
+    for odd in ("%00", "a%00b", "%2e%2e", "..%5c..", "default%00"):  # no folder can hold these: unknown too
+        response = client.get(f"/v1/libraries/{odd}")
+        assert response.status_code == 404, (odd, response.text)
 
 
 # ---- walks ------------------------------------------------------------------------------------
