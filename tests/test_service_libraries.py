@@ -3,6 +3,7 @@ follows the library dir (imports and deletes by other workers or processes)."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -266,15 +267,18 @@ def test_a_folder_written_into_the_library_dir_is_served_without_restart(fresh, 
     assert sorted(served_ids(client)) == ["bad", "default", "late"]
 
 
-def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_cannot_walk(fresh, saved_library_files):
-    import json
+def changed_library_json(files, change) -> list[tuple[str, bytes]]:
+    """The saved library's files with `change(doc)` applied to its library.json."""
+    doc = json.loads(dict(files)["library.json"])
+    change(doc)
+    return [(n, json.dumps(doc).encode() if n == "library.json" else c) for n, c in files]
 
+
+def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_cannot_walk(fresh, saved_library_files):
     client, settings = fresh
 
     def with_doc(change):
-        doc = json.loads(dict(saved_library_files)["library.json"])
-        change(doc)
-        return [(n, json.dumps(doc).encode() if n == "library.json" else c) for n, c in saved_library_files]
+        return changed_library_json(saved_library_files, change)
 
     for key, value, needle in (("ankle_height", float("nan"), "ankle_height"), ("fps", float("nan"), "fps"),
                                ("fps", -5, "fps"), ("rig", {"left_ankle": "NoSuchJoint"}, "NoSuchJoint")):
@@ -287,3 +291,17 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     assert legless.status_code == 201, legless.text
     walk = client.post("/v1/libraries/legless/walk", json={"footsteps": straight_course(3)})
     assert walk.status_code == 422 and "cannot walk" in walk.text and "left_hip" in walk.text, walk.text
+
+
+def test_a_step_beyond_reach_in_a_parameter_the_library_holds_fixed_names_that_parameter(fresh, saved_library_files):
+    client, _ = fresh
+    planar = changed_library_json(  # a library of forward and lateral steps only (as a capture of level walking)
+        saved_library_files, lambda d: d.update(parameters=[p for p in d["parameters"] if p["name"] in ("forward_m", "lateral_m")]))
+    assert upload(client, "small", planar).status_code == 201
+    fine = client.post("/v1/libraries/small/step", json={"foot": "left", "params": {"rise_m": 0.1}})
+    assert fine.status_code == 200, fine.text
+    for name, value in (("rise_m", 1.0), ("turn_deg", 150.0)):
+        response = client.post("/v1/libraries/small/step", json={"foot": "left", "params": {name: value}})
+        assert response.status_code == 422, response.text
+        item = response.json()["detail"][0]
+        assert item["field"] == f"params.{name}" and item["footstep"] is None, item
