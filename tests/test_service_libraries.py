@@ -124,11 +124,18 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     assert deep.status_code == 422 and deep.json()["detail"][0]["field"] == "mapping"
     long_name = upload(client, "ok", [("x" * 300 + ".json", b"{}")])
     assert long_name.status_code == 422 and "too long" in long_name.json()["detail"][0]["message"]
-    clash = upload(client, "ok", [("a", b"{}"), ("a/b.json", b"{}")])  # a file where a folder must go
-    assert clash.status_code == 422 and clash.json()["detail"][0]["field"] == "files[1]"
+    clash = upload(client, "ok", [("library.json", b"{}"), ("a", b"{}"), ("a/b.json", b"{}")])  # a file where a folder must go
+    assert clash.status_code == 422 and clash.json()["detail"][0]["field"] == "files[2]"
     nested = "HIERARCHY\nROOT J0\n{\nOFFSET 0 0 0\n" + "".join(f"JOINT J{i}\n{{\nOFFSET 0 1 0\n" for i in range(1, 2000))
     too_deep = upload(client, "ok", [("deep.bvh", nested.encode())])
     assert too_deep.status_code == 422 and "nested" in too_deep.json()["detail"][0]["message"]
+    mixed = upload(client, "ok", [("walk.bvh", b"HIERARCHY"), ("notes.txt", b"hello")])
+    assert mixed.status_code == 422 and "library.json" in mixed.json()["detail"][0]["message"]
+    no_clip = [(n, c) for n, c in saved_library_files if not n.startswith("clips/")]
+    broken = upload(client, "ok", no_clip)  # library.json naming clips that were not sent
+    assert broken.status_code == 422 and "clips/" in broken.json()["detail"][0]["message"]
+    for response in (mixed, broken):  # the server's folders stay private
+        assert str(settings.library_dir) not in response.text and ".tmp-" not in response.text, response.text
     assert visible_entries(settings.library_dir) == []
 
 

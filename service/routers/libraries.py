@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Any
 
@@ -113,8 +114,11 @@ def _build_library(
         raise invalid("files", "no files uploaded")
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
         return _import_bvh(registry, staged, library_id, uploads, scale, roles)
-    for index, (name, content) in enumerate(uploads):
-        target = _safe_relative(name, index)
+    targets = [_safe_relative(name, index) for index, (name, _) in enumerate(uploads)]
+    if PurePosixPath("library.json") not in targets:
+        raise invalid("files", "upload either BVH capture files only, or a saved library's files with its "
+                               "library.json at the top")
+    for index, ((name, content), target) in enumerate(zip(uploads, targets)):
         try:
             (staged / target).parent.mkdir(parents=True, exist_ok=True)
             (staged / target).write_bytes(content)
@@ -160,4 +164,14 @@ def _publish(registry: Registry, library_id: str, staged: Path) -> Any:
     except FileExistsError as error:
         raise HTTPException(409, f"library {library_id!r} exists already") from error
     except ValueError as error:
-        raise invalid("files", f"the uploaded library does not load: {error}") from error
+        raise invalid("files", f"the uploaded library does not load: {_without_paths(str(error), registry)}") from error
+
+
+def _without_paths(message: str, registry: Registry) -> str:
+    """The message with the server's library folder paths cut down to the part inside the library."""
+    root = Path(registry.settings.library_dir)
+    for base in {str(root.resolve()), str(root)}:
+        folder = re.escape(base.rstrip("/")) + r"/[^/\s:'\"]+"
+        message = re.sub(folder + "/", "", message)  # a file inside: its path in the library
+        message = re.sub(folder, "the library folder", message)
+    return message
