@@ -65,6 +65,7 @@ HEEL_RISE_BAND_M = (0.002, 0.008)  # a standing foot turns from heel to ball piv
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
 FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
+LIMIT_SLACK = 1e-9  # a step exactly at a hard limit, measured from positions with rounding, is still allowed
 PARAMETER_FIELD = {"forward_m": "position", "lateral_m": "position", "rise_m": "position", "turn_deg": "yaw_deg"}
 
 
@@ -186,7 +187,7 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
     errors = []
     for name, (lo, hi) in (limits or hard_limits(library)).items():
         v = requested.get(name)
-        if v is not None and not lo <= v <= hi:
+        if v is not None and not lo - LIMIT_SLACK <= v <= hi + LIMIT_SLACK:
             unit = "°" if name.endswith("_deg") else " m"
             errors.append(_error(landing.index, PARAMETER_FIELD.get(name, "position"),
                                  f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "

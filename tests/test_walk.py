@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from engine import quat
-from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, iter_walk, library_legs, parse_footstep,
+from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, hard_limits, iter_walk, library_legs, parse_footstep,
                          synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
 
@@ -83,6 +83,14 @@ def test_impossible_steps_are_errors_naming_the_footstep(library):
     steps[2]["yaw_deg"] = 150.0
     e = errors_of(lambda: synthesize_walk(library, steps))
     assert any(x["footstep"] == 2 and x["field"] == "yaw_deg" for x in e)
+    # a step exactly at the limit (its length measured from positions, with rounding) is allowed
+    reach = hard_limits(library)["forward_m"][1]
+    steps = straight(5)
+    steps[2]["position"][2] = 2.1  # 2.1 + 1.8 - 2.1 = 1.8000000000000003 in floating point
+    for i in (3, 4):
+        steps[i]["position"][2] = steps[i - 1]["position"][2] + (reach if i == 3 else 0.6)
+    assert steps[3]["position"][2] - steps[2]["position"][2] > reach
+    assert synthesize_walk(library, steps).steps[2]["clamped"]
 
 
 def test_out_of_domain_steps_are_clamped_and_flagged_or_strict_errors(library):
