@@ -28,7 +28,9 @@ STEP_PARAMS = {"forward_m": 0.7, "lateral_m": 0.0, "rise_m": 0.0, "turn_deg": 0.
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Request bodies: unknown fields refused, and no coercion ("1.0" is no number, "yes" no boolean)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class Footstep(Strict):
@@ -39,7 +41,8 @@ class Footstep(Strict):
     )
     foot: Foot = Field(description="Which foot stands on this footprint.")
     position: tuple[Finite, Finite | None, Finite] = Field(
-        description="[x, y, z] in metres, +Y up; y may be null to take the terrain's height there (0 without one)."
+        description="[x, y, z] in metres, +Y up; y may be null to take the terrain's height there (0 without one).",
+        strict=False,  # a JSON array is the tuple (its numbers stay strict)
     )
     yaw_deg: Finite = Field(description="Heading of the foot (heel to toe), degrees, counter-clockwise from +Z.")
 

@@ -130,6 +130,8 @@ def test_walk_validation_errors_name_the_field(client):
             "footsteps": course,
             "terrain": {"heightfield": {"origin": [0, 0], "cell_m": 0.5, "heights": [[0, 0], [0]]}},
         },
+        "foot_locking": {"footsteps": course, "foot_locking": "yes"},  # no coercion of strings
+        "strict": {"footsteps": course, "strict": 1},
         "terrain.heightfield.heights[0][0]": {  # finite, but a walk over it would overflow
             "footsteps": course,
             "terrain": {"heightfield": {"origin": [0, 0], "cell_m": 1, "heights": [[1e308]]}},
@@ -144,6 +146,8 @@ def test_walk_validation_errors_name_the_field(client):
         (2, "foot"): [{**course[2], "foot": "middle"}],
         (0, "position"): [{**course[0], "position": [0, 0]}],
         (3, "yaw_deg"): [{"foot": course[3]["foot"], "position": course[3]["position"]}],
+        (2, "position[2]"): [{**course[2], "position": [course[2]["position"][0], 0, "1.3"]}],  # a string is no number
+        (1, "yaw_deg"): [{**course[1], "yaw_deg": True}],
     }
     for (index, field), replacement in footstep_cases.items():
         footsteps = course[:index] + replacement + course[index + 1 :]

@@ -76,7 +76,7 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
     if kind not in MESSAGES:
         return _error(f"'type' must be one of {sorted(MESSAGES)}, got {kind!r}")
     try:
-        return kind, MESSAGES[kind].model_validate(data)
+        return kind, MESSAGES[kind].model_validate_json(text)
     except ValidationError as error:
         items = validation_items(error.errors())
         for item in items:
