@@ -23,6 +23,7 @@ _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNEL
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
 MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
+MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture
 
 
 class BVHError(ValueError):
@@ -317,6 +318,8 @@ def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, in
     time_line, written, frame_time = header_value("Frame Time:", r"\s*frame\s+time", float, "a number of seconds")
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise BVHError(time_line, f"frame time must be positive, got {written}")
+    if frame_time < MIN_FRAME_TIME_S:
+        raise BVHError(time_line, f"frame time {written} s is shorter than {MIN_FRAME_TIME_S:g} s (over 10,000 fps)")
     return _fps_from_frame_time(frame_time, written), frames_line, time_line, declared
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import re
 import subprocess
 import sys
 import warnings
@@ -345,6 +346,15 @@ def test_malformed_file_fails_with_its_line(name):
     assert isinstance(e, ValueError)
     assert (e.line, e.reason[: len(reason)]) == (line, reason)
     assert str(e) == f"{line}: {e.reason}"
+
+
+def test_a_frame_time_beyond_any_capture_rate_is_an_error_at_its_line():
+    text = (MALFORMED / "frame_time_zero.bvh").read_text()
+    for tiny in ("1e-9", "0.00001"):
+        with pytest.raises(BVHError) as info:
+            parse_bvh(re.sub(r"(Frame Time:\s*)\S+", lambda m: m.group(1) + tiny, text))
+        assert info.value.line == 32 and "shorter than" in info.value.reason
+    assert parse_bvh(re.sub(r"(Frame Time:\s*)\S+", lambda m: m.group(1) + "0.001", text)).fps == 1000
 
 
 def test_errors_in_memory_text_count_lines_across_line_endings():
