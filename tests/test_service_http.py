@@ -165,6 +165,10 @@ def test_non_finite_numbers_in_raw_json_are_422(client):
         assert response.json()["detail"][0]["footstep"] == 0
     broken = client.post(WALK, content=b'{"footsteps": [', headers={"content-type": "application/json"})
     assert broken.status_code == 422
+    item = broken.json()["detail"][0]
+    assert item["field"] == "body" and item["message"].startswith("not valid JSON at character 15"), item
+    plain = client.post(WALK, content=orjson.dumps({"footsteps": straight_course(3)}), headers={"content-type": "text/plain"})
+    assert plain.status_code == 422 and "Content-Type: application/json" in plain.json()["detail"][0]["message"]
 
 
 def test_engine_errors_name_the_footstep(client):
