@@ -8,6 +8,7 @@ import hashlib
 import json
 import os
 import re
+import stat
 import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
@@ -418,12 +419,15 @@ class Library:
             raise LibraryError(f"{folder} holds no {LIBRARY_FILE}") from None
         except json.JSONDecodeError as e:
             raise LibraryError(f"{path}: not valid JSON ({e})") from None
+        if not isinstance(doc, dict) or doc.get("format", FORMAT) != FORMAT:
+            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+            raise LibraryError(f"{path}: not a library of format {FORMAT!r} (found {found!r})")
         try:
             parameters = [ParameterSpec(**p) for p in doc["parameters"]]
             names = [p.name for p in parameters]
             examples, skeleton = [], None
             for entry in doc["examples"]:
-                motion = read_bvh(folder / entry["clip"])
+                motion = read_bvh(_clip_file(folder, entry["clip"], entry["name"]))
                 if skeleton is None:
                     skeleton = motion.skeleton
                 missing = [n for n in names if n not in entry["params"]]
@@ -445,9 +449,12 @@ class Library:
                 measure = "auto"
             else:
                 measure = _StoredMeasure(stored_measure)  # only its description; fitted if the cache has it
-        refine_settings = RefineSettings(**settings["refine"]) if "refine" in settings else None
+        refine_settings = _refine_settings(settings["refine"]) if "refine" in settings else None
+        rig = doc.get("rig") or {}
+        if not isinstance(rig, dict):
+            raise LibraryError(f"{path}: rig must be an object of role -> joint name, got {type(rig).__name__}")
         return cls.build(
-            doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, doc.get("rig", {}),
+            doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, rig,
             fps=doc.get("fps"), ankle_height=doc.get("ankle_height"), mirror=settings.get("mirror"),
             samples_per_interval=settings.get("samples_per_interval"), refine_settings=refine_settings,
             error_measure=measure, cache_dir=cache_dir,
@@ -608,6 +615,51 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+MAX_CLIP_BYTES = 64_000_000  # a saved example's clip larger than this is refused
+
+
+def _clip_file(folder: Path, clip, name) -> Path:
+    """The clip of example `name`: a regular file inside the library folder (no path out of it, no device)."""
+    if not isinstance(clip, str) or not clip:
+        raise LibraryError(f"example {name}: clip must be a file name inside the library folder")
+    root = folder.resolve()
+    path = (folder / clip).resolve()
+    if root not in path.parents:
+        raise LibraryError(f"example {name}: clip {clip!r} lies outside the library folder")
+    try:
+        info = path.stat()
+    except OSError:
+        raise LibraryError(f"example {name}: clip {clip!r} is missing") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise LibraryError(f"example {name}: clip {clip!r} is not a regular file")
+    if info.st_size > MAX_CLIP_BYTES:
+        raise LibraryError(f"example {name}: clip {clip!r} is larger than {MAX_CLIP_BYTES} bytes")
+    return path
+
+
+REFINE_LIMITS = {"max_rounds": 1000, "candidates_per_dimension": 4096, "newton_iterations": 100, "batch": 1024,
+                 "patience": 1000, "max_pseudo_examples": 100_000}
+
+
+def _refine_settings(values) -> RefineSettings:
+    """Stored refinement settings, within bounds (a saved library must not ask for endless fitting)."""
+    if not isinstance(values, dict):
+        raise LibraryError("settings.refine must be an object")
+    try:
+        settings = RefineSettings(**values)
+    except TypeError as e:
+        raise LibraryError(f"settings.refine: {e}") from None
+    for key, limit in REFINE_LIMITS.items():
+        v = getattr(settings, key)
+        if v is not None and not (isinstance(v, (int, float)) and 0 <= v <= limit):
+            raise LibraryError(f"settings.refine.{key} must lie within 0..{limit}, got {v!r}")
+    for key in ("tolerance", "min_separation"):
+        v = getattr(settings, key)
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise LibraryError(f"settings.refine.{key} must be a finite number >= 0, got {v!r}")
+    return settings
 
 
 def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_height: float | None) -> None:

@@ -37,7 +37,8 @@ def get_library(
     if library is None:
         failure = registry.failure(library_id)
         if failure is not None:
-            raise HTTPException(404, f"library {library_id!r} is not served: its folder failed to load ({failure.error})")
+            raise HTTPException(404, f"library {library_id!r} is not served: its folder failed to load "
+                                     f"({registry.public(failure.error)})")
         raise HTTPException(404, f"library {library_id!r} not found; known: {sorted(registry.ids())}")
     return library_id, library
 

@@ -230,7 +230,7 @@ class WeightsOut(BaseModel):
 
 class LibraryFailure(BaseModel):
     id: str
-    path: str
+    path: str = Field(description="The library's folder, by its name inside STOPY_LIBRARY_DIR.")
     error: str
 
 

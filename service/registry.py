@@ -7,7 +7,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import shutil
 import stat
 import threading
@@ -172,6 +174,16 @@ class Registry:
         with self._lock:
             return self._libraries.get(library_id)
 
+    def public(self, message: str) -> str:
+        """`message` with the server's library folder paths cut down to the part inside a library (answers
+        must not show where the server keeps its files)."""
+        root = Path(self.settings.library_dir)
+        for base in {str(root.resolve()), str(root)}:
+            folder = re.escape(base.rstrip("/")) + r"/[^/\s:'\"]+"
+            message = re.sub(folder + "/", "", message)  # a file inside: its path in the library
+            message = re.sub(folder, "the library folder", message)
+        return message
+
     def failure(self, library_id: str) -> LoadFailure | None:
         with self._lock:
             return self._failures.get(library_id)
@@ -206,7 +218,12 @@ class Registry:
         with self._lock:
             if library_id in self._libraries or final.exists():
                 raise FileExistsError(library_id)
-            os.rename(staged, final)
+            try:
+                os.rename(staged, final)
+            except OSError as error:  # another process published the same id first
+                if error.errno in (errno.EEXIST, errno.ENOTEMPTY):
+                    raise FileExistsError(library_id) from error
+                raise
         library = self.load_folder(final)
         if library is None:
             with self._lock:
@@ -218,6 +235,7 @@ class Registry:
 
     def remove(self, library_id: str) -> bool:
         """Stop serving an imported library and delete its folder (renamed away first, so it vanishes at once)."""
+        self.sync(library_id)  # imported (or deleted) by another process since this one last looked
         with self._lock:
             folder = self._folders.get(library_id)
             library = self._libraries.get(library_id)
@@ -231,7 +249,10 @@ class Registry:
 
     def _discard(self, folder: Path) -> None:
         trash = folder.with_name(f"{TEMP_PREFIX}{uuid.uuid4().hex}")
-        os.rename(folder, trash)
+        try:
+            os.rename(folder, trash)
+        except FileNotFoundError:  # deleted by another process meanwhile
+            return
         shutil.rmtree(trash, ignore_errors=True)
 
     @staticmethod

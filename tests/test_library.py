@@ -250,3 +250,30 @@ def test_a_cached_grid_that_does_not_fit_the_examples_is_rebuilt(tmp_path):
     assert GenericGrid.from_arrays(motions[:-1], keytimes[:-1], arrays, "g/") is None  # one example fewer
     assert GenericGrid.from_arrays(motions, keytimes, {**arrays, "g/common": arrays["g/common"][:, :1]}, "g/") is None
     assert GenericGrid.from_arrays(motions, keytimes, {}, "g/") is None
+
+
+def test_a_saved_library_may_only_use_clips_inside_its_folder(tmp_path):
+    import json
+    import os
+
+    lib = Library.build("reach", "Reach", arm_skeleton(), reach_examples(3)[:4], REACH_PARAMETERS, mirror=False)
+    folder = lib.save(tmp_path / "reach")
+    doc = json.loads((folder / "library.json").read_text())
+    secret = tmp_path / "secret.txt"
+    secret.write_text("HIERARCHY\nSECRET\n")
+    os.symlink(secret, folder / "clips" / "link.bvh")
+    os.mkfifo(folder / "clips" / "pipe.bvh")
+    for clip, reason in (("/dev/zero", "outside"), ("../secret.txt", "outside"), ("clips/link.bvh", "outside"),
+                         ("clips/pipe.bvh", "not a regular file"), ("clips/none.bvh", "missing"), (7, "file name")):
+        changed = json.loads(json.dumps(doc))
+        changed["examples"][0]["clip"] = clip
+        (folder / "library.json").write_text(json.dumps(changed))
+        with pytest.raises(LibraryError, match=reason) as info:
+            Library.load(folder)
+        assert "SECRET" not in str(info.value)
+    for key, value, reason in (("format", "stopy-library/99", "format"), ("rig", [1], "rig must be an object"),
+                               ("settings", {**doc["settings"], "refine": {**doc["settings"]["refine"], "max_rounds": 1e9}},
+                                "max_rounds")):
+        (folder / "library.json").write_text(json.dumps({**doc, key: value}))
+        with pytest.raises(LibraryError, match=reason):
+            Library.load(folder)

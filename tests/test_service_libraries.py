@@ -164,7 +164,8 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
         assert health["status"] == "ok"
         assert sorted(health["libraries"]) == ["default", "good"]
         assert [f["id"] for f in health["failed"]] == ["broken"]
-        assert health["failed"][0]["error"]
+        assert health["failed"][0]["error"] and health["failed"][0]["path"] == "broken"
+        assert str(settings.library_dir) not in client.get("/health").text  # where the server keeps files stays private
         assert client.get("/v1/libraries/broken").status_code == 404
         assert client.post("/v1/libraries/good/walk", json={"footsteps": straight_course(3)}).status_code == 200
         # a broken library can be deleted to clear it
@@ -248,6 +249,32 @@ def test_workers_sharing_a_library_dir_serve_each_others_imports_and_deletes(
         assert a.delete("/v1/libraries/shared", headers=AUTH).status_code == 204
         assert visible_entries(settings.library_dir) == []
 
+        # deleted through a worker that never looked at it: it reads the folder first
+        assert upload(a, "fresh", saved_library_files).status_code == 201
+        assert b.delete("/v1/libraries/fresh", headers=AUTH).status_code == 204
+        assert a.get("/v1/libraries/fresh").status_code == 404
+        assert b.delete("/v1/libraries/fresh", headers=AUTH).status_code == 404  # gone already: not a 500
+
+
+def test_publishing_races_between_processes_are_conflicts_not_errors(tmp_path, default_library, monkeypatch):
+    import errno
+
+    from service import registry as registry_module
+    from service.registry import Registry
+
+    settings = make_settings(tmp_path)
+    registry = Registry(settings, default_factory=lambda cache_dir: default_library)
+    staged = registry.temp_folder()
+
+    def taken(src, dst):  # another process renamed its own folder to this id a moment before
+        raise OSError(errno.ENOTEMPTY, "Directory not empty")
+
+    monkeypatch.setattr(registry_module.os, "rename", taken)
+    with pytest.raises(FileExistsError):
+        registry.publish("racy", staged)
+    monkeypatch.undo()
+    registry._discard(settings.library_dir / "never-there")  # a folder deleted by another process: no error
+
 
 def test_a_folder_written_into_the_library_dir_is_served_without_restart(fresh, saved_library_files):
     client, settings = fresh
@@ -293,6 +320,12 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
         assert response.status_code == 422, (key, value, response.text)
         assert needle in response.json()["detail"][0]["message"], response.json()
     assert visible_entries(settings.library_dir) == []
+
+    def clip_elsewhere(doc):
+        doc["examples"][0]["clip"] = "/etc/passwd"
+
+    outside = upload(client, "odd", with_doc(clip_elsewhere))
+    assert outside.status_code == 422 and "outside the library folder" in outside.text and "root:" not in outside.text
 
     legless = upload(client, "legless", with_doc(lambda d: d.pop("rig")))
     assert legless.status_code == 201, legless.text

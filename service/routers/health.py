@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from pathlib import Path
 
 from fastapi import APIRouter
 
@@ -16,5 +16,6 @@ router = APIRouter(tags=["health"])
 @router.get("/health", response_model=HealthOut, response_class=ORJSONResponse)
 def health(registry: RegistryDep) -> ORJSONResponse:
     return ORJSONResponse(
-        {"status": "ok", "libraries": sorted(registry.ids()), "failed": [asdict(f) for f in registry.failures()]}
+        {"status": "ok", "libraries": sorted(registry.ids()),
+         "failed": [{"id": f.id, "path": Path(f.path).name, "error": registry.public(f.error)} for f in registry.failures()]}
     )

@@ -164,14 +164,4 @@ def _publish(registry: Registry, library_id: str, staged: Path) -> Any:
     except FileExistsError as error:
         raise HTTPException(409, f"library {library_id!r} exists already") from error
     except ValueError as error:
-        raise invalid("files", f"the uploaded library does not load: {_without_paths(str(error), registry)}") from error
-
-
-def _without_paths(message: str, registry: Registry) -> str:
-    """The message with the server's library folder paths cut down to the part inside the library."""
-    root = Path(registry.settings.library_dir)
-    for base in {str(root.resolve()), str(root)}:
-        folder = re.escape(base.rstrip("/")) + r"/[^/\s:'\"]+"
-        message = re.sub(folder + "/", "", message)  # a file inside: its path in the library
-        message = re.sub(folder, "the library folder", message)
-    return message
+        raise invalid("files", f"the uploaded library does not load: {registry.public(str(error))}") from error
