@@ -258,6 +258,14 @@ def run_cli(args, env_dir: Path):
                           capture_output=True, text=True, timeout=120)
 
 
+def test_cli_import_refuses_the_built_in_id(tmp_path, monkeypatch, capsys):
+    from service.cli import main
+
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    assert main(["import", str(tmp_path / "any.bvh"), "--id", "default"]) == 2
+    assert "built-in" in capsys.readouterr().err and not (tmp_path / "libs").exists()
+
+
 def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, tmp_path, monkeypatch, capsys):
     from service.cli import main
 

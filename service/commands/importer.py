@@ -11,6 +11,7 @@ import tempfile
 from pathlib import Path
 
 from engine.importer import CaptureError, import_capture
+from engine.procedural import DEFAULT_ID
 
 LIBRARY_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -54,6 +55,8 @@ def parse_mapping(text: str | None) -> dict | None:
 def run(args) -> int:
     if not LIBRARY_ID.match(args.library_id):
         return fail(f"library id {args.library_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
+    if args.library_id == DEFAULT_ID:
+        return fail(f"library id {DEFAULT_ID!r} is the built-in library; choose another id")
     try:
         mapping = parse_mapping(args.mapping)
     except (OSError, ValueError) as e:
