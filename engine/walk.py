@@ -1117,7 +1117,9 @@ class WalkStream(Iterator[WalkChunk]):
 
     def __init__(self, library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None,
                  first_chunk_soon=False, **options):
-        if isinstance(footsteps, Sequence) and not isinstance(footsteps, (str, bytes)):
+        if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
+            raise WalkError([_error(None, "footsteps", "must be a list of footsteps")])
+        if isinstance(footsteps, Sequence):
             parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
             self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
                                                terrain=terrain, **options)

@@ -46,7 +46,7 @@ def footprints_from_json(doc: dict) -> list[Footprint]:
     for f in doc.get("footsteps") or []:
         try:
             out.append(Footprint(str(f["foot"]), np.asarray(f["position"], dtype=float), np.radians(float(f.get("yaw_deg", 0.0)))))
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise RenderError(f"footstep {len(out)} is malformed: {e}") from None
     return out
 

@@ -69,6 +69,24 @@ def test_cli_renders_bvh_and_motion_json(tmp_path, capsys):
     assert (tmp_path / "b.png").read_bytes().startswith(PNG_MAGIC)
 
 
+def test_cli_refuses_other_outputs_and_odd_course_files(tmp_path, capsys):
+    from engine.bvh import write_bvh
+    from engine.procedural import generate_step
+    from service.cli import main
+
+    motion, _ = generate_step({}, "left", 30)
+    bvh = tmp_path / "a.bvh"
+    write_bvh(motion, bvh)
+    assert main(["render", str(bvh), "-o", str(tmp_path / "x.jpg")]) == 2
+    assert ".png" in capsys.readouterr().err
+    for content in ("[1, 2]", '{"footsteps": 5}', '{"footsteps": [7]}', "{"):
+        course = tmp_path / "course.json"
+        course.write_text(content)
+        assert main(["render", str(bvh), "-o", str(tmp_path / "x.png"), "--footsteps", str(course)]) == 2, content
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and ("course.json" in err or "footstep 0" in err), (content, err)
+
+
 @pytest.mark.parametrize("name, content, message", [
     ("walk.txt", "x", "expected a .bvh or .json"),
     ("walk.json", "{not json", "not valid JSON"),

@@ -44,6 +44,16 @@ def test_openapi_command_writes_the_document(tmp_path):
 
 
 
+def test_openapi_command_reports_a_failed_write_in_one_line(tmp_path, capsys):
+    from service.cli import main
+
+    (tmp_path / "taken").mkdir()
+    assert main(["openapi", "-o", str(tmp_path / "taken")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert list((tmp_path / "taken").iterdir()) == []
+
+
 def test_serve_command_defaults_to_loopback(monkeypatch):
     from service.commands import serve
 

@@ -77,3 +77,54 @@ def test_invalid_course_exits_2_naming_the_footstep(stopy, tmp_path, capsys):
     assert stopy("walk", str(path), "-o", str(tmp_path / "o.txt")) == 2
     (tmp_path / "broken.json").write_text("{")
     assert stopy("walk", str(tmp_path / "broken.json"), "-o", str(tmp_path / "o.bvh")) == 2
+
+
+def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
+    out = str(tmp_path / "o.bvh")
+    footsteps = load_course("straight")["footsteps"]
+    cases = {
+        "five.json": (json.dumps({"footsteps": 5}), "must be a list"),
+        "null.json": (json.dumps({"footsteps": None}), "must be a list"),
+        "text.json": (json.dumps({"footsteps": "abc"}), "must be a list"),
+        "latin.json": (b"\xff\xfe{", "cannot read course"),
+        "deep.json": ("[" * 100_000 + "]" * 100_000, "cannot read course"),
+        "digits.json": ('{"footsteps": [], "fps": ' + "9" * 5000 + "}", "cannot read course"),
+        "strict.json": (json.dumps({"footsteps": footsteps, "strict": "no"}), "strict must be true or false"),
+        "locking.json": (json.dumps({"footsteps": footsteps, "foot_locking": "false"}), "foot_locking must be true or false"),
+    }
+    for name, (content, needle) in cases.items():
+        path = tmp_path / name
+        path.write_bytes(content if isinstance(content, bytes) else content.encode())
+        assert stopy("walk", str(path), "-o", out) == 2, name
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (name, err)
+    course = tmp_path / "ok.json"
+    course.write_text(json.dumps({"footsteps": footsteps}))
+    assert stopy("walk", str(course), "-o", out, "--library", "../elsewhere") == 2
+    assert "library id" in capsys.readouterr().err
+
+
+def test_a_failed_write_leaves_the_old_output_whole(stopy, tmp_path, capsys, monkeypatch):
+    course = tmp_path / "ok.json"
+    course.write_text(json.dumps(load_course("straight")))
+    out = tmp_path / "walk.bvh"
+    assert stopy("walk", str(course), "-o", str(out)) == 0
+    before = out.read_bytes()
+    capsys.readouterr()
+    for target in (tmp_path / "missing" / "o.bvh", tmp_path):  # no such folder; a folder in the way
+        assert stopy("walk", str(course), "-o", str(target) if target.suffix else str(target) + "/") == 2
+    (tmp_path / "dir.bvh").mkdir()
+    assert stopy("walk", str(course), "-o", str(tmp_path / "dir.bvh")) == 2
+    err = capsys.readouterr().err
+    assert err.count("cannot write") >= 2 and "Traceback" not in err
+
+    import os
+
+    def disk_full(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", disk_full)
+    assert stopy("walk", str(course), "-o", str(out)) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert out.read_bytes() == before  # untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["ok.json", "walk.bvh", "dir.bvh"])  # no temporary left

@@ -79,6 +79,9 @@ def run(args) -> int:
     target_root.mkdir(parents=True, exist_ok=True)
     # Written beside the target, then renamed: a reader never sees a half-written library.
     tmp = Path(tempfile.mkdtemp(prefix=f".{args.library_id}.", dir=target_root))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # readable like any folder the user makes (mkdtemp's is private)
     try:
         library.save(tmp)
         (tmp / "import_summary.json").write_text(json.dumps(summary, indent=1, default=float))

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from service.commands.output import cannot_write, write_output
+
 DEFAULT_PATH = Path("openapi/openapi.json")
 
 
@@ -30,7 +32,10 @@ def run(args: argparse.Namespace) -> int:
     if str(args.output) == "-":
         sys.stdout.write(text)
         return 0
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(text, encoding="utf-8")
+    try:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        write_output(args.output, text.encode("utf-8"))
+    except OSError as error:
+        return cannot_write("openapi", args.output, error)
     print(f"wrote {args.output}")
     return 0

@@ -21,10 +21,19 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    if Path(args.output).suffix.lower() != ".png":
+        print(f"stopy render: output must end in .png, got {Path(args.output).name!r}", file=sys.stderr)
+        return 2
     try:
         motion, footprints = load_motion(args.input)
         if args.footsteps:
-            footprints = footprints_from_json(json.loads(Path(args.footsteps).read_text()))
+            try:
+                course = json.loads(Path(args.footsteps).read_bytes().decode("utf-8-sig"))
+            except (UnicodeDecodeError, ValueError, RecursionError) as e:
+                raise RenderError(f"{args.footsteps}: not a course JSON file ({e})") from None
+            if not isinstance(course, dict) or not isinstance(course.get("footsteps"), list):
+                raise RenderError(f"{args.footsteps}: a course is an object with a list of 'footsteps'")
+            footprints = footprints_from_json(course)
         if args.figures is not None and args.figures < 1:
             raise RenderError("--figures must be at least 1")
         out = render_contact_sheet(motion, args.output, footprints=footprints, figures=args.figures,

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from service.commands.importer import LIBRARY_ID
+from service.commands.output import cannot_write, write_output
 from service.settings import Settings
 
 
@@ -52,12 +54,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"stopy walk: output must end in .bvh or .json, got {out.name!r}", file=sys.stderr)
         return 2
     try:
-        course = json.loads(Path(args.course).read_text())
-    except (OSError, json.JSONDecodeError) as error:
-        print(f"stopy walk: cannot read course {args.course}: {error}", file=sys.stderr)
+        course = json.loads(Path(args.course).read_bytes().decode("utf-8-sig"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:  # ValueError: bad JSON too
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        print(f"stopy walk: cannot read course {args.course}: {reason}", file=sys.stderr)
         return 2
+    problem = None
     if not isinstance(course, dict) or "footsteps" not in course:
-        print(f"stopy walk: {args.course}: a course is an object with 'footsteps'", file=sys.stderr)
+        problem = "a course is an object with 'footsteps'"
+    elif not isinstance(course["footsteps"], list):
+        problem = "footsteps must be a list of footsteps"
+    else:
+        problem = next((f"{flag} must be true or false" for flag in ("foot_locking", "strict")
+                        if flag in course and not isinstance(course[flag], bool)), None)
+    if problem:
+        print(f"stopy walk: {args.course}: {problem}", file=sys.stderr)
+        return 2
+    if not LIBRARY_ID.match(args.library):
+        print(f"stopy walk: library id {args.library!r} must be 1-64 letters, digits, '_', '.' or '-'", file=sys.stderr)
         return 2
     try:
         library = load_library(args.library)
@@ -68,8 +82,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         walk = synthesize_walk(
             library, course["footsteps"], fps=fps, terrain=course.get("terrain"),
-            foot_locking=not args.no_foot_locking and course.get("foot_locking", True) is not False,
-            strict=args.strict or bool(course.get("strict", False)),
+            foot_locking=not args.no_foot_locking and course.get("foot_locking", True),
+            strict=args.strict or course.get("strict", False),
         )
     except WalkError as error:
         for e in error.errors:
@@ -77,11 +91,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"stopy walk: {args.course}: {where}: {e['message']}", file=sys.stderr)
         return 2
     if out.suffix.lower() == ".bvh":
-        write_bvh(walk.motion, out)
+        data = write_bvh(walk.motion).encode()
     else:
         from service.payloads import dumps, motion_payload
 
-        out.write_bytes(dumps(motion_payload(args.library, walk.motion, walk.steps, walk.metrics)))
+        data = dumps(motion_payload(args.library, walk.motion, walk.steps, walk.metrics))
+    try:
+        write_output(out, data)
+    except OSError as error:
+        return cannot_write("walk", out, error)
     m = walk.metrics
     print(
         f"{out}: {walk.motion.frame_count} frames at {walk.motion.fps:g} fps, {len(walk.steps)} steps; "
