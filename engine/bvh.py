@@ -23,7 +23,8 @@ _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNEL
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
 MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
-MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture
+MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture ...
+MAX_FRAME_TIME_S = 10.0  # ... and slower than 0.1 fps is no motion
 
 
 class BVHError(ValueError):
@@ -317,9 +318,11 @@ def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, in
         raise BVHError(frames_line, f"negative frame count {declared}")
     time_line, written, frame_time = header_value("Frame Time:", r"\s*frame\s+time", float, "a number of seconds")
     if not (np.isfinite(frame_time) and frame_time > 0):
-        raise BVHError(time_line, f"frame time must be positive, got {written}")
+        raise BVHError(time_line, f"frame time must be a positive number of seconds, got {written}")
     if frame_time < MIN_FRAME_TIME_S:
         raise BVHError(time_line, f"frame time {written} s is shorter than {MIN_FRAME_TIME_S:g} s (over 10,000 fps)")
+    if frame_time > MAX_FRAME_TIME_S:
+        raise BVHError(time_line, f"frame time {written} s is longer than {MAX_FRAME_TIME_S:g} s (under 0.1 fps)")
     return _fps_from_frame_time(frame_time, written), frames_line, time_line, declared
 
 

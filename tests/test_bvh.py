@@ -320,8 +320,8 @@ MALFORMED_CASES = {
     "motion_line_short.bvh": (34, "motion line has 14 values, expected 15"),
     "motion_line_long.bvh": (35, "motion line has 16 values, expected 15"),
     "frames_zero.bvh": (31, "Frames: 0"),
-    "frame_time_zero.bvh": (32, "frame time must be positive"),
-    "frame_time_negative.bvh": (32, "frame time must be positive"),
+    "frame_time_zero.bvh": (32, "frame time must be a positive number of seconds"),
+    "frame_time_negative.bvh": (32, "frame time must be a positive number of seconds"),
     "frames_far_off.bvh": (31, "declares 10 frames but 3 frame lines follow"),
     "unknown_channel.bvh": (18, "unknown channel 'Wrotation'"),
     "channel_count_too_high.bvh": (9, "CHANNELS declares 4 channels in joint 'Spine' but names 3"),
@@ -350,10 +350,11 @@ def test_malformed_file_fails_with_its_line(name):
 
 def test_a_frame_time_beyond_any_capture_rate_is_an_error_at_its_line():
     text = (MALFORMED / "frame_time_zero.bvh").read_text()
-    for tiny in ("1e-9", "0.00001"):
+    for odd, reason in (("1e-9", "shorter than"), ("0.00001", "shorter than"), ("1e300", "longer than"),
+                        ("1e400", "positive number of seconds")):
         with pytest.raises(BVHError) as info:
-            parse_bvh(re.sub(r"(Frame Time:\s*)\S+", lambda m: m.group(1) + tiny, text))
-        assert info.value.line == 32 and "shorter than" in info.value.reason
+            parse_bvh(re.sub(r"(Frame Time:\s*)\S+", lambda m: m.group(1) + odd, text))
+        assert info.value.line == 32 and reason in info.value.reason, (odd, info.value.reason)
     assert parse_bvh(re.sub(r"(Frame Time:\s*)\S+", lambda m: m.group(1) + "0.001", text)).fps == 1000
 
 
