@@ -174,6 +174,24 @@ def test_export_writes_clips_that_both_readers_parse_to_the_same_poses(default_l
     assert [e.name for e in reloaded.examples if e.mirror_of is None] == list(own)
 
 
+def test_export_replaces_an_earlier_export_whole_and_keeps_other_folders(default_library, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(walk_command, "load_library", lambda library_id, settings=None: default_library)
+    folder = tmp_path / "exported"
+    assert cli.main(["library", "export", "default", str(folder)]) == 0
+    stale = folder / "clips" / "left_over.bvh"
+    stale.write_text("not one of this library's clips")
+    assert cli.main(["library", "export", "default", str(folder)]) == 0
+    assert not stale.exists() and Library.load(folder).examples
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exported"]  # nothing staged left behind
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep me")
+    capsys.readouterr()
+    assert cli.main(["library", "export", "default", str(other)]) == 2
+    assert "not an empty folder or a library" in capsys.readouterr().err
+    assert (other / "notes.txt").read_text() == "keep me"
+
+
 def test_export_of_an_unknown_library_exits_2(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "none"))
     monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))

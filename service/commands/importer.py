@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 from engine.importer import CaptureError, import_capture
 from engine.procedural import DEFAULT_ID
+from service.commands.output import write_folder
 
 LIBRARY_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -76,25 +74,12 @@ def run(args) -> int:
                                           cache_dir=cache, title=args.title)
     except CaptureError as e:
         return fail(str(e))
-    target_root.mkdir(parents=True, exist_ok=True)
-    # Written beside the target, then renamed: a reader never sees a half-written library.
-    tmp = Path(tempfile.mkdtemp(prefix=f".{args.library_id}.", dir=target_root))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # readable like any folder the user makes (mkdtemp's is private)
-    try:
-        library.save(tmp)
-        (tmp / "import_summary.json").write_text(json.dumps(summary, indent=1, default=float))
-        old = None
-        if target.exists():
-            old = target_root / f".{args.library_id}.old.{os.getpid()}"
-            os.rename(target, old)
-        os.rename(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    def fill(folder: Path) -> None:
+        library.save(folder)
+        (folder / "import_summary.json").write_text(json.dumps(summary, indent=1, default=float))
+
+    write_folder(target, fill)  # a reader never sees a half-written library; --replace swaps it whole
     print(format_summary(summary, target))
     return 0
 

@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from service.commands.output import write_folder
+
 
 def register(subparsers) -> None:
     library = subparsers.add_parser("library", help="work with step libraries (info, export)")
@@ -118,16 +120,22 @@ def register_export(actions) -> None:
         "export", help="write a library as BVH clips plus library.json (the folder format `stopy serve` loads)",
     )
     export.add_argument("id", help="library id, e.g. the built-in 'default'")
-    export.add_argument("folder", help="output folder (created; existing clips are overwritten)")
+    export.add_argument("folder", help="output folder: new, empty, or an earlier export (replaced whole)")
     export.set_defaults(run=run_export)
 
 
 def run_export(args: argparse.Namespace) -> int:
     from service.commands.walk import load_library
 
+    target = Path(args.folder)
+    if target.exists() and not (target.is_dir() and (not any(target.iterdir()) or (target / "library.json").is_file())):
+        print(f"stopy library export: {target} exists and is not an empty folder or a library; choose another",
+              file=sys.stderr)
+        return 2
     try:
         library = load_library(args.id)
-        folder = library.save(Path(args.folder))
+        write_folder(target, library.save)  # an earlier export is replaced whole: no stale clips
+        folder = target
     except (OSError, ValueError) as error:
         print(f"stopy library export: {error}", file=sys.stderr)
         return 2

@@ -1,10 +1,12 @@
-"""A command's output file is written whole or not at all: to a temporary file beside it, then renamed."""
+"""A command's output (a file, or a library folder) is written whole or not at all: beside it, then renamed."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -16,9 +18,7 @@ def write_output(path: str | os.PathLike, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # as a plain open() would have made it
+        _usual_mode(Path(tmp), 0o666)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -29,3 +29,30 @@ def cannot_write(command: str, path, error: OSError) -> int:
     """One line on stderr for a failed write; exit status 2."""
     print(f"stopy {command}: cannot write {path}: {error.strerror or error}", file=sys.stderr)
     return 2
+
+
+def _usual_mode(path: Path, mode: int) -> None:
+    """`mode` less the umask, as a plain open() or mkdir() would have made it (mkstemp/mkdtemp make it private)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)
+
+
+def write_folder(target: str | os.PathLike, fill: Callable[[Path], None]) -> None:
+    """Make folder `target` by `fill(staged)` on a staged folder beside it, then swap it in: what was at
+    `target` is replaced whole, and left as it was if filling fails."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staged = Path(tempfile.mkdtemp(prefix=f".{target.name[:40]}.", dir=target.parent))
+    try:
+        fill(staged)
+        _usual_mode(staged, 0o777)
+        old = None
+        if target.exists():
+            old = target.with_name(f".{target.name[:40]}.old.{os.getpid()}")
+            os.rename(target, old)
+        os.rename(staged, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
