@@ -52,6 +52,11 @@ def test_unknown_or_unusable_names_are_404(client, name):
     assert "course" in response.json()["detail"]
 
 
+def test_a_long_unknown_name_is_not_echoed_whole(client):
+    response = client.get("/v1/courses/" + "x" * 5000)
+    assert response.status_code == 404 and len(response.text) < 500 and "hill" in response.json()["detail"]
+
+
 @pytest.mark.parametrize("name", ["..%2Fhill", "%2Fetc%2Fpasswd", "sub%2F..%2F..%2Fhill"])
 def test_names_with_slashes_never_reach_a_file(client, name):
     assert client.get(f"/v1/courses/{name}").status_code == 404

@@ -73,9 +73,11 @@ def list_courses(folder: Path = Depends(courses_dir)) -> dict:
     responses={404: {"description": "No such course"}},
 )
 def get_course(name: str, folder: Path = Depends(courses_dir)) -> dict:
+    if not COURSE_NAME.match(name) or not (folder / f"{name}.json").is_file():
+        shown = name if len(name) <= 64 else name[:64] + "..."
+        known = sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
+        raise HTTPException(404, f"no course named {shown!r}; known: {known}")
     path = folder / f"{name}.json"
-    if not COURSE_NAME.match(name) or not path.is_file():
-        raise HTTPException(404, f"no course named {name!r}")
     try:
         return read_course(path)
     except ValueError as exc:
