@@ -23,6 +23,7 @@ _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNEL
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
 MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
+MAX_OFFSET = 1e6  # a bone longer than this many units (a kilometre in millimetres) is no rig
 MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture ...
 MAX_FRAME_TIME_S = 10.0  # ... and slower than 0.1 fps is no motion
 
@@ -196,8 +197,11 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         return tok[1]
 
     def offset(context: str) -> list[float]:
-        expect("OFFSET", context)
-        return [_number(take(), f"OFFSET {axis} {context}", motion_line) for axis in "xyz"]
+        line = expect("OFFSET", context)
+        values = [_number(take(), f"OFFSET {axis} {context}", motion_line) for axis in "xyz"]
+        if max(abs(v) for v in values) > MAX_OFFSET:
+            raise BVHError(line, f"OFFSET {context} is beyond ±{MAX_OFFSET:g} units")
+        return values
 
     def joint(parent: int, line: int, depth: int) -> None:
         if depth > MAX_DEPTH:

@@ -348,6 +348,17 @@ def test_malformed_file_fails_with_its_line(name):
     assert str(e) == f"{line}: {e.reason}"
 
 
+def test_an_offset_beyond_any_rig_is_an_error_at_its_line():
+    from engine.bvh import MAX_OFFSET
+
+    text, lines = chain_bvh(3)
+    at = lines.index("OFFSET 0 1 0")
+    lines[at] = "OFFSET 0 1e308 0"
+    with pytest.raises(BVHError) as info:
+        parse_bvh("\n".join(lines) + "\n")
+    assert info.value.line == at + 1 and f"±{MAX_OFFSET:g}" in info.value.reason
+
+
 def test_a_frame_time_beyond_any_capture_rate_is_an_error_at_its_line():
     text = (MALFORMED / "frame_time_zero.bvh").read_text()
     for odd, reason in (("1e-9", "shorter than"), ("0.00001", "shorter than"), ("1e300", "longer than"),
