@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import numbers
 import os
 import re
 import stat
@@ -667,7 +668,8 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
     for role, joint in rig.items():
         if not isinstance(joint, str) or joint not in skeleton.names:
             raise LibraryError(f"rig role {role!r} names joint {joint!r}, which the skeleton lacks")
-    if fps is not None and not (isinstance(fps, (int, float)) and np.isfinite(fps) and 0 < fps <= 10_000):
+    if fps is not None and not (isinstance(fps, numbers.Real) and not isinstance(fps, bool)
+                                and np.isfinite(fps) and 0 < fps <= 10_000):
         raise LibraryError(f"fps must be a number of frames per second in (0, 10000], got {fps!r}")
     if ankle_height is not None and not (np.isfinite(ankle_height) and 0 < ankle_height < 10.0):
         raise LibraryError(f"ankle_height must be a positive height in metres below 10, got {ankle_height!r}")
