@@ -12,7 +12,8 @@ from .footlock import foot_points
 from .gait import STEP_PARAMETERS, measure_step, other_foot
 from .motion import Motion
 from .terrain import Terrain
-from .walk import LIMIT_SLACK, LOCK_FADE_S, SWING_CLEARANCE_M, WalkError, WalkSynthesizer, hard_limits, library_legs, sole_points, validate_walk
+from .walk import (LOCK_FADE_S, SWING_CLEARANCE_M, WalkError, WalkSynthesizer, beyond_reach, hard_limits, library_legs,
+                   sole_points, validate_walk)
 
 TERRAIN_CELL_M = 0.02  # heightfield spacing: fine enough that the edges between footprint levels are sharp
 TERRAIN_MARGIN_M = 0.5  # the heightfield reaches this far beyond the footprints (outside it, edge values)
@@ -132,11 +133,10 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
         measured = measure_step(blend.to_motion(library.fps), keytimes, library.rig, foot, library.ankle_height)
         realised.update({n: float(params.get(n, measured[STEP_PARAMETERS.index(n)])) for n in missing})
     # Parameters the library does not vary are taken as given: a step nobody can take is an error naming it.
-    errors = []
-    for name, (lo, hi) in hard_limits(library).items():
-        if name in params and name not in known and not lo - LIMIT_SLACK <= realised[name] <= hi + LIMIT_SLACK:
-            errors.append({"footstep": None, "field": f"params.{name}",
-                           "message": f"{name} = {realised[name]:.3g} is no step anyone can take (from {lo:.3g} to {hi:.3g})"})
+    given = {n: realised[n] for n in params if n not in known and n in realised}
+    errors = [{"footstep": None, "field": f"params.{name}",
+               "message": f"{name} = {v:.3g} is no step anyone can take (from {lo:.3g} to {hi:.3g})"}
+              for name, v, lo, hi in beyond_reach(hard_limits(library), given)]
     if errors:
         raise WalkError(errors)
     prints = step_footprints(realised, foot)

@@ -178,6 +178,12 @@ def hard_limits(library) -> dict[str, tuple[float, float]]:
     return out
 
 
+def beyond_reach(limits: Mapping[str, tuple[float, float]], values: Mapping[str, float]) -> list[tuple[str, float, float, float]]:
+    """(name, value, lo, hi) of the `values` outside their hard `limits` (rounding at a limit allowed)."""
+    return [(name, values[name], lo, hi) for name, (lo, hi) in limits.items()
+            if name in values and not lo - LIMIT_SLACK <= values[name] <= hi + LIMIT_SLACK]
+
+
 def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=None) -> tuple[StepPlan, list[dict]]:
     """Parameters of the step stance -> landing (engine.gait.step_parameters, or `values` when measured
     already), clamped by the library; errors for parameters no human could reach."""
@@ -185,13 +191,11 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
         values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
     requested = {name: float(v) for name, v in zip(STEP_PARAMETERS, values)}
     errors = []
-    for name, (lo, hi) in (limits or hard_limits(library)).items():
-        v = requested.get(name)
-        if v is not None and not lo - LIMIT_SLACK <= v <= hi + LIMIT_SLACK:
-            unit = "°" if name.endswith("_deg") else " m"
-            errors.append(_error(landing.index, PARAMETER_FIELD.get(name, "position"),
-                                 f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
-                                 f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
+    for name, v, lo, hi in beyond_reach(limits or hard_limits(library), requested):
+        unit = "°" if name.endswith("_deg") else " m"
+        errors.append(_error(landing.index, PARAMETER_FIELD.get(name, "position"),
+                             f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
+                             f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
     known = {spec.name for spec in library.parameters}
     params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
     return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
@@ -574,9 +578,10 @@ class WalkSynthesizer:
         firsts = np.concatenate([[self.frame_count], stops[:-1]])
         if last:
             stops[-1] += 1  # the closing frame: heel strike on the last footprint (held if between frames)
-        if self.max_frames is not None and stops[-1] + (not last) > self.max_frames:
-            s = int(np.argmax(stops + (not last) > self.max_frames))
-            raise WalkError([_too_many_frames(plans[s].footstep, int(stops[-1] + (not last)), self.fps, self.max_frames)])
+        closing = 0 if last else 1  # the closing frame still to come
+        if self.max_frames is not None and stops[-1] + closing > self.max_frames:
+            s = int(np.argmax(stops + closing > self.max_frames))  # the first step past the bound
+            raise WalkError([_too_many_frames(plans[s].footstep, int(stops[-1]) + closing, self.fps, self.max_frames)])
         batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops)
         state = (self._end_pose, dict(self._foot_end), self._drop_end, dict(self._land_end))
         root_out, rot_out, info, ends = self._frames(batch, state)

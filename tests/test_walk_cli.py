@@ -111,12 +111,11 @@ def test_a_failed_write_leaves_the_old_output_whole(stopy, tmp_path, capsys, mon
     assert stopy("walk", str(course), "-o", str(out)) == 0
     before = out.read_bytes()
     capsys.readouterr()
-    for target in (tmp_path / "missing" / "o.bvh", tmp_path):  # no such folder; a folder in the way
-        assert stopy("walk", str(course), "-o", str(target) if target.suffix else str(target) + "/") == 2
     (tmp_path / "dir.bvh").mkdir()
-    assert stopy("walk", str(course), "-o", str(tmp_path / "dir.bvh")) == 2
+    for target in (tmp_path / "missing" / "o.bvh", tmp_path / "dir.bvh"):  # no such folder; a folder in the way
+        assert stopy("walk", str(course), "-o", str(target)) == 2
     err = capsys.readouterr().err
-    assert err.count("cannot write") >= 2 and "Traceback" not in err
+    assert err.count("cannot write") == 2 and "Traceback" not in err
 
     import os
 
