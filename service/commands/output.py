@@ -14,7 +14,7 @@ def write_output(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` to `path`, replacing it only once all of it is written; OSError names what failed
     (a missing folder, a full disk, a directory in the way)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name[:40]}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:40]}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
