@@ -56,7 +56,8 @@ TYPICAL_PARAMS = {"forward_m": 0.7, "lateral_m": 0.12, "rise_m": 0.0, "turn_deg"
 # Phases of one foot's cycle, in units of the step duration: contact from heel strike (0) to toe-off
 # (1 + TOE_OFF), flight until the next heel strike (2).
 FOOT_FLAT = 0.2  # heel strike roll-down done: foot flat
-HEEL_OFF = 0.6  # heel rises in terminal stance, before the other foot lands
+HEEL_OFF = 0.65  # heel rises in terminal stance (a third into the cycle), before the other foot lands
+HEEL_RISE_POWER = 3  # heel pitch grows as x**power over heel-off..toe-off: slowly until the other heel strikes
 MID_STANCE = 0.5  # pelvis over the stance foot
 TOE_OFF = 0.2  # K1 of the next step: 20 % into the step, end of double support
 FLIGHT = 1.0 - TOE_OFF
@@ -229,7 +230,7 @@ def _contact_pitch(c, style: _Style):
     """Foot pitch during contact phase c in [0, 1 + TOE_OFF]: roll-down, flat, heel-off."""
     roll = style.heel_strike_pitch * (1.0 - smoothstep(c / FOOT_FLAT))
     x = np.clip((c - HEEL_OFF) / (1.0 + TOE_OFF - HEEL_OFF), 0.0, 1.0)
-    heel = style.toe_off_pitch * x * x
+    heel = style.toe_off_pitch * x**HEEL_RISE_POWER
     return np.where(c < HEEL_OFF, roll, heel)
 
 
@@ -300,7 +301,7 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     pitch_curve = CubicHermiteSpline(
         [0.0, 0.5, 1.0],
         [style.toe_off_pitch, np.radians(5.0), style.heel_strike_pitch],
-        [2.0 * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
+        [HEEL_RISE_POWER * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
     )
     flight_pitch = pitch_curve(u)
     # The ankle kept within its range (see _left_step): the toe-off offset fades out over the first
@@ -367,8 +368,11 @@ def _soft_clearance(d: np.ndarray, width: float = 0.015) -> np.ndarray:
 
 def _contact_reach(tau: np.ndarray) -> np.ndarray:
     """Longest hip-ankle distance allowed at a foot's cycle phase: knee >= MIN_KNEE in stance, rising to
-    TOE_OFF_KNEE at toe-off (pre-swing knee flexion)."""
-    x = smoothstep((np.asarray(tau) - (1.0 + TOE_OFF - PRE_SWING)) / PRE_SWING)
+    TOE_OFF_KNEE at toe-off (pre-swing knee flexion), back to MIN_KNEE over the flight (the landing's own
+    knee, HEEL_STRIKE_KNEE, is met by the double-support dip)."""
+    tau = np.asarray(tau, dtype=float)
+    x = smoothstep((tau - (1.0 + TOE_OFF - PRE_SWING)) / PRE_SWING)
+    x = np.where(tau > 1.0 + TOE_OFF, 1.0 - smoothstep((tau - 1.0 - TOE_OFF) / FLIGHT), x)
     knee = np.radians(MIN_KNEE + (TOE_OFF_KNEE - MIN_KNEE) * x)
     return np.sqrt(THIGH_LENGTH**2 + SHIN_LENGTH**2 + 2 * THIGH_LENGTH * SHIN_LENGTH * np.cos(knee))
 
