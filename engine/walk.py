@@ -14,8 +14,8 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   BLEND_WINDOW_S (capped to the step); root translation adds f·D, every joint rotation is pre-multiplied
 #   by exp(f·log D) (= slerp(1, D, f)).
 # - Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
-#   ground, over the footprint while the heel is down, rolling about the ball as the heel rises) using the
-#   blend's foot rotations; on a slope (Footstep.slope, from the terrain under the sole) the standing and
+#   ground, over the footprint while flat, rolling about the heel of the flat foot while the toe is up after
+#   a heel strike and about the ball as the heel rises) using the blend's foot rotations; on a slope (Footstep.slope, from the terrain under the sole) the standing and
 #   landing foot are tilted onto the plane about the ankle, which stays over the footprint. The rolling-off
 #   foot continues from where it stood, never below that footprint's plane; the landing foot is moved onto
 #   its footprint's position and yaw. Weights and offsets fade, standing, landing and rolling-off legs
@@ -23,7 +23,8 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   over the terrain.
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
-#   footprint; vertical: the lowest contact point (heel, toe joint, toe tip) above the footprint's plane
+#   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
+#   rolls flat about its heel); vertical: the lowest contact point (heel, toe joint, toe tip) above the footprint's plane
 #   (level, or the slope its foot stands on, see Footstep.slope); skate: the ankle's
 #   largest distance from where it was at the first flat frame.
 # - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
@@ -354,17 +355,17 @@ _LEG_CONSTANTS: dict[int, tuple] = {}  # id(leg) -> (leg, skeleton, vectors, fla
 
 def _leg_constants(leg: Leg, skeleton) -> tuple[np.ndarray, np.ndarray]:
     """Foot-frame vectors (5, 3) rotated together per frame (sole heel, ball, toe joint, heel below the
-    ankle, +Z: the foot's heading) and the ball of the flat foot at yaw 0 from the ankle (3,)."""
+    ankle, +Z: the foot's heading) and the sole heel and ball of the flat foot at yaw 0 from the ankle (2, 3)."""
     cached = _LEG_CONSTANTS.get(id(leg))
     if cached is not None and cached[0] is leg and cached[1] is skeleton:
         return cached[2], cached[3]
     heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
     vectors = np.stack([heel, leg.ball_local, skeleton.offsets[leg.toe], leg.heel_local, [0.0, 0.0, 1.0]])
-    flat_ball = quat.mul_vec(leg.flat_rotation, leg.ball_local)
+    flat = quat.mul_vec(leg.flat_rotation, vectors[:2])
     if len(_LEG_CONSTANTS) > 64:
         _LEG_CONSTANTS.clear()
-    _LEG_CONSTANTS[id(leg)] = (leg, skeleton, vectors, flat_ball)
-    return vectors, flat_ball
+    _LEG_CONSTANTS[id(leg)] = (leg, skeleton, vectors, flat)
+    return vectors, flat
 
 
 def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray):
@@ -386,32 +387,39 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
                    with_toe: bool = False, slope: np.ndarray | None = None):
     """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a
     blended step's foot rotation: its lowest contact point on the ground, over the footprint while the
-    heel is down, rolling about the fixed ball of the foot once the heel is up (blended smoothly between the
-    two as the heel rises HEEL_RISE_BAND_M above the ball).
+    foot is flat, rolling about the fixed heel of the flat foot while the toe is up (heel strike) and about
+    its fixed ball once the heel is up (each blended in smoothly as the heel or the ball rises
+    HEEL_RISE_BAND_M above the other).
 
     `slope` (..., 2), in the same frame, makes the ground the plane y = s·(x, z) through the footprint
     (heights are then measured from it). Blends of fixed stance feet drift and sink a little; this pins the
     foot without changing how it rolls. `with_toe` also returns the ankle->toe-joint vector (..., 3).
     """
     pts, vec = _rotated_foot(leg, skeleton, rotation, toe_rotation)
-    heel, ball = vec[..., 3, :], pts[..., 1, :]
-    # The flat foot's ball turned to the foot's heading (a rotation about +Y by the heading's angle).
+    heel, sole_heel, ball = vec[..., 3, :], pts[..., 0, :], pts[..., 1, :]
+    # The flat foot's heel and ball turned to the foot's heading (a rotation about +Y by the heading's
+    # angle), and on a slope tilted with the foot onto the plane.
     fwd = vec[..., 4, :]
     h = np.hypot(fwd[..., 0], fwd[..., 2])
     level = h > 0.0
-    cos_y = np.where(level, fwd[..., 2] / np.where(level, h, 1.0), 1.0)
-    sin_y = np.where(level, fwd[..., 0] / np.where(level, h, 1.0), 0.0)
-    c = _leg_constants(leg, skeleton)[1]
-    ball_flat_x = c[0] * cos_y + c[2] * sin_y
-    ball_flat_z = c[2] * cos_y - c[0] * sin_y
-    # Heel pivot -> ball pivot as the heel rises above the ball through HEEL_RISE_BAND_M: a blend's flat
-    # foot wobbles by a fraction of a millimetre, which must not move the ankle (no switch at zero).
+    cos_y = np.where(level, fwd[..., 2] / np.where(level, h, 1.0), 1.0)[..., None]
+    sin_y = np.where(level, fwd[..., 0] / np.where(level, h, 1.0), 0.0)[..., None]
+    flat = _leg_constants(leg, skeleton)[1]  # (2, 3): heel, ball
+    flat = np.stack([flat[:, 0] * cos_y + flat[:, 2] * sin_y, np.broadcast_to(flat[:, 1], cos_y.shape[:-1] + (2,)),
+                     flat[:, 2] * cos_y - flat[:, 0] * sin_y], axis=-1)  # (..., 2, 3)
+    if slope is not None:
+        normal = np.stack([-slope[..., 0], np.ones(slope.shape[:-1]), -slope[..., 1]], axis=-1)
+        tilt = quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal)
+        flat = quat.mul_vec(tilt[..., None, :], flat)
+    # Over the footprint -> a pivot as the heel (or the ball) rises above the other through HEEL_RISE_BAND_M:
+    # a blend's flat foot wobbles by a fraction of a millimetre, which must not move the ankle (no switch at zero).
     lo, hi = HEEL_RISE_BAND_M
     rise = heel[..., 1] - ball[..., 1]
     if slope is not None:  # above the plane, not above the ball's level
         rise = rise - slope[..., 0] * (heel[..., 0] - ball[..., 0]) - slope[..., 1] * (heel[..., 2] - ball[..., 2])
-    on_ball = smoothstep((rise - lo) / (hi - lo))
-    dx, dz = on_ball * (ball_flat_x - ball[..., 0]), on_ball * (ball_flat_z - ball[..., 2])
+    on_ball, on_heel = smoothstep((rise - lo) / (hi - lo)), smoothstep((-rise - lo) / (hi - lo))
+    dx = on_ball * (flat[..., 1, 0] - ball[..., 0]) + on_heel * (flat[..., 0, 0] - sole_heel[..., 0])
+    dz = on_ball * (flat[..., 1, 2] - ball[..., 2]) + on_heel * (flat[..., 0, 2] - sole_heel[..., 2])
     if slope is None:
         height = -pts[..., 1].min(axis=-1)
     else:  # the ankle over (dx, dz) as high as puts the lowest contact point on the plane
@@ -736,7 +744,7 @@ class WalkSynthesizer:
         land_tilt = plane_tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0] if len(land_sloped) else None
         # (`turn` carries the approach's positions, `land_turn` its rotations: only the foot tilts, the path
         # it comes along does not)
-        turn, land_turn, land_end_rot, land_height = {}, {}, {}, {}
+        turn, land_turn, land_end_rot, land_stand = {}, {}, {}, {}
         for foot, leg in self.legs.items():
             frot = feet[foot][1]
             toe_dir = rotate_fixed(frot[ends], sk.offsets[leg.toe])
@@ -745,11 +753,8 @@ class WalkSynthesizer:
                 land_turn[foot] = turn[foot].copy()
                 land_turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
             land_end_rot[foot] = quat.mul(land_turn[foot], frot[ends])
-            land_height[foot] = feet[foot][2][ends].copy()
-            if len(land_sloped):
-                pts = sole_points(leg, sk, land_end_rot[foot][land_sloped], raw_rot[ends[land_sloped], leg.toe])
-                sl = land_slope[land_sloped, None, :]
-                land_height[foot][land_sloped] = (sl[..., 0] * pts[..., 0] + sl[..., 1] * pts[..., 2] - pts[..., 1]).max(axis=-1)
+            land_stand[foot] = standing_ankle(leg, sk, land_end_rot[foot], raw_rot[ends, leg.toe],
+                                              slope=land_slope if len(land_sloped) else None)
         # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
         # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
         roll_in = smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
@@ -794,8 +799,8 @@ class WalkSynthesizer:
                 off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
                 off_rot = quat.mul(carry[sidx], frot[:n])
                 # Landing: move the blended landing onto the requested footprint (the interpolation error);
-                # at heel strike the ankle is over its footprint with the foot's lowest point on the ground
-                goal = np.array([f.position for f in batch.landings]) + land_height[foot][:, None] * np.array([0.0, 1.0, 0.0])
+                # at heel strike the ankle stands where the foot rolls down from onto its footprint
+                goal = np.array([f.position for f in batch.landings]) + land_stand[foot]
                 on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
                 on_rot = quat.mul(land_turn[foot][sidx], frot[:n])
                 use_off = (w_off >= w_on)[:, None]
@@ -985,10 +990,10 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
     missing = {f: np.concatenate([i["missing"][f] for i in info]) for f in FEET}
     owner = np.concatenate([np.full(len(i["weight"][FEET[0]]), i["footstep"]) for i in info])
     phase = {f: np.concatenate([i["phase"][f] for i in info]) for f in FEET}
-    ankles, points = {}, {}
+    ankles, points, foot_rots = {}, {}, {}
     fk = legs_transforms(synth.skeleton, synth.legs, motion.root_positions, motion.rotations)
     for foot, leg in synth.legs.items():
-        ankle, _, pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations, fk[foot])
+        ankle, foot_rots[foot], pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations, fk[foot])
         ankles[foot], points[foot] = ankle, pts
 
     # Per footstep, over its flat frames (or, without any, the frames standing on it), grouped per foot.
@@ -1011,6 +1016,15 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         groups, first = np.unique(g, return_index=True)
         a = ankle[frames]
         h = np.hypot(a[:, 0] - fs_pos[g, 0], a[:, 2] - fs_pos[g, 2])
+        # A footprint never stood on flat (the last one: its heel strike) is where the ankle comes to stand
+        # once the foot rolls flat about its heel.
+        rolling = np.flatnonzero(flat_count[g] == 0)
+        if len(rolling):
+            fr = frames[rolling]
+            sl = fs_slope[g[rolling]]
+            stand = standing_ankle(synth.legs[foot], synth.skeleton, foot_rots[foot][fr], motion.rotations[fr, synth.legs[foot].toe],
+                                   slope=sl if np.any(sl != 0.0) else None)
+            h[rolling] = np.hypot(a[rolling, 0] - stand[:, 0] - fs_pos[g[rolling], 0], a[rolling, 2] - stand[:, 2] - fs_pos[g[rolling], 2])
         # the sole's lowest contact point (heel, toe joint, toe tip) above the footprint's plane
         candidates = pts[frames]
         above = candidates[..., 1] - fs_pos[g, None, 1]

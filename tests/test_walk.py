@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from engine import quat
+from engine.humanoid import HEEL_POINT
 from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, hard_limits, iter_walk, library_legs, parse_footstep,
                          synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
@@ -335,10 +336,31 @@ def test_course_with_foot_locking_plants_every_foot(course_walks, library, name)
     assert worst_v <= 0.01, f"{name}: foot {worst_v * 100:.2f} cm off its footprint's height"
     assert worst_skate <= 0.005, f"{name}: standing ankle drifts {worst_skate * 1000:.1f} mm"
     assert worst_yaw <= 2.0, f"{name}: standing foot {worst_yaw:.1f}° off its footprint's heading"
-    # the last footprint is reached at the closing heel strike
+    # the last footprint is reached at the closing heel strike: the heel rests where the flat foot's heel
+    # will, and the ankle is behind the footprint by the roll still to come (the foot is toe-up)
     last = walk.footsteps[-1]
     ankle = geometry[last["foot"]][0][-1]
-    assert np.linalg.norm(ankle[[0, 2]] - np.array(last["position"])[[0, 2]]) <= 0.01
+    foot_rot = walk.motion.global_transforms()[0][-1, library_legs(library)[last["foot"]].ankle]
+    heel = ankle + quat.mul_vec(foot_rot, HEEL_POINT)
+    flat_heel = np.array(last["position"]) + quat.mul_vec(quat.from_yaw(np.radians(last["yaw_deg"])), HEEL_POINT * [1, 0, 1])
+    assert np.linalg.norm(heel[[0, 2]] - flat_heel[[0, 2]]) <= 0.01
+    assert 0.01 <= np.linalg.norm(ankle[[0, 2]] - np.array(last["position"])[[0, 2]]) <= 0.04
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_heel_stays_put_while_the_foot_rolls_down(course_walks, library, name):
+    # From heel strike to the flat foot the foot turns about its heel: the heel does not slide.
+    walk = course_walks[name, True]
+    grot = walk.motion.global_transforms()[0]
+    legs = library_legs(library)
+    worst = 0.0
+    for j, fp in enumerate(walk.footsteps[:-1]):
+        strike = next(s for s in walk.steps if s["footstep"] == j + 1)["start_frame"]  # the first frame from its heel strike on
+        frames = np.arange(strike, mid_stance_frames(walk, j)[0] + 1)
+        ankle = foot_geometry(walk.motion, library, fp["foot"])[0][frames]
+        heel = ankle + quat.mul_vec(grot[frames, legs[fp["foot"]].ankle], HEEL_POINT)
+        worst = max(worst, np.linalg.norm((heel - heel[0])[:, [0, 2]], axis=-1).max())
+    assert worst <= 0.005, f"{name}: the heel slides {worst * 1000:.1f} mm as the foot rolls down"
 
 
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
