@@ -454,7 +454,7 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
         # leg would straighten (knee >= FLIGHT_KNEE), fading out toward toe-off and heel strike, instead of
         # dragging the pelvis down.
         u = np.clip((tau + 1.0 - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
-        free = smoothstep(u / 0.15) * smoothstep((1.0 - u) / 0.3)
+        free = smoothstep(u / 0.35) * smoothstep((1.0 - u) / 0.3)  # in slowly: the knee must not jolt at toe-off
         hip = root + quat.mul_vec(pelvis_rot, np.array([HIP_WIDTH, -HIP_DROP, 0.0]))
         reach = np.linalg.norm(l_ankle - hip, axis=-1)
         limit = _reach(FLIGHT_KNEE)

@@ -124,6 +124,7 @@ def test_plausibility_across_the_domain(foot):
         assert c["knee_min_deg"] >= 0.0, (p, c)  # never hyperextended
         assert c["knee_max_deg"] <= (110.0 if abs(rise) <= 0.2 else 140.0), (p, c)  # 30 cm risers: deep flexion
         assert c["max_speed_deg_s"] < 1000.0, (p, c)  # no pops anywhere in the domain
+        assert c["max_knee_speed_deg_s"] < 600.0, (p, c)  # no jolt at toe-off, even up 30 cm risers
 
 
 def test_typical_level_walking_is_within_gait_lab_ranges():
