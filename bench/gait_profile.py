@@ -1,0 +1,62 @@
+"""Gait of the procedural step generator against GAIT.md: knee and pelvis figures per step length; prints a table.
+
+    .venv/bin/python bench/gait_profile.py [--fps 120]
+
+One gait cycle of the left leg from its heel strike (the right step, then the left step, steady state): knee
+flexion at heel strike, at the other foot's heel strike and at toe-off, the swing peak, the largest knee
+extension on the way from terminal stance to that peak (a knee that reverses), pelvis excursion, and the
+fastest knee turn of the step. GAIT.md: knee ~5° at heel strike, 15-20° in loading, 35-40° at toe-off,
+60-65° in swing; pelvis 4-5 cm at comfortable steps."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from engine import quat  # noqa: E402
+from engine.procedural import TOE_OFF, generate_step, step_checks  # noqa: E402
+
+
+def left_knee_cycle(params: dict, fps: float):
+    """Left knee flexion (degrees, from joint positions), pelvis height and cycle fraction over one cycle."""
+    knees, heights, phases = [], [], []
+    for half, foot in enumerate(("right", "left")):
+        motion, _ = generate_step(params, foot, fps)
+        sk = motion.skeleton
+        g = motion.global_positions()
+        thigh = g[:, sk.index("LeftUpLeg")] - g[:, sk.index("LeftLeg")]
+        shin = g[:, sk.index("LeftFoot")] - g[:, sk.index("LeftLeg")]
+        cos = np.einsum("fk,fk->f", thigh, shin) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
+        knees.append(180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        heights.append(motion.root_positions[:, 1])
+        phases.append(0.5 * (half + motion.times / motion.times[-1]))
+    return np.concatenate(knees), np.concatenate(heights), np.concatenate(phases)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fps", type=float, default=120.0)
+    args = parser.parse_args()
+    print(f"left knee over one gait cycle of level straight steps at {args.fps:g} fps; degrees, cm, degrees/s")
+    print(f"{'forward_m':>9} {'heel strike':>11} {'other strikes':>13} {'toe-off':>7} {'peak':>5} {'reversal':>8} "
+          f"{'pelvis cm':>9} {'knee speed':>10}")
+    for forward in (0.3, 0.5, 0.6, 0.7, 0.8, 0.9):
+        params = {"forward_m": forward}
+        knee, height, phase = left_knee_cycle(params, args.fps)
+        at = lambda x: float(knee[np.argmin(np.abs(phase - x))])  # noqa: E731
+        rising = knee[(phase >= 0.35) & (phase <= phase[np.argmax(knee)])]
+        reversal = float(np.max(np.maximum.accumulate(rising) - rising))
+        motion, keys = generate_step(params, "left", 60.0)
+        speed = step_checks(motion, keys, "left", params)["max_knee_speed_deg_s"]
+        print(f"{forward:9.2f} {knee[0]:11.1f} {at(0.5):13.1f} {at(0.5 + 0.5 * TOE_OFF):7.1f} {knee.max():5.1f} "
+              f"{reversal:8.1f} {100 * np.ptp(height):9.1f} {speed:10.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
