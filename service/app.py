@@ -13,6 +13,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from service.errors import BodyLimits, install_error_handlers
+from service.head import HeadAsGet
 from service.registry import Registry
 from service.routers.viewer import STATIC_DIR
 from service.settings import Settings
@@ -59,4 +60,5 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
         max_upload_bytes=settings.max_upload_bytes,
         upload_paths={"/v1/libraries"},
     )
+    app.add_middleware(HeadAsGet)  # outermost: a HEAD request is a GET all the way through
     return app

@@ -28,6 +28,20 @@ def test_health_lists_the_default_library(client):
     assert body["failed"] == []
 
 
+@pytest.mark.parametrize("path", ["/health", "/v1/libraries", "/v1/libraries/default", "/v1/courses", "/"])
+def test_head_answers_as_get_without_the_body(client, path):
+    got, head = client.get(path), client.head(path)
+    assert got.status_code == head.status_code == 200
+    assert head.content == b""
+    assert head.headers["content-type"] == got.headers["content-type"]
+    assert int(head.headers["content-length"]) == len(got.content)
+
+
+def test_head_of_an_unknown_library_or_a_post_only_route_is_the_get_error(client):
+    assert client.head("/v1/libraries/nope").status_code == 404
+    assert client.head(WALK).status_code == 405  # walks are POST only, as for GET
+
+
 def test_library_list_and_detail(client, default_library):
     listing = client.get("/v1/libraries").json()["libraries"]
     summary = next(item for item in listing if item["id"] == "default")
