@@ -42,13 +42,14 @@ class Leg:
 class FootTarget:
     """Where one foot should be, per frame: ankle position and foot global rotation, a weight and a lift.
 
-    Weight 0 keeps the input pose, 1 reaches the target; `lift` (metres) raises the ankle on top.
+    Weight 0 keeps the input pose, 1 reaches the target; `lift` moves the ankle on top: (F,) metres up, or
+    (F, 3) an offset.
     """
 
     ankle: np.ndarray  # (F, 3)
     rotation: np.ndarray  # (F, 4)
     weight: np.ndarray  # (F,)
-    lift: np.ndarray | None = None  # (F,)
+    lift: np.ndarray | None = None  # (F,) or (F, 3)
     softness: np.ndarray | None = None  # (F,) metres: soft reach near full extension (no knee snap)
 
 
@@ -180,7 +181,8 @@ def lock_legs(
     w = np.clip(stacked(lambda f, *_: targets[f].weight), 0.0, 1.0)
     goal = c + w[..., None] * (stacked(lambda f, *_: targets[f].ankle) - c)
     if lifted[0]:
-        goal = goal + stacked(lambda f, *_: targets[f].lift)[..., None] * UP
+        lift = stacked(lambda f, *_: targets[f].lift)
+        goal = goal + (lift if lift.ndim == goal.ndim else lift[..., None] * UP)
     wanted = goal
     if softened[0]:
         length = np.linalg.norm(thigh, axis=-1) + np.linalg.norm(shin, axis=-1)

@@ -20,7 +20,7 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   foot continues from where it stood, never below that footprint's plane; the landing foot is moved onto
 #   its footprint's position and yaw. Weights and offsets fade, standing, landing and rolling-off legs
 #   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
-#   over the terrain.
+#   over the terrain (a landing foot that would come down through a step's edge comes forward over it early).
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
 #   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
@@ -55,6 +55,8 @@ BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this l
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long
 SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
+APPROACH_S = 0.25  # over a step's edge, a landing foot comes forward early over this long before its heel strike ...
+APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # ... by the first of these shares of its remaining way that clears it
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered
@@ -782,6 +784,7 @@ class WalkSynthesizer:
         w_off = 1.0 - smoothstep((local - k1[sidx]) / release[sidx])
         w_on = smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
         targets, info, reach, new_foot_end = {}, {"footstep": np.array([p.footstep for p in batch.plans])[sidx]}, {}, {}
+        landing_goal = {}
         info.update(on={}, flat={}, weight={}, phase={}, missing={})
         for foot in FEET:
             is_swing = swing_left if foot == "left" else ~swing_left
@@ -803,6 +806,7 @@ class WalkSynthesizer:
                 goal = np.array([f.position for f in batch.landings]) + land_stand[foot]
                 on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
                 on_rot = quat.mul(land_turn[foot][sidx], frot[:n])
+                landing_goal[foot] = goal[sidx]
                 use_off = (w_off >= w_on)[:, None]
                 ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
                 rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
@@ -864,8 +868,11 @@ class WalkSynthesizer:
                     # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
                     free = np.where(swing_f, roll_in * (1.0 - w_on), 0.0)
                     after_toe_off = swing_f & (local > k1[sidx])
-                    lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0))
-                    targets[foot].lift = np.where(swing_f, lift, 0.0)
+                    advance = self._approach_advance(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k3[sidx],
+                                                     landing_goal[foot], sidx)
+                    lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
+                                            advance)
+                    targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
             rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets, fk)
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
@@ -916,13 +923,47 @@ class WalkSynthesizer:
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
         return need
 
-    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear) -> np.ndarray:
+    def _approach_advance(self, target: FootTarget, fk, rot, foot, flying, local, k3, goal, sidx) -> np.ndarray:
+        """Horizontal offsets (F, 3) that bring a landing foot forward early where its blended approach would take
+        a contact point into the terrain (a stair's nosing it comes down past): over the last APPROACH_S
+        before the heel strike the ankle moves toward its landing `goal` (F, 3) by a growing part of its
+        remaining way, the first of APPROACH_SHARES that clears the terrain (or, failing all, the one that
+        goes least deep), chosen per step. The foot then comes over the edge and down, not through it."""
+        out = np.zeros((len(local), 3))
+        ramp = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
+        rows = np.flatnonzero(ramp > 0.0)
+        if not len(rows):
+            return out
+        leg = self.legs[foot]
+        ankle, frot = fk[1][leg.ankle][rows], fk[0][leg.ankle][rows]
+        w = target.weight[rows]
+        pos = ankle + w[:, None] * (target.ankle[rows] - ankle)
+        rest = goal[rows] - pos
+        rest[:, 1] = 0.0
+        sole = sole_points(leg, self.skeleton, quat.slerp(frot, target.rotation[rows], w), rot[rows, leg.toe])
+        shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
+        pts = (pos + shares * rest)[:, :, None, :] + sole  # (C, R, P, 3)
+        depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (C, R)
+        steps, where = np.unique(sidx[rows], return_inverse=True)
+        worst = np.full((len(APPROACH_SHARES), len(steps)), -np.inf)
+        for c in range(len(APPROACH_SHARES)):
+            np.maximum.at(worst[c], where, depth[c])
+        # the least share that clears (within a millimetre of the best, where none does: a rim under the sole)
+        good = worst <= np.maximum(worst.min(axis=0), 0.0) + 0.001
+        choice = np.argmax(good, axis=0)
+        out[rows] = (shares[choice[where], np.arange(len(rows))] * rest)
+        return out
+
+    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance=None) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
-        in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept."""
+        in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept; `advance` (F, 3)
+        moves the ankle first."""
         leg = self.legs[foot]
         ankle, frot = fk[1][leg.ankle], fk[0][leg.ankle]
         w = target.weight
         pos = ankle + w[:, None] * (target.ankle - ankle)
+        if advance is not None:
+            pos = pos + advance
         r = quat.slerp(frot, target.rotation, w)
         sole = pos[:, None] + rotate_fixed(r, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
         pts = [sole[:, 0], sole[:, 1]]

@@ -363,6 +363,25 @@ def test_heel_stays_put_while_the_foot_rolls_down(course_walks, library, name):
     assert worst <= 0.005, f"{name}: the heel slides {worst * 1000:.1f} mm as the foot rolls down"
 
 
+@pytest.mark.parametrize("name", ["stairs", "stones"])
+def test_stepping_down_lands_without_a_knee_snap(course_walks, library, name):
+    # Coming down past a stair's nosing (or a stone's rim) the foot comes over the edge early instead of
+    # being lifted over it and dropped: the landing knee turns no faster than 1.7x the free blend's there.
+    locked, free = course_walks[name, True], course_walks[name, False]
+    fs = locked.footsteps
+    for step in locked.steps:
+        if fs[step["footstep"]]["position"][1] >= fs[step["footstep"] - 1]["position"][1] - 0.05:
+            continue
+        knee = locked.motion.skeleton.index(library.rig[f"{step['foot']}_knee"])
+        frames = np.arange(step["end_frame"] - 15, step["end_frame"] + 1)
+
+        def fastest(walk):
+            rot = walk.motion.rotations[:, knee]
+            return (np.degrees(quat.angle_between(rot[frames + 1], rot[frames])) * walk.motion.fps).max()
+
+        assert fastest(locked) <= max(1.7 * fastest(free), 400.0), (name, step["footstep"], fastest(locked), fastest(free))
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
