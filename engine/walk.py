@@ -20,7 +20,7 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   foot continues from where it stood, never below that footprint's plane; the landing foot is moved onto
 #   its footprint's position and yaw. Weights and offsets fade, standing, landing and rolling-off legs
 #   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
-#   over the terrain (a landing foot that would come down through a step's edge comes forward over it early).
+#   over the terrain (near a step's edge a foot rises before it moves on and comes over the edge before it drops).
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
 #   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
@@ -55,8 +55,8 @@ BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this l
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long
 SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
-APPROACH_S = 0.25  # over a step's edge, a landing foot comes forward early over this long before its heel strike ...
-APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # ... by the first of these shares of its remaining way that clears it
+APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
+APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered
@@ -868,8 +868,8 @@ class WalkSynthesizer:
                     # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
                     free = np.where(swing_f, roll_in * (1.0 - w_on), 0.0)
                     after_toe_off = swing_f & (local > k1[sidx])
-                    advance = self._approach_advance(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k3[sidx],
-                                                     landing_goal[foot], sidx)
+                    advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1[sidx],
+                                                 k3[sidx], landing_goal[foot], sidx)
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
                                             advance)
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
@@ -923,35 +923,39 @@ class WalkSynthesizer:
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
         return need
 
-    def _approach_advance(self, target: FootTarget, fk, rot, foot, flying, local, k3, goal, sidx) -> np.ndarray:
-        """Horizontal offsets (F, 3) that bring a landing foot forward early where its blended approach would take
-        a contact point into the terrain (a stair's nosing it comes down past): over the last APPROACH_S
-        before the heel strike the ankle moves toward its landing `goal` (F, 3) by a growing part of its
-        remaining way, the first of APPROACH_SHARES that clears the terrain (or, failing all, the one that
-        goes least deep), chosen per step. The foot then comes over the edge and down, not through it."""
+    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, local, k1, k3, goal, sidx) -> np.ndarray:
+        """Horizontal offsets (F, 3) that keep a swing foot out of a step's edge its blended path would take it
+        through (the riser ahead of a foot leaving a stair, the nosing behind a foot coming down past it).
+        Over the first APPROACH_S after toe-off the foot's way forward from where it took off is held back,
+        and over the last APPROACH_S before heel strike it comes early toward its landing `goal` (F, 3), each
+        by the least of APPROACH_SHARES that clears the terrain (failing all, the one that goes least deep),
+        chosen per step and end. The foot rises before it moves on, and comes over the edge before it drops."""
         out = np.zeros((len(local), 3))
-        ramp = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
-        rows = np.flatnonzero(ramp > 0.0)
-        if not len(rows):
-            return out
+        leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
+        arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
         leg = self.legs[foot]
-        ankle, frot = fk[1][leg.ankle][rows], fk[0][leg.ankle][rows]
-        w = target.weight[rows]
-        pos = ankle + w[:, None] * (target.ankle[rows] - ankle)
-        rest = goal[rows] - pos
-        rest[:, 1] = 0.0
-        sole = sole_points(leg, self.skeleton, quat.slerp(frot, target.rotation[rows], w), rot[rows, leg.toe])
-        shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
-        pts = (pos + shares * rest)[:, :, None, :] + sole  # (C, R, P, 3)
-        depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (C, R)
-        steps, where = np.unique(sidx[rows], return_inverse=True)
-        worst = np.full((len(APPROACH_SHARES), len(steps)), -np.inf)
-        for c in range(len(APPROACH_SHARES)):
-            np.maximum.at(worst[c], where, depth[c])
-        # the least share that clears (within a millimetre of the best, where none does: a rim under the sole)
-        good = worst <= np.maximum(worst.min(axis=0), 0.0) + 0.001
-        choice = np.argmax(good, axis=0)
-        out[rows] = (shares[choice[where], np.arange(len(rows))] * rest)
+        for ramp, end in ((leave, 0), (arrive, 1)):
+            rows = np.flatnonzero(ramp > 0.0)
+            if not len(rows):
+                continue
+            ankle, frot = fk[1][leg.ankle][rows], fk[0][leg.ankle][rows]
+            w = target.weight[rows]
+            pos = ankle + w[:, None] * (target.ankle[rows] - ankle)
+            steps, first, where = np.unique(sidx[rows], return_index=True, return_inverse=True)
+            # toward where the foot took off (its first flying frame) or where it lands
+            rest = (pos[first][where] if end == 0 else goal[rows]) - pos
+            rest[:, 1] = 0.0
+            sole = sole_points(leg, self.skeleton, quat.slerp(frot, target.rotation[rows], w), rot[rows, leg.toe])
+            shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
+            pts = (pos + shares * rest)[:, :, None, :] + sole  # (C, R, P, 3)
+            depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (C, R)
+            worst = np.full((len(APPROACH_SHARES), len(steps)), -np.inf)
+            for c in range(len(APPROACH_SHARES)):
+                np.maximum.at(worst[c], where, depth[c])
+            # the least share that clears (within a millimetre of the best, where none does: a rim under the sole)
+            good = worst <= np.maximum(worst.min(axis=0), 0.0) + 0.001
+            choice = np.argmax(good, axis=0)
+            out[rows] += shares[choice[where], np.arange(len(rows))] * rest
         return out
 
     def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance=None) -> np.ndarray:

@@ -382,6 +382,29 @@ def test_stepping_down_lands_without_a_knee_snap(course_walks, library, name):
         assert fastest(locked) <= max(1.7 * fastest(free), 400.0), (name, step["footstep"], fastest(locked), fastest(free))
 
 
+def test_stepping_up_leaves_without_a_knee_snap(course_walks, library):
+    # A foot leaving a stair with the next riser just ahead is held back until it has risen, instead of being
+    # lifted over the riser at once: where the take-off is where the step expects it (climbing step over
+    # step), the knee turns no faster than 1.5x the free blend's in the first third of a second.
+    locked, free = course_walks["stairs", True], course_walks["stairs", False]
+    fs = [f["position"][1] for f in locked.footsteps]
+    checked = 0
+    for step in locked.steps:
+        j = step["footstep"]
+        if j < 2 or fs[j] <= fs[j - 2] + 0.05 or abs(fs[j - 2] - (fs[j - 1] - step["params"]["rise_m"])) > 0.02:
+            continue
+        knee = locked.motion.skeleton.index(library.rig[f"{step['foot']}_knee"])
+        frames = np.arange(step["start_frame"], step["start_frame"] + 20)
+
+        def fastest(walk):
+            rot = walk.motion.rotations[:, knee]
+            return (np.degrees(quat.angle_between(rot[frames + 1], rot[frames])) * walk.motion.fps).max()
+
+        assert fastest(locked) <= max(1.5 * fastest(free), 400.0), (j, fastest(locked), fastest(free))
+        checked += 1
+    assert checked >= 4  # the climb, step over step
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
