@@ -75,9 +75,10 @@ def main() -> int:
     library = load_library(args.library, args.cache_dir)
     names = args.courses or sorted(p.stem for p in (ROOT / "examples").glob("*.json"))
 
-    print(f"\nquality per course ({args.library} library): millimetres, joins as x the fastest inside a step")
+    print(f"\nquality per course ({args.library} library): millimetres, joins as x the fastest inside a step, "
+          f"the fastest joint turn of the walk in degrees/s")
     print(f"{'course':<9} {'lock':<4} {'steps':>5} {'frames':>6} {'h max':>6} {'h mean':>6} {'v max':>6} "
-          f"{'v mean':>6} {'skate':>6} {'yaw°':>5} {'join':>5} {'swing pen':>9} {'stand pen':>9} {'clamped':>7} {'unreach':>7}")
+          f"{'v mean':>6} {'skate':>6} {'yaw°':>5} {'join':>5} {'fastest':>7} {'swing pen':>9} {'stand pen':>9} {'clamped':>7} {'unreach':>7}")
     for name in names:
         course = json.loads((ROOT / "examples" / f"{name}.json").read_text())
         for locking in (True, False):
@@ -87,7 +88,8 @@ def main() -> int:
             print(f"{name:<9} {'on' if locking else 'off':<4} {len(w.steps):>5} {m['frame_count']:>6} "
                   f"{mm(m['footprint_horizontal_max_m'])} {mm(m['footprint_horizontal_mean_m'])} "
                   f"{mm(m['footprint_vertical_max_m'])} {mm(m['footprint_vertical_mean_m'])} {mm(m['foot_skate_max_m'])} "
-                  f"{m['footprint_yaw_max_deg']:5.2f} {m['join_to_inside_ratio']:5.2f} {mm(m.get('swing_terrain_penetration_max_m')):>9} "
+                  f"{m['footprint_yaw_max_deg']:5.2f} {m['join_to_inside_ratio']:5.2f} "
+                  f"{max(m['join_angular_speed_max_deg_s'], m['inside_angular_speed_max_deg_s']):7.0f} {mm(m.get('swing_terrain_penetration_max_m')):>9} "
                   f"{mm(m.get('terrain_penetration_max_m')):>9} {sum(s['clamped'] for s in w.steps):>7} "
                   f"{len({(u['step'], u['foot']) for u in m['unreachable']}):>7}")
 
