@@ -15,17 +15,18 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   by exp(f·log D) (= slerp(1, D, f)).
 # - Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
 #   ground, over the footprint while flat, rolling about the heel of the flat foot while the toe is up after
-#   a heel strike and about the ball as the heel rises) using the blend's foot rotations; on a slope (Footstep.slope, from the terrain under the sole) the standing and
-#   landing foot are tilted onto the plane about the ankle, which stays over the footprint. The rolling-off
-#   foot continues from where it stood, never below that footprint's plane; the landing foot is moved onto
-#   its footprint's position and yaw. Weights and offsets fade, standing, landing and rolling-off legs
+#   a heel strike and about the ball as the heel rises) using the blend's foot rotations; on a slope
+#   (Footstep.slope, from the terrain under the sole) the standing and landing foot are tilted onto the
+#   plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
+#   stood, never below that footprint's plane; the landing foot is moved onto its footprint's position and
+#   yaw. Weights and offsets fade, standing, landing and rolling-off legs
 #   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
-#   over the terrain (near a step's edge a foot rises before it moves on and comes over the edge before it drops).
+#   over the terrain (near a step's edge a foot rises before it moves on, and comes over it before it drops).
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
 #   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
-#   rolls flat about its heel); vertical: the lowest contact point (heel, toe joint, toe tip) above the footprint's plane
-#   (level, or the slope its foot stands on, see Footstep.slope); skate: the ankle's
+#   rolls flat about its heel); vertical: the lowest contact point (heel, toe joint, toe tip) above the
+#   footprint's plane (level, or the slope its foot stands on, see Footstep.slope); skate: the ankle's
 #   largest distance from where it was at the first flat frame.
 # - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
 
@@ -934,7 +935,7 @@ class WalkSynthesizer:
         leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
         arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
         leg = self.legs[foot]
-        for ramp, end in ((leave, 0), (arrive, 1)):
+        for ramp, leaving in ((leave, True), (arrive, False)):
             rows = np.flatnonzero(ramp > 0.0)
             if not len(rows):
                 continue
@@ -943,7 +944,7 @@ class WalkSynthesizer:
             pos = ankle + w[:, None] * (target.ankle[rows] - ankle)
             steps, first, where = np.unique(sidx[rows], return_index=True, return_inverse=True)
             # toward where the foot took off (its first flying frame) or where it lands
-            rest = (pos[first][where] if end == 0 else goal[rows]) - pos
+            rest = (pos[first][where] if leaving else goal[rows]) - pos
             rest[:, 1] = 0.0
             sole = sole_points(leg, self.skeleton, quat.slerp(frot, target.rotation[rows], w), rot[rows, leg.toe])
             shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
@@ -1067,9 +1068,11 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
         if len(rolling):
             fr = frames[rolling]
             sl = fs_slope[g[rolling]]
-            stand = standing_ankle(synth.legs[foot], synth.skeleton, foot_rots[foot][fr], motion.rotations[fr, synth.legs[foot].toe],
+            leg = synth.legs[foot]
+            stand = standing_ankle(leg, synth.skeleton, foot_rots[foot][fr], motion.rotations[fr, leg.toe],
                                    slope=sl if np.any(sl != 0.0) else None)
-            h[rolling] = np.hypot(a[rolling, 0] - stand[:, 0] - fs_pos[g[rolling], 0], a[rolling, 2] - stand[:, 2] - fs_pos[g[rolling], 2])
+            off = a[rolling] - stand - fs_pos[g[rolling]]
+            h[rolling] = np.hypot(off[:, 0], off[:, 2])
         # the sole's lowest contact point (heel, toe joint, toe tip) above the footprint's plane
         candidates = pts[frames]
         above = candidates[..., 1] - fs_pos[g, None, 1]
