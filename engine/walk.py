@@ -847,7 +847,10 @@ class WalkSynthesizer:
             # Smoothed step by step (each from its own frames plus the drop carried in), so a walk fed
             # footstep by footstep gets exactly the frames of one synthesised at once.
             half = max(int(round(0.08 * self.fps)), 1)
-            smooth = smooth_lift_segments(need, bounds, half)
+            # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
+            # already out, could not see it; what is needed at once is met at once.
+            ahead = smooth_lift_segments(need, bounds, half) * smoothstep((frames - batch.firsts[sidx]) / half)
+            smooth = np.maximum(ahead, np.maximum(need, 0.0))
             # The drop carried into each step: the previous step's last frame (a recurrence over steps).
             carry = np.empty(S)
             carry_in = prev_drop
