@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,10 +59,34 @@ def footprint(
     return _ground_point(gp[..., rig_indices[f"{foot}_ankle"], :], gp[..., rig_indices[f"{foot}_toe"], :], ankle_height)
 
 
-def _ground_point(ankle: np.ndarray, toe: np.ndarray, ankle_height: float) -> tuple[np.ndarray, np.ndarray]:
-    position = ankle - np.array([0.0, float(ankle_height), 0.0])
+@dataclass(frozen=True)
+class FlatFoot:
+    """A foot standing flat: the pitch (radians, up positive) of its ankle->toe-joint vector and how far its
+    heel's ground point lies behind the ankle. A foot pitched toe-up beyond `toe_pitch` (at a heel strike)
+    stands on its heel, and its footprint is where the ankle comes down once it rolls flat about it."""
+
+    toe_pitch: float
+    heel_behind_m: float
+
+    def describe(self) -> dict:
+        return {"toe_pitch": self.toe_pitch, "heel_behind_m": self.heel_behind_m}
+
+
+def _ground_point(ankle: np.ndarray, toe: np.ndarray, ankle_height: float,
+                  flat_foot: FlatFoot | None = None) -> tuple[np.ndarray, np.ndarray]:
     d = toe - ankle
-    return position, np.arctan2(d[..., 0], d[..., 2])
+    yaw = np.arctan2(d[..., 0], d[..., 2])
+    position = ankle - np.array([0.0, float(ankle_height), 0.0])
+    if flat_foot is not None:
+        # rolled flat about the heel: heel = ankle + R(δ)·(-b, -h) in (forward, up), the ankle then lands at
+        # heel + (b, h); only a toe-up foot (δ > 0) stands on its heel
+        run = np.hypot(d[..., 0], d[..., 2])
+        tilt = np.maximum(np.arctan2(d[..., 1], run) - flat_foot.toe_pitch, 0.0)
+        b, h = flat_foot.heel_behind_m, float(ankle_height)
+        ahead = b * (1.0 - np.cos(tilt)) + h * np.sin(tilt)
+        down = b * np.sin(tilt) + h * np.cos(tilt) - h
+        position = position + np.stack([ahead * np.sin(yaw), -down, ahead * np.cos(yaw)], axis=-1)
+    return position, yaw
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -127,11 +152,13 @@ def measure_poses(
     swing_foot: str,
     ankle_height: float,
     translations: np.ndarray | None = None,
+    flat_foot: FlatFoot | None = None,
 ) -> np.ndarray:
     """Step parameters (..., 4) from poses at the first and last keytime: root (..., 2, 3), rotations (..., 2, J, 4).
 
     Batched form of `measure_step`: stance footprint of the other foot at pose 0, landing footprint of
-    the swing foot at pose 1. `translations` (..., 2, J, 3) replaces the skeleton offsets when given.
+    the swing foot at pose 1. `translations` (..., 2, J, 3) replaces the skeleton offsets when given; with
+    `flat_foot`, a foot on its heel is measured where it rolls flat.
     """
     idx = rig_indices(skeleton, rig, [f"{f}_{r}" for f in FEET for r in ("ankle", "toe")])
     rot = np.asarray(rotations, dtype=float)
@@ -141,19 +168,21 @@ def measure_poses(
         local = np.asarray(translations, dtype=float)
     gpos = chain_positions(skeleton, np.asarray(root_positions, dtype=float), rot, local, list(idx.values()))
     stance = other_foot(swing_foot)
-    s_pos, s_yaw = _ground_point(gpos[idx[f"{stance}_ankle"]][..., 0, :], gpos[idx[f"{stance}_toe"]][..., 0, :], ankle_height)
+    s_pos, s_yaw = _ground_point(gpos[idx[f"{stance}_ankle"]][..., 0, :], gpos[idx[f"{stance}_toe"]][..., 0, :],
+                                 ankle_height, flat_foot)
     l_pos, l_yaw = _ground_point(gpos[idx[f"{swing_foot}_ankle"]][..., 1, :], gpos[idx[f"{swing_foot}_toe"]][..., 1, :],
-                                 ankle_height)
+                                 ankle_height, flat_foot)
     return step_parameters(s_pos, s_yaw, l_pos, l_yaw, swing_foot)
 
 
 def measure_step(
-    motion: Motion, keytimes: np.ndarray, rig: Mapping[str, str], swing_foot: str, ankle_height: float
+    motion: Motion, keytimes: np.ndarray, rig: Mapping[str, str], swing_foot: str, ankle_height: float,
+    flat_foot: FlatFoot | None = None,
 ) -> np.ndarray:
     """[forward_m, lateral_m, rise_m, turn_deg] of a step: stance foot at K0, swing foot landing at the last keytime."""
     k = np.asarray(keytimes, dtype=float)
     root, rot, trans = motion.sample(np.array([k[0], k[-1]]))
-    return measure_poses(motion.skeleton, root, rot, rig, swing_foot, ankle_height, trans)
+    return measure_poses(motion.skeleton, root, rot, rig, swing_foot, ankle_height, trans, flat_foot)
 
 
 class WalkingStepMeasure:
@@ -162,16 +191,18 @@ class WalkingStepMeasure:
     keytime_indices = (0, -1)  # poses needed: at K0 and at the last keytime
     mirror_symmetric = True  # outward-positive parameters: a mirrored step measures the same
 
-    def __init__(self, rig: Mapping[str, str], ankle_height: float):
+    def __init__(self, rig: Mapping[str, str], ankle_height: float, flat_foot: FlatFoot | None = None):
         self.rig = dict(rig)
         self.ankle_height = float(ankle_height)
+        self.flat_foot = flat_foot
 
     def __call__(
         self, skeleton: Skeleton, foot: str, root_positions: np.ndarray, rotations: np.ndarray,
         parameter_names: Sequence[str],
     ) -> np.ndarray:
         """Measured values (..., len(parameter_names)) from poses (..., 2, 3) / (..., 2, J, 4) at the keytimes."""
-        full = measure_poses(skeleton, root_positions, rotations, self.rig, foot, self.ankle_height)
+        full = measure_poses(skeleton, root_positions, rotations, self.rig, foot, self.ankle_height,
+                             flat_foot=self.flat_foot)
         try:
             cols = [STEP_PARAMETERS.index(n) for n in parameter_names]
         except ValueError:
@@ -179,4 +210,7 @@ class WalkingStepMeasure:
         return full[..., cols]
 
     def describe(self) -> dict:
-        return {"kind": "walking", "ankle_height": self.ankle_height}
+        out = {"kind": "walking", "ankle_height": self.ankle_height}
+        if self.flat_foot is not None:
+            out["flat_foot"] = self.flat_foot.describe()
+        return out

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import quat
 from .blend import ClipBank, FastBlender, GenericGrid, StepBlend, StepBlends, exact_step
-from .gait import FEET, WalkingStepMeasure
+from .gait import FEET, FlatFoot, WalkingStepMeasure
 from .motion import Motion
 from .refine import RefineSettings, refine
 from .skeleton import Skeleton
@@ -173,6 +173,7 @@ class Library:
         self.examples: list[Example] = []
         self.rig: dict[str, str] = {}
         self.ankle_height: float | None = None
+        self.flat_foot: FlatFoot | None = None  # how a foot on its heel is measured (see engine.gait.FlatFoot)
         self.interpolation: dict = {}
         self.settings: dict = {}
         self.cache_hit = False
@@ -196,6 +197,7 @@ class Library:
         samples_per_interval: int | None = None,
         refine_settings: RefineSettings | None = None,
         error_measure="auto",
+        flat_foot: FlatFoot | None = None,
         cache_dir: str | os.PathLike | None = None,
     ) -> Library:
         """Validate, mirror, fit and refine (or take the fit from the cache).
@@ -205,12 +207,14 @@ class Library:
         error_measure: "auto" = the walking measure when the rig names both feet and an ankle height is
         given, else no refinement; None = no refinement; or an object with `keytime_indices` and
         `__call__(skeleton, foot, roots, rotations, parameter_names)`.
+        flat_foot: the feet's flat geometry, for the walking measure (footprints of feet on their heels).
         """
         lib = cls()
         lib.id, lib.title, lib.skeleton = str(id), str(title), skeleton
         lib.parameters = [p if isinstance(p, ParameterSpec) else ParameterSpec(**p) for p in parameters]
         lib.rig = dict(rig or {})
         lib.ankle_height = None if ankle_height is None else float(ankle_height)
+        lib.flat_foot = flat_foot
         examples = list(examples)
         _validate(skeleton, examples, lib.parameters)
         _validate_settings(examples[0].motion.skeleton, lib.rig, fps, lib.ankle_height)
@@ -219,7 +223,7 @@ class Library:
         examples = [e if e.mirror_of is not None else _as_saved(e) for e in examples]
         lib.skeleton = examples[0].motion.skeleton
         lib.fps = float(fps or examples[0].motion.fps)
-        measure = _resolve_measure(error_measure, lib.rig, lib.ankle_height)
+        measure = _resolve_measure(error_measure, lib.rig, lib.ankle_height, flat_foot)
         settings = refine_settings or RefineSettings()
         lib.settings = {
             "mirror": mirror,
@@ -442,12 +446,13 @@ class Library:
         if not examples:
             raise LibraryError(f"{path}: no examples")
         stored_measure = settings.get("error_measure")
-        measure = error_measure
+        measure, flat_foot = error_measure, None
         if error_measure == "auto":
-            if stored_measure is None:
+            if not isinstance(stored_measure, dict):
                 measure = None
             elif stored_measure.get("kind") == "walking":
                 measure = "auto"
+                flat_foot = _stored_flat_foot(stored_measure.get("flat_foot"), path)
             else:
                 measure = _StoredMeasure(stored_measure)  # only its description; fitted if the cache has it
         refine_settings = _refine_settings(settings["refine"]) if "refine" in settings else None
@@ -458,7 +463,7 @@ class Library:
             doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, rig,
             fps=doc.get("fps"), ankle_height=doc.get("ankle_height"), mirror=settings.get("mirror"),
             samples_per_interval=settings.get("samples_per_interval"), refine_settings=refine_settings,
-            error_measure=measure, cache_dir=cache_dir,
+            error_measure=measure, flat_foot=flat_foot, cache_dir=cache_dir,
         )
 
 
@@ -484,15 +489,29 @@ def _describe(measure) -> dict:
     return {"kind": type(measure).__qualname__}
 
 
-def _resolve_measure(error_measure, rig: Mapping[str, str], ankle_height: float | None):
+def _resolve_measure(error_measure, rig: Mapping[str, str], ankle_height: float | None, flat_foot: FlatFoot | None = None):
     if isinstance(error_measure, str):
         if error_measure != "auto":
             raise LibraryError(f"error_measure must be 'auto', None or a measure object, got {error_measure!r}")
         roles = [f"{f}_{r}" for f in FEET for r in ("ankle", "toe")]
         if ankle_height is not None and all(r in rig for r in roles):
-            return WalkingStepMeasure(rig, ankle_height)
+            return WalkingStepMeasure(rig, ankle_height, flat_foot)
         return None
     return error_measure
+
+
+def _stored_flat_foot(stored, path) -> FlatFoot | None:
+    """The walking measure's flat foot from library.json (absent: none), checked."""
+    if stored is None:
+        return None
+    try:
+        pitch, heel = float(stored["toe_pitch"]), float(stored["heel_behind_m"])
+    except (KeyError, TypeError, ValueError):
+        raise LibraryError(f"{path}: settings.error_measure.flat_foot needs numbers toe_pitch and heel_behind_m") from None
+    if not (np.isfinite(pitch) and abs(pitch) < np.pi / 2 and np.isfinite(heel) and 0.0 <= heel <= 1.0):
+        raise LibraryError(f"{path}: settings.error_measure.flat_foot: toe_pitch within ±π/2 rad and heel_behind_m "
+                           f"from 0 to 1 m, got {stored!r}")
+    return FlatFoot(pitch, heel)
 
 
 def _validate(skeleton: Skeleton, examples: list[Example], parameters: list[ParameterSpec]) -> None:

@@ -18,7 +18,7 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from . import quat
 from .easing import smoothstep
-from .gait import STEP_PARAMETERS, other_foot
+from .gait import STEP_PARAMETERS, FlatFoot, other_foot
 from .humanoid import (
     ANKLE_HEIGHT,
     BALL_POINT,
@@ -38,6 +38,7 @@ from .motion import Motion
 __all__ = [
     "ANKLE_HEIGHT",
     "DEFAULT_GRID",
+    "HUMANOID_FLAT_FOOT",
     "HUMANOID_RIG",
     "TYPICAL_PARAMS",
     "StepParameterError",
@@ -63,6 +64,8 @@ TOE_OFF = 0.2  # K1 of the next step: 20 % into the step, end of double support
 FLIGHT = 1.0 - TOE_OFF
 
 TOE_TIP_POINT = TOE_JOINT + TOE_TIP  # toe tip relative to the ankle with the toe joint straight
+# The flat foot for the walking measure: a heel strike is measured where the foot rolls flat about its heel.
+HUMANOID_FLAT_FOOT = FlatFoot(float(np.arctan2(TOE_JOINT[1], TOE_JOINT[2])), float(-HEEL_POINT[2]))
 
 # Knee flexion (degrees) the pelvis height and the swing keep to: never straighter than MIN_KNEE in stance
 # (a straight knee is the singular pose where small ankle moves make fast knee turns), HEEL_STRIKE_KNEE
@@ -235,14 +238,17 @@ def _contact_pitch(c, style: _Style):
 
 
 def _contact_ankle(c, style: _Style, extra=None):
-    """Ankle in its footprint's frame during contact: over the footprint while rolling down (lowest
-    point on the ground), then rotating about the ball (toe flat) after heel-off, the heel raised by
-    `extra` pitch (>= 0 in effect) where given."""
+    """Ankle in its footprint's frame during contact: rolling down about the heel (fixed where the flat
+    foot's heel rests) after a heel strike, or over the footprint after a forefoot landing (lowest point on
+    the ground); then rotating about the ball (toe flat) after heel-off, the heel raised by `extra` pitch
+    (>= 0 in effect) where given."""
     pitch = _contact_pitch(c, style)
     if extra is not None:
         pitch = np.where(c >= HEEL_OFF, np.maximum(pitch + extra, 0.0), pitch)
-    rolling = np.maximum(-_pitch_point(pitch, HEEL_POINT)[..., 1], -_pitch_point(pitch, TOE_TIP_POINT)[..., 1])
-    rolling = np.stack([np.zeros_like(pitch), rolling, np.zeros_like(pitch)], axis=-1)
+    heel = _pitch_point(pitch, HEEL_POINT)
+    forefoot = np.maximum(-heel[..., 1], -_pitch_point(pitch, TOE_TIP_POINT)[..., 1])
+    forefoot = np.stack([np.zeros_like(pitch), forefoot, np.zeros_like(pitch)], axis=-1)
+    rolling = np.where((pitch < 0.0)[..., None], HEEL_POINT * [1.0, 0.0, 1.0] - heel, forefoot)
     toe_ground = np.array([0.0, TOE_JOINT[1] + ANKLE_HEIGHT, TOE_JOINT[2]])  # the toe joint stays put
     pivot = toe_ground - _pitch_point(pitch, TOE_JOINT)
     return np.where((c < HEEL_OFF)[..., None], rolling, pivot), pitch
@@ -665,6 +671,7 @@ def default_library(cache_dir=None, *, grid: Mapping[str, tuple] | None = None, 
         HUMANOID_RIG,
         fps=fps,
         ankle_height=ANKLE_HEIGHT,
+        flat_foot=HUMANOID_FLAT_FOOT,
         cache_dir=cache_dir,
     )
 
@@ -710,7 +717,9 @@ def foot_lowest_points(global_rotations: np.ndarray, global_positions: np.ndarra
 def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping[str, float]) -> dict[str, float]:
     """Plausibility figures of one step on the humanoid (generated or blended), in metres and degrees.
 
-    stance_drift_m: stance ankle's horizontal travel from heel strike until heel-off (HEEL_OFF of the step);
+    stance_drift_m: the standing foot's horizontal travel: of its heel rolling down from the heel strike (of its
+    ankle after a forefoot landing) until the foot is flat (FOOT_FLAT of the step), then of its ankle until
+    heel-off (HEEL_OFF);
     swing_clearance_m: highest lowest-point of the swing foot in flight above the higher of its two grounds
     (i-2 at -rise in steady state, i at +rise); penetration_m: deepest foot point below its ground (stance
     foot: 0; swing foot: its take-off ground before K1, the lower of both in flight, its landing ground at
@@ -728,10 +737,14 @@ def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping
     rise = p["rise_m"]
     g_from, g_to = -rise, rise
 
-    heel_off = k[0] + HEEL_OFF * (k[-1] - k[0])
+    flat_at, heel_off = (k[0] + f * (k[-1] - k[0]) for f in (FOOT_FLAT, HEEL_OFF))
     ankle = gpos[:, skel.index(stance + "Foot")]
-    early = t <= heel_off + 1e-9
-    drift = np.linalg.norm((ankle[early] - ankle[0])[:, [0, 2]], axis=-1).max()
+    heel = ankle + quat.mul_vec(grot[:, skel.index(stance + "Foot")], HEEL_POINT)
+    # rolling down about the heel after a heel strike (over the footprint after a forefoot landing), then flat
+    rolling, flat = t <= flat_at + 1e-9, (t >= flat_at - 1e-9) & (t <= heel_off + 1e-9)
+    pivot = heel if heel[0, 1] <= foot_lowest_points(grot, gpos, stance)[0] + 1e-9 else ankle
+    drift = max(np.linalg.norm((pivot[rolling] - pivot[0])[:, [0, 2]], axis=-1).max(),
+                np.linalg.norm((ankle[flat] - ankle[flat][0])[:, [0, 2]], axis=-1).max())
 
     low_swing = foot_lowest_points(grot, gpos, swing)
     low_stance = foot_lowest_points(grot, gpos, stance)

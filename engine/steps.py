@@ -130,7 +130,8 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
     realised = dict(clamped_params)
     missing = [name for name in STEP_PARAMETERS if name not in realised]
     if missing:
-        measured = measure_step(blend.to_motion(library.fps), keytimes, library.rig, foot, library.ankle_height)
+        measured = measure_step(blend.to_motion(library.fps), keytimes, library.rig, foot, library.ankle_height,
+                                getattr(library, "flat_foot", None))
         realised.update({n: float(params.get(n, measured[STEP_PARAMETERS.index(n)])) for n in missing})
     # Parameters the library does not vary are taken as given: a step nobody can take is an error naming it.
     given = {n: realised[n] for n in params if n not in known and n in realised}

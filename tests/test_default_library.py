@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from engine.bvh import read_bvh
 from engine import quat
@@ -18,6 +19,7 @@ from engine.procedural import (
     DEFAULT_GRID,
     FOOT_FLAT,
     HEEL_OFF,
+    HUMANOID_FLAT_FOOT,
     HUMANOID_RIG,
     interpolation_error,
     step_checks,
@@ -64,7 +66,8 @@ def test_every_example_is_plausible(default_library):
         assert c["penetration_m"] < 0.001, (e.name, c)
         assert 0.0 <= c["knee_min_deg"] and c["knee_max_deg"] <= 140.0, (e.name, c)
         assert c["max_speed_deg_s"] < 1000.0, (e.name, c)
-        assert np.allclose(measure_step(e.motion, e.keytimes, HUMANOID_RIG, e.foot, ANKLE_HEIGHT), e.params, atol=1e-6)
+        assert np.allclose(measure_step(e.motion, e.keytimes, HUMANOID_RIG, e.foot, ANKLE_HEIGHT, HUMANOID_FLAT_FOOT),
+                           e.params, atol=1e-6)
 
 
 def _worst(rows: list[dict]) -> dict:
@@ -221,3 +224,19 @@ def test_a_damaged_example_cache_is_regenerated(tmp_path):
     assert [e.name for e in again] == [e.name for e in first]
     assert all(np.array_equal(a.motion.rotations, b.motion.rotations) for a, b in zip(first, again))
     assert path.read_bytes()[:2] == b"PK"  # written again
+
+
+def test_the_flat_foot_of_the_walking_measure_survives_save_and_load(default_library, tmp_path_factory):
+    from engine.library import LibraryError
+
+    cache = tmp_path_factory.getbasetemp() / "default-library-cache"
+    folder = default_library.save(tmp_path_factory.mktemp("exported") / "default")
+    loaded = Library.load(folder, cache)
+    assert loaded.flat_foot == HUMANOID_FLAT_FOOT
+    assert loaded.cache_hit and loaded.content_hash() == default_library.content_hash()
+    doc = json.loads((folder / "library.json").read_text())
+    for bad in ({"toe_pitch": "flat"}, {"toe_pitch": 9.0, "heel_behind_m": 0.05}, [1, 2]):
+        doc["settings"]["error_measure"]["flat_foot"] = bad
+        (folder / "library.json").write_text(json.dumps(doc))
+        with pytest.raises(LibraryError, match="flat_foot"):
+            Library.load(folder, cache)

@@ -14,6 +14,7 @@ from engine.library import mirror_motion
 from engine.procedural import (
     ANKLE_HEIGHT,
     DEFAULT_GRID,
+    HUMANOID_FLAT_FOOT,
     HUMANOID_RIG,
     StepParameterError,
     TYPICAL_PARAMS,
@@ -67,7 +68,7 @@ def test_measured_parameters_equal_the_requested_ones(foot):
     for p in SAMPLE + [{"forward_m": 0.1, "lateral_m": -0.05, "turn_deg": 70.0}]:
         motion, keys = generate_step(p, foot, 60)
         want = np.array([{**TYPICAL_PARAMS, **p}[n] for n in NAMES])
-        got = measure_step(motion, keys, HUMANOID_RIG, foot, ANKLE_HEIGHT)
+        got = measure_step(motion, keys, HUMANOID_RIG, foot, ANKLE_HEIGHT, HUMANOID_FLAT_FOOT)
         assert np.allclose(got, want, atol=1e-6), (p, got)
 
 
@@ -197,17 +198,21 @@ def test_right_step_is_the_mirror_image_of_the_left_step():
         assert np.allclose(l_ankle * [-1, 1, 1], r_ankle, atol=1e-9)
 
 
-def test_heel_strike_rolls_down_in_place():
+def test_heel_strike_rolls_down_about_the_heel():
     motion, keys = generate_step({}, "left", 120)
     grot, gpos = motion.global_transforms()
     sk = motion.skeleton
     ankle = gpos[:, sk.index("RightFoot")]
     heel = ankle + quat.mul_vec(grot[:, sk.index("RightFoot")], HEEL_POINT)
-    flat = motion.times <= 0.5 * keys[-1]
     assert heel[0, 1] < 1e-6 and ankle[0, 1] > ANKLE_HEIGHT + 0.005  # heel on the ground, toe up
-    assert np.abs(ankle[flat][:, [0, 2]]).max() < 1e-9
+    rolling = motion.times <= 0.2 * keys[-1] + 1e-9
+    flat_heel = HEEL_POINT * [1, 0, 1]  # where the flat foot's heel rests on the footprint
+    assert np.abs(heel[rolling] - flat_heel).max() < 1e-9  # the heel stays put ...
+    assert ankle[0, 2] < -0.015  # ... while the ankle, behind its footprint at the strike, rolls forward
     after_roll = np.flatnonzero(motion.times >= 0.2 * keys[-1] - 1e-9)[0]
-    assert np.isclose(ankle[after_roll, 1], ANKLE_HEIGHT, atol=1e-6)
+    assert np.allclose(ankle[after_roll], [0.0, ANKLE_HEIGHT, 0.0], atol=1e-6)
+    flat = (motion.times >= 0.2 * keys[-1] - 1e-9) & (motion.times <= 0.5 * keys[-1])
+    assert np.abs(ankle[flat] - [0.0, ANKLE_HEIGHT, 0.0]).max() < 1e-9
 
 
 @pytest.mark.parametrize(
