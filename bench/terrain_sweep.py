@@ -1,0 +1,99 @@
+"""Random stepping stones and stairs walked with foot locking: footprints, swing clearance and pops; prints a table.
+
+    .venv/bin/python bench/terrain_sweep.py [--seeds 80] [--first 0]
+
+Each seed is a course of 8 footprints on a heightfield: even seeds stones (gaps 0.4-0.8 m, tops within
+±0.2 m, 0.28-0.4 m long), odd seeds stairs (risers 0.1-0.2 m, treads 0.32-0.4 m, up or down), at 30, 60 or
+120 fps. A walk fails when a footprint is off by more than 1 cm, a standing ankle skates more than 5 mm, a
+swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (GAIT.md: a pop)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+POP_DEG_S = 1000.0
+CELL_M = 0.02
+
+
+def course(seed: int) -> tuple[list[dict], dict, float]:
+    """Footsteps, terrain and fps of one seed."""
+    rng = np.random.default_rng(seed)
+    n = 8
+    stairs = seed % 2 == 1
+    if stairs:
+        riser, tread = rng.uniform(0.1, 0.2), rng.uniform(0.32, 0.40)
+        z = np.concatenate([[0.0, 0.6], 0.6 + tread * np.arange(1, n - 1)])
+        tops = np.concatenate([[0.0, 0.0], riser * np.arange(1, n - 1)])
+        if rng.random() < 0.5:  # down instead of up
+            tops = tops[::-1] - tops[-1]
+    else:
+        z = np.concatenate([[0.0], np.cumsum(rng.uniform(0.4, 0.8, n - 1))])
+        tops = np.concatenate([[0.0], rng.uniform(-0.2, 0.2, n - 1)])
+    fps = float(rng.choice([30.0, 60.0, 120.0]))
+    xs = -0.5 + CELL_M * np.arange(51)
+    zs = -0.6 + CELL_M * np.arange(int((z[-1] + 1.2) / CELL_M) + 1)
+    heights = np.full((len(zs), len(xs)), tops.min() - 0.3)
+    steps = []
+    for i in range(n):
+        x = 0.1 if i % 2 == 0 else -0.1
+        if stairs:  # each tread from 9 cm behind its footprint's ankle to the next one's
+            heights[zs >= z[i] - 0.09] = tops[i]
+        else:
+            half = rng.uniform(0.14, 0.2)
+            heights[np.ix_(np.abs(zs - z[i] - 0.075) <= half, np.abs(xs - x) <= 0.13)] = tops[i]
+        steps.append({"foot": "left" if i % 2 == 0 else "right",
+                      "position": [x, float(tops[i]) if stairs else None, float(z[i])], "yaw_deg": 0.0})
+    terrain = {"heightfield": {"origin": [float(xs[0]), float(zs[0])], "cell_m": CELL_M, "heights": heights.tolist()}}
+    return steps, terrain, fps
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=80)
+    parser.add_argument("--first", type=int, default=0)
+    parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
+    args = parser.parse_args()
+
+    from engine import quat
+    from engine.walk import synthesize_walk
+    from walk_metrics import load_library
+
+    library = load_library("default", args.cache_dir)
+    rows = []
+    for seed in range(args.first, args.first + args.seeds):
+        steps, terrain, fps = course(seed)
+        walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
+        m = walk.metrics
+        rot = walk.motion.rotations
+        fastest = float((np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * fps).max())
+        failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
+                  or m["foot_skate_max_m"] > 0.005 or m["swing_terrain_penetration_max_m"] > 0.01 or fastest > POP_DEG_S)
+        rows.append((seed, "stairs" if seed % 2 else "stones", fps, m, fastest, failed))
+
+    print(f"\n{'seed':>5} {'course':<7} {'fps':>4} {'h max':>6} {'v max':>6} {'skate':>6} {'swing pen':>9} {'fastest':>8}")
+    for seed, kind, fps, m, fastest, failed in rows:
+        if failed:
+            print(f"{seed:>5} {kind:<7} {fps:>4.0f} {1000 * m['footprint_horizontal_max_m']:6.2f} "
+                  f"{1000 * m['footprint_vertical_max_m']:6.2f} {1000 * m['foot_skate_max_m']:6.2f} "
+                  f"{1000 * m['swing_terrain_penetration_max_m']:9.2f} {fastest:8.0f}")
+    fastest = np.array([r[4] for r in rows])
+    for kind in ("stones", "stairs"):
+        sel = [r for r in rows if r[1] == kind]
+        f = np.array([r[4] for r in sel])
+        print(f"{kind}: {sum(r[5] for r in sel)} of {len(sel)} walks fail; fastest joint median {np.median(f):.0f}°/s, "
+              f"worst {f.max():.0f}°/s")
+    print(f"all: {sum(r[5] for r in rows)} of {len(rows)} fail (millimetres above; fastest in °/s); "
+          f"{int(np.sum(fastest > POP_DEG_S))} with a joint over {POP_DEG_S:.0f}°/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
