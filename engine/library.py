@@ -447,8 +447,10 @@ class Library:
             raise LibraryError(f"{path}: no examples")
         stored_measure = settings.get("error_measure")
         measure, flat_foot = error_measure, None
+        if stored_measure is not None and not isinstance(stored_measure, dict):
+            raise LibraryError(f"{path}: settings.error_measure must be an object or null, got {type(stored_measure).__name__}")
         if error_measure == "auto":
-            if not isinstance(stored_measure, dict):
+            if stored_measure is None:
                 measure = None
             elif stored_measure.get("kind") == "walking":
                 measure = "auto"

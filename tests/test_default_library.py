@@ -240,3 +240,6 @@ def test_the_flat_foot_of_the_walking_measure_survives_save_and_load(default_lib
         (folder / "library.json").write_text(json.dumps(doc))
         with pytest.raises(LibraryError, match="flat_foot"):
             Library.load(folder, cache)
+    (folder / "library.json").write_text(json.dumps({**doc, "settings": {**doc["settings"], "error_measure": "walking"}}))
+    with pytest.raises(LibraryError, match="error_measure must be an object"):
+        Library.load(folder, cache)
