@@ -18,24 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine import quat  # noqa: E402
-from engine.procedural import TOE_OFF, generate_step, step_checks  # noqa: E402
-
-
-def left_knee_cycle(params: dict, fps: float):
-    """Left knee flexion (degrees, from joint positions), pelvis height and cycle fraction over one cycle."""
-    knees, heights, phases = [], [], []
-    for half, foot in enumerate(("right", "left")):
-        motion, _ = generate_step(params, foot, fps)
-        sk = motion.skeleton
-        g = motion.global_positions()
-        thigh = g[:, sk.index("LeftUpLeg")] - g[:, sk.index("LeftLeg")]
-        shin = g[:, sk.index("LeftFoot")] - g[:, sk.index("LeftLeg")]
-        cos = np.einsum("fk,fk->f", thigh, shin) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
-        knees.append(180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-        heights.append(motion.root_positions[:, 1])
-        phases.append(0.5 * (half + motion.times / motion.times[-1]))
-    return np.concatenate(knees), np.concatenate(heights), np.concatenate(phases)
+from engine.procedural import TOE_OFF, generate_step, knee_cycle, step_checks  # noqa: E402
 
 
 def main() -> int:
@@ -47,7 +30,7 @@ def main() -> int:
           f"{'pelvis cm':>9} {'knee speed':>10}")
     for forward in (0.3, 0.5, 0.6, 0.7, 0.8, 0.9):
         params = {"forward_m": forward}
-        knee, height, phase = left_knee_cycle(params, args.fps)
+        knee, height, phase = knee_cycle(params, args.fps)
         at = lambda x: float(knee[np.argmin(np.abs(phase - x))])  # noqa: E731
         rising = knee[(phase >= 0.35) & (phase <= phase[np.argmax(knee)])]
         reversal = float(np.max(np.maximum.accumulate(rising) - rising))

@@ -47,6 +47,7 @@ __all__ = [
     "generate_step",
     "humanoid_skeleton",
     "interpolation_error",
+    "knee_cycle",
     "step_checks",
     "step_duration",
     "step_transform",
@@ -712,6 +713,23 @@ def foot_lowest_points(global_rotations: np.ndarray, global_positions: np.ndarra
     ball = global_positions[:, foot] + quat.mul_vec(global_rotations[:, foot], BALL_POINT)
     tip = global_positions[:, toe] + quat.mul_vec(global_rotations[:, toe], skel.end_sites[toe])
     return np.minimum(np.minimum(heel[:, 1], ball[:, 1]), tip[:, 1])
+
+
+def knee_cycle(params: Mapping[str, float], fps: float = 120.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The left knee over one steady-state gait cycle from its heel strike (the right step, then the left):
+    flexion in degrees from the joint positions, pelvis height and the cycle fraction, per frame (T,)."""
+    knees, heights, phases = [], [], []
+    for half, foot in enumerate(("right", "left")):
+        motion, _ = generate_step(params, foot, fps)
+        skel = motion.skeleton
+        g = motion.global_positions()
+        thigh = g[:, skel.index("LeftUpLeg")] - g[:, skel.index("LeftLeg")]
+        shin = g[:, skel.index("LeftFoot")] - g[:, skel.index("LeftLeg")]
+        cos = quat.dot(thigh, shin) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
+        knees.append(180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        heights.append(motion.root_positions[:, 1])
+        phases.append(0.5 * (half + motion.times / motion.times[-1]))
+    return np.concatenate(knees), np.concatenate(heights), np.concatenate(phases)
 
 
 def step_checks(motion: Motion, keytimes: np.ndarray, foot: str, params: Mapping[str, float]) -> dict[str, float]:

@@ -20,6 +20,7 @@ from engine.procedural import (
     TYPICAL_PARAMS,
     generate_step,
     humanoid_skeleton,
+    knee_cycle,
     step_checks,
     step_duration,
     step_transform,
@@ -156,29 +157,13 @@ def test_typical_level_walking_is_within_gait_lab_ranges():
     assert motion.root_positions[mid, 0] < motion.root_positions[0, 0] - 0.005
 
 
-def _left_knee_cycle(params, fps=120):
-    """Left knee flexion (degrees, from the joint positions) over one gait cycle from its heel strike: the
-    right step (left foot standing), then the left step; and the cycle fraction of each frame."""
-    knees, phases = [], []
-    for half, foot in enumerate(("right", "left")):
-        motion, _ = generate_step(params, foot, fps)
-        sk = motion.skeleton
-        g = motion.global_positions()
-        thigh = g[:, sk.index("LeftUpLeg")] - g[:, sk.index("LeftLeg")]
-        shin = g[:, sk.index("LeftFoot")] - g[:, sk.index("LeftLeg")]
-        cos = np.einsum("fk,fk->f", thigh, shin) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
-        knees.append(180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-        phases.append(0.5 * (half + motion.times / motion.times[-1]))
-    return np.concatenate(knees), np.concatenate(phases)
-
-
 @pytest.mark.parametrize("forward", [0.5, 0.6, 0.7])
 def test_knee_flexes_through_pre_swing_without_reversing(forward):
     # GAIT.md: the knee lands nearly straight, flexes 15-20° in loading, extends in mid-stance, then
     # flexes steadily from terminal stance through toe-off (35-40°) to its swing peak (60-65°).
     for lateral, turn in itertools.product((0.08, 0.15), (-15.0, 0.0, 15.0)):
         p = {"forward_m": forward, "lateral_m": lateral, "turn_deg": turn}
-        knee, phase = _left_knee_cycle(p)
+        knee, _, phase = knee_cycle(p)
         assert knee[0] <= 20.0, (p, knee[0])  # heel strike
         assert knee[np.argmin(np.abs(phase - 0.5))] <= 36.0, p  # the other heel strikes
         rising = knee[(phase >= 0.35) & (phase <= phase[np.argmax(knee)])]
