@@ -942,14 +942,12 @@ class WalkSynthesizer:
             rows = np.flatnonzero(ramp > 0.0)
             if not len(rows):
                 continue
-            ankle, frot = fk[1][leg.ankle][rows], fk[0][leg.ankle][rows]
-            w = target.weight[rows]
-            pos = ankle + w[:, None] * (target.ankle[rows] - ankle)
+            pos, aimed = self._aimed_foot(target, fk, leg, rows)
             steps, first, where = np.unique(sidx[rows], return_index=True, return_inverse=True)
             # toward where the foot took off (its first flying frame) or where it lands
             rest = (pos[first][where] if leaving else goal[rows]) - pos
             rest[:, 1] = 0.0
-            sole = sole_points(leg, self.skeleton, quat.slerp(frot, target.rotation[rows], w), rot[rows, leg.toe])
+            sole = sole_points(leg, self.skeleton, aimed, rot[rows, leg.toe])
             shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
             pts = (pos + shares * rest)[:, :, None, :] + sole  # (C, R, P, 3)
             depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (C, R)
@@ -962,17 +960,21 @@ class WalkSynthesizer:
             out[rows] += shares[choice[where], np.arange(len(rows))] * rest
         return out
 
-    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance=None) -> np.ndarray:
+    @staticmethod
+    def _aimed_foot(target: FootTarget, fk, leg, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """Where the locking aims a foot at frames `rows`: its ankle and rotation moved toward the target by
+        the target's weight, from the leg's chain transforms `fk`."""
+        ankle, frot = fk[1][leg.ankle][rows], fk[0][leg.ankle][rows]
+        w = target.weight[rows]
+        return ankle + w[:, None] * (target.ankle[rows] - ankle), quat.slerp(frot, target.rotation[rows], w)
+
+    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
         in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept; `advance` (F, 3)
         moves the ankle first."""
         leg = self.legs[foot]
-        ankle, frot = fk[1][leg.ankle], fk[0][leg.ankle]
-        w = target.weight
-        pos = ankle + w[:, None] * (target.ankle - ankle)
-        if advance is not None:
-            pos = pos + advance
-        r = quat.slerp(frot, target.rotation, w)
+        pos, r = self._aimed_foot(target, fk, leg)
+        pos = pos + advance
         sole = pos[:, None] + rotate_fixed(r, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
         pts = [sole[:, 0], sole[:, 1]]
         if leg.toe_tip is not None:
