@@ -48,9 +48,9 @@ class TimedBlends:
         self._blends, self._owner = blends, owner
         self.keytimes = blends.keytimes
 
-    def sample(self, step, times):
+    def sample(self, step, times, toward=None, share=None):
         t, c = time.perf_counter(), time.process_time()
-        out = self._blends.sample(step, times)
+        out = self._blends.sample(step, times, toward, share)
         self._owner.wall += time.perf_counter() - t
         self._owner.cpu += time.process_time() - c
         return out
@@ -78,11 +78,11 @@ class MemoBlends:
         self._blends, self._samples = blends, {}
         self.keytimes = blends.keytimes
 
-    def sample(self, step, times):
+    def sample(self, step, times, toward=None, share=None):
         step, times = np.asarray(step), np.asarray(times, dtype=float)
-        key = step.tobytes() + times.tobytes()
+        key = step.tobytes() + times.tobytes() + (b"" if toward is None else np.asarray(toward).tobytes() + np.asarray(share).tobytes())
         if key not in self._samples:
-            self._samples[key] = self._blends.sample(step, times)
+            self._samples[key] = self._blends.sample(step, times, toward, share)
         root, rot = self._samples[key]
         return root.copy(), rot.copy()
 

@@ -64,7 +64,7 @@ class StepBlend:
         return Motion(self.skeleton, fps, root, rot)
 
 
-StepsSampler = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+StepsSampler = Callable[[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
 
 
 class StepBlends:
@@ -80,7 +80,7 @@ class StepBlends:
         """The steps of separately made blends (e.g. a library without a shared grid), sampled one by one."""
         blends = list(blends)
 
-        def sample(step: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def one_by_one(step: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             root = rot = None
             for s in np.unique(step):
                 rows = np.flatnonzero(step == s)
@@ -90,16 +90,36 @@ class StepBlends:
                 root[rows], rot[rows] = r, q
             return root, rot
 
-        return cls(np.stack([b.keytimes for b in blends]), sample)
+        def sample(step, times, toward=None, share=None) -> tuple[np.ndarray, np.ndarray]:
+            root, rot = one_by_one(step, times)
+            if toward is None:
+                return root, rot
+            # the other step at the same generic time; its pose mixed in by `share` (normalised sums: nlerp)
+            other_times = generic_time_inverse(generic_time(times[:, None], keytimes[step])[:, 0][:, None], keytimes[toward])[:, 0]
+            r2, q2 = one_by_one(toward, other_times)
+            f = np.asarray(share, dtype=float)
+            q2 = quat.align_hemisphere(q2, rot)
+            return root + f[:, None] * (r2 - root), quat.normalize(rot + f[:, None, None] * (q2 - rot))
+
+        keytimes = np.stack([b.keytimes for b in blends])
+
+        return cls(keytimes, sample)
 
     def __len__(self) -> int:
         return self.keytimes.shape[0]
 
-    def sample(self, step, times) -> tuple[np.ndarray, np.ndarray]:
-        """Poses at `times` (T,), each on the clock of its step `step` (T,): roots (T, 3), rotations (T, J, 4)."""
+    def sample(self, step, times, toward=None, share=None) -> tuple[np.ndarray, np.ndarray]:
+        """Poses at `times` (T,), each on the clock of its step `step` (T,): roots (T, 3), rotations (T, J, 4).
+
+        With `toward` (T,), other steps, and `share` (T,) in [0, 1]: the blends whose weights are that share of
+        the way from each row's step to its `toward` step's, at the same generic time (the step's clock)."""
         times = np.atleast_1d(np.asarray(times, dtype=float))
         step = np.broadcast_to(np.asarray(step, dtype=int), times.shape)
-        return self._sampler(step, times)
+        if toward is None:
+            return self._sampler(step, times, None, None)
+        toward = np.broadcast_to(np.asarray(toward, dtype=int), times.shape)
+        share = np.broadcast_to(np.asarray(share, dtype=float), times.shape)
+        return self._sampler(step, times, toward, share)
 
 
 class ClipBank:
@@ -370,26 +390,36 @@ class GenericGrid:
         rows[..., self.constant] = self.common[idx][:, None, :]
         return self.unmirror(rows)
 
-    def blended_columns(self, weights: np.ndarray, indices: np.ndarray, step: np.ndarray | None = None
+    def blended_columns(self, weights: np.ndarray, indices: np.ndarray, step: np.ndarray | None = None,
+                        toward: np.ndarray | None = None, share: np.ndarray | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:
         """Σ_l w_l·pose_l at grid samples `indices` (T,), as the shared poses' varying columns (T, V) float32
         and constant columns (T, C - V); `assemble` makes poses of them. `weights` is (n,), or (S, n) with
-        `step` (T,) naming the weights of each sample."""
+        `step` (T,) naming the weights of each sample; with `toward` (T,) and `share` (T,) a sample's weights
+        are that share of the way from its step's to its `toward` step's."""
         w = np.asarray(weights, dtype=float)
         indices = np.asarray(indices, dtype=int)
         if step is None:
             w, step = w[None], np.zeros(indices.size, dtype=int)
-        # only the samples in use, only the columns that differ between examples; one step at a time
-        # (its samples fit in cache between the gather and the weighted sum)
-        order = np.argsort(step, kind="stable")
-        bounds = np.searchsorted(step[order], np.arange(w.shape[0] + 1))
+        S = w.shape[0]
+        # only the samples in use, only the columns that differ between examples; one step (or pair of
+        # steps) at a time: its samples fit in cache between the gather and the weighted sums
+        group = step if toward is None else step * S + toward
+        order = np.argsort(group, kind="stable")
+        cuts = np.flatnonzero(np.diff(group[order])) + 1
         w32 = w.astype(self.poses.dtype)
         varying = np.empty((indices.size, self.varying.size), dtype=self.poses.dtype)
-        for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-            if b > a:
-                rows_s = order[a:b]
-                varying[rows_s] = np.matmul(w32[s], np.take(self.poses, indices[rows_s], axis=0))
-        return varying, quat.scaled(np.take(self.common, indices, axis=0), w.sum(axis=1)[step])
+        for rows in np.split(order, cuts) if indices.size else ():
+            s, t = int(step[rows[0]]), (int(toward[rows[0]]) if toward is not None else -1)
+            samples = np.take(self.poses, indices[rows], axis=0)
+            if t < 0 or t == s:
+                varying[rows] = np.matmul(w32[s], samples)
+            else:  # both sums from the one gather
+                both = np.matmul(np.stack([w32[s], w32[t] - w32[s]]), samples)  # (R, 2, V)
+                varying[rows] = both[:, 0] + share[rows, None].astype(self.poses.dtype) * both[:, 1]
+        sums = w.sum(axis=1)
+        total = sums[step] if toward is None else sums[step] + share * (sums[toward] - sums[step])
+        return varying, quat.scaled(np.take(self.common, indices, axis=0), total)
 
     def assemble(self, varying: np.ndarray, constant: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Columns of `blended_columns` -> this grid's own roots (T, 3), unnormalised rotations (T, J, 4)."""
@@ -434,14 +464,15 @@ def grid_sampler(grid: GenericGrid, weights: np.ndarray, keytimes: np.ndarray) -
     index = np.arange(last + 1, dtype=float)
     keys = np.asarray(keytimes, dtype=float)
 
-    def sample(step: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sample(step: np.ndarray, times: np.ndarray, toward=None, share=None) -> tuple[np.ndarray, np.ndarray]:
         generic = generic_time(times[:, None], keys[step])[:, 0]
         x = np.interp(generic, grid.generic, index)  # clamped to the grid: the end poses are held
         i0 = np.minimum(x.astype(int), max(last - 1, 0))
         f = (x - i0)[:, None]
         t = x.size
+        pair = (None, None) if toward is None else (np.concatenate([toward, toward]), np.concatenate([share, share]))
         varying, constant = grid.blended_columns(weights, np.concatenate([i0, np.minimum(i0 + 1, last)]),
-                                                 np.concatenate([step, step]))
+                                                 np.concatenate([step, step]), *pair)
         v0, v1 = varying[:t].astype(float), varying[t:].astype(float)
         c0, c1 = constant[:t], constant[t:]
         # lerp of the two blended (unnormalised) sums, then normalise: within 2e-6 rad of nlerp between the

@@ -10,6 +10,9 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 # - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
 # - Time: step i owns the frames k with k/fps in [T_i, T_i+1) (T = sum of blended step durations), sampled
 #   at K0 + k/fps - T_i on the blend's clock: no dropped or doubled time. `end_frame` is inclusive.
+# - Carry-over: where a step's parameters differ from the step before's, its poses start as the blend at the
+#   previous parameters (same generic time) and turn into its own by CARRY_OVER_SWING of its swing
+#   (carry_over_strength): its foot takes off from the footprint really left, not the steady-state one.
 # - Offset smoothing: D = previous step's last pose - this step's first pose, faded by 1 - smoothstep over
 #   BLEND_WINDOW_S (capped to the step); root translation adds f·D, every joint rotation is pre-multiplied
 #   by exp(f·log D) (= slerp(1, D, f)).
@@ -52,6 +55,8 @@ BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectori
 MIN_FOOTSTEPS = 3
 MAX_FOOTSTEPS = 1000
 FPS_RANGE = (1.0, 1000.0)
+CARRY_OVER_SWING = 0.6  # a step turns from the previous step's parameters into its own by this share of its swing ...
+CARRY_OVER_M = (0.01, 0.02)  # ... wholly where they differ by the second of these (gait_change), not at all below the first
 BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long
@@ -203,6 +208,26 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
     known = {spec.name for spec in library.parameters}
     params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
     return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
+
+
+def gait_change(params: Mapping[str, float], previous: Mapping[str, float]) -> float:
+    """How far apart two steps' parameters are, in metres (a degree of turn counts as a centimetre): about how
+    far a step's take-off is from where its own steady state would have it after a step with `previous`."""
+    return max((abs(v - previous.get(k, v)) * (0.01 if k == "turn_deg" else 1.0) for k, v in params.items()), default=0.0)
+
+
+def carry_over_strength(params: Sequence[Mapping[str, float]], previous: Sequence[Mapping[str, float] | None]) -> np.ndarray:
+    """How much (S,) of the previous step's parameters each step starts from, by their gait_change: none below
+    CARRY_OVER_M[0], all from CARRY_OVER_M[1] (smoothly between, so the walk changes smoothly with the input).
+
+    A blended step assumes that its swing foot takes off, and its body arrives, as in its own steady state.
+    After a step with other parameters (the top of a flight of stairs, uneven stones) neither holds; the
+    previous step's parameters, continued, hold both. So a step starts as the blend at those parameters (at
+    the same generic time) and turns into its own over its roll-off and CARRY_OVER_SWING of its swing: a
+    blend whose point in parameter space moves over time."""
+    lo, hi = CARRY_OVER_M
+    change = np.array([-np.inf if b is None else gait_change(a, b) for a, b in zip(params, previous)])
+    return smoothstep((change - lo) / (hi - lo))
 
 
 def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
@@ -572,12 +597,18 @@ class WalkSynthesizer:
         landings = self.footsteps[-count:]
         stances = self.footsteps[-count - 1:-1]
         feet = np.array([p.foot for p in plans])
-        blends, index = {}, np.empty(count, dtype=int)  # per swing foot its steps' blends; each step's place there
+        previous = [self.steps[-1]["params"] if self.steps else None] + [p.params for p in plans[:-1]]
+        carry = carry_over_strength([p.params for p in plans], previous)
+        # per swing foot its steps' blends, then the blends at the parameters their steps start from; each
+        # step's place there
+        blends, index, toward = {}, np.empty(count, dtype=int), np.full(count, -1)
         for foot in FEET:
             mine = np.flatnonzero(feet == foot)
             if len(mine):
-                blends[foot] = self.library.blend_steps([plans[i].params for i in mine], foot)
+                carried = mine[carry[mine] > 0.0]
+                blends[foot] = self.library.blend_steps([plans[i].params for i in mine] + [previous[i] for i in carried], foot)
                 index[mine] = np.arange(len(mine))
+                toward[carried] = len(mine) + np.arange(len(carried))
         keys = np.empty((count, 3))  # K0, K1, K_last
         for foot, b in blends.items():
             mine = feet == foot
@@ -593,7 +624,7 @@ class WalkSynthesizer:
         if self.max_frames is not None and stops[-1] + closing > self.max_frames:
             s = int(np.argmax(stops + closing > self.max_frames))  # the first step past the bound
             raise WalkError([_too_many_frames(plans[s].footstep, int(stops[-1]) + closing, self.fps, self.max_frames)])
-        batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops)
+        batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops, toward, carry)
         state = (self._end_pose, dict(self._foot_end), self._drop_end, dict(self._land_end))
         root_out, rot_out, info, ends = self._frames(batch, state)
         self._end_pose, self._foot_end, self._drop_end = ends["end_pose"], ends["foot_end"], ends["drop_end"]
@@ -681,9 +712,17 @@ class WalkSynthesizer:
         row_time = np.concatenate([local, np.stack([k0, k3], axis=1).ravel()])
         raw_root, raw_rot = np.empty((row_step.size, 3)), np.empty((row_step.size, sk.joint_count, 4))
         swing_left = np.array([p.foot == "left" for p in batch.plans])  # per step: which foot swings
+        # A step starts from the previous step's parameters where they differ, turning into its own by
+        # CARRY_OVER_SWING of its swing (carry_over_strength)
+        span = np.maximum(k1 - k0 + CARRY_OVER_SWING * (k3 - k1), 1e-6)
+        share = batch.carry[row_step] * (1.0 - smoothstep((row_time - k0[row_step]) / span[row_step]))
         for foot, blends in batch.blends.items():
             rows = np.flatnonzero(swing_left[row_step] == (foot == "left"))
-            raw_root[rows], raw_rot[rows] = blends.sample(batch.index[row_step[rows]], row_time[rows])
+            own, toward = batch.index[row_step[rows]], batch.toward[row_step[rows]]
+            if np.any(share[rows] > 0.0):
+                raw_root[rows], raw_rot[rows] = blends.sample(own, row_time[rows], np.where(toward >= 0, toward, own), share[rows])
+            else:
+                raw_root[rows], raw_rot[rows] = blends.sample(own, row_time[rows])
         starts, ends = n + 2 * np.arange(S), n + 2 * np.arange(S) + 1
 
         # Place each step at its stance footprint: root translation and rotation by its yaw and position.
@@ -1009,14 +1048,17 @@ class _Batch:
     t_start: np.ndarray  # (S,)
     firsts: np.ndarray  # (S,) first frame of each step
     stops: np.ndarray  # (S,) one past its last frame
+    toward: np.ndarray  # (S,) where in its foot's StepBlends the blend at the previous step's parameters is (-1: none)
+    carry: np.ndarray  # (S,) how much of the previous step's parameters each step starts from (carry_over_strength)
 
     def select(self, s: int) -> _Batch:
         return _Batch(self.plans[s:s + 1], self.blends, self.index[s:s + 1], self.stances[s:s + 1], self.landings[s:s + 1],
-                      self.keys[s:s + 1], self.t_start[s:s + 1], self.firsts[s:s + 1], self.stops[s:s + 1])
+                      self.keys[s:s + 1], self.t_start[s:s + 1], self.firsts[s:s + 1], self.stops[s:s + 1], self.toward[s:s + 1],
+                      self.carry[s:s + 1])
 
     def with_frames(self, first: int, stop: int) -> _Batch:
         return _Batch(self.plans, self.blends, self.index, self.stances, self.landings, self.keys, self.t_start,
-                      np.array([first]), np.array([stop]))
+                      np.array([first]), np.array([stop]), self.toward, self.carry)
 
 
 # ---------------------------------------------------------------------------------------- metrics

@@ -167,3 +167,22 @@ def test_grid_lerp_takes_the_shorter_arc_where_blended_sums_point_apart():
     expected = quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(40.0) + 0.1 * 2.0 * times)
     np.testing.assert_allclose(quat.angle_between(rot[:, 1], expected), 0.0, atol=1e-3)
     np.testing.assert_allclose(quat.angle_between(rot[:, 0], quat.identity()), 0.0, atol=1e-6)
+
+
+def test_separately_made_steps_mix_toward_another_at_the_same_generic_time():
+    from engine.blend import StepBlends
+    from engine.timewarp import generic_time_inverse
+
+    ka, kb = np.array([0.0, 0.2, 1.0]), np.array([0.0, 0.6, 1.4])
+    a, b = ramp_motion(ka, 1.0), ramp_motion(kb, 3.0)
+    steps = StepBlends.of([exact_step(a.skeleton, [a, b], np.stack([ka, kb]), w) for w in ([1.0, 0.0], [0.0, 1.0])])
+    t = np.linspace(0.0, 1.0, 11)
+    share = np.linspace(0.0, 1.0, 11)
+    root, rot = steps.sample(np.zeros(11, int), t, np.ones(11, int), share)
+    g = generic_time(t, ka)
+    # both ramps are at generic time g (x = g), the heights mixed by the share, the yaw 0.3·g throughout
+    np.testing.assert_allclose(root[:, 0], g, atol=1e-9)
+    np.testing.assert_allclose(root[:, 1], 1.0 + 2.0 * share, atol=1e-9)
+    np.testing.assert_allclose(quat.angle_between(rot[:, 1], quat.from_axis_angle(Y, 0.3 * g)), 0.0, atol=1e-6)
+    r1, _ = steps.sample(np.ones(1, int), generic_time_inverse(g[-1:], kb))
+    np.testing.assert_allclose(root[-1], r1[0], atol=1e-9)

@@ -75,3 +75,32 @@ def test_blending_steps_together_gives_each_step_as_blended_alone(default_librar
             np.testing.assert_allclose(root[rows], r, atol=1e-9)
             np.testing.assert_allclose(quat.angle_between(rot[rows], q), 0.0, atol=1e-6)
         assert len(together) == len(params)
+
+
+def test_a_share_toward_another_step_is_the_blend_of_the_mixed_weights(default_library):
+    # sample(step, times, toward, share): the weights that share of the way from the step's to the other's, at
+    # the step's generic time (how a walk's step starts from the previous step's parameters)
+    from engine.timewarp import generic_time, generic_time_inverse
+
+    lib = default_library
+    points = probe_points(lib, 2)
+    fast = lib._interp("right").fast
+    w = fast.weights(points[[1, 4]])  # a domain corner and a point inside
+    blends = fast.grid.blend_steps(w)
+    rng = np.random.default_rng(5)
+    k = blends.keytimes[0]
+    times = np.sort(rng.uniform(k[0], k[-1], 24))
+    share = np.concatenate([[0.0, 1.0], rng.uniform(0.0, 1.0, 22)])
+    root, rot = blends.sample(np.zeros(24, int), times, np.ones(24, int), share)
+    g = generic_time(times, k)
+    for i in range(24):
+        mixed = fast.grid.blend((1.0 - share[i]) * w[0] + share[i] * w[1])
+        r, q = mixed.sample(generic_time_inverse(g[i:i + 1], mixed.keytimes))
+        np.testing.assert_allclose(root[i], r[0], atol=2e-6)
+        assert quat.angle_between(rot[i], q[0]).max() <= 2e-5
+    # the ends are the two steps themselves, at the same generic time
+    own, _ = blends.sample(np.zeros(1, int), times[:1])
+    np.testing.assert_allclose(root[0], own[0], atol=1e-9)
+    other, _ = blends.sample(np.ones(1, int), generic_time_inverse(g[1:2], blends.keytimes[1]))
+    np.testing.assert_allclose(root[1], other[0], atol=2e-6)
+    assert np.abs(root[2:] - root[2:].mean(axis=0)).max() > 1e-3  # the shares do change the poses

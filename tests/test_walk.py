@@ -384,15 +384,17 @@ def test_stepping_down_lands_without_a_knee_snap(course_walks, library, name):
 
 def test_stepping_up_leaves_without_a_knee_snap(course_walks, library):
     # A foot leaving a stair with the next riser just ahead is held back until it has risen, instead of being
-    # lifted over the riser at once: where the take-off is where the step expects it (climbing step over
-    # step), the knee turns no faster than 1.5x the free blend's in the first third of a second.
+    # lifted over the riser at once; one leaving the last stair for the level top (17 cm below where a level
+    # step takes off) starts as the climb before it continued. Either way the knee turns no faster than 1.5x
+    # the free blend's in the first third of a second.
     locked, free = course_walks["stairs", True], course_walks["stairs", False]
     fs = [f["position"][1] for f in locked.footsteps]
-    checked = 0
+    checked = off_steady = 0
     for step in locked.steps:
         j = step["footstep"]
-        if j < 2 or fs[j] <= fs[j - 2] + 0.05 or abs(fs[j - 2] - (fs[j - 1] - step["params"]["rise_m"])) > 0.02:
+        if j < 2 or fs[j] <= fs[j - 2] + 0.05:
             continue
+        off_steady += abs(fs[j - 2] - (fs[j - 1] - step["params"]["rise_m"])) > 0.1
         knee = locked.motion.skeleton.index(library.rig[f"{step['foot']}_knee"])
         frames = np.arange(step["start_frame"], step["start_frame"] + 20)
 
@@ -402,7 +404,14 @@ def test_stepping_up_leaves_without_a_knee_snap(course_walks, library):
 
         assert fastest(locked) <= max(1.5 * fastest(free), 400.0), (j, fastest(locked), fastest(free))
         checked += 1
-    assert checked >= 4  # the climb, step over step
+    assert checked >= 5 and off_steady == 2  # the climb, step over step, and the steps onto the first stair and the top
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_every_leg_reaches_its_targets(course_walks, name):
+    # A trailing foot pushing off from below the step's own steady state (the top of the stairs, a stone
+    # lower than the last) used to stretch its leg short of the footprint.
+    assert course_walks[name, True].metrics["unreachable"] == []
 
 
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
