@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import numbers
 import os
 import re
@@ -315,7 +316,7 @@ class Library:
                 out[i] = float(v)
             except (TypeError, ValueError):
                 raise LibraryError(f"parameter {spec.name} must be a number, got {v!r}") from None
-            if not np.isfinite(out[i]):
+            if not math.isfinite(out[i]):
                 raise LibraryError(f"parameter {spec.name} must be a finite number, got {v!r}")
         return out
 

@@ -16,8 +16,10 @@ class WeightsError(ValueError):
 def cubic_bspline(x: np.ndarray) -> np.ndarray:
     """Cubic B-spline of distance x in units of the radius: 1 at 0, C² smooth, 0 from x >= 1."""
     u = 2.0 * np.abs(np.asarray(x, dtype=float))
-    inner = 1.0 - 1.5 * u**2 + 0.75 * u**3
-    outer = 0.25 * np.maximum(2.0 - u, 0.0) ** 3
+    uu = u * u
+    inner = 1.0 - 1.5 * uu + 0.75 * uu * u
+    rest = np.maximum(2.0 - u, 0.0)
+    outer = 0.25 * rest * rest * rest  # products, not powers: several times faster
     return np.where(u < 1.0, inner, outer)
 
 
