@@ -824,7 +824,7 @@ class WalkSynthesizer:
         w_off = 1.0 - smoothstep((local - k1[sidx]) / release[sidx])
         w_on = smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
         targets, info, reach, new_foot_end = {}, {"footstep": np.array([p.footstep for p in batch.plans])[sidx]}, {}, {}
-        landing_goal = {}
+        landing_goal, landing = {}, {}
         info.update(on={}, flat={}, weight={}, phase={}, missing={})
         for foot in FEET:
             is_swing = swing_left if foot == "left" else ~swing_left
@@ -858,6 +858,7 @@ class WalkSynthesizer:
                 # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
                 # steep climb the body would otherwise rise faster than the trailing foot can push off
                 reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
+                landing[foot] = swing_f & ~use_off[:, 0]
             # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
             low_y = np.full(S, np.inf)
             np.minimum.at(low_y, row_step, raw_y)
@@ -882,13 +883,17 @@ class WalkSynthesizer:
         drop_end = 0.0
         if self.foot_locking and n:
             fk = legs_transforms(sk, self.legs, root_out, rot_out)
-            need = self._reach_need(targets, reach, fk, n)
+            need = self._reach_need(targets, reach, fk, n, landing)
             # Smoothed step by step (each from its own frames plus the drop carried in), so a walk fed
-            # footstep by footstep gets exactly the frames of one synthesised at once.
+            # footstep by footstep gets exactly the frames of one synthesised at once; a closing frame (the
+            # last heel strike) on its own, as `finish` makes it.
             half = max(int(round(0.08 * self.fps)), 1)
+            segments = bounds
+            if n > 1 and bounds[-1] - bounds[-2] > 1 and local[-1] >= k3[-1] - 1e-9:
+                segments = np.append(bounds[:-1], [bounds[-1] - 1, bounds[-1]])
             # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
             # already out, could not see it; what is needed at once is met at once.
-            ahead = smooth_lift_segments(need, bounds, half) * smoothstep((frames - batch.firsts[sidx]) / half)
+            ahead = smooth_lift_segments(need, segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
             smooth = np.maximum(ahead, np.maximum(need, 0.0))
             # The drop carried into each step: the previous step's last frame (a recurrence over steps).
             carry = np.empty(S)
@@ -951,9 +956,11 @@ class WalkSynthesizer:
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
-    def _reach_need(self, targets, reach_weight, fk, n: int) -> np.ndarray:
+    def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:
         """How far (F,) the root must come down so every standing or landing ankle target is within reach
-        (at most REACH_FRACTION of the straight leg). `fk`: the legs' chain transforms."""
+        (at most REACH_FRACTION of the straight leg). `fk`: the legs' chain transforms. A landing leg (frames
+        `landing[foot]`) reaches no further than in the blend: where its footprint is lower or farther than the
+        blend landed (a stair down), the body comes down the difference instead of the knee snapping straight."""
         need = np.zeros(n)
         for foot, w in reach_weight.items():
             leg, target = self.legs[foot], targets[foot]
@@ -961,6 +968,8 @@ class WalkSynthesizer:
             hip, ankle = gpos[leg.hip], gpos[leg.ankle]
             goal = ankle + target.weight[:, None] * (target.ankle - ankle)
             reach = REACH_FRACTION * (np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
+            if foot in landing:
+                reach = np.where(landing[foot], np.minimum(reach, np.linalg.norm(ankle - hip, axis=-1)), reach)
             d = goal - hip
             allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0))
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))

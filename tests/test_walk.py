@@ -366,7 +366,8 @@ def test_heel_stays_put_while_the_foot_rolls_down(course_walks, library, name):
 @pytest.mark.parametrize("name", ["stairs", "stones"])
 def test_stepping_down_lands_without_a_knee_snap(course_walks, library, name):
     # Coming down past a stair's nosing (or a stone's rim) the foot comes over the edge early instead of
-    # being lifted over it and dropped: the landing knee turns no faster than 1.7x the free blend's there.
+    # being lifted over it and dropped; where the footprint is lower than the blend lands, the body comes down
+    # instead of the landing knee snapping straight: that knee turns no faster than 1.15x the free blend's.
     locked, free = course_walks[name, True], course_walks[name, False]
     fs = locked.footsteps
     for step in locked.steps:
@@ -379,7 +380,7 @@ def test_stepping_down_lands_without_a_knee_snap(course_walks, library, name):
             rot = walk.motion.rotations[:, knee]
             return (np.degrees(quat.angle_between(rot[frames + 1], rot[frames])) * walk.motion.fps).max()
 
-        assert fastest(locked) <= max(1.7 * fastest(free), 400.0), (name, step["footstep"], fastest(locked), fastest(free))
+        assert fastest(locked) <= max(1.15 * fastest(free), 400.0), (name, step["footstep"], fastest(locked), fastest(free))
 
 
 def test_stepping_up_leaves_without_a_knee_snap(course_walks, library):
@@ -405,6 +406,17 @@ def test_stepping_up_leaves_without_a_knee_snap(course_walks, library):
         assert fastest(locked) <= max(1.5 * fastest(free), 400.0), (j, fastest(locked), fastest(free))
         checked += 1
     assert checked >= 5 and off_steady == 2  # the climb, step over step, and the steps onto the first stair and the top
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_foot_locking_adds_no_pops(course_walks, name):
+    # Planting the feet moves the legs away from the blend without making any joint turn faster than it does
+    def fastest(walk):
+        rot = walk.motion.rotations
+        return (np.degrees(quat.angle_between(rot[1:], rot[:-1])) * walk.motion.fps).max()
+
+    locked, free = fastest(course_walks[name, True]), fastest(course_walks[name, False])
+    assert locked <= 1.1 * free, f"{name}: {locked:.0f} deg/s with locking, {free:.0f} without"
 
 
 @pytest.mark.parametrize("name", COURSES)
