@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from engine import quat
 from engine.humanoid import HEEL_POINT
-from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, hard_limits, iter_walk, library_legs, parse_footstep,
+from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
+                         parse_footstep,
                          synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
 
@@ -406,6 +407,18 @@ def test_stepping_up_leaves_without_a_knee_snap(course_walks, library):
         assert fastest(locked) <= max(1.5 * fastest(free), 400.0), (j, fastest(locked), fastest(free))
         checked += 1
     assert checked >= 5 and off_steady == 2  # the climb, step over step, and the steps onto the first stair and the top
+
+
+def test_carry_over_grows_smoothly_with_the_change_of_parameters():
+    # none for a walk's first step or a steady one, all from 2 cm (or 2 degrees) of change, smooth between, so
+    # nudging a footprint never switches the transition on at once
+    base = {"forward_m": 0.7, "lateral_m": 0.12, "rise_m": 0.0, "turn_deg": 0.0}
+    rises = np.linspace(0.0, 0.03, 61)
+    strength = carry_over_strength([{**base, "rise_m": r} for r in rises], [base] * len(rises))
+    assert strength[rises <= 0.01].max() == 0.0 and strength[rises >= 0.02].min() == 1.0
+    assert np.all(np.diff(strength) >= 0.0) and np.abs(np.diff(strength)).max() < 0.08
+    turns = carry_over_strength([{**base, "turn_deg": 1.5}, {**base, "turn_deg": 3.0}, base], [base, base, None])
+    np.testing.assert_allclose(turns, [0.5, 1.0, 0.0])
 
 
 @pytest.mark.parametrize("name", COURSES)
