@@ -11,8 +11,7 @@ from hypothesis import strategies as st
 from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
-                         parse_footstep,
-                         synthesize_walk)
+                         parse_footstep, synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
