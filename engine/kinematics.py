@@ -59,7 +59,8 @@ def two_bone_ik(
     """Global rotation deltas (root_delta, mid_delta) (..., 4) that put the chain's end on `target`.
 
     The middle joint bends about its current hinge (the normal of the root-mid-end plane; for a
-    straight chain, `cross(pole_dir, upper bone)`), so a hinge joint stays a hinge. With `pole_dir`,
+    straight chain, or one bent away from `pole_dir`, `cross(pole_dir, upper bone)`), so a hinge joint
+    stays a hinge. With `pole_dir`,
     the whole chain is then twisted about the root->target axis so the middle joint points toward
     `pole_dir` (e.g. a knee forward). Apply as: new global root rotation = root_delta·G_root, new
     global mid rotation = root_delta·mid_delta·G_mid (`two_bone_ik_local` does this for you).
@@ -79,6 +80,11 @@ def two_bone_ik(
     straight = _length(hinge) < 1e-6 * np.maximum(lu * ll, 1e-12)
     if pole_dir is not None:
         fallback = quat.cross(np.asarray(pole_dir, dtype=float), upper)
+        # bent away from the pole (a knee a little past straight): bend back through straight toward it,
+        # about the same hinge reversed, rather than further away and then half a turn about the target line
+        backward = ~straight & (quat.dot(hinge, fallback) < 0.0)
+        hinge = np.where(backward[..., None], -hinge, hinge)
+        bend_now = np.where(backward, -bend_now, bend_now)
     else:
         fallback = quat.cross(upper, np.where(np.abs(_unit(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     hinge = np.where(straight[..., None], fallback, hinge)

@@ -60,3 +60,24 @@ def test_unreachable_target_stretches_toward_it_and_straight_chain_bends_toward_
     end = new_knee + quat.mul_vec(quat.mul(root_delta, mid_delta), ankle - knee)
     assert np.allclose(end, near, atol=1e-9)
     assert new_knee[2] > 0.1  # bent forward, toward the pole
+
+
+def test_a_slightly_hyperextended_knee_bends_forward_without_twisting_the_thigh():
+    # Capture noise can leave a standing knee a degree or two past straight: its own hinge then points the
+    # wrong way. The knee bends toward the pole about the pole's hinge instead of bending further back and
+    # twisting the whole leg half a turn about the hip-target line (a 180-degree flip between frames).
+    rng = np.random.default_rng(7)
+    for bend in (-0.03, -0.005, 0.0, 0.005, 0.03):
+        parents, local, rots, grot, gpos = _leg(1, rng, bend=bend)
+        hip, knee, ankle = gpos[:, 1], gpos[:, 2], gpos[:, 3]
+        pole = quat.mul_vec(grot[:, 1], [0.0, 0.0, 1.0])  # the thigh's forward
+        target = hip + 0.97 * (ankle - hip)
+        root_delta, _ = two_bone_ik(hip, knee, ankle, target, pole)
+        assert np.degrees(quat.angle_between(root_delta, quat.identity(1))).max() < 20.0, bend
+        new_hip, new_knee = two_bone_ik_local(grot[:, 0], grot[:, 1], grot[:, 2], hip, knee, ankle, target, pole)
+        rots2 = rots.copy()
+        rots2[:, 1], rots2[:, 2] = new_hip, new_knee
+        grot2, gpos2 = forward_kinematics(parents, local, rots2)
+        assert np.abs(gpos2[:, 3] - target).max() < 1e-6  # near straight, arccos keeps ~1e-8 rad
+        axis = quat.to_scaled_axis(new_knee)
+        assert np.abs(axis[:, 1:]).max() < 1e-9 and axis[0, 0] > 0.0  # bent forward about the knee's own X
