@@ -1,5 +1,6 @@
 """Capture import quality on the CMU files: heel strikes against the hand annotations, steps kept and
-rejected, and walks of the example courses with a library imported from 35_01.
+rejected, and walks of the example courses with a library imported from 35_01, low-passed (the default) and
+as captured (`smooth_hz=0`).
 
     .venv/bin/python bench/import_quality.py
 """
@@ -16,6 +17,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from engine import quat  # noqa: E402
 from engine.capture import CaptureError  # noqa: E402
 from engine.contacts import detect_foot_contacts  # noqa: E402
 from engine.gait import FEET, rig_indices  # noqa: E402
@@ -78,18 +80,24 @@ def main() -> int:
               + ", ".join(f"{p['name']} {p['min']:.3f}..{p['max']:.3f}" for p in summary["parameters"]))
     if lib is None:
         return 0
-    print("\nwalks of examples/*.json with the 35_01 library (metres; walk metrics + stance-ankle check)")
-    print(f"{'course':14s} {'lock':5s} {'h_max':>7s} {'v_max':>7s} {'skate':>7s} {'stance':>7s} {'clamped':>8s}")
+    raw, _ = import_capture([("35_01.bvh", (CMU_DIR / "35_01.bvh").read_text())], library_id="bench", smooth_hz=0)
+    print("\nwalks of examples/*.json with the 35_01 library (metres; walk metrics + stance-ankle check; the fastest "
+          "joint turn, degrees/s), low-passed at 10 Hz / as captured")
+    print(f"{'course':14s} {'lock':5s} {'capture':9s} {'h_max':>7s} {'v_max':>7s} {'skate':>7s} {'stance':>7s} {'clamped':>8s} "
+          f"{'fastest':>8s}")
     for path in sorted((ROOT / "examples").glob("*.json")):
         course = json.loads(path.read_text())
         for lock in (True, False):
-            w = synthesize_walk(lib, course["footsteps"], fps=course.get("fps", 60), foot_locking=lock,
-                                terrain=course.get("terrain"))
-            m = w.metrics
-            print(f"{path.stem:14s} {str(lock):5s} {m['footprint_horizontal_max_m']:7.4f} "
-                  f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
-                  f"{stance_offsets(w, course['footsteps'], lib).max():7.4f} "
-                  f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d}")
+            for label, library in (("10 Hz", lib), ("as is", raw)):
+                w = synthesize_walk(library, course["footsteps"], fps=course.get("fps", 60), foot_locking=lock,
+                                    terrain=course.get("terrain"))
+                m = w.metrics
+                rot = w.motion.rotations
+                fastest = float((np.degrees(quat.angle_between(rot[1:], rot[:-1])) * w.motion.fps).max())
+                print(f"{path.stem:14s} {str(lock):5s} {label:9s} {m['footprint_horizontal_max_m']:7.4f} "
+                      f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
+                      f"{stance_offsets(w, course['footsteps'], library).max():7.4f} "
+                      f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d} {fastest:8.0f}")
     return 0
 
 

@@ -33,6 +33,7 @@ SIDE_WORDS = {"left": ("left", "l"), "right": ("right", "r")}
 NAMESPACE = re.compile(r"^.*[:|]")  # mixamorig:LeftFoot, Armature|LeftFoot
 PREFIX = re.compile(r"^(mixamorig\d*|bip0*1|character\d*|def)(?=[a-z])")  # Mixamo, 3ds Max Biped, HumanIK, Rigify
 LEG_RANGE_M = (0.3, 1.6)  # hip to ground of anyone from a toddler to a tall adult
+SMOOTH_HZ = 10.0  # default low-pass cutoff of imported capture (low_pass)
 
 
 def compact(name: str) -> str:
@@ -175,6 +176,32 @@ def trim_glitches(motion: Motion, factor: float = 3.0, min_speed: float = 5.0, e
     start = int(head[-1]) + 1 if head.size else 0
     drop_end = int(tail[-1]) + 1 if tail.size else 0
     return motion[start : motion.frame_count - drop_end], start, drop_end
+
+
+def low_pass(motion: Motion, cutoff_hz: float) -> Motion:
+    """The motion through a zero-phase low-pass (2nd-order Butterworth, run forward and back) at `cutoff_hz`:
+    root positions, joint translations and the components of the joint rotations (made continuous first,
+    renormalised after). Marker jitter lies above ~10 Hz, walking itself below ~6 Hz. Returned unchanged
+    when the cutoff is not below 0.45 x the frame rate or the clip is too short to filter."""
+    from scipy.signal import butter, sosfiltfilt
+
+    if not cutoff_hz or cutoff_hz >= 0.45 * motion.fps or motion.frame_count <= 3 * LOW_PASS_ORDER + 3:
+        return motion
+    sos = butter(LOW_PASS_ORDER, cutoff_hz, fs=motion.fps, output="sos")
+    rot = sosfiltfilt(sos, quat.unroll(motion.rotations, axis=0), axis=0)
+    trans = None if motion.translations is None else sosfiltfilt(sos, motion.translations, axis=0)
+    return Motion(motion.skeleton, motion.fps, sosfiltfilt(sos, motion.root_positions, axis=0), quat.normalize(rot), trans)
+
+
+LOW_PASS_ORDER = 2
+
+
+def fastest_turn(motion: Motion, joints) -> float:
+    """The fastest frame-to-frame turn (degrees/s) of any of `joints` in the motion."""
+    r = motion.rotations[:, list(joints)]
+    if motion.frame_count < 2 or r.shape[1] == 0:
+        return 0.0
+    return float(np.degrees(quat.angle_between(r[1:], r[:-1])).max() * motion.fps)
 
 
 def partner_map(skeleton: Skeleton, rig: Mapping[str, str]) -> np.ndarray | None:

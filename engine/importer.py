@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import parse_bvh
-from .capture import (CaptureError, partner_map, recognise_rig, scaled_motion, symmetric_motion, trim_glitches,
-                      unit_scale, with_toe_joints)
+from .capture import (SMOOTH_HZ, CaptureError, fastest_turn, low_pass, partner_map, recognise_rig, scaled_motion,
+                      symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
-from .gait import FEET, STEP_PARAMETERS, measure_step
+from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
 from .library import Example, Library, ParameterSpec, mirror_example
 from .motion import Motion
 from .segment import (SteadySettings, ankle_height_from_contacts, find_steps, flat_poses, foot_points,
@@ -37,19 +37,21 @@ def import_capture(
     title: str | None = None,
     contact_settings: ContactSettings | None = None,
     steady_settings: SteadySettings | None = None,
+    smooth_hz: float | None = SMOOTH_HZ,
 ) -> tuple[Library, dict]:
     """Build a walking-step library from BVH clips given as (name, BVH text).
 
     Stable interface (the CLI `stopy import` and HTTP `POST /v1/libraries` call it):
     `scale` is metres per file unit (None: guessed from the leg length), `mapping` is role -> joint name
-    (roles of engine.gait.ROLES; given entries override recognition). Returns the library and a JSON-able
+    (roles of engine.gait.ROLES; given entries override recognition), `smooth_hz` the cutoff of the low-pass
+    the clips go through first (capture.low_pass; None or 0: kept as captured). Returns the library and a JSON-able
     summary: steps found/accepted/merged/rejected (with reasons), parameter ranges, interpolation errors
     before/after refinement. Raises CaptureError (a ValueError) with a message saying why on bad input.
     Nothing is written except the interpolator cache in `cache_dir`.
     """
     if not isinstance(library_id, str) or not library_id.strip():
         raise CaptureError("library id must be a non-empty string")
-    prep = prepare_clips(clips, scale=scale, mapping=mapping)
+    prep = prepare_clips(clips, scale=scale, mapping=mapping, smooth_hz=smooth_hz)
     rig, partner, notes = prep.rig, prep.partner, prep.notes
     found = []
     clip_reports = []
@@ -102,6 +104,7 @@ def import_capture(
         "library": library_id,
         "unit": prep.unit_message,
         "scale_to_m": prep.metres,
+        "smooth_hz": prep.smooth_hz,
         "rig": rig,
         "ankle_height_m": round(ankle_height, 4),
         "notes": notes,
@@ -131,13 +134,17 @@ class PreparedClips:
     metres: float
     unit_message: str
     notes: list[str]
+    smooth_hz: float | None = None  # the low-pass cutoff the clips went through (None: as captured)
 
 
 def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = None,
-                  mapping: Mapping[str, str] | None = None) -> PreparedClips:
+                  mapping: Mapping[str, str] | None = None, smooth_hz: float | None = SMOOTH_HZ) -> PreparedClips:
     """Parse, check and normalise (name, BVH text) clips for contact detection and segmentation."""
     if not clips:
         raise CaptureError("no clips given: pass one or more BVH files")
+    if smooth_hz is not None and not (isinstance(smooth_hz, (int, float)) and np.isfinite(smooth_hz) and smooth_hz >= 0):
+        raise CaptureError(f"smooth_hz must be a frequency in Hz (0 to keep the capture as it is), got {smooth_hz!r}")
+    smooth_hz = float(smooth_hz) if smooth_hz else None
     motions = [_parse(name, text) for name, text in clips]
     first_name, first = motions[0]
     for name, m in motions[1:]:
@@ -158,13 +165,20 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
         m, cut_start, cut_end = trim_glitches(m)
         if cut_start or cut_end:
             notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
+        if smooth_hz:
+            legs = list(rig_indices(m.skeleton, full_rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")]).values())
+            smoothed = low_pass(m, smooth_hz)
+            if smoothed is not m:
+                notes.append(f"{name}: low-passed at {smooth_hz:g} Hz; the legs' fastest turn "
+                             f"{fastest_turn(m, legs):,.0f} -> {fastest_turn(smoothed, legs):,.0f} deg/s")
+            m = smoothed
         if m.frame_count < MIN_SECONDS * m.fps:
             raise CaptureError(f"{name}: only {m.frame_count} usable frames ({m.duration:.2f} s); a step needs at least {MIN_SECONDS} s")
         prepared.append((name, m, cut_start))
     notes += toe_notes
     if partner is None:
         notes.append("left and right joints do not pair up by name: no mirroring")
-    return PreparedClips(prepared, full_rig, partner, metres, unit_message, notes)
+    return PreparedClips(prepared, full_rig, partner, metres, unit_message, notes, smooth_hz)
 
 
 def _parse(name: str, text: str) -> tuple[str, Motion]:

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from conftest import CMU_DIR, ROOT
+from engine import quat
 from engine.bvh import parse_bvh, write_bvh
-from engine.capture import CaptureError, partner_map, recognise_rig, scaled_motion, symmetric_motion
+from engine.capture import CaptureError, low_pass, partner_map, recognise_rig, scaled_motion, symmetric_motion
 from engine.contacts import detect_foot_contacts
 from engine.gait import FEET, footprint, rig_indices, step_parameters
 from engine.importer import import_capture, prepare_clips
@@ -127,6 +128,7 @@ def test_accepted_steps_measure_the_footprints_they_came_from(cmu_files):
     assert summary["steps_found"] >= 4 and summary["steps_accepted"] >= 4
     raw = scaled_motion(parse_bvh(cmu_text("35_01.bvh")), summary["scale_to_m"])
     raw, _ = symmetric_motion(raw, partner_map(raw.skeleton, lib.rig))
+    raw = low_pass(raw, summary["smooth_hz"])  # the clip as the importer measured it
     raw_g = raw.global_positions()
     idx = rig_indices(raw.skeleton, lib.rig)
     h = lib.ankle_height
@@ -151,6 +153,43 @@ def test_accepted_steps_measure_the_footprints_they_came_from(cmu_files):
             assert np.allclose(measured, summary_params(summary, e.name), atol=1e-3), e.name
     assert {e.foot for e in lib.examples} == {"left", "right"}
     assert summary["steps_merged"] + lib.examples.__len__() >= summary["steps_accepted"]
+
+
+def test_low_pass_removes_jitter_and_keeps_the_motion():
+    # a knee swinging 30 degrees at 1 Hz, with +-4 degrees of 40 Hz jitter, random quaternion signs and a
+    # root jittering by 3 mm: filtered at 10 Hz the jitter is gone and the swing stays within half a degree
+    fps, n = 120.0, 360
+    t = np.arange(n) / fps
+    sk = Skeleton(("Hips", "Knee"), [-1, 0], [[0, 0, 0], [0, -0.45, 0]])
+    clean_angle = np.radians(30.0) * np.sin(2 * np.pi * t)
+    jitter = np.radians(4.0) * np.where(np.arange(n) % 3 == 0, 1.0, -0.5)
+    x = np.broadcast_to([1.0, 0.0, 0.0], (n, 3))
+    rot = quat.identity((n, 2))
+    rot[:, 1] = quat.from_axis_angle(x, clean_angle + jitter) * np.where(np.random.default_rng(1).random(n) < 0.5, -1.0, 1.0)[:, None]
+    root = np.stack([np.zeros(n), 1.0 + 0.003 * np.where(np.arange(n) % 2, 1.0, -1.0), 1.3 * t], axis=1)
+    noisy = Motion(sk, fps, root, rot)
+    out = low_pass(noisy, 10.0)
+    clean = quat.from_axis_angle(x, clean_angle)
+    inner = slice(12, n - 12)  # away from the ends, where the filter pads
+    assert np.degrees(quat.angle_between(out.rotations[inner, 1], clean[inner])).max() < 0.5
+    speed = np.degrees(quat.angle_between(out.rotations[1:, 1], out.rotations[:-1, 1])) * fps
+    assert speed.max() < 1.15 * np.degrees(2 * np.pi * np.radians(30.0))  # the swing's own peak speed, ~190 deg/s
+    assert np.abs(out.root_positions[inner, 1] - 1.0).max() < 3e-4
+    np.testing.assert_allclose(np.linalg.norm(out.rotations, axis=-1), 1.0)
+    assert low_pass(noisy, 60.0) is noisy and low_pass(noisy, 0.0) is noisy  # at or near Nyquist, or off: as is
+
+
+def test_imported_capture_is_low_passed_by_default(cmu_files):
+    from engine.capture import fastest_turn
+
+    lib, summary = cmu_import(("35_01.bvh",))
+    legs = list(rig_indices(lib.skeleton, lib.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")]).values())
+    assert summary["smooth_hz"] == 10.0
+    assert max(fastest_turn(e.motion, legs) for e in lib.examples) < 1000.0  # the raw clip: feet and toes to 5,009 deg/s
+    raw = prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=0).clips[0][1]
+    assert fastest_turn(raw, legs) > 4000.0
+    with pytest.raises(CaptureError, match="smooth_hz"):
+        prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=float("nan"))
 
 
 def test_stylised_and_uneven_clips_hold_no_steady_steps_and_say_why(cmu_files):
@@ -286,6 +325,7 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
                          ([str(tpose), "--id", "still"], "heel strikes"),
                          ([str(CMU_DIR / "131_01.bvh"), "--id", "styl"], "turning on the spot"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", "{bad"], "--map"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--smooth-hz", "-1"], "smooth_hz"),
                          ([str(tmp_path / "missing.bvh"), "--id", "x"], "cannot read"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id")):
         assert main(["import", *args]) == 2

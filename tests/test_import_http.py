@@ -38,6 +38,17 @@ def test_http_import_of_real_capture_then_a_walk(fresh, cmu_files):
     assert all(s["clamped"] for s in walk.json()["steps"])  # 0.9 m steps: beyond the captured 0.72 m, clamped
 
 
+def test_http_import_low_passes_the_capture_unless_told_not_to(fresh, cmu_files):
+    client, settings = fresh
+    smoothed = post_clips(client, "smoothed", ["35_01.bvh"]).json()["import"]
+    raw = post_clips(client, "raw", ["35_01.bvh"], smooth_hz="0").json()["import"]
+    assert smoothed["smooth_hz"] == 10.0 and any("low-passed at 10 Hz" in n for n in smoothed["notes"])
+    assert raw["smooth_hz"] is None and not any("low-passed" in n for n in raw["notes"])
+    r = post_clips(client, "bad", ["35_01.bvh"], smooth_hz="-1")
+    assert r.status_code == 422 and "smooth_hz" in r.text
+    assert entries(settings.library_dir) == ["raw", "smoothed"]
+
+
 @pytest.mark.parametrize(
     "names, fields, needle",
     [

@@ -1,4 +1,4 @@
-"""`stopy import CLIP.bvh... --id NAME [--scale S] [--map JSON]`: capture -> a step library in the library folder."""
+"""`stopy import CLIP.bvh... --id NAME [--scale S] [--map JSON] [--smooth-hz HZ]`: capture -> a step library in the library folder."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import re
 import sys
 from pathlib import Path
 
+from engine.capture import SMOOTH_HZ
 from engine.importer import CaptureError, import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.output import write_folder
@@ -22,6 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--scale", type=float, default=None, help="metres per file unit (default: guessed from the leg)")
     p.add_argument("--map", default=None, dest="mapping", metavar="JSON",
                    help='rig roles -> joint names, e.g. \'{"left_ankle": "L_Foot", ...}\' (or @file.json)')
+    p.add_argument("--smooth-hz", type=float, default=SMOOTH_HZ, metavar="HZ",
+                   help=f"low-pass cutoff for the capture's jitter before it is cut into steps (default {SMOOTH_HZ:g}; 0: as captured)")
     p.add_argument("--replace", action="store_true", help="replace an existing library of that id")
     p.set_defaults(run=run)
 
@@ -71,7 +74,7 @@ def run(args) -> int:
         return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
     try:
         library, summary = import_capture(clips, library_id=args.library_id, scale=args.scale, mapping=mapping,
-                                          cache_dir=cache, title=args.title)
+                                          cache_dir=cache, title=args.title, smooth_hz=args.smooth_hz)
     except CaptureError as e:
         return fail(str(e))
 

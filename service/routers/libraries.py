@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
+from engine.capture import SMOOTH_HZ
 from engine.importer import import_capture
 from service import payloads
 from service.deps import LIBRARY_ID_PATTERN, LibraryDep, RegistryDep, require_api_key
@@ -55,6 +56,9 @@ async def import_library(
     files: Annotated[list[UploadFile], File(description="BVH clips of walking (or the files of a saved library).")],
     scale: Annotated[float | None, Form(gt=0, le=1000, allow_inf_nan=False, description="Metres per file unit.")] = None,
     mapping: Annotated[str | None, Form(description="JSON object of rig roles to joint names.")] = None,
+    smooth_hz: Annotated[float | None, Form(ge=0, le=1000, allow_inf_nan=False, description=(
+        f"Low-pass cutoff (Hz) for the capture's jitter before it is cut into steps; 0 keeps it as captured "
+        f"(default {SMOOTH_HZ:g})."))] = None,
 ) -> ORJSONResponse:
     """Cut uploaded walking capture (BVH) into steps and serve it as library `id`; the answer's `import` says
     which steps were kept or rejected and why. The files of a saved library (`library.json`, `clips/...`) are
@@ -65,7 +69,8 @@ async def import_library(
     uploads = [(upload.filename or "", await upload.read()) for upload in files]
     staged = registry.temp_folder()
     try:
-        summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles)
+        summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles,
+                                          SMOOTH_HZ if smooth_hz is None else smooth_hz)
         library = await run_in_threadpool(_publish, registry, id, staged)
     finally:
         Registry.discard_staged(staged)
@@ -106,13 +111,14 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
 
 
 def _build_library(
-    registry: Registry, staged: Path, library_id: str, uploads: list[tuple[str, bytes]], scale: float | None, roles
+    registry: Registry, staged: Path, library_id: str, uploads: list[tuple[str, bytes]], scale: float | None, roles,
+    smooth_hz: float,
 ) -> dict[str, Any] | None:
     """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
         raise invalid("files", "no files uploaded")
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
-        return _import_bvh(registry, staged, library_id, uploads, scale, roles)
+        return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz)
     targets = [_safe_relative(name, index) for index, (name, _) in enumerate(uploads)]
     if PurePosixPath("library.json") not in targets:
         raise invalid("files", "upload either BVH capture files only, or a saved library's files with its "
@@ -126,7 +132,7 @@ def _build_library(
     return None
 
 
-def _import_bvh(registry, staged, library_id, uploads, scale, roles) -> dict[str, Any]:
+def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz) -> dict[str, Any]:
     clips = []
     for index, (name, content) in enumerate(uploads):
         try:
@@ -135,7 +141,8 @@ def _import_bvh(registry, staged, library_id, uploads, scale, roles) -> dict[str
             raise invalid(f"files[{index}]", f"{name}: not a text BVH file ({error})") from error
     try:
         library, summary = import_capture(
-            clips, library_id=library_id, scale=scale, mapping=roles, cache_dir=registry.settings.cache_dir
+            clips, library_id=library_id, scale=scale, mapping=roles, cache_dir=registry.settings.cache_dir,
+            smooth_hz=smooth_hz,
         )
     except ValueError as error:  # CaptureError, BVHError, RigError ...: the input is not usable walking capture
         raise invalid("files", str(error)) from error
