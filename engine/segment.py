@@ -172,8 +172,10 @@ def _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, 
         return f"moves only {forward:.2f} m forward (a shuffle; steady steps reach {s.min_forward_m} m)"
     if abs(turn) > s.max_turn_deg:
         return f"turns {turn:.0f} deg in one step (turning on the spot; at most {s.max_turn_deg:.0f})"
-    # Where the swing foot starts is the step before's landing: it must have been a steady step too.
-    w_pos, w_yaw = footprint(gpos[k0], idx, swing, ankle_height)
+    # Where the swing foot starts is the step before's landing: it must have been a steady step too. Measured
+    # where that foot last stood settled (by K0 its heel is up, and a jittery toe can turn its heading 30 degrees).
+    stood = [int(f) for f in contacts[swing].settled if f < k0]
+    w_pos, w_yaw = footprint(gpos[stood[-1] if stood else k0], idx, swing, ankle_height)
     before = step_parameters(w_pos, w_yaw, s_pos, s_yaw, stance)
     if before[0] < s.min_forward_m or abs(before[3]) > s.max_turn_deg:
         return (f"follows an unsteady step (the swing foot starts {before[0]:.2f} m behind the stance foot, "

@@ -192,6 +192,27 @@ def test_imported_capture_is_low_passed_by_default(cmu_files):
         prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=float("nan"))
 
 
+def test_a_steady_step_is_kept_whatever_the_cutoff(cmu_files):
+    # The take-off footprint is measured where that foot last stood flat: at the stance heel strike its heel is
+    # up and its jittery toe turned it by 35 degrees, so one of 35_01's steps read as following an unsteady one
+    # at 8, 10 and 12 Hz (kept as captured and at 6 or 15 Hz).
+    for hz in (0.0, 8.0, 10.0, 12.0):
+        summary = prepare_and_find(hz)
+        assert summary == (5, []), (hz, summary)
+
+
+def prepare_and_find(smooth_hz: float):
+    """(steps accepted, rejection reasons) of 35_01 prepared with that cutoff."""
+    from engine.segment import ankle_height_from_contacts, find_steps
+
+    prep = prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=smooth_hz)
+    name, m, offset = prep.clips[0]
+    points = foot_points(m, prep.rig)
+    contacts = {f: detect_foot_contacts(*points[f], m.fps, f) for f in FEET}
+    steps = find_steps(name, m, prep.rig, contacts, ankle_height_from_contacts(points, contacts), None, offset)
+    return sum(s.reason is None for s in steps), [s.reason for s in steps if s.reason is not None]
+
+
 def test_stylised_and_uneven_clips_hold_no_steady_steps_and_say_why(cmu_files):
     with pytest.raises(CaptureError) as stylised:
         import_capture([(n, cmu_text(n)) for n in ("131_01.bvh", "131_02.bvh")], library_id="x")
