@@ -171,6 +171,8 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
             if smoothed is not m:
                 notes.append(f"{name}: low-passed at {smooth_hz:g} Hz; the legs' fastest turn "
                              f"{fastest_turn(m, legs):,.0f} -> {fastest_turn(smoothed, legs):,.0f} deg/s")
+            else:
+                notes.append(f"{name}: kept as captured: {smooth_hz:g} Hz is not below 0.45 x its {m.fps:g} fps")
             m = smoothed
         if m.frame_count < MIN_SECONDS * m.fps:
             raise CaptureError(f"{name}: only {m.frame_count} usable frames ({m.duration:.2f} s); a step needs at least {MIN_SECONDS} s")

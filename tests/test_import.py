@@ -190,6 +190,8 @@ def test_imported_capture_is_low_passed_by_default(cmu_files):
     assert fastest_turn(raw, legs) > 4000.0
     with pytest.raises(CaptureError, match="smooth_hz"):
         prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=float("nan"))
+    too_high = prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=60.0)  # the clip is at 120 fps
+    assert any("kept as captured: 60 Hz is not below 0.45 x its 120 fps" in n for n in too_high.notes)
 
 
 def test_a_steady_step_is_kept_whatever_the_cutoff(cmu_files):
