@@ -1,11 +1,13 @@
-"""Random stepping stones and stairs walked with foot locking: footprints, swing clearance and pops; prints a table.
+"""Random stepping stones, stairs and winding level walks with foot locking: footprints, swing clearance and pops.
 
-    .venv/bin/python bench/terrain_sweep.py [--seeds 80] [--first 0]
+    .venv/bin/python bench/terrain_sweep.py [--seeds 80] [--first 0] [--winding 60]
 
 Each seed is a course of 8 footprints on a heightfield: even seeds stones (gaps 0.4-0.8 m, tops within
 ±0.2 m, 0.28-0.4 m long), odd seeds stairs (risers 0.1-0.2 m, treads 0.32-0.4 m, up or down), at 30, 60 or
 120 fps. A walk fails when a footprint is off by more than 1 cm, a standing ankle skates more than 5 mm, a
-swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (GAIT.md: a pop)."""
+swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (GAIT.md: a pop). The winding
+walks (level, 10 footprints at 60 fps, steps of 0.35-0.85 m turning up to ±15° and 5-30 cm wide) are also walked
+without locking: how often locking makes a joint turn more than 1.1x faster than the free blend does."""
 
 from __future__ import annotations
 
@@ -55,16 +57,35 @@ def course(seed: int) -> tuple[list[dict], dict, float]:
     return steps, terrain, fps
 
 
+def winding_course(seed: int) -> list[dict]:
+    """Level footsteps of one winding walk (None where the random draw makes a step no one can take)."""
+    rng = np.random.default_rng(10_000 + seed)
+    pos, yaw, steps = np.zeros(2), 0.0, []
+    for i in range(10):
+        foot = "left" if i % 2 == 0 else "right"
+        left = np.array([np.cos(yaw), -np.sin(yaw)])
+        x, z = pos + (1.0 if foot == "left" else -1.0) * rng.uniform(0.025, 0.15) * left
+        steps.append({"foot": foot, "position": [float(x), 0.0, float(z)], "yaw_deg": float(np.degrees(yaw))})
+        yaw += np.radians(rng.uniform(-15.0, 15.0))
+        pos = pos + rng.uniform(0.35, 0.85) * np.array([np.sin(yaw), np.cos(yaw)])
+    return steps
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=80)
     parser.add_argument("--first", type=int, default=0)
+    parser.add_argument("--winding", type=int, default=60, help="winding level walks after the terrain courses")
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
     from engine import quat
-    from engine.walk import synthesize_walk
+    from engine.walk import WalkError, synthesize_walk
     from walk_metrics import load_library
+
+    def fastest_turn(walk) -> float:
+        rot = walk.motion.rotations
+        return float((np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps).max())
 
     library = load_library("default", args.cache_dir)
     rows = []
@@ -72,11 +93,24 @@ def main() -> int:
         steps, terrain, fps = course(seed)
         walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
         m = walk.metrics
-        rot = walk.motion.rotations
-        fastest = float((np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * fps).max())
+        fastest = fastest_turn(walk)
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or m["swing_terrain_penetration_max_m"] > 0.01 or fastest > POP_DEG_S)
         rows.append((seed, "stairs" if seed % 2 else "stones", fps, m, fastest, failed))
+    added = []  # winding walks: locked fastest / free fastest
+    for seed in range(args.winding):
+        steps = winding_course(seed)
+        try:
+            walk = synthesize_walk(library, steps, fps=60.0)
+        except WalkError:  # a step beyond reach: drawn again by the next seed
+            continue
+        m = walk.metrics
+        fastest = fastest_turn(walk)
+        added.append(fastest / fastest_turn(synthesize_walk(library, steps, fps=60.0, foot_locking=False)))
+        m["swing_terrain_penetration_max_m"] = 0.0
+        failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
+                  or m["foot_skate_max_m"] > 0.005 or fastest > POP_DEG_S)
+        rows.append((seed, "winding", 60.0, m, fastest, failed))
 
     print(f"\n{'seed':>5} {'course':<7} {'fps':>4} {'h max':>6} {'v max':>6} {'skate':>6} {'swing pen':>9} {'fastest':>8}")
     for seed, kind, fps, m, fastest, failed in rows:
@@ -85,13 +119,19 @@ def main() -> int:
                   f"{1000 * m['footprint_vertical_max_m']:6.2f} {1000 * m['foot_skate_max_m']:6.2f} "
                   f"{1000 * m['swing_terrain_penetration_max_m']:9.2f} {fastest:8.0f}")
     fastest = np.array([r[4] for r in rows])
-    for kind in ("stones", "stairs"):
+    for kind in ("stones", "stairs", "winding"):
         sel = [r for r in rows if r[1] == kind]
+        if not sel:
+            continue
         f = np.array([r[4] for r in sel])
         print(f"{kind}: {sum(r[5] for r in sel)} of {len(sel)} walks fail; fastest joint median {np.median(f):.0f}°/s, "
               f"worst {f.max():.0f}°/s")
     print(f"all: {sum(r[5] for r in rows)} of {len(rows)} fail (millimetres above; fastest in °/s); "
           f"{int(np.sum(fastest > POP_DEG_S))} with a joint over {POP_DEG_S:.0f}°/s")
+    if added:
+        added = np.array(added)
+        print(f"winding, locked vs free blend's fastest joint turn: median {np.median(added):.2f}x, worst {added.max():.2f}x; "
+              f"{int(np.sum(added > 1.1))} of {len(added)} over 1.1x")
     return 0
 
 
