@@ -79,6 +79,7 @@ class StepBlends:
     def of(cls, blends: Sequence[StepBlend]) -> StepBlends:
         """The steps of separately made blends (e.g. a library without a shared grid), sampled one by one."""
         blends = list(blends)
+        keytimes = np.stack([b.keytimes for b in blends])
 
         def one_by_one(step: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             root = rot = None
@@ -95,13 +96,11 @@ class StepBlends:
             if toward is None:
                 return root, rot
             # the other step at the same generic time; its pose mixed in by `share` (normalised sums: nlerp)
-            other_times = generic_time_inverse(generic_time(times[:, None], keytimes[step])[:, 0][:, None], keytimes[toward])[:, 0]
-            r2, q2 = one_by_one(toward, other_times)
+            generic = generic_time(times[:, None], keytimes[step])
+            r2, q2 = one_by_one(toward, generic_time_inverse(generic, keytimes[toward])[:, 0])
             f = np.asarray(share, dtype=float)
             q2 = quat.align_hemisphere(q2, rot)
             return root + f[:, None] * (r2 - root), quat.normalize(rot + f[:, None, None] * (q2 - rot))
-
-        keytimes = np.stack([b.keytimes for b in blends])
 
         return cls(keytimes, sample)
 

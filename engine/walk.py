@@ -22,9 +22,10 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   (Footstep.slope, from the terrain under the sole) the standing and landing foot are tilted onto the
 #   plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
 #   stood, never below that footprint's plane; the landing foot is moved onto its footprint's position and
-#   yaw. Weights and offsets fade, standing, landing and rolling-off legs
-#   are kept within reach by lowering the root smoothly, swing legs reach softly, and swing feet are lifted
-#   over the terrain (near a step's edge a foot rises before it moves on, and comes over it before it drops).
+#   yaw. Weights and offsets fade; standing, landing and rolling-off legs are kept within reach by lowering
+#   the root smoothly (a landing leg reaching no further than the blend's); swing legs reach softly, and swing
+#   feet are lifted over the terrain (near a step's edge a foot rises before it moves on, and comes over it
+#   before it drops).
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
 #   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
