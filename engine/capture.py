@@ -34,6 +34,7 @@ NAMESPACE = re.compile(r"^.*[:|]")  # mixamorig:LeftFoot, Armature|LeftFoot
 PREFIX = re.compile(r"^(mixamorig\d*|bip0*1|character\d*|def)(?=[a-z])")  # Mixamo, 3ds Max Biped, HumanIK, Rigify
 LEG_RANGE_M = (0.3, 1.6)  # hip to ground of anyone from a toddler to a tall adult
 SMOOTH_HZ = 10.0  # default low-pass cutoff of imported capture (low_pass)
+LOW_PASS_ORDER = 2  # Butterworth order (each way: 4 with the backward pass)
 
 
 def compact(name: str) -> str:
@@ -191,9 +192,6 @@ def low_pass(motion: Motion, cutoff_hz: float) -> Motion:
     rot = sosfiltfilt(sos, quat.unroll(motion.rotations, axis=0), axis=0)
     trans = None if motion.translations is None else sosfiltfilt(sos, motion.translations, axis=0)
     return Motion(motion.skeleton, motion.fps, sosfiltfilt(sos, motion.root_positions, axis=0), quat.normalize(rot), trans)
-
-
-LOW_PASS_ORDER = 2
 
 
 def fastest_turn(motion: Motion, joints) -> float:

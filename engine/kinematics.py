@@ -58,8 +58,8 @@ def two_bone_ik(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Global rotation deltas (root_delta, mid_delta) (..., 4) that put the chain's end on `target`.
 
-    The middle joint bends about its current hinge (the normal of the root-mid-end plane; for a
-    straight chain, or one bent away from `pole_dir`, `cross(pole_dir, upper bone)`), so a hinge joint
+    The middle joint bends about its current hinge (the normal of the root-mid-end plane, reversed where the
+    chain bends away from `pole_dir`; for a straight chain, `cross(pole_dir, upper bone)`), so a hinge joint
     stays a hinge. With `pole_dir`,
     the whole chain is then twisted about the root->target axis so the middle joint points toward
     `pole_dir` (e.g. a knee forward). Apply as: new global root rotation = root_delta·G_root, new
