@@ -60,7 +60,8 @@ CARRY_OVER_SWING = 0.45  # a step turns from the previous step's parameters into
 CARRY_OVER_M = (0.01, 0.02)  # ... wholly where they differ by the second of these (gait_change), not at all below the first
 BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
-LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long
+LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or as long as the landing's correction
+LANDING_CORRECTION_M_S = 0.35  # takes at this mean speed (up to 0.4 of the swing, so it never overlaps the release)
 SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
@@ -229,6 +230,19 @@ def carry_over_strength(params: Sequence[Mapping[str, float]], previous: Sequenc
     lo, hi = CARRY_OVER_M
     change = np.array([-np.inf if b is None else gait_change(a, b) for a, b in zip(params, previous)])
     return smoothstep((change - lo) / (hi - lo))
+
+
+def pace_agreement(keytimes: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """How far (S,) a carry-over may go between blends with keytimes (S, K) and `other` (S, K): 1 while each
+    phase (heel strike to toe-off, toe-off to heel strike) of one lasts at least half as long as the other's, 0
+    where one lasts a quarter or less. Sampled at the same generic time, a blend whose double support is a
+    frame long would race the other through its own in that frame."""
+    phases = [(0, 1), (1, -1)]
+    ratio = np.ones(len(keytimes))
+    for a, b in phases:
+        d, e = keytimes[:, b] - keytimes[:, a], other[:, b] - other[:, a]
+        ratio = np.minimum(ratio, np.minimum(d, e) / np.maximum(np.maximum(d, e), 1e-9))
+    return smoothstep((ratio - 0.25) / 0.25)
 
 
 def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
@@ -614,6 +628,9 @@ class WalkSynthesizer:
         for foot, b in blends.items():
             mine = feet == foot
             keys[mine] = b.keytimes[index[mine]][:, [0, 1, -1]]
+            carried = np.flatnonzero(mine & (toward >= 0))
+            if len(carried):  # the previous parameters' phases must run at about this step's pace
+                carry[carried] *= pace_agreement(b.keytimes[index[carried]], b.keytimes[toward[carried]])
         durations = keys[:, 2] - keys[:, 0]
         t_start = self.clock + np.concatenate([[0.0], np.cumsum(durations)[:-1]])
         t_end = t_start + durations
@@ -820,7 +837,15 @@ class WalkSynthesizer:
                 frot[rows] = quat.mul(yaw_q[rows], r2)
                 pitch[rows] = _pitch_deg(toe, slope_raw) - leg.flat_pitch_deg
                 feet[foot] = (pos, frot, raw_y, pitch, stand, raw_r, all_slopes)
-        fade = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), 1e-6)
+        # The landing's correction (its footprint against where the blend lands) comes in over LOCK_FADE_S, or
+        # longer for a large one (a step far outside the library's domain), without overlapping the release
+        land_pos = np.array([f.position for f in batch.landings])
+        gap = np.zeros(S)
+        for foot in FEET:
+            mine = swing_left == (foot == "left")
+            gap[mine] = np.linalg.norm((land_pos + land_stand[foot] - feet[foot][0][ends])[mine], axis=-1)
+        fade = np.maximum(np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)),
+                                     np.minimum(gap / LANDING_CORRECTION_M_S, 0.4 * (k3 - k1))), 1e-6)
         release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
         w_off = 1.0 - smoothstep((local - k1[sidx]) / release[sidx])
         w_on = smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])

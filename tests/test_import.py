@@ -277,6 +277,22 @@ def test_imported_library_walks_the_example_courses_on_their_footprints(cmu_file
             assert all(spec[n].min - 1e-9 <= step["params"][n] <= spec[n].max + 1e-9 for n in spec)
 
 
+def test_imported_library_walks_terrain_without_leg_snaps(cmu_files):
+    # 35_01 holds level steps of 0.71-0.73 m only: on stones and stairs every step is clamped and the locking
+    # does the rest. Consecutive clamped steps can differ in pace (one double support a frame long), and the
+    # landings are 10-20 cm off the blend's: the hips and knees used to turn at 1,059 and 1,780 deg/s.
+    from engine.walk import synthesize_walk
+
+    lib, _ = cmu_import(("35_01.bvh",))
+    legs = list(rig_indices(lib.skeleton, lib.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee")]).values())
+    for name, bound in (("stones", 700.0), ("stairs", 1200.0)):
+        course = json.loads((ROOT / "examples" / f"{name}.json").read_text())
+        walk = synthesize_walk(lib, course["footsteps"], fps=60, terrain=course.get("terrain"))
+        rot = walk.motion.rotations[:, legs]
+        fastest = (np.degrees(quat.angle_between(rot[1:], rot[:-1])) * 60).max()
+        assert fastest <= bound, (name, fastest)
+
+
 def motion_text(motion: Motion) -> str:
     return write_bvh(motion)
 

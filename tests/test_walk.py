@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
-                         parse_footstep, synthesize_walk)
+                         pace_agreement, parse_footstep, synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
@@ -418,6 +418,15 @@ def test_carry_over_grows_smoothly_with_the_change_of_parameters():
     assert np.all(np.diff(strength) >= 0.0) and np.abs(np.diff(strength)).max() < 0.08
     turns = carry_over_strength([{**base, "turn_deg": 1.5}, {**base, "turn_deg": 3.0}, base], [base, base, None])
     np.testing.assert_allclose(turns, [0.5, 1.0, 0.0])
+
+
+def test_carry_over_needs_the_two_blends_to_keep_about_the_same_pace():
+    # sampled at the same generic time, a double support one frame long would race the other blend through its own
+    k = np.array([[0.0, 0.06, 0.24, 0.57]])
+    for k1, expected in ((0.06, 1.0), (0.03, 1.0), (0.0225, 0.5), (0.015, 0.0), (0.0012, 0.0)):
+        other = np.array([[0.0, k1, 0.24, 0.57]])
+        np.testing.assert_allclose(pace_agreement(k, other), [expected], atol=1e-9)
+        np.testing.assert_allclose(pace_agreement(other, k), [expected], atol=1e-9)
 
 
 @pytest.mark.parametrize("name", COURSES)
