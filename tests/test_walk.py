@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from engine import quat
@@ -525,6 +525,40 @@ def test_property_random_valid_courses_never_crash_and_stay_planted(library, see
     m = walk.metrics
     assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
     assert m["foot_skate_max_m"] <= 0.005
+
+
+def rough_course(seed: int) -> tuple[list[dict], float]:
+    """8 footsteps rising or falling up to 0.25 m a step, turning up to 30 degrees, 0.3-0.9 m long and 6-34 cm
+    wide, at 30, 60 or 120 fps."""
+    rng = np.random.default_rng(seed)
+    pos, yaw, y, steps = np.zeros(2), 0.0, 0.0, []
+    for i in range(8):
+        foot = "left" if i % 2 == 0 else "right"
+        left = np.array([np.cos(yaw), -np.sin(yaw)])
+        x, z = pos + (1.0 if foot == "left" else -1.0) * rng.uniform(0.03, 0.17) * left
+        steps.append({"foot": foot, "position": [float(x), float(y), float(z)], "yaw_deg": float(np.degrees(yaw))})
+        yaw += np.radians(rng.uniform(-30, 30))
+        y += rng.uniform(-0.25, 0.25)
+        pos = pos + rng.uniform(0.3, 0.9) * np.array([np.sin(yaw), np.cos(yaw)])
+    return steps, float(rng.choice([30.0, 60.0, 120.0]))
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000))
+@example(seed=1)  # these three popped (1,049-1,210 deg/s, joins 1.35-1.65x) before the carry-over and landing reach
+@example(seed=15)
+@example(seed=60)
+def test_property_rough_courses_have_no_pops(library, seed):
+    steps, fps = rough_course(seed)
+    try:
+        walk = synthesize_walk(library, steps, fps=fps)
+    except WalkError:  # a step beyond reach: a refusal, not a pop
+        assume(False)
+    m = walk.metrics
+    assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
+    assert m["foot_skate_max_m"] <= 0.005 and m["join_to_inside_ratio"] <= 1.5
+    rot = walk.motion.rotations
+    assert (np.degrees(quat.angle_between(rot[1:], rot[:-1])) * fps).max() <= 1000.0
 
 
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
