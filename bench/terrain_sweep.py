@@ -1,13 +1,15 @@
-"""Random stepping stones, stairs and winding level walks with foot locking: footprints, swing clearance and pops.
+"""Random stepping stones, stairs, winding and rough walks with foot locking: footprints, swing clearance and pops.
 
-    .venv/bin/python bench/terrain_sweep.py [--seeds 80] [--first 0] [--winding 60]
+    .venv/bin/python bench/terrain_sweep.py [--seeds 80] [--first 0] [--winding 60] [--rough 200]
 
 Each seed is a course of 8 footprints on a heightfield: even seeds stones (gaps 0.4-0.8 m, tops within
 ±0.2 m, 0.28-0.4 m long), odd seeds stairs (risers 0.1-0.2 m, treads 0.32-0.4 m, up or down), at 30, 60 or
 120 fps. A walk fails when a footprint is off by more than 1 cm, a standing ankle skates more than 5 mm, a
 swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (GAIT.md: a pop). The winding
 walks (level, 10 footprints at 60 fps, steps of 0.35-0.85 m turning up to ±15° and 5-30 cm wide) are also walked
-without locking: how often locking makes a joint turn more than 1.1x faster than the free blend does."""
+without locking: how often locking makes a joint turn more than 1.1x faster than the free blend does. The rough
+walks (no terrain; tests/walk_support.rough_course: rises up to 0.25 m a step, turns up to 30°) also fail with a
+join faster than 1.5x the fastest inside a step."""
 
 from __future__ import annotations
 
@@ -76,12 +78,16 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=80)
     parser.add_argument("--first", type=int, default=0)
     parser.add_argument("--winding", type=int, default=60, help="winding level walks after the terrain courses")
+    parser.add_argument("--rough", type=int, default=200, help="rough walks (rises and turns, no terrain) after those")
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
     from engine import quat
     from engine.walk import WalkError, synthesize_walk
     from walk_metrics import load_library
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from walk_support import rough_course
 
     def fastest_turn(walk) -> float:
         rot = walk.motion.rotations
@@ -111,6 +117,18 @@ def main() -> int:
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or fastest > POP_DEG_S)
         rows.append((seed, "winding", 60.0, m, fastest, failed))
+    for seed in range(args.rough):
+        steps, fps = rough_course(seed)
+        try:
+            walk = synthesize_walk(library, steps, fps=fps)
+        except WalkError:
+            continue
+        m = walk.metrics
+        fastest = fastest_turn(walk)
+        m["swing_terrain_penetration_max_m"] = 0.0
+        failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
+                  or m["foot_skate_max_m"] > 0.005 or m["join_to_inside_ratio"] > 1.5 or fastest > POP_DEG_S)
+        rows.append((seed, "rough", fps, m, fastest, failed))
 
     print(f"\n{'seed':>5} {'course':<7} {'fps':>4} {'h max':>6} {'v max':>6} {'skate':>6} {'swing pen':>9} {'fastest':>8}")
     for seed, kind, fps, m, fastest, failed in rows:
@@ -119,7 +137,7 @@ def main() -> int:
                   f"{1000 * m['footprint_vertical_max_m']:6.2f} {1000 * m['foot_skate_max_m']:6.2f} "
                   f"{1000 * m['swing_terrain_penetration_max_m']:9.2f} {fastest:8.0f}")
     fastest = np.array([r[4] for r in rows])
-    for kind in ("stones", "stairs", "winding"):
+    for kind in ("stones", "stairs", "winding", "rough"):
         sel = [r for r in rows if r[1] == kind]
         if not sel:
             continue

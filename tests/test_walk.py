@@ -12,7 +12,7 @@ from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
                          pace_agreement, parse_footstep, synthesize_walk)
-from walk_support import course_names, global_positions, library, load_course  # noqa: F401 (fixture)
+from walk_support import course_names, global_positions, library, load_course, rough_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
 
@@ -525,22 +525,6 @@ def test_property_random_valid_courses_never_crash_and_stay_planted(library, see
     m = walk.metrics
     assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
     assert m["foot_skate_max_m"] <= 0.005
-
-
-def rough_course(seed: int) -> tuple[list[dict], float]:
-    """8 footsteps rising or falling up to 0.25 m a step, turning up to 30 degrees, 0.3-0.9 m long and 6-34 cm
-    wide, at 30, 60 or 120 fps."""
-    rng = np.random.default_rng(seed)
-    pos, yaw, y, steps = np.zeros(2), 0.0, 0.0, []
-    for i in range(8):
-        foot = "left" if i % 2 == 0 else "right"
-        left = np.array([np.cos(yaw), -np.sin(yaw)])
-        x, z = pos + (1.0 if foot == "left" else -1.0) * rng.uniform(0.03, 0.17) * left
-        steps.append({"foot": foot, "position": [float(x), float(y), float(z)], "yaw_deg": float(np.degrees(yaw))})
-        yaw += np.radians(rng.uniform(-30, 30))
-        y += rng.uniform(-0.25, 0.25)
-        pos = pos + rng.uniform(0.3, 0.9) * np.array([np.sin(yaw), np.cos(yaw)])
-    return steps, float(rng.choice([30.0, 60.0, 120.0]))
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -98,3 +98,19 @@ def global_positions(motion) -> np.ndarray:
 def library(default_library):
     """The built-in default library (built once per session by the shared fixture)."""
     return default_library
+
+
+def rough_course(seed: int) -> tuple[list[dict], float]:
+    """8 footsteps rising or falling up to 0.25 m a step, turning up to 30 degrees, 0.3-0.9 m long and 6-34 cm
+    wide, at 30, 60 or 120 fps."""
+    rng = np.random.default_rng(seed)
+    pos, yaw, y, steps = np.zeros(2), 0.0, 0.0, []
+    for i in range(8):
+        foot = "left" if i % 2 == 0 else "right"
+        left = np.array([np.cos(yaw), -np.sin(yaw)])
+        x, z = pos + (1.0 if foot == "left" else -1.0) * rng.uniform(0.03, 0.17) * left
+        steps.append({"foot": foot, "position": [float(x), float(y), float(z)], "yaw_deg": float(np.degrees(yaw))})
+        yaw += np.radians(rng.uniform(-30, 30))
+        y += rng.uniform(-0.25, 0.25)
+        pos = pos + rng.uniform(0.3, 0.9) * np.array([np.sin(yaw), np.cos(yaw)])
+    return steps, float(rng.choice([30.0, 60.0, 120.0]))
