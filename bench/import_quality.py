@@ -17,7 +17,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine import quat  # noqa: E402
 from engine.capture import CaptureError  # noqa: E402
 from engine.contacts import detect_foot_contacts  # noqa: E402
 from engine.gait import FEET, rig_indices  # noqa: E402
@@ -92,8 +91,7 @@ def main() -> int:
                 w = synthesize_walk(library, course["footsteps"], fps=course.get("fps", 60), foot_locking=lock,
                                     terrain=course.get("terrain"))
                 m = w.metrics
-                rot = w.motion.rotations
-                fastest = float((np.degrees(quat.angle_between(rot[1:], rot[:-1])) * w.motion.fps).max())
+                fastest = float(w.motion.turn_speeds().max())
                 print(f"{path.stem:14s} {str(lock):5s} {label:9s} {m['footprint_horizontal_max_m']:7.4f} "
                       f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
                       f"{stance_offsets(w, course['footsteps'], library).max():7.4f} "

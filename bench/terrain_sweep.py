@@ -82,7 +82,6 @@ def main() -> int:
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
-    from engine import quat
     from engine.walk import WalkError, synthesize_walk
     from walk_metrics import load_library
 
@@ -90,8 +89,7 @@ def main() -> int:
     from walk_support import rough_course
 
     def fastest_turn(walk) -> float:
-        rot = walk.motion.rotations
-        return float((np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps).max())
+        return float(walk.motion.turn_speeds().max())
 
     library = load_library("default", args.cache_dir)
     rows = []

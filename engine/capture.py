@@ -196,10 +196,10 @@ def low_pass(motion: Motion, cutoff_hz: float) -> Motion:
 
 def fastest_turn(motion: Motion, joints) -> float:
     """The fastest frame-to-frame turn (degrees/s) of any of `joints` in the motion."""
-    r = motion.rotations[:, list(joints)]
-    if motion.frame_count < 2 or r.shape[1] == 0:
+    joints = list(joints)
+    if motion.frame_count < 2 or not joints:
         return 0.0
-    return float(np.degrees(quat.angle_between(r[1:], r[:-1])).max() * motion.fps)
+    return float(motion.turn_speeds()[:, joints].max())
 
 
 def partner_map(skeleton: Skeleton, rig: Mapping[str, str]) -> np.ndarray | None:

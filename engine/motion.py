@@ -66,6 +66,12 @@ class Motion:
     def global_positions(self) -> np.ndarray:
         return self.global_transforms()[1]
 
+    def turn_speeds(self) -> np.ndarray:
+        """How fast each joint turns between consecutive frames, degrees per second (F-1, J): the angle between
+        its local rotations times the frame rate (the root's is its world rotation)."""
+        r = self.rotations
+        return np.degrees(quat.angle_between(r[1:], r[:-1])) * self.fps
+
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Pose at arbitrary times (seconds, clamped to the clip): lerp translations, slerp rotations."""
         f = np.clip(np.asarray(times, dtype=float) * self.fps, 0.0, self.frame_count - 1)

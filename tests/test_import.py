@@ -288,8 +288,7 @@ def test_imported_library_walks_terrain_without_leg_snaps(cmu_files):
     for name, bound in (("stones", 700.0), ("stairs", 1200.0)):
         course = json.loads((ROOT / "examples" / f"{name}.json").read_text())
         walk = synthesize_walk(lib, course["footsteps"], fps=60, terrain=course.get("terrain"))
-        rot = walk.motion.rotations[:, legs]
-        fastest = (np.degrees(quat.angle_between(rot[1:], rot[:-1])) * 60).max()
+        fastest = walk.motion.turn_speeds()[:, legs].max()
         assert fastest <= bound, (name, fastest)
 
 

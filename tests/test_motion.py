@@ -225,3 +225,15 @@ def test_skeleton_rejects_bad_hierarchies():
         Skeleton(["a", "a"], [-1, 0], np.zeros((2, 3)))
     with pytest.raises(ValueError):
         Skeleton(["a", "b"], [0, -1], np.zeros((2, 3)))
+
+
+def test_turn_speeds_are_the_angle_between_frames_times_the_rate_whatever_the_signs():
+    sk = Skeleton(("Root", "Tip"), [-1, 0], [[0, 0, 0], [0, 1, 0]])
+    t = np.arange(31) / 30.0
+    rot = quat.identity((31, 2))
+    rot[:, 1] = quat.from_axis_angle(np.broadcast_to([0.0, 1.0, 0.0], (31, 3)), np.radians(90.0) * t)
+    rot[::3, 1] *= -1.0  # the same rotations, other signs
+    speeds = Motion(sk, 30.0, np.zeros((31, 3)), rot).turn_speeds()
+    assert speeds.shape == (30, 2)
+    np.testing.assert_allclose(speeds[:, 1], 90.0, rtol=1e-9)
+    np.testing.assert_allclose(speeds[:, 0], 0.0, atol=1e-9)

@@ -179,7 +179,7 @@ def test_offset_smoothing_leaves_no_jump_at_joins(library):
     speed = np.linalg.norm(np.diff(root, axis=0), axis=-1) * walk.motion.fps
     joins = [s["start_frame"] for s in walk.steps[1:]]
     assert speed[[j - 1 for j in joins]].max() < 1.5 * np.median(speed)  # no root jump
-    ang = np.degrees(quat.angle_between(walk.motion.rotations[1:], walk.motion.rotations[:-1])).max(axis=1) * walk.motion.fps
+    ang = walk.motion.turn_speeds().max(axis=1)
     inside = np.delete(ang, [j - 1 for j in joins])
     assert ang[[j - 1 for j in joins]].max() <= 1.5 * inside.max()
 
@@ -430,17 +430,6 @@ def test_carry_over_needs_the_two_blends_to_keep_about_the_same_pace():
 
 
 @pytest.mark.parametrize("name", COURSES)
-def test_foot_locking_adds_no_pops(course_walks, name):
-    # Planting the feet moves the legs away from the blend without making any joint turn faster than it does
-    def fastest(walk):
-        rot = walk.motion.rotations
-        return (np.degrees(quat.angle_between(rot[1:], rot[:-1])) * walk.motion.fps).max()
-
-    locked, free = fastest(course_walks[name, True]), fastest(course_walks[name, False])
-    assert locked <= 1.1 * free, f"{name}: {locked:.0f} deg/s with locking, {free:.0f} without"
-
-
-@pytest.mark.parametrize("name", COURSES)
 def test_every_leg_reaches_its_targets(course_walks, name):
     # A trailing foot pushing off from below the step's own steady state (the top of the stairs, a stone
     # lower than the last) used to stretch its leg short of the footprint.
@@ -465,8 +454,7 @@ def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, 
 def test_course_joins_are_no_faster_than_inside_steps(course_walks, name):
     for locking in (True, False):
         walk = course_walks[name, locking]
-        rot = walk.motion.rotations
-        speed = np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps
+        speed = walk.motion.turn_speeds().max(axis=1)
         near = np.zeros(len(speed), bool)
         for s in walk.steps[1:]:
             near[s["start_frame"] - 2: s["start_frame"] + 1] = True
@@ -541,8 +529,7 @@ def test_property_rough_courses_have_no_pops(library, seed):
     m = walk.metrics
     assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01
     assert m["foot_skate_max_m"] <= 0.005 and m["join_to_inside_ratio"] <= 1.5
-    rot = walk.motion.rotations
-    assert (np.degrees(quat.angle_between(rot[1:], rot[:-1])) * fps).max() <= 1000.0
+    assert walk.motion.turn_speeds().max() <= 1000.0
 
 
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
@@ -550,8 +537,7 @@ def test_no_pops_at_high_frame_rates(library, name):
     """At 240 fps a one-frame jump stands out: joins stay no faster than inside steps."""
     course = load_course(name)
     walk = synthesize_walk(library, course["footsteps"], fps=240, terrain=course["terrain"])
-    rot = walk.motion.rotations
-    speed = np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * 240
+    speed = walk.motion.turn_speeds().max(axis=1)
     near = np.zeros(len(speed), bool)
     for s in walk.steps[1:]:
         near[s["start_frame"] - 2: s["start_frame"] + 1] = True
@@ -560,11 +546,11 @@ def test_no_pops_at_high_frame_rates(library, name):
 
 @pytest.mark.parametrize("name", COURSES)
 def test_foot_locking_adds_no_fast_motion(course_walks, name):
-    def fastest(walk):
-        rot = walk.motion.rotations
-        return (np.degrees(quat.angle_between(rot[1:], rot[:-1])).max(axis=1) * walk.motion.fps).max()
-
-    assert fastest(course_walks[name, True]) <= 2.0 * fastest(course_walks[name, False])
+    # Planting the feet moves the legs away from the blend without making any joint turn faster than it does
+    # (the stairs were at 1.39x before a step started from the step before and a landing leg reached no further
+    # than the blend's)
+    locked, free = (course_walks[name, lock].motion.turn_speeds().max() for lock in (True, False))
+    assert locked <= 1.1 * free, f"{name}: {locked:.0f} deg/s with locking, {free:.0f} without"
 
 
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
