@@ -34,6 +34,7 @@ NAMESPACE = re.compile(r"^.*[:|]")  # mixamorig:LeftFoot, Armature|LeftFoot
 PREFIX = re.compile(r"^(mixamorig\d*|bip0*1|character\d*|def)(?=[a-z])")  # Mixamo, 3ds Max Biped, HumanIK, Rigify
 LEG_RANGE_M = (0.3, 1.6)  # hip to ground of anyone from a toddler to a tall adult
 SMOOTH_HZ = 10.0  # default low-pass cutoff of imported capture (low_pass)
+MIN_SMOOTH_HZ = 2.0  # a lower cutoff takes the stride itself out (walking turns its joints at 1-6 Hz)
 LOW_PASS_ORDER = 2  # Butterworth order (each way: 4 with the backward pass)
 
 
@@ -177,6 +178,18 @@ def trim_glitches(motion: Motion, factor: float = 3.0, min_speed: float = 5.0, e
     start = int(head[-1]) + 1 if head.size else 0
     drop_end = int(tail[-1]) + 1 if tail.size else 0
     return motion[start : motion.frame_count - drop_end], start, drop_end
+
+
+def smooth_hz_problem(value) -> str | None:
+    """Why `value` is no low-pass cutoff for import (None when it is one: 0 or None keep the capture as is)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+        return f"smooth_hz must be a frequency in Hz (0 to keep the capture as it is), got {value!r}"
+    if 0 < value < MIN_SMOOTH_HZ:
+        return (f"smooth_hz {value:g} Hz would take the stride itself out: give 0 (as captured) or at least "
+                f"{MIN_SMOOTH_HZ:g} Hz")
+    return None
 
 
 def low_pass(motion: Motion, cutoff_hz: float) -> Motion:

@@ -9,7 +9,7 @@ import numpy as np
 
 from .bvh import parse_bvh
 from .capture import (SMOOTH_HZ, CaptureError, fastest_turn, low_pass, partner_map, recognise_rig, scaled_motion,
-                      symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
+                      smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
 from .library import Example, Library, ParameterSpec, mirror_example
@@ -142,8 +142,8 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
     """Parse, check and normalise (name, BVH text) clips for contact detection and segmentation."""
     if not clips:
         raise CaptureError("no clips given: pass one or more BVH files")
-    if smooth_hz is not None and not (isinstance(smooth_hz, (int, float)) and np.isfinite(smooth_hz) and smooth_hz >= 0):
-        raise CaptureError(f"smooth_hz must be a frequency in Hz (0 to keep the capture as it is), got {smooth_hz!r}")
+    if (problem := smooth_hz_problem(smooth_hz)) is not None:
+        raise CaptureError(problem)
     smooth_hz = float(smooth_hz) if smooth_hz else None
     motions = [_parse(name, text) for name, text in clips]
     first_name, first = motions[0]

@@ -188,8 +188,9 @@ def test_imported_capture_is_low_passed_by_default(cmu_files):
     assert max(fastest_turn(e.motion, legs) for e in lib.examples) < 1000.0  # the raw clip: feet and toes to 5,009 deg/s
     raw = prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=0).clips[0][1]
     assert fastest_turn(raw, legs) > 4000.0
-    with pytest.raises(CaptureError, match="smooth_hz"):
-        prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=float("nan"))
+    for bad in (float("nan"), 1e-9, 1.5):  # 1e-9 Hz made the filter's matrix singular
+        with pytest.raises(CaptureError, match="smooth_hz"):
+            prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=bad)
     too_high = prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=60.0)  # the clip is at 120 fps
     assert any("kept as captured: 60 Hz is not below 0.45 x its 120 fps" in n for n in too_high.notes)
 

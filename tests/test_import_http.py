@@ -44,8 +44,9 @@ def test_http_import_low_passes_the_capture_unless_told_not_to(fresh, cmu_files)
     raw = post_clips(client, "raw", ["35_01.bvh"], smooth_hz="0").json()["import"]
     assert smoothed["smooth_hz"] == 10.0 and any("low-passed at 10 Hz" in n for n in smoothed["notes"])
     assert raw["smooth_hz"] is None and not any("low-passed" in n for n in raw["notes"])
-    r = post_clips(client, "bad", ["35_01.bvh"], smooth_hz="-1")
-    assert r.status_code == 422 and "smooth_hz" in r.text
+    for bad in ("-1", "0.5"):  # below 2 Hz the stride itself goes
+        r = post_clips(client, "bad", ["35_01.bvh"], smooth_hz=bad)
+        assert r.status_code == 422 and r.json()["detail"][0]["field"] == "smooth_hz", r.text
     assert entries(settings.library_dir) == ["raw", "smoothed"]
 
 

@@ -7,7 +7,7 @@ import re
 import sys
 from pathlib import Path
 
-from engine.capture import SMOOTH_HZ
+from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ
 from engine.importer import CaptureError, import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.output import write_folder
@@ -24,7 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--map", default=None, dest="mapping", metavar="JSON",
                    help='rig roles -> joint names, e.g. \'{"left_ankle": "L_Foot", ...}\' (or @file.json)')
     p.add_argument("--smooth-hz", type=float, default=SMOOTH_HZ, metavar="HZ",
-                   help=f"low-pass cutoff for the capture's jitter before it is cut into steps (default {SMOOTH_HZ:g}; 0: as captured)")
+                   help=f"low-pass cutoff for the capture's jitter before it is cut into steps, at least {MIN_SMOOTH_HZ:g} "
+                        f"(default {SMOOTH_HZ:g}; 0: as captured)")
     p.add_argument("--replace", action="store_true", help="replace an existing library of that id")
     p.set_defaults(run=run)
 

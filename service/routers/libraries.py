@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from engine.capture import SMOOTH_HZ
+from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ, smooth_hz_problem
 from engine.importer import import_capture
 from service import payloads
 from service.deps import LIBRARY_ID_PATTERN, LibraryDep, RegistryDep, require_api_key
@@ -57,8 +57,8 @@ async def import_library(
     scale: Annotated[float | None, Form(gt=0, le=1000, allow_inf_nan=False, description="Metres per file unit.")] = None,
     mapping: Annotated[str | None, Form(description="JSON object of rig roles to joint names.")] = None,
     smooth_hz: Annotated[float | None, Form(ge=0, le=1000, allow_inf_nan=False, description=(
-        f"Low-pass cutoff (Hz) for the capture's jitter before it is cut into steps; 0 keeps it as captured "
-        f"(default {SMOOTH_HZ:g})."))] = None,
+        f"Low-pass cutoff (Hz) for the capture's jitter before it is cut into steps, at least {MIN_SMOOTH_HZ:g}; 0 "
+        f"keeps it as captured (default {SMOOTH_HZ:g})."))] = None,
 ) -> ORJSONResponse:
     """Cut uploaded walking capture (BVH) into steps and serve it as library `id`; the answer's `import` says
     which steps were kept or rejected and why. The files of a saved library (`library.json`, `clips/...`) are
@@ -66,6 +66,8 @@ async def import_library(
     if registry.get(id) is not None or registry.is_builtin(id):
         raise HTTPException(409, f"library {id!r} exists already")
     roles = _parse_mapping(mapping)
+    if (problem := smooth_hz_problem(smooth_hz)) is not None:
+        raise invalid("smooth_hz", problem)
     uploads = [(upload.filename or "", await upload.read()) for upload in files]
     staged = registry.temp_folder()
     try:
