@@ -88,16 +88,13 @@ def main() -> int:
     sys.path.insert(0, str(ROOT / "tests"))
     from walk_support import rough_course
 
-    def fastest_turn(walk) -> float:
-        return float(walk.motion.turn_speeds().max())
-
     library = load_library("default", args.cache_dir)
     rows = []
     for seed in range(args.first, args.first + args.seeds):
         steps, terrain, fps = course(seed)
         walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
         m = walk.metrics
-        fastest = fastest_turn(walk)
+        fastest = float(walk.motion.turn_speeds().max())
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or m["swing_terrain_penetration_max_m"] > 0.01 or fastest > POP_DEG_S)
         rows.append((seed, "stairs" if seed % 2 else "stones", fps, m, fastest, failed))
@@ -109,8 +106,8 @@ def main() -> int:
         except WalkError:  # a step beyond reach: drawn again by the next seed
             continue
         m = walk.metrics
-        fastest = fastest_turn(walk)
-        added.append(fastest / fastest_turn(synthesize_walk(library, steps, fps=60.0, foot_locking=False)))
+        fastest = float(walk.motion.turn_speeds().max())
+        added.append(fastest / synthesize_walk(library, steps, fps=60.0, foot_locking=False).motion.turn_speeds().max())
         m["swing_terrain_penetration_max_m"] = 0.0
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or fastest > POP_DEG_S)
@@ -122,7 +119,7 @@ def main() -> int:
         except WalkError:
             continue
         m = walk.metrics
-        fastest = fastest_turn(walk)
+        fastest = float(walk.motion.turn_speeds().max())
         m["swing_terrain_penetration_max_m"] = 0.0
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or m["join_to_inside_ratio"] > 1.5 or fastest > POP_DEG_S)

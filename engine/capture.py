@@ -207,14 +207,6 @@ def low_pass(motion: Motion, cutoff_hz: float) -> Motion:
     return Motion(motion.skeleton, motion.fps, sosfiltfilt(sos, motion.root_positions, axis=0), quat.normalize(rot), trans)
 
 
-def fastest_turn(motion: Motion, joints) -> float:
-    """The fastest frame-to-frame turn (degrees/s) of any of `joints` in the motion."""
-    joints = list(joints)
-    if motion.frame_count < 2 or not joints:
-        return 0.0
-    return float(motion.turn_speeds()[:, joints].max())
-
-
 def partner_map(skeleton: Skeleton, rig: Mapping[str, str]) -> np.ndarray | None:
     """For each joint its left/right partner (itself on the midline): Library's name rules, plus the
     conventions recognised here (lFoot/rFoot, foot_l/foot_r, ...). None when the legs do not pair up."""

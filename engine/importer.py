@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import parse_bvh
-from .capture import (SMOOTH_HZ, CaptureError, fastest_turn, low_pass, partner_map, recognise_rig, scaled_motion,
+from .capture import (SMOOTH_HZ, CaptureError, low_pass, partner_map, recognise_rig, scaled_motion,
                       smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
@@ -166,11 +166,11 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
         if cut_start or cut_end:
             notes.append(f"{name}: dropped {cut_start} frame(s) at the start and {cut_end} at the end (pose jumps)")
         if smooth_hz:
-            legs = list(rig_indices(m.skeleton, full_rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")]).values())
             smoothed = low_pass(m, smooth_hz)
             if smoothed is not m:
+                legs = list(rig_indices(m.skeleton, full_rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")]).values())
                 notes.append(f"{name}: low-passed at {smooth_hz:g} Hz; the legs' fastest turn "
-                             f"{fastest_turn(m, legs):,.0f} -> {fastest_turn(smoothed, legs):,.0f} deg/s")
+                             f"{m.turn_speeds()[:, legs].max():,.0f} -> {smoothed.turn_speeds()[:, legs].max():,.0f} deg/s")
             else:
                 notes.append(f"{name}: kept as captured: {smooth_hz:g} Hz is not below 0.45 x its {m.fps:g} fps")
             m = smoothed

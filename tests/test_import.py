@@ -180,14 +180,12 @@ def test_low_pass_removes_jitter_and_keeps_the_motion():
 
 
 def test_imported_capture_is_low_passed_by_default(cmu_files):
-    from engine.capture import fastest_turn
-
     lib, summary = cmu_import(("35_01.bvh",))
     legs = list(rig_indices(lib.skeleton, lib.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")]).values())
     assert summary["smooth_hz"] == 10.0
-    assert max(fastest_turn(e.motion, legs) for e in lib.examples) < 1000.0  # the raw clip: feet and toes to 5,009 deg/s
+    assert max(e.motion.turn_speeds()[:, legs].max() for e in lib.examples) < 1000.0  # the raw clip: feet and toes to 5,009 deg/s
     raw = prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=0).clips[0][1]
-    assert fastest_turn(raw, legs) > 4000.0
+    assert raw.turn_speeds()[:, legs].max() > 4000.0
     for bad in (float("nan"), 1e-9, 1.5):  # 1e-9 Hz made the filter's matrix singular
         with pytest.raises(CaptureError, match="smooth_hz"):
             prepare_clips([("35_01.bvh", cmu_text("35_01.bvh"))], smooth_hz=bad)
