@@ -17,6 +17,7 @@ import numpy as np
 from . import quat
 from .motion import Motion
 from .skeleton import POSITION_CHANNELS, Skeleton
+from .text import quoted
 
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
@@ -24,6 +25,7 @@ _AXIS = {"X": 0, "Y": 1, "Z": 2}
 MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
 MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
 MAX_OFFSET = 1e6  # a bone longer than this many units (a kilometre in millimetres) is no rig
+MAX_NAME_LENGTH = 256  # characters of a joint name (real rigs: 4-40)
 MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture ...
 MAX_FRAME_TIME_S = 10.0  # ... and slower than 0.1 fps is no motion
 
@@ -95,6 +97,11 @@ def _parse(data: bytes, scale: float) -> Motion:
     return _motion_from_channels(skeleton.scaled(scale) if scale != 1.0 else skeleton, fps, values, scale)
 
 
+def bvh_text(data: bytes) -> str:
+    """The text of a BVH file's bytes, as read_bvh reads them: UTF-8 (a byte-order mark dropped), else Latin-1."""
+    return _decode(data[3:] if data.startswith(b"\xef\xbb\xbf") else data)
+
+
 def _decode(raw: bytes) -> str:
     """UTF-8, or Latin-1 for files from exporters that write names in a legacy code page."""
     try:
@@ -116,7 +123,7 @@ def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
         head = words[0].upper()
         if not started:
             if head != "HIERARCHY":
-                raise BVHError(i + 1, f"expected HIERARCHY, found {words[0]!r}")
+                raise BVHError(i + 1, f"expected HIERARCHY, found {quoted(words[0])}")
             started = True
             words = words[1:]
             if not words:
@@ -165,9 +172,9 @@ def _number(tok: tuple[str, int] | None, what: str, end_line: int) -> float:
     try:
         value = float(tok[0])
     except ValueError:
-        raise BVHError(tok[1], f"{what} is not a number: {tok[0]!r}") from None
+        raise BVHError(tok[1], f"{what} is not a number: {quoted(tok[0])}") from None
     if not np.isfinite(value):
-        raise BVHError(tok[1], f"{what} is not a finite number: {tok[0]!r}")
+        raise BVHError(tok[1], f"{what} is not a finite number: {quoted(tok[0])}")
     return value
 
 
@@ -191,9 +198,9 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
     def expect(word: str, context: str) -> int:
         tok = take()
         if tok is None:
-            raise BVHError(motion_line, f"truncated hierarchy: expected {word!r} {context} before {end}")
+            raise BVHError(motion_line, f"truncated hierarchy: expected {quoted(word)} {context} before {end}")
         if tok[0].upper() != word.upper():
-            raise BVHError(tok[1], f"expected {word!r} {context}, found {tok[0]!r}")
+            raise BVHError(tok[1], f"expected {quoted(word)} {context}, found {quoted(tok[0])}")
         return tok[1]
 
     def offset(context: str) -> list[float]:
@@ -210,12 +217,14 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         if name_tok is None or not name_tok[0] or name_tok[0] in "{}":
             raise BVHError(line, "joint without a name")
         name = name_tok[0]
+        if len(name) > MAX_NAME_LENGTH:
+            raise BVHError(line, f"joint name {quoted(name)} is {len(name)} characters long, at most {MAX_NAME_LENGTH}")
         if name in seen:
-            raise BVHError(line, f"duplicate joint name {name!r}")
+            raise BVHError(line, f"duplicate joint name {quoted(name)}")
         if len(names) >= MAX_JOINTS:
             raise BVHError(line, f"more than {MAX_JOINTS} joints")
         seen.add(name)
-        context = f"in joint {name!r}"
+        context = f"in joint {quoted(name)}"
         expect("{", context)
         index = len(names)
         names.append(name)
@@ -228,7 +237,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
             count_tok = take()
             count = _number(count_tok, f"channel count {context}", motion_line)
             if count != int(count) or count < 0:
-                raise BVHError(count_tok[1], f"channel count {context} must be a whole number, got {count_tok[0]!r}")
+                raise BVHError(count_tok[1], f"channel count {context} must be a whole number, got {quoted(count_tok[0])}")
             chans = []
             for _ in range(int(count)):
                 c = take()
@@ -238,7 +247,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
                 if canonical is None and c[1] != channels_line:
                     raise BVHError(channels_line, f"CHANNELS declares {int(count)} channels {context} but names {len(chans)}")
                 if canonical is None:
-                    raise BVHError(c[1], f"unknown channel {c[0]!r} {context} (declared {int(count)} channels)")
+                    raise BVHError(c[1], f"unknown channel {quoted(c[0])} {context} (declared {int(count)} channels)")
                 if canonical in chans:
                     raise BVHError(c[1], f"channel {canonical} repeated {context}")
                 chans.append(canonical)
@@ -247,7 +256,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
         channels.append(joint_channels)
         while True:
             if tok is None:
-                raise BVHError(motion_line, f"truncated hierarchy: joint {name!r} is not closed with '}}' before {end}")
+                raise BVHError(motion_line, f"truncated hierarchy: joint {quoted(name)} is not closed with '}}' before {end}")
             word = tok[0].upper()
             if word == "}":
                 return
@@ -257,13 +266,13 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
                 site = take()
                 if site is None or site[0].upper() != "SITE":
                     raise BVHError(tok[1], f"expected 'End Site' {context}")
-                expect("{", f"in the End Site of {name!r}")
-                site_offset = offset(f"in the End Site of {name!r}")
+                expect("{", f"in the End Site of {quoted(name)}")
+                site_offset = offset(f"in the End Site of {quoted(name)}")
                 if index in end_sites:
-                    warnings.warn(BVHWarning(tok[1], f"joint {name!r} has more than one End Site; keeping the first"), stacklevel=4)
+                    warnings.warn(BVHWarning(tok[1], f"joint {quoted(name)} has more than one End Site; keeping the first"), stacklevel=4)
                 else:
                     end_sites[index] = np.array(site_offset)
-                expect("}", f"closing the End Site of {name!r}")
+                expect("}", f"closing the End Site of {quoted(name)}")
             elif word == "ROOT":
                 raise BVHError(tok[1], "a second ROOT inside a joint (unbalanced braces?)")
             elif word == "{":
@@ -271,14 +280,14 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
             elif word in ("OFFSET", "CHANNELS"):
                 raise BVHError(tok[1], f"{tok[0]} out of place {context}")
             else:
-                raise BVHError(tok[1], f"unexpected {tok[0]!r} {context}")
+                raise BVHError(tok[1], f"unexpected {quoted(tok[0])} {context}")
             tok = take()
 
     first = take()
     if first is None:
         raise BVHError(motion_line, f"no ROOT joint before {end}")
     if first[0] != "ROOT":
-        raise BVHError(first[1], f"expected ROOT, found {first[0]!r}")
+        raise BVHError(first[1], f"expected ROOT, found {quoted(first[0])}")
     joint(-1, first[1], 1)
     extra = take()
     if extra is not None:
@@ -286,7 +295,7 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
             raise BVHError(extra[1], "unbalanced braces: '}' without a matching '{'")
         if extra[0] == "ROOT":
             raise BVHError(extra[1], "more than one ROOT is not supported")
-        raise BVHError(extra[1], f"unexpected {extra[0]!r} after the root joint")
+        raise BVHError(extra[1], f"unexpected {quoted(extra[0])} after the root joint")
     return Skeleton(names, parents, offsets, channels, end_sites)
 
 
@@ -294,7 +303,7 @@ def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, in
     """fps, the 1-based lines of 'Frames:' and 'Frame Time:', and the declared frame count."""
     rest = lines[motion_index].split()[1:]
     if rest:
-        raise BVHError(motion_index + 1, f"unexpected {rest[0]!r} after MOTION")
+        raise BVHError(motion_index + 1, f"unexpected {quoted(rest[0])} after MOTION")
     i = motion_index + 1
 
     def next_line(what: str) -> int:
@@ -311,11 +320,11 @@ def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, in
         line = next_line(label)
         m = re.fullmatch(pattern + r"\s*:\s*(\S*)\s*", lines[line - 1], re.IGNORECASE)
         if m is None:
-            raise BVHError(line, f"expected '{label} {what}', found {lines[line - 1].strip()!r}")
+            raise BVHError(line, f"expected '{label} {what}', found {quoted(lines[line - 1].strip())}")
         try:
             return line, m.group(1), kind(m.group(1))
         except ValueError:
-            raise BVHError(line, f"{label} {m.group(1)!r} is not {what}") from None
+            raise BVHError(line, f"{label} {quoted(m.group(1))} is not {what}") from None
 
     frames_line, _, declared = header_value("Frames:", r"\s*frames", int, "a whole number of frames")
     if declared < 0:
@@ -447,9 +456,9 @@ def _raise_bad_number(block: bytes, first_line: int) -> None:
             try:
                 value = float(word)
             except ValueError:
-                raise BVHError(first_line + k, f"not a number: {word!r}") from None
+                raise BVHError(first_line + k, f"not a number: {quoted(word)}") from None
             if not np.isfinite(value):
-                raise BVHError(first_line + k, f"not a finite number: {word!r}")
+                raise BVHError(first_line + k, f"not a finite number: {quoted(word)}")
     raise BVHError(first_line, "motion values could not be read as numbers")
 
 
@@ -522,7 +531,7 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
         raise ValueError("cannot write a motion with no frames")
     for name in sk.names:
         if not name.strip() or name != name.strip() or any(c in name for c in "\r\n{}"):
-            raise ValueError(f"joint name {name!r} cannot be written to BVH (blank, padded, or holding a line break or brace)")
+            raise ValueError(f"joint name {quoted(name)} cannot be written to BVH (blank, padded, or holding a line break or brace)")
     local = motion.local_positions()
     finite = np.all(np.isfinite(local), axis=(1, 2)) & np.all(np.isfinite(motion.rotations), axis=(1, 2))
     if not finite.all():

@@ -26,6 +26,7 @@ from .gait import FEET, FlatFoot, WalkingStepMeasure
 from .motion import Motion
 from .refine import RefineSettings, refine
 from .skeleton import Skeleton
+from .text import quoted
 from .timewarp import stack_keytimes, validate_keytimes
 from .weights import CardinalWeights
 
@@ -409,9 +410,11 @@ class Library:
         return folder
 
     @classmethod
-    def load(cls, folder: str | os.PathLike, cache_dir: str | os.PathLike | None = None, *, error_measure="auto") -> Library:
+    def load(cls, folder: str | os.PathLike, cache_dir: str | os.PathLike | None = None, *, error_measure="auto",
+             library_id: str | None = None) -> Library:
         """Read a saved library; the interpolator comes from `cache_dir` when its content hash is there.
 
+        `library_id` is the id it is served under (its folder's name, say), else the one stored in it.
         A custom (non-walking) error measure is not stored: pass it again, or the library is fitted
         without refinement when it is not in the cache.
         """
@@ -463,9 +466,9 @@ class Library:
         if not isinstance(rig, dict):
             raise LibraryError(f"{path}: rig must be an object of role -> joint name, got {type(rig).__name__}")
         return cls.build(
-            doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, rig,
+            library_id or doc.get("id", folder.name), doc.get("title", ""), skeleton, examples, parameters, rig,
             fps=doc.get("fps"), ankle_height=doc.get("ankle_height"), mirror=settings.get("mirror"),
-            samples_per_interval=settings.get("samples_per_interval"), refine_settings=refine_settings,
+            samples_per_interval=_stored_samples(settings.get("samples_per_interval")), refine_settings=refine_settings,
             error_measure=measure, flat_foot=flat_foot, cache_dir=cache_dir,
         )
 
@@ -664,6 +667,22 @@ def _clip_file(folder: Path, clip, name) -> Path:
 
 REFINE_LIMITS = {"max_rounds": 1000, "candidates_per_dimension": 4096, "newton_iterations": 100, "batch": 1024,
                  "patience": 1000, "max_pseudo_examples": 100_000}
+
+
+MAX_SAMPLES_PER_INTERVAL = 4096  # generic-time grid samples between two keytimes a saved library may ask for
+
+
+def _stored_samples(value) -> list[int] | None:
+    """A saved library's grid samples per keytime interval (None: chosen where the motion bends), within bounds:
+    the grid is held in memory and cached on disk, so a library must not ask for an endless one."""
+    if value is None:
+        return None
+    values = value if isinstance(value, list) else [value]
+    if not values or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= MAX_SAMPLES_PER_INTERVAL
+                             for v in values):
+        raise LibraryError(f"settings.samples_per_interval must be null, or a whole number (or a list of them, one per "
+                           f"keytime interval) within 1..{MAX_SAMPLES_PER_INTERVAL}, got {quoted(value)}")
+    return values
 
 
 def _refine_settings(values) -> RefineSettings:

@@ -42,7 +42,7 @@ def _default_library(cache_dir: Path):
 def _load_folder(folder: Path, cache_dir: Path):
     from engine.library import Library
 
-    return Library.load(folder, cache_dir=cache_dir)
+    return Library.load(folder, cache_dir=cache_dir, library_id=folder.name)
 
 
 class Registry:

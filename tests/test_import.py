@@ -397,9 +397,13 @@ def test_cli_import_writes_a_loadable_library_that_a_running_service_serves(cmu_
         monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
         assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35"]) == 2
         assert "already exists" in capsys.readouterr().err
-        assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "walk35", "--replace"]) == 0
+        # the replacement from an exporter writing a legacy code page: a Latin-1 joint name kept as it reads
+        latin = tmp_path / "35_01.bvh"
+        latin.write_bytes(cmu_text("35_01.bvh").replace("LowerBack", "UnterRücken").encode("latin-1"))
+        assert main(["import", str(latin), "--id", "walk35", "--replace"]) == 0
         assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]  # no temporary folders left
-        assert client.get("/v1/libraries/walk35").status_code == 200  # the replacement, reloaded
+        replaced = client.get("/v1/libraries/walk35")  # the replacement, reloaded
+        assert replaced.status_code == 200 and "UnterRücken" in [j["name"] for j in replaced.json()["skeleton"]["joints"]]
 
 
 def test_renamed_rig_imports_the_same_steps(cmu_files):

@@ -129,6 +129,10 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     nested = "HIERARCHY\nROOT J0\n{\nOFFSET 0 0 0\n" + "".join(f"JOINT J{i}\n{{\nOFFSET 0 1 0\n" for i in range(1, 2000))
     too_deep = upload(client, "ok", [("deep.bvh", nested.encode())])
     assert too_deep.status_code == 422 and "nested" in too_deep.json()["detail"][0]["message"]
+    junk = upload(client, "ok", [("junk.bvh", b"\x00" * 1_000_000)])  # one huge token: quoted, not repeated
+    assert junk.status_code == 422 and "HIERARCHY" in junk.text and len(junk.content) < 2_000, len(junk.content)
+    long_joint = upload(client, "ok", [("long.bvh", b"HIERARCHY\nROOT " + b"J" * 100_000 + b"\n{\n")])
+    assert long_joint.status_code == 422 and "characters long" in long_joint.text and len(long_joint.content) < 2_000
     mixed = upload(client, "ok", [("walk.bvh", b"HIERARCHY"), ("notes.txt", b"hello")])
     assert mixed.status_code == 422 and "library.json" in mixed.json()["detail"][0]["message"]
     no_clip = [(n, c) for n, c in saved_library_files if not n.startswith("clips/")]
@@ -189,10 +193,13 @@ def test_settings_come_from_the_environment(monkeypatch, tmp_path):
 def test_import_real_capture_over_http(fresh, cmu_files):
     client, settings = fresh
     clip = next(p for p in cmu_files if p.name == "35_01.bvh")
-    response = upload(client, "cmu35", [(clip.name, clip.read_bytes())])
+    # from an exporter writing a legacy code page: a joint name in Latin-1 is read as the file reads
+    latin = clip.read_text().replace("LowerBack", "UnterRücken").encode("latin-1")
+    response = upload(client, "cmu35", [(clip.name, latin)])
     assert response.status_code == 201, response.text
     detail = response.json()
     assert detail["id"] == "cmu35" and detail["example_count"] >= 2
+    assert "UnterRücken" in [j["name"] for j in detail["skeleton"]["joints"]]
     report = detail["import"]
     assert report["steps_accepted"] >= 1 and report["clips"][0]["name"] == clip.name
     assert {e["name"] for e in detail["examples"]} == {e["name"] for e in client.get("/v1/libraries/cmu35").json()["examples"]}
@@ -326,6 +333,27 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
 
     outside = upload(client, "odd", with_doc(clip_elsewhere))
     assert outside.status_code == 422 and "outside the library folder" in outside.text and "root:" not in outside.text
+
+    # a grid too fine to hold is refused before it is built
+    for value in (200_000, [1, 2, 10**8], "many", True):
+        response = upload(client, "odd", with_doc(lambda d: d["settings"].update(samples_per_interval=value)))
+        assert response.status_code == 422, (value, response.text)
+        assert "samples_per_interval" in response.json()["detail"][0]["message"], response.json()
+    assert visible_entries(settings.library_dir) == []
+
+    footless = upload(client, "footless", with_doc(lambda d: d.update(ankle_height=None)))
+    assert footless.status_code == 201, footless.text
+    for route, body in (("walk", {"footsteps": straight_course(3)}), ("step", {"foot": "left"})):
+        answer = client.post(f"/v1/libraries/footless/{route}", json=body)
+        assert answer.status_code == 422 and "ankle height" in answer.text, (route, answer.text)
+
+    # served under the id it was uploaded as, whatever its library.json says
+    one_foot = upload(client, "one-foot", with_doc(lambda d: d.update(
+        id="somebody-else", settings={**d["settings"], "mirror": False},
+        examples=[e for e in d["examples"] if e["foot"] == "left"])))
+    assert one_foot.status_code == 201, one_foot.text
+    walk = client.post("/v1/libraries/one-foot/walk", json={"footsteps": straight_course(3)})
+    assert walk.status_code == 422 and "'one-foot'" in walk.text and "somebody-else" not in walk.text, walk.text
 
     legless = upload(client, "legless", with_doc(lambda d: d.pop("rig")))
     assert legless.status_code == 201, legless.text

@@ -7,6 +7,7 @@ import re
 import sys
 from pathlib import Path
 
+from engine.bvh import bvh_text
 from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ
 from engine.importer import CaptureError, import_capture
 from engine.procedural import DEFAULT_ID
@@ -66,7 +67,7 @@ def run(args) -> int:
     clips = []
     for path in args.clips:
         try:
-            clips.append((Path(path).name, Path(path).read_bytes().decode("utf-8", errors="replace")))
+            clips.append((Path(path).name, bvh_text(Path(path).read_bytes())))
         except OSError as e:
             return fail(f"cannot read {path}: {e.strerror or e}")
     target_root, cache = folders()

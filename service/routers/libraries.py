@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
+from engine.bvh import bvh_text
 from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ, smooth_hz_problem
 from engine.importer import import_capture
 from service import payloads
@@ -135,12 +136,7 @@ def _build_library(
 
 
 def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz) -> dict[str, Any]:
-    clips = []
-    for index, (name, content) in enumerate(uploads):
-        try:
-            clips.append((name, content.decode("utf-8-sig")))
-        except UnicodeDecodeError as error:
-            raise invalid(f"files[{index}]", f"{name}: not a text BVH file ({error})") from error
+    clips = [(name, bvh_text(content)) for name, content in uploads]
     try:
         library, summary = import_capture(
             clips, library_id=library_id, scale=scale, mapping=roles, cache_dir=registry.settings.cache_dir,
