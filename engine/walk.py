@@ -50,7 +50,8 @@ from .gait import FEET, STEP_PARAMETERS, RigError, other_foot, rig_indices, step
 from .gait import wrap_angle as gait_wrap
 from .kinematics import rotate_fixed
 from .motion import Motion
-from .terrain import Terrain, TerrainError
+from .terrain import MAX_ABS_M, Terrain, TerrainError
+from .text import quoted
 
 BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectorised); live input goes one by one
 MIN_FOOTSTEPS = 3
@@ -133,15 +134,18 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
         raise WalkError([_error(index, "footstep", "must be an object with foot, position and yaw_deg")])
     foot = _field(raw, "foot")
     if foot not in FEET:
-        errors.append(_error(index, "foot", f"must be 'left' or 'right', got {foot!r}"))
+        errors.append(_error(index, "foot", f"must be 'left' or 'right', got {quoted(foot)}"))
     pos = _field(raw, "position")
     xyz = None
     if not isinstance(pos, (list, tuple, np.ndarray)) or len(pos) != 3:
         errors.append(_error(index, "position", "must be [x, y, z] (y may be null to take the terrain height)"))
     else:
         bad = [k for k, v in enumerate(pos) if not (k == 1 and v is None) and not (_is_number(v) and np.isfinite(v))]
+        far = [k for k, v in enumerate(pos) if k not in bad and v is not None and abs(v) > MAX_ABS_M]
         if bad:
-            errors.append(_error(index, "position", f"component(s) {bad} must be finite numbers, got {list(pos)}"))
+            errors.append(_error(index, "position", f"component(s) {bad} must be finite numbers, got {quoted(list(pos))}"))
+        elif far:
+            errors.append(_error(index, "position", f"component(s) {far} lie beyond ±{MAX_ABS_M:g} m, got {list(pos)}"))
         else:
             y = pos[1]
             if y is None:
@@ -149,7 +153,7 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
             xyz = np.array([float(pos[0]), float(y), float(pos[2])])
     yaw = _field(raw, "yaw_deg", None)
     if not (_is_number(yaw) and np.isfinite(yaw)):
-        errors.append(_error(index, "yaw_deg", f"must be a finite number of degrees, got {yaw!r}"))
+        errors.append(_error(index, "yaw_deg", f"must be a finite number of degrees, got {quoted(yaw)}"))
     if errors:
         raise WalkError(errors)
     heading = float(np.radians(yaw))

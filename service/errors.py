@@ -46,7 +46,7 @@ def validation_items(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if error.get("type") == "json_invalid":  # loc ends with the character offset, not a field
             footstep, field = None, "body"
             reason = (error.get("ctx") or {}).get("error")
-            message = f"not valid JSON at character {loc[-1]}" + (f": {reason}" if reason else "")
+            message = (f"not valid JSON at character {loc[-1]}" if loc else "not valid JSON") + (f": {reason}" if reason else "")
         elif error.get("type") == "model_attributes_type" and loc == ["body"]:
             message = f"{message}: send a JSON object with Content-Type: application/json"
         items.append(

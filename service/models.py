@@ -6,9 +6,11 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from engine.terrain import MAX_ABS_M
 from service.settings import FPS_MAX, FPS_MIN
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+Coordinate = Annotated[float, Field(ge=-MAX_ABS_M, le=MAX_ABS_M, allow_inf_nan=False)]  # metres
 Foot = Literal["left", "right"]
 Format = Literal["json", "bvh", "ndjson"]
 # A schema-level ceiling; the configured STOPY_MAX_FOOTSTEPS is checked per request.
@@ -40,7 +42,7 @@ class Footstep(Strict):
         extra="forbid", json_schema_extra={"examples": [{"foot": "left", "position": [0.1, 0.0, 0.0], "yaw_deg": 0.0}]}
     )
     foot: Foot = Field(description="Which foot stands on this footprint.")
-    position: tuple[Finite, Finite | None, Finite] = Field(
+    position: tuple[Coordinate, Coordinate | None, Coordinate] = Field(
         description="[x, y, z] in metres, +Y up; y may be null to take the terrain's height there (0 without one).",
         strict=False,  # a JSON array is the tuple (its numbers stay strict)
     )
@@ -73,6 +75,11 @@ class Terrain(Strict):
     as level)."""
 
     heightfield: Heightfield
+
+    @property
+    def cell_count(self) -> int:
+        heights = self.heightfield.heights
+        return len(heights) * len(heights[0])
 
 
 class WalkRequest(Strict):

@@ -7,6 +7,8 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from engine.walk import MAX_FOOTSTEPS
+
 FPS_MIN = 1
 FPS_MAX = 240
 
@@ -19,7 +21,7 @@ class Settings(BaseSettings):
     library_dir: Path = Field(Path("./var/libraries"), description="Folder holding one sub-folder per imported library.")
     cache_dir: Path = Field(Path("./var/cache"), description="Precomputed interpolators, keyed by library content.")
     api_key: str | None = Field(None, description="Bearer key for import and delete; unset = both refused.")
-    max_footsteps: int = Field(1000, ge=3, description="Most footsteps accepted in one walk.")
+    max_footsteps: int = Field(MAX_FOOTSTEPS, ge=3, le=MAX_FOOTSTEPS, description="Most footsteps accepted in one walk.")
     max_body_bytes: int = Field(4_000_000, ge=1024, description="Largest JSON request body.")
     max_upload_bytes: int = Field(64_000_000, ge=1024, description="Largest multipart import body.")
     max_terrain_cells: int = Field(1_000_000, ge=1, description="Most heightfield samples in one terrain.")
@@ -31,3 +33,21 @@ class Settings(BaseSettings):
     )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
+
+    def fps_problem(self, fps: float) -> str | None:
+        """Why `fps` is refused, or None."""
+        if not self.fps_min <= fps <= self.fps_max:
+            return f"fps must be between {self.fps_min} and {self.fps_max}, got {fps:g}"
+        return None
+
+    def walk_problems(self, footsteps: int, fps: float, terrain_cells: int | None = None) -> list[tuple[str, str]]:
+        """(field, message) for each limit a walk of `footsteps` at `fps` over `terrain_cells` samples is beyond;
+        the server (HTTP and live) and the CLI refuse the same walks."""
+        problems = []
+        if footsteps > self.max_footsteps:
+            problems.append(("footsteps", f"{footsteps} footsteps, at most {self.max_footsteps} are accepted"))
+        if (problem := self.fps_problem(fps)) is not None:
+            problems.append(("fps", problem))
+        if terrain_cells is not None and terrain_cells > self.max_terrain_cells:
+            problems.append(("terrain.heightfield.heights", f"{terrain_cells} samples, at most {self.max_terrain_cells}"))
+        return problems

@@ -162,6 +162,7 @@ def test_walk_validation_errors_name_the_field(client):
         (3, "yaw_deg"): [{"foot": course[3]["foot"], "position": course[3]["position"]}],
         (2, "position[2]"): [{**course[2], "position": [course[2]["position"][0], 0, "1.3"]}],  # a string is no number
         (1, "yaw_deg"): [{**course[1], "yaw_deg": True}],
+        (2, "position[1]"): [{**course[2], "position": [course[2]["position"][0], -2e6, course[2]["position"][2]]}],
     }
     for (index, field), replacement in footstep_cases.items():
         footsteps = course[:index] + replacement + course[index + 1 :]

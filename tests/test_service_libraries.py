@@ -185,9 +185,10 @@ def test_settings_come_from_the_environment(monkeypatch, tmp_path):
     settings = Settings()
     assert settings.library_dir == tmp_path / "libs"
     assert settings.api_key == API_KEY and settings.max_footsteps == 12
-    monkeypatch.setenv("STOPY_MAX_FOOTSTEPS", "2")
-    with pytest.raises(ValueError):
-        Settings()
+    for beyond in ("2", "1001"):  # a walk needs 3 footsteps; the engine takes at most 1000
+        monkeypatch.setenv("STOPY_MAX_FOOTSTEPS", beyond)
+        with pytest.raises(ValueError, match="max_footsteps"):
+            Settings()
 
 
 def test_import_real_capture_over_http(fresh, cmu_files):

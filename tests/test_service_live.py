@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
-from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401 (fixtures)
+from service_support import (client, curve_course, make_app, make_settings, service_app, service_settings,  # noqa: F401 (fixtures)
+                             straight_course)
 
 LIVE = "/v1/libraries/default/live"
 
@@ -98,3 +99,22 @@ def test_unknown_library_closes_with_an_error(client):
         assert "nosuch" in ws.receive_json()["detail"]
         with pytest.raises(WebSocketDisconnect):
             ws.receive_json()
+
+
+def test_a_live_walk_keeps_the_servers_limits(tmp_path, default_library):
+    """The terrain size and fps limits of the HTTP walk hold for a live walk's start too."""
+    from fastapi.testclient import TestClient
+
+    course = straight_course(4)
+    terrain = {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 1.0, "heights": [[0.0] * 3] * 3}}
+    settings = make_settings(tmp_path, max_terrain_cells=4, fps_max=30)
+    with TestClient(make_app(settings, default_library)) as test_client, test_client.websocket_connect(LIVE) as ws:
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30, "terrain": terrain})
+        error = ws.receive_json()
+        assert error["type"] == "error", error
+        assert error["detail"][0]["field"] == "terrain.heightfield.heights" and "at most 4" in error["detail"][0]["message"]
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 50})
+        error = ws.receive_json()
+        assert error["type"] == "error" and error["detail"][0]["field"] == "fps", error
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
+        assert ws.receive_json()["type"] == "header"

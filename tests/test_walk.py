@@ -60,9 +60,11 @@ def test_every_bad_field_is_named_with_its_footstep(library):
     steps[2]["yaw_deg"] = float("inf")
     steps[3]["foot"] = "middle"
     steps[4]["position"] = [1.0, 2.0]
+    steps[5]["position"] = [1e15, 0.0, 3.5]  # finite, but no walk goes there (footprints would lose centimetres)
     e = errors_of(lambda: synthesize_walk(library, steps))
     got = {(x["footstep"], x["field"]) for x in e}
-    assert got == {(1, "position"), (2, "yaw_deg"), (3, "foot"), (4, "position")}
+    assert got == {(1, "position"), (2, "yaw_deg"), (3, "foot"), (4, "position"), (5, "position")}
+    assert "beyond" in next(x["message"] for x in e if x["footstep"] == 5)
 
 
 def test_feet_must_alternate(library):

@@ -83,14 +83,20 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
     out = str(tmp_path / "o.bvh")
     footsteps = load_course("straight")["footsteps"]
     cases = {
-        "five.json": (json.dumps({"footsteps": 5}), "must be a list"),
-        "null.json": (json.dumps({"footsteps": None}), "must be a list"),
-        "text.json": (json.dumps({"footsteps": "abc"}), "must be a list"),
+        "five.json": (json.dumps({"footsteps": 5}), "footsteps: Input should be a valid array"),
+        "null.json": (json.dumps({"footsteps": None}), "footsteps: Input should be a valid array"),
+        "text.json": (json.dumps({"footsteps": "abc"}), "footsteps: Input should be a valid array"),
         "latin.json": (b"\xff\xfe{", "cannot read course"),
         "deep.json": ("[" * 100_000 + "]" * 100_000, "cannot read course"),
         "digits.json": ('{"footsteps": [], "fps": ' + "9" * 5000 + "}", "cannot read course"),
-        "strict.json": (json.dumps({"footsteps": footsteps, "strict": "no"}), "strict must be true or false"),
-        "locking.json": (json.dumps({"footsteps": footsteps, "foot_locking": "false"}), "foot_locking must be true or false"),
+        "strict.json": (json.dumps({"footsteps": footsteps, "strict": "no"}), "strict: Input should be a valid boolean"),
+        "locking.json": (json.dumps({"footsteps": footsteps, "foot_locking": "false"}), "foot_locking: Input should be a valid boolean"),
+        # the HTTP body's schema: a misspelt key is an error, not quietly dropped
+        "typo.json": (json.dumps({"footsteps": footsteps, "foot_lockin": False}), "foot_lockin: Extra inputs are not permitted"),
+        "extra.json": (json.dumps({"footsteps": [{**footsteps[0], "heel": 1}] + footsteps[1:]}),
+                       "footsteps[0].heel: Extra inputs are not permitted"),
+        "far.json": (json.dumps({"footsteps": [{**footsteps[0], "position": [2e6, 0.0, 0.0]}] + footsteps[1:]}),
+                     "footsteps[0].position[0]: Input should be less than or equal to 1000000"),
     }
     for name, (content, needle) in cases.items():
         path = tmp_path / name
@@ -102,6 +108,25 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
     course.write_text(json.dumps({"footsteps": footsteps}))
     assert stopy("walk", str(course), "-o", out, "--library", "../elsewhere") == 2
     assert "library id" in capsys.readouterr().err
+
+
+def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkeypatch):
+    course = tmp_path / "straight.json"
+    course.write_text(json.dumps(load_course("straight")))  # 12 footsteps, about 380 frames at 60 fps
+    out = tmp_path / "o.bvh"
+    for env, argv, needle in (
+        ({"STOPY_MAX_FOOTSTEPS": "5"}, [], "footsteps: 12 footsteps, at most 5"),
+        ({"STOPY_FPS_MAX": "30"}, ["--fps", "200"], "fps: fps must be between 1 and 30, got 200"),
+        ({"STOPY_MAX_FRAMES": "100"}, [], "more than the 100 allowed"),
+    ):
+        with monkeypatch.context() as m:
+            for key, value in env.items():
+                m.setenv(key, value)
+            assert stopy("walk", str(course), "-o", str(out), *argv) == 2, env
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err, (env, err)
+        assert not out.exists()
+    assert stopy("walk", str(course), "-o", str(out)) == 0
 
 
 def test_a_failed_write_leaves_the_old_output_whole(stopy, tmp_path, capsys, monkeypatch):

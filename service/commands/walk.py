@@ -42,54 +42,63 @@ def load_library(library_id: str, settings: Settings | None = None):
         raise FileNotFoundError(f"no library {library_id!r} (looked in {folder})")
     from engine.library import Library
 
-    return Library.load(folder, cache_dir=cache)
+    return Library.load(folder, cache_dir=cache, library_id=library_id)
+
+
+def _refused(course: str, problems) -> int:
+    """Print each (footstep, field, message) as the HTTP answer names it; exit status 2."""
+    for footstep, field, message in problems:
+        where = f"footsteps[{footstep}].{field}" if footstep is not None else field
+        print(f"stopy walk: {course}: {where}: {message}", file=sys.stderr)
+    return 2
 
 
 def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
     from engine.bvh import write_bvh
     from engine.walk import WalkError, synthesize_walk
+    from service.errors import validation_items
+    from service.models import WalkRequest
 
     out = Path(args.output)
     if out.suffix.lower() not in (".bvh", ".json"):
         print(f"stopy walk: output must end in .bvh or .json, got {out.name!r}", file=sys.stderr)
         return 2
     try:
-        course = json.loads(Path(args.course).read_bytes().decode("utf-8-sig"))
+        text = Path(args.course).read_bytes().decode("utf-8-sig")
+        json.loads(text)  # a file that is no JSON (or nested or sized past any course) cannot be read
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:  # ValueError: bad JSON too
         reason = error.strerror if isinstance(error, OSError) and error.strerror else error
         print(f"stopy walk: cannot read course {args.course}: {reason}", file=sys.stderr)
         return 2
-    problem = None
-    if not isinstance(course, dict) or "footsteps" not in course:
-        problem = "a course is an object with 'footsteps'"
-    elif not isinstance(course["footsteps"], list):
-        problem = "footsteps must be a list of footsteps"
-    else:
-        problem = next((f"{flag} must be true or false" for flag in ("foot_locking", "strict")
-                        if flag in course and not isinstance(course[flag], bool)), None)
-    if problem:
-        print(f"stopy walk: {args.course}: {problem}", file=sys.stderr)
-        return 2
+    # The course is the HTTP walk body: the same model, the same limits
+    settings = Settings()
+    try:
+        course = WalkRequest.model_validate_json(text)
+    except ValidationError as error:
+        return _refused(args.course, [(item["footstep"], item["field"], item["message"]) for item in validation_items(error.errors())])
+    fps = args.fps if args.fps is not None else course.fps
+    problems = settings.walk_problems(len(course.footsteps), fps, course.terrain and course.terrain.cell_count)
+    if problems:
+        return _refused(args.course, [(None, f, m) for f, m in problems])
     if not LIBRARY_ID.match(args.library):
         print(f"stopy walk: library id {args.library!r} must be 1-64 letters, digits, '_', '.' or '-'", file=sys.stderr)
         return 2
     try:
-        library = load_library(args.library)
+        library = load_library(args.library, settings)
     except (OSError, ValueError) as error:
         print(f"stopy walk: {error}", file=sys.stderr)
         return 2
-    fps = args.fps if args.fps is not None else course.get("fps", 60)
     try:
         walk = synthesize_walk(
-            library, course["footsteps"], fps=fps, terrain=course.get("terrain"),
-            foot_locking=not args.no_foot_locking and course.get("foot_locking", True),
-            strict=args.strict or course.get("strict", False),
+            library, [f.model_dump() for f in course.footsteps], fps=fps,
+            terrain=course.terrain.model_dump() if course.terrain is not None else None,
+            foot_locking=not args.no_foot_locking and course.foot_locking, strict=args.strict or course.strict,
+            max_frames=settings.max_frames,
         )
     except WalkError as error:
-        for e in error.errors:
-            where = f"footsteps[{e['footstep']}].{e['field']}" if e["footstep"] is not None else e["field"]
-            print(f"stopy walk: {args.course}: {where}: {e['message']}", file=sys.stderr)
-        return 2
+        return _refused(args.course, [(e["footstep"], e["field"], e["message"]) for e in error.errors])
     if out.suffix.lower() == ".bvh":
         data = write_bvh(walk.motion).encode()
     else:

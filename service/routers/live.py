@@ -113,9 +113,9 @@ async def live(websocket: WebSocket, id: str) -> None:
             kind, body = parsed
             try:
                 if kind == "start":
-                    if not settings.fps_min <= body.fps <= settings.fps_max:
-                        raise WalkError([{"footstep": None, "field": "fps",
-                                          "message": f"must be between {settings.fps_min} and {settings.fps_max}"}])
+                    problems = settings.walk_problems(len(body.footsteps), body.fps, body.terrain and body.terrain.cell_count)
+                    if problems:
+                        raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
                     session = await run_in_threadpool(LiveWalk, library, body, settings.max_frames)
                     header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
                               "fps": float(body.fps)}

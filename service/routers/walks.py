@@ -20,19 +20,14 @@ router = APIRouter(prefix="/v1/libraries/{id}", tags=["walks"])
 
 
 def check_limits(body: WalkRequest, settings: Settings) -> None:
-    if len(body.footsteps) > settings.max_footsteps:
-        raise invalid("footsteps", f"{len(body.footsteps)} footsteps, at most {settings.max_footsteps} are accepted")
-    check_fps(body.fps, settings)
-    if body.terrain is not None:
-        heights = body.terrain.heightfield.heights
-        cells = len(heights) * len(heights[0])
-        if cells > settings.max_terrain_cells:
-            raise invalid("terrain.heightfield.heights", f"{cells} samples, at most {settings.max_terrain_cells}")
+    problems = settings.walk_problems(len(body.footsteps), body.fps, body.terrain and body.terrain.cell_count)
+    if problems:
+        raise invalid(*problems[0])
 
 
 def check_fps(fps: float, settings: Settings) -> None:
-    if not settings.fps_min <= fps <= settings.fps_max:
-        raise invalid("fps", f"fps must be between {settings.fps_min} and {settings.fps_max}, got {fps:g}")
+    if (problem := settings.fps_problem(fps)) is not None:
+        raise invalid("fps", problem)
 
 
 def check_params(library: Any, params: dict[str, float]) -> None:
