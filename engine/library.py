@@ -610,6 +610,15 @@ def _cache_path(cache_dir, content_hash: str) -> Path:
     return Path(cache_dir) / f"interp-{content_hash[:40]}-v{ALGORITHM_VERSION}.npz"
 
 
+def discard_cache(cache_dir, content_hash: str) -> None:
+    """Delete the interpolator cached for `content_hash` (a deleted library's): the cache must not outgrow
+    the libraries it serves."""
+    try:
+        _cache_path(cache_dir, content_hash).unlink()
+    except FileNotFoundError:
+        pass
+
+
 def _read_cache(cache_dir, content_hash: str):
     if cache_dir is None:
         return None

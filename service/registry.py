@@ -241,10 +241,16 @@ class Registry:
             library = self._libraries.get(library_id)
             self._drop(library_id)
             failure = self._failures.pop(library_id, None)
+            content = _content_hash(library)
+            shared = any(_content_hash(other) == content for other in self._libraries.values())
         if folder is None and failure is not None:
             folder = Path(failure.path)
         if folder is not None and folder.exists():
             self._discard(folder)
+        if content and not shared:  # its fitted interpolator goes with it (one served twice keeps it)
+            from engine.library import discard_cache
+
+            discard_cache(self.settings.cache_dir, content)
         return library is not None or failure is not None
 
     def _discard(self, folder: Path) -> None:
@@ -258,6 +264,12 @@ class Registry:
     @staticmethod
     def discard_staged(staged: Path) -> None:
         shutil.rmtree(staged, ignore_errors=True)
+
+
+def _content_hash(library) -> str | None:
+    """The hash a library's interpolator is cached under (None: not a cached library)."""
+    content_hash = getattr(library, "content_hash", None)
+    return content_hash() if callable(content_hash) else None
 
 
 _UNSEEN = object()  # a folder id never looked at (unlike None: looked at, and absent)

@@ -329,3 +329,59 @@ def test_a_walk_longer_than_max_frames_is_refused_before_any_frame(tmp_path, def
             ws.send_json({"type": "end"})
             end = ws.receive_json()
             assert end["type"] == "end" and end["metrics"]["frame_count"] <= 300
+
+
+class CountingSlots:
+    """The app's synthesis slots, counting who holds one."""
+
+    def __init__(self, slots):
+        self._slots, self.held, self.entered = slots, 0, 0
+
+    def __enter__(self):
+        self._slots.acquire()
+        self.held += 1
+        self.entered += 1
+        return self
+
+    def __exit__(self, *exc):
+        self.held -= 1
+        self._slots.release()
+
+
+class SlotWatchingLibrary:
+    """A library that records, on every blend, whether a synthesis slot is held."""
+
+    def __init__(self, library, slots: CountingSlots):
+        self._library, self._slots, self.blends_outside = library, slots, 0
+
+    def __getattr__(self, name):
+        return getattr(self._library, name)
+
+    def blend_steps(self, params, foot):
+        self.blends_outside += self._slots.held == 0
+        return self._library.blend_steps(params, foot)
+
+
+def test_streamed_and_live_walks_are_synthesised_in_a_slot(tmp_path, default_library):
+    """STOPY_MAX_PARALLEL_SYNTHESIS bounds every walk: NDJSON chunks and live steps too, not only JSON."""
+    from fastapi.testclient import TestClient
+
+    from service_support import make_app, make_settings
+
+    app = make_app(make_settings(tmp_path, max_parallel_synthesis=1), default_library)
+    slots = app.state.synthesis_slots = CountingSlots(app.state.synthesis_slots)
+    watched = SlotWatchingLibrary(default_library, slots)
+    app.state.registry.add("watched", watched)
+    course = straight_course(8)
+    with TestClient(app) as test_client:
+        lines = test_client.post("/v1/libraries/watched/walk", json={"footsteps": course, "format": "ndjson"}).text.splitlines()
+        assert orjson.loads(lines[-1])["type"] == "end"
+        assert slots.entered >= 3  # one per chunk
+        with test_client.websocket_connect("/v1/libraries/watched/live") as ws:
+            ws.send_json({"type": "start", "footsteps": course[:2]})
+            assert ws.receive_json()["type"] == "header" and ws.receive_json()["type"] == "step"
+            ws.send_json({"type": "footstep", "footstep": course[2]})
+            assert ws.receive_json()["type"] == "step"
+            ws.send_json({"type": "end"})
+            assert ws.receive_json()["type"] == "end"
+    assert watched.blends_outside == 0 and slots.held == 0

@@ -83,9 +83,14 @@ def test_import_serve_and_delete_a_library(fresh, default_library, saved_library
     with TestClient(make_app(settings, default_library)) as restarted:  # a restart serves it again
         assert "mine" in restarted.get("/health").json()["libraries"]
 
+    twin = upload(client, "twin", saved_library_files)  # the same content: one cached interpolator for both
+    assert twin.status_code == 201 and len(list(settings.cache_dir.glob("interp-*"))) == 1
+    assert client.delete("/v1/libraries/twin", headers=AUTH).status_code == 204
+    assert len(list(settings.cache_dir.glob("interp-*"))) == 1  # still serving "mine"
     assert client.delete("/v1/libraries/mine", headers=AUTH).status_code == 204
     assert client.get("/v1/libraries/mine").status_code == 404
     assert visible_entries(settings.library_dir) == []
+    assert list(settings.cache_dir.glob("interp-*")) == []  # its fitted interpolator went with it
     assert client.delete("/v1/libraries/mine", headers=AUTH).status_code == 404
 
 

@@ -62,6 +62,12 @@ class LiveWalk:
         return message
 
 
+def _in_slot(slots, work, *args):
+    """`work(*args)` holding one of the synthesis slots, as the HTTP walks do."""
+    with slots:
+        return work(*args)
+
+
 def _error(detail: Any) -> str:
     return dumps({"type": "error", "detail": detail}).decode()
 
@@ -90,6 +96,7 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
 async def live(websocket: WebSocket, id: str) -> None:
     registry = websocket.app.state.registry
     settings: Settings = websocket.app.state.settings
+    slots = websocket.app.state.synthesis_slots
     library = registry.get(id)
     await websocket.accept()
     if library is None:
@@ -116,7 +123,7 @@ async def live(websocket: WebSocket, id: str) -> None:
                     problems = settings.walk_problems(len(body.footsteps), body.fps, body.terrain and body.terrain.cell_count)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
-                    session = await run_in_threadpool(LiveWalk, library, body, settings.max_frames)
+                    session = await run_in_threadpool(_in_slot, slots, LiveWalk, library, body, settings.max_frames)
                     header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
                               "fps": float(body.fps)}
                     await websocket.send_text(dumps(header).decode())
@@ -128,10 +135,10 @@ async def live(websocket: WebSocket, id: str) -> None:
                     if session.footstep_count >= settings.max_footsteps:
                         raise WalkError([{"footstep": session.footstep_count, "field": "footstep",
                                           "message": f"at most {settings.max_footsteps} footsteps per walk"}])
-                    step = await run_in_threadpool(session.add, body.footstep.model_dump())
+                    step = await run_in_threadpool(_in_slot, slots, session.add, body.footstep.model_dump())
                     await websocket.send_text(dumps(step).decode())
                 else:
-                    await websocket.send_text(dumps(await run_in_threadpool(session.end)).decode())
+                    await websocket.send_text(dumps(await run_in_threadpool(_in_slot, slots, session.end)).decode())
                     await websocket.close(code=1000)
                     return
             except engine_errors as error:

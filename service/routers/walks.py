@@ -57,20 +57,31 @@ def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: S
     footsteps, options = walk_arguments(body, settings)
     if body.format == "ndjson":
         # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
-        # leave as soon as that step is synthesised, the rest in growing batches.
-        return stream_walk(library_id, lib, iter_walk(lib, footsteps, first_chunk_soon=True, **options), options["fps"])
+        # leave as soon as that step is synthesised, the rest in growing batches, each in a synthesis slot.
+        stream = iter_walk(lib, footsteps, first_chunk_soon=True, **options)
+        return stream_walk(library_id, lib, stream, options["fps"], slots)
     with slots:
         result = synthesize_walk(lib, footsteps, **options)
         return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
 
-def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float) -> Response:
-    """NDJSON: header, the frames of each chunk as `iter_walk` yields it, then steps and metrics."""
+def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, slots) -> Response:
+    """NDJSON: header, the frames of each chunk as `iter_walk` yields it, then steps and metrics. Each chunk is
+    made holding one of the synthesis `slots` (not while the client reads it)."""
     steps: dict[int, dict] = {}  # by footstep: the closing chunk repeats the last step with its final end_frame
     metrics: dict[str, Any] = {}
 
+    def synthesised():
+        chunks = iter(stream)
+        while True:
+            with slots:
+                chunk = next(chunks, None)
+            if chunk is None:
+                return
+            yield chunk
+
     def frames():
-        for chunk in stream:
+        for chunk in synthesised():
             if chunk.step is not None:
                 steps[chunk.step["footstep"]] = chunk.step
             if chunk.metrics is not None:
