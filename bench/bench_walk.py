@@ -7,7 +7,12 @@ Engine time only (library loaded and warm, no service). Each walk is split into 
 timing, FK, foot locking, terrain checks, metrics). The walk code is also timed alone, with every blend sample
 memoised. The four configurations run in round robin, `--repeat` rounds, so a slow spell of the (shared)
 machine hits them alike; medians and the best round are printed, and the ratios to the target are the
-figures to read. Target: 100,000 output frames per second of engine time."""
+figures to read. Target: 100,000 output frames per second of engine time.
+
+A second table walks the same footsteps at 15 to 240 fps: a least-squares line through the medians up to 60 fps
+splits each part's time into a cost per walk (whatever its frame count) and a cost per output frame. The target
+is 10 us per frame all told. (Above 60 fps the blend grows faster than its frames: each step's gathered grid rows
+no longer fit in the cache.)"""
 
 from __future__ import annotations
 
@@ -149,16 +154,62 @@ def speed_table(library, label: str, repeat: int = 31) -> list:
     return rows
 
 
+def scaling_table(library, repeat: int = 11, rates=(15, 30, 60, 120, 240)) -> dict:
+    """Print, per frame rate, the median ms of the blend and of the walk code (memoised) with and without
+    locking, and the line ms = per_walk + per_frame * frames through those up to 60 fps; returns
+    {part: (per_walk ms, per_frame us)}."""
+    from engine.walk import synthesize_walk
+    from walk_metrics import twenty_steps
+
+    steps = twenty_steps()
+    timed, memo = TimedLibrary(library), MemoLibrary(library)
+    parts = ("blend", "walk code, free", "walk code, locked")
+    samples = {(part, fps): [] for part in parts for fps in rates}
+    frames = {}
+    # round robin over the rates too, so a slow spell of the machine does not bend the line
+    for r in range(repeat + 1):
+        for fps in rates:
+            walk_at = lambda *a, **k: synthesize_walk(*a, **{**k, "fps": fps})  # noqa: E731
+            blend, walk = timed_walk(walk_at, timed, steps, False)
+            free, _ = timed_walk(walk_at, memo, steps, False)
+            locked, _ = timed_walk(walk_at, memo, steps, True)
+            frames[fps] = walk.motion.frame_count
+            if r:
+                samples["blend", fps].append(blend["blend_wall"])
+                samples["walk code, free", fps].append(free["wall"])
+                samples["walk code, locked", fps].append(locked["wall"])
+    medians = {part: [1000 * float(np.median(samples[part, fps])) for fps in rates] for part in parts}
+    frames = [frames[fps] for fps in rates]
+    print(f"\nthe same {len(steps) - 1} steps at {', '.join(str(r) for r in rates)} fps, {repeat} rounds each; median ms")
+    print(f"{'part':<18} " + " ".join(f"{f'{n} frames':>11}" for n in frames) + f" {'ms per walk':>12} {'us per frame':>13}")
+    fitted = [i for i, rate in enumerate(rates) if rate <= 60]
+    out = {}
+    for part in parts:
+        per_frame, per_walk = np.polyfit(np.take(frames, fitted), np.take(medians[part], fitted), 1)
+        out[part] = (float(per_walk), float(1000 * per_frame))
+        print(f"{part:<18} " + " ".join(f"{m:11.2f}" for m in medians[part]) + f" {per_walk:12.2f} {1000 * per_frame:13.2f}")
+    for lock, part in ((False, "walk code, free"), (True, "walk code, locked")):
+        per_walk = out["blend"][0] + out[part][0]
+        per_frame = out["blend"][1] + out[part][1]
+        print(f"  locking {'on ' if lock else 'off'}: {per_walk:.2f} ms per walk + {per_frame:.1f} us per frame "
+              f"(target: 10 us per frame all told, so {1e6 / per_frame:,.0f} frames/s even with nothing per walk)")
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=31, help="timed rounds (median and best)")
     parser.add_argument("--library", default="default", choices=["default", "true"])
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
+    parser.add_argument("--no-scaling", action="store_true", help="skip the table over frame rates")
     args = parser.parse_args()
 
     from walk_metrics import load_library
 
-    speed_table(load_library(args.library, args.cache_dir), args.library, args.repeat)
+    library = load_library(args.library, args.cache_dir)
+    speed_table(library, args.library, args.repeat)
+    if not args.no_scaling:
+        scaling_table(library, max(args.repeat // 3, 5))
     return 0
 
 
