@@ -96,6 +96,13 @@ class WalkRequest(Strict):
     strict: bool = Field(False, description="Parameters outside the library's domain are an error, not clamped.")
     terrain: Terrain | None = None
 
+    def walk_arguments(self, max_frames: int | None = None) -> tuple[list[dict], dict[str, Any]]:
+        """(footsteps, options) for engine.walk's synthesize_walk / iter_walk."""
+        footsteps = [footstep.model_dump() for footstep in self.footsteps]
+        terrain = self.terrain.model_dump() if self.terrain is not None else None
+        return footsteps, {"fps": self.fps, "foot_locking": self.foot_locking, "strict": self.strict, "terrain": terrain,
+                           "max_frames": max_frames}
+
 
 class StepRequest(Strict):
     """One step in its own frame: the stance footprint at the origin, yaw 0."""

@@ -90,13 +90,11 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as error:
         print(f"stopy walk: {error}", file=sys.stderr)
         return 2
+    footsteps, options = course.walk_arguments(settings.max_frames)
+    options.update(fps=fps, foot_locking=options["foot_locking"] and not args.no_foot_locking,
+                   strict=options["strict"] or args.strict)
     try:
-        walk = synthesize_walk(
-            library, [f.model_dump() for f in course.footsteps], fps=fps,
-            terrain=course.terrain.model_dump() if course.terrain is not None else None,
-            foot_locking=not args.no_foot_locking and course.foot_locking, strict=args.strict or course.strict,
-            max_frames=settings.max_frames,
-        )
+        walk = synthesize_walk(library, footsteps, **options)
     except WalkError as error:
         return _refused(args.course, [(e["footstep"], e["field"], e["message"]) for e in error.errors])
     if out.suffix.lower() == ".bvh":

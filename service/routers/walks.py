@@ -38,14 +38,6 @@ def check_params(library: Any, params: dict[str, float]) -> None:
             raise invalid(f"params.{name}", f"unknown parameter {name!r}; this library has {names}")
 
 
-def walk_arguments(body: WalkRequest, settings: Settings) -> tuple[list[dict], dict[str, Any]]:
-    footsteps = [footstep.model_dump() for footstep in body.footsteps]
-    terrain = body.terrain.model_dump() if body.terrain is not None else None
-    options = {"fps": body.fps, "foot_locking": body.foot_locking, "strict": body.strict, "terrain": terrain,
-               "max_frames": settings.max_frames}
-    return footsteps, options
-
-
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
 def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
     """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3.
@@ -54,7 +46,7 @@ def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: S
     """
     library_id, lib = library
     check_limits(body, settings)
-    footsteps, options = walk_arguments(body, settings)
+    footsteps, options = body.walk_arguments(settings.max_frames)
     if body.format == "ndjson":
         # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
         # leave as soon as that step is synthesised, the rest in growing batches, each in a synthesis slot.
