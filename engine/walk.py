@@ -68,7 +68,8 @@ APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long afte
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
-REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered
+REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
+MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
@@ -951,6 +952,8 @@ class WalkSynthesizer:
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
                                             advance)
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
+            for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
+                targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
             rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets, fk)
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
@@ -997,13 +1000,26 @@ class WalkSynthesizer:
             gpos = fk[foot][1]
             hip, ankle = gpos[leg.hip], gpos[leg.ankle]
             goal = ankle + target.weight[:, None] * (target.ankle - ankle)
-            reach = REACH_FRACTION * (np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
+            reach = REACH_FRACTION * self._leg_length(leg)
             if foot in landing:
                 reach = np.where(landing[foot], np.minimum(reach, np.linalg.norm(ankle - hip, axis=-1)), reach)
             d = goal - hip
             allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0))
             need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
-        return need
+        # A target farther than the leg reaches from any height (a step far beyond the library's) would pull the
+        # body to the floor: it comes down so far at most, and the leg is stretched toward the rest (reported).
+        return np.minimum(need, MAX_DROP_OF_LEG * min(self._leg_length(leg) for leg in self.legs.values()))
+
+    def _overreach_softness(self, target: FootTarget, fk, leg: Leg) -> np.ndarray:
+        """Soft reach (F,) where the ankle target lies beyond the straight leg, so the leg comes straight
+        without its knee snapping; none where the target is within reach (every walk within the library's)."""
+        goal, _ = self._aimed_foot(target, fk, leg)
+        excess = np.linalg.norm(goal - fk[1][leg.hip], axis=-1) - REACH_FRACTION * self._leg_length(leg)
+        return SOFT_REACH_M * smoothstep(excess / SOFT_REACH_M)
+
+    def _leg_length(self, leg: Leg) -> float:
+        """Hip to ankle of the straight leg."""
+        return float(np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
 
     def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, local, k1, k3, goal, sidx) -> np.ndarray:
         """Horizontal offsets (F, 3) that keep a swing foot out of a step's edge its blended path would take it

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from engine import quat
 from engine.humanoid import HEEL_POINT
-from engine.walk import (MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
+from engine.walk import (MAX_DROP_OF_LEG, MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
                          pace_agreement, parse_footstep, synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course, rough_course  # noqa: F401 (fixture)
 
@@ -436,6 +436,20 @@ def test_every_leg_reaches_its_targets(course_walks, name):
     # A trailing foot pushing off from below the step's own steady state (the top of the stairs, a stone
     # lower than the last) used to stretch its leg short of the footprint.
     assert course_walks[name, True].metrics["unreachable"] == []
+
+
+def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to_the_floor(library):
+    # 1.5 m between the feet, the library's longest step 0.9: the root used to come down to 0.14 m to reach it
+    steps = straight(5, step=0.7)
+    for later in steps[3:]:
+        later["position"][2] += 0.8
+    walk = synthesize_walk(library, steps)
+    free = synthesize_walk(library, steps, foot_locking=False)
+    leg = library_legs(library)["left"]
+    length = float(np.linalg.norm(library.skeleton.offsets[leg.knee]) + np.linalg.norm(library.skeleton.offsets[leg.ankle]))
+    assert walk.steps[2]["clamped"]
+    assert walk.motion.root_positions[:, 1].min() >= free.motion.root_positions[:, 1].min() - MAX_DROP_OF_LEG * length - 0.02
+    assert any(u["step"] == 3 for u in walk.metrics["unreachable"])  # stretched as far as it goes, and reported
 
 
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
