@@ -949,8 +949,9 @@ class WalkSynthesizer:
                     after_toe_off = swing_f & (local > k1[sidx])
                     advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1[sidx],
                                                  k3[sidx], landing_goal[foot], sidx)
+                    landed = (landing_goal[foot], land_end_rot[foot][sidx], raw_rot[ends, self.legs[foot].toe][sidx])
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                            advance)
+                                            advance, bounds[sidx], local < k1[sidx], landed, w_on)
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
                 targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
@@ -1062,23 +1063,34 @@ class WalkSynthesizer:
         w = target.weight[rows]
         return ankle + w[:, None] * (target.ankle[rows] - ankle), quat.slerp(frot, target.rotation[rows], w)
 
-    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance) -> np.ndarray:
+    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance, start_rows, rolling_off, landed,
+                    landing) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
         in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept; `advance` (F, 3)
-        moves the ankle first."""
+        moves the ankle first. The depth a foot stands in on its own footprint (a toe tip in the next stair's
+        riser) is the footprint's, not the swing's: the depth at its step's first frame (`start_rows`: each
+        frame's) is left while it rolls off (`rolling_off`, F), and the depth of its `landed` pose (ankle,
+        rotation and toe rotation, each (F, ...)) as it comes in (by the `landing` weight, F). Lifting the foot
+        out of them snapped the knee in a frame as the heel came up or the foot came down."""
         leg = self.legs[foot]
         pos, r = self._aimed_foot(target, fk, leg)
-        pos = pos + advance
-        sole = pos[:, None] + rotate_fixed(r, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
-        pts = [sole[:, 0], sole[:, 1]]
-        if leg.toe_tip is not None:
-            pts.append(sole[:, 1] + rotate_fixed(quat.mul(r, rot[:, leg.toe]), leg.toe_tip))
-        pts = np.stack(pts, axis=1)
-        # Clearance shrinks to zero as the foot settles on its footprint; none once it stands.
-        need = np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
+        need = self._terrain_depth(leg, pos + advance, r, rot[:, leg.toe], clear)
+        standing_in = np.maximum(need[start_rows], 0.0)
+        landed_in = np.maximum(self._terrain_depth(leg, *landed, np.zeros(len(need))), 0.0)
+        need = need - rolling_off * standing_in - landing * landed_in
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
         return smooth_lift(required, half) * smoothstep(free / 0.15)
+
+    def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
+        """How far (F,) the foot's lowest contact point (heel, toe joint, toe tip) is below the terrain plus
+        `clear` (F,) of SWING_CLEARANCE_M, for ankles (F, 3), foot rotations and toe rotations (F, 4)."""
+        sole = ankle[:, None] + rotate_fixed(rotation, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
+        pts = [sole[:, 0], sole[:, 1]]
+        if leg.toe_tip is not None:
+            pts.append(sole[:, 1] + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip))
+        pts = np.stack(pts, axis=1)
+        return np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
 
     # -------------------------------------------------------------- metrics
     def metrics(self) -> dict:

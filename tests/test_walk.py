@@ -452,6 +452,35 @@ def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to
     assert any(u["step"] == 3 for u in walk.metrics["unreachable"])  # stretched as far as it goes, and reported
 
 
+def stairs_course(tread, riser, count, down=False, cell=0.02):
+    """Level, then `count` stairs with footprints at the treads' centres (the toes reach the next riser on
+    treads under ~0.35 m), then level again; reversed to go down."""
+    first = 1.3
+    zs = np.arange(-1.0, first + count * tread + 3.0, cell)
+    level = np.clip(np.floor((zs - first) / tread) + 1, 0, count) * (zs >= first)
+    z = [0.0, 0.65] + [first + (k + 0.5) * tread for k in range(count)]
+    z += [z[-1] + 0.6, z[-1] + 1.2]
+    if down:  # the same course mirrored along z
+        level, z = level[::-1], sorted(zs[0] + zs[-1] - v for v in z)
+    heights = np.repeat((riser * level)[:, None], 42, axis=1)
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, float(v)],
+              "yaw_deg": 0.0} for i, v in enumerate(z)]
+    return steps, {"heightfield": {"origin": [-0.4, -1.0], "cell_m": cell, "heights": heights.tolist()}}
+
+
+@pytest.mark.parametrize("tread, riser, count, down", [(0.30, 0.17, 2, False), (0.314, 0.149, 4, False),
+                                                       (0.32, 0.25, 2, False), (0.30, 0.17, 3, True)])
+def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, tread, riser, count, down):
+    # Footprints in the middle of 0.30 m treads put the toe tip in the next riser while the foot stands. Lifting
+    # the foot out of it as the heel came up (or as it came down onto such a footprint) snapped the knee in a
+    # frame: 1,700-3,000 deg/s. It still has to come out of it after toe-off (GAIT.md: ~1,000 deg/s is a pop).
+    steps, terrain = stairs_course(tread, riser, count, down)
+    locked = synthesize_walk(library, steps, terrain=terrain)
+    assert locked.motion.turn_speeds().max() < 900.0
+    assert locked.metrics["swing_terrain_penetration_max_m"] <= 0.005
+    assert locked.metrics["footprint_horizontal_max_m"] <= 0.01 and locked.metrics["unreachable"] == []
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
