@@ -239,12 +239,12 @@ def carry_over_strength(params: Sequence[Mapping[str, float]], previous: Sequenc
 
 def pace_agreement(keytimes: np.ndarray, other: np.ndarray) -> np.ndarray:
     """How far (S,) a carry-over may go between blends with keytimes (S, K) and `other` (S, K): 1 while each
-    phase (heel strike to toe-off, toe-off to heel strike) of one lasts at least half as long as the other's, 0
-    where one lasts a quarter or less. Sampled at the same generic time, a blend whose double support is a
-    frame long would race the other through its own in that frame."""
-    phases = [(0, 1), (1, -1)]
+    phase between keytimes (heel strike, toe-off, swing foot passing, heel strike) of one lasts at least half
+    as long as the other's, 0 where one lasts a quarter or less. Sampled at the same generic time, a blend whose
+    double support is a frame long, or whose swing foot passes 11 ms after toe-off (a short inward turn), would
+    race the other through its own phase in that time."""
     ratio = np.ones(len(keytimes))
-    for a, b in phases:
+    for a, b in zip(range(keytimes.shape[1] - 1), range(1, keytimes.shape[1])):
         d, e = keytimes[:, b] - keytimes[:, a], other[:, b] - other[:, a]
         ratio = np.minimum(ratio, np.minimum(d, e) / np.maximum(np.maximum(d, e), 1e-9))
     return smoothstep((ratio - 0.25) / 0.25)

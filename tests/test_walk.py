@@ -422,6 +422,21 @@ def test_carry_over_grows_smoothly_with_the_change_of_parameters():
     np.testing.assert_allclose(turns, [0.5, 1.0, 0.0])
 
 
+@pytest.mark.parametrize("turn", [-30.0, -40.0, -45.0])
+def test_a_short_inward_turn_after_a_straight_step_flicks_no_toe(library, turn):
+    # Its swing foot passes the stance foot 11 ms after toe-off (a straight step's: 200 ms later). Carried over
+    # at the same generic time, the straight step's blend raced from toe-off to mid-swing in that time: the toe
+    # turned 21-39 degrees in one frame (1,852 deg/s at 60 fps, 4,708 at 120), in the blend itself.
+    steps = [{"foot": "left", "position": [0.1, 0.0, 0.0], "yaw_deg": 0.0},
+             {"foot": "right", "position": [-0.02, 0.0, 0.7], "yaw_deg": 0.0},
+             {"foot": "left", "position": [0.17, 0.0, 1.0], "yaw_deg": turn}]
+    for fps in (60, 120):
+        for locking in (False, True):
+            walk = synthesize_walk(library, steps, fps=fps, foot_locking=locking)
+            assert not walk.steps[-1]["clamped"]
+            assert walk.motion.turn_speeds().max() < 900.0, (fps, locking)
+
+
 def test_carry_over_needs_the_two_blends_to_keep_about_the_same_pace():
     # sampled at the same generic time, a double support one frame long would race the other blend through its own
     k = np.array([[0.0, 0.06, 0.24, 0.57]])
