@@ -1083,12 +1083,12 @@ class WalkSynthesizer:
         return smooth_lift(required, half) * smoothstep(free / 0.15)
 
     def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
-        """How far (F,) the foot's lowest contact point (heel, toe joint, toe tip) is below the terrain plus
-        `clear` (F,) of SWING_CLEARANCE_M, for ankles (F, 3), foot rotations and toe rotations (F, 4)."""
-        sole = ankle[:, None] + rotate_fixed(rotation, np.stack([leg.heel_local, self.skeleton.offsets[leg.toe]]))
+        """How far (F,) the foot's lowest contact point (heel, ball, toe tip) is below the terrain plus `clear`
+        (F,) of SWING_CLEARANCE_M, for ankles (F, 3), foot rotations and toe rotations (F, 4)."""
+        sole = ankle[:, None] + rotate_fixed(rotation, np.stack([leg.heel_local, leg.ball_local, self.skeleton.offsets[leg.toe]]))
         pts = [sole[:, 0], sole[:, 1]]
         if leg.toe_tip is not None:
-            pts.append(sole[:, 1] + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip))
+            pts.append(sole[:, 2] + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip))
         pts = np.stack(pts, axis=1)
         return np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
 
@@ -1273,8 +1273,9 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
     }
     if synth.terrain is not None:
         depth = {}
-        for foot in FEET:
-            pts = points[foot]
+        for foot, leg in synth.legs.items():  # the heel, toe joint and toe tip, and the ball under the toe joint
+            ball = ankles[foot] + rotate_fixed(foot_rots[foot], leg.ball_local)
+            pts = np.concatenate([points[foot], ball[:, None]], axis=1)
             depth[foot] = np.max(synth.terrain.height_at(pts) - pts[..., 1], axis=1)
         everywhere = max(float(depth[f].max()) for f in FEET)
         swinging = [depth[f][phase[f] == PHASES.index("swing")] for f in FEET]

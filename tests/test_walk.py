@@ -539,6 +539,27 @@ def test_course_swing_foot_stays_above_the_terrain(course_walks, library, name):
     assert worst <= 0.002, f"{name}: swing foot {worst * 1000:.1f} mm into the ground"
 
 
+@pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
+def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks, library, name):
+    # The ball of the foot (the sole under the toe joint, 1.5 cm below it) went 11.5 mm into a stair's edge
+    # going down: the lift looked at the toe joint.
+    from engine.terrain import Terrain
+
+    terrain = Terrain.from_spec(load_course(name)["terrain"])
+    walk = course_walks[name, True]
+    legs = library_legs(library)
+    grot, gpos = walk.motion.global_transforms()
+    worst = 0.0
+    for s in walk.steps:
+        leg = legs[s["foot"]]
+        a, b = s["start_frame"], s["end_frame"]
+        frames = np.arange(a + int(0.25 * (b - a)), a + int(0.9 * (b - a)))
+        ball = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.ball_local)
+        worst = max(worst, float((terrain.height_at(ball) - ball[:, 1]).max()))
+    assert worst <= 0.002, f"{name}: the ball of a swing foot {worst * 1000:.1f} mm into the ground"
+    assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_metrics_are_reported_with_and_without_foot_locking(course_walks, name):
     for locking in (True, False):
