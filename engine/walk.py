@@ -941,7 +941,13 @@ class WalkSynthesizer:
             drop_end = float(drop[-1])
             if S > 1:
                 before_last[2] = float(drop[bounds[S - 1] - 1]) if bounds[S - 1] > bounds[S - 2] else prev_drop
-            if self.terrain is not None:
+            if self.terrain is None:
+                for foot in FEET:
+                    swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
+                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f & (local > k1[sidx]),
+                                                               (k1 + release)[sidx], (k3 - fade)[sidx], local, batch, sidx,
+                                                               bounds[:-1])
+            else:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
                     # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
@@ -989,6 +995,32 @@ class WalkSynthesizer:
         ankle = ankle.copy()
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
+
+    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, free_from, free_to, local, batch, sidx,
+                         starts) -> np.ndarray:
+        """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint above the lowest of the
+        footprints its step goes from, over and to (and of where it started: each step's first frame, `starts`).
+        The lock lets go of it after toe-off, and the body coming down for the other leg's reach took it down
+        too, into the ground; the floor holds until the frames where neither lock holds (`free_from`..`free_to`,
+        F), fading out over them."""
+        lift = np.zeros((len(local), 3))
+        rows = np.flatnonzero(flying & (local < free_to))
+        if not len(rows):
+            return lift
+        leg = self.legs[foot]
+
+        def lowest(at):  # the sole's lowest point where the lock aims the foot at frames `at`
+            pos, r = self._aimed_foot(target, fk, leg, at)
+            return pos[:, 1] + sole_points(leg, self.skeleton, r, rot[at, leg.toe])[..., 1].min(axis=-1)
+
+        # left, stood on, landed on; and where the foot started (the first step's comes from no footprint)
+        levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
+                           for s, f in zip(batch.stances, batch.landings)])
+        floor = np.minimum(levels.min(axis=1), lowest(starts))[sidx[rows]]
+        below = floor - lowest(rows)
+        holding = 1.0 - smoothstep((local[rows] - free_from[rows]) / np.maximum(free_to[rows] - free_from[rows], 1e-6))
+        lift[rows, 1] = holding * np.maximum(below, 0.0)
+        return lift
 
     def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:
         """How far (F,) the root must come down so every standing or landing ankle target is within reach

@@ -560,6 +560,27 @@ def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks
     assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
 
 
+@pytest.mark.parametrize("name", [n for n in COURSES if "terrain" not in load_course(n)])
+def test_without_a_terrain_a_swing_foot_stays_above_the_level_it_walks_on(course_walks, library, name):
+    # Just after toe-off the lock lets go of the foot, and the body coming down for the other leg's reach took
+    # it 6.6 mm into the floor of a level walk (the blend itself: 2.4 mm).
+    from engine.footlock import foot_points
+
+    walk = course_walks[name, True]
+    motion, legs = walk.motion, library_legs(library)
+    level = walk.footsteps[0]["position"][1]
+    assert all(f["position"][1] == level for f in walk.footsteps)
+    worst = 0.0
+    for s in walk.steps:
+        leg = legs[s["foot"]]
+        a, b = s["start_frame"], s["end_frame"]
+        frames = np.arange(a + int(0.25 * (b - a)), a + int(0.9 * (b - a)))
+        ankle, rotation, points = foot_points(motion.skeleton, leg, motion.root_positions[frames], motion.rotations[frames])
+        ball = ankle + quat.mul_vec(rotation, leg.ball_local)  # with the heel, toe joint and toe tip
+        worst = max(worst, float(level - min(points[..., 1].min(), ball[:, 1].min())))
+    assert worst <= 0.001, f"{name}: a swing foot {worst * 1000:.1f} mm into the floor"
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_metrics_are_reported_with_and_without_foot_locking(course_walks, name):
     for locking in (True, False):
