@@ -617,7 +617,10 @@ class WalkSynthesizer:
         landings = self.footsteps[-count:]
         stances = self.footsteps[-count - 1:-1]
         feet = np.array([p.foot for p in plans])
-        previous = [self.steps[-1]["params"] if self.steps else None] + [p.params for p in plans[:-1]]
+        # before the first footstep the walker is taken to come along level ground: the first step onto a stair
+        # or a slope starts from its level twin, not from a footprint one rise below (in the ground)
+        before = self.steps[-1]["params"] if self.steps else ({**plans[0].params, "rise_m": 0.0} if "rise_m" in plans[0].params else None)
+        previous = [before] + [p.params for p in plans[:-1]]
         carry = carry_over_strength([p.params for p in plans], previous)
         # per swing foot its steps' blends, then the blends at the parameters their steps start from; each
         # step's place there
@@ -944,7 +947,7 @@ class WalkSynthesizer:
             if self.terrain is None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f & (local > k1[sidx]),
+                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f,
                                                                (k1 + release)[sidx], (k3 - fade)[sidx], local, batch, sidx,
                                                                bounds[:-1])
             else:
@@ -998,11 +1001,12 @@ class WalkSynthesizer:
 
     def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, free_from, free_to, local, batch, sidx,
                          starts) -> np.ndarray:
-        """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint above the lowest of the
-        footprints its step goes from, over and to (and of where it started: each step's first frame, `starts`).
-        The lock lets go of it after toe-off, and the body coming down for the other leg's reach took it down
-        too, into the ground; the floor holds until the frames where neither lock holds (`free_from`..`free_to`,
-        F), fading out over them."""
+        """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
+        swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
+        each step's first frame, `starts`). The lock lets go of it after toe-off, and the body coming down for the
+        other leg's reach took it down too, into the ground; a first step up, carried over from its level twin,
+        sank its rolling-off foot toward where the rising step's own take-off is. The floor holds until the frames
+        where neither lock holds (`free_from`..`free_to`, F), fading out over them."""
         lift = np.zeros((len(local), 3))
         rows = np.flatnonzero(flying & (local < free_to))
         if not len(rows):

@@ -496,6 +496,29 @@ def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, 
     assert locked.metrics["footprint_horizontal_max_m"] <= 0.01 and locked.metrics["unreachable"] == []
 
 
+@pytest.mark.parametrize("ground", ["stair", "slope"])
+def test_a_walk_that_starts_by_stepping_up_starts_on_the_ground(library, ground):
+    # The first step's swing foot starts where its blend's steady state has it: one rise below the first
+    # footprint, 17 cm in the ground for a stair, with the hips 17 cm low. It now starts from its level twin.
+    from engine.footlock import foot_points
+    from engine.terrain import Terrain
+
+    zs, xs = np.arange(-1.0, 3.0, 0.02), np.arange(-0.6, 0.6, 0.02)
+    rise = np.where(zs >= 0.45, 0.17, 0.0) if ground == "stair" else np.clip(zs - 0.3, 0.0, None) * np.tan(np.radians(20.0))
+    terrain = {"heightfield": {"origin": [-0.6, -1.0], "cell_m": 0.02, "heights": np.repeat(rise[:, None], len(xs), 1).tolist()}}
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, 0.7 * i], "yaw_deg": 0.0}
+             for i in range(3)]
+    walk = synthesize_walk(library, steps, terrain=terrain)
+    level = synthesize_walk(library, [{**s, "position": [s["position"][0], 0.0, s["position"][2]]} for s in steps])
+    assert walk.motion.root_positions[0, 1] >= level.motion.root_positions[0, 1] - 0.03
+    ground_at = Terrain.from_spec(terrain)
+    legs = library_legs(library)
+    for leg in legs.values():
+        ankle, rotation, points = foot_points(library.skeleton, leg, walk.motion.root_positions[:12], walk.motion.rotations[:12])
+        sole = np.concatenate([points, (ankle + quat.mul_vec(rotation, leg.ball_local))[:, None]], axis=1)
+        assert (ground_at.height_at(sole) - sole[..., 1]).max() <= 0.002, leg.foot
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
