@@ -960,7 +960,7 @@ class WalkSynthesizer:
                                                  k3[sidx], landing_goal[foot], sidx)
                     landed = (landing_goal[foot], land_end_rot[foot][sidx], raw_rot[ends, self.legs[foot].toe][sidx])
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                            advance, bounds[sidx], local < k1[sidx], landed, w_on)
+                                            advance, bounds[sidx], local < k1[sidx], landed, smoothstep(w_on / 0.25))
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
                 targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
@@ -1106,8 +1106,9 @@ class WalkSynthesizer:
         moves the ankle first. The depth a foot stands in on its own footprint (a toe tip in the next stair's
         riser) is the footprint's, not the swing's: the depth at its step's first frame (`start_rows`: each
         frame's) is left while it rolls off (`rolling_off`, F), and the depth of its `landed` pose (ankle,
-        rotation and toe rotation, each (F, ...)) as it comes in (by the `landing` weight, F). Lifting the foot
-        out of them snapped the knee in a frame as the heel came up or the foot came down."""
+        rotation and toe rotation, each (F, ...)) as it comes in (by the `landing` weight, F: all of it soon after
+        the landing begins, so the lift has let go before the last frames). Lifting the foot out of them snapped
+        the knee in a frame as the heel came up or the foot came down."""
         leg = self.legs[foot]
         pos, r = self._aimed_foot(target, fk, leg)
         need = self._terrain_depth(leg, pos + advance, r, rot[:, leg.toe], clear)

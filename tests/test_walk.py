@@ -492,6 +492,11 @@ def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, 
     steps, terrain = stairs_course(tread, riser, count, down)
     locked = synthesize_walk(library, steps, terrain=terrain)
     assert locked.motion.turn_speeds().max() < 900.0
+    # coming down onto such a footprint, the lift lets go as the landing begins, not in its last frames: at
+    # 120 fps the last tenth of a second of every step (it was up to 1,290 deg/s)
+    fast = synthesize_walk(library, steps, terrain=terrain, fps=120)
+    speed = fast.motion.turn_speeds().max(axis=1)
+    assert max(speed[s["end_frame"] - 12:s["end_frame"]].max() for s in fast.steps) < 900.0
     assert locked.metrics["swing_terrain_penetration_max_m"] <= 0.005
     assert locked.metrics["footprint_horizontal_max_m"] <= 0.01 and locked.metrics["unreachable"] == []
 
