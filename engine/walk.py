@@ -4,9 +4,10 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 # How the walk is built (conventions of this module):
 # - Steps: footstep 0 is planted (heel strike) at frame 0; step i (i = 1 .. n-1) lands footstep i with the
 #   other foot on footstep i-1, parameters measured by engine.gait.step_parameters. Step 1's swing foot
-#   starts where the blended step puts it (the library's steady-state mirror behind footstep 0), so the
-#   walk begins in stride and every listed footprint is stood on flat; the last frame is the heel strike
-#   on footstep n-1 (held for less than a frame when it falls between frames).
+#   starts where the blended step puts it (the library's steady-state mirror behind footstep 0; a step up
+#   carries over from its level twin, so that foot starts on footstep 0's level), so the walk begins in
+#   stride and every listed footprint is stood on flat; the last frame is the heel strike on footstep n-1
+#   (held for less than a frame when it falls between frames).
 # - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
 # - Time: step i owns the frames k with k/fps in [T_i, T_i+1) (T = sum of blended step durations), sampled
 #   at K0 + k/fps - T_i on the blend's clock: no dropped or doubled time. `end_frame` is inclusive.
@@ -23,9 +24,10 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
 #   stood, never below that footprint's plane; the landing foot is moved onto its footprint's position and
 #   yaw. Weights and offsets fade; standing, landing and rolling-off legs are kept within reach by lowering
-#   the root smoothly (a landing leg reaching no further than the blend's); swing legs reach softly, and swing
-#   feet are lifted over the terrain (near a step's edge a foot rises before it moves on, and comes over it
-#   before it drops).
+#   the root smoothly (a landing leg reaching no further than the blend's; by MAX_DROP_OF_LEG at most, beyond
+#   which the leg straightens softly and falls short); swing legs reach softly, and swing feet are lifted over
+#   the terrain (near a step's edge a foot rises before it moves on, and comes over it before it drops; the
+#   depth a foot stands in on its own footprint is left to it), or without one kept above the footprints' level.
 # - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
 #   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
 #   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
