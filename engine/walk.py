@@ -1014,16 +1014,15 @@ class WalkSynthesizer:
         if not len(rows):
             return lift
         leg = self.legs[foot]
-
-        def lowest(at):  # the sole's lowest point where the lock aims the foot at frames `at`
-            pos, r = self._aimed_foot(target, fk, leg, at)
-            return pos[:, 1] + sole_points(leg, self.skeleton, r, rot[at, leg.toe])[..., 1].min(axis=-1)
-
-        # left, stood on, landed on; and where the foot started (the first step's comes from no footprint)
+        at = np.concatenate([starts, rows])
+        pos, r = self._aimed_foot(target, fk, leg, at)
+        lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[at, leg.toe])[..., 1].min(axis=-1)
+        # the lowest of the footprints left, stood on and landed on, or where the foot started (the first step's
+        # comes from no footprint)
         levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
                            for s, f in zip(batch.stances, batch.landings)])
-        floor = np.minimum(levels.min(axis=1), lowest(starts))[sidx[rows]]
-        below = floor - lowest(rows)
+        floor = np.minimum(levels.min(axis=1), lowest[:len(starts)])[sidx[rows]]
+        below = floor - lowest[len(starts):]
         holding = 1.0 - smoothstep((local[rows] - free_from[rows]) / np.maximum(free_to[rows] - free_from[rows], 1e-6))
         lift[rows, 1] = holding * np.maximum(below, 0.0)
         return lift
@@ -1052,7 +1051,8 @@ class WalkSynthesizer:
     def _overreach_softness(self, target: FootTarget, fk, leg: Leg) -> np.ndarray:
         """Soft reach (F,) where the ankle target lies beyond the straight leg, so the leg comes straight
         without its knee snapping; none where the target is within reach (every walk within the library's)."""
-        goal, _ = self._aimed_foot(target, fk, leg)
+        ankle = fk[1][leg.ankle]
+        goal = ankle + target.weight[:, None] * (target.ankle - ankle)
         excess = np.linalg.norm(goal - fk[1][leg.hip], axis=-1) - REACH_FRACTION * self._leg_length(leg)
         return SOFT_REACH_M * smoothstep(excess / SOFT_REACH_M)
 
