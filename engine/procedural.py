@@ -328,11 +328,12 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     y_peak = max(y_peak, ankle1[1] + 0.02)
     vert = CubicHermiteSpline([0.0, upk, 1.0], [ankle1[1], y_peak, ankle3[1]], [vel1[1], 0.0, vel3[1]])(u)
     # Safety lift where the pitched foot would graze the ground (take-off ground first, landing ground
-    # later), fading in after toe-off and out before the heel strike.
+    # later): its lowest point kept at least 1.5 cm over it (1 cm left the toe skimming the floor at 2.5 mm in
+    # walks just after toe-off), fading in after toe-off and out before the heel strike.
     floor = pa[1] + (pb[1] - pa[1]) * smoothstep((u - 0.3) / 0.4)
     graze = floor + _lowest_offset(flight_pitch, flight_toe) - vert
     fade = smoothstep(u / 0.1) * smoothstep((1.0 - u) / 0.1)
-    vert = vert + fade * _soft_clearance(graze + 0.01, 0.01)
+    vert = vert + fade * _soft_clearance(graze + 0.015, 0.01)
     flight_ankle = np.stack([horiz[:, 0], vert, horiz[:, 2]], axis=-1)
     flight_yaw = ya + (np.angle(np.exp(1j * (yb - ya)))) * smoothstep(u)
 

@@ -609,6 +609,23 @@ def test_without_a_terrain_a_swing_foot_stays_above_the_level_it_walks_on(course
     assert worst <= 0.001, f"{name}: a swing foot {worst * 1000:.1f} mm into the floor"
 
 
+def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
+    # GAIT.md: the toe clears level ground by 1-2 cm in swing. It skimmed it at 2.5 mm for a tenth of a second just
+    # after toe-off (the generator's swing kept the sole 1 cm over the ground only where no toe was).
+    from engine.footlock import foot_points
+
+    walk = course_walks["straight", True]
+    motion, legs = walk.motion, library_legs(library)
+    lowest = []
+    for s in walk.steps[1:-1]:
+        leg = legs[s["foot"]]
+        a, b = s["start_frame"], s["end_frame"]
+        frames = np.arange(a + int(0.3 * (b - a)), a + int(0.6 * (b - a)))  # from just after toe-off to mid-swing
+        _, _, points = foot_points(motion.skeleton, leg, motion.root_positions[frames], motion.rotations[frames])
+        lowest.append(points[..., 1].min())
+    assert min(lowest) >= 0.005, f"the toe {1000 * min(lowest):.1f} mm over the floor after toe-off"
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_metrics_are_reported_with_and_without_foot_locking(course_walks, name):
     for locking in (True, False):
