@@ -66,6 +66,7 @@ LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this l
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or as long as the landing's correction
 LANDING_CORRECTION_M_S = 0.35  # takes at this mean speed (up to 0.4 of the swing, so it never overlaps the release)
 SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
+LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
@@ -962,7 +963,8 @@ class WalkSynthesizer:
                                                  k3[sidx], landing_goal[foot], sidx)
                     landed = (landing_goal[foot], land_end_rot[foot][sidx], raw_rot[ends, self.legs[foot].toe][sidx])
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                            advance, bounds[sidx], local < k1[sidx], landed, smoothstep(w_on / 0.25))
+                                            advance, bounds[sidx], local < k1[sidx], landed,
+                                            smoothstep(w_on / LANDED_DEPTH_FROM))
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
                 targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))

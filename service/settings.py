@@ -40,14 +40,15 @@ class Settings(BaseSettings):
             return f"fps must be between {self.fps_min} and {self.fps_max}, got {fps:g}"
         return None
 
-    def walk_problems(self, footsteps: int, fps: float, terrain_cells: int | None = None) -> list[tuple[str, str]]:
-        """(field, message) for each limit a walk of `footsteps` at `fps` over `terrain_cells` samples is beyond;
-        the server (HTTP and live) and the CLI refuse the same walks."""
+    def walk_problems(self, body, fps: float | None = None) -> list[tuple[str, str]]:
+        """(field, message) for each limit a walk body (footsteps, fps, terrain: the walk request or the live start)
+        is beyond, at `fps` when given instead of its own; the server (HTTP and live) and the CLI refuse the same."""
         problems = []
-        if footsteps > self.max_footsteps:
-            problems.append(("footsteps", f"{footsteps} footsteps, at most {self.max_footsteps} are accepted"))
-        if (problem := self.fps_problem(fps)) is not None:
+        if len(body.footsteps) > self.max_footsteps:
+            problems.append(("footsteps", f"{len(body.footsteps)} footsteps, at most {self.max_footsteps} are accepted"))
+        if (problem := self.fps_problem(body.fps if fps is None else fps)) is not None:
             problems.append(("fps", problem))
-        if terrain_cells is not None and terrain_cells > self.max_terrain_cells:
-            problems.append(("terrain.heightfield.heights", f"{terrain_cells} samples, at most {self.max_terrain_cells}"))
+        if body.terrain is not None and body.terrain.cell_count > self.max_terrain_cells:
+            problems.append(("terrain.heightfield.heights",
+                             f"{body.terrain.cell_count} samples, at most {self.max_terrain_cells}"))
         return problems

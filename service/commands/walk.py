@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     except ValidationError as error:
         return _refused(args.course, [(item["footstep"], item["field"], item["message"]) for item in validation_items(error.errors())])
     fps = args.fps if args.fps is not None else course.fps
-    problems = settings.walk_problems(len(course.footsteps), fps, course.terrain and course.terrain.cell_count)
+    problems = settings.walk_problems(course, fps)
     if problems:
         return _refused(args.course, [(None, f, m) for f, m in problems])
     if not LIBRARY_ID.match(args.library):

@@ -120,7 +120,7 @@ async def live(websocket: WebSocket, id: str) -> None:
             kind, body = parsed
             try:
                 if kind == "start":
-                    problems = settings.walk_problems(len(body.footsteps), body.fps, body.terrain and body.terrain.cell_count)
+                    problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
                     session = await run_in_threadpool(_in_slot, slots, LiveWalk, library, body, settings.max_frames)

@@ -20,7 +20,7 @@ router = APIRouter(prefix="/v1/libraries/{id}", tags=["walks"])
 
 
 def check_limits(body: WalkRequest, settings: Settings) -> None:
-    problems = settings.walk_problems(len(body.footsteps), body.fps, body.terrain and body.terrain.cell_count)
+    problems = settings.walk_problems(body)
     if problems:
         raise invalid(*problems[0])
 
