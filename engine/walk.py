@@ -401,22 +401,28 @@ def library_legs(library) -> dict[str, Leg]:
 
 
 HEEL_BEHIND = 0.38  # where no heel joint exists: the heel is this fraction of the heel-ball length behind the ankle
-_LEG_CONSTANTS: dict[int, tuple] = {}  # id(leg) -> (leg, skeleton, vectors, flat ball): kept alive, so ids stay theirs
+# The sole is checked against the ground at points this far apart from the heel to the ball: a stair's nosing
+# under the arch is narrower than the foot, and checking the heel and the ball alone lets it through.
+SOLE_SPACING_M = 0.03
+_LEG_CONSTANTS: dict[int, tuple] = {}  # id(leg) -> (leg, skeleton, vectors, flat ball, sole): kept alive, so ids stay theirs
 
 
-def _leg_constants(leg: Leg, skeleton) -> tuple[np.ndarray, np.ndarray]:
+def _leg_constants(leg: Leg, skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foot-frame vectors (5, 3) rotated together per frame (sole heel, ball, toe joint, heel below the
-    ankle, +Z: the foot's heading) and the sole heel and ball of the flat foot at yaw 0 from the ankle (2, 3)."""
+    ankle, +Z: the foot's heading), the sole heel and ball of the flat foot at yaw 0 from the ankle (2, 3),
+    and the sole from its heel to its ball at most SOLE_SPACING_M apart (P, 3), in the foot's frame."""
     cached = _LEG_CONSTANTS.get(id(leg))
     if cached is not None and cached[0] is leg and cached[1] is skeleton:
-        return cached[2], cached[3]
+        return cached[2:]
     heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
     vectors = np.stack([heel, leg.ball_local, skeleton.offsets[leg.toe], leg.heel_local, [0.0, 0.0, 1.0]])
     flat = quat.mul_vec(leg.flat_rotation, vectors[:2])
+    pieces = max(int(np.ceil(np.linalg.norm(leg.ball_local - heel) / SOLE_SPACING_M)), 1)
+    sole = heel + np.linspace(0.0, 1.0, pieces + 1)[:, None] * (leg.ball_local - heel)
     if len(_LEG_CONSTANTS) > 64:
         _LEG_CONSTANTS.clear()
-    _LEG_CONSTANTS[id(leg)] = (leg, skeleton, vectors, flat)
-    return vectors, flat
+    _LEG_CONSTANTS[id(leg)] = (leg, skeleton, vectors, flat, sole)
+    return vectors, flat, sole
 
 
 def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray):
@@ -430,8 +436,13 @@ def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nda
 
 
 def sole_points(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray) -> np.ndarray:
-    """Offsets from the ankle (..., P, 3) of the foot's ground-contact points: heel, ball, toe tip."""
-    return _rotated_foot(leg, skeleton, rotation, toe_rotation)[0]
+    """Offsets from the ankle (..., P, 3) of the foot's ground-contact points: along the sole from the heel
+    to the ball (at most SOLE_SPACING_M apart), then the toe tip."""
+    sole = rotate_fixed(rotation, _leg_constants(leg, skeleton)[2])
+    if leg.toe_tip is None:
+        return sole
+    tip = rotate_fixed(rotation, skeleton.offsets[leg.toe]) + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip)
+    return np.concatenate([sole, tip[..., None, :]], axis=-2)
 
 
 def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray,
@@ -1124,13 +1135,9 @@ class WalkSynthesizer:
         return smooth_lift(required, half) * smoothstep(free / 0.15)
 
     def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
-        """How far (F,) the foot's lowest contact point (heel, ball, toe tip) is below the terrain plus `clear`
-        (F,) of SWING_CLEARANCE_M, for ankles (F, 3), foot rotations and toe rotations (F, 4)."""
-        sole = ankle[:, None] + rotate_fixed(rotation, np.stack([leg.heel_local, leg.ball_local, self.skeleton.offsets[leg.toe]]))
-        pts = [sole[:, 0], sole[:, 1]]
-        if leg.toe_tip is not None:
-            pts.append(sole[:, 2] + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip))
-        pts = np.stack(pts, axis=1)
+        """How far (F,) the foot's lowest contact point (sole_points) is below the terrain plus `clear` (F,) of
+        SWING_CLEARANCE_M, for ankles (F, 3), foot rotations and toe rotations (F, 4)."""
+        pts = ankle[:, None] + sole_points(leg, self.skeleton, rotation, toe_rotation)
         return np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
 
     # -------------------------------------------------------------- metrics
@@ -1314,9 +1321,8 @@ def walk_metrics(synth: WalkSynthesizer) -> dict:
     }
     if synth.terrain is not None:
         depth = {}
-        for foot, leg in synth.legs.items():  # the heel, toe joint and toe tip, and the ball under the toe joint
-            ball = ankles[foot] + rotate_fixed(foot_rots[foot], leg.ball_local)
-            pts = np.concatenate([points[foot], ball[:, None]], axis=1)
+        for foot, leg in synth.legs.items():  # the sole from heel to ball, and the toe tip
+            pts = ankles[foot][:, None] + sole_points(leg, synth.skeleton, foot_rots[foot], motion.rotations[:, leg.toe])
             depth[foot] = np.max(synth.terrain.height_at(pts) - pts[..., 1], axis=1)
         everywhere = max(float(depth[f].max()) for f in FEET)
         swinging = [depth[f][phase[f] == PHASES.index("swing")] for f in FEET]

@@ -570,21 +570,27 @@ def test_course_swing_foot_stays_above_the_terrain(course_walks, library, name):
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
 def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks, library, name):
     # The ball of the foot (the sole under the toe joint, 1.5 cm below it) went 11.5 mm into a stair's edge
-    # going down: the lift looked at the toe joint.
+    # going down: the lift looked at the toe joint. Then the back of the heel went 20 mm into the top landing's
+    # nosing on the first step down: the lift looked at the sole below the ankle. Here the whole sole, from the
+    # back of the heel to the ball, every centimetre.
     from engine.terrain import Terrain
+    from engine.walk import HEEL_BEHIND
 
     terrain = Terrain.from_spec(load_course(name)["terrain"])
     walk = course_walks[name, True]
     legs = library_legs(library)
     grot, gpos = walk.motion.global_transforms()
-    worst = 0.0
+    worst = (0.0, None)
     for s in walk.steps:
         leg = legs[s["foot"]]
+        heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * [1.0, 0.0, 1.0]
+        sole = heel + np.linspace(0.0, 1.0, 19)[:, None] * (leg.ball_local - heel)  # 1 cm apart
         a, b = s["start_frame"], s["end_frame"]
         frames = np.arange(a + int(0.25 * (b - a)), a + int(0.9 * (b - a)))
-        ball = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.ball_local)
-        worst = max(worst, float((terrain.height_at(ball) - ball[:, 1]).max()))
-    assert worst <= 0.002, f"{name}: the ball of a swing foot {worst * 1000:.1f} mm into the ground"
+        pts = gpos[frames, None, leg.ankle] + quat.mul_vec(grot[frames, None, leg.ankle], sole)
+        depth = float((terrain.height_at(pts) - pts[..., 1]).max())
+        worst = max(worst, (depth, s["footstep"]), key=lambda w: w[0])
+    assert worst[0] <= 0.002, f"{name}: the sole of a swing foot {worst[0] * 1000:.1f} mm into the ground (footstep {worst[1]})"
     assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
 
 
