@@ -402,8 +402,9 @@ def library_legs(library) -> dict[str, Leg]:
 
 HEEL_BEHIND = 0.38  # where no heel joint exists: the heel is this fraction of the heel-ball length behind the ankle
 # The sole is checked against the ground at points this far apart from the heel to the ball: a stair's nosing
-# under the arch is narrower than the foot, and checking the heel and the ball alone lets it through.
-SOLE_SPACING_M = 0.03
+# under the arch is narrower than the foot (checking the heel and the ball alone lets it through), and at 2 cm
+# apart a nosing between two points still reached 2.9 mm into a sole coming down past it.
+SOLE_SPACING_M = 0.015
 _LEG_CONSTANTS: dict[int, tuple] = {}  # id(leg) -> (leg, skeleton, vectors, flat ball, sole): kept alive, so ids stay theirs
 
 

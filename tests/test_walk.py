@@ -467,13 +467,14 @@ def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to
     assert any(u["step"] == 3 for u in walk.metrics["unreachable"])  # stretched as far as it goes, and reported
 
 
-def stairs_course(tread, riser, count, down=False, cell=0.02):
+def stairs_course(tread, riser, count, down=False, cell=0.02, on=None):
     """Level, then `count` stairs with footprints at the treads' centres (the toes reach the next riser on
-    treads under ~0.35 m), then level again; reversed to go down."""
+    treads under ~0.35 m), or `on` past each riser going up, then level again; reversed to go down (a
+    footprint then lies `on` before the riser ahead)."""
     first = 1.3
     zs = np.arange(-1.0, first + count * tread + 3.0, cell)
     level = np.clip(np.floor((zs - first) / tread) + 1, 0, count) * (zs >= first)
-    z = [0.0, 0.65] + [first + (k + 0.5) * tread for k in range(count)]
+    z = [0.0, 0.65] + [first + k * tread + (0.5 * tread if on is None else on) for k in range(count)]
     z += [z[-1] + 0.6, z[-1] + 1.2]
     if down:  # the same course mirrored along z
         level, z = level[::-1], sorted(zs[0] + zs[-1] - v for v in z)
@@ -499,6 +500,34 @@ def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, 
     assert max(speed[s["end_frame"] - 12:s["end_frame"]].max() for s in fast.steps) < 900.0
     assert locked.metrics["swing_terrain_penetration_max_m"] <= 0.005
     assert locked.metrics["footprint_horizontal_max_m"] <= 0.01 and locked.metrics["unreachable"] == []
+
+
+@pytest.mark.parametrize("riser, behind", [(0.17, 0.07), (0.20, 0.07), (0.17, 0.16), (0.20, 0.12)])
+def test_going_down_stairs_the_heel_clears_the_nosing_it_steps_past(library, riser, behind):
+    # A footprint `behind` m past the nosing it steps down from: the back of the heel is 5 cm behind the ankle,
+    # so it passes the nosing close. The lift checked the sole below the ankle, the ball and the toe tip only:
+    # the heel went 14-45 mm through the nosing at 30-120 fps. Measured here along the whole sole, 1 cm apart.
+    from engine.terrain import Terrain
+    from engine.walk import HEEL_BEHIND
+
+    tread = 0.32
+    steps, terrain = stairs_course(tread, riser, 4, down=True, on=tread - behind)
+    ground, legs = Terrain.from_spec(terrain), library_legs(library)
+    for fps in (30, 60, 120):
+        walk = synthesize_walk(library, steps, terrain=terrain, fps=fps)
+        grot, gpos = walk.motion.global_transforms()
+        worst = 0.0
+        for s in walk.steps:
+            leg = legs[s["foot"]]
+            heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * [1.0, 0.0, 1.0]
+            sole = heel + np.linspace(0.0, 1.0, 19)[:, None] * (leg.ball_local - heel)
+            a, b = s["start_frame"], s["end_frame"]
+            frames = np.arange(a + int(0.25 * (b - a)), a + int(0.9 * (b - a)))
+            pts = gpos[frames, None, leg.ankle] + quat.mul_vec(grot[frames, None, leg.ankle], sole)
+            worst = max(worst, float((ground.height_at(pts) - pts[..., 1]).max()))
+        assert worst <= 0.0025, f"{fps} fps: the sole {worst * 1000:.1f} mm into a stair"
+        assert walk.motion.turn_speeds().max() < 900.0
+        assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["footprint_vertical_max_m"] <= 0.01
 
 
 @pytest.mark.parametrize("ground", ["stair", "slope"])
