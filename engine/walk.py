@@ -962,8 +962,7 @@ class WalkSynthesizer:
             if self.terrain is None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f,
-                                                               (k1 + release)[sidx], (k3 - fade)[sidx], local, batch, sidx,
+                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, batch, sidx,
                                                                bounds[:-1])
             else:
                 for foot in FEET:
@@ -1015,16 +1014,16 @@ class WalkSynthesizer:
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
-    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, free_from, free_to, local, batch, sidx,
-                         starts) -> np.ndarray:
+    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, batch, sidx, starts) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
         each step's first frame, `starts`). The lock lets go of it after toe-off, and the body coming down for the
         other leg's reach took it down too, into the ground; a first step up, carried over from its level twin,
-        sank its rolling-off foot toward where the rising step's own take-off is. The floor holds until the frames
-        where neither lock holds (`free_from`..`free_to`, F), fading out over them."""
-        lift = np.zeros((len(local), 3))
-        rows = np.flatnonzero(flying & (local < free_to))
+        sank its rolling-off foot toward where the rising step's own take-off is. The floor holds through the
+        flight too, where neither lock holds: a step far beyond the library's (the body far down) took the free
+        foot 8 cm into the floor there."""
+        lift = np.zeros((len(flying), 3))
+        rows = np.flatnonzero(flying)
         if not len(rows):
             return lift
         leg = self.legs[foot]
@@ -1036,9 +1035,7 @@ class WalkSynthesizer:
         levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
                            for s, f in zip(batch.stances, batch.landings)])
         floor = np.minimum(levels.min(axis=1), lowest[:len(starts)])[sidx[rows]]
-        below = floor - lowest[len(starts):]
-        holding = 1.0 - smoothstep((local[rows] - free_from[rows]) / np.maximum(free_to[rows] - free_from[rows], 1e-6))
-        lift[rows, 1] = holding * np.maximum(below, 0.0)
+        lift[rows, 1] = np.maximum(floor - lowest[len(starts):], 0.0)
         return lift
 
     def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:

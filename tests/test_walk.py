@@ -623,6 +623,32 @@ def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks
     assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
 
 
+@pytest.mark.parametrize("kind", ["one 1.2 m step", "backwards"])
+def test_without_a_terrain_a_free_swinging_foot_stays_above_the_floor(library, kind):
+    # In the flight neither lock holds the foot; a step far beyond the library's (the body comes far down for it)
+    # took it 80 mm into the floor there, a backward walk (clamped to forward steps) 9-13 mm. Measured along the
+    # whole sole (the back of the heel to the ball, 1 cm apart) and the toe tip, in every frame.
+    from engine.walk import HEEL_BEHIND
+
+    if kind == "backwards":
+        xz = [(0.1 if i % 2 == 0 else -0.1, -0.3 * i) for i in range(8)]
+    else:
+        xz = [(0.0, 0.0), (-0.2, 0.7), (0.0, 1.4), (-0.2, 2.1), (0.0, 3.3), (-0.2, 4.0), (0.0, 4.7), (-0.2, 5.4)]
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [x, 0.0, z], "yaw_deg": 0.0} for i, (x, z) in enumerate(xz)]
+    legs = library_legs(library)
+    for fps in (60, 120):
+        walk = synthesize_walk(library, steps, fps=fps)
+        grot, gpos = walk.motion.global_transforms()
+        for leg in legs.values():
+            heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * [1.0, 0.0, 1.0]
+            sole = heel + np.linspace(0.0, 1.0, 19)[:, None] * (leg.ball_local - heel)
+            pts = gpos[:, None, leg.ankle] + quat.mul_vec(grot[:, None, leg.ankle], sole)
+            tip = gpos[:, leg.toe] + quat.mul_vec(grot[:, leg.toe], leg.toe_tip)
+            depth = -min(pts[..., 1].min(), tip[:, 1].min())
+            assert depth <= 0.001, f"{fps} fps: the {leg.foot} foot {depth * 1000:.1f} mm into the floor"
+        assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["footprint_vertical_max_m"] <= 0.01
+
+
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" not in load_course(n)])
 def test_without_a_terrain_a_swing_foot_stays_above_the_level_it_walks_on(course_walks, library, name):
     # Just after toe-off the lock lets go of the foot, and the body coming down for the other leg's reach took
