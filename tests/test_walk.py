@@ -12,7 +12,7 @@ from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.walk import (MAX_DROP_OF_LEG, MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
                          pace_agreement, parse_footstep, synthesize_walk)
-from walk_support import course_names, global_positions, library, load_course, rough_course  # noqa: F401 (fixture)
+from walk_support import course_names, global_positions, library, load_course, rough_course, stairs_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
 
@@ -465,23 +465,6 @@ def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to
     assert walk.steps[2]["clamped"]
     assert walk.motion.root_positions[:, 1].min() >= free.motion.root_positions[:, 1].min() - MAX_DROP_OF_LEG * length - 0.02
     assert any(u["step"] == 3 for u in walk.metrics["unreachable"])  # stretched as far as it goes, and reported
-
-
-def stairs_course(tread, riser, count, down=False, cell=0.02, on=None):
-    """Level, then `count` stairs with footprints at the treads' centres (the toes reach the next riser on
-    treads under ~0.35 m), or `on` past each riser going up, then level again; reversed to go down (a
-    footprint then lies `on` before the riser ahead)."""
-    first = 1.3
-    zs = np.arange(-1.0, first + count * tread + 3.0, cell)
-    level = np.clip(np.floor((zs - first) / tread) + 1, 0, count) * (zs >= first)
-    z = [0.0, 0.65] + [first + k * tread + (0.5 * tread if on is None else on) for k in range(count)]
-    z += [z[-1] + 0.6, z[-1] + 1.2]
-    if down:  # the same course mirrored along z
-        level, z = level[::-1], sorted(zs[0] + zs[-1] - v for v in z)
-    heights = np.repeat((riser * level)[:, None], 42, axis=1)
-    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, float(v)],
-              "yaw_deg": 0.0} for i, v in enumerate(z)]
-    return steps, {"heightfield": {"origin": [-0.4, -1.0], "cell_m": cell, "heights": heights.tolist()}}
 
 
 @pytest.mark.parametrize("tread, riser, count, down", [(0.30, 0.17, 2, False), (0.314, 0.149, 4, False),

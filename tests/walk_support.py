@@ -114,3 +114,20 @@ def rough_course(seed: int) -> tuple[list[dict], float]:
         y += rng.uniform(-0.25, 0.25)
         pos = pos + rng.uniform(0.3, 0.9) * np.array([np.sin(yaw), np.cos(yaw)])
     return steps, float(rng.choice([30.0, 60.0, 120.0]))
+
+
+def stairs_course(tread, riser, count, down=False, cell=0.02, on=None):
+    """Level, then `count` stairs with footprints at the treads' centres (the toes reach the next riser on
+    treads under ~0.35 m), or `on` past each riser going up, then level again; reversed to go down (a
+    footprint then lies `on` before the riser ahead)."""
+    first = 1.3
+    zs = np.arange(-1.0, first + count * tread + 3.0, cell)
+    level = np.clip(np.floor((zs - first) / tread) + 1, 0, count) * (zs >= first)
+    z = [0.0, 0.65] + [first + k * tread + (0.5 * tread if on is None else on) for k in range(count)]
+    z += [z[-1] + 0.6, z[-1] + 1.2]
+    if down:  # the same course mirrored along z
+        level, z = level[::-1], sorted(zs[0] + zs[-1] - v for v in z)
+    heights = np.repeat((riser * level)[:, None], 42, axis=1)
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, float(v)],
+              "yaw_deg": 0.0} for i, v in enumerate(z)]
+    return steps, {"heightfield": {"origin": [-0.4, -1.0], "cell_m": cell, "heights": heights.tolist()}}
