@@ -35,6 +35,7 @@ PREFIX = re.compile(r"^(mixamorig\d*|bip0*1|character\d*|def)(?=[a-z])")  # Mixa
 LEG_RANGE_M = (0.3, 1.6)  # hip to ground of anyone from a toddler to a tall adult
 SMOOTH_HZ = 10.0  # default low-pass cutoff of imported capture (low_pass)
 MIN_SMOOTH_HZ = 2.0  # a lower cutoff takes the stride itself out (walking turns its joints at 1-6 Hz)
+MAX_SMOOTH_HZ = 1000.0  # above any capture's Nyquist rate: a higher cutoff is a mistake, not a choice
 LOW_PASS_ORDER = 2  # Butterworth order (each way: 4 with the backward pass)
 
 
@@ -186,6 +187,8 @@ def smooth_hz_problem(value) -> str | None:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
         return f"smooth_hz must be a frequency in Hz (0 to keep the capture as it is), got {value!r}"
+    if value > MAX_SMOOTH_HZ:
+        return f"smooth_hz {value:g} Hz is above any capture's frame rate: give at most {MAX_SMOOTH_HZ:g} Hz (0: as captured)"
     if 0 < value < MIN_SMOOTH_HZ:
         return (f"smooth_hz {value:g} Hz would take the stride itself out: give 0 (as captured) or at least "
                 f"{MIN_SMOOTH_HZ:g} Hz")

@@ -10,9 +10,8 @@ from fastapi import Depends, HTTPException, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.registry import Registry
-from service.settings import Settings
+from service.settings import LIBRARY_ID_PATTERN, Settings
 
-LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 _bearer = HTTPBearer(auto_error=False, description="The key set in STOPY_API_KEY.")
 
 

@@ -11,6 +11,7 @@ from engine.walk import MAX_FOOTSTEPS
 
 FPS_MIN = 1
 FPS_MAX = 240
+LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # an imported library's id (a folder name)
 
 
 class Settings(BaseSettings):

@@ -357,13 +357,18 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
                                         np.repeat(base.rotations[:1], 240, 0))))
     hop = tmp_path / "hop.bvh"
     hop.write_text(motion_text(hop_motion(base)))
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
     for args, needle in (([str(two), "--id", "two"], "frame"), ([str(odd), "--id", "odd"], "mapping"),
                          ([str(hop), "--id", "hop"], "jump"),
                          ([str(tpose), "--id", "still"], "heel strikes"),
                          ([str(CMU_DIR / "131_01.bvh"), "--id", "styl"], "turning on the spot"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", "{bad"], "--map"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--smooth-hz", "-1"], "smooth_hz"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--smooth-hz", "1e308"], "smooth_hz"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", f"@{deep}"], "nested too deeply"),
                          ([str(tmp_path / "missing.bvh"), "--id", "x"], "cannot read"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "nl\n"], "library id"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id")):
         assert main(["import", *args]) == 2
         out, err = capsys.readouterr()
@@ -404,6 +409,26 @@ def test_cli_import_writes_a_loadable_library_that_a_running_service_serves(cmu_
         assert [p.name for p in (tmp_path / "libs").iterdir()] == ["walk35"]  # no temporary folders left
         replaced = client.get("/v1/libraries/walk35")  # the replacement, reloaded
         assert replaced.status_code == 200 and "UnterRücken" in [j["name"] for j in replaced.json()["skeleton"]["joints"]]
+
+
+def test_a_library_folder_written_without_replace_never_replaces_one_that_appeared_meanwhile(tmp_path):
+    # `stopy import` checked for the id before the import and then swapped in its folder whatever was there by
+    # then: a library the server (or another import) published meanwhile was deleted.
+    from service.commands.output import write_folder
+
+    target = tmp_path / "libs" / "racex"
+
+    def fill(folder):
+        (folder / "library.json").write_text("mine")
+        target.mkdir(parents=True)  # another process publishes the same id while this one builds
+        (target / "library.json").write_text("theirs")
+
+    with pytest.raises(FileExistsError):
+        write_folder(target, fill, replace=False)
+    assert (target / "library.json").read_text() == "theirs"
+    assert [p.name for p in target.parent.iterdir()] == ["racex"]  # the staged folder is gone
+    write_folder(tmp_path / "libs" / "fresh", lambda folder: (folder / "library.json").write_text("new"), replace=False)
+    assert (tmp_path / "libs" / "fresh" / "library.json").read_text() == "new"
 
 
 def test_renamed_rig_imports_the_same_steps(cmu_files):

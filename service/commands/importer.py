@@ -12,8 +12,9 @@ from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ
 from engine.importer import CaptureError, import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.output import write_folder
+from service.settings import LIBRARY_ID_PATTERN
 
-LIBRARY_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+LIBRARY_ID = re.compile(LIBRARY_ID_PATTERN)  # whole ids only (fullmatch): `$` also matches before a final newline
 
 
 def register(subparsers) -> None:
@@ -56,7 +57,7 @@ def parse_mapping(text: str | None) -> dict | None:
 
 
 def run(args) -> int:
-    if not LIBRARY_ID.match(args.library_id):
+    if not LIBRARY_ID.fullmatch(args.library_id):
         return fail(f"library id {args.library_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
     if args.library_id == DEFAULT_ID:
         return fail(f"library id {DEFAULT_ID!r} is the built-in library; choose another id")
@@ -64,6 +65,8 @@ def run(args) -> int:
         mapping = parse_mapping(args.mapping)
     except (OSError, ValueError) as e:
         return fail(f"--map is not valid: {e}")
+    except RecursionError:
+        return fail("--map is not valid: nested too deeply")
     clips = []
     for path in args.clips:
         try:
@@ -84,7 +87,10 @@ def run(args) -> int:
         library.save(folder)
         (folder / "import_summary.json").write_text(json.dumps(summary, indent=1, default=float))
 
-    write_folder(target, fill)  # a reader never sees a half-written library; --replace swaps it whole
+    try:  # a reader never sees a half-written library; --replace swaps it whole
+        write_folder(target, fill, replace=args.replace)
+    except FileExistsError:  # imported by another process (the server, another import) meanwhile
+        return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
     print(format_summary(summary, target))
     return 0
 

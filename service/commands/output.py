@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import sys
@@ -38,15 +39,24 @@ def _usual_mode(path: Path, mode: int) -> None:
     os.chmod(path, mode & ~umask)
 
 
-def write_folder(target: str | os.PathLike, fill: Callable[[Path], None]) -> None:
+def write_folder(target: str | os.PathLike, fill: Callable[[Path], None], replace: bool = True) -> None:
     """Make folder `target` by `fill(staged)` on a staged folder beside it, then swap it in: what was at
-    `target` is replaced whole, and left as it was if filling fails."""
+    `target` is replaced whole, and left as it was if filling fails. With `replace` false a folder that is
+    at `target` by then (another process put it there meanwhile) stays, and FileExistsError is raised."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     staged = Path(tempfile.mkdtemp(prefix=f".{target.name[:40]}.", dir=target.parent))
     try:
         fill(staged)
         _usual_mode(staged, 0o777)
+        if not replace:
+            try:  # a rename onto a folder with anything in it fails: the check and the write are one step
+                os.rename(staged, target)
+            except OSError as error:
+                if error.errno in (errno.EEXIST, errno.ENOTEMPTY):
+                    raise FileExistsError(errno.EEXIST, "exists", str(target)) from error
+                raise
+            return
         old = None
         if target.exists():
             old = target.with_name(f".{target.name[:40]}.old.{os.getpid()}")

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     problems = settings.walk_problems(course, fps)
     if problems:
         return _refused(args.course, [(None, f, m) for f, m in problems])
-    if not LIBRARY_ID.match(args.library):
+    if not LIBRARY_ID.fullmatch(args.library):
         print(f"stopy walk: library id {args.library!r} must be 1-64 letters, digits, '_', '.' or '-'", file=sys.stderr)
         return 2
     try:

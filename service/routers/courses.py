@@ -13,7 +13,7 @@ from pydantic import BaseModel, Field
 # The repo's examples/ folder (service/routers -> repo root); `STOPY_COURSES_DIR` points elsewhere,
 # e.g. in a container where the package is installed without the source tree.
 DEFAULT_COURSES_DIR = Path(__file__).resolve().parents[2] / "examples"
-COURSE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+COURSE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 
 router = APIRouter(prefix="/v1/courses", tags=["courses"])
 
@@ -73,7 +73,7 @@ def list_courses(folder: Path = Depends(courses_dir)) -> dict:
     responses={404: {"description": "No such course"}},
 )
 def get_course(name: str, folder: Path = Depends(courses_dir)) -> dict:
-    if not COURSE_NAME.match(name) or not (folder / f"{name}.json").is_file():
+    if not COURSE_NAME.fullmatch(name) or not (folder / f"{name}.json").is_file():
         shown = name if len(name) <= 64 else name[:64] + "..."
         known = sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
         raise HTTPException(404, f"no course named {shown!r}; known: {known}")

@@ -11,7 +11,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from engine.bvh import bvh_text
-from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ, smooth_hz_problem
+from engine.capture import MAX_SMOOTH_HZ, MIN_SMOOTH_HZ, SMOOTH_HZ, smooth_hz_problem
 from engine.importer import import_capture
 from service import payloads
 from service.deps import LIBRARY_ID_PATTERN, LibraryDep, RegistryDep, require_api_key
@@ -57,7 +57,7 @@ async def import_library(
     files: Annotated[list[UploadFile], File(description="BVH clips of walking (or the files of a saved library).")],
     scale: Annotated[float | None, Form(gt=0, le=1000, allow_inf_nan=False, description="Metres per file unit.")] = None,
     mapping: Annotated[str | None, Form(description="JSON object of rig roles to joint names.")] = None,
-    smooth_hz: Annotated[float | None, Form(ge=0, le=1000, allow_inf_nan=False, description=(
+    smooth_hz: Annotated[float | None, Form(ge=0, le=MAX_SMOOTH_HZ, allow_inf_nan=False, description=(
         f"Low-pass cutoff (Hz) for the capture's jitter before it is cut into steps, at least {MIN_SMOOTH_HZ:g}; 0 "
         f"keeps it as captured (default {SMOOTH_HZ:g})."))] = None,
 ) -> ORJSONResponse:
