@@ -428,9 +428,13 @@ class Library:
             raise LibraryError(f"{folder} holds no {LIBRARY_FILE}") from None
         except json.JSONDecodeError as e:
             raise LibraryError(f"{path}: not valid JSON ({e})") from None
+        except RecursionError:
+            raise LibraryError(f"{path}: nested too deeply to be a library") from None
         if not isinstance(doc, dict) or doc.get("format", FORMAT) != FORMAT:
             found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
             raise LibraryError(f"{path}: not a library of format {FORMAT!r} (found {found!r})")
+        if (problem := _document_problem(doc)) is not None:
+            raise LibraryError(f"{path}: {problem}")
         try:
             parameters = [ParameterSpec(**p) for p in doc["parameters"]]
             names = [p.name for p in parameters]
@@ -474,6 +478,54 @@ class Library:
 
 
 # ---------------------------------------------------------------------------------------------- helpers
+def _is_real(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _document_problem(doc: dict) -> str | None:
+    """What is wrong with the shape of a library.json (None when nothing): each field of the right kind, named
+    by its path (`parameters[0].min`), before anything is built from it."""
+    def kind(v) -> str:
+        return repr(v) if isinstance(v, (int, float, str, bool)) or v is None else type(v).__name__
+
+    parameters, examples = doc.get("parameters"), doc.get("examples")
+    if not isinstance(parameters, list) or not parameters:
+        return f"parameters must be a non-empty list, got {kind(parameters)}"
+    for i, p in enumerate(parameters):
+        if not isinstance(p, dict):
+            return f"parameters[{i}] must be an object, got {kind(p)}"
+        if set(p) != {"name", "unit", "min", "max", "typical"}:
+            return f"parameters[{i}] must have exactly name, unit, min, max and typical, got {sorted(map(str, p))}"
+        for key in ("name", "unit"):
+            if not isinstance(p[key], str):
+                return f"parameters[{i}].{key} must be a string, got {kind(p[key])}"
+        for key in ("min", "max", "typical"):
+            if not _is_real(p[key]):
+                return f"parameters[{i}].{key} must be a finite number, got {kind(p[key])}"
+    if not isinstance(examples, list) or not examples:
+        return f"examples must be a non-empty list, got {kind(examples)}"
+    for i, e in enumerate(examples):
+        if not isinstance(e, dict):
+            return f"examples[{i}] must be an object, got {kind(e)}"
+        for key in ("name", "foot", "clip"):
+            if not isinstance(e.get(key), str) or not e[key] or "\0" in e[key]:
+                what = "a file name inside the library folder" if key == "clip" else "a non-empty string"
+                return f"examples[{i}].{key} must be {what}, got {kind(e.get(key))}"
+        params = e.get("params")
+        if not isinstance(params, dict) or not all(isinstance(k, str) and _is_real(v) for k, v in params.items()):
+            return f"examples[{i}].params must be an object of parameter name -> finite number, got {kind(params)}"
+        keys = e.get("keytimes_s")
+        if not isinstance(keys, list) or not all(_is_real(k) for k in keys):
+            return f"examples[{i}].keytimes_s must be a list of finite numbers (seconds), got {kind(keys)}"
+    for key, wanted in (("settings", dict), ("rig", dict), ("title", str), ("id", str)):
+        if doc.get(key) is not None and not isinstance(doc[key], wanted):
+            return f"{key} must be {'an object' if wanted is dict else 'a string'}, got {kind(doc[key])}"
+    for key in ("fps", "ankle_height"):
+        if doc.get(key) is not None and not _is_real(doc[key]):
+            return f"{key} must be a finite number or null, got {kind(doc[key])}"
+    return None
+
+
 class _StoredMeasure:
     """Stands for a custom measure known only by its description: it keeps the content hash stable."""
 
@@ -674,8 +726,11 @@ def _clip_file(folder: Path, clip, name) -> Path:
     return path
 
 
-REFINE_LIMITS = {"max_rounds": 1000, "candidates_per_dimension": 4096, "newton_iterations": 100, "batch": 1024,
-                 "patience": 1000, "max_pseudo_examples": 100_000}
+# Stored refinement settings at these limits fit in seconds (at the previous ones, 1000 rounds of 4096
+# candidates a dimension with 100 Newton steps, one upload kept a core busy for 7 minutes); the defaults are
+# 40 rounds, 128 candidates, 6 Newton steps, batches of 16.
+REFINE_LIMITS = {"max_rounds": 200, "candidates_per_dimension": 512, "newton_iterations": 20, "batch": 64,
+                 "patience": 50, "max_pseudo_examples": 2000}
 
 
 MAX_SAMPLES_PER_INTERVAL = 4096  # generic-time grid samples between two keytimes a saved library may ask for
@@ -719,8 +774,8 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
         if not isinstance(joint, str) or joint not in skeleton.names:
             raise LibraryError(f"rig role {role!r} names joint {joint!r}, which the skeleton lacks")
     if fps is not None and not (isinstance(fps, numbers.Real) and not isinstance(fps, bool)
-                                and np.isfinite(fps) and 0 < fps <= 10_000):
-        raise LibraryError(f"fps must be a number of frames per second in (0, 10000], got {fps!r}")
+                                and np.isfinite(fps) and 1 <= fps <= 10_000):
+        raise LibraryError(f"fps must be a number of frames per second from 1 to 10000, got {fps!r}")
     if ankle_height is not None and not (np.isfinite(ankle_height) and 0 < ankle_height < 10.0):
         raise LibraryError(f"ankle_height must be a positive height in metres below 10, got {ankle_height!r}")
 

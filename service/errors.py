@@ -63,13 +63,14 @@ def validation_items(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def engine_error_detail(error: Exception) -> Any:
-    """The detail of an engine error: WalkError's list, BVHError's line, else the message."""
+    """The detail of an engine error: WalkError's list, BVHError's line, else the message (as one item, on the
+    library: a library that cannot walk, say)."""
     errors = getattr(error, "errors", None)
     if isinstance(errors, list) and errors:
         return errors
     if hasattr(error, "reason"):
         return [{"footstep": None, "field": "files", "line": getattr(error, "line", None), "message": str(error)}]
-    return str(error) or type(error).__name__
+    return [{"footstep": None, "field": "library", "message": str(error) or type(error).__name__}]
 
 
 def engine_error_types() -> tuple[type[Exception], ...]:

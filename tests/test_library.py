@@ -181,6 +181,14 @@ def test_cli_library_info_by_path_and_id(tmp_path, monkeypatch, capsys):
     assert out["max_error_after"] == fitted.interpolation["max_error_after"]
     assert main(["library", "info", "missing"]) == 2
     assert "missing" in capsys.readouterr().err
+    # a malformed library.json is one line on stderr and exit status 2, never a traceback
+    doc = json.loads((folder / "library.json").read_text())
+    for broken, needle in (({**doc, "settings": "x"}, "settings must be an object"),
+                           ("[" * 100_000 + "]" * 100_000, "nested too deeply")):
+        (folder / "library.json").write_text(broken if isinstance(broken, str) else json.dumps(broken))
+        for args in (["library", "info", "reach"], ["library", "export", "reach", str(tmp_path / "out")]):
+            assert main(args) == 2, args
+            assert needle in capsys.readouterr().err, args
 
 
 def test_mirrored_grid_equals_a_resampled_one():
@@ -277,3 +285,27 @@ def test_a_saved_library_may_only_use_clips_inside_its_folder(tmp_path):
         (folder / "library.json").write_text(json.dumps({**doc, key: value}))
         with pytest.raises(LibraryError, match=reason):
             Library.load(folder)
+    # Malformed fields are named by their path; these came out as a TypeError, an AttributeError, a broadcast
+    # error or a RecursionError (a traceback from the CLI)
+    first = {**doc["parameters"][0]}
+    example = {**doc["examples"][0]}
+    refine = {**doc["settings"]["refine"], "candidates_per_dimension": 4096, "newton_iterations": 100}  # 7 minutes
+    for change, reason in (
+        ({"parameters": [{**first, "min": "a"}] + doc["parameters"][1:]}, r"parameters\[0\]\.min must be a finite number"),
+        ({"parameters": [{**first, "max": float("inf")}] + doc["parameters"][1:]}, r"parameters\[0\]\.max must be a finite"),
+        ({"parameters": [{**first, "extra": 1}] + doc["parameters"][1:]}, r"parameters\[0\] must have exactly"),
+        ({"settings": "x"}, "settings must be an object"),
+        ({"examples": [{**example, "name": {}}] + doc["examples"][1:]}, r"examples\[0\]\.name must be a non-empty string"),
+        ({"examples": [{**example, "clip": "a\0b"}] + doc["examples"][1:]}, r"examples\[0\]\.clip must be a file name"),
+        ({"examples": [{**example, "keytimes_s": "0.5"}] + doc["examples"][1:]}, r"examples\[0\]\.keytimes_s"),
+        ({"examples": [{**example, "params": {"forward_m": "far"}}] + doc["examples"][1:]}, r"examples\[0\]\.params"),
+        ({"fps": 1e-300}, "fps must be a number of frames per second from 1"),
+        ({"ankle_height": "low"}, "ankle_height must be a finite number"),
+        ({"settings": {**doc["settings"], "refine": refine}}, "candidates_per_dimension"),
+    ):
+        (folder / "library.json").write_text(json.dumps({**doc, **change}))
+        with pytest.raises(LibraryError, match=reason):
+            Library.load(folder)
+    (folder / "library.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(LibraryError, match="nested too deeply"):
+        Library.load(folder)

@@ -352,6 +352,8 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     for route, body in (("walk", {"footsteps": straight_course(3)}), ("step", {"foot": "left"})):
         answer = client.post(f"/v1/libraries/footless/{route}", json=body)
         assert answer.status_code == 422 and "ankle height" in answer.text, (route, answer.text)
+        # as every 422 names it: a list of {footstep, field, message} (it was a bare string)
+        assert [(d["footstep"], d["field"]) for d in answer.json()["detail"]] == [(None, "library")], answer.text
 
     # served under the id it was uploaded as, whatever its library.json says
     one_foot = upload(client, "one-foot", with_doc(lambda d: d.update(

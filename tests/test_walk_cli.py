@@ -106,8 +106,12 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
         assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (name, err)
     course = tmp_path / "ok.json"
     course.write_text(json.dumps({"footsteps": footsteps}))
-    assert stopy("walk", str(course), "-o", out, "--library", "../elsewhere") == 2
-    assert "library id" in capsys.readouterr().err
+    for library in ("../elsewhere", "nl\n"):
+        assert stopy("walk", str(course), "-o", out, "--library", library) == 2
+        assert "library id" in capsys.readouterr().err
+    # an endless file is read no further than the server reads a body (it was read until memory ran out)
+    assert stopy("walk", "/dev/zero", "-o", out) == 2
+    assert "larger than 4000000 bytes" in capsys.readouterr().err
 
 
 def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkeypatch):

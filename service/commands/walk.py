@@ -65,15 +65,19 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".bvh", ".json"):
         print(f"stopy walk: output must end in .bvh or .json, got {out.name!r}", file=sys.stderr)
         return 2
+    # The course is the HTTP walk body: the same model, the same limits (its size too: /dev/zero is no course)
+    settings = Settings()
     try:
-        text = Path(args.course).read_bytes().decode("utf-8-sig")
+        with open(args.course, "rb") as fh:
+            data = fh.read(settings.max_body_bytes + 1)
+        if len(data) > settings.max_body_bytes:
+            raise ValueError(f"larger than {settings.max_body_bytes} bytes (the limit set by STOPY_MAX_BODY_BYTES)")
+        text = data.decode("utf-8-sig")
         json.loads(text)  # a file that is no JSON (or nested or sized past any course) cannot be read
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:  # ValueError: bad JSON too
         reason = error.strerror if isinstance(error, OSError) and error.strerror else error
         print(f"stopy walk: cannot read course {args.course}: {reason}", file=sys.stderr)
         return 2
-    # The course is the HTTP walk body: the same model, the same limits
-    settings = Settings()
     try:
         course = WalkRequest.model_validate_json(text)
     except ValidationError as error:
