@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import hmac
 import threading
+from collections.abc import Callable, Coroutine
 from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Path, Request
+from fastapi import Depends, HTTPException, Path, Request, Response
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.registry import Registry
@@ -52,6 +54,22 @@ def require_api_key(
         raise HTTPException(401, "missing 'Authorization: Bearer <key>' header", headers={"WWW-Authenticate": "Bearer"})
     if not hmac.compare_digest(credentials.credentials.encode(), settings.api_key.encode()):
         raise HTTPException(403, "wrong API key")
+
+
+class KeyFirstRoute(APIRoute):
+    """A route whose POST checks the API key before its body is read: FastAPI reads a form body before it
+    solves the route's dependencies, so an upload without the key was taken in whole (60 MB, say) before the
+    401, and a malformed one got the parser's error instead."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def key_first(request: Request) -> Response:
+            if request.method == "POST":
+                require_api_key(await _bearer(request), get_settings(request))
+            return await handler(request)
+
+        return key_first
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]

@@ -85,9 +85,12 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(HTTPException)
     async def _http(request: Request, error: HTTPException) -> ORJSONResponse:
-        if error.status_code == 400 and error.detail == BODY_PARSE_ERROR:  # e.g. bytes that are not UTF-8
+        if error.status_code == 400:  # a body FastAPI cannot decode (bytes that are not UTF-8), a broken multipart form
             cause = error.__cause__
-            message = f"the body could not be read: {type(cause).__name__}: {cause}" if cause else BODY_PARSE_ERROR
+            if error.detail != BODY_PARSE_ERROR:  # the form parser's own words: too many files, a part too large
+                message = f"the body could not be read: {error.detail}"
+            else:
+                message = f"the body could not be read: {type(cause).__name__}: {cause}" if cause else BODY_PARSE_ERROR
             item = {"footstep": None, "field": "body", "message": message, "loc": ["body"], "msg": message,
                     "type": "body_unreadable"}
             return ORJSONResponse({"detail": [item]}, status_code=422)

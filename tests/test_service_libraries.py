@@ -381,3 +381,47 @@ def test_a_step_beyond_reach_in_a_parameter_the_library_holds_fixed_names_that_p
         assert response.status_code == 422, response.text
         item = response.json()["detail"][0]
         assert item["field"] == f"params.{name}" and item["footstep"] is None, item
+
+
+def test_a_broken_multipart_upload_is_a_422_naming_the_body_and_the_key_comes_first(fresh):
+    # The form parser's errors were 400s with a bare string, and came before the key was looked at.
+    client, settings = fresh
+    many = [("files", (f"f{i}.bvh", b"x")) for i in range(1001)]
+    for kwargs, needle in ((dict(files=many, data={"id": "many"}), "Too many files"),
+                           (dict(files=[("files", ("a.bvh", b"x"))], data={"id": "big", "mapping": "x" * 1_100_000}),
+                            "Part exceeded maximum size"),
+                           (dict(content=b"--x\r\n", headers={"content-type": "multipart/form-data"}), "boundary")):
+        headers = {**AUTH, **kwargs.pop("headers", {})}
+        response = client.post("/v1/libraries", headers=headers, **kwargs)
+        assert response.status_code == 422, response.text
+        assert [(d["footstep"], d["field"]) for d in response.json()["detail"]] == [(None, "body")]
+        assert needle in response.json()["detail"][0]["message"]
+        without_key = client.post("/v1/libraries", headers={k: v for k, v in headers.items() if k != "Authorization"}, **kwargs)
+        assert without_key.status_code == 401, without_key.text
+    assert visible_entries(settings.library_dir) == []
+
+
+def test_an_upload_without_the_key_is_refused_before_its_body_is_read(fresh):
+    import asyncio
+
+    client, _ = fresh
+    reads = []
+
+    async def receive():
+        reads.append(1)
+        return {"type": "http.request", "body": b"x" * 65536, "more_body": True}
+
+    sent = []
+
+    async def send(message):
+        sent.append(message)
+
+    for headers in ([], [(b"authorization", b"Bearer wrong")]):
+        scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST", "scheme": "http",
+                 "path": "/v1/libraries", "raw_path": b"/v1/libraries", "query_string": b"", "root_path": "",
+                 "headers": [(b"content-type", b"multipart/form-data; boundary=x"), (b"host", b"test")] + headers,
+                 "client": ("127.0.0.1", 1), "server": ("test", 80)}
+        sent.clear()
+        asyncio.run(client.app(scope, receive, send))
+        assert sent[0]["status"] == (401 if not headers else 403)
+    assert reads == []  # not one chunk of the (endless) body was taken in
