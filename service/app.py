@@ -50,6 +50,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     app.state.registry = registry
     # More threads than cores only adds GIL contention and per-thread memory arenas to CPU-bound synthesis.
     app.state.synthesis_slots = threading.BoundedSemaphore(settings.max_parallel_synthesis or os.cpu_count() or 2)
+    app.state.live_sessions = 0  # open live walks (counted on the event loop)
     install_error_handlers(app)
     for name in ROUTER_MODULES:
         app.include_router(importlib.import_module(f"service.routers.{name}").router)

@@ -29,6 +29,9 @@ class Settings(BaseSettings):
     max_frames: int = Field(
         60_000, ge=2, description="Most frames in one walk (bounds the answer: about 100 MB of JSON at 25 joints)."
     )
+    max_live_sessions: int = Field(
+        16, ge=1, description="Live (WebSocket) walks open at once: each holds its frames, up to max_frames (~46 MB)."
+    )
     max_parallel_synthesis: int = Field(
         0, ge=0, description="Walks/steps synthesised at once (CPU-bound under the GIL); 0 = one per CPU core."
     )

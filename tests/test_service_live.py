@@ -118,3 +118,25 @@ def test_a_live_walk_keeps_the_servers_limits(tmp_path, default_library):
         assert error["type"] == "error" and error["detail"][0]["field"] == "fps", error
         ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
         assert ws.receive_json()["type"] == "header"
+
+
+def test_live_walks_open_at_once_are_capped_and_a_closed_one_frees_its_place(tmp_path, default_library):
+    # Each open live walk holds its frames (up to STOPY_MAX_FRAMES, ~46 MB): 12 of them took 550 MB, and
+    # nothing bounded how many a client could open.
+    from fastapi.testclient import TestClient
+
+    course = straight_course(4)
+    settings = make_settings(tmp_path, max_live_sessions=2)
+    with TestClient(make_app(settings, default_library)) as test_client:
+        with test_client.websocket_connect(LIVE) as first, test_client.websocket_connect(LIVE) as second:
+            for ws in (first, second):
+                ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
+                assert ws.receive_json()["type"] == "header"
+            with test_client.websocket_connect(LIVE) as third:
+                error = third.receive_json()
+                assert error["type"] == "error" and "STOPY_MAX_LIVE_SESSIONS" in error["detail"], error
+                with pytest.raises(WebSocketDisconnect) as closed:
+                    third.receive_json()
+                assert closed.value.code == 1013
+        header, steps, end = live_walk(test_client, course, fps=30)  # both closed: places again
+        assert header["type"] == "header" and end["type"] == "end" and len(steps) == len(course) - 1

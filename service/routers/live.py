@@ -96,13 +96,28 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
 async def live(websocket: WebSocket, id: str) -> None:
     registry = websocket.app.state.registry
     settings: Settings = websocket.app.state.settings
-    slots = websocket.app.state.synthesis_slots
     library = registry.get(id)
     await websocket.accept()
     if library is None:
         await websocket.send_text(_error(f"library {id!r} not found; known: {sorted(registry.ids())}"))
         await websocket.close(code=1008, reason="unknown library")
         return
+    state = websocket.app.state
+    if state.live_sessions >= settings.max_live_sessions:  # each open walk holds its frames
+        await websocket.send_text(_error(f"{state.live_sessions} live walks are open, the most this server holds "
+                                         f"(STOPY_MAX_LIVE_SESSIONS): try again later"))
+        await websocket.close(code=1013, reason="too many live walks")
+        return
+    state.live_sessions += 1
+    try:
+        await _live_walk(websocket, id, library, settings)
+    finally:
+        state.live_sessions -= 1
+
+
+async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Settings) -> None:
+    """The messages of one live walk, until it ends or the client goes."""
+    slots = websocket.app.state.synthesis_slots
     engine_errors = engine_error_types()
     session: LiveWalk | None = None
     try:
