@@ -70,6 +70,7 @@ LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it 
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
+CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
@@ -962,8 +963,11 @@ class WalkSynthesizer:
             if self.terrain is None:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, batch, sidx,
-                                                               bounds[:-1])
+                    # the clearance grows in after toe-off and is let go by the time the landing is half in (the
+                    # smoothing then ends inside the step: no drop at heel strike)
+                    clear = np.where(swing_f, smoothstep((local - k1[sidx]) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
+                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
+                                                               batch, sidx, bounds)
             else:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
@@ -1014,19 +1018,21 @@ class WalkSynthesizer:
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
-    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, batch, sidx, starts) -> np.ndarray:
+    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, sidx, bounds) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
         each step's first frame, `starts`). The lock lets go of it after toe-off, and the body coming down for the
         other leg's reach took it down too, into the ground; a first step up, carried over from its level twin,
         sank its rolling-off foot toward where the rising step's own take-off is. The floor holds through the
         flight too, where neither lock holds: a step far beyond the library's (the body far down) took the free
-        foot 8 cm into the floor there."""
+        foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps SWING_CLEARANCE_M over
+        the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height."""
         lift = np.zeros((len(flying), 3))
         rows = np.flatnonzero(flying)
         if not len(rows):
             return lift
         leg = self.legs[foot]
+        starts = bounds[:-1]
         at = np.concatenate([starts, rows])
         pos, r = self._aimed_foot(target, fk, leg, at)
         lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[at, leg.toe])[..., 1].min(axis=-1)
@@ -1035,7 +1041,11 @@ class WalkSynthesizer:
         levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
                            for s, f in zip(batch.stances, batch.landings)])
         floor = np.minimum(levels.min(axis=1), lowest[:len(starts)])[sidx[rows]]
-        lift[rows, 1] = np.maximum(floor - lowest[len(starts):], 0.0)
+        below = floor - lowest[len(starts):]
+        required = np.zeros(len(flying))
+        required[rows] = np.maximum(below + SWING_CLEARANCE_M * clear[rows], 0.0) * (clear[rows] > 0.0)
+        half = max(int(round(0.04 * self.fps)), 1)
+        lift[rows, 1] = np.maximum(np.maximum(below, 0.0), smooth_lift_segments(required, bounds, half)[rows])
         return lift
 
     def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:
