@@ -971,14 +971,17 @@ class WalkSynthesizer:
             else:
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
-                    free = np.where(swing_f, roll_in * (1.0 - w_on), 0.0)
+                    # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands; the first
+                    # step's foot stands on no footprint (where its blend starts it: on a slope down, in the ground
+                    # behind the first footprint), so it is lifted onto the terrain from the walk's first frame
+                    from_nowhere = np.array([f.index < 2 for f in batch.landings])[sidx]
+                    free = np.where(swing_f, np.where(from_nowhere, 1.0, roll_in) * (1.0 - w_on), 0.0)
                     after_toe_off = swing_f & (local > k1[sidx])
                     advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1[sidx],
                                                  k3[sidx], landing_goal[foot], sidx)
                     landed = (landing_goal[foot], land_end_rot[foot][sidx], raw_rot[ends, self.legs[foot].toe][sidx])
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                            advance, bounds[sidx], local < k1[sidx], landed,
+                                            advance, bounds[sidx], (local < k1[sidx]) & ~from_nowhere, landed,
                                             smoothstep(w_on / LANDED_DEPTH_FROM))
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)

@@ -536,6 +536,31 @@ def test_a_walk_that_starts_by_stepping_up_starts_on_the_ground(library, ground)
         assert (ground_at.height_at(sole) - sole[..., 1]).max() <= 0.002, leg.foot
 
 
+@pytest.mark.parametrize("grade", [0.10, 0.25])
+def test_a_walk_that_starts_downhill_starts_with_its_trailing_foot_out_of_the_slope(library, grade):
+    # The first step's trailing foot stands on no footprint: its blend starts it one step behind, where a slope
+    # down is higher. The depth it stood in was left to it until toe-off, as on a footprint: 52 mm into a 10 %
+    # slope, 132 mm into a 25 % one, for the first 9 frames.
+    from engine.terrain import Terrain
+    from engine.walk import sole_points
+
+    zs, xs = np.arange(-1.5, 5.52, 0.02), np.arange(-1.0, 1.02, 0.02)
+    heights = -grade * np.repeat(zs[:, None], len(xs), axis=1)
+    terrain = {"heightfield": {"origin": [-1.0, -1.5], "cell_m": 0.02, "heights": heights.tolist()}}
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, 0.65 * i],
+              "yaw_deg": 0.0} for i in range(6)]
+    ground, legs = Terrain.from_spec(terrain), library_legs(library)
+    for fps in (60, 120):
+        walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
+        grot, gpos = walk.motion.global_transforms()
+        for leg in legs.values():
+            sole = gpos[:, None, leg.ankle] + sole_points(leg, library.skeleton, grot[:, leg.ankle], walk.motion.rotations[:, leg.toe])
+            depth = float((ground.height_at(sole) - sole[..., 1]).max())
+            assert depth <= 0.001, f"{fps} fps: the {leg.foot} foot {depth * 1000:.1f} mm into the slope"
+        assert walk.metrics["terrain_penetration_max_m"] <= 0.001
+        assert walk.motion.turn_speeds().max() < 600.0
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
