@@ -974,14 +974,14 @@ class WalkSynthesizer:
                     # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands; the first
                     # step's foot stands on no footprint (where its blend starts it: on a slope down, in the ground
                     # behind the first footprint), so it is lifted onto the terrain from the walk's first frame
-                    from_nowhere = np.array([f.index < 2 for f in batch.landings])[sidx]
-                    free = np.where(swing_f, np.where(from_nowhere, 1.0, roll_in) * (1.0 - w_on), 0.0)
+                    none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
+                    free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
                     after_toe_off = swing_f & (local > k1[sidx])
                     advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1[sidx],
                                                  k3[sidx], landing_goal[foot], sidx)
                     landed = (landing_goal[foot], land_end_rot[foot][sidx], raw_rot[ends, self.legs[foot].toe][sidx])
                     lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                            advance, bounds[sidx], (local < k1[sidx]) & ~from_nowhere, landed,
+                                            advance, bounds[sidx], (local < k1[sidx]) & ~none_behind, landed,
                                             smoothstep(w_on / LANDED_DEPTH_FROM))
                     targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
@@ -1024,9 +1024,10 @@ class WalkSynthesizer:
     def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, sidx, bounds) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
-        each step's first frame, `starts`). The lock lets go of it after toe-off, and the body coming down for the
-        other leg's reach took it down too, into the ground; a first step up, carried over from its level twin,
-        sank its rolling-off foot toward where the rising step's own take-off is. The floor holds through the
+        each step's first frame; `bounds` (S + 1,): the steps' first frames, then the batch's end). The lock lets
+        go of it after toe-off, and the body coming down for the other leg's reach took it down too, into the
+        ground; a first step up, carried over from its level twin, sank its rolling-off foot toward where the
+        rising step's own take-off is. The floor holds through the
         flight too, where neither lock holds: a step far beyond the library's (the body far down) took the free
         foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps SWING_CLEARANCE_M over
         the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height."""

@@ -12,7 +12,7 @@ from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.registry import Registry
-from service.settings import LIBRARY_ID_PATTERN, Settings
+from service.settings import Settings
 
 _bearer = HTTPBearer(auto_error=False, description="The key set in STOPY_API_KEY.")
 

@@ -106,8 +106,8 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
         assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (name, err)
     course = tmp_path / "ok.json"
     course.write_text(json.dumps({"footsteps": footsteps}))
-    for library in ("../elsewhere", "nl\n"):
-        assert stopy("walk", str(course), "-o", out, "--library", library) == 2
+    for library_id in ("../elsewhere", "nl\n"):
+        assert stopy("walk", str(course), "-o", out, "--library", library_id) == 2
         assert "library id" in capsys.readouterr().err
     # an endless file is read no further than the server reads a body (it was read until memory ran out)
     assert stopy("walk", "/dev/zero", "-o", out) == 2

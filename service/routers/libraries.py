@@ -14,10 +14,11 @@ from engine.bvh import bvh_text
 from engine.capture import MAX_SMOOTH_HZ, MIN_SMOOTH_HZ, SMOOTH_HZ, smooth_hz_problem
 from engine.importer import import_capture
 from service import payloads
-from service.deps import LIBRARY_ID_PATTERN, KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
+from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
+from service.settings import LIBRARY_ID_PATTERN
 from service.routers.common import error_responses, invalid
 
 router = APIRouter(prefix="/v1/libraries", tags=["libraries"], route_class=KeyFirstRoute)  # the import: key, then body
