@@ -259,7 +259,10 @@ class Registry:
             os.rename(folder, trash)
         except FileNotFoundError:  # deleted by another process meanwhile
             return
-        shutil.rmtree(trash, ignore_errors=True)
+        if trash.is_symlink():  # a library linked in from elsewhere: the link goes, what it points at stays
+            trash.unlink()
+        else:
+            shutil.rmtree(trash, ignore_errors=True)
 
     @staticmethod
     def discard_staged(staged: Path) -> None:

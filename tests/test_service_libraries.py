@@ -425,3 +425,22 @@ def test_an_upload_without_the_key_is_refused_before_its_body_is_read(fresh):
         asyncio.run(client.app(scope, receive, send))
         assert sent[0]["status"] == (401 if not headers else 403)
     assert reads == []  # not one chunk of the (endless) body was taken in
+
+
+def test_deleting_a_library_linked_into_the_library_dir_removes_the_link_and_leaves_its_target(tmp_path, default_library,
+                                                                                             saved_library_files):
+    # The folder was renamed to a hidden trash name and then not removed (rmtree refuses a symlink): a
+    # '.tmp-...' link stayed behind in the library dir.
+    from fastapi.testclient import TestClient
+
+    target = tmp_path / "elsewhere" / "linked"
+    write_folder(target, saved_library_files)
+    settings = make_settings(tmp_path)
+    settings.library_dir.mkdir(parents=True)
+    (settings.library_dir / "linked").symlink_to(target, target_is_directory=True)
+    with TestClient(make_app(settings, default_library)) as client:
+        assert client.get("/v1/libraries/linked").status_code == 200
+        assert client.delete("/v1/libraries/linked", headers=AUTH).status_code == 204
+        assert client.get("/v1/libraries/linked").status_code == 404
+    assert [p.name for p in settings.library_dir.iterdir()] == []
+    assert sorted(p.name for p in target.iterdir()) == sorted({Path(name).parts[0] for name, _ in saved_library_files})
