@@ -423,13 +423,15 @@ class Library:
         folder = Path(folder)
         path = folder / LIBRARY_FILE
         try:
-            doc = json.loads(path.read_text())
+            doc = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise LibraryError(f"{folder} holds no {LIBRARY_FILE}") from None
         except json.JSONDecodeError as e:
             raise LibraryError(f"{path}: not valid JSON ({e})") from None
         except RecursionError:
             raise LibraryError(f"{path}: nested too deeply to be a library") from None
+        except UnicodeDecodeError as e:
+            raise LibraryError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
         if not isinstance(doc, dict) or doc.get("format", FORMAT) != FORMAT:
             found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
             raise LibraryError(f"{path}: not a library of format {FORMAT!r} (found {found!r})")
@@ -448,7 +450,7 @@ class Library:
                     raise LibraryError(f"example {entry['name']} lacks parameters {missing}")
                 examples.append(Example(entry["name"], entry["foot"], np.array([float(entry["params"][n]) for n in names]),
                                         np.asarray(entry["keytimes_s"], dtype=float), motion))
-            settings = doc.get("settings", {})
+            settings = doc.get("settings") or {}  # null: none
         except (KeyError, TypeError) as e:
             raise LibraryError(f"{path}: missing or malformed field {e}") from None
         if not examples:
@@ -479,7 +481,13 @@ class Library:
 
 # ---------------------------------------------------------------------------------------------- helpers
 def _is_real(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+    """A finite number (an integer too large for a float is none)."""
+    if not isinstance(v, numbers.Real) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 def _document_problem(doc: dict) -> str | None:
@@ -490,7 +498,7 @@ def _document_problem(doc: dict) -> str | None:
 
     parameters, examples = doc.get("parameters"), doc.get("examples")
     if not isinstance(parameters, list) or not parameters:
-        return f"parameters must be a non-empty list, got {kind(parameters)}"
+        return f"parameters must be a non-empty list, got {'an empty list' if parameters == [] else kind(parameters)}"
     for i, p in enumerate(parameters):
         if not isinstance(p, dict):
             return f"parameters[{i}] must be an object, got {kind(p)}"
@@ -503,7 +511,8 @@ def _document_problem(doc: dict) -> str | None:
             if not _is_real(p[key]):
                 return f"parameters[{i}].{key} must be a finite number, got {kind(p[key])}"
     if not isinstance(examples, list) or not examples:
-        return f"examples must be a non-empty list, got {kind(examples)}"
+        return f"examples must be a non-empty list, got {'an empty list' if examples == [] else kind(examples)}"
+    names = [p["name"] for p in parameters]
     for i, e in enumerate(examples):
         if not isinstance(e, dict):
             return f"examples[{i}] must be an object, got {kind(e)}"
@@ -512,11 +521,17 @@ def _document_problem(doc: dict) -> str | None:
                 what = "a file name inside the library folder" if key == "clip" else "a non-empty string"
                 return f"examples[{i}].{key} must be {what}, got {kind(e.get(key))}"
         params = e.get("params")
-        if not isinstance(params, dict) or not all(isinstance(k, str) and _is_real(v) for k, v in params.items()):
-            return f"examples[{i}].params must be an object of parameter name -> finite number, got {kind(params)}"
+        if not isinstance(params, dict):
+            return f"examples[{i}].params must be an object of parameter name -> number, got {kind(params)}"
+        for name in names:  # the library's parameters (other keys are notes, and are left alone)
+            if name in params and not _is_real(params[name]):
+                return f"examples[{i}].params.{name} must be a finite number, got {kind(params[name])}"
         keys = e.get("keytimes_s")
-        if not isinstance(keys, list) or not all(_is_real(k) for k in keys):
+        if not isinstance(keys, list):
             return f"examples[{i}].keytimes_s must be a list of finite numbers (seconds), got {kind(keys)}"
+        for k, key in enumerate(keys):
+            if not _is_real(key):
+                return f"examples[{i}].keytimes_s[{k}] must be a finite number (seconds), got {kind(key)}"
     for key, wanted in (("settings", dict), ("rig", dict), ("title", str), ("id", str)):
         if doc.get(key) is not None and not isinstance(doc[key], wanted):
             return f"{key} must be {'an object' if wanted is dict else 'a string'}, got {kind(doc[key])}"

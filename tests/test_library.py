@@ -298,10 +298,16 @@ def test_a_saved_library_may_only_use_clips_inside_its_folder(tmp_path):
         ({"examples": [{**example, "name": {}}] + doc["examples"][1:]}, r"examples\[0\]\.name must be a non-empty string"),
         ({"examples": [{**example, "clip": "a\0b"}] + doc["examples"][1:]}, r"examples\[0\]\.clip must be a file name"),
         ({"examples": [{**example, "keytimes_s": "0.5"}] + doc["examples"][1:]}, r"examples\[0\]\.keytimes_s"),
-        ({"examples": [{**example, "params": {"forward_m": "far"}}] + doc["examples"][1:]}, r"examples\[0\]\.params"),
+        ({"examples": [{**example, "params": {**example["params"], first["name"]: "far"}}] + doc["examples"][1:]},
+         r"examples\[0\]\.params\."),
         ({"fps": 1e-300}, "fps must be a number of frames per second from 1"),
         ({"ankle_height": "low"}, "ankle_height must be a finite number"),
         ({"settings": {**doc["settings"], "refine": refine}}, "candidates_per_dimension"),
+        ({"fps": 10**400}, "fps must be a finite number"),  # an integer no float holds (it raised OverflowError)
+        ({"examples": [{**example, "keytimes_s": [0.0, False, 0.5]}] + doc["examples"][1:]}, r"keytimes_s\[1\] must be"),
+        ({"examples": [{**example, "params": {**example["params"], first["name"]: None}}] + doc["examples"][1:]},
+         rf"examples\[0\]\.params\.{first['name']} must be a finite number"),
+        ({"parameters": []}, "parameters must be a non-empty list, got an empty list"),
     ):
         (folder / "library.json").write_text(json.dumps({**doc, **change}))
         with pytest.raises(LibraryError, match=reason):
@@ -309,3 +315,10 @@ def test_a_saved_library_may_only_use_clips_inside_its_folder(tmp_path):
     (folder / "library.json").write_text("[" * 100_000 + "]" * 100_000)
     with pytest.raises(LibraryError, match="nested too deeply"):
         Library.load(folder)
+    (folder / "library.json").write_bytes(b'{"format": "\xff"}')
+    with pytest.raises(LibraryError, match="not UTF-8 text"):
+        Library.load(folder)
+    # odd but valid: no settings (null), notes beside the parameters in an example's params
+    noted = [{**e, "params": {**e["params"], "source": "take 3"}} for e in doc["examples"]]
+    (folder / "library.json").write_text(json.dumps({**doc, "settings": None, "examples": noted}))
+    assert len(Library.load(folder).examples) >= len(doc["examples"])

@@ -122,7 +122,7 @@ def test_a_live_walk_keeps_the_servers_limits(tmp_path, default_library):
 
 def test_live_walks_open_at_once_are_capped_and_a_closed_one_frees_its_place(tmp_path, default_library):
     # Each open live walk holds its frames (up to STOPY_MAX_FRAMES, ~46 MB): 12 of them took 550 MB, and
-    # nothing bounded how many a client could open.
+    # nothing bounded how many a client could open. A connection that has not started a walk holds none.
     from fastapi.testclient import TestClient
 
     course = straight_course(4)
@@ -133,6 +133,7 @@ def test_live_walks_open_at_once_are_capped_and_a_closed_one_frees_its_place(tmp
                 ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
                 assert ws.receive_json()["type"] == "header"
             with test_client.websocket_connect(LIVE) as third:
+                third.send_json({"type": "start", "footsteps": course[:2], "fps": 30})  # counted from its start
                 error = third.receive_json()
                 assert error["type"] == "error" and "STOPY_MAX_LIVE_SESSIONS" in error["detail"], error
                 with pytest.raises(WebSocketDisconnect) as closed:
@@ -140,3 +141,19 @@ def test_live_walks_open_at_once_are_capped_and_a_closed_one_frees_its_place(tmp
                 assert closed.value.code == 1013
         header, steps, end = live_walk(test_client, course, fps=30)  # both closed: places again
         assert header["type"] == "header" and end["type"] == "end" and len(steps) == len(course) - 1
+
+
+def test_a_reply_the_client_does_not_take_lets_the_walk_go(monkeypatch):
+    # A client that sends footsteps and never reads the replies kept its place for as long as it stayed
+    # connected: the server waited on a full socket, so no ping timeout ever fired.
+    import asyncio
+
+    from service.routers import live
+
+    class Unread:
+        async def send_text(self, text):
+            await asyncio.sleep(3600)  # the socket's buffer is full: the send never completes
+
+    monkeypatch.setattr(live, "SEND_TIMEOUT_S", 0.05)
+    with pytest.raises(live._Stalled):
+        asyncio.run(live._send(Unread(), "{}"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 import orjson
@@ -103,21 +104,41 @@ async def live(websocket: WebSocket, id: str) -> None:
         await websocket.close(code=1008, reason="unknown library")
         return
     state = websocket.app.state
-    if state.live_sessions >= settings.max_live_sessions:  # each open walk holds its frames
+    try:
+        await _live_walk(websocket, id, library, settings)
+    except _TooMany:
         await websocket.send_text(_error(f"{state.live_sessions} live walks are open, the most this server holds "
                                          f"(STOPY_MAX_LIVE_SESSIONS): try again later"))
         await websocket.close(code=1013, reason="too many live walks")
-        return
-    state.live_sessions += 1
-    try:
-        await _live_walk(websocket, id, library, settings)
+    except _Stalled:  # the client stopped reading its replies: its place goes to another (the app returning closes)
+        pass
     finally:
-        state.live_sessions -= 1
+        if getattr(websocket.state, "live_counted", False):  # counted from its start: then it holds its frames
+            state.live_sessions -= 1
+
+
+class _TooMany(Exception):
+    """A start beyond STOPY_MAX_LIVE_SESSIONS."""
+
+
+class _Stalled(Exception):
+    """A reply not taken by the client within SEND_TIMEOUT_S."""
+
+
+SEND_TIMEOUT_S = 10.0  # a client that leaves its replies unread this long is let go (it would hold its place forever)
+
+
+async def _send(websocket: WebSocket, text: str) -> None:
+    try:
+        await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
+    except asyncio.TimeoutError:
+        raise _Stalled from None
 
 
 async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Settings) -> None:
     """The messages of one live walk, until it ends or the client goes."""
-    slots = websocket.app.state.synthesis_slots
+    state = websocket.app.state
+    slots = state.synthesis_slots
     engine_errors = engine_error_types()
     session: LiveWalk | None = None
     try:
@@ -130,7 +151,7 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                 text = (message.get("bytes") or b"").decode("utf-8", errors="replace")
             parsed = parse_message(text, session.footstep_count if session else None)
             if isinstance(parsed, str):
-                await websocket.send_text(parsed)
+                await _send(websocket, parsed)
                 continue
             kind, body = parsed
             try:
@@ -138,25 +159,30 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
+                    if not getattr(websocket.state, "live_counted", False):
+                        if state.live_sessions >= settings.max_live_sessions:
+                            raise _TooMany
+                        state.live_sessions += 1
+                        websocket.state.live_counted = True
                     session = await run_in_threadpool(_in_slot, slots, LiveWalk, library, body, settings.max_frames)
                     header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
                               "fps": float(body.fps)}
-                    await websocket.send_text(dumps(header).decode())
+                    await _send(websocket, dumps(header).decode())
                     for chunk in session.first_steps:
-                        await websocket.send_text(dumps(step_message(chunk)).decode())
+                        await _send(websocket, dumps(step_message(chunk)).decode())
                 elif session is None:
-                    await websocket.send_text(_error("send a 'start' message with the first two footsteps first"))
+                    await _send(websocket, _error("send a 'start' message with the first two footsteps first"))
                 elif kind == "footstep":
                     if session.footstep_count >= settings.max_footsteps:
                         raise WalkError([{"footstep": session.footstep_count, "field": "footstep",
                                           "message": f"at most {settings.max_footsteps} footsteps per walk"}])
                     step = await run_in_threadpool(_in_slot, slots, session.add, body.footstep.model_dump())
-                    await websocket.send_text(dumps(step).decode())
+                    await _send(websocket, dumps(step).decode())
                 else:
-                    await websocket.send_text(dumps(await run_in_threadpool(_in_slot, slots, session.end)).decode())
+                    await _send(websocket, dumps(await run_in_threadpool(_in_slot, slots, session.end)).decode())
                     await websocket.close(code=1000)
                     return
             except engine_errors as error:
-                await websocket.send_text(_error(engine_error_detail(error)))
+                await _send(websocket, _error(engine_error_detail(error)))
     except WebSocketDisconnect:
         return
