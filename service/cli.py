@@ -27,8 +27,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from pydantic import ValidationError
+
     args = build_parser().parse_args(argv)
-    return int(args.run(args) or 0)
+    try:
+        return int(args.run(args) or 0)
+    except ValidationError as error:
+        if error.title != "Settings":  # a command's own input is reported by the command
+            raise
+        for item in error.errors():  # a STOPY_* variable the server would refuse too
+            name = "STOPY_" + "_".join(str(part) for part in item["loc"]).upper()
+            print(f"stopy {args.command}: {name}: {item['msg']}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

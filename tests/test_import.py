@@ -429,6 +429,10 @@ def test_a_library_folder_written_without_replace_never_replaces_one_that_appear
     assert [p.name for p in target.parent.iterdir()] == ["racex"]  # the staged folder is gone
     write_folder(tmp_path / "libs" / "fresh", lambda folder: (folder / "library.json").write_text("new"), replace=False)
     assert (tmp_path / "libs" / "fresh" / "library.json").read_text() == "new"
+    # replacing a plain file in the way left it behind as '.afile.old.<pid>'
+    (tmp_path / "libs" / "afile").write_text("not a library")
+    write_folder(tmp_path / "libs" / "afile", lambda folder: (folder / "library.json").write_text("new"))
+    assert sorted(p.name for p in (tmp_path / "libs").iterdir()) == ["afile", "fresh", "racex"]
 
 
 def test_renamed_rig_imports_the_same_steps(cmu_files):

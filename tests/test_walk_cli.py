@@ -114,6 +114,14 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
     assert "larger than 4000000 bytes" in capsys.readouterr().err
 
 
+def test_a_setting_the_server_would_refuse_is_one_line_naming_it(stopy, tmp_path, capsys, monkeypatch):
+    # It was a pydantic traceback.
+    monkeypatch.setenv("STOPY_MAX_BODY_BYTES", "10")
+    assert stopy("walk", str(EXAMPLES / "straight.json"), "-o", str(tmp_path / "o.json")) == 2
+    err = capsys.readouterr().err
+    assert "STOPY_MAX_BODY_BYTES" in err and "1024" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
 def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkeypatch):
     course = tmp_path / "straight.json"
     course.write_text(json.dumps(load_course("straight")))  # 12 footsteps, about 380 frames at 60 fps

@@ -62,7 +62,9 @@ def write_folder(target: str | os.PathLike, fill: Callable[[Path], None], replac
             old = target.with_name(f".{target.name[:40]}.old.{os.getpid()}")
             os.rename(target, old)
         os.rename(staged, target)
-        if old is not None:
+        if old is not None and (old.is_symlink() or not old.is_dir()):  # a file (or a link) was in the way
+            old.unlink()
+        elif old is not None:
             shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(staged, ignore_errors=True)
