@@ -141,6 +141,15 @@ def test_live_walks_open_at_once_are_capped_and_a_closed_one_frees_its_place(tmp
                 assert closed.value.code == 1013
         header, steps, end = live_walk(test_client, course, fps=30)  # both closed: places again
         assert header["type"] == "header" and end["type"] == "end" and len(steps) == len(course) - 1
+        # a start the engine refuses (feet that do not alternate) holds no place
+        same_foot = [course[0], {**course[1], "foot": course[0]["foot"]}]
+        with test_client.websocket_connect(LIVE) as refused:
+            refused.send_json({"type": "start", "footsteps": same_foot, "fps": 30})
+            assert refused.receive_json()["type"] == "error"
+            with test_client.websocket_connect(LIVE) as first, test_client.websocket_connect(LIVE) as second:
+                for ws in (first, second):
+                    ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
+                    assert ws.receive_json()["type"] == "header"
 
 
 def test_a_reply_the_client_does_not_take_lets_the_walk_go(monkeypatch):

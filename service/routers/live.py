@@ -104,8 +104,9 @@ async def live(websocket: WebSocket, id: str) -> None:
         await websocket.close(code=1008, reason="unknown library")
         return
     state = websocket.app.state
+    place = _Place(state, settings.max_live_sessions)
     try:
-        await _live_walk(websocket, id, library, settings)
+        await _live_walk(websocket, id, library, settings, place)
     except _TooMany:
         await websocket.send_text(_error(f"{state.live_sessions} live walks are open, the most this server holds "
                                          f"(STOPY_MAX_LIVE_SESSIONS): try again later"))
@@ -113,8 +114,27 @@ async def live(websocket: WebSocket, id: str) -> None:
     except _Stalled:  # the client stopped reading its replies: its place goes to another (the app returning closes)
         pass
     finally:
-        if getattr(websocket.state, "live_counted", False):  # counted from its start: then it holds its frames
-            state.live_sessions -= 1
+        place.release()
+
+
+class _Place:
+    """A live walk's place among the STOPY_MAX_LIVE_SESSIONS open at once (app.state.live_sessions, counted on
+    the event loop): taken by its first start, for as long as the connection stays."""
+
+    def __init__(self, state, limit: int) -> None:
+        self.state, self.limit, self.held = state, limit, False
+
+    def take(self) -> None:
+        if not self.held:
+            if self.state.live_sessions >= self.limit:
+                raise _TooMany
+            self.state.live_sessions += 1
+            self.held = True
+
+    def release(self) -> None:
+        if self.held:
+            self.state.live_sessions -= 1
+            self.held = False
 
 
 class _TooMany(Exception):
@@ -135,10 +155,9 @@ async def _send(websocket: WebSocket, text: str) -> None:
         raise _Stalled from None
 
 
-async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Settings) -> None:
+async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Settings, place: _Place) -> None:
     """The messages of one live walk, until it ends or the client goes."""
-    state = websocket.app.state
-    slots = state.synthesis_slots
+    slots = websocket.app.state.synthesis_slots
     engine_errors = engine_error_types()
     session: LiveWalk | None = None
     try:
@@ -159,12 +178,14 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
-                    if not getattr(websocket.state, "live_counted", False):
-                        if state.live_sessions >= settings.max_live_sessions:
-                            raise _TooMany
-                        state.live_sessions += 1
-                        websocket.state.live_counted = True
-                    session = await run_in_threadpool(_in_slot, slots, LiveWalk, library, body, settings.max_frames)
+                    first = not place.held
+                    place.take()  # before the walk is made: two starts at once cannot both pass the limit
+                    try:
+                        session = await run_in_threadpool(_in_slot, slots, LiveWalk, library, body, settings.max_frames)
+                    except BaseException:
+                        if first:  # a start that failed holds no place
+                            place.release()
+                        raise
                     header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
                               "fps": float(body.fps)}
                     await _send(websocket, dumps(header).decode())
