@@ -19,7 +19,11 @@ from .units import guess_unit
 
 
 class CaptureError(ValueError):
-    """Capture that cannot be imported; the message says why."""
+    """Capture that cannot be imported; the message says why, `field` which input it is about (None: the clips)."""
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
 
 
 # Leg parts and the names conventions give them, best first (compared after dropping side, case, separators).
@@ -58,10 +62,11 @@ def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) 
     mapping = dict(mapping or {})
     unknown = sorted(set(mapping) - set(ROLES))
     if unknown:
-        raise CaptureError(f"mapping has unknown role(s) {unknown}; roles are {list(ROLES)}")
+        raise CaptureError(f"mapping has unknown role(s) {unknown}; roles are {list(ROLES)}", field="mapping")
     for role, joint in mapping.items():
         if not isinstance(joint, str) or joint not in skeleton.names:
-            raise CaptureError(f"mapping gives joint {joint!r} for role {role!r}, but the skeleton has no such joint")
+            raise CaptureError(f"mapping gives joint {joint!r} for role {role!r}, but the skeleton has no such joint",
+                               field="mapping")
     by_compact: dict[str, int] = {}
     for j, n in enumerate(skeleton.names):
         by_compact.setdefault(compact(n), j)

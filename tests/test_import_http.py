@@ -51,19 +51,20 @@ def test_http_import_low_passes_the_capture_unless_told_not_to(fresh, cmu_files)
 
 
 @pytest.mark.parametrize(
-    "names, fields, needle",
+    "names, fields, needle, field",
     [
-        (["131_01.bvh", "131_02.bvh"], {}, "turning on the spot"),
-        (["03_01.bvh"], {}, "no steady walking steps"),
-        (["35_01.bvh"], {"mapping": '{"left_ankle": "NoSuchJoint"}'}, "NoSuchJoint"),
-        (["35_01.bvh", "03_01.bvh"], {}, "another skeleton"),
+        (["131_01.bvh", "131_02.bvh"], {}, "turning on the spot", "files"),
+        (["03_01.bvh"], {}, "no steady walking steps", "files"),
+        (["35_01.bvh"], {"mapping": '{"left_ankle": "NoSuchJoint"}'}, "NoSuchJoint", "mapping"),  # it named files
+        (["35_01.bvh"], {"mapping": '{"nose": "Head"}'}, "unknown role", "mapping"),
+        (["35_01.bvh", "03_01.bvh"], {}, "another skeleton", "files"),
     ],
 )
-def test_http_import_refuses_unusable_capture_with_422(fresh, cmu_files, names, fields, needle):
+def test_http_import_refuses_unusable_capture_with_422(fresh, cmu_files, names, fields, needle, field):
     client, settings = fresh
     r = post_clips(client, "bad", names, **fields)
     assert r.status_code == 422, r.text
-    assert needle in r.text
+    assert needle in r.text and r.json()["detail"][0]["field"] == field, r.text
     assert entries(settings.library_dir) == []
 
 

@@ -120,6 +120,12 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     assert bad_id.status_code == 422 and "id" in bad_id.json()["detail"][0]["field"]
     traversal = upload(client, "ok", [("../../evil.json", b"{}")])
     assert traversal.status_code == 422 and traversal.json()["detail"][0]["field"] == "files[0]"
+    # a file name with a NUL in it (sent as raw bytes: a client library would drop it) named the library
+    body = b"".join(b'--x\r\nContent-Disposition: form-data; name="files"; filename="' + name.encode() + b'"\r\n\r\n' + content + b"\r\n"
+                    for name, content in [*saved_library_files, ("clips/a\0.bvh", b"x")])
+    body += b'--x\r\nContent-Disposition: form-data; name="id"\r\n\r\nok\r\n--x--\r\n'
+    nul = client.post("/v1/libraries", content=body, headers={**AUTH, "content-type": "multipart/form-data; boundary=x"})
+    assert nul.status_code == 422 and nul.json()["detail"][0]["field"] == f"files[{len(saved_library_files)}]", nul.text
     garbage = upload(client, "ok", [("library.json", b"not a library")])
     assert garbage.status_code == 422 and garbage.json()["detail"][0]["field"] == "files"
     mapping = upload(client, "ok", saved_library_files, mapping="[1, 2]")

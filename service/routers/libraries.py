@@ -144,7 +144,7 @@ def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz) 
             smooth_hz=smooth_hz,
         )
     except ValueError as error:  # CaptureError, BVHError, RigError ...: the input is not usable walking capture
-        raise invalid("files", str(error)) from error
+        raise invalid(getattr(error, "field", None) or "files", str(error)) from error
     library.save(staged)
     return summary
 
@@ -154,7 +154,7 @@ MAX_NAME_BYTES = 255  # per path component, as most file systems allow
 
 def _safe_relative(name: str, index: int) -> PurePosixPath:
     path = PurePosixPath(name.replace("\\", "/"))
-    if not name or path.is_absolute() or ".." in path.parts or any(p.startswith(".") for p in path.parts):
+    if not name or "\0" in name or path.is_absolute() or ".." in path.parts or any(p.startswith(".") for p in path.parts):
         raise invalid(f"files[{index}]", f"file name {name!r} must be a relative path inside the library")
     if len(path.parts) > 8 or any(len(p.encode()) > MAX_NAME_BYTES for p in path.parts):
         shown = name if len(name) <= 80 else name[:80] + "..."
