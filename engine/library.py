@@ -788,8 +788,7 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
     for role, joint in rig.items():
         if not isinstance(joint, str) or joint not in skeleton.names:
             raise LibraryError(f"rig role {role!r} names joint {joint!r}, which the skeleton lacks")
-    if fps is not None and not (isinstance(fps, numbers.Real) and not isinstance(fps, bool)
-                                and np.isfinite(fps) and 1 <= fps <= 10_000):
+    if fps is not None and not (_is_real(fps) and 1 <= fps <= 10_000):
         raise LibraryError(f"fps must be a number of frames per second from 1 to 10000, got {fps!r}")
     if ankle_height is not None and not (np.isfinite(ankle_height) and 0 < ankle_height < 10.0):
         raise LibraryError(f"ankle_height must be a positive height in metres below 10, got {ankle_height!r}")

@@ -969,12 +969,12 @@ class WalkSynthesizer:
                     targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
                                                                batch, sidx, bounds)
             else:
+                # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
+                # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
+                none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
                 for foot in FEET:
                     swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands; the first
-                    # step's foot stands on no footprint (where its blend starts it: on a slope down, in the ground
-                    # behind the first footprint), so it is lifted onto the terrain from the walk's first frame
-                    none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
+                    # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
                     free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
                     after_toe_off = swing_f & (local > k1[sidx])
                     advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1[sidx],
