@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -513,6 +513,109 @@ def _pitch_deg(toe: np.ndarray, slope: np.ndarray | None) -> np.ndarray:
 # ---------------------------------------------------------------------------------------- synthesis
 
 
+def placed_steps(origin: np.ndarray, yaw_q: np.ndarray, raw_root: np.ndarray, raw_rot: np.ndarray):
+    """Poses in their steps' stance frames -> the world: roots (F, 3) turned by their footprint's yaw (F, 4) and
+    moved to its position (F, 3); rotations (F, J, 4) with the root joint's turned."""
+    root = origin + quat.mul_vec(yaw_q, raw_root)
+    rot = raw_rot.copy()
+    rot[:, 0] = quat.mul(yaw_q, raw_rot[:, 0])
+    return root, rot
+
+
+def offset_smoothing(root: np.ndarray, rot: np.ndarray, d_root: np.ndarray, d_rot: np.ndarray, fade: np.ndarray,
+                     step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SEED §6, M'(t) = f(s)·D + M(t), on frames (F,) of steps `step` (F,): each step's offset D (roots (S, 3),
+    rotations (S, 4)) scaled by `fade` (F,). Roots (F, 3) add f·D; rotations (F, J, 4) are pre-multiplied by
+    exp(f·log D) (= slerp(identity, D, f)), in place, on the frames where f > 0 only (exp(0) is the identity)."""
+    root = root + fade[:, None] * d_root[step]
+    log_d = quat.log(quat.align_hemisphere(d_rot, quat.identity()))
+    half = np.linalg.norm(log_d, axis=-1)
+    axis = log_d / np.where(half > 1e-12, half, 1.0)[..., None]
+    fading = np.flatnonzero(fade > 0.0)
+    if len(fading):  # exp(f·θu) = (u sin fθ, cos fθ)
+        fs, angle = step[fading], fade[fading, None] * half[step[fading]]
+        partial = np.concatenate([axis[fs] * np.sin(angle)[..., None], np.cos(angle)[..., None]], axis=-1)
+        rot[fading] = quat.mul(partial, rot[fading])
+    return root, rot
+
+
+@dataclass
+class _Rows:
+    """The rows a batch of steps is computed on: its n output frames, then each step's first and last pose
+    (at K0 and K_last); for each row its step and the time on that step's clock."""
+
+    n: int
+    sidx: np.ndarray  # (n,) the step of each frame
+    frames: np.ndarray  # (n,) frame numbers
+    local: np.ndarray  # (n,) each frame's time on its step's clock
+    k0: np.ndarray  # (S,) keytimes: heel strike (the step's start), toe-off, heel strike (its end)
+    k1: np.ndarray
+    k3: np.ndarray
+    bounds: np.ndarray  # (S + 1,) each step's first frame (from 0), then n
+    step: np.ndarray  # (n + 2S,) the step of each row
+    time: np.ndarray  # (n + 2S,) each row's time on its step's clock
+    starts: np.ndarray  # (S,) the row of each step's first pose
+    ends: np.ndarray  # (S,) ... and of its last
+    swing_left: np.ndarray  # (S,) which foot swings in each step
+
+    @classmethod
+    def of(cls, batch: _Batch, fps: float) -> _Rows:
+        S = len(batch.plans)
+        counts = batch.stops - batch.firsts
+        sidx = np.repeat(np.arange(S), counts)
+        frames = np.arange(batch.firsts[0], batch.stops[-1])
+        n = len(frames)
+        k0, k1, k3 = (batch.keys[:, i] for i in range(3))
+        local = np.clip(k0[sidx] + frames / fps - batch.t_start[sidx], k0[sidx], k3[sidx])
+        return cls(n, sidx, frames, local, k0, k1, k3, np.concatenate([[0], np.cumsum(counts)]),
+                   np.concatenate([sidx, np.repeat(np.arange(S), 2)]),
+                   np.concatenate([local, np.stack([k0, k3], axis=1).ravel()]),
+                   n + 2 * np.arange(S), n + 2 * np.arange(S) + 1, np.array([p.foot == "left" for p in batch.plans]))
+
+    def swings(self, foot: str) -> np.ndarray:
+        """(S,) the steps in which `foot` swings (the others it stands in)."""
+        return self.swing_left if foot == "left" else ~self.swing_left
+
+    def swinging(self, foot: str) -> np.ndarray:
+        """(n,) the frames of steps in which `foot` swings."""
+        return self.swings(foot)[self.sidx]
+
+
+@dataclass
+class _BlendedFoot:
+    """One foot as a batch's blended steps have it, at every row (see _Rows), placed in the world."""
+
+    ankle: np.ndarray  # (R, 3)
+    rotation: np.ndarray  # (R, 4) tilted onto its footprint's slope while it stands
+    height: np.ndarray  # (R,) the standing ankle's height in the step's own frame
+    pitch: np.ndarray  # (R,) degrees of its heel-to-toe line from flat standing
+    standing: np.ndarray  # (R, 3) the ankle where it belongs standing (standing_ankle)
+    own_rotation: np.ndarray  # (R, 4) `rotation` in the step's own frame
+    slope: np.ndarray | None  # (R, 2) its stance footprint's slope in the step's own frame (None: all level)
+
+
+@dataclass
+class _Landing:
+    """How each step of a batch (S,) moves one foot's blended landing onto its footprint."""
+
+    turn: np.ndarray  # (S, 4) onto the footprint's yaw: the approach's positions
+    foot_turn: np.ndarray  # (S, 4) and tilted onto its plane: the foot's rotations
+    rotation: np.ndarray  # (S, 4) the foot's rotation at heel strike
+    stand: np.ndarray  # (S, 3) the ankle at heel strike, from the footprint
+
+
+@dataclass
+class _JoinState:
+    """What a walk's next steps continue from: the last step's end pose (root (3,), rotations (J, 4)), per foot
+    where it stood at the end of its last stance (ankle, rotation), how far the root is down, and per foot its
+    rotation at its last heel strike."""
+
+    end_pose: tuple[np.ndarray, np.ndarray] | None = None
+    foot_end: dict = field(default_factory=dict)
+    drop: float = 0.0
+    land_end: dict = field(default_factory=dict)
+
+
 class WalkSynthesizer:
     """Builds a walk one footstep at a time (causal: step i uses footsteps <= i only).
 
@@ -546,11 +649,8 @@ class WalkSynthesizer:
         self.clock = 0.0  # start time of the next step
         self.frame_count = 0
         self.closed = False
-        self._end_pose = None  # (root (3,), rotations (J, 4)) placed, at the end of the last step
-        self._foot_end: dict[str, tuple] = {}  # per foot: (ankle, rotation) where it stood at the last step's end
+        self._state = _JoinState()  # what the next step continues from
         self._context = None  # the last step's inputs: `finish` emits its closing frame from them
-        self._land_end: dict[str, np.ndarray] = {}  # per foot: its landing rotation at its last heel strike
-        self._drop_end = 0.0  # root lowered at the end of the last step (so legs reach), carried on
         self._metrics = None
         self._chunks_root: list[np.ndarray] = []
         self._chunks_rot: list[np.ndarray] = []
@@ -667,11 +767,8 @@ class WalkSynthesizer:
             s = int(np.argmax(stops + closing > self.max_frames))  # the first step past the bound
             raise WalkError([_too_many_frames(plans[s].footstep, int(stops[-1]) + closing, self.fps, self.max_frames)])
         batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops, toward, carry)
-        state = (self._end_pose, dict(self._foot_end), self._drop_end, dict(self._land_end))
-        root_out, rot_out, info, ends = self._frames(batch, state)
-        self._end_pose, self._foot_end, self._drop_end = ends["end_pose"], ends["foot_end"], ends["drop_end"]
-        self._land_end = ends["land_end"]
-        self._context = (batch.select(count - 1), ends["before_last"])
+        root_out, rot_out, info, self._state, before_last = self._frames(batch, self._state)
+        self._context = (batch.select(count - 1), before_last)
         chunks = []
         # Continuity of the quaternion signs over the whole batch at once (the same signs as step by
         # step, as long as no step is empty: an empty chunk breaks the chain).
@@ -708,7 +805,7 @@ class WalkSynthesizer:
         batch, state = self._context
         frame = self.frame_count
         batch = batch.with_frames(frame, frame + 1)
-        root_out, rot_out, info, _ = self._frames(batch, state)
+        root_out, rot_out, info, _, _ = self._frames(batch, state)
         self._commit(root_out, rot_out, info)
         self.frame_count += 1
         step = self.steps[-1]
@@ -734,269 +831,300 @@ class WalkSynthesizer:
         if info is not None:
             self._frame_info.append(info)
 
-    def _frames(self, batch: _Batch, state):
+    def _frames(self, batch: _Batch, state: _JoinState):
         """All frames of a batch of consecutive steps: blended, placed, offset-smoothed, feet locked.
 
         Vectorised over the frames of every step in the batch; per-step quantities are gathered per frame.
+        Returns roots (n, 3), rotations (n, J, 4), per-frame bookkeeping, the state after the batch and the
+        state after all its steps but the last (from which that step's closing frame is made again).
         """
-        prev_end, foot_end, prev_drop, land_end = state
-        sk = self.skeleton
-        S = len(batch.plans)
-        sidx = np.repeat(np.arange(S), batch.stops - batch.firsts)
-        frames = np.arange(batch.firsts[0], batch.stops[-1])
-        n = len(frames)
-        k0, k1, k3 = (batch.keys[:, i] for i in range(3))
-        local = np.clip(k0[sidx] + frames / self.fps - batch.t_start[sidx], k0[sidx], k3[sidx])
-        counts = batch.stops - batch.firsts
-        bounds = np.concatenate([[0], np.cumsum(counts)])
-        # Rows: n frames, then (start, end) of every step. Which step each row belongs to:
-        row_step = np.concatenate([sidx, np.repeat(np.arange(S), 2)])
-        row_time = np.concatenate([local, np.stack([k0, k3], axis=1).ravel()])
-        raw_root, raw_rot = np.empty((row_step.size, 3)), np.empty((row_step.size, sk.joint_count, 4))
-        swing_left = np.array([p.foot == "left" for p in batch.plans])  # per step: which foot swings
-        # A step starts from the previous step's parameters where they differ, turning into its own by
-        # CARRY_OVER_SWING of its swing (carry_over_strength)
-        span = np.maximum(k1 - k0 + CARRY_OVER_SWING * (k3 - k1), 1e-6)
-        share = batch.carry[row_step] * (1.0 - smoothstep((row_time - k0[row_step]) / span[row_step]))
-        for foot, blends in batch.blends.items():
-            rows = np.flatnonzero(swing_left[row_step] == (foot == "left"))
-            own, toward = batch.index[row_step[rows]], batch.toward[row_step[rows]]
-            if np.any(share[rows] > 0.0):
-                raw_root[rows], raw_rot[rows] = blends.sample(own, row_time[rows], np.where(toward >= 0, toward, own), share[rows])
-            else:
-                raw_root[rows], raw_rot[rows] = blends.sample(own, row_time[rows])
-        starts, ends = n + 2 * np.arange(S), n + 2 * np.arange(S) + 1
-
-        # Place each step at its stance footprint: root translation and rotation by its yaw and position.
-        yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[row_step]
-        origin = np.array([f.position for f in batch.stances])[row_step]
-        root = origin + quat.mul_vec(yaw_q, raw_root)
-        rot = raw_rot.copy()
-        rot[:, 0] = quat.mul(yaw_q, raw_rot[:, 0])
-
+        rows = _Rows.of(batch, self.fps)
+        n, sidx = rows.n, rows.sidx
+        raw_root, raw_rot = self._blend(batch, rows)
+        yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[rows.step]
+        origin = np.array([f.position for f in batch.stances])[rows.step]
+        root, rot = placed_steps(origin, yaw_q, raw_root, raw_rot)
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
-        window = np.maximum(np.minimum(self.blend_window_s, k3 - k0), 1e-6)
-        fade_in = 1.0 - smoothstep((local - k0[sidx]) / window[sidx])
-        prev_root = np.concatenate([[root[starts[0]] if prev_end is None else prev_end[0]], root[ends[:-1]]])
-        prev_rot = np.concatenate([[rot[starts[0]] if prev_end is None else prev_end[1]], rot[ends[:-1]]])
-        d_root = prev_root - root[starts]
-        d_rot = quat.align_hemisphere(quat.mul(prev_rot, quat.inv(rot[starts])), quat.identity())
-        root_out = root[:n] + fade_in[:, None] * d_root[sidx]
-        # A fraction f of the rotation offset: exp(f·log D) (= slerp(identity, D, f)) = (u sin fθ, cos fθ)
-        # for log D = θu; only frames inside the blend window change (exp(0) is the identity).
-        log_d = quat.log(d_rot)
-        half = np.linalg.norm(log_d, axis=-1)
-        axis = log_d / np.where(half > 1e-12, half, 1.0)[..., None]
-        rot_out = rot[:n]
-        fading = np.flatnonzero(fade_in > 0.0)
-        if len(fading):
-            fs, angle = sidx[fading], fade_in[fading, None] * half[sidx[fading]]
-            partial = np.concatenate([axis[fs] * np.sin(angle)[..., None], np.cos(angle)[..., None]], axis=-1)
-            rot_out[fading] = quat.mul(partial, rot_out[fading])
+        window = np.maximum(np.minimum(self.blend_window_s, rows.k3 - rows.k0), 1e-6)
+        fade_in = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / window[sidx])
+        end = (root[rows.starts[0]], rot[rows.starts[0]]) if state.end_pose is None else state.end_pose
+        prev_root = np.concatenate([[end[0]], root[rows.ends[:-1]]])
+        prev_rot = np.concatenate([[end[1]], rot[rows.ends[:-1]]])
+        root_out, rot_out = offset_smoothing(root[:n], rot[:n], prev_root - root[rows.starts],
+                                             quat.mul(prev_rot, quat.inv(rot[rows.starts])), fade_in, sidx)
 
-        # The blended steps' own feet (placed), for targets and bookkeeping.
-        feet = {}
-        raw_fk = legs_transforms(sk, self.legs, raw_root, raw_rot)
-        # A standing foot on a slope is tilted onto its footprint's plane (about the ankle): the minimal
-        # rotation from +Y to the plane's normal, and the plane's slope, both in the step's own frame.
-        stance_slope = np.array([f.slope for f in batch.stances])[row_step]  # (rows, 2), world
-        slopes = {}
-        for foot in FEET:
-            on_it = (~swing_left if foot == "left" else swing_left)[row_step]
-            sloped = np.flatnonzero(on_it & np.any(stance_slope != 0.0, axis=1))
-            slopes[foot] = (sloped, plane_tilt(stance_slope[sloped], yaw_q[sloped])) if len(sloped) else None
-        for foot, leg in self.legs.items():
-            grot, gpos = raw_fk[foot]
-            a, r = gpos[leg.ankle], grot[leg.ankle]
-            slope_raw = None
-            if slopes[foot] is not None:
-                sloped, (tilt_raw, s_raw) = slopes[foot]
-                r = r.copy()
-                r[sloped] = quat.mul(tilt_raw, r[sloped])
-                slope_raw = np.zeros((len(r), 2))
-                slope_raw[sloped] = s_raw
-            stand_raw, toe = standing_ankle(leg, sk, r, raw_rot[:, leg.toe], with_toe=True, slope=slope_raw)
-            pitch = _pitch_deg(toe, slope_raw) - leg.flat_pitch_deg
-            feet[foot] = (origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand_raw[:, 1], pitch,
-                          origin + quat.mul_vec(yaw_q, stand_raw), r, slope_raw)
-
-        # Landing corrections: turn each blended landing onto its footprint's yaw (and tilt it onto its
-        # plane); at heel strike the ankle stands over the footprint, its lowest contact point on the plane.
-        land_yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
-        land_slope = np.array([f.slope for f in batch.landings])
-        land_sloped = np.flatnonzero(np.any(land_slope != 0.0, axis=1))
-        land_tilt = plane_tilt(land_slope[land_sloped], quat.identity(len(land_sloped)))[0] if len(land_sloped) else None
-        # (`turn` carries the approach's positions, `land_turn` its rotations: only the foot tilts, the path
-        # it comes along does not)
-        turn, land_turn, land_end_rot, land_stand = {}, {}, {}, {}
-        for foot, leg in self.legs.items():
-            frot = feet[foot][1]
-            toe_dir = rotate_fixed(frot[ends], sk.offsets[leg.toe])
-            turn[foot] = land_turn[foot] = quat.mul(land_yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
-            if len(land_sloped):
-                land_turn[foot] = turn[foot].copy()
-                land_turn[foot][land_sloped] = quat.mul(land_tilt, turn[foot][land_sloped])
-            land_end_rot[foot] = quat.mul(land_turn[foot], frot[ends])
-            land_stand[foot] = standing_ankle(leg, sk, land_end_rot[foot], raw_rot[ends, leg.toe],
-                                              slope=land_slope if len(land_sloped) else None)
-        # Heel strike: the standing foot starts from the landing's own rotation, fading to the new
-        # step's during the roll-down (K0..K1), so the foot does not snap between two blends' poses.
-        roll_in = smoothstep((local - k0[sidx]) / np.maximum(k1 - k0, 1e-6)[sidx])  # 0 at K0, 1 from K1 on
-        roll_down = 1.0 - roll_in
-        yaw_s = quat.from_yaw(np.array([f.yaw for f in batch.stances]))
-        for foot, leg in self.legs.items():
-            is_stance = ~(swing_left if foot == "left" else ~swing_left)
-            prev = np.concatenate([[land_end.get(foot, feet[foot][1][starts[0]])], land_end_rot[foot][:-1]])
-            d = quat.mul(prev, quat.inv(feet[foot][1][starts]))
-            d_raw = quat.align_hemisphere(quat.mul(quat.inv(yaw_s), quat.mul(d, yaw_s)), quat.identity())
-            f = np.where(is_stance[sidx], roll_down, 0.0)
-            rows = np.flatnonzero(f > 0)  # elsewhere f = 0 leaves the foot as blended
-            if len(rows):
-                r2 = quat.mul(quat.exp(f[rows, None] * quat.log(d_raw)[sidx[rows]]), feet[foot][5][rows])
-                slope_raw = None if feet[foot][6] is None else feet[foot][6][rows]
-                stand_raw, toe = standing_ankle(leg, sk, r2, raw_rot[rows, leg.toe], with_toe=True, slope=slope_raw)
-                pos, frot, raw_y, pitch, stand, raw_r, all_slopes = feet[foot]
-                stand, frot, pitch = stand.copy(), frot.copy(), pitch.copy()
-                stand[rows] = origin[rows] + quat.mul_vec(yaw_q[rows], stand_raw)
-                frot[rows] = quat.mul(yaw_q[rows], r2)
-                pitch[rows] = _pitch_deg(toe, slope_raw) - leg.flat_pitch_deg
-                feet[foot] = (pos, frot, raw_y, pitch, stand, raw_r, all_slopes)
-        # The landing's correction (its footprint against where the blend lands) comes in over LOCK_FADE_S, or
-        # longer for a large one (a step far outside the library's domain), without overlapping the release
-        land_pos = np.array([f.position for f in batch.landings])
-        gap = np.zeros(S)
-        for foot in FEET:
-            mine = swing_left == (foot == "left")
-            gap[mine] = np.linalg.norm((land_pos + land_stand[foot] - feet[foot][0][ends])[mine], axis=-1)
-        fade = np.maximum(np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)),
-                                     np.minimum(gap / LANDING_CORRECTION_M_S, 0.4 * (k3 - k1))), 1e-6)
-        release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
-        w_off = 1.0 - smoothstep((local - k1[sidx]) / release[sidx])
-        w_on = smoothstep((local - (k3 - fade)[sidx]) / fade[sidx])
-        targets, info, reach, new_foot_end = {}, {"footstep": np.array([p.footstep for p in batch.plans])[sidx]}, {}, {}
-        landing_goal, landing = {}, {}
-        info.update(on={}, flat={}, weight={}, phase={}, missing={})
-        for foot in FEET:
-            is_swing = swing_left if foot == "left" else ~swing_left
-            swing_f = is_swing[sidx]
-            pos, frot, raw_y, pitch, stand = feet[foot][:5]
-            weight = np.where(swing_f, np.clip(w_off + w_on, 0.0, 1.0), 1.0)
-            if self.foot_locking:  # the targets serve the locking only
-                # Roll-off: this foot's own motion carried over from where it stood at the end of the step
-                # before (continuity); the first step of a walk keeps the blended start.
-                start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
-                start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
-                if foot in foot_end:
-                    start_pos[0], start_rot[0] = foot_end[foot]
-                carry = quat.mul(start_rot, quat.inv(frot[starts]))
-                off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
-                off_rot = quat.mul(carry[sidx], frot[:n])
-                # Landing: move the blended landing onto the requested footprint (the interpolation error);
-                # at heel strike the ankle stands where the foot rolls down from onto its footprint
-                goal = np.array([f.position for f in batch.landings]) + land_stand[foot]
-                on_pos = goal[sidx] + quat.mul_vec(turn[foot][sidx], pos[:n] - pos[ends][sidx])
-                on_rot = quat.mul(land_turn[foot][sidx], frot[:n])
-                landing_goal[foot] = goal[sidx]
-                use_off = (w_off >= w_on)[:, None]
-                ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
-                rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
-                ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
-                                            np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
-                # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
-                soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
-                targets[foot] = FootTarget(ankle, rotation, weight, softness=np.where(swing_f, soft, 0.0))
-                # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
-                # steep climb the body would otherwise rise faster than the trailing foot can push off
-                reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
-                landing[foot] = swing_f & ~use_off[:, 0]
-            # Bookkeeping: which footprint the foot stands on, flat or not, and its phase.
-            low_y = np.full(S, np.inf)
-            np.minimum.at(low_y, row_step, raw_y)
-            flat = (raw_y[:n] <= low_y[sidx] + FLAT_TOLERANCE_M) & (np.abs(pitch[:n]) <= FLAT_PITCH_DEG)
-            stance_index = np.array([f.index for f in batch.stances])[sidx]
-            land_index = np.array([f.index for f in batch.landings])[sidx]
-            rolling = local <= k1[sidx]
-            landed = local >= k3[sidx] - 1e-9
-            info["on"][foot] = np.where(swing_f, np.where(rolling, land_index - 2, np.where(landed, land_index, -1)), stance_index)
-            info["flat"][foot] = ~swing_f & flat
-            info["weight"][foot] = weight
-            info["phase"][foot] = np.where(swing_f, np.select([rolling, w_on > 0.0], [2, 3], 0), 1)
-            last_stance = np.flatnonzero(~is_swing)
-            if len(last_stance):
-                new_foot_end[foot] = (stand[ends[last_stance[-1]]], frot[ends[last_stance[-1]]])
-        before_last = [
-            prev_end if S == 1 else (root[ends[-2]], rot[ends[-2]]),
-            foot_end if S == 1 else {f: (feet[f][4][ends[-2]], feet[f][1][ends[-2]]) for f in FEET},
-            prev_drop,
-            land_end if S == 1 else {**land_end, batch.plans[-2].foot: land_end_rot[batch.plans[-2].foot][-2]},
-        ]
-        drop_end = 0.0
+        feet = self._blended_feet(batch, rows, raw_root, raw_rot, origin, yaw_q)
+        landings = self._landings(batch, rows, feet, raw_rot)
+        # 0 at K0, 1 from K1 on: the heel strike's roll-down
+        roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.k1 - rows.k0, 1e-6)[sidx])
+        for foot in self.legs:
+            feet[foot] = self._rolled_down(rows, foot, feet[foot], landings[foot].rotation, state.land_end.get(foot),
+                                           raw_rot, origin, yaw_q, 1.0 - roll_in)
+        w_off, w_on = self._lock_fades(batch, rows, feet, landings)
+        weight = {foot: np.where(rows.swinging(foot), np.clip(w_off + w_on, 0.0, 1.0), 1.0) for foot in FEET}
+        info = self._bookkeeping(batch, rows, feet, weight, w_on)
+        S = len(batch.plans)
+        before_last = state if S == 1 else _JoinState(
+            (root[rows.ends[-2]], rot[rows.ends[-2]]),
+            {f: (feet[f].standing[rows.ends[-2]], feet[f].rotation[rows.ends[-2]]) for f in FEET},
+            state.drop,
+            {**state.land_end, batch.plans[-2].foot: landings[batch.plans[-2].foot].rotation[-2]},
+        )
+        drop = np.zeros(n)
         if self.foot_locking and n:
-            fk = legs_transforms(sk, self.legs, root_out, rot_out)
-            need = self._reach_need(targets, reach, fk, n, landing)
-            # Smoothed step by step (each from its own frames plus the drop carried in), so a walk fed
-            # footstep by footstep gets exactly the frames of one synthesised at once; a closing frame (the
-            # last heel strike) on its own, as `finish` makes it.
-            half = max(int(round(0.08 * self.fps)), 1)
-            segments = bounds
-            if n > 1 and bounds[-1] - bounds[-2] > 1 and local[-1] >= k3[-1] - 1e-9:
-                segments = np.append(bounds[:-1], [bounds[-1] - 1, bounds[-1]])
-            # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
-            # already out, could not see it; what is needed at once is met at once.
-            ahead = smooth_lift_segments(need, segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
-            smooth = np.maximum(ahead, np.maximum(need, 0.0))
-            # The drop carried into each step: the previous step's last frame (a recurrence over steps).
-            carry = np.empty(S)
-            carry_in = prev_drop
-            last_smooth, last_fade = smooth[np.maximum(bounds[1:] - 1, 0)].tolist(), fade_in[np.maximum(bounds[1:] - 1, 0)].tolist()
-            for step in range(S):
-                carry[step] = carry_in
-                if bounds[step + 1] > bounds[step]:
-                    carry_in = max(last_smooth[step], carry_in * last_fade[step])
-            drop = np.maximum(smooth, carry[sidx] * fade_in)
+            targets, reach, landing_goal = self._targets(batch, rows, feet, landings, state.foot_end, rot_out, weight,
+                                                         w_off, w_on, roll_in)
+            fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
+            landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
+            drop = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop, fade_in)
             root_out[:, 1] -= drop
             down = drop[:, None] * np.array([0.0, 1.0, 0.0])
             fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
-            drop_end = float(drop[-1])
-            if S > 1:
-                before_last[2] = float(drop[bounds[S - 1] - 1]) if bounds[S - 1] > bounds[S - 2] else prev_drop
-            if self.terrain is None:
-                for foot in FEET:
-                    swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    # the clearance grows in after toe-off and is let go by the time the landing is half in (the
-                    # smoothing then ends inside the step: no drop at heel strike)
-                    clear = np.where(swing_f, smoothstep((local - k1[sidx]) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
-                    targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
-                                                               batch, sidx, bounds)
-            else:
-                # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
-                # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
-                none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
-                for foot in FEET:
-                    swing_f = (swing_left if foot == "left" else ~swing_left)[sidx]
-                    # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
-                    free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
-                    after_toe_off = swing_f & (local > k1[sidx])
-                    advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1[sidx],
-                                                 k3[sidx], landing_goal[foot], sidx)
-                    landed = (landing_goal[foot], land_end_rot[foot][sidx], raw_rot[ends, self.legs[foot].toe][sidx])
-                    lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                            advance, bounds[sidx], (local < k1[sidx]) & ~none_behind, landed,
-                                            smoothstep(w_on / LANDED_DEPTH_FROM))
-                    targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
+            if S > 1 and rows.bounds[S - 1] > rows.bounds[S - 2]:
+                before_last.drop = float(drop[rows.bounds[S - 1] - 1])
+            self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in)
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
                 targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
-            rot_out, info["missing"] = lock_legs(sk, self.legs, root_out, rot_out, targets, fk)
+            rot_out, info["missing"] = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
-        out_state = {
-            "end_pose": (root[ends[-1]].copy(), rot[ends[-1]].copy()),
-            "foot_end": {**foot_end, **new_foot_end},
-            "drop_end": drop_end,
-            "land_end": {**land_end, batch.plans[-1].foot: land_end_rot[batch.plans[-1].foot][-1]},
-            "before_last": tuple(before_last),
-        }
-        return root_out, rot_out, info, out_state
+        after = _JoinState(
+            (root[rows.ends[-1]].copy(), rot[rows.ends[-1]].copy()),
+            {**state.foot_end, **self._foot_ends(rows, feet)},
+            float(drop[-1]) if len(drop) else 0.0,
+            {**state.land_end, batch.plans[-1].foot: landings[batch.plans[-1].foot].rotation[-1]},
+        )
+        return root_out, rot_out, info, after, before_last
+
+    def _blend(self, batch: _Batch, rows: _Rows) -> tuple[np.ndarray, np.ndarray]:
+        """The blended poses at every row, on each step's own clock and in its stance footprint's frame.
+
+        A step starts from the previous step's parameters where they differ, turning into its own by
+        CARRY_OVER_SWING of its swing (carry_over_strength)."""
+        k0, k1, k3 = rows.k0, rows.k1, rows.k3
+        raw_root = np.empty((rows.step.size, 3))
+        raw_rot = np.empty((rows.step.size, self.skeleton.joint_count, 4))
+        span = np.maximum(k1 - k0 + CARRY_OVER_SWING * (k3 - k1), 1e-6)
+        share = batch.carry[rows.step] * (1.0 - smoothstep((rows.time - k0[rows.step]) / span[rows.step]))
+        for foot, blends in batch.blends.items():
+            mine = np.flatnonzero(rows.swing_left[rows.step] == (foot == "left"))
+            own, toward = batch.index[rows.step[mine]], batch.toward[rows.step[mine]]
+            if np.any(share[mine] > 0.0):
+                raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine], np.where(toward >= 0, toward, own), share[mine])
+            else:
+                raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine])
+        return raw_root, raw_rot
+
+    def _blended_feet(self, batch, rows: _Rows, raw_root, raw_rot, origin, yaw_q) -> dict[str, _BlendedFoot]:
+        """Each foot as the blended steps have it, placed. A standing foot on a slope is tilted onto its
+        footprint's plane (about the ankle): the minimal rotation from +Y to the plane's normal, and the
+        plane's slope, both in the step's own frame."""
+        raw_fk = legs_transforms(self.skeleton, self.legs, raw_root, raw_rot)
+        stance_slope = np.array([f.slope for f in batch.stances])[rows.step]  # (rows, 2), world
+        feet = {}
+        for foot, leg in self.legs.items():
+            grot, gpos = raw_fk[foot]
+            a, r = gpos[leg.ankle], grot[leg.ankle]
+            on_it = ~rows.swings(foot)[rows.step]
+            sloped = np.flatnonzero(on_it & np.any(stance_slope != 0.0, axis=1))
+            slope = None
+            if len(sloped):
+                tilt, s_raw = plane_tilt(stance_slope[sloped], yaw_q[sloped])
+                r = r.copy()
+                r[sloped] = quat.mul(tilt, r[sloped])
+                slope = np.zeros((len(r), 2))
+                slope[sloped] = s_raw
+            stand, toe = standing_ankle(leg, self.skeleton, r, raw_rot[:, leg.toe], with_toe=True, slope=slope)
+            feet[foot] = _BlendedFoot(origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand[:, 1],
+                                      _pitch_deg(toe, slope) - leg.flat_pitch_deg, origin + quat.mul_vec(yaw_q, stand),
+                                      r, slope)
+        return feet
+
+    def _landings(self, batch, rows: _Rows, feet, raw_rot) -> dict[str, _Landing]:
+        """Per foot, the corrections that turn each blended landing onto its footprint's yaw (and tilt it onto
+        its plane); at heel strike the ankle stands over the footprint, its lowest contact point on the plane.
+        (`turn` carries the approach's positions, `foot_turn` its rotations: only the foot tilts, the path it
+        comes along does not.)"""
+        yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
+        slope = np.array([f.slope for f in batch.landings])
+        sloped = np.flatnonzero(np.any(slope != 0.0, axis=1))
+        tilt = plane_tilt(slope[sloped], quat.identity(len(sloped)))[0] if len(sloped) else None
+        out = {}
+        for foot, leg in self.legs.items():
+            end_rot = feet[foot].rotation[rows.ends]
+            toe_dir = rotate_fixed(end_rot, self.skeleton.offsets[leg.toe])
+            turn = foot_turn = quat.mul(yaw_q, quat.inv(quat.from_yaw(np.arctan2(toe_dir[:, 0], toe_dir[:, 2]))))
+            if len(sloped):
+                foot_turn = turn.copy()
+                foot_turn[sloped] = quat.mul(tilt, turn[sloped])
+            rotation = quat.mul(foot_turn, end_rot)
+            stand = standing_ankle(leg, self.skeleton, rotation, raw_rot[rows.ends, leg.toe],
+                                   slope=slope if len(sloped) else None)
+            out[foot] = _Landing(turn, foot_turn, rotation, stand)
+        return out
+
+    def _rolled_down(self, rows: _Rows, foot: str, blended: _BlendedFoot, land_rot, land_before, raw_rot, origin, yaw_q,
+                     roll_down) -> _BlendedFoot:
+        """At heel strike a standing foot starts from its landing's own rotation (`land_rot` (S, 4): the batch's
+        landings; `land_before`: the one before them, if any), fading to the new step's during the roll-down
+        (K0..K1, `roll_down` 1 -> 0), so the foot does not snap between two blends' poses. `origin` and `yaw_q`
+        (rows): the stance footprints' positions and yaws."""
+        leg, sidx, starts = self.legs[foot], rows.sidx, rows.starts
+        yaw_s = yaw_q[starts]
+        prev = np.concatenate([[blended.rotation[starts[0]] if land_before is None else land_before], land_rot[:-1]])
+        d = quat.mul(prev, quat.inv(blended.rotation[starts]))
+        d_raw = quat.align_hemisphere(quat.mul(quat.inv(yaw_s), quat.mul(d, yaw_s)), quat.identity())
+        f = np.where(rows.swings(foot)[sidx], 0.0, roll_down)
+        at = np.flatnonzero(f > 0)  # elsewhere f = 0 leaves the foot as blended
+        if not len(at):
+            return blended
+        r2 = quat.mul(quat.exp(f[at, None] * quat.log(d_raw)[sidx[at]]), blended.own_rotation[at])
+        slope = None if blended.slope is None else blended.slope[at]
+        stand_raw, toe = standing_ankle(leg, self.skeleton, r2, raw_rot[at, leg.toe], with_toe=True, slope=slope)
+        standing, rotation, pitch = blended.standing.copy(), blended.rotation.copy(), blended.pitch.copy()
+        standing[at] = origin[at] + quat.mul_vec(yaw_q[at], stand_raw)
+        rotation[at] = quat.mul(yaw_q[at], r2)
+        pitch[at] = _pitch_deg(toe, slope) - leg.flat_pitch_deg
+        return replace(blended, standing=standing, rotation=rotation, pitch=pitch)
+
+    def _lock_fades(self, batch, rows: _Rows, feet, landings) -> tuple[np.ndarray, np.ndarray]:
+        """The swing foot's lock weights (n,): fading out after toe-off (over LOCK_RELEASE_S) and in before heel
+        strike, over LOCK_FADE_S or longer for a large landing correction (a step far outside the library's
+        domain), without overlapping the release."""
+        k1, k3, sidx = rows.k1, rows.k3, rows.sidx
+        land_pos = np.array([f.position for f in batch.landings])
+        gap = np.zeros(len(batch.plans))
+        for foot in FEET:
+            mine = rows.swing_left == (foot == "left")
+            gap[mine] = np.linalg.norm((land_pos + landings[foot].stand - feet[foot].ankle[rows.ends])[mine], axis=-1)
+        fade = np.maximum(np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)),
+                                     np.minimum(gap / LANDING_CORRECTION_M_S, 0.4 * (k3 - k1))), 1e-6)
+        release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
+        w_off = 1.0 - smoothstep((rows.local - k1[sidx]) / release[sidx])
+        w_on = smoothstep((rows.local - (k3 - fade)[sidx]) / fade[sidx])
+        return w_off, w_on
+
+    def _bookkeeping(self, batch, rows: _Rows, feet, weight, w_on) -> dict:
+        """Per frame, for the metrics: the footstep being made, and per foot which footprint it stands on (-1:
+        none), whether flat, its lock weight and its phase (PHASES)."""
+        sidx, local, n = rows.sidx, rows.local, rows.n
+        info = {"footstep": np.array([p.footstep for p in batch.plans])[sidx], "on": {}, "flat": {}, "weight": {},
+                "phase": {}}
+        stance_index = np.array([f.index for f in batch.stances])[sidx]
+        land_index = np.array([f.index for f in batch.landings])[sidx]
+        rolling = local <= rows.k1[sidx]
+        landed = local >= rows.k3[sidx] - 1e-9
+        for foot in FEET:
+            swing_f = rows.swinging(foot)
+            height, pitch = feet[foot].height, feet[foot].pitch
+            low_y = np.full(len(batch.plans), np.inf)
+            np.minimum.at(low_y, rows.step, height)
+            flat = (height[:n] <= low_y[sidx] + FLAT_TOLERANCE_M) & (np.abs(pitch[:n]) <= FLAT_PITCH_DEG)
+            info["on"][foot] = np.where(swing_f, np.where(rolling, land_index - 2, np.where(landed, land_index, -1)), stance_index)
+            info["flat"][foot] = ~swing_f & flat
+            info["weight"][foot] = weight[foot]
+            info["phase"][foot] = np.where(swing_f, np.select([rolling, w_on > 0.0], [2, 3], 0), 1)
+        return info
+
+    def _foot_ends(self, rows: _Rows, feet) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Where each foot stood (ankle, rotation) at the end of the batch's last step it stood in."""
+        out = {}
+        for foot in FEET:
+            stood = np.flatnonzero(~rows.swings(foot))
+            if len(stood):
+                out[foot] = (feet[foot].standing[rows.ends[stood[-1]]], feet[foot].rotation[rows.ends[stood[-1]]])
+        return out
+
+    def _targets(self, batch, rows: _Rows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
+        """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), and where
+        each landing ankle stands at heel strike (n, 3)."""
+        n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
+        targets, reach, landing_goal = {}, {}, {}
+        use_off = (w_off >= w_on)[:, None]
+        for foot in FEET:
+            swing_f = rows.swinging(foot)
+            blended, landing = feet[foot], landings[foot]
+            pos, frot, stand = blended.ankle, blended.rotation, blended.standing
+            # Roll-off: this foot's own motion carried over from where it stood at the end of the step
+            # before (continuity); the first step of a walk keeps the blended start.
+            start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
+            start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
+            if foot in foot_end:
+                start_pos[0], start_rot[0] = foot_end[foot]
+            carry = quat.mul(start_rot, quat.inv(frot[starts]))
+            off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
+            off_rot = quat.mul(carry[sidx], frot[:n])
+            # Landing: move the blended landing onto the requested footprint (the interpolation error);
+            # at heel strike the ankle stands where the foot rolls down from onto its footprint
+            goal = np.array([f.position for f in batch.landings]) + landing.stand
+            on_pos = goal[sidx] + quat.mul_vec(landing.turn[sidx], pos[:n] - pos[ends][sidx])
+            on_rot = quat.mul(landing.foot_turn[sidx], frot[:n])
+            landing_goal[foot] = goal[sidx]
+            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
+            rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
+            ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
+                                        np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
+            # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
+            soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
+            targets[foot] = FootTarget(ankle, rotation, weight[foot], softness=np.where(swing_f, soft, 0.0))
+            # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
+            # steep climb the body would otherwise rise faster than the trailing foot can push off
+            reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
+        return targets, reach, landing_goal
+
+    def _root_drop(self, batch, rows: _Rows, need, drop_before: float, fade_in) -> np.ndarray:
+        """How far (n,) the root comes down, from what the legs' reach needs (n,): smoothed step by step (each from
+        its own frames plus the drop carried in), so a walk fed footstep by footstep gets exactly the frames of one
+        synthesised at once; a closing frame (the last heel strike) on its own, as `finish` makes it."""
+        bounds, sidx, frames, local = rows.bounds, rows.sidx, rows.frames, rows.local
+        S = len(batch.plans)
+        half = max(int(round(0.08 * self.fps)), 1)
+        segments = bounds
+        if rows.n > 1 and bounds[-1] - bounds[-2] > 1 and local[-1] >= rows.k3[-1] - 1e-9:
+            segments = np.append(bounds[:-1], [bounds[-1] - 1, bounds[-1]])
+        # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
+        # already out, could not see it; what is needed at once is met at once.
+        ahead = smooth_lift_segments(need, segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
+        smooth = np.maximum(ahead, np.maximum(need, 0.0))
+        # The drop carried into each step: the previous step's last frame (a recurrence over steps).
+        carry = np.empty(S)
+        carry_in = drop_before
+        last = np.maximum(bounds[1:] - 1, 0)
+        last_smooth, last_fade = smooth[last].tolist(), fade_in[last].tolist()
+        for step in range(S):
+            carry[step] = carry_in
+            if bounds[step + 1] > bounds[step]:
+                carry_in = max(last_smooth[step], carry_in * last_fade[step])
+        return np.maximum(smooth, carry[sidx] * fade_in)
+
+    def _lift_swing_feet(self, batch, rows: _Rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
+        """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
+        level."""
+        sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
+        if self.terrain is None:
+            for foot in FEET:
+                swing_f = rows.swinging(foot)
+                # the clearance grows in after toe-off and is let go by the time the landing is half in (the
+                # smoothing then ends inside the step: no drop at heel strike)
+                clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
+                targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
+                                                           batch, sidx, rows.bounds)
+            return
+        # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
+        # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
+        none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
+        for foot in FEET:
+            swing_f = rows.swinging(foot)
+            # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
+            free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
+            after_toe_off = swing_f & (local > k1)
+            advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1,
+                                         rows.k3[sidx], landing_goal[foot], sidx)
+            landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
+            lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
+                                    advance, rows.bounds[sidx], (local < k1) & ~none_behind, landed,
+                                    smoothstep(w_on / LANDED_DEPTH_FROM))
+            targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
 
     def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:
         """Ankle targets (F, 3) of a rolling-off foot raised where its heel, ball or toe tip would go below the
