@@ -82,7 +82,8 @@ def main() -> int:
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
-    from engine.walk import WalkError, synthesize_walk
+    from engine.footsteps import WalkError
+    from engine.walk import synthesize_walk
     from walk_metrics import load_library
 
     sys.path.insert(0, str(ROOT / "tests"))

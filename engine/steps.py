@@ -12,8 +12,9 @@ from .footlock import foot_points
 from .gait import STEP_PARAMETERS, measure_step, other_foot
 from .motion import Motion
 from .terrain import Terrain
-from .walk import (LOCK_FADE_S, SWING_CLEARANCE_M, WalkError, WalkSynthesizer, beyond_reach, hard_limits, library_legs,
-                   sole_points, validate_walk)
+from .feet import library_legs, sole_points
+from .footsteps import WalkError, beyond_reach, hard_limits, validate_walk
+from .walk import LOCK_FADE_S, SWING_CLEARANCE_M, WalkSynthesizer
 
 TERRAIN_CELL_M = 0.02  # heightfield spacing: fine enough that the edges between footprint levels are sharp
 TERRAIN_MARGIN_M = 0.5  # the heightfield reaches this far beyond the footprints (outside it, edge values)

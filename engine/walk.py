@@ -8,7 +8,6 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   carries over from its level twin, so that foot starts on footstep 0's level), so the walk begins in
 #   stride and every listed footprint is stood on flat; the last frame is the heel strike on footstep n-1
 #   (held for less than a frame when it falls between frames).
-# - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
 # - Time: step i owns the frames k with k/fps in [T_i, T_i+1) (T = sum of blended step durations), sampled
 #   at K0 + k/fps - T_i on the blend's clock: no dropped or doubled time. `end_frame` is inclusive.
 # - Carry-over: where a step's parameters differ from the step before's, its poses start as the blend at the
@@ -28,17 +27,9 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 #   which the leg straightens softly and falls short); swing legs reach softly, and swing feet are lifted over
 #   the terrain (near a step's edge a foot rises before it moves on, and comes over it before it drops; the
 #   depth a foot stands in on its own footprint is left to it), or without one kept above the footprints' level.
-# - Metrics are measured on the output frames. A foot's flat frames: it stands on the footprint and its
-#   heel-to-toe line is within FLAT_PITCH_DEG of flat. Horizontal error: ankle's ground point vs the
-#   footprint (for a footprint never stood on flat, the last one, where the ankle comes down as the foot
-#   rolls flat about its heel); vertical: the lowest contact point (heel, toe joint, toe tip) above the
-#   footprint's plane (level, or the slope its foot stands on, see Footstep.slope); skate: the ankle's
-#   largest distance from where it was at the first flat frame.
-# - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`).
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -46,19 +37,17 @@ import numpy as np
 
 from . import quat
 from .easing import smoothstep
-from .footlock import (FootTarget, Leg, chain_transforms, foot_points, legs_transforms, lock_legs, make_legs, smooth_lift,
-                       smooth_lift_segments)
-from .gait import FEET, STEP_PARAMETERS, RigError, other_foot, rig_indices, step_parameters
-from .gait import wrap_angle as gait_wrap
+from .feet import library_legs, pitch_deg, plane_tilt, sole_points, standing_ankle
+from .footlock import FootTarget, Leg, legs_transforms, lock_legs, smooth_lift, smooth_lift_segments
+from .footsteps import (FPS_RANGE, MAX_FOOTSTEPS, MIN_FOOTSTEPS, Footstep, StepPlan, WalkError, check_sequence, clamp_error,
+                        hard_limits, input_error, is_number, parse_footstep, plan_step, validate_walk)
+from .gait import FEET
 from .kinematics import rotate_fixed
 from .motion import Motion
-from .terrain import MAX_ABS_M, Terrain, TerrainError
-from .text import quoted
+from .terrain import Terrain, TerrainError
+from .walkmetrics import walk_metrics
 
 BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectorised); live input goes one by one
-MIN_FOOTSTEPS = 3
-MAX_FOOTSTEPS = 1000
-FPS_RANGE = (1.0, 1000.0)
 CARRY_OVER_SWING = 0.45  # a step turns from the previous step's parameters into its own by this share of its swing ...
 CARRY_OVER_M = (0.01, 0.02)  # ... wholly where they differ by the second of these (gait_change), not at all below the first
 BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
@@ -69,156 +58,12 @@ SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far ab
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
-PHASES = ("swing", "stance", "roll-off", "landing")  # what a foot does in a frame (metrics)
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
-UNREACHABLE_M = 0.001  # a locked ankle missing its target by more than this is reported
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
-ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
-HEEL_RISE_BAND_M = (0.002, 0.008)  # a standing foot turns from heel to ball pivot as its heel rises this far
-# Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
-# when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
-FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
-LIMIT_SLACK = 1e-9  # a step exactly at a hard limit, measured from positions with rounding, is still allowed
-PARAMETER_FIELD = {"forward_m": "position", "lateral_m": "position", "rise_m": "position", "turn_deg": "yaw_deg"}
-
-
-class WalkError(ValueError):
-    """Invalid walk input; `.errors` lists every problem as {"footstep": i | None, "field", "message"}."""
-
-    def __init__(self, errors: Sequence[Mapping]):
-        self.errors = [dict(e) for e in errors]
-        super().__init__("; ".join(_describe_error(e) for e in self.errors) or "invalid walk")
-
-
-def _describe_error(e: Mapping) -> str:
-    where = f"footsteps[{e['footstep']}].{e['field']}" if e.get("footstep") is not None else e["field"]
-    return f"{where}: {e['message']}"
-
-
-def _error(index, field_name, message) -> dict:
-    return {"footstep": index, "field": field_name, "message": message}
-
-
-# ---------------------------------------------------------------------------------------- input
-
-
-@dataclass(frozen=True)
-class Footstep:
-    """A validated footprint: index in the walk, foot, ground point (3,), heading (radians) and the slope of
-    the plane the foot stands on (level without a terrain, or where the ground under the sole is no plane)."""
-
-    index: int
-    foot: str
-    position: np.ndarray
-    yaw: float
-    slope: np.ndarray = field(default_factory=lambda: np.zeros(2))  # (dy/dx, dy/dz) of the ground it stands on
-
-    def to_dict(self) -> dict:
-        return {"foot": self.foot, "position": [float(v) for v in self.position], "yaw_deg": float(np.degrees(self.yaw))}
-
-
-def _field(raw, name, default=None):
-    if isinstance(raw, Mapping):
-        return raw.get(name, default)
-    return getattr(raw, name, default)
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-
-
-def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
-    """One footstep {"foot", "position": [x, y, z], "yaw_deg"}; y may be null: the terrain's height there
-    (0 without a terrain). Raises WalkError listing every bad field of this footstep."""
-    errors = []
-    if not isinstance(raw, Mapping) and not hasattr(raw, "foot"):
-        raise WalkError([_error(index, "footstep", "must be an object with foot, position and yaw_deg")])
-    foot = _field(raw, "foot")
-    if foot not in FEET:
-        errors.append(_error(index, "foot", f"must be 'left' or 'right', got {quoted(foot)}"))
-    pos = _field(raw, "position")
-    xyz = None
-    if not isinstance(pos, (list, tuple, np.ndarray)) or len(pos) != 3:
-        errors.append(_error(index, "position", "must be [x, y, z] (y may be null to take the terrain height)"))
-    else:
-        bad = [k for k, v in enumerate(pos) if not (k == 1 and v is None) and not (_is_number(v) and np.isfinite(v))]
-        far = [k for k, v in enumerate(pos) if k not in bad and v is not None and abs(v) > MAX_ABS_M]
-        if bad:
-            errors.append(_error(index, "position", f"component(s) {bad} must be finite numbers, got {quoted(list(pos))}"))
-        elif far:
-            errors.append(_error(index, "position", f"component(s) {far} lie beyond ±{MAX_ABS_M:g} m, got {list(pos)}"))
-        else:
-            y = pos[1]
-            if y is None:
-                y = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
-            xyz = np.array([float(pos[0]), float(y), float(pos[2])])
-    yaw = _field(raw, "yaw_deg", None)
-    if not (_is_number(yaw) and np.isfinite(yaw)):
-        errors.append(_error(index, "yaw_deg", f"must be a finite number of degrees, got {quoted(yaw)}"))
-    if errors:
-        raise WalkError(errors)
-    heading = float(np.radians(yaw))
-    slope = np.zeros(2)
-    if terrain is not None and abs(xyz[1] - float(terrain.height(xyz[0], xyz[2]))) <= ON_GROUND_M:
-        slope = terrain.support_slope(xyz[0], xyz[2], heading)
-    return Footstep(index, foot, xyz, heading, slope)
-
-
-def check_sequence(footsteps: Sequence[Footstep]) -> list[dict]:
-    """Errors of the sequence as a whole: alternation of feet (counts are checked by the caller)."""
-    return [
-        _error(b.index, "foot", f"feet must alternate: footsteps {a.index} and {b.index} are both {b.foot}")
-        for a, b in zip(footsteps[:-1], footsteps[1:])
-        if a.foot == b.foot
-    ]
-
-
-@dataclass
-class StepPlan:
-    """What step i (landing footstep i from stance footstep i-1) asks of the library."""
-
-    footstep: int
-    foot: str  # the swing foot, landing on footstep `footstep`
-    requested: dict  # all four measured parameters
-    params: dict  # the library's parameters, clamped to its domain
-    clamped: bool
-
-
-def hard_limits(library) -> dict[str, tuple[float, float]]:
-    """Per parameter, the range beyond which a step is impossible: the domain widened by its width
-    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m."""
-    out = dict(FALLBACK_HARD_LIMITS)
-    for spec in library.parameters:
-        width = spec.max - spec.min
-        out[spec.name] = (spec.min - max(width, abs(spec.min)), spec.max + max(width, abs(spec.max)))
-    return out
-
-
-def beyond_reach(limits: Mapping[str, tuple[float, float]], values: Mapping[str, float]) -> list[tuple[str, float, float, float]]:
-    """(name, value, lo, hi) of the `values` outside their hard `limits` (rounding at a limit allowed)."""
-    return [(name, values[name], lo, hi) for name, (lo, hi) in limits.items()
-            if name in values and not lo - LIMIT_SLACK <= values[name] <= hi + LIMIT_SLACK]
-
-
-def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=None) -> tuple[StepPlan, list[dict]]:
-    """Parameters of the step stance -> landing (engine.gait.step_parameters, or `values` when measured
-    already), clamped by the library; errors for parameters no human could reach."""
-    if values is None:
-        values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
-    requested = {name: float(v) for name, v in zip(STEP_PARAMETERS, values)}
-    errors = []
-    for name, v, lo, hi in beyond_reach(limits or hard_limits(library), requested):
-        unit = "°" if name.endswith("_deg") else " m"
-        errors.append(_error(landing.index, PARAMETER_FIELD.get(name, "position"),
-                             f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
-                             f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
-    known = {spec.name for spec in library.parameters}
-    params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
-    return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
 
 
 def gait_change(params: Mapping[str, float], previous: Mapping[str, float]) -> float:
@@ -254,20 +99,8 @@ def pace_agreement(keytimes: np.ndarray, other: np.ndarray) -> np.ndarray:
     return smoothstep((ratio - 0.25) / 0.25)
 
 
-def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
-    """step_parameters (P, 4) of (stance, landing) pairs, measured together per landing foot."""
-    out = np.empty((len(pairs), len(STEP_PARAMETERS)))
-    for foot in FEET:
-        mine = [k for k, (_, b) in enumerate(pairs) if b.foot == foot]
-        if mine:
-            stance, landing = zip(*(pairs[k] for k in mine))
-            out[mine] = step_parameters(np.array([f.position for f in stance]), np.array([f.yaw for f in stance]),
-                                        np.array([f.position for f in landing]), np.array([f.yaw for f in landing]), foot)
-    return out
-
-
 def _too_many_frames(footstep: int | None, frames: int, fps: float, max_frames: int) -> dict:
-    return _error(footstep, "footsteps", f"the walk would have {frames} frames at {fps:g} fps, more than the "
+    return input_error(footstep, "footsteps", f"the walk would have {frames} frames at {fps:g} fps, more than the "
                                          f"{max_frames} allowed: send fewer footsteps or ask for a lower fps")
 
 
@@ -281,54 +114,6 @@ def planned_frame_count(library, plans: Sequence[StepPlan], fps: float) -> int:
                 library.blend_steps(mine, foot).keytimes
             total += float(np.sum(keys[:, -1] - keys[:, 0]))
     return int(np.ceil(total * fps - 1e-9)) + 1
-
-
-def _clamp_error(library, plan: StepPlan) -> dict:
-    parts = []
-    for spec in library.parameters:
-        v = plan.requested.get(spec.name, spec.typical)
-        if not spec.min <= v <= spec.max:
-            parts.append(f"{spec.name} = {v:.3g} outside [{spec.min:g}, {spec.max:g}]")
-    return _error(plan.footstep, "position", "step outside the library's domain (strict): " + ", ".join(parts))
-
-
-def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
-    """Every input problem at once -> WalkError; else (footsteps, step plans, terrain)."""
-    errors = []
-    try:
-        terrain = Terrain.from_spec(terrain)
-    except TerrainError as e:
-        errors.append(_error(None, f"terrain.{e.field}", e.message))
-        terrain = None
-    if not (_is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
-        errors.append(_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}, got {fps!r}"))
-    if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
-        raise WalkError(errors + [_error(None, "footsteps", "must be a list of footsteps")])
-    raw = list(footsteps)
-    if not MIN_FOOTSTEPS <= len(raw) <= MAX_FOOTSTEPS:
-        errors.append(_error(None, "footsteps", f"{len(raw)} footsteps; a walk needs {MIN_FOOTSTEPS} to {MAX_FOOTSTEPS}"))
-        if len(raw) > MAX_FOOTSTEPS:
-            raise WalkError(errors)
-    parsed = []
-    for i, r in enumerate(raw):
-        try:
-            parsed.append(parse_footstep(r, i, terrain))
-        except WalkError as e:
-            errors.extend(e.errors)
-    plans = []
-    if len(parsed) == len(raw):
-        errors.extend(check_sequence(parsed))
-        limits = hard_limits(library)
-        pairs = [(a, b) for a, b in zip(parsed[:-1], parsed[1:]) if a.foot != b.foot]
-        for (a, b), values in zip(pairs, _pair_parameters(pairs)):
-            plan, errs = plan_step(library, a, b, limits, values)
-            errors.extend(errs)
-            if strict and plan.clamped:
-                errors.append(_clamp_error(library, plan))
-            plans.append(plan)
-    if errors:
-        raise WalkError(errors)
-    return parsed, plans, terrain
 
 
 # ---------------------------------------------------------------------------------------- output
@@ -358,156 +143,6 @@ class Walk:
     steps: list[dict]
     metrics: dict
     footsteps: list[dict] = field(default_factory=list)
-
-
-# ---------------------------------------------------------------------------------------- helpers
-
-
-
-_STANCE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def library_legs(library) -> dict[str, Leg]:
-    """Legs of the library's rig; the flat foot and the knee direction come from one typical step per foot."""
-    try:
-        return _STANCE_CACHE[library]
-    except (KeyError, TypeError):
-        pass
-    if getattr(library, "ankle_height", None) is None:
-        raise ValueError("the library has no ankle height: walks need one")
-    try:  # every joint a leg needs, named by the rig and present in the skeleton
-        rig_indices(library.skeleton, library.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")])
-    except RigError as e:
-        raise ValueError(f"the library cannot walk: {e}") from None
-    typical = {spec.name: spec.typical for spec in library.parameters}
-    flat, samples = {}, []
-    for swing in FEET:
-        blend = library.blend(typical, swing)
-        k0, k3 = blend.keytimes[0], blend.keytimes[-1]
-        times = k0 + (k3 - k0) * np.linspace(0.0, 1.0, 21)
-        root, rot = blend.sample(times)
-        samples.append((root, rot))
-        stance = other_foot(swing)
-        ankle = library.skeleton.index(library.rig[f"{stance}_ankle"])
-        grot, _ = chain_transforms(library.skeleton, tuple(library.skeleton.chain(ankle)), root, rot)
-        flat[stance] = grot[ankle][10]  # mid-stance (the stance frame has yaw 0)
-    root = np.concatenate([s[0] for s in samples])
-    rot = np.concatenate([s[1] for s in samples])
-    legs = make_legs(library.skeleton, library.rig, library.ankle_height, flat, rot, root)
-    try:
-        _STANCE_CACHE[library] = legs
-    except TypeError:
-        pass
-    return legs
-
-
-HEEL_BEHIND = 0.38  # where no heel joint exists: the heel is this fraction of the heel-ball length behind the ankle
-# The sole is checked against the ground at points this far apart from the heel to the ball: a stair's nosing
-# under the arch is narrower than the foot (checking the heel and the ball alone lets it through), and at 2 cm
-# apart a nosing between two points still reached 2.9 mm into a sole coming down past it.
-SOLE_SPACING_M = 0.015
-_LEG_CONSTANTS: dict[int, tuple] = {}  # id(leg) -> (leg, skeleton, vectors, flat ball, sole): kept alive, so ids stay theirs
-
-
-def _leg_constants(leg: Leg, skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Foot-frame vectors (5, 3) rotated together per frame (sole heel, ball, toe joint, heel below the
-    ankle, +Z: the foot's heading), the sole heel and ball of the flat foot at yaw 0 from the ankle (2, 3),
-    and the sole from its heel to its ball at most SOLE_SPACING_M apart (P, 3), in the foot's frame."""
-    cached = _LEG_CONSTANTS.get(id(leg))
-    if cached is not None and cached[0] is leg and cached[1] is skeleton:
-        return cached[2:]
-    heel = leg.heel_local - HEEL_BEHIND * (leg.ball_local - leg.heel_local) * np.array([1.0, 0.0, 1.0])
-    vectors = np.stack([heel, leg.ball_local, skeleton.offsets[leg.toe], leg.heel_local, [0.0, 0.0, 1.0]])
-    flat = quat.mul_vec(leg.flat_rotation, vectors[:2])
-    pieces = max(int(np.ceil(np.linalg.norm(leg.ball_local - heel) / SOLE_SPACING_M)), 1)
-    sole = heel + np.linspace(0.0, 1.0, pieces + 1)[:, None] * (leg.ball_local - heel)
-    if len(_LEG_CONSTANTS) > 64:
-        _LEG_CONSTANTS.clear()
-    _LEG_CONSTANTS[id(leg)] = (leg, skeleton, vectors, flat, sole)
-    return vectors, flat, sole
-
-
-def _rotated_foot(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray):
-    """The foot's contact points (..., P, 3) (heel, ball, toe tip) and its rotated frame vectors (..., 5, 3)."""
-    vec = rotate_fixed(rotation, _leg_constants(leg, skeleton)[0])
-    pts = vec[..., :2, :]
-    if leg.toe_tip is not None:
-        tip = vec[..., 2, :] + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip)
-        pts = np.concatenate([pts, tip[..., None, :]], axis=-2)
-    return pts, vec
-
-
-def sole_points(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray) -> np.ndarray:
-    """Offsets from the ankle (..., P, 3) of the foot's ground-contact points: along the sole from the heel
-    to the ball (at most SOLE_SPACING_M apart), then the toe tip."""
-    sole = rotate_fixed(rotation, _leg_constants(leg, skeleton)[2])
-    if leg.toe_tip is None:
-        return sole
-    tip = rotate_fixed(rotation, skeleton.offsets[leg.toe]) + rotate_fixed(quat.mul(rotation, toe_rotation), leg.toe_tip)
-    return np.concatenate([sole, tip[..., None, :]], axis=-2)
-
-
-def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray,
-                   with_toe: bool = False, slope: np.ndarray | None = None):
-    """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a
-    blended step's foot rotation: its lowest contact point on the ground, over the footprint while the
-    foot is flat, rolling about the fixed heel of the flat foot while the toe is up (heel strike) and about
-    its fixed ball once the heel is up (each blended in smoothly as the heel or the ball rises
-    HEEL_RISE_BAND_M above the other).
-
-    `slope` (..., 2), in the same frame, makes the ground the plane y = s·(x, z) through the footprint
-    (heights are then measured from it). Blends of fixed stance feet drift and sink a little; this pins the
-    foot without changing how it rolls. `with_toe` also returns the ankle->toe-joint vector (..., 3).
-    """
-    pts, vec = _rotated_foot(leg, skeleton, rotation, toe_rotation)
-    heel, sole_heel, ball = vec[..., 3, :], pts[..., 0, :], pts[..., 1, :]
-    # The flat foot's heel and ball turned to the foot's heading (a rotation about +Y by the heading's
-    # angle), and on a slope tilted with the foot onto the plane.
-    fwd = vec[..., 4, :]
-    h = np.hypot(fwd[..., 0], fwd[..., 2])
-    level = h > 0.0
-    cos_y = np.where(level, fwd[..., 2] / np.where(level, h, 1.0), 1.0)[..., None]
-    sin_y = np.where(level, fwd[..., 0] / np.where(level, h, 1.0), 0.0)[..., None]
-    flat = _leg_constants(leg, skeleton)[1]  # (2, 3): heel, ball
-    flat = np.stack([flat[:, 0] * cos_y + flat[:, 2] * sin_y, np.broadcast_to(flat[:, 1], cos_y.shape[:-1] + (2,)),
-                     flat[:, 2] * cos_y - flat[:, 0] * sin_y], axis=-1)  # (..., 2, 3)
-    if slope is not None:
-        normal = np.stack([-slope[..., 0], np.ones(slope.shape[:-1]), -slope[..., 1]], axis=-1)
-        tilt = quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal)
-        flat = quat.mul_vec(tilt[..., None, :], flat)
-    # Over the footprint -> a pivot as the heel (or the ball) rises above the other through HEEL_RISE_BAND_M:
-    # a blend's flat foot wobbles by a fraction of a millimetre, which must not move the ankle (no switch at zero).
-    lo, hi = HEEL_RISE_BAND_M
-    rise = heel[..., 1] - ball[..., 1]
-    if slope is not None:  # above the plane, not above the ball's level
-        rise = rise - slope[..., 0] * (heel[..., 0] - ball[..., 0]) - slope[..., 1] * (heel[..., 2] - ball[..., 2])
-    on_ball, on_heel = smoothstep((rise - lo) / (hi - lo)), smoothstep((-rise - lo) / (hi - lo))
-    dx = on_ball * (flat[..., 1, 0] - ball[..., 0]) + on_heel * (flat[..., 0, 0] - sole_heel[..., 0])
-    dz = on_ball * (flat[..., 1, 2] - ball[..., 2]) + on_heel * (flat[..., 0, 2] - sole_heel[..., 2])
-    if slope is None:
-        height = -pts[..., 1].min(axis=-1)
-    else:  # the ankle over (dx, dz) as high as puts the lowest contact point on the plane
-        sx, sz = slope[..., 0, None], slope[..., 1, None]
-        height = (sx * (dx[..., None] + pts[..., 0]) + sz * (dz[..., None] + pts[..., 2]) - pts[..., 1]).max(axis=-1)
-    stand = np.stack([dx, height, dz], axis=-1)
-    return (stand, vec[..., 2, :]) if with_toe else stand
-
-
-def plane_tilt(slope: np.ndarray, yaw_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For planes of slopes (k, 2) (world) and frames turned by yaw_q (k, 4): the rotations (k, 4) from +Y
-    onto each plane's normal and the slopes (k, 2), both in the turned frame."""
-    raw = quat.mul_vec(quat.inv(yaw_q), np.stack([slope[:, 0], np.zeros(len(slope)), slope[:, 1]], axis=-1))
-    normal = np.stack([-raw[:, 0], np.ones(len(raw)), -raw[:, 2]], axis=-1)
-    return quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal), raw[:, [0, 2]]
-
-
-def _pitch_deg(toe: np.ndarray, slope: np.ndarray | None) -> np.ndarray:
-    """Angle (degrees) of ankle->toe-joint vectors (F, 3) above the ground plane of `slope` (F, 2) (level if None)."""
-    if slope is None:
-        return np.degrees(np.arctan2(toe[:, 1], np.hypot(toe[:, 0], toe[:, 2])))
-    # against the plane's unit normal (-s_x, 1, -s_z)/|.|: the vertical offset over the run would skew it
-    along_normal = (toe[:, 1] - slope[:, 0] * toe[:, 0] - slope[:, 1] * toe[:, 2]) / np.sqrt(1.0 + quat.dot(slope, slope))
-    return np.degrees(np.arcsin(np.clip(along_normal / np.sqrt(quat.dot(toe, toe)), -1.0, 1.0)))
 
 
 # ---------------------------------------------------------------------------------------- synthesis
@@ -630,9 +265,9 @@ class WalkSynthesizer:
         try:
             self.terrain = Terrain.from_spec(terrain)
         except TerrainError as e:
-            errors.append(_error(None, f"terrain.{e.field}", e.message))
-        if not (_is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
-            errors.append(_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}"))
+            errors.append(input_error(None, f"terrain.{e.field}", e.message))
+        if not (is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+            errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}"))
         if errors:
             raise WalkError(errors)
         self.library = library
@@ -660,10 +295,10 @@ class WalkSynthesizer:
     # -------------------------------------------------------------- public
     def add(self, footstep, *, last: bool = False) -> WalkChunk | None:
         if self.closed:
-            raise WalkError([_error(len(self.footsteps), "footstep", "the walk is already finished")])
+            raise WalkError([input_error(len(self.footsteps), "footstep", "the walk is already finished")])
         index = len(self.footsteps)
         if index >= MAX_FOOTSTEPS:
-            raise WalkError([_error(index, "footstep", f"at most {MAX_FOOTSTEPS} footsteps per walk")])
+            raise WalkError([input_error(index, "footstep", f"at most {MAX_FOOTSTEPS} footsteps per walk")])
         fs = parse_footstep(footstep, index, self.terrain)
         if index == 0:
             self.footsteps.append(fs)
@@ -674,7 +309,7 @@ class WalkSynthesizer:
             raise WalkError(errors)
         plan, errors = plan_step(self.library, prev, fs, self.limits)
         if self.strict and plan.clamped:
-            errors.append(_clamp_error(self.library, plan))
+            errors.append(clamp_error(self.library, plan))
         if errors:
             raise WalkError(errors)
         return self.add_planned([fs], [plan], last=last)[0]
@@ -698,7 +333,7 @@ class WalkSynthesizer:
     def finish(self) -> WalkChunk:
         """Close the walk: the frame on the last heel strike (if not yet sent) and the metrics."""
         if len(self.footsteps) < MIN_FOOTSTEPS and not self.closed:
-            raise WalkError([_error(None, "footsteps", f"{len(self.footsteps)} footsteps; a walk needs at least {MIN_FOOTSTEPS}")])
+            raise WalkError([input_error(None, "footsteps", f"{len(self.footsteps)} footsteps; a walk needs at least {MIN_FOOTSTEPS}")])
         chunk = None
         if not self.closed:
             chunk = self._closing_frame()
@@ -936,7 +571,7 @@ class WalkSynthesizer:
                 slope[sloped] = s_raw
             stand, toe = standing_ankle(leg, self.skeleton, r, raw_rot[:, leg.toe], with_toe=True, slope=slope)
             feet[foot] = _BlendedFoot(origin + quat.mul_vec(yaw_q, a), quat.mul(yaw_q, r), stand[:, 1],
-                                      _pitch_deg(toe, slope) - leg.flat_pitch_deg, origin + quat.mul_vec(yaw_q, stand),
+                                      pitch_deg(toe, slope) - leg.flat_pitch_deg, origin + quat.mul_vec(yaw_q, stand),
                                       r, slope)
         return feet
 
@@ -984,7 +619,7 @@ class WalkSynthesizer:
         standing, rotation, pitch = blended.standing.copy(), blended.rotation.copy(), blended.pitch.copy()
         standing[at] = origin[at] + quat.mul_vec(yaw_q[at], stand_raw)
         rotation[at] = quat.mul(yaw_q[at], r2)
-        pitch[at] = _pitch_deg(toe, slope) - leg.flat_pitch_deg
+        pitch[at] = pitch_deg(toe, slope) - leg.flat_pitch_deg
         return replace(blended, standing=standing, rotation=rotation, pitch=pitch)
 
     def _lock_fades(self, batch, rows: _Rows, feet, landings) -> tuple[np.ndarray, np.ndarray]:
@@ -1006,7 +641,7 @@ class WalkSynthesizer:
 
     def _bookkeeping(self, batch, rows: _Rows, feet, weight, w_on) -> dict:
         """Per frame, for the metrics: the footstep being made, and per foot which footprint it stands on (-1:
-        none), whether flat, its lock weight and its phase (PHASES)."""
+        none), whether flat, its lock weight and its phase (an index into walkmetrics.PHASES)."""
         sidx, local, n = rows.sidx, rows.local, rows.n
         info = {"footstep": np.array([p.footstep for p in batch.plans])[sidx], "on": {}, "flat": {}, "weight": {},
                 "phase": {}}
@@ -1285,9 +920,13 @@ class WalkSynthesizer:
         """Metrics of the frames so far (computed once when the walk is closed)."""
         if self.closed:
             if self._metrics is None:
-                self._metrics = walk_metrics(self)
+                self._metrics = self._measure()
             return self._metrics
-        return walk_metrics(self)
+        return self._measure()
+
+    def _measure(self) -> dict:
+        return walk_metrics(self.motion(), self.footsteps, self.steps, self.legs, self._frame_info,
+                            foot_locking=self.foot_locking, terrain=self.terrain)
 
 
 @dataclass
@@ -1316,162 +955,6 @@ class _Batch:
                       np.array([first]), np.array([stop]), self.toward, self.carry)
 
 
-# ---------------------------------------------------------------------------------------- metrics
-
-
-def _stats(values: np.ndarray) -> tuple[float | None, float | None]:
-    if values.size == 0:
-        return None, None
-    return float(np.max(values)), float(np.mean(values))
-
-
-def walk_metrics(synth: WalkSynthesizer) -> dict:
-    """Quality measured on the output frames themselves (forward kinematics of the final motion)."""
-    motion = synth.motion()
-    n = motion.frame_count
-    if n == 0:
-        return {"frame_count": 0}
-    info = synth._frame_info
-    on = {f: np.concatenate([i["on"][f] for i in info]) for f in FEET}
-    flat = {f: np.concatenate([i["flat"][f] for i in info]) for f in FEET}
-    weight = {f: np.concatenate([i["weight"][f] for i in info]) for f in FEET}
-    missing = {f: np.concatenate([i["missing"][f] for i in info]) for f in FEET}
-    owner = np.concatenate([np.full(len(i["weight"][FEET[0]]), i["footstep"]) for i in info])
-    phase = {f: np.concatenate([i["phase"][f] for i in info]) for f in FEET}
-    ankles, points, foot_rots = {}, {}, {}
-    fk = legs_transforms(synth.skeleton, synth.legs, motion.root_positions, motion.rotations)
-    for foot, leg in synth.legs.items():
-        ankle, foot_rots[foot], pts = foot_points(synth.skeleton, leg, motion.root_positions, motion.rotations, fk[foot])
-        ankles[foot], points[foot] = ankle, pts
-
-    # Per footstep, over its flat frames (or, without any, the frames standing on it), grouped per foot.
-    count = len(synth.footsteps)
-    fs_pos = np.array([fs.position for fs in synth.footsteps]).reshape(-1, 3)
-    fs_yaw = np.array([fs.yaw for fs in synth.footsteps])
-    fs_slope = np.array([fs.slope for fs in synth.footsteps]).reshape(-1, 2)
-    stats: dict[str, dict] = {}
-    all_h, all_v = [], []
-    for foot in FEET:
-        ankle, pts, o = ankles[foot], points[foot], on[foot]
-        valid = (o >= 0) & (o < count)
-        flat_sel = valid & flat[foot]
-        flat_count = np.bincount(o[flat_sel], minlength=count)
-        use = flat_sel | (valid & (flat_count[np.where(valid, o, 0)] == 0))
-        frames = np.flatnonzero(use)
-        g = o[frames]
-        order = np.argsort(g, kind="stable")
-        frames, g = frames[order], g[order]
-        groups, first = np.unique(g, return_index=True)
-        a = ankle[frames]
-        h = np.hypot(a[:, 0] - fs_pos[g, 0], a[:, 2] - fs_pos[g, 2])
-        # A footprint never stood on flat (the last one: its heel strike) is where the ankle comes to stand
-        # once the foot rolls flat about its heel.
-        rolling = np.flatnonzero(flat_count[g] == 0)
-        if len(rolling):
-            fr = frames[rolling]
-            sl = fs_slope[g[rolling]]
-            leg = synth.legs[foot]
-            stand = standing_ankle(leg, synth.skeleton, foot_rots[foot][fr], motion.rotations[fr, leg.toe],
-                                   slope=sl if np.any(sl != 0.0) else None)
-            off = a[rolling] - stand - fs_pos[g[rolling]]
-            h[rolling] = np.hypot(off[:, 0], off[:, 2])
-        # the sole's lowest contact point (heel, toe joint, toe tip) above the footprint's plane
-        candidates = pts[frames]
-        above = candidates[..., 1] - fs_pos[g, None, 1]
-        if np.any(fs_slope[g] != 0.0):
-            sl = fs_slope[g, None, :]
-            above = above - sl[..., 0] * (candidates[..., 0] - fs_pos[g, None, 0]) - sl[..., 1] * (candidates[..., 2] - fs_pos[g, None, 2])
-        v = np.abs(above.min(axis=1))
-        drift = a - a[first][np.searchsorted(groups, g)]
-        skate = np.sqrt(np.einsum("fk,fk->f", drift, drift))
-        heading = pts[frames, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw
-        turn = np.abs(np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs_yaw[g])))
-        sizes = np.diff(np.append(first, len(g)))
-        reduce = {}
-        if len(g):
-            reduce = {
-                "h_max": np.maximum.reduceat(h, first), "h_mean": np.add.reduceat(h, first) / sizes,
-                "v_max": np.maximum.reduceat(v, first), "v_mean": np.add.reduceat(v, first) / sizes,
-                "skate": np.maximum.reduceat(skate, first), "yaw": np.maximum.reduceat(turn, first),
-            }
-        stats[foot] = {"flat_count": flat_count, "groups": {int(k): i for i, k in enumerate(groups)}, **reduce}
-        all_h.append(h)
-        flat_frames = flat_count[g] > 0
-        all_v.append(v[flat_frames])
-    per_footstep, skates, yaws = [], [], []
-    for fs in synth.footsteps:
-        st = stats[fs.foot]
-        entry = {"footstep": fs.index, "foot": fs.foot, "flat_frames": int(st["flat_count"][fs.index])}
-        i = st["groups"].get(fs.index)
-        if entry["flat_frames"] == 0:
-            entry["vertical_max_m"] = entry["vertical_mean_m"] = None  # e.g. the last footprint: its heel strike
-        else:
-            entry["vertical_max_m"], entry["vertical_mean_m"] = float(st["v_max"][i]), float(st["v_mean"][i])
-            entry["skate_m"] = float(st["skate"][i])
-            skates.append(entry["skate_m"])
-            entry["yaw_max_deg"] = float(st["yaw"][i])
-            yaws.append(entry["yaw_max_deg"])
-        if i is not None:
-            entry["horizontal_max_m"], entry["horizontal_mean_m"] = float(st["h_max"][i]), float(st["h_mean"][i])
-        per_footstep.append(entry)
-    all_h = np.concatenate(all_h)
-    all_v = np.concatenate(all_v)
-
-    # Join smoothness: the fastest joint (incl. the root's world rotation) per frame pair.
-    speed = np.zeros(0)
-    if n > 1:
-        # angle_between per joint, maximised before the arccos (it decreases with |cos|): one arccos per frame
-        q = motion.rotations
-        norm = np.sqrt(np.einsum("fjk,fjk->fj", q, q))
-        cos = np.abs(np.einsum("fjk,fjk->fj", q[1:], q[:-1])) / np.maximum(norm[1:] * norm[:-1], 1e-24)
-        speed = np.degrees(2.0 * np.arccos(np.clip(np.min(cos, axis=1), 0.0, 1.0))) * synth.fps
-    join_pairs = np.zeros(len(speed), bool)
-    if len(synth.steps) > 1 and len(speed):
-        starts = np.array([step["start_frame"] for step in synth.steps[1:]])
-        near = (starts[:, None] + np.arange(-2, 1)).ravel()  # the pairs b-2, b-1, b around each join b
-        join_pairs[near[(near >= 0) & (near < len(speed))]] = True
-    join_max = float(speed[join_pairs].max()) if join_pairs.any() else 0.0
-    inside_max = float(speed[~join_pairs].max()) if (~join_pairs).any() else 0.0
-
-    unreachable = []
-    for foot in FEET:
-        bad = (missing[foot] > UNREACHABLE_M) & (weight[foot] > 0.5)
-        for step_index, ph in sorted(set(zip(owner[bad].tolist(), phase[foot][bad].tolist()))):
-            sel = bad & (owner == step_index) & (phase[foot] == ph)
-            unreachable.append({"step": int(step_index), "foot": foot, "phase": PHASES[ph], "frames": int(sel.sum()),
-                                "max_gap_m": float(missing[foot][sel].max())})
-
-    h_max, h_mean = _stats(all_h)
-    v_max, v_mean = _stats(all_v)
-    metrics = {
-        "frame_count": int(n),
-        "duration_s": float((n - 1) / synth.fps),
-        "foot_locking": synth.foot_locking,
-        "footprint_horizontal_max_m": h_max,
-        "footprint_horizontal_mean_m": h_mean,
-        "footprint_vertical_max_m": v_max,
-        "footprint_vertical_mean_m": v_mean,
-        "foot_skate_max_m": max(skates) if skates else None,
-        "footprint_yaw_max_deg": max(yaws) if yaws else None,
-        "join_angular_speed_max_deg_s": join_max,
-        "inside_angular_speed_max_deg_s": inside_max,
-        "join_to_inside_ratio": join_max / inside_max if inside_max > 0 else None,
-        "unreachable": unreachable,
-        "footprints": per_footstep,
-    }
-    if synth.terrain is not None:
-        depth = {}
-        for foot, leg in synth.legs.items():  # the sole from heel to ball, and the toe tip
-            pts = ankles[foot][:, None] + sole_points(leg, synth.skeleton, foot_rots[foot], motion.rotations[:, leg.toe])
-            depth[foot] = np.max(synth.terrain.height_at(pts) - pts[..., 1], axis=1)
-        everywhere = max(float(depth[f].max()) for f in FEET)
-        swinging = [depth[f][phase[f] == PHASES.index("swing")] for f in FEET]
-        swinging = np.concatenate(swinging)
-        metrics["terrain_penetration_max_m"] = max(everywhere, 0.0)
-        metrics["swing_terrain_penetration_max_m"] = max(float(swinging.max()), 0.0) if swinging.size else 0.0
-    return metrics
-
-
 # ---------------------------------------------------------------------------------------- entry points
 
 
@@ -1487,7 +970,7 @@ class WalkStream(Iterator[WalkChunk]):
     def __init__(self, library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None,
                  first_chunk_soon=False, **options):
         if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
-            raise WalkError([_error(None, "footsteps", "must be a list of footsteps")])
+            raise WalkError([input_error(None, "footsteps", "must be a list of footsteps")])
         if isinstance(footsteps, Sequence):
             parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
             self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,

@@ -7,7 +7,7 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from engine.walk import MAX_FOOTSTEPS
+from engine.footsteps import MAX_FOOTSTEPS
 
 FPS_MIN = 1
 FPS_MAX = 240

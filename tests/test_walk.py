@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 
 from engine import quat
 from engine.humanoid import HEEL_POINT
-from engine.walk import (MAX_DROP_OF_LEG, MAX_FOOTSTEPS, WalkError, WalkSynthesizer, carry_over_strength, hard_limits, iter_walk, library_legs,
-                         pace_agreement, parse_footstep, synthesize_walk)
+from engine.feet import library_legs
+from engine.footsteps import MAX_FOOTSTEPS, WalkError, hard_limits, parse_footstep
+from engine.walk import MAX_DROP_OF_LEG, WalkSynthesizer, carry_over_strength, iter_walk, pace_agreement, synthesize_walk
 from walk_support import course_names, global_positions, library, load_course, rough_course, stairs_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
@@ -491,7 +492,7 @@ def test_going_down_stairs_the_heel_clears_the_nosing_it_steps_past(library, ris
     # so it passes the nosing close. The lift checked the sole below the ankle, the ball and the toe tip only:
     # the heel went 14-45 mm through the nosing at 30-120 fps. Measured here along the whole sole, 1 cm apart.
     from engine.terrain import Terrain
-    from engine.walk import HEEL_BEHIND
+    from engine.feet import HEEL_BEHIND
 
     tread = 0.32
     steps, terrain = stairs_course(tread, riser, 4, down=True, on=tread - behind)
@@ -542,7 +543,7 @@ def test_a_walk_that_starts_downhill_starts_with_its_trailing_foot_out_of_the_sl
     # down is higher. The depth it stood in was left to it until toe-off, as on a footprint: 52 mm into a 10 %
     # slope, 132 mm into a 25 % one, for the first 9 frames.
     from engine.terrain import Terrain
-    from engine.walk import sole_points
+    from engine.feet import sole_points
 
     zs, xs = np.arange(-1.5, 5.52, 0.02), np.arange(-1.0, 1.02, 0.02)
     heights = -grade * np.repeat(zs[:, None], len(xs), axis=1)
@@ -611,7 +612,7 @@ def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks
     # nosing on the first step down: the lift looked at the sole below the ankle. Here the whole sole, from the
     # back of the heel to the ball, every centimetre.
     from engine.terrain import Terrain
-    from engine.walk import HEEL_BEHIND
+    from engine.feet import HEEL_BEHIND
 
     terrain = Terrain.from_spec(load_course(name)["terrain"])
     walk = course_walks[name, True]
@@ -659,7 +660,7 @@ def test_without_a_terrain_a_free_swinging_foot_stays_above_the_floor(library, k
     # In the flight neither lock holds the foot; a step far beyond the library's (the body comes far down for it)
     # took it 80 mm into the floor there, a backward walk (clamped to forward steps) 9-13 mm. Measured along the
     # whole sole (the back of the heel to the ball, 1 cm apart) and the toe tip, in every frame.
-    from engine.walk import HEEL_BEHIND
+    from engine.feet import HEEL_BEHIND
 
     if kind == "backwards":
         xz = [(0.1 if i % 2 == 0 else -0.1, -0.3 * i) for i in range(8)]

@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from engine.bvh import write_bvh
-    from engine.walk import WalkError, synthesize_walk
+    from engine.footsteps import WalkError
+    from engine.walk import synthesize_walk
     from service.errors import validation_items
     from service.models import WalkRequest
 

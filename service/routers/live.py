@@ -10,7 +10,8 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from engine.walk import WalkChunk, WalkError, WalkSynthesizer
+from engine.footsteps import WalkError
+from engine.walk import WalkChunk, WalkSynthesizer
 from service.errors import engine_error_detail, engine_error_types, validation_items
 from service.models import LiveEnd, LiveFootstep, LiveStart
 from service.payloads import dumps, frames

@@ -1,0 +1,220 @@
+"""Walk input: footsteps parsed and checked, and each step measured against a library's reach; every error
+names its footstep and field."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .gait import FEET, STEP_PARAMETERS, step_parameters
+from .terrain import MAX_ABS_M, Terrain, TerrainError
+from .text import quoted
+
+# - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
+# - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`); steps
+#   outside the domain but within reach are clamped to it (an error only for a strict walk).
+
+MIN_FOOTSTEPS = 3
+MAX_FOOTSTEPS = 1000
+FPS_RANGE = (1.0, 1000.0)
+ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
+# Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
+# when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
+FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
+LIMIT_SLACK = 1e-9  # a step exactly at a hard limit, measured from positions with rounding, is still allowed
+PARAMETER_FIELD = {"forward_m": "position", "lateral_m": "position", "rise_m": "position", "turn_deg": "yaw_deg"}
+
+
+class WalkError(ValueError):
+    """Invalid walk input; `.errors` lists every problem as {"footstep": i | None, "field", "message"}."""
+
+    def __init__(self, errors: Sequence[Mapping]):
+        self.errors = [dict(e) for e in errors]
+        super().__init__("; ".join(_describe_error(e) for e in self.errors) or "invalid walk")
+
+
+def _describe_error(e: Mapping) -> str:
+    where = f"footsteps[{e['footstep']}].{e['field']}" if e.get("footstep") is not None else e["field"]
+    return f"{where}: {e['message']}"
+
+
+def input_error(index, field_name, message) -> dict:
+    """One problem of a walk's input, as WalkError lists them."""
+    return {"footstep": index, "field": field_name, "message": message}
+
+
+@dataclass(frozen=True)
+class Footstep:
+    """A validated footprint: index in the walk, foot, ground point (3,), heading (radians) and the slope of
+    the plane the foot stands on (level without a terrain, or where the ground under the sole is no plane)."""
+
+    index: int
+    foot: str
+    position: np.ndarray
+    yaw: float
+    slope: np.ndarray = field(default_factory=lambda: np.zeros(2))  # (dy/dx, dy/dz) of the ground it stands on
+
+    def to_dict(self) -> dict:
+        return {"foot": self.foot, "position": [float(v) for v in self.position], "yaw_deg": float(np.degrees(self.yaw))}
+
+
+def _field(raw, name, default=None):
+    if isinstance(raw, Mapping):
+        return raw.get(name, default)
+    return getattr(raw, name, default)
+
+
+def is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
+    """One footstep {"foot", "position": [x, y, z], "yaw_deg"}; y may be null: the terrain's height there
+    (0 without a terrain). Raises WalkError listing every bad field of this footstep."""
+    errors = []
+    if not isinstance(raw, Mapping) and not hasattr(raw, "foot"):
+        raise WalkError([input_error(index, "footstep", "must be an object with foot, position and yaw_deg")])
+    foot = _field(raw, "foot")
+    if foot not in FEET:
+        errors.append(input_error(index, "foot", f"must be 'left' or 'right', got {quoted(foot)}"))
+    pos = _field(raw, "position")
+    xyz = None
+    if not isinstance(pos, (list, tuple, np.ndarray)) or len(pos) != 3:
+        errors.append(input_error(index, "position", "must be [x, y, z] (y may be null to take the terrain height)"))
+    else:
+        bad = [k for k, v in enumerate(pos) if not (k == 1 and v is None) and not (is_number(v) and np.isfinite(v))]
+        far = [k for k, v in enumerate(pos) if k not in bad and v is not None and abs(v) > MAX_ABS_M]
+        if bad:
+            errors.append(input_error(index, "position", f"component(s) {bad} must be finite numbers, got {quoted(list(pos))}"))
+        elif far:
+            errors.append(input_error(index, "position", f"component(s) {far} lie beyond ±{MAX_ABS_M:g} m, got {list(pos)}"))
+        else:
+            y = pos[1]
+            if y is None:
+                y = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
+            xyz = np.array([float(pos[0]), float(y), float(pos[2])])
+    yaw = _field(raw, "yaw_deg", None)
+    if not (is_number(yaw) and np.isfinite(yaw)):
+        errors.append(input_error(index, "yaw_deg", f"must be a finite number of degrees, got {quoted(yaw)}"))
+    if errors:
+        raise WalkError(errors)
+    heading = float(np.radians(yaw))
+    slope = np.zeros(2)
+    if terrain is not None and abs(xyz[1] - float(terrain.height(xyz[0], xyz[2]))) <= ON_GROUND_M:
+        slope = terrain.support_slope(xyz[0], xyz[2], heading)
+    return Footstep(index, foot, xyz, heading, slope)
+
+
+def check_sequence(footsteps: Sequence[Footstep]) -> list[dict]:
+    """Errors of the sequence as a whole: alternation of feet (counts are checked by the caller)."""
+    return [
+        input_error(b.index, "foot", f"feet must alternate: footsteps {a.index} and {b.index} are both {b.foot}")
+        for a, b in zip(footsteps[:-1], footsteps[1:])
+        if a.foot == b.foot
+    ]
+
+
+@dataclass
+class StepPlan:
+    """What step i (landing footstep i from stance footstep i-1) asks of the library."""
+
+    footstep: int
+    foot: str  # the swing foot, landing on footstep `footstep`
+    requested: dict  # all four measured parameters
+    params: dict  # the library's parameters, clamped to its domain
+    clamped: bool
+
+
+def hard_limits(library) -> dict[str, tuple[float, float]]:
+    """Per parameter, the range beyond which a step is impossible: the domain widened by its width
+    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m."""
+    out = dict(FALLBACK_HARD_LIMITS)
+    for spec in library.parameters:
+        width = spec.max - spec.min
+        out[spec.name] = (spec.min - max(width, abs(spec.min)), spec.max + max(width, abs(spec.max)))
+    return out
+
+
+def beyond_reach(limits: Mapping[str, tuple[float, float]], values: Mapping[str, float]) -> list[tuple[str, float, float, float]]:
+    """(name, value, lo, hi) of the `values` outside their hard `limits` (rounding at a limit allowed)."""
+    return [(name, values[name], lo, hi) for name, (lo, hi) in limits.items()
+            if name in values and not lo - LIMIT_SLACK <= values[name] <= hi + LIMIT_SLACK]
+
+
+def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=None) -> tuple[StepPlan, list[dict]]:
+    """Parameters of the step stance -> landing (engine.gait.step_parameters, or `values` when measured
+    already), clamped by the library; errors for parameters no human could reach."""
+    if values is None:
+        values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
+    requested = {name: float(v) for name, v in zip(STEP_PARAMETERS, values)}
+    errors = []
+    for name, v, lo, hi in beyond_reach(limits or hard_limits(library), requested):
+        unit = "°" if name.endswith("_deg") else " m"
+        errors.append(input_error(landing.index, PARAMETER_FIELD.get(name, "position"),
+                             f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
+                             f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
+    known = {spec.name for spec in library.parameters}
+    params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
+    return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
+
+
+def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
+    """step_parameters (P, 4) of (stance, landing) pairs, measured together per landing foot."""
+    out = np.empty((len(pairs), len(STEP_PARAMETERS)))
+    for foot in FEET:
+        mine = [k for k, (_, b) in enumerate(pairs) if b.foot == foot]
+        if mine:
+            stance, landing = zip(*(pairs[k] for k in mine))
+            out[mine] = step_parameters(np.array([f.position for f in stance]), np.array([f.yaw for f in stance]),
+                                        np.array([f.position for f in landing]), np.array([f.yaw for f in landing]), foot)
+    return out
+
+
+def clamp_error(library, plan: StepPlan) -> dict:
+    parts = []
+    for spec in library.parameters:
+        v = plan.requested.get(spec.name, spec.typical)
+        if not spec.min <= v <= spec.max:
+            parts.append(f"{spec.name} = {v:.3g} outside [{spec.min:g}, {spec.max:g}]")
+    return input_error(plan.footstep, "position", "step outside the library's domain (strict): " + ", ".join(parts))
+
+
+def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
+    """Every input problem at once -> WalkError; else (footsteps, step plans, terrain)."""
+    errors = []
+    try:
+        terrain = Terrain.from_spec(terrain)
+    except TerrainError as e:
+        errors.append(input_error(None, f"terrain.{e.field}", e.message))
+        terrain = None
+    if not (is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}, got {fps!r}"))
+    if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
+        raise WalkError(errors + [input_error(None, "footsteps", "must be a list of footsteps")])
+    raw = list(footsteps)
+    if not MIN_FOOTSTEPS <= len(raw) <= MAX_FOOTSTEPS:
+        errors.append(input_error(None, "footsteps", f"{len(raw)} footsteps; a walk needs {MIN_FOOTSTEPS} to {MAX_FOOTSTEPS}"))
+        if len(raw) > MAX_FOOTSTEPS:
+            raise WalkError(errors)
+    parsed = []
+    for i, r in enumerate(raw):
+        try:
+            parsed.append(parse_footstep(r, i, terrain))
+        except WalkError as e:
+            errors.extend(e.errors)
+    plans = []
+    if len(parsed) == len(raw):
+        errors.extend(check_sequence(parsed))
+        limits = hard_limits(library)
+        pairs = [(a, b) for a, b in zip(parsed[:-1], parsed[1:]) if a.foot != b.foot]
+        for (a, b), values in zip(pairs, _pair_parameters(pairs)):
+            plan, errs = plan_step(library, a, b, limits, values)
+            errors.extend(errs)
+            if strict and plan.clamped:
+                errors.append(clamp_error(library, plan))
+            plans.append(plan)
+    if errors:
+        raise WalkError(errors)
+    return parsed, plans, terrain
