@@ -40,20 +40,45 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
     n = motion.frame_count
     if n == 0:
         return {"frame_count": 0}
-    info = frame_info
-    on = {f: np.concatenate([i["on"][f] for i in info]) for f in FEET}
-    flat = {f: np.concatenate([i["flat"][f] for i in info]) for f in FEET}
-    weight = {f: np.concatenate([i["weight"][f] for i in info]) for f in FEET}
-    missing = {f: np.concatenate([i["missing"][f] for i in info]) for f in FEET}
-    owner = np.concatenate([np.full(len(i["weight"][FEET[0]]), i["footstep"]) for i in info])
-    phase = {f: np.concatenate([i["phase"][f] for i in info]) for f in FEET}
-    ankles, points, foot_rots = {}, {}, {}
+    info = {key: {f: np.concatenate([i[key][f] for i in frame_info]) for f in FEET}
+            for key in ("on", "flat", "weight", "missing", "phase")}
+    info["footstep"] = np.concatenate([i["footstep"] for i in frame_info])
     fk = legs_transforms(motion.skeleton, legs, motion.root_positions, motion.rotations)
-    for foot, leg in legs.items():
-        ankle, foot_rots[foot], pts = foot_points(motion.skeleton, leg, motion.root_positions, motion.rotations, fk[foot])
-        ankles[foot], points[foot] = ankle, pts
+    feet = {foot: foot_points(motion.skeleton, leg, motion.root_positions, motion.rotations, fk[foot])
+            for foot, leg in legs.items()}  # ankle (F, 3), foot rotation (F, 4), contact points (F, P, 3)
+    per_footstep, h, v = footprint_errors(motion, footsteps, legs, feet, info["on"], info["flat"])
+    skates = [e["skate_m"] for e in per_footstep if "skate_m" in e]
+    yaws = [e["yaw_max_deg"] for e in per_footstep if "yaw_max_deg" in e]
+    join_max, inside_max = join_speeds(motion, [step["start_frame"] for step in steps[1:]])
+    h_max, h_mean = _stats(h)
+    v_max, v_mean = _stats(v)
+    metrics = {
+        "frame_count": int(n),
+        "duration_s": float((n - 1) / motion.fps),
+        "foot_locking": foot_locking,
+        "footprint_horizontal_max_m": h_max,
+        "footprint_horizontal_mean_m": h_mean,
+        "footprint_vertical_max_m": v_max,
+        "footprint_vertical_mean_m": v_mean,
+        "foot_skate_max_m": max(skates) if skates else None,
+        "footprint_yaw_max_deg": max(yaws) if yaws else None,
+        "join_angular_speed_max_deg_s": join_max,
+        "inside_angular_speed_max_deg_s": inside_max,
+        "join_to_inside_ratio": join_max / inside_max if inside_max > 0 else None,
+        "unreachable": unreachable_targets(info["footstep"], info["missing"], info["weight"], info["phase"]),
+        "footprints": per_footstep,
+    }
+    if terrain is not None:
+        metrics.update(terrain_penetration(motion, legs, feet, info["phase"], terrain))
+    return metrics
 
-    # Per footstep, over its flat frames (or, without any, the frames standing on it), grouped per foot.
+
+def footprint_errors(motion: Motion, footsteps: Sequence[Footstep], legs: dict[str, Leg], feet: dict, on: dict,
+                     flat: dict) -> tuple[list[dict], np.ndarray, np.ndarray]:
+    """Per footstep, over its flat frames (or, without any, the frames standing on it): horizontal and vertical
+    error, skate and yaw error; and every such frame's horizontal error (F',) and every flat frame's vertical (F'',).
+    `feet`: per foot its ankle, rotation and contact points per frame; `on`, `flat`: per foot and frame the
+    footstep it stands on (-1: none) and whether it stands flat."""
     count = len(footsteps)
     fs_pos = np.array([fs.position for fs in footsteps]).reshape(-1, 3)
     fs_yaw = np.array([fs.yaw for fs in footsteps])
@@ -61,7 +86,7 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
     stats: dict[str, dict] = {}
     all_h, all_v = [], []
     for foot in FEET:
-        ankle, pts, o = ankles[foot], points[foot], on[foot]
+        (ankle, foot_rot, pts), o = feet[foot], on[foot]
         valid = (o >= 0) & (o < count)
         flat_sel = valid & flat[foot]
         flat_count = np.bincount(o[flat_sel], minlength=count)
@@ -80,7 +105,7 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
             fr = frames[rolling]
             sl = fs_slope[g[rolling]]
             leg = legs[foot]
-            stand = standing_ankle(leg, motion.skeleton, foot_rots[foot][fr], motion.rotations[fr, leg.toe],
+            stand = standing_ankle(leg, motion.skeleton, foot_rot[fr], motion.rotations[fr, leg.toe],
                                    slope=sl if np.any(sl != 0.0) else None)
             off = a[rolling] - stand - fs_pos[g[rolling]]
             h[rolling] = np.hypot(off[:, 0], off[:, 2])
@@ -107,7 +132,7 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
         all_h.append(h)
         flat_frames = flat_count[g] > 0
         all_v.append(v[flat_frames])
-    per_footstep, skates, yaws = [], [], []
+    per_footstep = []
     for fs in footsteps:
         st = stats[fs.foot]
         entry = {"footstep": fs.index, "foot": fs.foot, "flat_frames": int(st["flat_count"][fs.index])}
@@ -117,16 +142,17 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
         else:
             entry["vertical_max_m"], entry["vertical_mean_m"] = float(st["v_max"][i]), float(st["v_mean"][i])
             entry["skate_m"] = float(st["skate"][i])
-            skates.append(entry["skate_m"])
             entry["yaw_max_deg"] = float(st["yaw"][i])
-            yaws.append(entry["yaw_max_deg"])
         if i is not None:
             entry["horizontal_max_m"], entry["horizontal_mean_m"] = float(st["h_max"][i]), float(st["h_mean"][i])
         per_footstep.append(entry)
-    all_h = np.concatenate(all_h)
-    all_v = np.concatenate(all_v)
+    return per_footstep, np.concatenate(all_h), np.concatenate(all_v)
 
-    # Join smoothness: the fastest joint (incl. the root's world rotation) per frame pair.
+
+def join_speeds(motion: Motion, joins: Sequence[int]) -> tuple[float, float]:
+    """The fastest joint turn (degrees/s; the root's world rotation included) over the frame pairs around the
+    steps' joins (the frames `joins` where steps start), and over all other pairs."""
+    n = motion.frame_count
     speed = np.zeros(0)
     if n > 1:
         # angle_between per joint, maximised before the arccos (it decreases with |cos|): one arccos per frame
@@ -135,13 +161,18 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
         cos = np.abs(np.einsum("fjk,fjk->fj", q[1:], q[:-1])) / np.maximum(norm[1:] * norm[:-1], 1e-24)
         speed = np.degrees(2.0 * np.arccos(np.clip(np.min(cos, axis=1), 0.0, 1.0))) * motion.fps
     join_pairs = np.zeros(len(speed), bool)
-    if len(steps) > 1 and len(speed):
-        starts = np.array([step["start_frame"] for step in steps[1:]])
+    if len(joins) and len(speed):
+        starts = np.asarray(joins)
         near = (starts[:, None] + np.arange(-2, 1)).ravel()  # the pairs b-2, b-1, b around each join b
         join_pairs[near[(near >= 0) & (near < len(speed))]] = True
     join_max = float(speed[join_pairs].max()) if join_pairs.any() else 0.0
     inside_max = float(speed[~join_pairs].max()) if (~join_pairs).any() else 0.0
+    return join_max, inside_max
 
+
+def unreachable_targets(owner: np.ndarray, missing: dict, weight: dict, phase: dict) -> list[dict]:
+    """Where a locked ankle (weight over 0.5) missed its target by more than UNREACHABLE_M: per step, foot and
+    phase, the frames and the largest miss. `owner` (F,): each frame's footstep; the others per foot (F,)."""
     unreachable = []
     for foot in FEET:
         bad = (missing[foot] > UNREACHABLE_M) & (weight[foot] > 0.5)
@@ -149,33 +180,17 @@ def walk_metrics(motion: Motion, footsteps: Sequence[Footstep], steps: Sequence[
             sel = bad & (owner == step_index) & (phase[foot] == ph)
             unreachable.append({"step": int(step_index), "foot": foot, "phase": PHASES[ph], "frames": int(sel.sum()),
                                 "max_gap_m": float(missing[foot][sel].max())})
+    return unreachable
 
-    h_max, h_mean = _stats(all_h)
-    v_max, v_mean = _stats(all_v)
-    metrics = {
-        "frame_count": int(n),
-        "duration_s": float((n - 1) / motion.fps),
-        "foot_locking": foot_locking,
-        "footprint_horizontal_max_m": h_max,
-        "footprint_horizontal_mean_m": h_mean,
-        "footprint_vertical_max_m": v_max,
-        "footprint_vertical_mean_m": v_mean,
-        "foot_skate_max_m": max(skates) if skates else None,
-        "footprint_yaw_max_deg": max(yaws) if yaws else None,
-        "join_angular_speed_max_deg_s": join_max,
-        "inside_angular_speed_max_deg_s": inside_max,
-        "join_to_inside_ratio": join_max / inside_max if inside_max > 0 else None,
-        "unreachable": unreachable,
-        "footprints": per_footstep,
-    }
-    if terrain is not None:
-        depth = {}
-        for foot, leg in legs.items():  # the sole from heel to ball, and the toe tip
-            pts = ankles[foot][:, None] + sole_points(leg, motion.skeleton, foot_rots[foot], motion.rotations[:, leg.toe])
-            depth[foot] = np.max(terrain.height_at(pts) - pts[..., 1], axis=1)
-        everywhere = max(float(depth[f].max()) for f in FEET)
-        swinging = [depth[f][phase[f] == PHASES.index("swing")] for f in FEET]
-        swinging = np.concatenate(swinging)
-        metrics["terrain_penetration_max_m"] = max(everywhere, 0.0)
-        metrics["swing_terrain_penetration_max_m"] = max(float(swinging.max()), 0.0) if swinging.size else 0.0
-    return metrics
+
+def terrain_penetration(motion: Motion, legs: dict[str, Leg], feet: dict, phase: dict, terrain: Terrain) -> dict:
+    """How deep the soles (heel to ball, and the toe tip) go into the terrain: in any frame, and in swing."""
+    depth = {}
+    for foot, leg in legs.items():
+        ankle, foot_rot, _ = feet[foot]
+        pts = ankle[:, None] + sole_points(leg, motion.skeleton, foot_rot, motion.rotations[:, leg.toe])
+        depth[foot] = np.max(terrain.height_at(pts) - pts[..., 1], axis=1)
+    everywhere = max(float(depth[f].max()) for f in FEET)
+    swinging = np.concatenate([depth[f][phase[f] == PHASES.index("swing")] for f in FEET])
+    return {"terrain_penetration_max_m": max(everywhere, 0.0),
+            "swing_terrain_penetration_max_m": max(float(swinging.max()), 0.0) if swinging.size else 0.0}
