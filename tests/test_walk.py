@@ -12,7 +12,8 @@ from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
 from engine.footsteps import MAX_FOOTSTEPS, WalkError, hard_limits, parse_footstep
-from engine.walk import MAX_DROP_OF_LEG, WalkSynthesizer, carry_over_strength, iter_walk, pace_agreement, synthesize_walk
+from engine.walk import (MAX_DROP_OF_LEG, WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement,
+                         synthesize_walk)
 from walk_support import course_names, global_positions, library, load_course, rough_course, stairs_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
@@ -185,6 +186,25 @@ def test_offset_smoothing_leaves_no_jump_at_joins(library):
     ang = walk.motion.turn_speeds().max(axis=1)
     inside = np.delete(ang, [j - 1 for j in joins])
     assert ang[[j - 1 for j in joins]].max() <= 1.5 * inside.max()
+
+
+def test_offset_smoothing_is_the_seed_formula_on_root_and_rotations():
+    # M'(t) = f(s)·D + M(t): f = 1 gives the previous step's end pose, f = 0 the step's own, f = 1/2 half the offset
+    rng = np.random.default_rng(3)
+    own_root, prev_root = rng.normal(size=(2, 3))
+    own_rot, prev_rot = quat.normalize(rng.normal(size=(2, 5, 4)))
+    fade = np.array([1.0, 0.5, 0.0])
+    step = np.zeros(3, dtype=int)
+    d_rot = quat.mul(prev_rot, quat.inv(own_rot))  # (J, 4): one step's offset per joint
+    root, rot = offset_smoothing(np.tile(own_root, (3, 1)), np.tile(own_rot, (3, 1, 1)), (prev_root - own_root)[None],
+                                 d_rot[None], fade, step)
+    np.testing.assert_allclose(root, own_root + fade[:, None] * (prev_root - own_root), atol=1e-12)
+    np.testing.assert_allclose(quat.angle_between(rot[0], prev_rot), 0.0, atol=1e-7)
+    np.testing.assert_array_equal(rot[2], own_rot)
+    half = quat.slerp(quat.identity(5), quat.align_hemisphere(d_rot, quat.identity()), np.full(5, 0.5))
+    np.testing.assert_allclose(quat.angle_between(rot[1], quat.mul(half, own_rot)), 0.0, atol=1e-7)
+    # halfway in angle, joint by joint
+    np.testing.assert_allclose(quat.angle_between(rot[1], own_rot), quat.angle_between(rot[1], prev_rot), atol=1e-7)
 
 
 # ------------------------------------------------------------------------------------ streaming
