@@ -23,7 +23,7 @@ import threading
 import time
 from pathlib import Path
 
-import httpx
+import httpx2
 import orjson
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +63,7 @@ def interleaved_times(cache_dir: Path, footsteps: list[dict], url: str, body: by
     synthesize_walk(library, footsteps, fps=FPS)  # warm caches
     engine, serialised, end_to_end = [], [], []
     headers = {"content-type": "application/json"}
-    with httpx.Client(timeout=60) as http:
+    with httpx2.Client(timeout=60) as http:
         http.post(url, content=body, headers=headers).raise_for_status()
         for _ in range(rounds):
             t0 = time.perf_counter()
@@ -101,9 +101,9 @@ def start_server(port: int, env: dict[str, str]) -> subprocess.Popen:
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
         try:
-            if httpx.get(f"http://127.0.0.1:{port}/health", timeout=1).status_code == 200:
+            if httpx2.get(f"http://127.0.0.1:{port}/health", timeout=1).status_code == 200:
                 return process
-        except httpx.HTTPError:
+        except httpx2.HTTPError:
             time.sleep(0.1)
     process.kill()
     raise RuntimeError("server did not come up")
@@ -117,7 +117,7 @@ def run_clients(url: str, body: bytes, clients: int, per_client: int) -> tuple[l
 
     def client() -> None:
         mine = []
-        with httpx.Client(timeout=60) as http:
+        with httpx2.Client(timeout=60) as http:
             http.post(url, content=body, headers=headers).raise_for_status()  # connect + warm
             for _ in range(per_client):
                 t0 = time.perf_counter()
@@ -141,7 +141,7 @@ def ndjson_arrivals(url: str, footsteps: list[dict], repeats: int) -> tuple[list
     """Seconds to the first frame line and to the last line of a streamed (NDJSON) walk."""
     body = orjson.dumps({"footsteps": footsteps, "fps": FPS, "format": "ndjson"})
     first, last = [], []
-    with httpx.Client(timeout=60) as http:
+    with httpx2.Client(timeout=60) as http:
         for _ in range(repeats):
             t0 = time.perf_counter()
             first_at = None
@@ -182,7 +182,7 @@ def main() -> int:
             engine, serialised, one_client, frames = interleaved_times(args.cache_dir, footsteps, url, body, args.requests)
             sent = args.requests + 1
             engine_p50 = statistics.median(engine)
-            size_kb = len(httpx.post(url, content=body, headers={"content-type": "application/json"}, timeout=60).content) / 1024
+            size_kb = len(httpx2.post(url, content=body, headers={"content-type": "application/json"}, timeout=60).content) / 1024
             sent += 1
             print(f"{STEPS}-step walk at {FPS} fps: {frames} frames, JSON answer {size_kb:.0f} KiB")
             print(f"engine only (synthesize_walk, in process): p50 {engine_p50 * 1e3:6.1f} ms  p99 {percentile(engine, 99) * 1e3:6.1f} ms")

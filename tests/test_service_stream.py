@@ -6,7 +6,7 @@ import socket
 import threading
 import time
 
-import httpx
+import httpx2
 import orjson
 import pytest
 import uvicorn
@@ -67,7 +67,7 @@ def test_ndjson_frames_arrive_before_the_walk_is_synthesised(live_server, defaul
     app.state.registry.add("gated", gated)
 
     arrivals: list[tuple[float, dict]] = []
-    with httpx.Client(base_url=base, timeout=30) as http:
+    with httpx2.Client(base_url=base, timeout=30) as http:
         start = time.perf_counter()
         with http.stream("POST", "/v1/libraries/gated/walk", json={"footsteps": course, "format": "ndjson"}) as response:
             assert response.status_code == 200

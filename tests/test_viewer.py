@@ -10,7 +10,7 @@ import threading
 import time
 from pathlib import Path
 
-import httpx
+import httpx2
 import numpy as np
 import pytest
 import uvicorn
@@ -114,7 +114,7 @@ def canvas_pixels(pg) -> np.ndarray:
 
 
 def shortest_course(server: str) -> dict:
-    courses = httpx.get(server + "/v1/courses").json()["courses"]
+    courses = httpx2.get(server + "/v1/courses").json()["courses"]
     assert courses, f"no example courses in {DEFAULT_COURSES_DIR}"
     return min(courses, key=lambda c: c["footstep_count"])
 
@@ -125,13 +125,13 @@ def test_page_walks_a_course_and_shows_the_apis_metrics(page, server):
     wait_for_walk(page, 0)
 
     # the same request straight to the API
-    body = httpx.get(f"{server}/v1/courses/{course['name']}").json()
+    body = httpx2.get(f"{server}/v1/courses/{course['name']}").json()
     library = page.input_value("#library")
     request = {
         "footsteps": body["footsteps"], "fps": body.get("fps", 60), "format": "json",
         "foot_locking": True, "strict": bool(body.get("strict", False)), "terrain": body.get("terrain"),
     }
-    api = httpx.post(f"{server}/v1/libraries/{library}/walk", json=request, timeout=60).json()
+    api = httpx2.post(f"{server}/v1/libraries/{library}/walk", json=request, timeout=60).json()
 
     cells = page.evaluate(
         "[...document.querySelectorAll('#metrics td.value')].map((c) => [c.id, c.dataset.metric, c.dataset.value, c.textContent])"
