@@ -142,9 +142,15 @@ def test_page_walks_a_course_and_shows_the_apis_metrics(page, server):
     assert set(shown) == set(expected)
     for name, value in expected.items():
         assert shown[name] == (value if value is None or isinstance(value, str) else pytest.approx(value, rel=1e-12)), name
-    for cell_id, name, _, text in cells:
+    units = {"_deg_s": "°/s", "_m": " cm", "_deg": "°", "_s": " s"}  # the name's unit suffix -> the unit shown
+    for cell_id, name, value, text in cells:
         assert cell_id == "metric-" + "".join(c if c.isalnum() or c in "_-" else "-" for c in name)  # stable ids
         assert text.strip(), name
+        suffix = next((s for s in units if name.endswith(s)), None)
+        if suffix is not None and json.loads(value) is not None:
+            assert text.endswith(units[suffix]), (name, text)
+    labels = page.evaluate("[...document.querySelectorAll('#metrics tr')].map((r) => r.cells[0].textContent)")
+    assert "join angular speed max" in labels and "duration" in labels, labels
     assert any("footprint" in name for name in shown) and any("skate" in name for name in shown)
     assert page.evaluate("window.stopyViewer.walk.frame_count") == api["frame_count"]
 

@@ -642,10 +642,10 @@
     if (value === null) return "—";
     if (typeof value !== "number") return String(value);
     const leaf = name.split(".").pop();
+    if (/_deg_s$/.test(leaf)) return `${value.toFixed(1)} °/s`; // before _s: degrees per second, not seconds
     if (/_m$/.test(leaf)) return `${(value * 100).toFixed(2)} cm`;
     if (/_deg$/.test(leaf)) return `${value.toFixed(2)}°`;
     if (/_s$/.test(leaf)) return `${value.toFixed(3)} s`;
-    if (/_deg_per_s$|_dps$/.test(leaf)) return `${value.toFixed(1)} °/s`;
     if (Number.isInteger(value)) return String(value);
     return value.toPrecision(4);
   }
@@ -659,7 +659,7 @@
       tr.dataset.metric = name;
       if (isKey(name)) tr.className = "key-metric";
       const label = document.createElement("td");
-      label.textContent = name.replace(/_(m|deg|s|cm|mm)$/, "").replace(/(_(m|deg|s|cm|mm))?\./g, " · ").replace(/_/g, " ");
+      label.textContent = name.replace(/_(deg_s|m|deg|s|cm|mm)$/, "").replace(/(_(deg_s|m|deg|s|cm|mm))?\./g, " · ").replace(/_/g, " ");
       const cell = document.createElement("td");
       cell.className = "value";
       cell.id = "metric-" + name.replace(/[^A-Za-z0-9_-]/g, "-");
