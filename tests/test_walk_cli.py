@@ -79,6 +79,19 @@ def test_invalid_course_exits_2_naming_the_footstep(stopy, tmp_path, capsys):
     assert stopy("walk", str(tmp_path / "broken.json"), "-o", str(tmp_path / "o.bvh")) == 2
 
 
+def test_a_course_format_must_agree_with_the_output_file(stopy, tmp_path, capsys):
+    course = load_course("straight")
+    path = tmp_path / "course.json"
+    for fmt, name, status in (("bvh", "o.json", 2), ("ndjson", "o.json", 2), ("json", "o.bvh", 2), ("bvh", "o.bvh", 0),
+                              ("json", "o.JSON", 0)):
+        path.write_text(json.dumps({**course, "format": fmt}))
+        assert stopy("walk", str(path), "-o", str(tmp_path / name)) == status, (fmt, name)
+        err = capsys.readouterr().err
+        if status:
+            assert "format" in err and name in err and not (tmp_path / name).exists(), err
+    assert (tmp_path / "o.bvh").read_text().startswith("HIERARCHY")
+
+
 def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
     out = str(tmp_path / "o.bvh")
     footsteps = load_course("straight")["footsteps"]

@@ -83,6 +83,10 @@ def run(args: argparse.Namespace) -> int:
         course = WalkRequest.model_validate_json(text)
     except ValidationError as error:
         return _refused(args.course, [(item["footstep"], item["field"], item["message"]) for item in validation_items(error.errors())])
+    if "format" in course.model_fields_set and f".{course.format}" != out.suffix.lower():
+        # over HTTP `format` picks the answer; here the output's extension does, and the two must agree
+        return _refused(args.course, [(None, "format", f"the course asks for {course.format!r} but the output is "
+                                                        f"{out.name!r}: name it .bvh or .json, or leave format out")])
     fps = args.fps if args.fps is not None else course.fps
     problems = settings.walk_problems(course, fps)
     if problems:
