@@ -12,6 +12,7 @@ from engine.footsteps import MAX_FOOTSTEPS
 FPS_MIN = 1
 FPS_MAX = 240
 LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # an imported library's id (a folder name)
+MAX_TITLE_CHARS = 200  # an imported library's title
 
 
 class Settings(BaseSettings):
@@ -27,7 +28,7 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(64_000_000, ge=1024, description="Largest multipart import body.")
     max_terrain_cells: int = Field(1_000_000, ge=1, description="Most heightfield samples in one terrain.")
     max_frames: int = Field(
-        60_000, ge=2, description="Most frames in one walk (bounds the answer: about 100 MB of JSON at 25 joints)."
+        60_000, ge=2, description="Most frames in one walk (bounds the answer: about 95 MB of JSON with the 22 joints of default)."
     )
     max_live_sessions: int = Field(
         16, ge=1, description="Live (WebSocket) walks open at once: each holds its frames, up to max_frames (~46 MB)."

@@ -33,6 +33,10 @@ def test_http_import_of_real_capture_then_a_walk(fresh, cmu_files):
     assert body["import"]["steps_accepted"] >= 4 and body["import"]["steps_found"] >= body["import"]["steps_accepted"]
     assert {e["foot"] for e in body["examples"]} == {"left", "right"}
     assert entries(settings.library_dir) == ["cmu35"]
+    assert body["title"] == "cmu35 (imported capture)"
+    titled = post_clips(client, "titled", ["35_01.bvh"], title="Subject 35, walking")
+    assert titled.status_code == 201 and titled.json()["title"] == "Subject 35, walking", titled.text
+    assert client.get("/v1/libraries/titled").json()["title"] == "Subject 35, walking"
     walk = client.post("/v1/libraries/cmu35/walk", json={"footsteps": straight_course(8, stride_m=0.9), "fps": 30})
     assert walk.status_code == 200, walk.text
     assert all(s["clamped"] for s in walk.json()["steps"])  # 0.9 m steps: beyond the captured 0.72 m, clamped

@@ -116,6 +116,10 @@ def test_writes_are_refused_without_a_configured_key(tmp_path, default_library, 
 
 def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     client, settings = fresh
+    titled = upload(client, "ok", saved_library_files, title="Mine")  # a saved library carries its own title
+    assert titled.status_code == 422 and titled.json()["detail"][0]["field"] == "title", titled.text
+    long_title = upload(client, "ok", saved_library_files, title="t" * 201)
+    assert long_title.status_code == 422 and long_title.json()["detail"][0]["field"] == "title", long_title.text
     bad_id = upload(client, "../escape", saved_library_files)
     assert bad_id.status_code == 422 and "id" in bad_id.json()["detail"][0]["field"]
     traversal = upload(client, "ok", [("../../evil.json", b"{}")])

@@ -12,7 +12,7 @@ from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ
 from engine.importer import CaptureError, import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.output import write_folder
-from service.settings import LIBRARY_ID_PATTERN
+from service.settings import LIBRARY_ID_PATTERN, MAX_TITLE_CHARS
 
 LIBRARY_ID = re.compile(LIBRARY_ID_PATTERN)  # whole ids only (fullmatch): `$` also matches before a final newline
 
@@ -61,6 +61,8 @@ def run(args) -> int:
         return fail(f"library id {args.library_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
     if args.library_id == DEFAULT_ID:
         return fail(f"library id {DEFAULT_ID!r} is the built-in library; choose another id")
+    if args.title is not None and len(args.title) > MAX_TITLE_CHARS:
+        return fail(f"--title is {len(args.title)} characters long; at most {MAX_TITLE_CHARS}")
     try:
         mapping = parse_mapping(args.mapping)
     except (OSError, ValueError) as e:

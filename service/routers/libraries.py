@@ -18,7 +18,7 @@ from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
-from service.settings import LIBRARY_ID_PATTERN
+from service.settings import LIBRARY_ID_PATTERN, MAX_TITLE_CHARS
 from service.routers.common import error_responses, invalid
 
 router = APIRouter(prefix="/v1/libraries", tags=["libraries"], route_class=KeyFirstRoute)  # the import: key, then body
@@ -61,6 +61,9 @@ async def import_library(
     smooth_hz: Annotated[float | None, Form(ge=0, le=MAX_SMOOTH_HZ, allow_inf_nan=False, description=(
         f"Low-pass cutoff (Hz) for the capture's jitter before it is cut into steps, at least {MIN_SMOOTH_HZ:g}; 0 "
         f"keeps it as captured (default {SMOOTH_HZ:g})."))] = None,
+    title: Annotated[str | None, Form(max_length=MAX_TITLE_CHARS, description=(
+        "A human-readable title for imported capture (default: '<id> (imported capture)'); a saved library "
+        "keeps the one in its library.json."))] = None,
 ) -> ORJSONResponse:
     """Cut uploaded walking capture (BVH) into steps and serve it as library `id`; the answer's `import` says
     which steps were kept or rejected and why. The files of a saved library (`library.json`, `clips/...`) are
@@ -74,7 +77,7 @@ async def import_library(
     staged = registry.temp_folder()
     try:
         summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles,
-                                          SMOOTH_HZ if smooth_hz is None else smooth_hz)
+                                          SMOOTH_HZ if smooth_hz is None else smooth_hz, title)
         library = await run_in_threadpool(_publish, registry, id, staged)
     finally:
         Registry.discard_staged(staged)
@@ -116,13 +119,15 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
 
 def _build_library(
     registry: Registry, staged: Path, library_id: str, uploads: list[tuple[str, bytes]], scale: float | None, roles,
-    smooth_hz: float,
+    smooth_hz: float, title: str | None = None,
 ) -> dict[str, Any] | None:
     """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
         raise invalid("files", "no files uploaded")
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
-        return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz)
+        return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title)
+    if title is not None:
+        raise invalid("title", "a saved library's files carry its title (in library.json): send title with BVH capture only")
     targets = [_safe_relative(name, index) for index, (name, _) in enumerate(uploads)]
     if PurePosixPath("library.json") not in targets:
         raise invalid("files", "upload either BVH capture files only, or a saved library's files with its "
@@ -136,12 +141,12 @@ def _build_library(
     return None
 
 
-def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz) -> dict[str, Any]:
+def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title=None) -> dict[str, Any]:
     clips = [(name, bvh_text(content)) for name, content in uploads]
     try:
         library, summary = import_capture(
             clips, library_id=library_id, scale=scale, mapping=roles, cache_dir=registry.settings.cache_dir,
-            smooth_hz=smooth_hz,
+            smooth_hz=smooth_hz, title=title or None,
         )
     except ValueError as error:  # CaptureError, BVHError, RigError ...: the input is not usable walking capture
         raise invalid(getattr(error, "field", None) or "files", str(error)) from error
