@@ -64,7 +64,7 @@ def _mirror_name(name: str) -> str:
 
 
 def humanoid_skeleton() -> Skeleton:
-    """25 joints, 1.75 m tall (head end site), rest = T-pose facing +Z with every local rotation identity."""
+    """22 joints (and 5 end sites), 1.75 m tall (head end site), rest = T-pose facing +Z with every local rotation identity."""
     rows = list(_CENTRE)
     for side in (_LEFT_ARM, _LEFT_LEG):
         rows += side
