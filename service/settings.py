@@ -22,6 +22,7 @@ class Settings(BaseSettings):
 
     library_dir: Path = Field(Path("./var/libraries"), description="Folder holding one sub-folder per imported library.")
     cache_dir: Path = Field(Path("./var/cache"), description="Precomputed interpolators, keyed by library content.")
+    courses_dir: Path | None = Field(None, description="Folder of the example courses (unset: examples/ of the source tree).")
     api_key: str | None = Field(None, description="Bearer key for import and delete; unset = both refused.")
     max_footsteps: int = Field(MAX_FOOTSTEPS, ge=3, le=MAX_FOOTSTEPS, description="Most footsteps accepted in one walk.")
     max_body_bytes: int = Field(4_000_000, ge=1024, description="Largest JSON request body.")

@@ -9,6 +9,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from service.routers import courses
+from service.settings import Settings
 
 COURSE = {
     "footsteps": [
@@ -64,7 +65,7 @@ def test_names_with_slashes_never_reach_a_file(client, name):
 
 def test_default_folder_is_the_repo_examples(monkeypatch):
     monkeypatch.delenv("STOPY_COURSES_DIR", raising=False)
-    assert courses.courses_dir() == courses.DEFAULT_COURSES_DIR
+    assert courses.courses_dir(Settings()) == courses.DEFAULT_COURSES_DIR
     assert courses.DEFAULT_COURSES_DIR.parent.joinpath("pyproject.toml").is_file()
     monkeypatch.setenv("STOPY_COURSES_DIR", "/somewhere/else")
-    assert str(courses.courses_dir()) == "/somewhere/else"
+    assert str(courses.courses_dir(Settings())) == "/somewhere/else"

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException
 from pydantic import BaseModel, Field
+
+from service.deps import SettingsDep
 
 # The repo's examples/ folder (service/routers -> repo root); `STOPY_COURSES_DIR` points elsewhere,
 # e.g. in a container where the package is installed without the source tree.
@@ -30,9 +31,9 @@ class CourseList(BaseModel):
     courses: list[CourseSummary]
 
 
-def courses_dir() -> Path:
+def courses_dir(settings: SettingsDep) -> Path:
     """Folder the courses are read from (a dependency, so an app or a test can override it)."""
-    return Path(os.environ.get("STOPY_COURSES_DIR") or DEFAULT_COURSES_DIR)
+    return settings.courses_dir or DEFAULT_COURSES_DIR
 
 
 def read_course(path: Path) -> dict:
