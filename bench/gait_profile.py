@@ -1,16 +1,18 @@
-"""Gait of the procedural step generator against GAIT.md: knee and pelvis figures per step length; prints a table.
+"""Gait of the procedural step generator against human walking: knee and pelvis figures per step length; prints a table.
 
     .venv/bin/python bench/gait_profile.py [--fps 120]
 
 One gait cycle of the left leg from its heel strike (the right step, then the left step, steady state): knee
 flexion at heel strike, at the other foot's heel strike and at toe-off, the swing peak, the largest knee
 extension on the way from terminal stance to that peak (a knee that reverses), pelvis excursion, and the
-fastest knee turn of the step. GAIT.md: knee ~5° at heel strike, 15-20° in loading, 35-40° at toe-off,
-60-65° in swing; pelvis 4-5 cm at comfortable steps."""
+fastest knee turn of the step. Measured human walking: knee ~5° at heel strike, 15-20° in loading, 35-40° at
+toe-off, 60-65° in swing; pelvis 4-5 cm at comfortable steps. Then, over every step of the default library's grid
+(both feet, 60 fps, as the library is built), the fastest joint turn and the least swing clearance."""
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
@@ -18,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine.procedural import TOE_OFF, generate_step, knee_cycle, step_checks  # noqa: E402
+from engine.procedural import DEFAULT_GRID, TOE_OFF, generate_step, knee_cycle, step_checks  # noqa: E402
 
 
 def main() -> int:
@@ -38,6 +40,12 @@ def main() -> int:
         speed = step_checks(motion, keys, "left", params)["max_knee_speed_deg_s"]
         print(f"{forward:9.2f} {knee[0]:11.1f} {at(0.5):13.1f} {at(0.5 + 0.5 * TOE_OFF):7.1f} {knee.max():5.1f} "
               f"{reversal:8.1f} {100 * np.ptp(height):9.1f} {speed:10.0f}")
+    names = list(DEFAULT_GRID)
+    checks = [step_checks(*generate_step(dict(zip(names, values)), foot, 60.0), foot, dict(zip(names, values)))
+              for values in itertools.product(*DEFAULT_GRID.values()) for foot in ("left", "right")]
+    print(f"\nthe default library's {len(checks)} grid steps at 60 fps: the fastest joint turn "
+          f"{max(c['max_speed_deg_s'] for c in checks):.0f}°/s (knee {max(c['max_knee_speed_deg_s'] for c in checks):.0f}°/s); "
+          f"the swing sole at least {100 * min(c['swing_clearance_m'] for c in checks):.1f} cm over the ground at its peak")
     return 0
 
 

@@ -5,7 +5,7 @@
 Each seed is a course of 8 footprints on a heightfield: even seeds stones (gaps 0.4-0.8 m, tops within
 ±0.2 m, 0.28-0.4 m long), odd seeds stairs (risers 0.1-0.2 m, treads 0.32-0.4 m, up or down), at 30, 60 or
 120 fps. A walk fails when a footprint is off by more than 1 cm, a standing ankle skates more than 5 mm, a
-swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (GAIT.md: a pop). The winding
+swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (a pop, not a motion). The winding
 walks (level, 10 footprints at 60 fps, steps of 0.35-0.85 m turning up to ±15° and 5-30 cm wide) are also walked
 without locking: how often locking makes a joint turn more than 1.1x faster than the free blend does. The rough
 walks (no terrain; tests/walk_support.rough_course: rises up to 0.25 m a step, turns up to 30°) also fail with a

@@ -159,7 +159,7 @@ def test_typical_level_walking_is_within_gait_lab_ranges():
 
 @pytest.mark.parametrize("forward", [0.5, 0.6, 0.7])
 def test_knee_flexes_through_pre_swing_without_reversing(forward):
-    # GAIT.md: the knee lands nearly straight, flexes 15-20° in loading, extends in mid-stance, then
+    # In human walking the knee lands nearly straight, flexes 15-20° in loading, extends in mid-stance, then
     # flexes steadily from terminal stance through toe-off (35-40°) to its swing peak (60-65°).
     for lateral, turn in itertools.product((0.08, 0.15), (-15.0, 0.0, 15.0)):
         p = {"forward_m": forward, "lateral_m": lateral, "turn_deg": turn}

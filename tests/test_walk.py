@@ -493,7 +493,7 @@ def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to
 def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, tread, riser, count, down):
     # Footprints in the middle of 0.30 m treads put the toe tip in the next riser while the foot stands. Lifting
     # the foot out of it as the heel came up (or as it came down onto such a footprint) snapped the knee in a
-    # frame: 1,700-3,000 deg/s. It still has to come out of it after toe-off (GAIT.md: ~1,000 deg/s is a pop).
+    # frame: 1,700-3,000 deg/s. It still has to come out of it after toe-off (~1,000 deg/s is a pop, not a motion).
     steps, terrain = stairs_course(tread, riser, count, down)
     locked = synthesize_walk(library, steps, terrain=terrain)
     assert locked.motion.turn_speeds().max() < 900.0
@@ -723,7 +723,7 @@ def test_without_a_terrain_a_swing_foot_stays_above_the_level_it_walks_on(course
 
 
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
-    # GAIT.md: the toe clears level ground by 1-2 cm in swing. It skimmed it at 2.5 mm for a tenth of a second just
+    # In human walking the toe clears level ground by 1-2 cm in swing. It skimmed it at 2.5 mm for a tenth of a second just
     # after toe-off (the generator's swing kept the sole 1 cm over the ground only where no toe was).
     from engine.footlock import foot_points
 
