@@ -38,13 +38,14 @@ import numpy as np
 from . import quat
 from .easing import smoothstep
 from .feet import library_legs, pitch_deg, plane_tilt, sole_points, standing_ankle
-from .footlock import FootTarget, Leg, legs_transforms, lock_legs, smooth_lift, smooth_lift_segments
+from .footlock import FootTarget, Leg, legs_transforms, lock_legs, smooth_lift_segments
 from .footsteps import (FPS_RANGE, MAX_FOOTSTEPS, MIN_FOOTSTEPS, Footstep, StepPlan, WalkError, check_sequence, clamp_error,
-                        hard_limits, input_error, is_number, parse_footstep, plan_step, validate_walk)
+                        hard_limits, input_error, parse_footstep, plan_step, validate_walk)
 from .gait import FEET
 from .kinematics import rotate_fixed
 from .motion import Motion
 from .terrain import Terrain, TerrainError
+from .values import is_real
 from .walkmetrics import walk_metrics
 
 BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectorised); live input goes one by one
@@ -192,6 +193,11 @@ class _Rows:
     starts: np.ndarray  # (S,) the row of each step's first pose
     ends: np.ndarray  # (S,) ... and of its last
     swing_left: np.ndarray  # (S,) which foot swings in each step
+    # The frames smoothed and chosen over together: each step's, and the closing frame (the last heel strike) on its
+    # own, as `finish` makes it when footsteps come one by one; so a walk fed footstep by footstep, or in batches of
+    # any size, gets the frames of one synthesised at once.
+    segments: np.ndarray  # (G + 1,) each segment's first frame, then n (steps without frames have none)
+    segment: np.ndarray  # (n,) the segment of each frame
 
     @classmethod
     def of(cls, batch: _Batch, fps: float) -> _Rows:
@@ -202,10 +208,15 @@ class _Rows:
         n = len(frames)
         k0, k1, k3 = (batch.keys[:, i] for i in range(3))
         local = np.clip(k0[sidx] + frames / fps - batch.t_start[sidx], k0[sidx], k3[sidx])
-        return cls(n, sidx, frames, local, k0, k1, k3, np.concatenate([[0], np.cumsum(counts)]),
-                   np.concatenate([sidx, np.repeat(np.arange(S), 2)]),
+        bounds = np.concatenate([[0], np.cumsum(counts)])
+        cuts = bounds[:-1]
+        if n > 1 and counts[-1] > 1 and local[-1] >= k3[-1] - 1e-9:
+            cuts = np.append(cuts, n - 1)
+        firsts = np.unique(cuts[cuts < n])
+        return cls(n, sidx, frames, local, k0, k1, k3, bounds, np.concatenate([sidx, np.repeat(np.arange(S), 2)]),
                    np.concatenate([local, np.stack([k0, k3], axis=1).ravel()]),
-                   n + 2 * np.arange(S), n + 2 * np.arange(S) + 1, np.array([p.foot == "left" for p in batch.plans]))
+                   n + 2 * np.arange(S), n + 2 * np.arange(S) + 1, np.array([p.foot == "left" for p in batch.plans]),
+                   np.append(firsts, n), np.searchsorted(firsts, np.arange(n), side="right") - 1)
 
     def swings(self, foot: str) -> np.ndarray:
         """(S,) the steps in which `foot` swings (the others it stands in)."""
@@ -266,7 +277,7 @@ class WalkSynthesizer:
             self.terrain = Terrain.from_spec(terrain)
         except TerrainError as e:
             errors.append(input_error(None, f"terrain.{e.field}", e.message))
-        if not (is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        if not (is_real(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
             errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}"))
         if errors:
             raise WalkError(errors)
@@ -511,12 +522,13 @@ class WalkSynthesizer:
                                                          w_off, w_on, roll_in)
             fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
             landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
-            drop = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop, fade_in)
+            drop, carried = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop,
+                                            fade_in)
             root_out[:, 1] -= drop
             down = drop[:, None] * np.array([0.0, 1.0, 0.0])
             fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
-            if S > 1 and rows.bounds[S - 1] > rows.bounds[S - 2]:
-                before_last.drop = float(drop[rows.bounds[S - 1] - 1])
+            if S > 1:
+                before_last.drop = float(carried[S - 1])
             self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in)
             for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
                 targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
@@ -526,7 +538,7 @@ class WalkSynthesizer:
         after = _JoinState(
             (root[rows.ends[-1]].copy(), rot[rows.ends[-1]].copy()),
             {**state.foot_end, **self._foot_ends(rows, feet)},
-            float(drop[-1]) if len(drop) else 0.0,
+            float(drop[-1]) if n else state.drop,  # through steps without frames the drop carries on
             {**state.land_end, batch.plans[-1].foot: landings[batch.plans[-1].foot].rotation[-1]},
         )
         return root_out, rot_out, info, after, before_last
@@ -544,8 +556,9 @@ class WalkSynthesizer:
         for foot, blends in batch.blends.items():
             mine = np.flatnonzero(rows.swing_left[rows.step] == (foot == "left"))
             own, toward = batch.index[rows.step[mine]], batch.toward[rows.step[mine]]
-            if np.any(share[mine] > 0.0):
-                raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine], np.where(toward >= 0, toward, own), share[mine])
+            if np.any(share[mine] > 0.0):  # (rows without a share are their own step's alone, as in any batch)
+                toward = np.where((toward >= 0) & (share[mine] > 0.0), toward, own)
+                raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine], toward, share[mine])
             else:
                 raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine])
         return raw_root, raw_rot
@@ -707,19 +720,15 @@ class WalkSynthesizer:
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
         return targets, reach, landing_goal
 
-    def _root_drop(self, batch, rows: _Rows, need, drop_before: float, fade_in) -> np.ndarray:
-        """How far (n,) the root comes down, from what the legs' reach needs (n,): smoothed step by step (each from
-        its own frames plus the drop carried in), so a walk fed footstep by footstep gets exactly the frames of one
-        synthesised at once; a closing frame (the last heel strike) on its own, as `finish` makes it."""
-        bounds, sidx, frames, local = rows.bounds, rows.sidx, rows.frames, rows.local
+    def _root_drop(self, batch, rows: _Rows, need, drop_before: float, fade_in) -> tuple[np.ndarray, np.ndarray]:
+        """How far (n,) the root comes down, from what the legs' reach needs (n,), and the drop carried into each
+        step (S,): smoothed segment by segment (see _Rows), each from its own frames plus the drop carried in."""
+        bounds, sidx, frames = rows.bounds, rows.sidx, rows.frames
         S = len(batch.plans)
         half = max(int(round(0.08 * self.fps)), 1)
-        segments = bounds
-        if rows.n > 1 and bounds[-1] - bounds[-2] > 1 and local[-1] >= rows.k3[-1] - 1e-9:
-            segments = np.append(bounds[:-1], [bounds[-1] - 1, bounds[-1]])
         # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
         # already out, could not see it; what is needed at once is met at once.
-        ahead = smooth_lift_segments(need, segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
+        ahead = smooth_lift_segments(need, rows.segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
         smooth = np.maximum(ahead, np.maximum(need, 0.0))
         # The drop carried into each step: the previous step's last frame (a recurrence over steps).
         carry = np.empty(S)
@@ -730,7 +739,7 @@ class WalkSynthesizer:
             carry[step] = carry_in
             if bounds[step + 1] > bounds[step]:
                 carry_in = max(last_smooth[step], carry_in * last_fade[step])
-        return np.maximum(smooth, carry[sidx] * fade_in)
+        return np.maximum(smooth, carry[sidx] * fade_in), carry
 
     def _lift_swing_feet(self, batch, rows: _Rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
@@ -743,7 +752,7 @@ class WalkSynthesizer:
                 # smoothing then ends inside the step: no drop at heel strike)
                 clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
                 targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
-                                                           batch, sidx, rows.bounds)
+                                                           batch, rows)
             return
         # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
         # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
@@ -754,10 +763,10 @@ class WalkSynthesizer:
             free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
             after_toe_off = swing_f & (local > k1)
             advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1,
-                                         rows.k3[sidx], landing_goal[foot], sidx)
+                                         rows.k3[sidx], landing_goal[foot], rows.segment)
             landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
             lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                    advance, rows.bounds[sidx], (local < k1) & ~none_behind, landed,
+                                    advance, rows, (local < k1) & ~none_behind, landed,
                                     smoothstep(w_on / LANDED_DEPTH_FROM))
             targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
 
@@ -784,10 +793,10 @@ class WalkSynthesizer:
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
-    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, sidx, bounds) -> np.ndarray:
+    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: _Rows) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
-        each step's first frame; `bounds` (S + 1,): the steps' first frames, then the batch's end). The lock lets
+        the first frame of its segment, see _Rows). The lock lets
         go of it after toe-off, and the body coming down for the other leg's reach took it down too, into the
         ground; a first step up, carried over from its level twin, sank its rolling-off foot toward where the
         rising step's own take-off is. The floor holds through the
@@ -795,24 +804,24 @@ class WalkSynthesizer:
         foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps SWING_CLEARANCE_M over
         the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height."""
         lift = np.zeros((len(flying), 3))
-        rows = np.flatnonzero(flying)
-        if not len(rows):
+        at = np.flatnonzero(flying)
+        if not len(at):
             return lift
         leg = self.legs[foot]
-        starts = bounds[:-1]
-        at = np.concatenate([starts, rows])
-        pos, r = self._aimed_foot(target, fk, leg, at)
-        lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[at, leg.toe])[..., 1].min(axis=-1)
+        starts = rows.segments[:-1]
+        both = np.concatenate([starts, at])
+        pos, r = self._aimed_foot(target, fk, leg, both)
+        lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[both, leg.toe])[..., 1].min(axis=-1)
         # the lowest of the footprints left, stood on and landed on, or where the foot started (the first step's
         # comes from no footprint)
         levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
                            for s, f in zip(batch.stances, batch.landings)])
-        floor = np.minimum(levels.min(axis=1), lowest[:len(starts)])[sidx[rows]]
+        floor = np.minimum(levels.min(axis=1)[rows.sidx[starts]], lowest[:len(starts)])[rows.segment[at]]
         below = floor - lowest[len(starts):]
         required = np.zeros(len(flying))
-        required[rows] = np.maximum(below + SWING_CLEARANCE_M * clear[rows], 0.0) * (clear[rows] > 0.0)
+        required[at] = np.maximum(below + SWING_CLEARANCE_M * clear[at], 0.0) * (clear[at] > 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
-        lift[rows, 1] = np.maximum(np.maximum(below, 0.0), smooth_lift_segments(required, bounds, half)[rows])
+        lift[at, 1] = np.maximum(np.maximum(below, 0.0), smooth_lift_segments(required, rows.segments, half)[at])
         return lift
 
     def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:
@@ -848,13 +857,14 @@ class WalkSynthesizer:
         """Hip to ankle of the straight leg."""
         return float(np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
 
-    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, local, k1, k3, goal, sidx) -> np.ndarray:
+    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, local, k1, k3, goal, segment) -> np.ndarray:
         """Horizontal offsets (F, 3) that keep a swing foot out of a step's edge its blended path would take it
         through (the riser ahead of a foot leaving a stair, the nosing behind a foot coming down past it).
         Over the first APPROACH_S after toe-off the foot's way forward from where it took off is held back,
         and over the last APPROACH_S before heel strike it comes early toward its landing `goal` (F, 3), each
         by the least of APPROACH_SHARES that clears the terrain (failing all, the one that goes least deep),
-        chosen per step and end. The foot rises before it moves on, and comes over the edge before it drops."""
+        chosen per end and segment (`segment` (F,): each frame's, see _Rows). The foot rises before it moves on,
+        and comes over the edge before it drops."""
         out = np.zeros((len(local), 3))
         leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
         arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
@@ -864,7 +874,7 @@ class WalkSynthesizer:
             if not len(rows):
                 continue
             pos, aimed = self._aimed_foot(target, fk, leg, rows)
-            steps, first, where = np.unique(sidx[rows], return_index=True, return_inverse=True)
+            steps, first, where = np.unique(segment[rows], return_index=True, return_inverse=True)
             # toward where the foot took off (its first flying frame) or where it lands
             rest = (pos[first][where] if leaving else goal[rows]) - pos
             rest[:, 1] = 0.0
@@ -889,25 +899,25 @@ class WalkSynthesizer:
         w = target.weight[rows]
         return ankle + w[:, None] * (target.ankle[rows] - ankle), quat.slerp(frot, target.rotation[rows], w)
 
-    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance, start_rows, rolling_off, landed,
+    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance, rows: _Rows, rolling_off, landed,
                     landing) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
         in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept; `advance` (F, 3)
         moves the ankle first. The depth a foot stands in on its own footprint (a toe tip in the next stair's
-        riser) is the footprint's, not the swing's: the depth at its step's first frame (`start_rows`: each
-        frame's) is left while it rolls off (`rolling_off`, F), and the depth of its `landed` pose (ankle,
+        riser) is the footprint's, not the swing's: the depth at its step's first frame is left while it rolls off
+        (`rolling_off`, F), and the depth of its `landed` pose (ankle,
         rotation and toe rotation, each (F, ...)) as it comes in (by the `landing` weight, F: all of it soon after
         the landing begins, so the lift has let go before the last frames). Lifting the foot out of them snapped
         the knee in a frame as the heel came up or the foot came down."""
         leg = self.legs[foot]
         pos, r = self._aimed_foot(target, fk, leg)
         need = self._terrain_depth(leg, pos + advance, r, rot[:, leg.toe], clear)
-        standing_in = np.maximum(need[start_rows], 0.0)
+        standing_in = np.maximum(need[rows.segments[rows.segment]], 0.0)
         landed_in = np.maximum(self._terrain_depth(leg, *landed, np.zeros(len(need))), 0.0)
         need = need - rolling_off * standing_in - landing * landed_in
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
-        return smooth_lift(required, half) * smoothstep(free / 0.15)
+        return smooth_lift_segments(required, rows.segments, half) * smoothstep(free / 0.15)
 
     def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
         """How far (F,) the foot's lowest contact point (sole_points) is below the terrain plus `clear` (F,) of

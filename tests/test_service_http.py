@@ -133,6 +133,26 @@ def test_walk_ndjson_lines_hold_the_same_frames(client):
     assert end["metrics"]
 
 
+@pytest.mark.parametrize("fps, bumps", [(1, 0.0), (30, 0.02)])
+def test_walk_ndjson_is_the_json_walk_at_any_fps_and_on_rough_ground(client, fps, bumps):
+    # streamed in growing batches: at 1 fps a batch ending on a step without frames raised IndexError mid-stream,
+    # and on rough ground the batches' frames differed from the whole walk's by up to 0.26 rad
+    course = [{"foot": "left", "position": [0.1, 0, 0], "yaw_deg": 0}, {"foot": "right", "position": [-0.13, -0.14, 0.6], "yaw_deg": 0},
+              {"foot": "left", "position": [0.18, -0.22, 1.28], "yaw_deg": 0}, {"foot": "right", "position": [-0.06, -0.2, 1.91], "yaw_deg": 0},
+              {"foot": "left", "position": [0.09, -0.13, 2.53], "yaw_deg": 0}, {"foot": "right", "position": [-0.1, -0.1, 3.1], "yaw_deg": 0}]
+    heights = (bumps * np.random.default_rng(4).standard_normal((100, 41))).tolist()
+    body = {"footsteps": [{**f, "position": [f["position"][0], None, f["position"][2]]} for f in course] if bumps else course,
+            "fps": fps, "terrain": {"heightfield": {"origin": [-1, -1], "cell_m": 0.05, "heights": heights}} if bumps else None}
+    json_body = client.post(WALK, json=body).json()
+    response = client.post(WALK, json={**body, "format": "ndjson"})
+    assert response.status_code == 200
+    lines = [orjson.loads(line) for line in response.content.splitlines()]
+    assert lines[-1]["type"] == "end", lines[-1]
+    frames = lines[1:-1]
+    np.testing.assert_allclose([f["root"] for f in frames], json_body["root_positions"], atol=1e-9)
+    np.testing.assert_allclose([f["rotations"] for f in frames], json_body["rotations"], atol=1e-9)
+
+
 def test_walk_validation_errors_name_the_field(client):
     course = straight_course(4)
     cases = {

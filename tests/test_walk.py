@@ -131,6 +131,31 @@ def test_bad_terrain_and_fps_are_named(library):
     assert e[0]["field"] == "fps"
 
 
+def test_integers_too_large_for_a_float_are_named_not_a_crash(library):
+    # what json.loads makes of a 400-digit literal: np.isfinite raised TypeError, float() OverflowError
+    huge = 10**400
+    for change, field in [(lambda s: s[1].update(yaw_deg=huge), "yaw_deg"), (lambda s: s[2]["position"].__setitem__(0, huge), "position")]:
+        steps = straight(4)
+        change(steps)
+        assert [(x["footstep"], x["field"]) for x in errors_of(lambda: synthesize_walk(library, steps))] == [(int(field == "position") + 1, field)]
+    assert errors_of(lambda: synthesize_walk(library, straight(4), fps=huge))[0]["field"] == "fps"
+    for heightfield, field in [({"origin": [huge, 0]}, "terrain.heightfield.origin[0]"), ({"cell_m": huge}, "terrain.heightfield.cell_m"),
+                               ({"heights": [[0, huge], [0, 0]]}, "terrain.heightfield.heights[0][1]")]:
+        terrain = {"heightfield": {"origin": [0, 0], "cell_m": 0.5, "heights": [[0, 0], [0, 0]], **heightfield}}
+        assert errors_of(lambda: synthesize_walk(library, straight(4), terrain=terrain))[0]["field"] == field
+
+
+def test_a_step_on_the_domains_edge_is_no_clamp_even_strict(library):
+    # 0.3 m ahead is the domain's shortest step; measured from the footprints it is 0.30000000000000004 or
+    # 0.29999999999999993 m, and strict walks refused the second as outside [0.3, 0.9]
+    steps = straight(3, step=0.3)
+    for s in steps:
+        s["position"][2] += 0.1
+    walk = synthesize_walk(library, steps, strict=True)
+    assert [s["clamped"] for s in walk.steps] == [False, False]
+    assert min(s["requested"]["forward_m"] for s in walk.steps) < 0.3  # the rounding is really there
+
+
 footstep_value = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none(), st.text(max_size=3))
 
 
@@ -258,12 +283,37 @@ def test_live_footsteps_are_causal_and_give_the_same_walk(library):
     # the same steps; durations to rounding (a batch's weights come from one matrix product, a live step's from its own)
     assert [{**st, "duration_s": None} for st in walk.steps] == [{**st, "duration_s": None} for st in reference.steps]
     assert [st["duration_s"] for st in walk.steps] == pytest.approx([st["duration_s"] for st in reference.steps], rel=1e-12)
-    # on stairs too (root lowered to reach, feet lifted over the nosings), up to the lift's smoothing
+    # on stairs too (root lowered to reach, feet lifted over the nosings)
     course = load_course("stairs")
     live = iter_walk(library, iter(course["footsteps"]), terrain=course["terrain"]).walk()
     whole = synthesize_walk(library, course["footsteps"], terrain=course["terrain"])
-    np.testing.assert_allclose(live.motion.root_positions, whole.motion.root_positions, atol=1e-4)
-    assert np.degrees(quat.angle_between(live.motion.rotations, whole.motion.rotations)).max() < 0.05
+    np.testing.assert_allclose(live.motion.root_positions, whole.motion.root_positions, atol=1e-9)
+    np.testing.assert_allclose(live.motion.rotations, whole.motion.rotations, atol=1e-9)
+
+
+def bumpy_terrain(amplitude: float, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    return {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 0.05, "heights": (amplitude * rng.standard_normal((81, 41))).tolist()}}
+
+
+@pytest.mark.parametrize("steps, terrain, fps", [
+    (straight(5, step=0.6), bumpy_terrain(0.01, 1), 30.0),  # a step's arrival chose its edge offset with the closing
+    (straight(5, step=0.6), bumpy_terrain(0.05, 2), 60.0),  # frame among its rows: 0.26 rad apart in its last frames
+    (straight(5, step=0.6), bumpy_terrain(0.01, 3), 120.0),  # (and the swing lift was smoothed across steps)
+    (straight(3, step=1.2), None, 3.0),  # the floor under a long step's closing frame: 0.17 rad apart
+    ([{"foot": "left", "position": [0.1, 0, 0], "yaw_deg": 0}, {"foot": "right", "position": [-0.13, -0.14, 0.6], "yaw_deg": 0},
+      {"foot": "left", "position": [0.18, -0.22, 1.28], "yaw_deg": 0}, {"foot": "right", "position": [-0.06, -0.2, 1.91], "yaw_deg": 0},
+      {"foot": "left", "position": [0.09, -0.13, 2.53], "yaw_deg": 0}], None, 1.0),  # steps without frames: the drop reset
+])
+def test_footstep_by_footstep_and_batch_by_batch_give_the_walk_of_one_batch(library, steps, terrain, fps):
+    whole = synthesize_walk(library, steps, fps=fps, terrain=terrain)
+    live = WalkSynthesizer(library, fps=fps, terrain=terrain)
+    for f in steps:
+        live.add(f)
+    soon = iter_walk(library, steps, fps=fps, terrain=terrain, first_chunk_soon=True).walk()  # at 1 fps it raised IndexError
+    for other in (live.walk(), soon):
+        np.testing.assert_allclose(other.motion.root_positions, whole.motion.root_positions, atol=1e-9)
+        np.testing.assert_allclose(other.motion.rotations, whole.motion.rotations, atol=1e-9)
 
 
 def test_a_bad_live_footstep_is_refused_and_the_walk_goes_on(library):
