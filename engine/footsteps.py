@@ -9,8 +9,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .gait import FEET, STEP_PARAMETERS, step_parameters
+from .library import DOMAIN_SLACK
 from .terrain import MAX_ABS_M, Terrain, TerrainError
 from .text import quoted
+from .values import is_real
 
 # - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
 # - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`); steps
@@ -66,10 +68,6 @@ def _field(raw, name, default=None):
     return getattr(raw, name, default)
 
 
-def is_number(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-
-
 def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
     """One footstep {"foot", "position": [x, y, z], "yaw_deg"}; y may be null: the terrain's height there
     (0 without a terrain). Raises WalkError listing every bad field of this footstep."""
@@ -84,7 +82,7 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
     if not isinstance(pos, (list, tuple, np.ndarray)) or len(pos) != 3:
         errors.append(input_error(index, "position", "must be [x, y, z] (y may be null to take the terrain height)"))
     else:
-        bad = [k for k, v in enumerate(pos) if not (k == 1 and v is None) and not (is_number(v) and np.isfinite(v))]
+        bad = [k for k, v in enumerate(pos) if not (k == 1 and v is None) and not is_real(v)]
         far = [k for k, v in enumerate(pos) if k not in bad and v is not None and abs(v) > MAX_ABS_M]
         if bad:
             errors.append(input_error(index, "position", f"component(s) {bad} must be finite numbers, got {quoted(list(pos))}"))
@@ -96,7 +94,7 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
                 y = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
             xyz = np.array([float(pos[0]), float(y), float(pos[2])])
     yaw = _field(raw, "yaw_deg", None)
-    if not (is_number(yaw) and np.isfinite(yaw)):
+    if not is_real(yaw):
         errors.append(input_error(index, "yaw_deg", f"must be a finite number of degrees, got {quoted(yaw)}"))
     if errors:
         raise WalkError(errors)
@@ -176,7 +174,7 @@ def clamp_error(library, plan: StepPlan) -> dict:
     parts = []
     for spec in library.parameters:
         v = plan.requested.get(spec.name, spec.typical)
-        if not spec.min <= v <= spec.max:
+        if not spec.min - DOMAIN_SLACK <= v <= spec.max + DOMAIN_SLACK:
             parts.append(f"{spec.name} = {v:.3g} outside [{spec.min:g}, {spec.max:g}]")
     return input_error(plan.footstep, "position", "step outside the library's domain (strict): " + ", ".join(parts))
 
@@ -189,7 +187,7 @@ def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
     except TerrainError as e:
         errors.append(input_error(None, f"terrain.{e.field}", e.message))
         terrain = None
-    if not (is_number(fps) and np.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+    if not (is_real(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
         errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}, got {fps!r}"))
     if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
         raise WalkError(errors + [input_error(None, "footsteps", "must be a list of footsteps")])

@@ -7,7 +7,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import numbers
 import os
 import re
 import stat
@@ -28,12 +27,14 @@ from .refine import RefineSettings, refine
 from .skeleton import Skeleton
 from .text import quoted
 from .timewarp import stack_keytimes, validate_keytimes
+from .values import is_real
 from .weights import CardinalWeights
 
 ALGORITHM_VERSION = 4  # bump when fitting, refinement or the grid change what a cache file holds
 LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 SAVE_PRECISION = 9  # decimals of the BVH clips a library is saved as (fits and hashes see these values)
+DOMAIN_SLACK = 1e-9  # a parameter this close outside the domain is on its edge, not clamped (rounding)
 
 
 class LibraryError(ValueError):
@@ -297,14 +298,16 @@ class Library:
 
     def clamp(self, params: Mapping[str, float]) -> tuple[dict[str, float], bool]:
         """Every parameter of the spec, missing ones at `typical`, clamped to [min, max]; -> (values, clamped?).
-        Names the library does not know are ignored (a library may vary only some parameters)."""
+        Names the library does not know are ignored (a library may vary only some parameters). A value within
+        DOMAIN_SLACK of the domain is not counted as clamped: a step measured from footprints on the domain's edge
+        (0.3 m ahead, say) comes out a rounding error outside it."""
         out, clamped = {}, False
         for spec in self.parameters:
             v = float(params.get(spec.name, spec.typical))
             if not np.isfinite(v):
                 raise LibraryError(f"parameter {spec.name} must be a finite number, got {v}")
             c = min(max(v, spec.min), spec.max)
-            clamped |= c != v
+            clamped |= abs(c - v) > DOMAIN_SLACK
             out[spec.name] = c
         return out, clamped
 
@@ -480,14 +483,6 @@ class Library:
 
 
 # ---------------------------------------------------------------------------------------------- helpers
-def _is_real(v) -> bool:
-    """A finite number (an integer too large for a float is none)."""
-    if not isinstance(v, numbers.Real) or isinstance(v, bool):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:
-        return False
 
 
 def _document_problem(doc: dict) -> str | None:
@@ -508,7 +503,7 @@ def _document_problem(doc: dict) -> str | None:
             if not isinstance(p[key], str):
                 return f"parameters[{i}].{key} must be a string, got {kind(p[key])}"
         for key in ("min", "max", "typical"):
-            if not _is_real(p[key]):
+            if not is_real(p[key]):
                 return f"parameters[{i}].{key} must be a finite number, got {kind(p[key])}"
     if not isinstance(examples, list) or not examples:
         return f"examples must be a non-empty list, got {'an empty list' if examples == [] else kind(examples)}"
@@ -524,19 +519,19 @@ def _document_problem(doc: dict) -> str | None:
         if not isinstance(params, dict):
             return f"examples[{i}].params must be an object of parameter name -> number, got {kind(params)}"
         for name in names:  # the library's parameters (other keys are notes, and are left alone)
-            if name in params and not _is_real(params[name]):
+            if name in params and not is_real(params[name]):
                 return f"examples[{i}].params.{name} must be a finite number, got {kind(params[name])}"
         keys = e.get("keytimes_s")
         if not isinstance(keys, list):
             return f"examples[{i}].keytimes_s must be a list of finite numbers (seconds), got {kind(keys)}"
         for k, key in enumerate(keys):
-            if not _is_real(key):
+            if not is_real(key):
                 return f"examples[{i}].keytimes_s[{k}] must be a finite number (seconds), got {kind(key)}"
     for key, wanted in (("settings", dict), ("rig", dict), ("title", str), ("id", str)):
         if doc.get(key) is not None and not isinstance(doc[key], wanted):
             return f"{key} must be {'an object' if wanted is dict else 'a string'}, got {kind(doc[key])}"
     for key in ("fps", "ankle_height"):
-        if doc.get(key) is not None and not _is_real(doc[key]):
+        if doc.get(key) is not None and not is_real(doc[key]):
             return f"{key} must be a finite number or null, got {kind(doc[key])}"
     return None
 
@@ -788,7 +783,7 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
     for role, joint in rig.items():
         if not isinstance(joint, str) or joint not in skeleton.names:
             raise LibraryError(f"rig role {role!r} names joint {joint!r}, which the skeleton lacks")
-    if fps is not None and not (_is_real(fps) and 1 <= fps <= 10_000):
+    if fps is not None and not (is_real(fps) and 1 <= fps <= 10_000):
         raise LibraryError(f"fps must be a number of frames per second from 1 to 10000, got {fps!r}")
     if ankle_height is not None and not (np.isfinite(ankle_height) and 0 < ankle_height < 10.0):
         raise LibraryError(f"ankle_height must be a positive height in metres below 10, got {ankle_height!r}")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping
 
 import numpy as np
+
+from .values import is_real
 
 MAX_SAMPLES = 1_000_000  # a 1000 x 1000 grid; larger fields are refused rather than slowly parsed
 MAX_ABS_M = 1e6  # heights, the origin and the cell size beyond this many metres are refused (no walk needs them)
@@ -28,9 +31,9 @@ class TerrainError(ValueError):
 
 
 def _finite_number(value, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TerrainError(field, f"must be a number, got {type(value).__name__}")
-    if not np.isfinite(value):
+    if not is_real(value):
         raise TerrainError(field, "must be finite")
     return float(value)
 
@@ -99,7 +102,7 @@ class Terrain:
                 raise TerrainError(f"heightfield.heights[{k}]", f"has {len(row)} samples, row 0 has {width}")
         try:
             grid = np.array(rows, dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an integer beyond a float
             grid = None
         if grid is None or not np.all(np.isfinite(grid)):
             for k, row in enumerate(rows):
