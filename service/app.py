@@ -11,6 +11,7 @@ from typing import AsyncIterator
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
+from threadpoolctl import threadpool_limits
 
 from service.errors import BodyLimits, install_error_handlers
 from service.head import HeadAsGet
@@ -36,8 +37,15 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        await run_in_threadpool(registry.load_all)
-        yield
+        # One BLAS thread: a step's products are too small to share out, and idle BLAS threads spin on the cores
+        # the synthesis needs (bench/bench_service.py: one client's p50 30-42 ms against 46-62 ms with two threads
+        # on two cores; eight clients as many walks a second)
+        blas = threadpool_limits(limits=1, user_api="blas")
+        try:
+            await run_in_threadpool(registry.load_all)
+            yield
+        finally:
+            blas.restore_original_limits()
 
     app = FastAPI(
         title="Stopy",

@@ -20,6 +20,20 @@ def field_of(response) -> list[str]:
     return [item["field"] for item in detail]
 
 
+def test_a_running_service_blends_with_one_blas_thread(service_app):
+    from fastapi.testclient import TestClient
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    before = blas_threads()
+    with TestClient(service_app) as running:
+        assert running.get("/health").status_code == 200
+        assert blas_threads() and set(blas_threads()) == {1}
+    assert blas_threads() == before  # given back when the service stops
+
+
 # ---- health and libraries -----------------------------------------------------------------------
 def test_health_lists_the_default_library(client):
     body = client.get("/health").json()
