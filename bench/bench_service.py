@@ -25,6 +25,7 @@ from pathlib import Path
 
 import httpx2
 import orjson
+from threadpoolctl import threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -179,7 +180,8 @@ def main() -> int:
         server = start_server(port, env)
         try:
             rss_before = rss_mb(server.pid)
-            engine, serialised, one_client, frames = interleaved_times(args.cache_dir, footsteps, url, body, args.requests)
+            with threadpool_limits(limits=1, user_api="blas"):  # the engine alone as the service runs it
+                engine, serialised, one_client, frames = interleaved_times(args.cache_dir, footsteps, url, body, args.requests)
             sent = args.requests + 1
             engine_p50 = statistics.median(engine)
             size_kb = len(httpx2.post(url, content=body, headers={"content-type": "application/json"}, timeout=60).content) / 1024
