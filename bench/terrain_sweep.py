@@ -100,11 +100,13 @@ def main() -> int:
                   or m["foot_skate_max_m"] > 0.005 or m["swing_terrain_penetration_max_m"] > 0.01 or fastest > POP_DEG_S)
         rows.append((seed, "stairs" if seed % 2 else "stones", fps, m, fastest, failed))
     added = []  # winding walks: locked fastest / free fastest
+    refused = {"winding": 0, "rough": 0}  # random draws with a step beyond reach (the engine's WalkError)
     for seed in range(args.winding):
         steps = winding_course(seed)
         try:
             walk = synthesize_walk(library, steps, fps=60.0)
         except WalkError:  # a step beyond reach: drawn again by the next seed
+            refused["winding"] += 1
             continue
         m = walk.metrics
         fastest = float(walk.motion.turn_speeds().max())
@@ -118,6 +120,7 @@ def main() -> int:
         try:
             walk = synthesize_walk(library, steps, fps=fps)
         except WalkError:
+            refused["rough"] += 1
             continue
         m = walk.metrics
         fastest = float(walk.motion.turn_speeds().max())
@@ -138,8 +141,9 @@ def main() -> int:
         if not sel:
             continue
         f = np.array([r[4] for r in sel])
+        skipped = f" ({refused[kind]} more drawn were refused: a step beyond reach)" if refused.get(kind) else ""
         print(f"{kind}: {sum(r[5] for r in sel)} of {len(sel)} walks fail; fastest joint median {np.median(f):.0f}°/s, "
-              f"worst {f.max():.0f}°/s")
+              f"worst {f.max():.0f}°/s{skipped}")
     print(f"all: {sum(r[5] for r in rows)} of {len(rows)} fail (millimetres above; fastest in °/s); "
           f"{int(np.sum(fastest > POP_DEG_S))} with a joint over {POP_DEG_S:.0f}°/s")
     if added:
