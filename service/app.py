@@ -40,6 +40,8 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
         # One BLAS thread: a step's products are too small to share out, and idle BLAS threads spin on the cores
         # the synthesis needs (bench/bench_service.py: one client's p50 30-42 ms against 46-62 ms with two threads
         # on two cores; eight clients as many walks a second)
+        import scipy.linalg  # noqa: F401  (SciPy may bring a BLAS of its own: loaded now, so the limit covers it)
+
         blas = threadpool_limits(limits=1, user_api="blas")
         try:
             await run_in_threadpool(registry.load_all)
