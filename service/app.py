@@ -37,17 +37,15 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        # One BLAS thread: a step's products are too small to share out, and idle BLAS threads spin on the cores
-        # the synthesis needs (bench/bench_service.py: one client's p50 30-42 ms against 46-62 ms with two threads
-        # on two cores; eight clients as many walks a second)
+        # One BLAS thread, for the whole process that serves: a step's products are too small to share out, and idle
+        # BLAS threads spin on the cores the synthesis needs (bench/bench_service.py: one client's p50 30-42 ms
+        # against 46-62 ms with two threads on two cores; eight clients as many walks a second). Never undone, so
+        # apps of one process (tests make several) cannot undo each other's.
         import scipy.linalg  # noqa: F401  (SciPy may bring a BLAS of its own: loaded now, so the limit covers it)
 
-        blas = threadpool_limits(limits=1, user_api="blas")
-        try:
-            await run_in_threadpool(registry.load_all)
-            yield
-        finally:
-            blas.restore_original_limits()
+        threadpool_limits(limits=1, user_api="blas")
+        await run_in_threadpool(registry.load_all)
+        yield
 
     app = FastAPI(
         title="Stopy",

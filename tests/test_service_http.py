@@ -27,11 +27,9 @@ def test_a_running_service_blends_with_one_blas_thread(service_app):
     def blas_threads():
         return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
 
-    before = blas_threads()
     with TestClient(service_app) as running:
         assert running.get("/health").status_code == 200
-        assert blas_threads() and set(blas_threads()) == {1}
-    assert blas_threads() == before  # given back when the service stops
+        assert blas_threads() and set(blas_threads()) == {1}  # numpy's OpenBLAS and SciPy's own
 
 
 # ---- health and libraries -----------------------------------------------------------------------
