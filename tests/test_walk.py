@@ -705,8 +705,9 @@ def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" not in load_course(n)])
 def test_without_a_terrain_the_toe_clears_the_floor_in_mid_swing(course_walks, library, name):
     # The floor under a swing foot held it at no height: on the curve and the zigzag (with locking) the toe tip
-    # slid along the floor for 26-40 cm of the swing, 0.0 mm over it (the free blend: 1.3-2.8 mm).
-    from engine.walk import SWING_CLEARANCE_M
+    # slid along the floor for 26-40 cm of the swing, 0.0 mm over it (the free blend: 1.3-2.8 mm); then 5 mm. From
+    # 0.35 of the step (the clearance grows in over the first tenth of a second after toe-off).
+    from engine.walk import FLOOR_CLEARANCE_M
 
     walk = course_walks[name, True]
     grot, gpos = walk.motion.global_transforms()
@@ -718,11 +719,11 @@ def test_without_a_terrain_the_toe_clears_the_floor_in_mid_swing(course_walks, l
             continue
         leg = legs[s["foot"]]
         a, b = s["start_frame"], s["end_frame"]
-        frames = np.arange(a + int(0.3 * (b - a)), a + int(0.7 * (b - a)))
+        frames = np.arange(a + int(0.35 * (b - a)), a + int(0.7 * (b - a)))
         tip = gpos[frames, leg.toe] + quat.mul_vec(grot[frames, leg.toe], leg.toe_tip)
         ball = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.ball_local)
         lowest = min(lowest, float(np.minimum(tip[:, 1], ball[:, 1]).min() - level))
-    assert lowest >= SWING_CLEARANCE_M - 0.0005, f"{name}: the toe {lowest * 1000:.1f} mm over the floor in mid-swing"
+    assert lowest >= FLOOR_CLEARANCE_M - 0.0005, f"{name}: the toe {lowest * 1000:.1f} mm over the floor in mid-swing"
 
 
 @pytest.mark.parametrize("kind", ["one 1.2 m step", "backwards"])
