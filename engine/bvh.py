@@ -141,6 +141,8 @@ def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
             brace = name.endswith("{")
             if brace:
                 name = name[:-1].rstrip()
+            if "{" in name or "}" in name:  # a brace inside a name: no reader (nor our writer) can tell it from one
+                raise BVHError(i + 1, f"joint name {quoted(name)} holds a brace")
             tokens.append((head, i + 1))
             tokens.append((name, i + 1))
             if brace:

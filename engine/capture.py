@@ -91,14 +91,17 @@ def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) 
             '{"left_hip": "...", "left_knee": "...", "left_ankle": "...", "left_toe": "...", "right_hip": ...}'
         )
     for foot in FEET:
-        chain = [skeleton.index(rig[f"{foot}_{p}"]) for p in ("hip", "knee", "ankle")]
-        if not (chain[0] in skeleton.chain(chain[1]) and chain[1] in skeleton.chain(chain[2])):
+        roles = [f"{foot}_{p}" for p in ("hip", "knee", "ankle")]
+        chain = [skeleton.index(rig[r]) for r in roles]
+        # two-bone leg IK needs each the parent of the next (a thigh-twist joint between them has no place)
+        if not (skeleton.parents[chain[1]] == chain[0] and skeleton.parents[chain[2]] == chain[1]):
             raise CaptureError(
-                f"the {foot} leg joints {[skeleton.names[j] for j in chain]} are not a chain hip -> knee -> ankle"
-            )
+                f"the {foot} leg joints {[skeleton.names[j] for j in chain]} are not a chain hip -> knee -> ankle, "
+                f"each the parent of the next", field="mapping" if any(r in mapping for r in roles) else None)
         toe = rig.get(f"{foot}_toe")
         if toe is not None and (toe == rig[f"{foot}_ankle"] or chain[2] not in skeleton.chain(skeleton.index(toe))):
-            raise CaptureError(f"{foot}_toe joint {toe!r} is not below the {foot} ankle {rig[f'{foot}_ankle']!r}")
+            raise CaptureError(f"{foot}_toe joint {toe!r} is not below the {foot} ankle {rig[f'{foot}_ankle']!r}",
+                               field="mapping" if f"{foot}_toe" in mapping else None)
     if "hips" in mapping:
         rig["hips"] = mapping["hips"]
     else:  # the pelvis is where the two legs meet

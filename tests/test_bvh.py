@@ -348,6 +348,16 @@ def test_malformed_file_fails_with_its_line(name):
     assert str(e) == f"{line}: {e.reason}"
 
 
+def test_a_brace_inside_a_joint_name_is_an_error_at_its_line():
+    # it was read as part of the name, and the library's save (our writer) then refused it with a traceback
+    text = (VALID / "base.bvh").read_text()
+    lines = text.splitlines()
+    at = next(i for i, line in enumerate(lines) if line.strip().startswith("JOINT Spine"))
+    with pytest.raises(BVHError) as info:
+        parse_bvh(text.replace("JOINT Spine", "JOINT Sp}ine", 1))
+    assert info.value.line == at + 1 and "brace" in info.value.reason
+
+
 def test_an_offset_beyond_any_rig_is_an_error_at_its_line():
     from engine.bvh import MAX_OFFSET
 

@@ -95,6 +95,10 @@ def test_unknown_rig_needs_a_mapping_and_a_mapping_overrides():
     assert moved["left_ankle"] == "LeftLeg" and moved["left_hip"] == "Hips"
     with pytest.raises(CaptureError, match="no such joint"):
         recognise_rig(mb, {"left_ankle": "Nope"})
+    # a hip above the thigh (an ancestor, not the knee's parent): the leg IK refused it later, with a traceback
+    with pytest.raises(CaptureError, match="each the parent of the next") as info:
+        recognise_rig(mb, {"left_hip": "Hips"})
+    assert info.value.field == "mapping"
     with pytest.raises(CaptureError, match="unknown role"):
         recognise_rig(mb, {"left_elbow": "LeftLeg"})
 
@@ -357,6 +361,8 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
                                         np.repeat(base.rotations[:1], 240, 0))))
     hop = tmp_path / "hop.bvh"
     hop.write_text(motion_text(hop_motion(base)))
+    brace = tmp_path / "brace.bvh"
+    brace.write_text(cmu_text("35_01.bvh").replace("JOINT LHipJoint", "JOINT LHip}Joint"))
     deep = tmp_path / "deep.json"
     deep.write_text("[" * 100_000 + "]" * 100_000)
     for args, needle in (([str(two), "--id", "two"], "frame"), ([str(odd), "--id", "odd"], "mapping"),
@@ -367,6 +373,8 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--smooth-hz", "-1"], "smooth_hz"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--smooth-hz", "1e308"], "smooth_hz"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", f"@{deep}"], "nested too deeply"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "x", "--map", '{"left_hip": "LHipJoint"}'], "parent"),
+                         ([str(brace), "--id", "x"], "brace"),
                          ([str(tmp_path / "missing.bvh"), "--id", "x"], "cannot read"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "nl\n"], "library id"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id")):

@@ -116,6 +116,8 @@ def test_writes_are_refused_without_a_configured_key(tmp_path, default_library, 
 
 def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     client, settings = fresh
+    digits = upload(client, "ok", saved_library_files, mapping='{"left_ankle": ' + "9" * 5000 + "}")  # past int's digit limit
+    assert digits.status_code == 422 and digits.json()["detail"][0]["field"] == "mapping", digits.text
     titled = upload(client, "ok", saved_library_files, title="Mine")  # a saved library carries its own title
     assert titled.status_code == 422 and titled.json()["detail"][0]["field"] == "title", titled.text
     long_title = upload(client, "ok", saved_library_files, title="t" * 201)

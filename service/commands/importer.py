@@ -9,7 +9,7 @@ from pathlib import Path
 
 from engine.bvh import bvh_text
 from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ
-from engine.importer import CaptureError, import_capture
+from engine.importer import import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.output import write_folder
 from service.settings import LIBRARY_ID_PATTERN, MAX_TITLE_CHARS
@@ -82,7 +82,7 @@ def run(args) -> int:
     try:
         library, summary = import_capture(clips, library_id=args.library_id, scale=args.scale, mapping=mapping,
                                           cache_dir=cache, title=args.title, smooth_hz=args.smooth_hz)
-    except CaptureError as e:
+    except ValueError as e:  # CaptureError, BVHError, RigError ...: the input is not usable walking capture
         return fail(str(e))
 
     def fill(folder: Path) -> None:

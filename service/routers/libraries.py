@@ -108,7 +108,7 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
         return None
     try:
         roles = json.loads(mapping)
-    except json.JSONDecodeError as error:
+    except ValueError as error:  # JSONDecodeError, or an integer past Python's digit limit
         raise invalid("mapping", f"not JSON: {error}") from error
     except RecursionError as error:
         raise invalid("mapping", "nested too deeply: expected an object of role -> joint name strings") from error
