@@ -24,6 +24,8 @@ _CANONICAL_CHANNEL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNEL
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 MAX_DEPTH = 200  # joints nested deeper than this are refused (real rigs nest 5-30 deep)
 MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
+MAX_HIERARCHY_BYTES = 8_000_000  # the text before MOTION: 2,000 joints nested 200 deep fit in a quarter of it
+MAX_BLANK_LINES = 1000  # blank lines between MOTION, Frames: and Frame Time: (exporters write none)
 MAX_OFFSET = 1e6  # a bone longer than this many units (a kilometre in millimetres) is no rig
 MAX_NAME_LENGTH = 256  # characters of a joint name (real rigs: 4-40)
 MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture ...
@@ -80,8 +82,12 @@ def _parse(data: bytes, scale: float) -> Motion:
     # Only the small text before the frames goes through Python strings; the frames stay bytes.
     found = _MOTION_KEYWORD.search(data)
     cut = found.end() if found else len(data)
+    if cut > MAX_HIERARCHY_BYTES:  # before any Python string is made of it
+        line = data.count(b"\n", 0, MAX_HIERARCHY_BYTES) + 1
+        raise BVHError(line, f"the hierarchy runs past {MAX_HIERARCHY_BYTES:,} bytes without MOTION "
+                             f"(a rig of {MAX_JOINTS:,} joints needs far less)")
     lines = _decode(data[:cut]).replace("\r\n", "\n").replace("\r", "\n").split("\n")
-    pos, header_lines = cut, 0
+    pos, header_lines, blank = cut, 0, 0
     while found and pos < len(data) and header_lines < 2:  # the rest of the MOTION line, Frames:, Frame Time:
         line = _ONE_LINE.match(data, pos)
         content = _decode(line.group().rstrip(b"\r\n"))
@@ -90,6 +96,9 @@ def _parse(data: bytes, scale: float) -> Motion:
         else:
             lines.append(content)
             header_lines += bool(content.strip())
+            blank += not content.strip()
+            if blank > MAX_BLANK_LINES:
+                raise BVHError(len(lines), f"more than {MAX_BLANK_LINES:,} blank lines after MOTION")
         pos = line.end()
     skeleton, motion_line = _parse_hierarchy(lines)
     fps, frames_line, frame_time_line, declared = _parse_motion_header(lines, motion_line)
@@ -450,18 +459,42 @@ def _decimals(raw: np.ndarray, filled: np.ndarray, starts: np.ndarray, lengths: 
     return values
 
 
+BAD_NUMBER_CHUNK_BYTES = 1 << 20  # the failing lines are looked for a megabyte at a time
+
+
 def _raise_bad_number(block: bytes, first_line: int) -> None:
-    """Slow path, only on failure: find the first line with a token that is not a finite number."""
-    text = block.decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n")
-    for k, line in enumerate(text.split("\n")):
-        for word in line.split():
-            try:
-                value = float(word)
-            except ValueError:
-                raise BVHError(first_line + k, f"not a number: {quoted(word)}") from None
-            if not np.isfinite(value):
-                raise BVHError(first_line + k, f"not a finite number: {quoted(word)}")
+    """Only on failure: find the first line with a token that is not a finite number. Chunks of whole lines that
+    convert at once are passed over; the first that does not is read token by token."""
+    block = block.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    start, line_at = 0, first_line
+    while start < len(block):
+        end = block.find(b"\n", min(start + BAD_NUMBER_CHUNK_BYTES, len(block)))
+        end = len(block) if end < 0 else end + 1
+        chunk = block[start:end]
+        if not _converts(chunk):
+            for k, line in enumerate(chunk.decode("utf-8", errors="replace").split("\n")):
+                for word in line.split():
+                    try:
+                        value = float(word)
+                    except ValueError:
+                        raise BVHError(line_at + k, f"not a number: {quoted(word)}") from None
+                    if not np.isfinite(value):
+                        raise BVHError(line_at + k, f"not a finite number: {quoted(word)}")
+        line_at += chunk.count(b"\n")
+        start = end
     raise BVHError(first_line, "motion values could not be read as numbers")
+
+
+def _converts(chunk: bytes) -> bool:
+    """Every token of `chunk` a finite number, as np.fromstring reads them (it stops at the first that is not)."""
+    tokens = len(chunk.split())
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            values = np.fromstring(chunk.decode("utf-8", errors="replace"), dtype=float, sep=" ")
+    except (ValueError, DeprecationWarning):
+        return False
+    return values.size == tokens and bool(np.all(np.isfinite(values)))
 
 
 def _motion_from_channels(skeleton: Skeleton, fps: float, values: np.ndarray, scale: float) -> Motion:

@@ -348,6 +348,33 @@ def test_malformed_file_fails_with_its_line(name):
     assert str(e) == f"{line}: {e.reason}"
 
 
+def test_huge_files_fail_fast_at_their_line(monkeypatch):
+    # 60 MB of blank lines after MOTION took 79 s (read one line at a time), 60 MB of junk in the hierarchy 57 s and
+    # 3.7 GB (all of it tokenised first), one bad value at the end of 63 MB of frames 42 s (every token checked in
+    # Python): the limits are made small here so that small files show each path
+    import engine.bvh as bvh
+
+    text, lines = chain_bvh(3)
+    motion = lines.index("MOTION")
+    monkeypatch.setattr(bvh, "MAX_BLANK_LINES", 5)
+    padded = lines[:motion + 1] + [""] * 6 + lines[motion + 1:]
+    with pytest.raises(BVHError, match="blank lines after MOTION") as info:
+        parse_bvh("\n".join(padded) + "\n")
+    assert info.value.line == motion + 7
+    assert parse_bvh("\n".join(lines[:motion + 1] + [""] * 5 + lines[motion + 1:]) + "\n").frame_count == parse_bvh(text).frame_count
+    monkeypatch.setattr(bvh, "MAX_HIERARCHY_BYTES", text.index("MOTION") - 1)
+    with pytest.raises(BVHError, match="hierarchy runs past"):
+        parse_bvh(text)
+    monkeypatch.setattr(bvh, "MAX_HIERARCHY_BYTES", 8_000_000)
+    monkeypatch.setattr(bvh, "BAD_NUMBER_CHUNK_BYTES", 16)  # chunk after chunk converts, then the one that does not
+    head = lines[:motion + 1] + ["Frames: 6", "Frame Time: 0.0333333"]
+    rows = [" ".join(["1.5e0"] * 9)] * 6
+    rows[4] = rows[4][:-5] + "1.5e0x"
+    with pytest.raises(BVHError, match="not a number: '1.5e0x'") as info:
+        parse_bvh("\r\n".join(head + rows) + "\r\n")
+    assert info.value.line == len(head) + 5
+
+
 def test_a_brace_inside_a_joint_name_is_an_error_at_its_line():
     # it was read as part of the name, and the library's save (our writer) then refused it with a traceback
     text = (VALID / "base.bvh").read_text()
