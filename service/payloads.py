@@ -109,8 +109,10 @@ def ndjson_lines(header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, n
             ]
             index += root.shape[0]
             yield b"\n".join(lines) + b"\n"
-    except Exception as error:  # the status line is gone already: say so in the stream and stop
+    except Exception:  # the status line is gone already: say so in the stream and stop
+        # (the input was checked before the first line, so this is the server's fault: logged, not shown)
         log.exception("NDJSON stream failed after %d frames", index)
-        yield dumps({"type": "error", "detail": f"{type(error).__name__}: {error}"}) + b"\n"
+        yield dumps({"type": "error", "detail": f"the walk failed after {index} frames: an internal error, logged by "
+                                                f"the server"}) + b"\n"
         return
     yield dumps({"type": "end", **end()}) + b"\n"

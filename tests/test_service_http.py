@@ -165,6 +165,32 @@ def test_walk_ndjson_is_the_json_walk_at_any_fps_and_on_rough_ground(client, fps
     np.testing.assert_allclose([f["rotations"] for f in frames], json_body["rotations"], atol=1e-9)
 
 
+def test_an_ndjson_walk_that_breaks_mid_stream_says_so_without_its_internals(tmp_path, default_library, caplog):
+    from fastapi.testclient import TestClient
+
+    from service_support import make_app, make_settings
+
+    class Breaking:  # the library, except that the second batch of steps fails inside the engine
+        calls = 0
+
+        def __getattr__(self, name):
+            return getattr(default_library, name)
+
+        def blend_steps(self, params, foot):
+            Breaking.calls += 1
+            if Breaking.calls > 2:  # the first step alone (one foot), then the next batch
+                raise IndexError("index 7 is out of bounds for axis 0 with size 3")
+            return default_library.blend_steps(params, foot)
+
+    with TestClient(make_app(make_settings(tmp_path), Breaking())) as breaking:
+        response = breaking.post(WALK, json={"footsteps": straight_course(8), "format": "ndjson"})
+    lines = [orjson.loads(line) for line in response.content.splitlines()]
+    assert response.status_code == 200 and lines[0]["type"] == "header" and lines[1]["type"] == "frame"
+    assert lines[-1]["type"] == "error" and "frames" in lines[-1]["detail"]
+    assert "IndexError" not in lines[-1]["detail"] and "axis" not in lines[-1]["detail"]
+    assert "IndexError" in caplog.text  # the server's log has it
+
+
 def test_walk_validation_errors_name_the_field(client):
     course = straight_course(4)
     cases = {
