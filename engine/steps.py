@@ -14,7 +14,8 @@ from .motion import Motion
 from .terrain import Terrain
 from .feet import library_legs, sole_points
 from .footsteps import WalkError, beyond_reach, hard_limits, validate_walk
-from .walk import LOCK_FADE_S, SWING_CLEARANCE_M, WalkSynthesizer
+from .walk import LOCK_FADE_S, WalkSynthesizer
+from .walklock import SWING_CLEARANCE_M
 
 TERRAIN_CELL_M = 0.02  # heightfield spacing: fine enough that the edges between footprint levels are sharp
 TERRAIN_MARGIN_M = 0.5  # the heightfield reaches this far beyond the footprints (outside it, edge values)

@@ -16,17 +16,7 @@ placed at their stance footprints, joined by offset smoothing on one clock, then
 # - Offset smoothing: D = previous step's last pose - this step's first pose, faded by 1 - smoothstep over
 #   BLEND_WINDOW_S (capped to the step); root translation adds f·D, every joint rotation is pre-multiplied
 #   by exp(f·log D) (= slerp(1, D, f)).
-# - Foot locking: a standing foot's target is geometric (its lowest contact point on the footprint's
-#   ground, over the footprint while flat, rolling about the heel of the flat foot while the toe is up after
-#   a heel strike and about the ball as the heel rises) using the blend's foot rotations; on a slope
-#   (Footstep.slope, from the terrain under the sole) the standing and landing foot are tilted onto the
-#   plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
-#   stood, never below that footprint's plane; the landing foot is moved onto its footprint's position and
-#   yaw. Weights and offsets fade; standing, landing and rolling-off legs are kept within reach by lowering
-#   the root smoothly (a landing leg reaching no further than the blend's; by MAX_DROP_OF_LEG at most, beyond
-#   which the leg straightens softly and falls short); swing legs reach softly, and swing feet are lifted over
-#   the terrain (near a step's edge a foot rises before it moves on, and comes over it before it drops; the
-#   depth a foot stands in on its own footprint is left to it), or without one kept above the footprints' level.
+# - Foot locking: engine.walklock.
 
 from __future__ import annotations
 
@@ -37,8 +27,8 @@ import numpy as np
 
 from . import quat
 from .easing import smoothstep
-from .feet import library_legs, pitch_deg, plane_tilt, sole_points, standing_ankle
-from .footlock import FootTarget, Leg, legs_transforms, lock_legs, smooth_lift_segments
+from .feet import library_legs, pitch_deg, plane_tilt, standing_ankle
+from .footlock import legs_transforms
 from .footsteps import (FPS_RANGE, MAX_FOOTSTEPS, MIN_FOOTSTEPS, Footstep, StepPlan, WalkError, check_sequence, clamp_error,
                         hard_limits, input_error, parse_footstep, plan_step, validate_walk)
 from .gait import FEET
@@ -46,6 +36,7 @@ from .kinematics import rotate_fixed
 from .motion import Motion
 from .terrain import Terrain, TerrainError
 from .values import is_real
+from .walklock import FootLocking
 from .walkmetrics import walk_metrics
 
 BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectorised); live input goes one by one
@@ -55,17 +46,6 @@ BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this l
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or as long as the landing's correction
 LANDING_CORRECTION_M_S = 0.35  # takes at this mean speed (up to 0.4 of the swing, so it never overlaps the release)
-SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
-# Without a terrain, the sole in flight keeps this far over the floor: people clear level ground by 1-2 cm at the
-# toe (at 5 mm the curve's toes looked to scuff it); over a terrain the toe leaving a stair's riser needs the 5 mm
-FLOOR_CLEARANCE_M = 0.012
-LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
-APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
-APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
-CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
-SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
-REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
-MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
 
@@ -294,6 +274,7 @@ class WalkSynthesizer:
         self.legs = library_legs(library)
         self.limits = hard_limits(library)
         self.footsteps: list[Footstep] = []
+        self._locking = FootLocking(self.skeleton, self.legs, self.fps, self.terrain, self.footsteps)
         self.steps: list[dict] = []
         self.clock = 0.0  # start time of the next step
         self.frame_count = 0
@@ -521,21 +502,10 @@ class WalkSynthesizer:
         )
         drop = np.zeros(n)
         if self.foot_locking and n:
-            targets, reach, landing_goal = self._targets(batch, rows, feet, landings, state.foot_end, rot_out, weight,
-                                                         w_off, w_on, roll_in)
-            fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
-            landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
-            drop, carried = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop,
-                                            fade_in)
-            root_out[:, 1] -= drop
-            down = drop[:, None] * np.array([0.0, 1.0, 0.0])
-            fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
+            rot_out, info["missing"], drop, carried = self._locking.lock(
+                batch, rows, feet, landings, state, root_out, rot_out, weight, w_off, w_on, roll_in, fade_in, raw_rot)
             if S > 1:
                 before_last.drop = float(carried[S - 1])
-            self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in)
-            for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
-                targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
-            rot_out, info["missing"] = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
         after = _JoinState(
@@ -685,248 +655,6 @@ class WalkSynthesizer:
             if len(stood):
                 out[foot] = (feet[foot].standing[rows.ends[stood[-1]]], feet[foot].rotation[rows.ends[stood[-1]]])
         return out
-
-    def _targets(self, batch, rows: _Rows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
-        """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), and where
-        each landing ankle stands at heel strike (n, 3)."""
-        n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
-        targets, reach, landing_goal = {}, {}, {}
-        use_off = (w_off >= w_on)[:, None]
-        for foot in FEET:
-            swing_f = rows.swinging(foot)
-            blended, landing = feet[foot], landings[foot]
-            pos, frot, stand = blended.ankle, blended.rotation, blended.standing
-            # Roll-off: this foot's own motion carried over from where it stood at the end of the step
-            # before (continuity); the first step of a walk keeps the blended start.
-            start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
-            start_pos[1:], start_rot[1:] = stand[ends[:-1]], frot[ends[:-1]]
-            if foot in foot_end:
-                start_pos[0], start_rot[0] = foot_end[foot]
-            carry = quat.mul(start_rot, quat.inv(frot[starts]))
-            off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
-            off_rot = quat.mul(carry[sidx], frot[:n])
-            # Landing: move the blended landing onto the requested footprint (the interpolation error);
-            # at heel strike the ankle stands where the foot rolls down from onto its footprint
-            goal = np.array([f.position for f in batch.landings]) + landing.stand
-            on_pos = goal[sidx] + quat.mul_vec(landing.turn[sidx], pos[:n] - pos[ends][sidx])
-            on_rot = quat.mul(landing.foot_turn[sidx], frot[:n])
-            landing_goal[foot] = goal[sidx]
-            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
-            rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
-            ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
-                                        np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
-            # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
-            soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
-            targets[foot] = FootTarget(ankle, rotation, weight[foot], softness=np.where(swing_f, soft, 0.0))
-            # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
-            # steep climb the body would otherwise rise faster than the trailing foot can push off
-            reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
-        return targets, reach, landing_goal
-
-    def _root_drop(self, batch, rows: _Rows, need, drop_before: float, fade_in) -> tuple[np.ndarray, np.ndarray]:
-        """How far (n,) the root comes down, from what the legs' reach needs (n,), and the drop carried into each
-        step (S,): smoothed segment by segment (see _Rows), each from its own frames plus the drop carried in."""
-        bounds, sidx, frames = rows.bounds, rows.sidx, rows.frames
-        S = len(batch.plans)
-        half = max(int(round(0.08 * self.fps)), 1)
-        # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
-        # already out, could not see it; what is needed at once is met at once.
-        ahead = smooth_lift_segments(need, rows.segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
-        smooth = np.maximum(ahead, np.maximum(need, 0.0))
-        # The drop carried into each step: the previous step's last frame (a recurrence over steps).
-        carry = np.empty(S)
-        carry_in = drop_before
-        last = np.maximum(bounds[1:] - 1, 0)
-        last_smooth, last_fade = smooth[last].tolist(), fade_in[last].tolist()
-        for step in range(S):
-            carry[step] = carry_in
-            if bounds[step + 1] > bounds[step]:
-                carry_in = max(last_smooth[step], carry_in * last_fade[step])
-        return np.maximum(smooth, carry[sidx] * fade_in), carry
-
-    def _lift_swing_feet(self, batch, rows: _Rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
-        """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
-        level."""
-        sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
-        if self.terrain is None:
-            for foot in FEET:
-                swing_f = rows.swinging(foot)
-                # the clearance grows in after toe-off and is let go by the time the landing is half in (the
-                # smoothing then ends inside the step: no drop at heel strike)
-                clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
-                targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
-                                                           batch, rows)
-            return
-        # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
-        # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
-        none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
-        for foot in FEET:
-            swing_f = rows.swinging(foot)
-            # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
-            free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
-            after_toe_off = swing_f & (local > k1)
-            advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1,
-                                         rows.k3[sidx], landing_goal[foot], rows.segment)
-            landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
-            lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                    advance, rows, (local < k1) & ~none_behind, landed,
-                                    smoothstep(w_on / LANDED_DEPTH_FROM))
-            targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
-
-    def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:
-        """Ankle targets (F, 3) of a rolling-off foot raised where its heel, ball or toe tip would go below the
-        footprint it pushes off from (blends sink it by a millimetre or so before toe-off); `weight` (F,)
-        fades the floor out after toe-off. The first step's foot has no footprint behind it: left as is."""
-        behind = np.array([f.index - 2 for f in batch.landings])[sidx]
-        rows = np.flatnonzero((weight > 0.0) & (behind >= 0))
-        if not len(rows):
-            return ankle
-        seen = sorted(set(behind[rows].tolist()))  # the few footprints pushed off from
-        where = np.searchsorted(seen, behind[rows])
-        floor = np.array([self.footsteps[i].position for i in seen])[where]
-        slope = np.array([self.footsteps[i].slope for i in seen])[where]
-        sole = sole_points(self.legs[foot], self.skeleton, rotation[rows], toe_rotation[rows])
-        if np.any(slope != 0.0):  # the footprint's plane under each contact point
-            pts = ankle[rows, None, :] + sole
-            under = floor[:, None, 1] + slope[:, None, 0] * (pts[..., 0] - floor[:, None, 0]) + slope[:, None, 1] * (pts[..., 2] - floor[:, None, 2])
-            below = (under - pts[..., 1]).max(axis=-1)
-        else:
-            below = floor[:, 1] - (ankle[rows, 1] + sole[..., 1].min(axis=-1))
-        ankle = ankle.copy()
-        ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
-        return ankle
-
-    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: _Rows) -> np.ndarray:
-        """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
-        swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
-        the first frame of its segment, see _Rows). The lock lets
-        go of it after toe-off, and the body coming down for the other leg's reach took it down too, into the
-        ground; a first step up, carried over from its level twin, sank its rolling-off foot toward where the
-        rising step's own take-off is. The floor holds through the
-        flight too, where neither lock holds: a step far beyond the library's (the body far down) took the free
-        foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps FLOOR_CLEARANCE_M over
-        the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height."""
-        lift = np.zeros((len(flying), 3))
-        at = np.flatnonzero(flying)
-        if not len(at):
-            return lift
-        leg = self.legs[foot]
-        starts = rows.segments[:-1]
-        both = np.concatenate([starts, at])
-        pos, r = self._aimed_foot(target, fk, leg, both)
-        lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[both, leg.toe])[..., 1].min(axis=-1)
-        # the lowest of the footprints left, stood on and landed on, or where the foot started (the first step's
-        # comes from no footprint)
-        levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
-                           for s, f in zip(batch.stances, batch.landings)])
-        floor = np.minimum(levels.min(axis=1)[rows.sidx[starts]], lowest[:len(starts)])[rows.segment[at]]
-        below = floor - lowest[len(starts):]
-        required = np.zeros(len(flying))
-        required[at] = np.maximum(below + FLOOR_CLEARANCE_M * clear[at], 0.0) * (clear[at] > 0.0)
-        half = max(int(round(0.04 * self.fps)), 1)
-        lift[at, 1] = np.maximum(np.maximum(below, 0.0), smooth_lift_segments(required, rows.segments, half)[at])
-        return lift
-
-    def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:
-        """How far (F,) the root must come down so every standing or landing ankle target is within reach
-        (at most REACH_FRACTION of the straight leg). `fk`: the legs' chain transforms. A landing leg (frames
-        `landing[foot]`) reaches no further than in the blend: where its footprint is lower or farther than the
-        blend landed (a stair down), the body comes down the difference instead of the knee snapping straight."""
-        need = np.zeros(n)
-        for foot, w in reach_weight.items():
-            leg, target = self.legs[foot], targets[foot]
-            gpos = fk[foot][1]
-            hip, ankle = gpos[leg.hip], gpos[leg.ankle]
-            goal = ankle + target.weight[:, None] * (target.ankle - ankle)
-            reach = REACH_FRACTION * self._leg_length(leg)
-            if foot in landing:
-                reach = np.where(landing[foot], np.minimum(reach, np.linalg.norm(ankle - hip, axis=-1)), reach)
-            d = goal - hip
-            allowed_y = goal[:, 1] + np.sqrt(np.maximum(reach**2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0))
-            need = np.maximum(need, np.where(w > 0.0, w * (hip[:, 1] - allowed_y), 0.0))
-        # A target farther than the leg reaches from any height (a step far beyond the library's) would pull the
-        # body to the floor: it comes down so far at most, and the leg is stretched toward the rest (reported).
-        return np.minimum(need, MAX_DROP_OF_LEG * min(self._leg_length(leg) for leg in self.legs.values()))
-
-    def _overreach_softness(self, target: FootTarget, fk, leg: Leg) -> np.ndarray:
-        """Soft reach (F,) where the ankle target lies beyond the straight leg, so the leg comes straight
-        without its knee snapping; none where the target is within reach (every walk within the library's)."""
-        ankle = fk[1][leg.ankle]
-        goal = ankle + target.weight[:, None] * (target.ankle - ankle)
-        excess = np.linalg.norm(goal - fk[1][leg.hip], axis=-1) - REACH_FRACTION * self._leg_length(leg)
-        return SOFT_REACH_M * smoothstep(excess / SOFT_REACH_M)
-
-    def _leg_length(self, leg: Leg) -> float:
-        """Hip to ankle of the straight leg."""
-        return float(np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
-
-    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, local, k1, k3, goal, segment) -> np.ndarray:
-        """Horizontal offsets (F, 3) that keep a swing foot out of a step's edge its blended path would take it
-        through (the riser ahead of a foot leaving a stair, the nosing behind a foot coming down past it).
-        Over the first APPROACH_S after toe-off the foot's way forward from where it took off is held back,
-        and over the last APPROACH_S before heel strike it comes early toward its landing `goal` (F, 3), each
-        by the least of APPROACH_SHARES that clears the terrain (failing all, the one that goes least deep),
-        chosen per end and segment (`segment` (F,): each frame's, see _Rows). The foot rises before it moves on,
-        and comes over the edge before it drops."""
-        out = np.zeros((len(local), 3))
-        leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
-        arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
-        leg = self.legs[foot]
-        for ramp, leaving in ((leave, True), (arrive, False)):
-            rows = np.flatnonzero(ramp > 0.0)
-            if not len(rows):
-                continue
-            pos, aimed = self._aimed_foot(target, fk, leg, rows)
-            steps, first, where = np.unique(segment[rows], return_index=True, return_inverse=True)
-            # toward where the foot took off (its first flying frame) or where it lands
-            rest = (pos[first][where] if leaving else goal[rows]) - pos
-            rest[:, 1] = 0.0
-            sole = sole_points(leg, self.skeleton, aimed, rot[rows, leg.toe])
-            shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
-            pts = (pos + shares * rest)[:, :, None, :] + sole  # (C, R, P, 3)
-            depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (C, R)
-            worst = np.full((len(APPROACH_SHARES), len(steps)), -np.inf)
-            for c in range(len(APPROACH_SHARES)):
-                np.maximum.at(worst[c], where, depth[c])
-            # the least share that clears (within a millimetre of the best, where none does: a rim under the sole)
-            good = worst <= np.maximum(worst.min(axis=0), 0.0) + 0.001
-            choice = np.argmax(good, axis=0)
-            out[rows] += shares[choice[where], np.arange(len(rows))] * rest
-        return out
-
-    @staticmethod
-    def _aimed_foot(target: FootTarget, fk, leg, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
-        """Where the locking aims a foot at frames `rows`: its ankle and rotation moved toward the target by
-        the target's weight, from the leg's chain transforms `fk`."""
-        ankle, frot = fk[1][leg.ankle][rows], fk[0][leg.ankle][rows]
-        w = target.weight[rows]
-        return ankle + w[:, None] * (target.ankle[rows] - ankle), quat.slerp(frot, target.rotation[rows], w)
-
-    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance, rows: _Rows, rolling_off, landed,
-                    landing) -> np.ndarray:
-        """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
-        in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept; `advance` (F, 3)
-        moves the ankle first. The depth a foot stands in on its own footprint (a toe tip in the next stair's
-        riser) is the footprint's, not the swing's: the depth at its step's first frame is left while it rolls off
-        (`rolling_off`, F), and the depth of its `landed` pose (ankle,
-        rotation and toe rotation, each (F, ...)) as it comes in (by the `landing` weight, F: all of it soon after
-        the landing begins, so the lift has let go before the last frames). Lifting the foot out of them snapped
-        the knee in a frame as the heel came up or the foot came down."""
-        leg = self.legs[foot]
-        pos, r = self._aimed_foot(target, fk, leg)
-        need = self._terrain_depth(leg, pos + advance, r, rot[:, leg.toe], clear)
-        standing_in = np.maximum(need[rows.segments[rows.segment]], 0.0)
-        landed_in = np.maximum(self._terrain_depth(leg, *landed, np.zeros(len(need))), 0.0)
-        need = need - rolling_off * standing_in - landing * landed_in
-        required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
-        half = max(int(round(0.04 * self.fps)), 1)
-        return smooth_lift_segments(required, rows.segments, half) * smoothstep(free / 0.15)
-
-    def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
-        """How far (F,) the foot's lowest contact point (sole_points) is below the terrain plus `clear` (F,) of
-        SWING_CLEARANCE_M, for ankles (F, 3), foot rotations and toe rotations (F, 4)."""
-        pts = ankle[:, None] + sole_points(leg, self.skeleton, rotation, toe_rotation)
-        return np.max(self.terrain.height_at(pts) + SWING_CLEARANCE_M * clear[:, None] - pts[..., 1], axis=1)
 
     # -------------------------------------------------------------- metrics
     def metrics(self) -> dict:

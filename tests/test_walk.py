@@ -12,8 +12,8 @@ from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
 from engine.footsteps import MAX_FOOTSTEPS, WalkError, hard_limits, parse_footstep
-from engine.walk import (MAX_DROP_OF_LEG, WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement,
-                         synthesize_walk)
+from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
+from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import course_names, global_positions, library, load_course, rough_course, stairs_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
@@ -707,7 +707,7 @@ def test_without_a_terrain_the_toe_clears_the_floor_in_mid_swing(course_walks, l
     # The floor under a swing foot held it at no height: on the curve and the zigzag (with locking) the toe tip
     # slid along the floor for 26-40 cm of the swing, 0.0 mm over it (the free blend: 1.3-2.8 mm); then 5 mm. From
     # 0.35 of the step (the clearance grows in over the first tenth of a second after toe-off).
-    from engine.walk import FLOOR_CLEARANCE_M
+    from engine.walklock import FLOOR_CLEARANCE_M
 
     walk = course_walks[name, True]
     grot, gpos = walk.motion.global_transforms()
