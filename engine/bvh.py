@@ -134,9 +134,10 @@ def _parse_hierarchy(lines: list[str]) -> tuple[Skeleton, int]:
             if head != "HIERARCHY":
                 raise BVHError(i + 1, f"expected HIERARCHY, found {quoted(words[0])}")
             started = True
-            words = words[1:]
-            if not words:
+            rest = line.split(None, 1)  # what follows HIERARCHY on its line ('HIERARCHY ROOT Hips') is read on
+            if len(rest) < 2:
                 continue
+            line, words = rest[1], rest[1].split()
             head = words[0].upper()
         if head == "MOTION":
             motion_index = i

@@ -375,6 +375,14 @@ def test_huge_files_fail_fast_at_their_line(monkeypatch):
     assert info.value.line == len(head) + 5
 
 
+def test_a_hierarchy_may_start_on_the_hierarchy_line():
+    # the root's name was cut from the whole line: 'ARCHY ROOT Hips'
+    text = (VALID / "base.bvh").read_text()
+    one_line = text.replace("HIERARCHY\nROOT ", "HIERARCHY ROOT ", 1)
+    assert one_line != text
+    assert parse_bvh(one_line).skeleton.names == parse_bvh(text).skeleton.names
+
+
 def test_a_brace_inside_a_joint_name_is_an_error_at_its_line():
     # it was read as part of the name, and the library's save (our writer) then refused it with a traceback
     text = (VALID / "base.bvh").read_text()
