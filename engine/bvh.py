@@ -8,7 +8,10 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import re
+import stat
 import warnings
 from pathlib import Path
 
@@ -61,6 +64,8 @@ def read_bvh(source: str | Path | None = None, *, scale: float = 1.0, text: str 
         return parse_bvh(text, scale=scale)
     if source is None:
         raise TypeError("read_bvh needs a path or text=")
+    if not stat.S_ISREG(os.stat(source).st_mode):  # a FIFO or a device would block, or never end
+        raise OSError(errno.EINVAL, "not a regular file", os.fspath(source))
     return _parse(Path(source).read_bytes(), scale)
 
 

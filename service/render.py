@@ -65,7 +65,9 @@ def load_motion(path: str | Path) -> tuple[Motion, list[Footprint]]:
         return motion, []
     if path.suffix.lower() == ".json":
         try:
-            doc = json.loads(path.read_text())
+            from service.commands.inputs import read_input
+
+            doc = json.loads(read_input(path).decode("utf-8"))
         except json.JSONDecodeError as e:
             raise RenderError(f"{path}: not valid JSON ({e})") from None
         if "root_positions" not in doc:

@@ -83,3 +83,37 @@ def test_docker_image_runs_the_service_unprivileged_with_a_healthcheck():
     compose = (ROOT / "docker" / "compose.yaml").read_text()
     assert "dockerfile: docker/Dockerfile" in compose and "8000:8000" in compose
     assert healthcheck
+
+
+def test_commands_refuse_a_fifo_instead_of_waiting_on_it(tmp_path, monkeypatch, capsys):
+    # `stopy bvh info FIFO` waited forever for a writer; each command now says it is no regular file
+    import os
+    import threading
+    import time
+
+    from service.cli import main
+
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
+    fifo = tmp_path / "pipe.bvh"
+    os.mkfifo(fifo)
+    done = threading.Event()
+
+    def unblock():  # should a command wait on the FIFO after all, give it an end so the test fails, not hangs
+        while not done.wait(3.0):
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError:
+                pass
+
+    threading.Thread(target=unblock, daemon=True).start()
+    try:
+        for argv in (["bvh", "info", str(fifo)], ["walk", str(fifo), "-o", str(tmp_path / "w.json")],
+                     ["import", str(fifo), "--id", "piped"], ["render", str(fifo), "-o", str(tmp_path / "r.png")],
+                     ["import", str(tmp_path / "none.bvh"), "--id", "x", "--map", f"@{fifo}"]):
+            started = time.monotonic()
+            assert main(argv) == 2, argv
+            assert time.monotonic() - started < 2.5, argv
+            assert "not a regular file" in capsys.readouterr().err, argv
+    finally:
+        done.set()

@@ -122,8 +122,13 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
     for library_id in ("../elsewhere", "nl\n"):
         assert stopy("walk", str(course), "-o", out, "--library", library_id) == 2
         assert "library id" in capsys.readouterr().err
-    # an endless file is read no further than the server reads a body (it was read until memory ran out)
+    # an endless file (it was read until memory ran out) is no regular file; a large one is read no further than
+    # the server reads a body
     assert stopy("walk", "/dev/zero", "-o", out) == 2
+    assert "not a regular file" in capsys.readouterr().err
+    large = tmp_path / "large.json"
+    large.write_bytes(b" " * 4_000_001)
+    assert stopy("walk", str(large), "-o", out) == 2
     assert "larger than 4000000 bytes" in capsys.readouterr().err
 
 

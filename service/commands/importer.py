@@ -11,6 +11,7 @@ from engine.bvh import bvh_text
 from engine.capture import MIN_SMOOTH_HZ, SMOOTH_HZ
 from engine.importer import import_capture
 from engine.procedural import DEFAULT_ID
+from service.commands.inputs import read_input
 from service.commands.output import write_folder
 from service.settings import LIBRARY_ID_PATTERN, MAX_TITLE_CHARS
 
@@ -49,7 +50,7 @@ def parse_mapping(text: str | None) -> dict | None:
     if text is None:
         return None
     if text.startswith("@"):
-        text = Path(text[1:]).read_text()
+        text = read_input(text[1:]).decode("utf-8")
     value = json.loads(text)
     if not isinstance(value, dict):
         raise ValueError("--map must be a JSON object of role -> joint name")
@@ -72,7 +73,7 @@ def run(args) -> int:
     clips = []
     for path in args.clips:
         try:
-            clips.append((Path(path).name, bvh_text(Path(path).read_bytes())))
+            clips.append((Path(path).name, bvh_text(read_input(path))))
         except OSError as e:
             return fail(f"cannot read {path}: {e.strerror or e}")
     target_root, cache = folders()

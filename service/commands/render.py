@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from service.commands.inputs import read_input
 from service.render import RenderError, footprints_from_json, load_motion, render_contact_sheet
 
 
@@ -28,7 +29,7 @@ def run(args) -> int:
         motion, footprints = load_motion(args.input)
         if args.footsteps:
             try:
-                course = json.loads(Path(args.footsteps).read_bytes().decode("utf-8-sig"))
+                course = json.loads(read_input(args.footsteps).decode("utf-8-sig"))
             except (UnicodeDecodeError, ValueError, RecursionError) as e:
                 raise RenderError(f"{args.footsteps}: not a course JSON file ({e})") from None
             if not isinstance(course, dict) or not isinstance(course.get("footsteps"), list):

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from service.commands.importer import LIBRARY_ID
+from service.commands.inputs import read_input
 from service.commands.output import cannot_write, write_output
 from service.settings import Settings
 
@@ -69,8 +70,7 @@ def run(args: argparse.Namespace) -> int:
     # The course is the HTTP walk body: the same model, the same limits (its size too: /dev/zero is no course)
     settings = Settings()
     try:
-        with open(args.course, "rb") as fh:
-            data = fh.read(settings.max_body_bytes + 1)
+        data = read_input(args.course, settings.max_body_bytes)
         if len(data) > settings.max_body_bytes:
             raise ValueError(f"larger than {settings.max_body_bytes} bytes (the limit set by STOPY_MAX_BODY_BYTES)")
         text = data.decode("utf-8-sig")
