@@ -30,6 +30,7 @@ MAX_JOINTS = 2000  # more joints than this are refused (real rigs have 20-300)
 MAX_HIERARCHY_BYTES = 8_000_000  # the text before MOTION: 2,000 joints nested 200 deep fit in a quarter of it
 MAX_BLANK_LINES = 1000  # blank lines between MOTION, Frames: and Frame Time: (exporters write none)
 MAX_OFFSET = 1e6  # a bone longer than this many units (a kilometre in millimetres) is no rig
+MAX_CHANNEL_VALUE = 1e7  # a position (ten kilometres in millimetres) or an angle in degrees beyond this is no motion
 MAX_NAME_LENGTH = 256  # characters of a joint name (real rigs: 4-40)
 MIN_FRAME_TIME_S = 1e-4  # faster than 10,000 fps is no capture ...
 MAX_FRAME_TIME_S = 10.0  # ... and slower than 0.1 fps is no motion
@@ -423,7 +424,14 @@ def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: i
             values = None
     if values is None or values.size != present * channel_count or not np.all(np.isfinite(values)):
         _raise_bad_number(block, first_line)
-    return values.reshape(present, channel_count)
+    values = values.reshape(present, channel_count)
+    beyond = np.flatnonzero(np.abs(values).max(axis=1) > MAX_CHANNEL_VALUE)
+    if beyond.size:  # (angles that large have lost every degree to rounding)
+        row = int(beyond[0])
+        value = values[row][np.abs(values[row]) > MAX_CHANNEL_VALUE][0]
+        raise BVHError(first_line + int(value_lines[row]), f"motion value {value:g} is beyond ±{MAX_CHANNEL_VALUE:g} "
+                                                          f"(no position in units nor angle in degrees is that large)")
+    return values
 
 
 def _decimals(raw: np.ndarray, filled: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray | None:

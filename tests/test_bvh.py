@@ -144,6 +144,9 @@ def test_odd_but_valid_file_reads_like_the_plain_one(name):
 
 def test_frame_values_read_exactly_as_float_does(monkeypatch):
     """The vectorised decimal reader gives the very doubles Python's float() gives."""
+    import engine.bvh as bvh
+
+    monkeypatch.setattr(bvh, "MAX_CHANNEL_VALUE", np.inf)  # the reader at every magnitude, not the sanity bound
     rng = np.random.default_rng(11)
     x = rng.normal(scale=10.0 ** rng.integers(-3, 5, 3000), size=3000)
     plain = [f"{v:.{k}f}" for v, k in zip(x, rng.integers(0, 9, x.size))]  # up to 15 digits
@@ -373,6 +376,18 @@ def test_huge_files_fail_fast_at_their_line(monkeypatch):
     with pytest.raises(BVHError, match="not a number: '1.5e0x'") as info:
         parse_bvh("\r\n".join(head + rows) + "\r\n")
     assert info.value.line == len(head) + 5
+
+
+def test_a_motion_value_beyond_any_capture_is_an_error_at_its_line():
+    # rotations of 1e30 degrees and positions of 1e300 were taken (and walked)
+    text, lines = chain_bvh(3)
+    head = lines[:lines.index("MOTION") + 1] + ["Frames: 3", "Frame Time: 0.0333333"]
+    rows = [" ".join(["1.5"] * 9)] * 3
+    rows[2] = " ".join(["1.5"] * 8 + ["1e30"])
+    with pytest.raises(BVHError, match="beyond") as info:
+        parse_bvh("\n".join(head + rows) + "\n")
+    assert info.value.line == len(head) + 3
+    assert parse_bvh("\n".join(head + [" ".join(["-9000000"] * 9)] * 3) + "\n").frame_count == 3  # 9e6 mm is a walk
 
 
 def test_a_hierarchy_may_start_on_the_hierarchy_line():
