@@ -75,6 +75,8 @@ def parse_bvh(text: str | bytes, scale: float = 1.0) -> Motion:
     return _parse(text.encode("utf-8") if isinstance(text, str) else bytes(text), scale)
 
 
+_WHOLE_NUMBER = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_DECIMAL_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 # MOTION at the start of a line (after blanks); CRLF, lone CR and LF all end a line.
 _MOTION_KEYWORD = re.compile(rb"(?:\A|(?<=[\r\n]))[ \t]*MOTION(?=[ \t\r\n]|\Z)", re.IGNORECASE)
 _ONE_LINE = re.compile(rb"[^\r\n]*(?:\r\n|\r|\n|\Z)")
@@ -339,10 +341,11 @@ def _parse_motion_header(lines: list[str], motion_index: int) -> tuple[float, in
         m = re.fullmatch(pattern + r"\s*:\s*(\S*)\s*", lines[line - 1], re.IGNORECASE)
         if m is None:
             raise BVHError(line, f"expected '{label} {what}', found {quoted(lines[line - 1].strip())}")
-        try:
-            return line, m.group(1), kind(m.group(1))
-        except ValueError:
-            raise BVHError(line, f"{label} {quoted(m.group(1))} is not {what}") from None
+        written = m.group(1)
+        # plain ASCII numbers only: Python's int() and float() also take '1_0' and other scripts' digits
+        if not (_WHOLE_NUMBER if kind is int else _DECIMAL_NUMBER).fullmatch(written):
+            raise BVHError(line, f"{label} {quoted(written)} is not {what}")
+        return line, written, kind(written)
 
     frames_line, _, declared = header_value("Frames:", r"\s*frames", int, "a whole number of frames")
     if declared < 0:
@@ -488,12 +491,13 @@ def _raise_bad_number(block: bytes, first_line: int) -> None:
         if not _converts(chunk):
             for k, line in enumerate(chunk.decode("utf-8", errors="replace").split("\n")):
                 for word in line.split():
+                    if _DECIMAL_NUMBER.fullmatch(word):
+                        continue
                     try:
-                        value = float(word)
+                        finite = bool(np.isfinite(float(word)))
                     except ValueError:
-                        raise BVHError(line_at + k, f"not a number: {quoted(word)}") from None
-                    if not np.isfinite(value):
-                        raise BVHError(line_at + k, f"not a finite number: {quoted(word)}")
+                        finite = True
+                    raise BVHError(line_at + k, f"not {'a' if finite else 'a finite'} number: {quoted(word)}")
         line_at += chunk.count(b"\n")
         start = end
     raise BVHError(first_line, "motion values could not be read as numbers")

@@ -390,6 +390,23 @@ def test_a_motion_value_beyond_any_capture_is_an_error_at_its_line():
     assert parse_bvh("\n".join(head + [" ".join(["-9000000"] * 9)] * 3) + "\n").frame_count == 3  # 9e6 mm is a walk
 
 
+def test_only_plain_ascii_numbers_are_read():
+    # Python's int() and float() take '1_0' and other scripts' digits: 'Frame Time: 1_0' was read as 10 s, and a
+    # '1_000' among the frames gave no line
+    text, lines = chain_bvh(3)
+    at = lines.index("MOTION")
+    for line, value, needle in ((at + 3, "Frame Time: 1_0", "Frame Time: '1_0'"), (at + 2, "Frames: \u0661", "Frames: '\u0661'")):
+        changed = list(lines)
+        changed[line - 1] = value
+        with pytest.raises(BVHError, match=needle) as info:
+            parse_bvh("\n".join(changed) + "\n")
+        assert info.value.line == line
+    changed = lines[:-1] + [" ".join(["0"] * 8 + ["1_000"])]
+    with pytest.raises(BVHError, match="not a number: '1_000'") as info:
+        parse_bvh("\n".join(changed) + "\n")
+    assert info.value.line == len(lines)
+
+
 def test_a_hierarchy_may_start_on_the_hierarchy_line():
     # the root's name was cut from the whole line: 'ARCHY ROOT Hips'
     text = (VALID / "base.bvh").read_text()
