@@ -43,8 +43,8 @@ class Motion:
 
     @property
     def duration(self) -> float:
-        """Seconds from the first frame to the last."""
-        return (self.frame_count - 1) / self.fps
+        """Seconds from the first frame to the last (0 without frames)."""
+        return max(self.frame_count - 1, 0) / self.fps
 
     @property
     def times(self) -> np.ndarray:

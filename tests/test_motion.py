@@ -108,6 +108,7 @@ def test_basic_properties():
     m = random_motion(frames=11, fps=30.0)
     assert m.frame_count == 11
     assert m.duration == pytest.approx(10 / 30)
+    assert m[:0].duration == 0.0  # it was -1/fps: "only 0 usable frames (-0.01 s)"
     np.testing.assert_allclose(m.times, np.arange(11) / 30)
     lp = m.local_positions()
     np.testing.assert_allclose(lp[:, 0], m.root_positions)

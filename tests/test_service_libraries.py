@@ -132,6 +132,12 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     body += b'--x\r\nContent-Disposition: form-data; name="id"\r\n\r\nok\r\n--x--\r\n'
     nul = client.post("/v1/libraries", content=body, headers={**AUTH, "content-type": "multipart/form-data; boundary=x"})
     assert nul.status_code == 422 and nul.json()["detail"][0]["field"] == f"files[{len(saved_library_files)}]", nul.text
+    # BVH capture under such a name was imported whole, then refused as an unnamed example of the library
+    clip = b'--x\r\nContent-Disposition: form-data; name="files"; filename="walk\0.bvh"\r\n\r\nHIERARCHY\r\n'
+    clip += b'--x\r\nContent-Disposition: form-data; name="id"\r\n\r\nok\r\n--x--\r\n'
+    nul_clip = client.post("/v1/libraries", content=clip, headers={**AUTH, "content-type": "multipart/form-data; boundary=x"})
+    assert nul_clip.status_code == 422 and nul_clip.json()["detail"][0]["field"] == "files[0]", nul_clip.text
+    assert "NUL" in nul_clip.json()["detail"][0]["message"]
     garbage = upload(client, "ok", [("library.json", b"not a library")])
     assert garbage.status_code == 422 and garbage.json()["detail"][0]["field"] == "files"
     mapping = upload(client, "ok", saved_library_files, mapping="[1, 2]")

@@ -124,6 +124,9 @@ def _build_library(
     """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
         raise invalid("files", "no files uploaded")
+    for index, (name, _) in enumerate(uploads):  # before any work: a NUL ends the name in any file system
+        if "\0" in name:
+            raise invalid(f"files[{index}]", f"file name {name!r} holds a NUL character")
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
         return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title)
     if title is not None:
