@@ -12,6 +12,7 @@ from engine.footsteps import MAX_FOOTSTEPS
 FPS_MIN = 1
 FPS_MAX = 240
 LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # an imported library's id (a folder name)
+LIBRARY_ID_RULE = "1-64 letters, digits, '_', '.' or '-', the first a letter or digit"  # the pattern, in words
 MAX_TITLE_CHARS = 200  # an imported library's title
 
 

@@ -377,7 +377,8 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
                          ([str(brace), "--id", "x"], "brace"),
                          ([str(tmp_path / "missing.bvh"), "--id", "x"], "cannot read"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "nl\n"], "library id"),
-                         ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id")):
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id"),
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "_under"], "the first a letter or digit")):
         assert main(["import", *args]) == 2
         out, err = capsys.readouterr()
         assert needle in err and out == "", (args, err)

@@ -13,7 +13,7 @@ from engine.importer import import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.inputs import read_input
 from service.commands.output import write_folder
-from service.settings import LIBRARY_ID_PATTERN, MAX_TITLE_CHARS
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS
 
 LIBRARY_ID = re.compile(LIBRARY_ID_PATTERN)  # whole ids only (fullmatch): `$` also matches before a final newline
 
@@ -59,7 +59,7 @@ def parse_mapping(text: str | None) -> dict | None:
 
 def run(args) -> int:
     if not LIBRARY_ID.fullmatch(args.library_id):
-        return fail(f"library id {args.library_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
+        return fail(f"library id {args.library_id!r} must be {LIBRARY_ID_RULE}")
     if args.library_id == DEFAULT_ID:
         return fail(f"library id {DEFAULT_ID!r} is the built-in library; choose another id")
     if args.title is not None and len(args.title) > MAX_TITLE_CHARS:

@@ -10,7 +10,7 @@ from pathlib import Path
 from service.commands.importer import LIBRARY_ID
 from service.commands.inputs import read_input
 from service.commands.output import cannot_write, write_output
-from service.settings import Settings
+from service.settings import LIBRARY_ID_RULE, Settings
 
 
 def register(subparsers) -> None:
@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if problems:
         return _refused(args.course, [(None, f, m) for f, m in problems])
     if not LIBRARY_ID.fullmatch(args.library):
-        print(f"stopy walk: library id {args.library!r} must be 1-64 letters, digits, '_', '.' or '-'", file=sys.stderr)
+        print(f"stopy walk: library id {args.library!r} must be {LIBRARY_ID_RULE}", file=sys.stderr)
         return 2
     try:
         library = load_library(args.library, settings)

@@ -18,7 +18,7 @@ from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
-from service.settings import LIBRARY_ID_PATTERN, MAX_TITLE_CHARS
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS
 from service.routers.common import error_responses, invalid
 
 router = APIRouter(prefix="/v1/libraries", tags=["libraries"], route_class=KeyFirstRoute)  # the import: key, then body
@@ -54,7 +54,7 @@ def library_detail(library: LibraryDep) -> ORJSONResponse:
 )
 async def import_library(
     registry: RegistryDep,
-    id: Annotated[str, Form(description="The new library's id.", pattern=LIBRARY_ID_PATTERN)],
+    id: Annotated[str, Form(description=f"The new library's id: {LIBRARY_ID_RULE}.", pattern=LIBRARY_ID_PATTERN)],
     files: Annotated[list[UploadFile], File(description="BVH clips of walking (or the files of a saved library).")],
     scale: Annotated[float | None, Form(gt=0, le=1000, allow_inf_nan=False, description="Metres per file unit.")] = None,
     mapping: Annotated[str | None, Form(description="JSON object of rig roles to joint names.")] = None,
