@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import parse_bvh
+from .bvh import BVHWarning, parse_bvh
 from .capture import (SMOOTH_HZ, CaptureError, low_pass, partner_map, recognise_rig, scaled_motion,
                       smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
@@ -145,13 +146,14 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
     if (problem := smooth_hz_problem(smooth_hz)) is not None:
         raise CaptureError(problem)
     smooth_hz = float(smooth_hz) if smooth_hz else None
-    motions = [_parse(name, text) for name, text in clips]
+    parsed = [_parse(name, text) for name, text in clips]
+    motions = [(name, m) for name, m, _ in parsed]
     first_name, first = motions[0]
     for name, m in motions[1:]:
         _same_skeleton(first_name, first, name, m)
     rig = recognise_rig(first.skeleton, mapping)
     metres, unit_message = unit_scale(first.skeleton, scale)
-    notes = [unit_message]
+    notes = [unit_message] + [note for _, _, read in parsed for note in read]
     prepared = []
     partner = None
     toe_notes: list[str] = []
@@ -183,16 +185,22 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
     return PreparedClips(prepared, full_rig, partner, metres, unit_message, notes, smooth_hz)
 
 
-def _parse(name: str, text: str) -> tuple[str, Motion]:
+def _parse(name: str, text: str) -> tuple[str, Motion, list[str]]:
+    """The clip's motion, and what its reading noticed (BVHWarnings, "name:LINE: message") as notes."""
     if not isinstance(text, str) or not text.strip():
         raise CaptureError(f"{name}: empty file")
     try:
-        motion = parse_bvh(text)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BVHWarning)
+            motion = parse_bvh(text)
     except ValueError as e:  # BVHError is a ValueError with "LINE: reason"
         raise CaptureError(f"{name}: not a readable BVH file: {e}") from None
+    for w in caught:  # anything else it warned of goes on as a warning
+        if not isinstance(w.message, BVHWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if motion.frame_count < 3:
         raise CaptureError(f"{name}: has {motion.frame_count} frame(s); walking capture needs at least {MIN_SECONDS} s")
-    return name, motion
+    return name, motion, [f"{name}:{w.message}" for w in caught if isinstance(w.message, BVHWarning)]
 
 
 def _same_skeleton(name_a: str, a: Motion, name_b: str, b: Motion) -> None:

@@ -78,6 +78,19 @@ def test_rig_recognised_on_naming_conventions(convention, prefix):
             assert rig[f"{side}_{part}"] == prefix + names[part].format(**_side_words(side))
 
 
+def test_a_frame_count_off_by_one_is_a_note_of_the_import(cmu_files):
+    # the reader accepts it with a warning, which the CLI printed as Python's own and the HTTP answer left out
+    text = cmu_text("35_01.bvh")
+    frames = int(text.split("Frames:", 1)[1].split()[0])
+    off = text.replace(f"Frames: {frames}", f"Frames: {frames + 1}", 1)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # none escapes
+        prep = prepare_clips([("35_01.bvh", off)])
+    assert any(n.startswith("35_01.bvh:") and f"declares {frames + 1} frames" in n for n in prep.notes), prep.notes
+
+
 def test_unknown_rig_needs_a_mapping_and_a_mapping_overrides():
     names = {"hips": "Root", "hip": "{Side}Femur_", "knee": "{S}_Bone2", "ankle": "{S}_Bone3", "toe": "{S}_Bone4"}
     sk = leg_skeleton(names)
