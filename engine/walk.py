@@ -159,7 +159,7 @@ def offset_smoothing(root: np.ndarray, rot: np.ndarray, d_root: np.ndarray, d_ro
 
 
 @dataclass
-class _Rows:
+class BatchRows:
     """The rows a batch of steps is computed on: its n output frames, then each step's first and last pose
     (at K0 and K_last); for each row its step and the time on that step's clock."""
 
@@ -183,7 +183,7 @@ class _Rows:
     segment: np.ndarray  # (n,) the segment of each frame
 
     @classmethod
-    def of(cls, batch: _Batch, fps: float) -> _Rows:
+    def of(cls, batch: StepBatch, fps: float) -> BatchRows:
         S = len(batch.plans)
         counts = batch.stops - batch.firsts
         sidx = np.repeat(np.arange(S), counts)
@@ -212,7 +212,7 @@ class _Rows:
 
 @dataclass
 class _BlendedFoot:
-    """One foot as a batch's blended steps have it, at every row (see _Rows), placed in the world."""
+    """One foot as a batch's blended steps have it, at every row (see BatchRows), placed in the world."""
 
     ankle: np.ndarray  # (R, 3)
     rotation: np.ndarray  # (R, 4) tilted onto its footprint's slope while it stands
@@ -234,7 +234,7 @@ class _Landing:
 
 
 @dataclass
-class _JoinState:
+class JoinState:
     """What a walk's next steps continue from: the last step's end pose (root (3,), rotations (J, 4)), per foot
     where it stood at the end of its last stance (ankle, rotation), how far the root is down, and per foot its
     rotation at its last heel strike."""
@@ -279,7 +279,7 @@ class WalkSynthesizer:
         self.clock = 0.0  # start time of the next step
         self.frame_count = 0
         self.closed = False
-        self._state = _JoinState()  # what the next step continues from
+        self._state = JoinState()  # what the next step continues from
         self._context = None  # the last step's inputs: `finish` emits its closing frame from them
         self._metrics = None
         self._chunks_root: list[np.ndarray] = []
@@ -396,7 +396,7 @@ class WalkSynthesizer:
         if self.max_frames is not None and stops[-1] + closing > self.max_frames:
             s = int(np.argmax(stops + closing > self.max_frames))  # the first step past the bound
             raise WalkError([_too_many_frames(plans[s].footstep, int(stops[-1]) + closing, self.fps, self.max_frames)])
-        batch = _Batch(plans, blends, index, stances, landings, keys, t_start, firsts, stops, toward, carry)
+        batch = StepBatch(plans, blends, index, stances, landings, keys, t_start, firsts, stops, toward, carry)
         root_out, rot_out, info, self._state, before_last = self._frames(batch, self._state)
         self._context = (batch.select(count - 1), before_last)
         chunks = []
@@ -461,14 +461,14 @@ class WalkSynthesizer:
         if info is not None:
             self._frame_info.append(info)
 
-    def _frames(self, batch: _Batch, state: _JoinState):
+    def _frames(self, batch: StepBatch, state: JoinState):
         """All frames of a batch of consecutive steps: blended, placed, offset-smoothed, feet locked.
 
         Vectorised over the frames of every step in the batch; per-step quantities are gathered per frame.
         Returns roots (n, 3), rotations (n, J, 4), per-frame bookkeeping, the state after the batch and the
         state after all its steps but the last (from which that step's closing frame is made again).
         """
-        rows = _Rows.of(batch, self.fps)
+        rows = BatchRows.of(batch, self.fps)
         n, sidx = rows.n, rows.sidx
         raw_root, raw_rot = self._blend(batch, rows)
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[rows.step]
@@ -494,7 +494,7 @@ class WalkSynthesizer:
         weight = {foot: np.where(rows.swinging(foot), np.clip(w_off + w_on, 0.0, 1.0), 1.0) for foot in FEET}
         info = self._bookkeeping(batch, rows, feet, weight, w_on)
         S = len(batch.plans)
-        before_last = state if S == 1 else _JoinState(
+        before_last = state if S == 1 else JoinState(
             (root[rows.ends[-2]], rot[rows.ends[-2]]),
             {f: (feet[f].standing[rows.ends[-2]], feet[f].rotation[rows.ends[-2]]) for f in FEET},
             state.drop,
@@ -508,7 +508,7 @@ class WalkSynthesizer:
                 before_last.drop = float(carried[S - 1])
         else:
             info["missing"] = {f: np.zeros(n) for f in FEET}
-        after = _JoinState(
+        after = JoinState(
             (root[rows.ends[-1]].copy(), rot[rows.ends[-1]].copy()),
             {**state.foot_end, **self._foot_ends(rows, feet)},
             float(drop[-1]) if n else state.drop,  # through steps without frames the drop carries on
@@ -516,7 +516,7 @@ class WalkSynthesizer:
         )
         return root_out, rot_out, info, after, before_last
 
-    def _blend(self, batch: _Batch, rows: _Rows) -> tuple[np.ndarray, np.ndarray]:
+    def _blend(self, batch: StepBatch, rows: BatchRows) -> tuple[np.ndarray, np.ndarray]:
         """The blended poses at every row, on each step's own clock and in its stance footprint's frame.
 
         A step starts from the previous step's parameters where they differ, turning into its own by
@@ -536,7 +536,7 @@ class WalkSynthesizer:
                 raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine])
         return raw_root, raw_rot
 
-    def _blended_feet(self, batch, rows: _Rows, raw_root, raw_rot, origin, yaw_q) -> dict[str, _BlendedFoot]:
+    def _blended_feet(self, batch, rows: BatchRows, raw_root, raw_rot, origin, yaw_q) -> dict[str, _BlendedFoot]:
         """Each foot as the blended steps have it, placed. A standing foot on a slope is tilted onto its
         footprint's plane (about the ankle): the minimal rotation from +Y to the plane's normal, and the
         plane's slope, both in the step's own frame."""
@@ -561,7 +561,7 @@ class WalkSynthesizer:
                                       r, slope)
         return feet
 
-    def _landings(self, batch, rows: _Rows, feet, raw_rot) -> dict[str, _Landing]:
+    def _landings(self, batch, rows: BatchRows, feet, raw_rot) -> dict[str, _Landing]:
         """Per foot, the corrections that turn each blended landing onto its footprint's yaw (and tilt it onto
         its plane); at heel strike the ankle stands over the footprint, its lowest contact point on the plane.
         (`turn` carries the approach's positions, `foot_turn` its rotations: only the foot tilts, the path it
@@ -584,7 +584,7 @@ class WalkSynthesizer:
             out[foot] = _Landing(turn, foot_turn, rotation, stand)
         return out
 
-    def _rolled_down(self, rows: _Rows, foot: str, blended: _BlendedFoot, land_rot, land_before, raw_rot, origin, yaw_q,
+    def _rolled_down(self, rows: BatchRows, foot: str, blended: _BlendedFoot, land_rot, land_before, raw_rot, origin, yaw_q,
                      roll_down) -> _BlendedFoot:
         """At heel strike a standing foot starts from its landing's own rotation (`land_rot` (S, 4): the batch's
         landings; `land_before`: the one before them, if any), fading to the new step's during the roll-down
@@ -608,7 +608,7 @@ class WalkSynthesizer:
         pitch[at] = pitch_deg(toe, slope) - leg.flat_pitch_deg
         return replace(blended, standing=standing, rotation=rotation, pitch=pitch)
 
-    def _lock_fades(self, batch, rows: _Rows, feet, landings) -> tuple[np.ndarray, np.ndarray]:
+    def _lock_fades(self, batch, rows: BatchRows, feet, landings) -> tuple[np.ndarray, np.ndarray]:
         """The swing foot's lock weights (n,): fading out after toe-off (over LOCK_RELEASE_S) and in before heel
         strike, over LOCK_FADE_S or longer for a large landing correction (a step far outside the library's
         domain), without overlapping the release."""
@@ -625,7 +625,7 @@ class WalkSynthesizer:
         w_on = smoothstep((rows.local - (k3 - fade)[sidx]) / fade[sidx])
         return w_off, w_on
 
-    def _bookkeeping(self, batch, rows: _Rows, feet, weight, w_on) -> dict:
+    def _bookkeeping(self, batch, rows: BatchRows, feet, weight, w_on) -> dict:
         """Per frame, for the metrics: the footstep being made, and per foot which footprint it stands on (-1:
         none), whether flat, its lock weight and its phase (an index into walkmetrics.PHASES)."""
         sidx, local, n = rows.sidx, rows.local, rows.n
@@ -647,7 +647,7 @@ class WalkSynthesizer:
             info["phase"][foot] = np.where(swing_f, np.select([rolling, w_on > 0.0], [2, 3], 0), 1)
         return info
 
-    def _foot_ends(self, rows: _Rows, feet) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    def _foot_ends(self, rows: BatchRows, feet) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Where each foot stood (ankle, rotation) at the end of the batch's last step it stood in."""
         out = {}
         for foot in FEET:
@@ -671,7 +671,7 @@ class WalkSynthesizer:
 
 
 @dataclass
-class _Batch:
+class StepBatch:
     """Consecutive steps synthesised together: plans, blends, footprints, keytimes, clock, frame ranges."""
 
     plans: list
@@ -686,13 +686,13 @@ class _Batch:
     toward: np.ndarray  # (S,) where in its foot's StepBlends the blend at the previous step's parameters is (-1: none)
     carry: np.ndarray  # (S,) how much of the previous step's parameters each step starts from (carry_over_strength)
 
-    def select(self, s: int) -> _Batch:
-        return _Batch(self.plans[s:s + 1], self.blends, self.index[s:s + 1], self.stances[s:s + 1], self.landings[s:s + 1],
+    def select(self, s: int) -> StepBatch:
+        return StepBatch(self.plans[s:s + 1], self.blends, self.index[s:s + 1], self.stances[s:s + 1], self.landings[s:s + 1],
                       self.keys[s:s + 1], self.t_start[s:s + 1], self.firsts[s:s + 1], self.stops[s:s + 1], self.toward[s:s + 1],
                       self.carry[s:s + 1])
 
-    def with_frames(self, first: int, stop: int) -> _Batch:
-        return _Batch(self.plans, self.blends, self.index, self.stances, self.landings, self.keys, self.t_start,
+    def with_frames(self, first: int, stop: int) -> StepBatch:
+        return StepBatch(self.plans, self.blends, self.index, self.stances, self.landings, self.keys, self.t_start,
                       np.array([first]), np.array([stop]), self.toward, self.carry)
 
 

@@ -28,7 +28,7 @@ from .footlock import FootTarget, Leg, legs_transforms, lock_legs, smooth_lift_s
 from .gait import FEET
 
 if TYPE_CHECKING:  # the walk's batch views, made by engine.walk
-    from .walk import _Batch, _JoinState, _Rows
+    from .walk import BatchRows, JoinState, StepBatch
 
 SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
 # Without a terrain, the sole in flight keeps this far over the floor: people clear level ground by 1-2 cm at the
@@ -50,7 +50,7 @@ class FootLocking:
     def __init__(self, skeleton, legs: dict[str, Leg], fps: float, terrain, footsteps: list):
         self.skeleton, self.legs, self.fps, self.terrain, self.footsteps = skeleton, legs, float(fps), terrain, footsteps
 
-    def lock(self, batch: _Batch, rows: _Rows, feet, landings, state: _JoinState, root_out, rot_out, weight, w_off, w_on,
+    def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot):
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
         the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,)."""
@@ -70,7 +70,7 @@ class FootLocking:
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def _targets(self, batch, rows: _Rows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
+    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
         """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), and where
         each landing ankle stands at heel strike (n, 3)."""
         n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
@@ -107,9 +107,9 @@ class FootLocking:
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
         return targets, reach, landing_goal
 
-    def _root_drop(self, batch, rows: _Rows, need, drop_before: float, fade_in) -> tuple[np.ndarray, np.ndarray]:
+    def _root_drop(self, batch, rows: BatchRows, need, drop_before: float, fade_in) -> tuple[np.ndarray, np.ndarray]:
         """How far (n,) the root comes down, from what the legs' reach needs (n,), and the drop carried into each
-        step (S,): smoothed segment by segment (see _Rows), each from its own frames plus the drop carried in."""
+        step (S,): smoothed segment by segment (see BatchRows), each from its own frames plus the drop carried in."""
         bounds, sidx, frames = rows.bounds, rows.sidx, rows.frames
         S = len(batch.plans)
         half = max(int(round(0.08 * self.fps)), 1)
@@ -128,7 +128,7 @@ class FootLocking:
                 carry_in = max(last_smooth[step], carry_in * last_fade[step])
         return np.maximum(smooth, carry[sidx] * fade_in), carry
 
-    def _lift_swing_feet(self, batch, rows: _Rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
+    def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
         level."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
@@ -180,10 +180,10 @@ class FootLocking:
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
-    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: _Rows) -> np.ndarray:
+    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: BatchRows) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
-        the first frame of its segment, see _Rows). The lock lets
+        the first frame of its segment, see BatchRows). The lock lets
         go of it after toe-off, and the body coming down for the other leg's reach took it down too, into the
         ground; a first step up, carried over from its level twin, sank its rolling-off foot toward where the
         rising step's own take-off is. The floor holds through the
@@ -250,7 +250,7 @@ class FootLocking:
         Over the first APPROACH_S after toe-off the foot's way forward from where it took off is held back,
         and over the last APPROACH_S before heel strike it comes early toward its landing `goal` (F, 3), each
         by the least of APPROACH_SHARES that clears the terrain (failing all, the one that goes least deep),
-        chosen per end and segment (`segment` (F,): each frame's, see _Rows). The foot rises before it moves on,
+        chosen per end and segment (`segment` (F,): each frame's, see BatchRows). The foot rises before it moves on,
         and comes over the edge before it drops."""
         out = np.zeros((len(local), 3))
         leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
@@ -286,7 +286,7 @@ class FootLocking:
         w = target.weight[rows]
         return ankle + w[:, None] * (target.ankle[rows] - ankle), quat.slerp(frot, target.rotation[rows], w)
 
-    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance, rows: _Rows, rolling_off, landed,
+    def _swing_lift(self, target: FootTarget, fk, rot, foot, free, clear, advance, rows: BatchRows, rolling_off, landed,
                     landing) -> np.ndarray:
         """Smooth ankle lift (F,) that keeps the swing foot's contact points above the terrain: `free` (F,)
         in [0, 1] allows it (0 once the foot has landed), `clear` scales the clearance kept; `advance` (F, 3)
