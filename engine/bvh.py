@@ -258,6 +258,9 @@ def _build_skeleton(tokens: list[tuple[str, int]], motion_line: int, end: str) -
             count = _number(count_tok, f"channel count {context}", motion_line)
             if count != int(count) or count < 0:
                 raise BVHError(count_tok[1], f"channel count {context} must be a whole number, got {quoted(count_tok[0])}")
+            if count > len(_CANONICAL_CHANNEL):  # three positions and three rotations at most
+                raise BVHError(count_tok[1], f"channel count {context} must be 0 to {len(_CANONICAL_CHANNEL)}, "
+                                             f"got {quoted(count_tok[0])}")
             chans = []
             for _ in range(int(count)):
                 c = take()

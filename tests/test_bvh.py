@@ -407,6 +407,16 @@ def test_only_plain_ascii_numbers_are_read():
     assert info.value.line == len(lines)
 
 
+def test_a_channel_count_beyond_six_is_an_error_at_its_line():
+    # 'CHANNELS 1e300' was read on, and its message wrote out a 301-digit count
+    text, lines = chain_bvh(3)
+    at = lines.index("CHANNELS 3 Zrotation Xrotation Yrotation")
+    lines[at] = "CHANNELS 1e300 Zrotation Xrotation Yrotation"
+    with pytest.raises(BVHError, match="must be 0 to 6") as info:
+        parse_bvh("\n".join(lines) + "\n")
+    assert info.value.line == at + 1 and len(str(info.value)) < 200
+
+
 def test_a_hierarchy_may_start_on_the_hierarchy_line():
     # the root's name was cut from the whole line: 'ARCHY ROOT Hips'
     text = (VALID / "base.bvh").read_text()
