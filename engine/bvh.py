@@ -422,12 +422,7 @@ def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: i
             raise BVHError(frames_line, f"declares {declared} frames but {present} frame lines follow")
     values = _decimals(raw, filled, starts, lengths)
     if values is None:  # exponents, long mantissas or bad tokens: the general conversion
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")  # numpy warns (not raises) on unparsable text
-                values = np.fromstring(block.decode("utf-8", errors="replace"), dtype=float, sep=" ")
-        except (ValueError, DeprecationWarning):
-            values = None
+        values = _general_numbers(block)
     if values is None or values.size != present * channel_count or not np.all(np.isfinite(values)):
         _raise_bad_number(block, first_line)
     values = values.reshape(present, channel_count)
@@ -506,16 +501,21 @@ def _raise_bad_number(block: bytes, first_line: int) -> None:
     raise BVHError(first_line, "motion values could not be read as numbers")
 
 
-def _converts(chunk: bytes) -> bool:
-    """Every token of `chunk` a finite number, as np.fromstring reads them (it stops at the first that is not)."""
-    tokens = len(chunk.split())
+def _general_numbers(block: bytes) -> np.ndarray | None:
+    """Every number of `block` by numpy's general conversion, or None where it stops at a token it cannot read
+    (it warns, not raises, on one: the values up to it would come back)."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            values = np.fromstring(chunk.decode("utf-8", errors="replace"), dtype=float, sep=" ")
+            return np.fromstring(block.decode("utf-8", errors="replace"), dtype=float, sep=" ")
     except (ValueError, DeprecationWarning):
-        return False
-    return values.size == tokens and bool(np.all(np.isfinite(values)))
+        return None
+
+
+def _converts(chunk: bytes) -> bool:
+    """Every token of `chunk` a finite number, as the general conversion reads them."""
+    values = _general_numbers(chunk)
+    return values is not None and values.size == len(chunk.split()) and bool(np.all(np.isfinite(values)))
 
 
 def _motion_from_channels(skeleton: Skeleton, fps: float, values: np.ndarray, scale: float) -> Motion:

@@ -179,8 +179,8 @@ def clamp_error(library, plan: StepPlan) -> dict:
     return input_error(plan.footstep, "position", "step outside the library's domain (strict): " + ", ".join(parts))
 
 
-def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
-    """Every input problem at once -> WalkError; else (footsteps, step plans, terrain)."""
+def walk_settings(fps, terrain) -> tuple[Terrain | None, list[dict]]:
+    """A walk's terrain (a Terrain, or None) from its spec, and the errors of the spec and of `fps`."""
     errors = []
     try:
         terrain = Terrain.from_spec(terrain)
@@ -188,7 +188,13 @@ def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
         errors.append(input_error(None, f"terrain.{e.field}", e.message))
         terrain = None
     if not (is_real(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
-        errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}, got {fps!r}"))
+        errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}, got {quoted(fps)}"))
+    return terrain, errors
+
+
+def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
+    """Every input problem at once -> WalkError; else (footsteps, step plans, terrain)."""
+    terrain, errors = walk_settings(fps, terrain)
     if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
         raise WalkError(errors + [input_error(None, "footsteps", "must be a list of footsteps")])
     raw = list(footsteps)

@@ -29,13 +29,11 @@ from . import quat
 from .easing import smoothstep
 from .feet import library_legs, pitch_deg, plane_tilt, standing_ankle
 from .footlock import legs_transforms
-from .footsteps import (FPS_RANGE, MAX_FOOTSTEPS, MIN_FOOTSTEPS, Footstep, StepPlan, WalkError, check_sequence, clamp_error,
-                        hard_limits, input_error, parse_footstep, plan_step, validate_walk)
+from .footsteps import (MAX_FOOTSTEPS, MIN_FOOTSTEPS, Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits,
+                        input_error, parse_footstep, plan_step, validate_walk, walk_settings)
 from .gait import FEET
 from .kinematics import rotate_fixed
 from .motion import Motion
-from .terrain import Terrain, TerrainError
-from .values import is_real
 from .walklock import FootLocking
 from .walkmetrics import walk_metrics
 
@@ -255,13 +253,7 @@ class WalkSynthesizer:
 
     def __init__(self, library, *, fps: float = 60.0, foot_locking: bool = True, strict: bool = False,
                  terrain=None, blend_window_s: float = BLEND_WINDOW_S, max_frames: int | None = None):
-        errors = []
-        try:
-            self.terrain = Terrain.from_spec(terrain)
-        except TerrainError as e:
-            errors.append(input_error(None, f"terrain.{e.field}", e.message))
-        if not (is_real(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
-            errors.append(input_error(None, "fps", f"must be a number from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}"))
+        self.terrain, errors = walk_settings(fps, terrain)
         if errors:
             raise WalkError(errors)
         self.library = library
