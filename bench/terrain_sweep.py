@@ -9,7 +9,8 @@ swing foot goes 1 cm into the terrain, or any joint turns faster than 1000°/s (
 walks (level, 10 footprints at 60 fps, steps of 0.35-0.85 m turning up to ±15° and 5-30 cm wide) are also walked
 without locking: how often locking makes a joint turn more than 1.1x faster than the free blend does. The rough
 walks (no terrain; tests/walk_support.rough_course: rises up to 0.25 m a step, turns up to 30°) also fail with a
-join faster than 1.5x the fastest inside a step."""
+join faster than 1.5x the fastest inside a step. Each walk's roll-off slide: how far a rolling-off foot's ball or
+toe tip slides on the ground at most (tests/walk_support.rolloff_slides)."""
 
 from __future__ import annotations
 
@@ -87,9 +88,16 @@ def main() -> int:
     from walk_metrics import load_library
 
     sys.path.insert(0, str(ROOT / "tests"))
-    from walk_support import rough_course
+    from engine.feet import library_legs
+    from walk_support import rolloff_slides, rough_course
 
     library = load_library("default", args.cache_dir)
+    legs = library_legs(library)
+
+    def slide(walk) -> float:  # how far a rolling-off foot's ball or toe tip slides on the ground, at most
+        balls, tips = rolloff_slides(walk, legs)
+        return max(balls + tips, default=0.0)
+
     rows = []
     for seed in range(args.first, args.first + args.seeds):
         steps, terrain, fps = course(seed)
@@ -98,7 +106,7 @@ def main() -> int:
         fastest = float(walk.motion.turn_speeds().max())
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or m["swing_terrain_penetration_max_m"] > 0.01 or fastest > POP_DEG_S)
-        rows.append((seed, "stairs" if seed % 2 else "stones", fps, m, fastest, failed))
+        rows.append((seed, "stairs" if seed % 2 else "stones", fps, m, fastest, failed, slide(walk)))
     added = []  # winding walks: locked fastest / free fastest
     refused = {"winding": 0, "rough": 0}  # random draws with a step beyond reach (the engine's WalkError)
     for seed in range(args.winding):
@@ -114,7 +122,7 @@ def main() -> int:
         m["swing_terrain_penetration_max_m"] = 0.0
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or fastest > POP_DEG_S)
-        rows.append((seed, "winding", 60.0, m, fastest, failed))
+        rows.append((seed, "winding", 60.0, m, fastest, failed, slide(walk)))
     for seed in range(args.rough):
         steps, fps = rough_course(seed)
         try:
@@ -127,10 +135,10 @@ def main() -> int:
         m["swing_terrain_penetration_max_m"] = 0.0
         failed = (m["footprint_horizontal_max_m"] > 0.01 or m["footprint_vertical_max_m"] > 0.01
                   or m["foot_skate_max_m"] > 0.005 or m["join_to_inside_ratio"] > 1.5 or fastest > POP_DEG_S)
-        rows.append((seed, "rough", fps, m, fastest, failed))
+        rows.append((seed, "rough", fps, m, fastest, failed, slide(walk)))
 
     print(f"\n{'seed':>5} {'course':<7} {'fps':>4} {'h max':>6} {'v max':>6} {'skate':>6} {'swing pen':>9} {'fastest':>8}")
-    for seed, kind, fps, m, fastest, failed in rows:
+    for seed, kind, fps, m, fastest, failed, _ in rows:
         if failed:
             print(f"{seed:>5} {kind:<7} {fps:>4.0f} {1000 * m['footprint_horizontal_max_m']:6.2f} "
                   f"{1000 * m['footprint_vertical_max_m']:6.2f} {1000 * m['foot_skate_max_m']:6.2f} "
@@ -140,10 +148,10 @@ def main() -> int:
         sel = [r for r in rows if r[1] == kind]
         if not sel:
             continue
-        f = np.array([r[4] for r in sel])
+        f, slid = np.array([r[4] for r in sel]), 1000 * np.array([r[6] for r in sel])
         skipped = f" ({refused[kind]} more drawn were refused: a step beyond reach)" if refused.get(kind) else ""
         print(f"{kind}: {sum(r[5] for r in sel)} of {len(sel)} walks fail; fastest joint median {np.median(f):.0f}°/s, "
-              f"worst {f.max():.0f}°/s{skipped}")
+              f"worst {f.max():.0f}°/s; roll-off slide median {np.median(slid):.1f} mm, worst {slid.max():.1f} mm{skipped}")
     print(f"all: {sum(r[5] for r in rows)} of {len(rows)} fail (millimetres above; fastest in °/s); "
           f"{int(np.sum(fastest > POP_DEG_S))} with a joint over {POP_DEG_S:.0f}°/s")
     if added:

@@ -70,28 +70,34 @@ def main() -> int:
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     args = parser.parse_args()
 
+    from engine.feet import library_legs
     from engine.walk import synthesize_walk
 
+    sys.path.insert(0, str(ROOT / "tests"))
+    from walk_support import rolloff_slides
+
     library = load_library(args.library, args.cache_dir)
+    legs = library_legs(library)
     names = args.courses or sorted(p.stem for p in (ROOT / "examples").glob("*.json"))
 
     print(f"\nquality per course ({args.library} library): millimetres, joins as x the fastest inside a step, "
-          f"the fastest joint turn of the walk in degrees/s")
+          f"the fastest joint turn of the walk in degrees/s, how far a rolling-off foot's ball and toe tip slide on the ground")
     print(f"{'course':<9} {'lock':<4} {'steps':>5} {'frames':>6} {'h max':>6} {'h mean':>6} {'v max':>6} "
-          f"{'v mean':>6} {'skate':>6} {'yaw°':>5} {'join':>5} {'fastest':>7} {'swing pen':>9} {'stand pen':>9} {'clamped':>7} {'unreach':>7}")
+          f"{'v mean':>6} {'skate':>6} {'yaw°':>5} {'join':>5} {'fastest':>7} {'swing pen':>9} {'stand pen':>9} {'clamped':>7} {'unreach':>7} {'ball':>6} {'tip':>6}")
     for name in names:
         course = json.loads((ROOT / "examples" / f"{name}.json").read_text())
         for locking in (True, False):
             w = synthesize_walk(library, course["footsteps"], fps=args.fps or course.get("fps", 60),
                                 foot_locking=locking, terrain=course.get("terrain"))
             m = w.metrics
+            balls, tips = rolloff_slides(w, legs)
             print(f"{name:<9} {'on' if locking else 'off':<4} {len(w.steps):>5} {m['frame_count']:>6} "
                   f"{mm(m['footprint_horizontal_max_m'])} {mm(m['footprint_horizontal_mean_m'])} "
                   f"{mm(m['footprint_vertical_max_m'])} {mm(m['footprint_vertical_mean_m'])} {mm(m['foot_skate_max_m'])} "
                   f"{m['footprint_yaw_max_deg']:5.2f} {m['join_to_inside_ratio']:5.2f} "
                   f"{max(m['join_angular_speed_max_deg_s'], m['inside_angular_speed_max_deg_s']):7.0f} {mm(m.get('swing_terrain_penetration_max_m')):>9} "
                   f"{mm(m.get('terrain_penetration_max_m')):>9} {sum(s['clamped'] for s in w.steps):>7} "
-                  f"{len({(u['step'], u['foot']) for u in m['unreachable']}):>7}")
+                  f"{len({(u['step'], u['foot']) for u in m['unreachable']}):>7} {mm(max(balls))} {mm(max(tips))}")
 
     print()
     from bench_walk import speed_table

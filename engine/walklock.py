@@ -25,6 +25,7 @@ from . import quat
 from .easing import smoothstep
 from .feet import sole_points
 from .footlock import FootTarget, Leg, legs_transforms, lock_legs, smooth_lift_segments
+from .kinematics import rotate_fixed
 from .gait import FEET
 
 if TYPE_CHECKING:  # the walk's batch views, made by engine.walk
@@ -38,6 +39,7 @@ LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it 
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
+PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
@@ -55,9 +57,9 @@ class FootLocking:
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
         the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,)."""
         n = rows.n
-        targets, reach, landing_goal = self._targets(batch, rows, feet, landings, state.foot_end, rot_out, weight,
-                                                     w_off, w_on, roll_in)
         fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
+        targets, reach, landing_goal = self._targets(batch, rows, feet, landings, state.foot_end, rot_out, weight,
+                                                     w_off, w_on, roll_in, fk)
         landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
         drop, carried = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop,
                                         fade_in)
@@ -70,9 +72,9 @@ class FootLocking:
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
+    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in, fk):
         """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), and where
-        each landing ankle stands at heel strike (n, 3)."""
+        each landing ankle stands at heel strike (n, 3). `fk`: the legs' chain transforms before the lock."""
         n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
         targets, reach, landing_goal = {}, {}, {}
         use_off = (w_off >= w_on)[:, None]
@@ -89,6 +91,10 @@ class FootLocking:
             carry = quat.mul(start_rot, quat.inv(frot[starts]))
             off_pos = start_pos[sidx] + quat.mul_vec(carry[sidx], pos[:n] - pos[starts][sidx])
             off_rot = quat.mul(carry[sidx], frot[:n])
+            # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
+            soft = np.where(swing_f, SOFT_REACH_M * roll_in * (1.0 - w_on), 0.0)
+            pin = self._pivot_pinned(foot, start_pos, start_rot, off_pos, off_rot, rot_out[:, self.legs[foot].toe], batch, rows)
+            off_pos = off_pos + self._within_reach(off_pos, pin, fk[foot][1][self.legs[foot].hip], self.legs[foot], soft, rows.sidx)
             # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle stands where the foot rolls down from onto its footprint
             goal = np.array([f.position for f in batch.landings]) + landing.stand
@@ -99,13 +105,65 @@ class FootLocking:
             rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
             ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
                                         np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
-            # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
-            soft = SOFT_REACH_M * roll_in * (1.0 - w_on)
-            targets[foot] = FootTarget(ankle, rotation, weight[foot], softness=np.where(swing_f, soft, 0.0))
+            targets[foot] = FootTarget(ankle, rotation, weight[foot], softness=soft)
             # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
             # steep climb the body would otherwise rise faster than the trailing foot can push off
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
         return targets, reach, landing_goal
+
+    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, batch, rows: BatchRows) -> np.ndarray:
+        """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still until toe-off: its toe joint
+        (the foot turns about it as the heel rises), from where it was at its step's start (start_pos, start_rot:
+        (S, ...)), then its toe tip as the ball rises above it (toe_rot (n, 4): the toe's local rotation); held
+        from toe-off while the lock lets go. The blend's own roll-off slides the foot: on a turn, as the foot
+        yaws, the toe tip by 21 mm on the curve (median of the steps)."""
+        leg = self.legs[foot]
+        rolling = rows.swinging(foot) & (rows.local <= rows.k1[rows.sidx])
+        if not np.any(rolling):
+            return np.zeros_like(off_pos)
+        joint = off_pos + rotate_fixed(off_rot, self.skeleton.offsets[leg.toe])
+        if leg.toe_tip is not None:  # the toe tip takes over as the ball rises 1 to 4 mm above it
+            tip = joint + rotate_fixed(quat.mul(off_rot, toe_rot), leg.toe_tip)
+            ball = off_pos + rotate_fixed(off_rot, leg.ball_local)
+            on_tip = smoothstep((ball[:, 1] - tip[:, 1] - 0.001) / 0.003)[:, None]
+        step = np.zeros_like(off_pos)
+        step[1:] = joint[1:] - joint[:-1] if leg.toe_tip is None else \
+            (1.0 - on_tip[1:]) * (joint[1:] - joint[:-1]) + on_tip[1:] * (tip[1:] - tip[:-1])
+        # a step's first frame moves from where its foot stood at the step's start
+        first = rows.bounds[:-1][(rows.bounds[:-1] < rows.bounds[1:]) & rolling[np.minimum(rows.bounds[:-1], rows.n - 1)]]
+        step[first] = joint[first] - (start_pos + rotate_fixed(start_rot, self.skeleton.offsets[leg.toe]))[rows.sidx[first]]
+        step[~rolling] = 0.0
+        step[:, 1] = 0.0
+        moved = np.cumsum(step, axis=0)
+        before = np.concatenate([np.zeros((1, 3)), moved])[rows.bounds[:-1]]  # what earlier steps moved
+        pin = before[rows.sidx] - moved
+        # Climbing (from PIN_CLIMB_M, fully from twice it), up to PIN_FULL_M is held entirely, beyond it less and
+        # less, to PIN_MOST_M at most: the trailing leg pushes the body up, and holding its foot back the 7 cm the
+        # blend moves it on (from a level onto tight stairs) snapped its knee at 940 deg/s. Level, down, or up a
+        # stone a few centimetres higher (where it is 8 cm), it is held all the way.
+        climb = np.array([f.position[1] - self.footsteps[f.index - 2].position[1] if f.index >= 2 else 0.0
+                          for f in batch.landings])[rows.sidx]
+        length = np.linalg.norm(pin, axis=-1)
+        capped = PIN_FULL_M + (PIN_MOST_M - PIN_FULL_M) * np.tanh(np.maximum(length - PIN_FULL_M, 0.0) / (PIN_MOST_M - PIN_FULL_M))
+        held = length + smoothstep((climb - PIN_CLIMB_M) / PIN_CLIMB_M) * (np.minimum(capped, length) - length)
+        return pin * (held / np.maximum(length, 1e-12))[:, None]
+
+    def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx) -> np.ndarray:
+        """`offset` (F, 3) cut short where it would take the ankle (F, 3) beyond where the leg reaches fully from
+        the hip (F, 3; within `softness` (F,) of full extension a soft leg falls short), or, where the ankle is
+        beyond it already, farther away: holding a trailing foot back on a stair up overstretched the leg by 3 mm.
+        Once cut within a step (`sidx` (F,): each frame's), it stays so: let go as the hip came nearer, the
+        offset came back at once and snapped the knee (1,040 deg/s)."""
+        a = ankle - hip
+        full = np.minimum(REACH_FRACTION, 1.0 - softness / self._leg_length(leg)) * self._leg_length(leg)
+        reach = np.maximum(full, np.linalg.norm(a, axis=-1))
+        pp, ap = np.sum(offset * offset, axis=-1), np.sum(a * offset, axis=-1)
+        # the largest share t of the offset with |a + t offset| <= reach (a root of the quadratic in t)
+        root = np.sqrt(np.maximum(ap**2 - pp * (np.sum(a * a, axis=-1) - reach**2), 0.0))
+        share = np.where(pp > 1e-12, np.clip((root - ap) / np.maximum(pp, 1e-12), 0.0, 1.0), 1.0)
+        # the least share so far in each step: shares in [0, 1], each step's lowered below all before it
+        share = np.minimum.accumulate(share - 2.0 * sidx) + 2.0 * sidx
+        return share[:, None] * offset
 
     def _root_drop(self, batch, rows: BatchRows, need, drop_before: float, fade_in) -> tuple[np.ndarray, np.ndarray]:
         """How far (n,) the root comes down, from what the legs' reach needs (n,), and the drop carried into each

@@ -14,7 +14,7 @@ from engine.feet import library_legs
 from engine.footsteps import MAX_FOOTSTEPS, WalkError, hard_limits, parse_footstep
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.walklock import MAX_DROP_OF_LEG
-from walk_support import course_names, global_positions, library, load_course, rough_course, stairs_course  # noqa: F401 (fixture)
+from walk_support import course_names, global_positions, library, load_course, rolloff_slides, rough_course, stairs_course  # noqa: F401 (fixture)
 
 COURSES = course_names()
 
@@ -771,6 +771,16 @@ def test_without_a_terrain_a_swing_foot_stays_above_the_level_it_walks_on(course
         ball = ankle + quat.mul_vec(rotation, leg.ball_local)  # with the heel, toe joint and toe tip
         worst = max(worst, float(level - min(points[..., 1].min(), ball[:, 1].min())))
     assert worst <= 0.001, f"{name}: a swing foot {worst * 1000:.1f} mm into the floor"
+
+
+@pytest.mark.parametrize("name", COURSES)
+def test_a_rolling_off_foot_does_not_slide_on_the_ground(course_walks, library, name):
+    # As the heel rises the foot turns about its toe joint, then its toe tip, and neither slides. The blend's own
+    # roll-off slid the toe tip along the ground by 21 mm on the curve (median of the steps; 26 mm at most),
+    # 79 mm on the stones and the ball 13 mm on the stairs. Measured while each is within 1 mm of its height.
+    balls, tips = rolloff_slides(course_walks[name, True], library_legs(library))
+    assert max(balls) <= 0.005, f"{name}: the ball slides {1000 * max(balls):.1f} mm"
+    assert max(tips) <= 0.01, f"{name}: the toe tip slides {1000 * max(tips):.1f} mm"
 
 
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):

@@ -94,6 +94,27 @@ def global_positions(motion) -> np.ndarray:
     return forward_kinematics(motion.skeleton.parents, motion.local_positions(), motion.rotations)[1]
 
 
+def rolloff_slides(walk, legs, rise: float = 0.001) -> tuple[list[float], list[float]]:
+    """How far (m) each rolling-off foot's ball and toe tip slide over the ground, from the frames: per step whose
+    foot leaves a footprint, the largest horizontal move from its step's first frame while the point stays within
+    `rise` of its height there (the ball until the heel has lifted it, the tip until toe-off)."""
+    from engine import quat
+
+    grot, gpos = walk.motion.global_transforms()
+    balls, tips = [], []
+    for s in walk.steps:
+        if s["footstep"] < 2:  # the first step's foot comes from no footprint
+            continue
+        leg, frames = legs[s["foot"]], np.arange(s["start_frame"], s["end_frame"] + 1)
+        ball = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.ball_local)
+        tip = gpos[frames, leg.toe] + quat.mul_vec(grot[frames, leg.toe], leg.toe_tip)
+        for point, out in ((ball, balls), (tip, tips)):
+            up = np.flatnonzero(np.abs(point[:, 1] - point[0, 1]) > rise)
+            on = point[: up[0] if len(up) else len(point)]
+            out.append(float(np.linalg.norm((on - on[0])[:, [0, 2]], axis=-1).max()))
+    return balls, tips
+
+
 @pytest.fixture(scope="session")
 def library(default_library):
     """The built-in default library (built once per session by the shared fixture)."""
