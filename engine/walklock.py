@@ -57,26 +57,31 @@ class FootLocking:
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
         the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,)."""
         n = rows.n
+        targets, reach, landing_goal, pins = self._targets(batch, rows, feet, landings, state.foot_end, rot_out,
+                                                           weight, w_off, w_on, roll_in)
         fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
-        targets, reach, landing_goal = self._targets(batch, rows, feet, landings, state.foot_end, rot_out, weight,
-                                                     w_off, w_on, roll_in, fk)
         landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
         drop, carried = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop,
                                         fade_in)
         root_out[:, 1] -= drop
         down = drop[:, None] * np.array([0.0, 1.0, 0.0])
         fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
+        for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
+            free = targets[foot].ankle - pins[foot]
+            targets[foot].ankle = free + self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg,
+                                                            targets[foot].softness, rows.sidx)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in)
         for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
             targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in, fk):
-        """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), and where
-        each landing ankle stands at heel strike (n, 3). `fk`: the legs' chain transforms before the lock."""
+    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
+        """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), where
+        each landing ankle stands at heel strike (n, 3), and the part of each target (n, 3) that holds a
+        rolling-off foot's pivot (FootLocking._pivot_pinned), to be cut short where the leg cannot reach it."""
         n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
-        targets, reach, landing_goal = {}, {}, {}
+        targets, reach, landing_goal, pins = {}, {}, {}, {}
         use_off = (w_off >= w_on)[:, None]
         for foot in FEET:
             swing_f = rows.swinging(foot)
@@ -94,7 +99,7 @@ class FootLocking:
             # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
             soft = np.where(swing_f, SOFT_REACH_M * roll_in * (1.0 - w_on), 0.0)
             pin = self._pivot_pinned(foot, start_pos, start_rot, off_pos, off_rot, rot_out[:, self.legs[foot].toe], batch, rows)
-            off_pos = off_pos + self._within_reach(off_pos, pin, fk[foot][1][self.legs[foot].hip], self.legs[foot], soft, rows.sidx)
+            off_pos = off_pos + pin
             # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle stands where the foot rolls down from onto its footprint
             goal = np.array([f.position for f in batch.landings]) + landing.stand
@@ -106,10 +111,11 @@ class FootLocking:
             ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
                                         np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
             targets[foot] = FootTarget(ankle, rotation, weight[foot], softness=soft)
+            pins[foot] = np.where((swing_f & use_off[:, 0])[:, None], pin, 0.0)
             # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
             # steep climb the body would otherwise rise faster than the trailing foot can push off
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
-        return targets, reach, landing_goal
+        return targets, reach, landing_goal, pins
 
     def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, batch, rows: BatchRows) -> np.ndarray:
         """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still until toe-off: its toe joint

@@ -783,6 +783,20 @@ def test_a_rolling_off_foot_does_not_slide_on_the_ground(course_walks, library, 
     assert max(tips) <= 0.01, f"{name}: the toe tip slides {1000 * max(tips):.1f} mm"
 
 
+def test_a_rolling_off_foot_does_not_slide_where_the_step_length_changes(library):
+    # From 0.5 m steps to 0.8 m and back, the step's poses start from the previous step's parameters and turn into
+    # its own through the roll-off: the toe tip slid 60-66 mm on the ground; held only as far as the leg reached
+    # before the body came down for it, 29 mm.
+    z, steps = 0.0, []
+    for i, length in enumerate([0.5] * 5 + [0.8] * 5 + [0.5] * 4):
+        steps.append({"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, z], "yaw_deg": 0.0})
+        z += length
+    walk = synthesize_walk(library, steps)
+    balls, tips = rolloff_slides(walk, library_legs(library))
+    assert max(balls) <= 0.005 and max(tips) <= 0.01, (max(balls), max(tips))
+    assert walk.motion.turn_speeds().max() < 700.0
+
+
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
     # In human walking the toe clears level ground by 1-2 cm in swing. It skimmed it at 2.5 mm for a tenth of a second just
     # after toe-off (the generator's swing kept the sole 1 cm over the ground only where no toe was).
