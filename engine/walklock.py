@@ -38,6 +38,7 @@ FLOOR_CLEARANCE_M = 0.012
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
+BACK_OUT_M = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08)  # how far a foot may draw its toes back out of a riser
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
 PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
@@ -213,8 +214,9 @@ class FootLocking:
             # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
             free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
             after_toe_off = swing_f & (local > k1)
-            advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, local, k1,
-                                         rows.k3[sidx], landing_goal[foot], rows.segment)
+            rolling = swing_f & (local <= k1) & ~none_behind
+            advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, rolling, local,
+                                         rows.k0[sidx], k1, rows.k3[sidx], landing_goal[foot], rows.segment)
             landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
             lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
                                     advance, rows, (local < k1) & ~none_behind, landed,
@@ -308,14 +310,18 @@ class FootLocking:
         """Hip to ankle of the straight leg."""
         return float(np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
 
-    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, local, k1, k3, goal, segment) -> np.ndarray:
+    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, rolling, local, k0, k1, k3, goal,
+                      segment) -> np.ndarray:
         """Horizontal offsets (F, 3) that keep a swing foot out of a step's edge its blended path would take it
         through (the riser ahead of a foot leaving a stair, the nosing behind a foot coming down past it).
         Over the first APPROACH_S after toe-off the foot's way forward from where it took off is held back,
         and over the last APPROACH_S before heel strike it comes early toward its landing `goal` (F, 3), each
         by the least of APPROACH_SHARES that clears the terrain (failing all, the one that goes least deep),
         chosen per end and segment (`segment` (F,): each frame's, see BatchRows). The foot rises before it moves on,
-        and comes over the edge before it drops."""
+        and comes over the edge before it drops. A foot whose toes stood in the riser ahead (a footprint in the
+        middle of a short tread) draws back out of it by the least of BACK_OUT_M that clears it, as its heel
+        rises (`rolling` (F,): from K0 to toe-off), then goes on as from there: lifted out of it at toe-off, the
+        foot rose a riser's height in four frames and the knee snapped at 900-1,100 deg/s."""
         out = np.zeros((len(local), 3))
         leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
         arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
@@ -326,10 +332,18 @@ class FootLocking:
                 continue
             pos, aimed = self._aimed_foot(target, fk, leg, rows)
             steps, first, where = np.unique(segment[rows], return_index=True, return_inverse=True)
+            sole = sole_points(leg, self.skeleton, aimed, rot[rows, leg.toe])
+            back = np.zeros((len(rows), 3))
+            if leaving:
+                drawn_back = self._back_out(leg, pos[first], sole[first], aimed[first])
+                back = drawn_back[where] * ramp[rows, None]
+                drawn = rolling & np.isin(segment, steps)  # the roll-off before, drawing back as the heel rises
+                into = smoothstep((local - k0) / np.maximum(k1 - k0, 1e-6))
+                out[drawn] += drawn_back[np.searchsorted(steps, segment[drawn])] * into[drawn, None]
+                pos = pos + back
             # toward where the foot took off (its first flying frame) or where it lands
             rest = (pos[first][where] if leaving else goal[rows]) - pos
             rest[:, 1] = 0.0
-            sole = sole_points(leg, self.skeleton, aimed, rot[rows, leg.toe])
             shares = np.asarray(APPROACH_SHARES)[:, None, None] * ramp[rows, None]  # (C, R, 1)
             pts = (pos + shares * rest)[:, :, None, :] + sole  # (C, R, P, 3)
             depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (C, R)
@@ -339,8 +353,20 @@ class FootLocking:
             # the least share that clears (within a millimetre of the best, where none does: a rim under the sole)
             good = worst <= np.maximum(worst.min(axis=0), 0.0) + 0.001
             choice = np.argmax(good, axis=0)
-            out[rows] += shares[choice[where], np.arange(len(rows))] * rest
+            out[rows] += shares[choice[where], np.arange(len(rows))] * rest + back
         return out
+
+    def _back_out(self, leg: Leg, ankle, sole, rotation) -> np.ndarray:
+        """How far back (S, 3) feet at toe-off (ankles (S, 3), sole points (S, P, 3) from them, rotations (S, 4))
+        draw back, along their heading, to take their toes out of a riser: the least of BACK_OUT_M that clears
+        the terrain within a millimetre (failing all, the one that goes least deep)."""
+        heading = rotate_fixed(rotation, self.skeleton.offsets[leg.toe]) * [1.0, 0.0, 1.0]
+        heading /= np.maximum(np.linalg.norm(heading, axis=-1, keepdims=True), 1e-12)
+        reach = -np.asarray(BACK_OUT_M)[:, None, None] * heading  # (B, S, 3)
+        pts = (ankle + reach)[:, :, None, :] + sole
+        depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (B, S)
+        good = depth <= np.maximum(depth.min(axis=0), 0.0) + 0.001
+        return reach[np.argmax(good, axis=0), np.arange(len(ankle))]
 
     @staticmethod
     def _aimed_foot(target: FootTarget, fk, leg, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
