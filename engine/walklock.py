@@ -31,10 +31,9 @@ from .gait import FEET
 if TYPE_CHECKING:  # the walk's batch views, made by engine.walk
     from .walk import BatchRows, JoinState, StepBatch
 
-SWING_CLEARANCE_M = 0.005  # swing-foot contact points stay at least this far above the terrain
-# Without a terrain, the sole in flight keeps this far over the floor: people clear level ground by 1-2 cm at the
-# toe (at 5 mm the curve's toes looked to scuff it); over a terrain the toe leaving a stair's riser needs the 5 mm
-FLOOR_CLEARANCE_M = 0.012
+# A swing foot's contact points keep this far over the terrain, or without one over the floor in flight: people
+# clear the ground by 1-2 cm at the toe (at 5 mm the curve's toes looked to scuff it)
+SWING_CLEARANCE_M = 0.012
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
@@ -254,7 +253,7 @@ class FootLocking:
         ground; a first step up, carried over from its level twin, sank its rolling-off foot toward where the
         rising step's own take-off is. The floor holds through the
         flight too, where neither lock holds: a step far beyond the library's (the body far down) took the free
-        foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps FLOOR_CLEARANCE_M over
+        foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps SWING_CLEARANCE_M over
         the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height."""
         lift = np.zeros((len(flying), 3))
         at = np.flatnonzero(flying)
@@ -272,7 +271,7 @@ class FootLocking:
         floor = np.minimum(levels.min(axis=1)[rows.sidx[starts]], lowest[:len(starts)])[rows.segment[at]]
         below = floor - lowest[len(starts):]
         required = np.zeros(len(flying))
-        required[at] = np.maximum(below + FLOOR_CLEARANCE_M * clear[at], 0.0) * (clear[at] > 0.0)
+        required[at] = np.maximum(below + SWING_CLEARANCE_M * clear[at], 0.0) * (clear[at] > 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
         lift[at, 1] = np.maximum(np.maximum(below, 0.0), smooth_lift_segments(required, rows.segments, half)[at])
         return lift
