@@ -704,39 +704,20 @@ def test_course_swing_sole_clears_the_edges_from_toe_off_to_landing(course_walks
     assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
 
 
-@pytest.mark.parametrize("name", [n for n in COURSES if "terrain" not in load_course(n)])
-def test_without_a_terrain_the_toe_clears_the_floor_in_mid_swing(course_walks, library, name):
-    # The floor under a swing foot held it at no height: on the curve and the zigzag (with locking) the toe tip
-    # slid along the floor for 26-40 cm of the swing, 0.0 mm over it (the free blend: 1.3-2.8 mm); then 5 mm. From
-    # 0.35 of the step (the clearance grows in over the first tenth of a second after toe-off).
-    from engine.walklock import SWING_CLEARANCE_M
-
-    walk = course_walks[name, True]
-    grot, gpos = walk.motion.global_transforms()
-    legs = library_legs(library)
-    level = walk.footsteps[0]["position"][1]
-    lowest = np.inf
-    for s in walk.steps:
-        if s["footstep"] < 2:  # the first step's foot comes from no footprint
-            continue
-        leg = legs[s["foot"]]
-        a, b = s["start_frame"], s["end_frame"]
-        frames = np.arange(a + int(0.35 * (b - a)), a + int(0.7 * (b - a)))
-        tip = gpos[frames, leg.toe] + quat.mul_vec(grot[frames, leg.toe], leg.toe_tip)
-        ball = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.ball_local)
-        lowest = min(lowest, float(np.minimum(tip[:, 1], ball[:, 1]).min() - level))
-    assert lowest >= SWING_CLEARANCE_M - 0.0005, f"{name}: the toe {lowest * 1000:.1f} mm over the floor in mid-swing"
-
-
-@pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
-def test_over_a_terrain_the_sole_clears_it_in_mid_swing(course_walks, library, name):
-    # People clear the ground by 1-2 cm at the toe; over the stairs, the stones and the slope the lowest sole point
-    # was 5.0 mm over the terrain in mid-swing (from 0.35 to 0.7 of the step).
+@pytest.mark.parametrize("name", COURSES)
+def test_the_sole_clears_the_ground_in_mid_swing(course_walks, library, name):
+    # People clear the ground by 1-2 cm at the toe. Without a terrain, the floor under a swing foot held it at no
+    # height: on the curve and the zigzag (with locking) the toe tip slid along the floor for 26-40 cm of the
+    # swing, 0.0 mm over it (the free blend: 1.3-2.8 mm); then 5 mm. Over the stairs, the stones and the slope the
+    # sole was 5.0 mm over the terrain. From 0.35 of the step (the clearance grows in after toe-off) to 0.7.
     from engine.feet import sole_points
     from engine.terrain import Terrain
     from engine.walklock import SWING_CLEARANCE_M
 
-    walk, ground, legs = course_walks[name, True], Terrain.from_spec(load_course(name)["terrain"]), library_legs(library)
+    walk, legs = course_walks[name, True], library_legs(library)
+    spec = load_course(name).get("terrain")
+    level = walk.footsteps[0]["position"][1]
+    ground = Terrain.from_spec(spec).height_at if spec else (lambda pts: np.full(pts.shape[:-1], level))
     grot, gpos = walk.motion.global_transforms()
     lowest = np.inf
     for s in walk.steps:
@@ -747,8 +728,8 @@ def test_over_a_terrain_the_sole_clears_it_in_mid_swing(course_walks, library, n
         frames = np.arange(a + int(0.35 * (b - a)), a + int(0.7 * (b - a)))
         pts = gpos[frames, None, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
                                                           walk.motion.rotations[frames, leg.toe])
-        lowest = min(lowest, float((pts[..., 1] - ground.height_at(pts)).min()))
-    assert lowest >= SWING_CLEARANCE_M - 0.0005, f"{name}: the sole {lowest * 1000:.1f} mm over the terrain in mid-swing"
+        lowest = min(lowest, float((pts[..., 1] - ground(pts)).min()))
+    assert lowest >= SWING_CLEARANCE_M - 0.0005, f"{name}: the sole {lowest * 1000:.1f} mm over the ground in mid-swing"
 
 
 @pytest.mark.parametrize("kind", ["one 1.2 m step", "backwards"])
