@@ -4,8 +4,9 @@
 
 One gait cycle of the left leg from its heel strike (the right step, then the left step, steady state): knee
 flexion at heel strike, at the other foot's heel strike and at toe-off, the swing peak, the largest knee
-extension on the way from terminal stance to that peak (a knee that reverses), pelvis excursion, and the
-fastest knee turn of the step. Measured human walking: knee ~5° at heel strike, 15-20° in loading, 35-40° at
+extension on the way from terminal stance to that peak (a knee that reverses), how much its speed jumps at heel
+strike (from the swing's last frame to the stance's first: the knee kinks), pelvis excursion, and the fastest knee
+turn of the step. Measured human walking: knee ~5° at heel strike, 15-20° in loading, 35-40° at
 toe-off, 60-65° in swing; pelvis 4-5 cm at comfortable steps. Then, over every step of the default library's grid
 (both feet, 60 fps, as the library is built), the fastest joint turn and the least swing clearance."""
 
@@ -29,17 +30,18 @@ def main() -> int:
     args = parser.parse_args()
     print(f"left knee over one gait cycle of level straight steps at {args.fps:g} fps; degrees, cm, degrees/s")
     print(f"{'forward_m':>9} {'heel strike':>11} {'other strikes':>13} {'toe-off':>7} {'peak':>5} {'reversal':>8} "
-          f"{'pelvis cm':>9} {'knee speed':>10}")
+          f"{'HS jump':>7} {'pelvis cm':>9} {'knee speed':>10}")
     for forward in (0.3, 0.5, 0.6, 0.7, 0.8, 0.9):
         params = {"forward_m": forward}
         knee, height, phase = knee_cycle(params, args.fps)
         at = lambda x: float(knee[np.argmin(np.abs(phase - x))])  # noqa: E731
         rising = knee[(phase >= 0.35) & (phase <= phase[np.argmax(knee)])]
         reversal = float(np.max(np.maximum.accumulate(rising) - rising))
+        jump = ((knee[1] - knee[0]) - (knee[-1] - knee[-2])) * args.fps  # the cycle starts and ends at heel strike
         motion, keys = generate_step(params, "left", 60.0)
         speed = step_checks(motion, keys, "left", params)["max_knee_speed_deg_s"]
         print(f"{forward:9.2f} {knee[0]:11.1f} {at(0.5):13.1f} {at(0.5 + 0.5 * TOE_OFF):7.1f} {knee.max():5.1f} "
-              f"{reversal:8.1f} {100 * np.ptp(height):9.1f} {speed:10.0f}")
+              f"{reversal:8.1f} {jump:7.0f} {100 * np.ptp(height):9.1f} {speed:10.0f}")
     names = list(DEFAULT_GRID)
     checks = [step_checks(*generate_step(dict(zip(names, values)), foot, 60.0), foot, dict(zip(names, values)))
               for values in itertools.product(*DEFAULT_GRID.values()) for foot in ("left", "right")]

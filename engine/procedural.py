@@ -87,8 +87,10 @@ def _reach(knee_deg: float) -> float:
 
 MAX_REACH = _reach(MIN_KNEE)
 STANCE_REACH = _reach(9.0)  # hip to ankle at mid-stance, before the pelvis drops
-LANDING_FORWARD = 0.3  # heel-strike forward speed of the ankle, relative to its mean flight speed
-LANDING_DOWN = 0.3  # m/s, heel-strike downward speed of the ankle
+# Heel-strike speed of the ankle: forward, relative to its mean flight speed, and down (m/s). At 0.3 and 0.3 the
+# heel stopped dead on contact and the knee's speed jumped by 420-630 deg/s in a frame at 120 fps
+LANDING_FORWARD = 0.05
+LANDING_DOWN = 0.2
 ARM_DOWN = np.radians(80.0)  # arms hang 10° away from the body
 
 
@@ -286,7 +288,7 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     ankle3 = pb + _rotate_y(yb, _contact_ankle(np.array(0.0), style)[0])
     u = np.clip((tau - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
     knots = np.array([0.0, 1.0])
-    # The heel arrives still moving forward and down (then stops on contact): the swing leg's reach
+    # The heel arrives slowly, still moving forward and down (then stops on contact): the swing leg's reach
     # grows until the strike instead of the knee snapping straight before it.
     travel = ankle3 - ankle1
     travel[1] = 0.0
