@@ -39,6 +39,8 @@ from .walkmetrics import walk_metrics
 
 BATCH_STEPS = 64  # steps of a known footstep list synthesised together (vectorised); live input goes one by one
 CARRY_OVER_SWING = 0.45  # a step turns from the previous step's parameters into its own by this share of its swing ...
+ROOT_CARRY_KNOTS = 7  # the root's carry-over follows the two blends' difference sampled this often a step ...
+ROOT_RATE_S = 1e-3  # ... and its rate at the start over this long
 CARRY_OVER_M = (0.01, 0.02)  # ... wholly where they differ by the second of these (gait_change), not at all below the first
 BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
@@ -524,9 +526,50 @@ class WalkSynthesizer:
             if np.any(share[mine] > 0.0):  # (rows without a share are their own step's alone, as in any batch)
                 toward = np.where((toward >= 0) & (share[mine] > 0.0), toward, own)
                 raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine], toward, share[mine])
+                if self.foot_locking:  # (a free walk's stance foot goes where its root takes it)
+                    raw_root[mine] += self._root_carry(batch, rows, blends, mine, share[mine])
             else:
                 raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine])
         return raw_root, raw_rot
+
+    def _root_carry(self, batch, rows, blends, mine, share) -> np.ndarray:
+        """What (R, 3) to add to the blended root at rows `mine` so that it carries over on its own: it leaves
+        where the previous step's parameters have it, at their speed, and meets the step's own path, at its speed,
+        at the step's end (a cubic Hermite on the difference), instead of by the pose's share (R,). A longer
+        step's pelvis starts farther behind its stance foot and goes faster: pulled onto it within a third of a
+        second, it slowed from 0.94 to 0.57 m/s before it sped up to 1.43. With foot locking only: the legs
+        follow the root there, and a free walk's standing foot would go where the root takes it."""
+        step = rows.step[mine]
+        carried = np.unique(step[(batch.toward[step] >= 0) & (batch.carry[step] > 0.0)])
+        out = np.zeros((len(step), 3))
+        if not len(carried):
+            return out
+        k0, k3 = batch.keys[carried, 0], batch.keys[carried, 2]
+        span = np.maximum(k3 - k0, 1e-6)
+        # the two blends' roots apart: at the start and just after it (its rate), and along the step
+        at_start = np.stack([np.zeros(len(carried)), np.full(len(carried), ROOT_RATE_S)], axis=1)
+        along = np.linspace(0.0, 1.0, ROOT_CARRY_KNOTS)[None, :] * span[:, None]
+        offsets = np.concatenate([at_start, along], axis=1)  # (C, 2 + K) seconds from K0
+        times = (k0[:, None] + offsets).ravel()
+        m = offsets.shape[1]
+        own = np.repeat(batch.index[carried], m)
+        theirs, _ = blends.sample(own, times, np.repeat(batch.toward[carried], m), np.ones(len(times)))
+        ours, _ = blends.sample(own, times)
+        apart = (theirs - ours).reshape(len(carried), m, 3)
+        gap, rate, track = apart[:, 0], (apart[:, 1] - apart[:, 0]) / ROOT_RATE_S, apart[:, 2:]
+        at = np.searchsorted(carried, step)
+        has = (at < len(carried)) & (carried[np.minimum(at, len(carried) - 1)] == step)
+        rows_at, which = np.flatnonzero(has), at[has]
+        u = np.clip((rows.time[mine][rows_at] - k0[which]) / span[which], 0.0, 1.0)
+        x = u * (ROOT_CARRY_KNOTS - 1)
+        i = np.minimum(x.astype(int), ROOT_CARRY_KNOTS - 2)
+        f = (x - i)[:, None]
+        mixed = track[which, i] * (1.0 - f) + track[which, i + 1] * f  # what the pose's share put in
+        u = u[:, None]
+        hermite = (2 * u**3 - 3 * u**2 + 1) * gap[which] + (u**3 - 2 * u**2 + u) * span[which, None] * rate[which]
+        out[rows_at] = batch.carry[step[rows_at], None] * hermite - share[rows_at, None] * mixed
+        out[:, 1] = 0.0  # the height keeps the pose's share: a longer step's lower pelvis is its pose, not its way
+        return out
 
     def _blended_feet(self, batch, rows: BatchRows, raw_root, raw_rot, origin, yaw_q) -> dict[str, _BlendedFoot]:
         """Each foot as the blended steps have it, placed. A standing foot on a slope is tilted onto its

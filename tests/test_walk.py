@@ -709,7 +709,8 @@ def test_the_sole_clears_the_ground_in_mid_swing(course_walks, library, name):
     # People clear the ground by 1-2 cm at the toe. Without a terrain, the floor under a swing foot held it at no
     # height: on the curve and the zigzag (with locking) the toe tip slid along the floor for 26-40 cm of the
     # swing, 0.0 mm over it (the free blend: 1.3-2.8 mm); then 5 mm. Over the stairs, the stones and the slope the
-    # sole was 5.0 mm over the terrain. From 0.35 of the step (the clearance grows in after toe-off) to 0.7.
+    # sole was 5.0 mm over the terrain. From 0.4 of the step (the clearance grows in over the tenth of a second
+    # after toe-off, which is at about 0.2) to 0.7.
     from engine.feet import sole_points
     from engine.terrain import Terrain
     from engine.walklock import SWING_CLEARANCE_M
@@ -725,7 +726,7 @@ def test_the_sole_clears_the_ground_in_mid_swing(course_walks, library, name):
             continue
         leg = legs[s["foot"]]
         a, b = s["start_frame"], s["end_frame"]
-        frames = np.arange(a + int(0.35 * (b - a)), a + int(0.7 * (b - a)))
+        frames = np.arange(a + int(0.4 * (b - a)), a + int(0.7 * (b - a)))
         pts = gpos[frames, None, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
                                                           walk.motion.rotations[frames, leg.toe])
         lowest = min(lowest, float((pts[..., 1] - ground(pts)).min()))
@@ -801,6 +802,23 @@ def test_a_rolling_off_foot_does_not_slide_where_the_step_length_changes(library
     balls, tips = rolloff_slides(walk, library_legs(library))
     assert max(balls) <= 0.005 and max(tips) <= 0.01, (max(balls), max(tips))
     assert walk.motion.turn_speeds().max() < 700.0
+
+
+@pytest.mark.parametrize("before, after", [(0.5, 0.8), (0.8, 0.5)])
+def test_the_pelvis_speeds_up_or_slows_down_without_a_lurch_where_the_step_length_changes(library, before, after):
+    # A longer step's pelvis starts farther behind its stance foot and goes faster. Turned onto it with the pose's
+    # carry-over share (a third of a second), the pelvis slowed from 0.94 to 0.57 m/s before it sped up to 1.43
+    # (0.5 to 0.8 m steps), or sped up to 1.82 before it slowed to 0.94 (0.8 to 0.5). With foot locking it now goes
+    # from one speed to the other within the step.
+    z, steps = 0.0, []
+    for i, length in enumerate([before] * 6 + [after] * 6):
+        steps.append({"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, z], "yaw_deg": 0.0})
+        z += length
+    walk = synthesize_walk(library, steps)
+    speed = np.linalg.norm(np.diff(walk.motion.root_positions[:, [0, 2]], axis=0), axis=1) * walk.motion.fps
+    steady = sorted(float(np.median(speed[s["start_frame"]:s["end_frame"]])) for s in (walk.steps[4], walk.steps[8]))
+    change = speed[walk.steps[5]["start_frame"]:walk.steps[7]["end_frame"]]
+    assert steady[0] - 0.1 <= change.min() and change.max() <= steady[1] + 0.15, (steady, change.min(), change.max())
 
 
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
