@@ -39,6 +39,7 @@ APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long afte
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 BACK_OUT_M = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08)  # how far a foot may draw its toes back out of a riser
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
+DESCENT_GROW, DESCENT_RELEASE = 0.3, 0.55  # shares of the swing: a foot flying too high comes down (_descent_excess)
 PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
@@ -154,6 +155,24 @@ class FootLocking:
         held = length + smoothstep((climb - PIN_CLIMB_M) / PIN_CLIMB_M) * (np.minimum(capped, length) - length)
         return pin * (held / np.maximum(length, 1e-12))[:, None]
 
+    def _descent_excess(self, batch, rows: BatchRows) -> np.ndarray:
+        """How far (n,) a swing foot flies too high where its step goes down from where it did not come down to:
+        a step's blend takes off a step above its stance (its steady state: stance height less its rise), and
+        carried over from the step before only so far, its foot flew on that path: stepping down off a 0.25 m
+        box, 33 cm over the box top. The excess over the highest of the footprints left, stood on and landed on
+        (times the carry-over) grows in over DESCENT_GROW of the swing after toe-off and is let go from
+        DESCENT_RELEASE of it to the landing."""
+        stance = np.array([f.position[1] for f in batch.stances])
+        rise = np.array([p.params.get("rise_m", 0.0) for p in batch.plans])  # a library without it walks level
+        left = np.array([self.footsteps[f.index - 2].position[1] if f.index >= 2 else np.nan for f in batch.landings])
+        highest = np.fmax(np.fmax(left, stance), [f.position[1] for f in batch.landings])
+        excess = np.nan_to_num(np.maximum(stance - rise - highest, 0.0)) * batch.carry
+        k1, k3 = rows.k1[rows.sidx], rows.k3[rows.sidx]
+        swing = np.maximum(k3 - k1, 1e-6)
+        grow = smoothstep((rows.local - k1) / (DESCENT_GROW * swing))
+        release = 1.0 - smoothstep((rows.local - k1 - DESCENT_RELEASE * swing) / ((1.0 - DESCENT_RELEASE) * swing))
+        return excess[rows.sidx] * grow * release
+
     def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx) -> np.ndarray:
         """`offset` (F, 3) cut short where it would take the ankle (F, 3) beyond where the leg reaches fully from
         the hip (F, 3; within `softness` (F,) of full extension a soft leg falls short), or, where the ankle is
@@ -194,16 +213,19 @@ class FootLocking:
 
     def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
-        level."""
+        level, there brought down where it flies too high (_descent_excess). Over a terrain it is not: coming down
+        the stairs' top step, the foot held low met the nosing late and the knee straightened at 600 deg/s."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
         if self.terrain is None:
+            lowered = self._descent_excess(batch, rows)
             for foot in FEET:
                 swing_f = rows.swinging(foot)
                 # the clearance grows in after toe-off and is let go by the time the landing is half in (the
                 # smoothing then ends inside the step: no drop at heel strike)
                 clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
+                down = np.where(swing_f, lowered, 0.0)
                 targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
-                                                           batch, rows)
+                                                           batch, rows, down)
             return
         # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
         # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
@@ -245,7 +267,7 @@ class FootLocking:
         ankle[rows, 1] += weight[rows] * np.maximum(below, 0.0)
         return ankle
 
-    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: BatchRows) -> np.ndarray:
+    def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: BatchRows, down) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
         the first frame of its segment, see BatchRows). The lock lets
@@ -254,7 +276,8 @@ class FootLocking:
         rising step's own take-off is. The floor holds through the
         flight too, where neither lock holds: a step far beyond the library's (the body far down) took the free
         foot 8 cm into the floor there. In the flight (`clear`, F: 0 to 1) the sole keeps SWING_CLEARANCE_M over
-        the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height."""
+        the floor, smoothly: on the curve and the zigzag the toe tip slid along it for 26-40 cm at no height.
+        The foot is first brought `down` (F,), the floor holding under it."""
         lift = np.zeros((len(flying), 3))
         at = np.flatnonzero(flying)
         if not len(at):
@@ -263,6 +286,7 @@ class FootLocking:
         starts = rows.segments[:-1]
         both = np.concatenate([starts, at])
         pos, r = self._aimed_foot(target, fk, leg, both)
+        pos[:, 1] -= down[both]
         lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[both, leg.toe])[..., 1].min(axis=-1)
         # the lowest of the footprints left, stood on and landed on, or where the foot started (the first step's
         # comes from no footprint)
@@ -274,6 +298,7 @@ class FootLocking:
         required[at] = np.maximum(below + SWING_CLEARANCE_M * clear[at], 0.0) * (clear[at] > 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
         lift[at, 1] = np.maximum(np.maximum(below, 0.0), smooth_lift_segments(required, rows.segments, half)[at])
+        lift[:, 1] -= down
         return lift
 
     def _reach_need(self, targets, reach_weight, fk, n: int, landing) -> np.ndarray:
