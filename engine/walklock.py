@@ -386,11 +386,11 @@ class FootLocking:
         the terrain within a millimetre (failing all, the one that goes least deep)."""
         heading = rotate_fixed(rotation, self.skeleton.offsets[leg.toe]) * [1.0, 0.0, 1.0]
         heading /= np.maximum(np.linalg.norm(heading, axis=-1, keepdims=True), 1e-12)
-        reach = -np.asarray(BACK_OUT_M)[:, None, None] * heading  # (B, S, 3)
-        pts = (ankle + reach)[:, :, None, :] + sole
+        back = -np.asarray(BACK_OUT_M)[:, None, None] * heading  # (B, S, 3)
+        pts = (ankle + back)[:, :, None, :] + sole
         depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (B, S)
         good = depth <= np.maximum(depth.min(axis=0), 0.0) + 0.001
-        return reach[np.argmax(good, axis=0), np.arange(len(ankle))]
+        return back[np.argmax(good, axis=0), np.arange(len(ankle))]
 
     @staticmethod
     def _aimed_foot(target: FootTarget, fk, leg, rows=slice(None)) -> tuple[np.ndarray, np.ndarray]:
