@@ -39,7 +39,9 @@ APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long afte
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
 BACK_OUT_M = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08)  # how far a foot may draw its toes back out of a riser
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
-DESCENT_GROW, DESCENT_RELEASE = 0.3, 0.55  # shares of the swing: a foot flying too high comes down (_descent_excess)
+# Shares of the swing: a foot flying too high comes down over the first, and is let go from the second (over a
+# terrain the third) to the landing (FootLocking._descent_excess)
+DESCENT_GROW, DESCENT_RELEASE, DESCENT_RELEASE_TERRAIN = 0.3, 0.55, 0.3
 PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
@@ -155,13 +157,13 @@ class FootLocking:
         held = length + smoothstep((climb - PIN_CLIMB_M) / PIN_CLIMB_M) * (np.minimum(capped, length) - length)
         return pin * (held / np.maximum(length, 1e-12))[:, None]
 
-    def _descent_excess(self, batch, rows: BatchRows) -> np.ndarray:
+    def _descent_excess(self, batch, rows: BatchRows, release: float) -> np.ndarray:
         """How far (n,) a swing foot flies too high where its step goes down from where it did not come down to:
         a step's blend takes off a step above its stance (its steady state: stance height less its rise), and
         carried over from the step before only so far, its foot flew on that path: stepping down off a 0.25 m
         box, 33 cm over the box top. The excess over the highest of the footprints left, stood on and landed on
         (times the carry-over) grows in over DESCENT_GROW of the swing after toe-off and is let go from
-        DESCENT_RELEASE of it to the landing."""
+        `release` of it to the landing."""
         stance = np.array([f.position[1] for f in batch.stances])
         rise = np.array([p.params.get("rise_m", 0.0) for p in batch.plans])  # a library without it walks level
         left = np.array([self.footsteps[f.index - 2].position[1] if f.index >= 2 else np.nan for f in batch.landings])
@@ -170,8 +172,8 @@ class FootLocking:
         k1, k3 = rows.k1[rows.sidx], rows.k3[rows.sidx]
         swing = np.maximum(k3 - k1, 1e-6)
         grow = smoothstep((rows.local - k1) / (DESCENT_GROW * swing))
-        release = 1.0 - smoothstep((rows.local - k1 - DESCENT_RELEASE * swing) / ((1.0 - DESCENT_RELEASE) * swing))
-        return excess[rows.sidx] * grow * release
+        let_go = 1.0 - smoothstep((rows.local - k1 - release * swing) / ((1.0 - release) * swing))
+        return excess[rows.sidx] * grow * let_go
 
     def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx) -> np.ndarray:
         """`offset` (F, 3) cut short where it would take the ankle (F, 3) beyond where the leg reaches fully from
@@ -213,11 +215,12 @@ class FootLocking:
 
     def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
-        level, there brought down where it flies too high (_descent_excess). Over a terrain it is not: coming down
-        the stairs' top step, the foot held low met the nosing late and the knee straightened at 600 deg/s."""
+        level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
+        sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
+        and the knee straightened at 600 deg/s (504 with none)."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
         if self.terrain is None:
-            lowered = self._descent_excess(batch, rows)
+            lowered = self._descent_excess(batch, rows, DESCENT_RELEASE)
             for foot in FEET:
                 swing_f = rows.swinging(foot)
                 # the clearance grows in after toe-off and is let go by the time the landing is half in (the
@@ -230,6 +233,7 @@ class FootLocking:
         # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
         # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
         none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
+        lowered = self._descent_excess(batch, rows, DESCENT_RELEASE_TERRAIN)
         for foot in FEET:
             swing_f = rows.swinging(foot)
             # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
@@ -238,6 +242,7 @@ class FootLocking:
             rolling = swing_f & (local <= k1) & ~none_behind
             advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, rolling, local,
                                          rows.k0[sidx], k1, rows.k3[sidx], landing_goal[foot], rows.segment)
+            advance[:, 1] -= np.where(swing_f, lowered, 0.0)  # (the lift then keeps it over the terrain)
             landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
             lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
                                     advance, rows, (local < k1) & ~none_behind, landed,

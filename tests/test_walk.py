@@ -821,23 +821,32 @@ def test_the_pelvis_speeds_up_or_slows_down_without_a_lurch_where_the_step_lengt
     assert steady[0] - 0.1 <= change.min() and change.max() <= steady[1] + 0.15, (steady, change.min(), change.max())
 
 
-def test_stepping_down_off_a_box_the_foot_does_not_fly_high(library):
+@pytest.mark.parametrize("over_terrain", [False, True])
+def test_stepping_down_off_a_box_the_foot_does_not_fly_high(library, over_terrain):
     # The step down's blend takes off a step above its stance (a steady descent), and the carry-over from the
-    # level step before covers only part of the swing: without a terrain the foot flew 33 cm over the box top.
+    # level step before covers only part of the swing: the foot flew 33 cm over the box top. Now 8 cm without a
+    # terrain, 17 cm over one (let go sooner there, for the stairs' nosings).
     from engine.feet import sole_points
 
     heights = [0.25] * 4 + [0.0] * 5
     steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, y, 0.6 * i],
               "yaw_deg": 0.0} for i, y in enumerate(heights)]
-    walk, legs = synthesize_walk(library, steps), library_legs(library)
+    terrain = None
+    if over_terrain:  # the box's edge 15 cm past the last footprint on it
+        zs = -0.6 + 0.02 * np.arange(300)
+        heights_m = np.where(zs < 1.95, 0.25, 0.0)[:, None] * np.ones((1, 51))
+        terrain = {"heightfield": {"origin": [-0.5, -0.6], "cell_m": 0.02, "heights": heights_m.tolist()}}
+    walk, legs = synthesize_walk(library, steps, terrain=terrain), library_legs(library)
     grot, gpos = walk.motion.global_transforms()
     down = next(s for s in walk.steps if s["footstep"] == 4)  # off the box, from its top
     leg, frames = legs[down["foot"]], np.arange(down["start_frame"], down["end_frame"] + 1)
     sole = gpos[frames, None, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
                                                        walk.motion.rotations[frames, leg.toe])
-    assert sole[..., 1].min(axis=1).max() - 0.25 <= 0.12
+    assert sole[..., 1].min(axis=1).max() - 0.25 <= (0.2 if over_terrain else 0.12)
     assert walk.motion.turn_speeds().max() < 600.0
     assert walk.metrics["footprint_vertical_max_m"] <= 0.01
+    if over_terrain:
+        assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
 
 
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
