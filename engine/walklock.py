@@ -275,7 +275,8 @@ class FootLocking:
     def _over_footprints(self, target: FootTarget, fk, rot, foot, flying, clear, batch, rows: BatchRows, down) -> np.ndarray:
         """Without a terrain: an ankle lift (F, 3) that keeps a foot leaving its footprint (`flying`: its step's
         swing foot) above the lowest of the footprints its step goes from, over and to (and of where it started:
-        the first frame of its segment, see BatchRows). The lock lets
+        the first frame of its segment, see BatchRows), and in flight above the one it left, then the one it
+        lands on, where higher. The lock lets
         go of it after toe-off, and the body coming down for the other leg's reach took it down too, into the
         ground; a first step up, carried over from its level twin, sank its rolling-off foot toward where the
         rising step's own take-off is. The floor holds through the
@@ -294,10 +295,17 @@ class FootLocking:
         pos[:, 1] -= down[both]
         lowest = pos[:, 1] + sole_points(leg, self.skeleton, r, rot[both, leg.toe])[..., 1].min(axis=-1)
         # the lowest of the footprints left, stood on and landed on, or where the foot started (the first step's
-        # comes from no footprint)
+        # comes from no footprint) ...
         levels = np.array([[self.footsteps[max(f.index - 2, 0)].position[1], s.position[1], f.position[1]]
                            for s, f in zip(batch.stances, batch.landings)])
-        floor = np.minimum(levels.min(axis=1)[rows.sidx[starts]], lowest[:len(starts)])[rows.segment[at]]
+        start_low = lowest[:len(starts)][rows.segment[at]]
+        floor = np.minimum(levels.min(axis=1)[rows.sidx[starts]][rows.segment[at]], start_low)
+        # and in flight the footprint left, then the one landed on (from 0.3 to 0.7 of the swing), where higher:
+        # a foot leaving a footprint 2 cm above the one it stood beside skimmed its level for 18 cm
+        sid = rows.sidx[at]
+        u = (rows.local[at] - rows.k1[sid]) / np.maximum(rows.k3[sid] - rows.k1[sid], 1e-6)
+        way = levels[sid, 0] + (levels[sid, 2] - levels[sid, 0]) * smoothstep((u - 0.3) / 0.4)
+        floor = np.maximum(floor, np.minimum(way, start_low))
         below = floor - lowest[len(starts):]
         required = np.zeros(len(flying))
         required[at] = np.maximum(below + SWING_CLEARANCE_M * clear[at], 0.0) * (clear[at] > 0.0)

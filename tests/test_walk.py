@@ -849,6 +849,15 @@ def test_stepping_down_off_a_box_the_foot_does_not_fly_high(library, over_terrai
         assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.002
 
 
+def test_without_a_terrain_a_foot_clears_the_footprint_it_left(library):
+    # Without a terrain the floor under a flying foot was the lowest of its step's footprints: leaving one 2 cm
+    # above the one it stood beside (a rough walk at 120 fps, its fifth footstep), the toe skimmed the level it
+    # left for 18 cm after toe-off, at most 1 mm over it.
+    steps, fps = rough_course(92)
+    balls, tips = rolloff_slides(synthesize_walk(library, steps, fps=fps), library_legs(library))
+    assert max(balls) <= 0.005 and max(tips) <= 0.01, (max(balls), max(tips))
+
+
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
     # In human walking the toe clears level ground by 1-2 cm in swing. It skimmed it at 2.5 mm for a tenth of a second just
     # after toe-off (the generator's swing kept the sole 1 cm over the ground only where no toe was).
