@@ -525,37 +525,47 @@ class WalkSynthesizer:
             own, toward = batch.index[rows.step[mine]], batch.toward[rows.step[mine]]
             if np.any(share[mine] > 0.0):  # (rows without a share are their own step's alone, as in any batch)
                 toward = np.where((toward >= 0) & (share[mine] > 0.0), toward, own)
-                raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine], toward, share[mine])
-                if self.foot_locking:  # (a free walk's stance foot goes where its root takes it)
-                    raw_root[mine] += self._root_carry(batch, rows, blends, mine, share[mine])
+                # with foot locking the root carries over on its own (a free walk's stance foot would go where its
+                # root takes it): its knots are sampled in the same call, from the same gathers
+                carried, knots = self._root_knots(batch, rows.step[mine]) if self.foot_locking else ([], None)
+                if len(carried):
+                    own, times = np.concatenate([own, knots[0]]), np.concatenate([rows.time[mine], knots[1]])
+                    toward, shares = np.concatenate([toward, knots[2]]), np.concatenate([share[mine], knots[3]])
+                else:
+                    times, shares = rows.time[mine], share[mine]
+                root, rot = blends.sample(own, times, toward, shares)
+                raw_root[mine], raw_rot[mine] = root[:len(mine)], rot[:len(mine)]
+                if len(carried):
+                    raw_root[mine] += self._root_carry(batch, rows, mine, share[mine], carried, root[len(mine):])
             else:
                 raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine])
         return raw_root, raw_rot
 
-    def _root_carry(self, batch, rows, blends, mine, share) -> np.ndarray:
+    def _root_knots(self, batch, step) -> tuple[np.ndarray, tuple | None]:
+        """The carried steps among `step` (each row's) and the rows to sample for their roots' own carry-over
+        (_root_carry): own step, time, toward step and share (0 and 1 in turn) at each knot: the step's start,
+        ROOT_RATE_S after it, and ROOT_CARRY_KNOTS times through the step."""
+        carried = np.unique(step[(batch.toward[step] >= 0) & (batch.carry[step] > 0.0)])
+        if not len(carried):
+            return carried, None
+        k0, span = batch.keys[carried, 0], np.maximum(batch.keys[carried, 2] - batch.keys[carried, 0], 1e-6)
+        offsets = np.concatenate([np.zeros((len(carried), 1)), np.full((len(carried), 1), ROOT_RATE_S),
+                                  np.linspace(0.0, 1.0, ROOT_CARRY_KNOTS)[None, :] * span[:, None]], axis=1)
+        m = offsets.shape[1]
+        return carried, (np.repeat(batch.index[carried], 2 * m), np.repeat((k0[:, None] + offsets).ravel(), 2),
+                         np.repeat(batch.toward[carried], 2 * m), np.tile([0.0, 1.0], len(carried) * m))
+
+    def _root_carry(self, batch, rows, mine, share, carried, knot_roots) -> np.ndarray:
         """What (R, 3) to add to the blended root at rows `mine` so that it carries over on its own: it leaves
         where the previous step's parameters have it, at their speed, and meets the step's own path, at its speed,
         at the step's end (a cubic Hermite on the difference), instead of by the pose's share (R,). A longer
         step's pelvis starts farther behind its stance foot and goes faster: pulled onto it within a third of a
-        second, it slowed from 0.94 to 0.57 m/s before it sped up to 1.43. With foot locking only: the legs
-        follow the root there, and a free walk's standing foot would go where the root takes it."""
+        second, it slowed from 0.94 to 0.57 m/s before it sped up to 1.43. `knot_roots`: the roots sampled at
+        the `carried` steps' knots (_root_knots)."""
         step = rows.step[mine]
-        carried = np.unique(step[(batch.toward[step] >= 0) & (batch.carry[step] > 0.0)])
         out = np.zeros((len(step), 3))
-        if not len(carried):
-            return out
-        k0, k3 = batch.keys[carried, 0], batch.keys[carried, 2]
-        span = np.maximum(k3 - k0, 1e-6)
-        # the two blends' roots apart: at the start and just after it (its rate), and along the step
-        at_start = np.stack([np.zeros(len(carried)), np.full(len(carried), ROOT_RATE_S)], axis=1)
-        along = np.linspace(0.0, 1.0, ROOT_CARRY_KNOTS)[None, :] * span[:, None]
-        offsets = np.concatenate([at_start, along], axis=1)  # (C, 2 + K) seconds from K0
-        times = (k0[:, None] + offsets).ravel()
-        m = offsets.shape[1]
-        own = np.repeat(batch.index[carried], m)
-        theirs, _ = blends.sample(own, times, np.repeat(batch.toward[carried], m), np.ones(len(times)))
-        ours, _ = blends.sample(own, times)
-        apart = (theirs - ours).reshape(len(carried), m, 3)
+        k0, span = batch.keys[carried, 0], np.maximum(batch.keys[carried, 2] - batch.keys[carried, 0], 1e-6)
+        apart = (knot_roots[1::2] - knot_roots[::2]).reshape(len(carried), -1, 3)  # the two blends' roots apart
         gap, rate, track = apart[:, 0], (apart[:, 1] - apart[:, 0]) / ROOT_RATE_S, apart[:, 2:]
         at = np.searchsorted(carried, step)
         has = (at < len(carried)) & (carried[np.minimum(at, len(carried) - 1)] == step)
