@@ -6,12 +6,15 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 # a heel strike and about the ball as the heel rises) using the blend's foot rotations; on a slope
 # (Footstep.slope, from the terrain under the sole) the standing and landing foot are tilted onto the
 # plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
-# stood, never below that footprint's plane; the landing foot is moved onto its footprint's position and
-# yaw. Weights and offsets fade; standing, landing and rolling-off legs are kept within reach by lowering
-# the root smoothly (a landing leg reaching no further than the blend's; by MAX_DROP_OF_LEG at most, beyond
-# which the leg straightens softly and falls short); swing legs reach softly, and swing feet are lifted over
-# the terrain (near a step's edge a foot rises before it moves on, and comes over it before it drops; the
-# depth a foot stands in on its own footprint is left to it), or without one kept above the footprints' level.
+# stood, never below that footprint's plane, turning about its toe joint, then its toe tip, which stay put
+# (within the leg's reach); the landing foot is moved onto its footprint's position and yaw. Weights and
+# offsets fade; standing, landing and rolling-off legs are kept within reach by lowering the root smoothly (a
+# landing leg reaching no further than the blend's; by MAX_DROP_OF_LEG at most, beyond which the leg
+# straightens softly and falls short); swing legs reach softly, and swing feet are lifted over the terrain
+# (near a step's edge a foot rises before it moves on, and comes over it before it drops; toes standing in the
+# riser ahead draw back out of it as the heel rises; the depth a foot stands in on its own footprint is left to
+# it), or without one kept above the footprints' level; either way a foot stepping down from where it did not
+# come up to is brought down from the path its blend takes off a step above.
 # engine.walk prepares what this starts from: each foot as blended and placed, the landings' corrections and the
 # lock weights.
 
