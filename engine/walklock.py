@@ -201,10 +201,11 @@ class FootLocking:
         bounds, sidx, frames = rows.bounds, rows.sidx, rows.frames
         S = len(batch.plans)
         half = max(int(round(0.08 * self.fps)), 1)
-        # What a step's smoothing sees coming (it looks ahead) grows in from its first frame: the step before,
-        # already out, could not see it; what is needed at once is met at once.
-        ahead = smooth_lift_segments(need, rows.segments, half) * smoothstep((frames - batch.firsts[sidx]) / half)
-        smooth = np.maximum(ahead, np.maximum(need, 0.0))
+        # What a step's smoothing sees coming (it looks ahead; at least the need) grows in from its first frame
+        # over what is needed at once: the step before, already out, could not see it. (Grown in as the larger of
+        # the two, the body dropped 7 mm in a frame where they crossed, onto a straight knee: 1,034 deg/s.)
+        need = np.maximum(need, 0.0)
+        smooth = need + smoothstep((frames - batch.firsts[sidx]) / half) * (smooth_lift_segments(need, rows.segments, half) - need)
         # The drop carried into each step: the previous step's last frame (a recurrence over steps).
         carry = np.empty(S)
         carry_in = drop_before

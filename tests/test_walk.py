@@ -858,6 +858,17 @@ def test_without_a_terrain_a_foot_clears_the_footprint_it_left(library):
     assert max(balls) <= 0.005 and max(tips) <= 0.01, (max(balls), max(tips))
 
 
+def test_the_body_comes_down_without_a_jolt_where_a_step_begins(library):
+    # Walking backwards (every step clamped to a 0.3 m forward one) the standing leg needs the body far down.
+    # What a step's smoothing sees coming grew in as the larger of it and the need: where they crossed the body
+    # dropped 7 mm in a frame onto the straight knee, which turned at 1,034 deg/s.
+    xz = [(0.1 if i % 2 == 0 else -0.1, -0.3 * i) for i in range(8)]
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [x, 0.0, z], "yaw_deg": 0.0} for i, (x, z) in enumerate(xz)]
+    walk = synthesize_walk(library, steps)
+    assert walk.motion.turn_speeds().max() < 950.0
+    assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["footprint_vertical_max_m"] <= 0.01
+
+
 def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
     # In human walking the toe clears level ground by 1-2 cm in swing. It skimmed it at 2.5 mm for a tenth of a second just
     # after toe-off (the generator's swing kept the sole 1 cm over the ground only where no toe was).
