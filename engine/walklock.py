@@ -46,7 +46,7 @@ CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the flo
 # terrain the third) to the landing (FootLocking._descent_excess)
 DESCENT_GROW, DESCENT_RELEASE, DESCENT_RELEASE_TERRAIN = 0.3, 0.55, 0.3
 PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
-TOE_OFF_HOLD_M = 0.006  # ... and while it lifts: its pivot is let go as its toe tip rises this far after toe-off
+TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.006, 0.1  # ... and as it lifts: let go as its tip rises this far, or this long after toe-off
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
@@ -128,9 +128,9 @@ class FootLocking:
         """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still until toe-off: its toe joint
         (the foot turns about it as the heel rises), from where it was at its step's start (start_pos, start_rot:
         (S, ...)), then its toe tip as the ball rises above it (toe_rot (n, 4): the toe's local rotation), and
-        after toe-off until the tip has risen TOE_OFF_HOLD_M; held from then while the lock lets go. The blend's
-        own roll-off slides the foot: on a turn, as the foot yaws, the toe tip by 21 mm on the curve (median of
-        the steps)."""
+        after toe-off until the tip has risen (TOE_OFF_HOLD_M, TOE_OFF_HOLD_S); held from then while the lock
+        lets go. The blend's own roll-off slides the foot: on a turn, as the foot yaws, the toe tip by 21 mm on
+        the curve (median of the steps)."""
         leg = self.legs[foot]
         rolling = rows.swinging(foot) & (rows.local <= rows.k1[rows.sidx])
         if not np.any(rolling):
@@ -146,17 +146,21 @@ class FootLocking:
         # a step's first frame moves from where its foot stood at the step's start
         first = rows.bounds[:-1][(rows.bounds[:-1] < rows.bounds[1:]) & rolling[np.minimum(rows.bounds[:-1], rows.n - 1)]]
         step[first] = joint[first] - (start_pos + rotate_fixed(start_rot, self.skeleton.offsets[leg.toe]))[rows.sidx[first]]
-        held = rolling.astype(float)
+        holding = rolling.astype(float)
         if leg.toe_tip is not None:
             # after toe-off, while its tip is still within TOE_OFF_HOLD_M of its height at toe-off (the last
-            # frame rolling off), less and less: the foot rises before it moves on (it skimmed the ground for
-            # a frame, 19 mm, on winding walks)
+            # frame rolling off) and for at most TOE_OFF_HOLD_S, less and less, and once let go for good (a foot
+            # stepping down goes below it):
+            # the foot rises before it moves on (it skimmed the ground for a frame, 19 mm, on winding walks)
             last = np.full(len(rows.bounds) - 1, -1)
             np.maximum.at(last, rows.sidx[rolling], np.flatnonzero(rolling))
             off = rows.swinging(foot) & ~rolling & (last[rows.sidx] >= 0)
             rise = tip[:, 1] - tip[np.maximum(last, 0), 1][rows.sidx]
-            held = np.where(off, 1.0 - smoothstep(rise / TOE_OFF_HOLD_M), held)
-        step *= held[:, None]
+            since = rows.local - rows.k1[rows.sidx]
+            lifting = (1.0 - smoothstep(rise / TOE_OFF_HOLD_M)) * (1.0 - smoothstep(since / TOE_OFF_HOLD_S))
+            holding = np.where(off, lifting, holding)
+            holding = np.minimum.accumulate(holding - 2.0 * rows.sidx) + 2.0 * rows.sidx  # (each step's own)
+        step *= holding[:, None]
         step[:, 1] = 0.0
         moved = np.cumsum(step, axis=0)
         before = np.concatenate([np.zeros((1, 3)), moved])[rows.bounds[:-1]]  # what earlier steps moved
@@ -168,7 +172,8 @@ class FootLocking:
         climb = np.array([f.position[1] - self.footsteps[f.index - 2].position[1] if f.index >= 2 else 0.0
                           for f in batch.landings])[rows.sidx]
         length = np.linalg.norm(pin, axis=-1)
-        capped = PIN_FULL_M + (PIN_MOST_M - PIN_FULL_M) * np.tanh(np.maximum(length - PIN_FULL_M, 0.0) / (PIN_MOST_M - PIN_FULL_M))
+        most = PIN_MOST_M - PIN_FULL_M
+        capped = PIN_FULL_M + most * np.tanh(np.maximum(length - PIN_FULL_M, 0.0) / most)
         held = length + smoothstep((climb - PIN_CLIMB_M) / PIN_CLIMB_M) * (np.minimum(capped, length) - length)
         return pin * (held / np.maximum(length, 1e-12))[:, None]
 
@@ -217,7 +222,8 @@ class FootLocking:
         # over what is needed at once: the step before, already out, could not see it. (Grown in as the larger of
         # the two, the body dropped 7 mm in a frame where they crossed, onto a straight knee: 1,034 deg/s.)
         need = np.maximum(need, 0.0)
-        smooth = need + smoothstep((frames - batch.firsts[sidx]) / half) * (smooth_lift_segments(need, rows.segments, half) - need)
+        grown = smoothstep((frames - batch.firsts[sidx]) / half)
+        smooth = need + grown * (smooth_lift_segments(need, rows.segments, half) - need)
         # The drop carried into each step: the previous step's last frame (a recurrence over steps).
         carry = np.empty(S)
         carry_in = drop_before
