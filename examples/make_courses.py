@@ -135,7 +135,23 @@ def stones() -> dict:
     return {"footsteps": prints, "fps": 60, "terrain": terrain}
 
 
-COURSES = {"straight": straight, "curve": curve, "zigzag": zigzag, "stairs": stairs, "slope": slope, "stones": stones}
+def platform() -> dict:
+    """Level, a step up onto a 0.25 m platform, along it, a step down off it, level again (no stairs): the foot
+    leaves the platform from where it stood level, not from a stair above."""
+    height_m, z_on, z_off = 0.25, 1.9 + 0.3, 1.9 + 0.3 + 2.4  # the platform's edges
+
+    def height(z):
+        z = np.asarray(z, dtype=float)
+        return np.where((z >= z_on) & (z < z_off), height_m, 0.0)
+
+    zs = np.array([0.0, 0.65, 1.3, 1.9, 2.5, 3.1, 3.7, 4.3, 4.9, 5.5, 6.1, 6.7, 7.3])
+    centre = np.stack([np.zeros_like(zs), zs], axis=-1)
+    terrain = along_z_heightfield(-1.0, float(zs[-1] + 1.0), 0.02, height)
+    return {"footsteps": footprints(centre, np.zeros(len(zs))), "fps": 60, "terrain": terrain}
+
+
+COURSES = {"straight": straight, "curve": curve, "zigzag": zigzag, "stairs": stairs, "slope": slope, "stones": stones,
+           "platform": platform}
 
 
 def main() -> None:
