@@ -548,7 +548,7 @@ class WalkSynthesizer:
         carried = np.unique(step[(batch.toward[step] >= 0) & (batch.carry[step] > 0.0)])
         if not len(carried):
             return carried, None
-        k0, span = batch.keys[carried, 0], np.maximum(batch.keys[carried, 2] - batch.keys[carried, 0], 1e-6)
+        k0, span = _start_and_length(batch, carried)
         offsets = np.concatenate([np.zeros((len(carried), 1)), np.full((len(carried), 1), ROOT_RATE_S),
                                   np.linspace(0.0, 1.0, ROOT_CARRY_KNOTS)[None, :] * span[:, None]], axis=1)
         m = offsets.shape[1]
@@ -564,7 +564,7 @@ class WalkSynthesizer:
         the `carried` steps' knots (_root_knots)."""
         step = rows.step[mine]
         out = np.zeros((len(step), 3))
-        k0, span = batch.keys[carried, 0], np.maximum(batch.keys[carried, 2] - batch.keys[carried, 0], 1e-6)
+        k0, span = _start_and_length(batch, carried)
         apart = (knot_roots[1::2] - knot_roots[::2]).reshape(len(carried), -1, 3)  # the two blends' roots apart
         gap, rate, track = apart[:, 0], (apart[:, 1] - apart[:, 0]) / ROOT_RATE_S, apart[:, 2:]
         at = np.searchsorted(carried, step)
@@ -713,6 +713,11 @@ class WalkSynthesizer:
     def _measure(self) -> dict:
         return walk_metrics(self.motion(), self.footsteps, self.steps, self.legs, self._frame_info,
                             foot_locking=self.foot_locking, terrain=self.terrain)
+
+
+def _start_and_length(batch: StepBatch, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The `steps`' K0 and their length K_last - K0 (at least 1 µs) on their own clocks."""
+    return batch.keys[steps, 0], np.maximum(batch.keys[steps, 2] - batch.keys[steps, 0], 1e-6)
 
 
 @dataclass
