@@ -713,8 +713,6 @@ def test_the_sole_clears_the_ground_in_mid_swing(course_walks, library, name):
     # after toe-off, which is at about 0.2) to 0.7.
     from engine.feet import sole_points
     from engine.terrain import Terrain
-    from engine.walklock import SWING_CLEARANCE_M
-
     walk, legs = course_walks[name, True], library_legs(library)
     spec = load_course(name).get("terrain")
     level = walk.footsteps[0]["position"][1]
@@ -730,7 +728,7 @@ def test_the_sole_clears_the_ground_in_mid_swing(course_walks, library, name):
         pts = gpos[frames, None, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
                                                           walk.motion.rotations[frames, leg.toe])
         lowest = min(lowest, float((pts[..., 1] - ground(pts)).min()))
-    assert lowest >= SWING_CLEARANCE_M - 0.0005, f"{name}: the sole {lowest * 1000:.1f} mm over the ground in mid-swing"
+    assert lowest >= 0.0115, f"{name}: the sole {lowest * 1000:.1f} mm over the ground in mid-swing"
 
 
 @pytest.mark.parametrize("kind", ["one 1.2 m step", "backwards"])
