@@ -413,9 +413,9 @@ class GenericGrid:
             samples = np.take(self.poses, indices[rows], axis=0)
             if t < 0 or t == s:
                 varying[rows] = np.matmul(w32[s], samples)
-            else:  # both sums from the one gather
-                both = np.matmul(np.stack([w32[s], w32[t] - w32[s]]), samples)  # (R, 2, V)
-                varying[rows] = both[:, 0] + share[rows, None].astype(self.poses.dtype) * both[:, 1]
+            else:  # each row's own mix of the two steps' weights: one weighted sum a row
+                mixed = (w[s] + share[rows, None] * (w[t] - w[s])).astype(self.poses.dtype)
+                varying[rows] = np.matmul(mixed[:, None, :], samples)[:, 0]
         sums = w.sum(axis=1)
         total = sums[step] if toward is None else sums[step] + share * (sums[toward] - sums[step])
         return varying, quat.scaled(np.take(self.common, indices, axis=0), total)
