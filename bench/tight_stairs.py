@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "tests"))
 
-TREADS = (0.28, 0.32, 0.36, 0.40)
+TREADS = (0.20, 0.24, 0.28, 0.32, 0.36, 0.40)
 RISERS = (0.15, 0.17, 0.20, 0.22)
 
 

@@ -40,7 +40,10 @@ SWING_CLEARANCE_M = 0.012
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
-BACK_OUT_M = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08)  # how far a foot may draw its toes back out of a riser
+BACK_OUT_M = tuple(0.01 * k for k in range(13))  # how far a foot may draw its toes back out of a riser
+# ... leaving them at most this much deeper in it than the best would: the swing lift takes a few centimetres out
+# more smoothly than the last centimetres of drawing back (tight stairs' climbs: median 612 -> 578 deg/s)
+BACK_OUT_SLACK_M = 0.05
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
 # Shares of the swing: a foot flying too high comes down over the first, and is let go from the second (over a
 # terrain the third) to the landing (FootLocking._descent_excess)
@@ -378,9 +381,9 @@ class FootLocking:
         by the least of APPROACH_SHARES that clears the terrain (failing all, the one that goes least deep),
         chosen per end and segment (`segment` (F,): each frame's, see BatchRows). The foot rises before it moves on,
         and comes over the edge before it drops. A foot whose toes stood in the riser ahead (a footprint in the
-        middle of a short tread) draws back out of it by the least of BACK_OUT_M that clears it, as its heel
-        rises (`rolling` (F,): from K0 to toe-off), then goes on as from there: lifted out of it at toe-off, the
-        foot rose a riser's height in four frames and the knee snapped at 900-1,100 deg/s."""
+        middle of a short tread) draws back out of it (_back_out) as its heel rises (`rolling` (F,): from K0 to
+        toe-off), then goes on as from there: lifted out of it at toe-off, the foot rose a riser's height in four
+        frames and the knee snapped at 900-1,100 deg/s."""
         out = np.zeros((len(local), 3))
         leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
         arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
@@ -417,14 +420,15 @@ class FootLocking:
 
     def _back_out(self, leg: Leg, ankle, sole, rotation) -> np.ndarray:
         """How far back (S, 3) feet at toe-off (ankles (S, 3), sole points (S, P, 3) from them, rotations (S, 4))
-        draw back, along their heading, to take their toes out of a riser: the least of BACK_OUT_M that clears
-        the terrain within a millimetre (failing all, the one that goes least deep)."""
+        draw back, along their heading, to take their toes out of a riser: the least of BACK_OUT_M that leaves
+        them at most BACK_OUT_SLACK_M deeper in the terrain than the one that goes least deep. On 0.20-0.24 m
+        treads the toes reach 10-11 cm into the next riser."""
         heading = rotate_fixed(rotation, self.skeleton.offsets[leg.toe]) * [1.0, 0.0, 1.0]
         heading /= np.maximum(np.linalg.norm(heading, axis=-1, keepdims=True), 1e-12)
         back = -np.asarray(BACK_OUT_M)[:, None, None] * heading  # (B, S, 3)
         pts = (ankle + back)[:, :, None, :] + sole
         depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (B, S)
-        good = depth <= np.maximum(depth.min(axis=0), 0.0) + 0.001
+        good = depth <= np.maximum(depth.min(axis=0), 0.0) + BACK_OUT_SLACK_M
         return back[np.argmax(good, axis=0), np.arange(len(ankle))]
 
     @staticmethod

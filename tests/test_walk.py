@@ -540,12 +540,14 @@ def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to
 
 @pytest.mark.parametrize("tread, riser, count, down", [(0.30, 0.17, 2, False), (0.314, 0.149, 4, False),
                                                        (0.32, 0.25, 2, False), (0.28, 0.22, 4, False),
-                                                       (0.30, 0.17, 3, True)])
+                                                       (0.30, 0.17, 3, True), (0.24, 0.17, 4, False),
+                                                       (0.20, 0.17, 4, False), (0.24, 0.12, 4, False)])
 def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, tread, riser, count, down):
     # Footprints in the middle of 0.30 m treads put the toe tip in the next riser while the foot stands. Lifting
     # the foot out of it as the heel came up (or as it came down onto such a footprint) snapped the knee in a
     # frame: 1,700-3,000 deg/s. Lifted out of it at toe-off, a riser's height in four frames, 870-1,090 deg/s
-    # climbing; the foot now draws its toes back out of the riser as its heel rises.
+    # climbing; the foot now draws its toes back out of the riser as its heel rises. On 0.20-0.24 m treads
+    # 8 cm of that was not enough: the foot was still lifted 12-17 cm as it rolled off, at 820-970 deg/s.
     steps, terrain = stairs_course(tread, riser, count, down)
     locked = synthesize_walk(library, steps, terrain=terrain)
     assert locked.motion.turn_speeds().max() < 750.0
