@@ -235,6 +235,24 @@ def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:
     return convolve1d(peak, _hann_kernel(h), mode="nearest")
 
 
+def rise_limited_segments(required: np.ndarray, bounds: np.ndarray, rise_per_frame: float) -> np.ndarray:
+    """The least lift (F,) that is at least `required` (F,) and rises by at most `rise_per_frame` a frame within
+    each segment required[bounds[k]:bounds[k+1]]: it starts rising early enough for what comes, and falls as
+    the requirement does. lift(t) = max over s >= t in t's segment of required(s) - rise·(s - t)."""
+    r = np.asarray(required, dtype=float)
+    lengths = np.diff(bounds)
+    if not len(r) or not len(lengths):
+        return r.copy()
+    # one row per segment (padded after its end): a running maximum from each row's end
+    column = np.arange(int(lengths.max()))
+    inside = column[None, :] < lengths[:, None]
+    ramp = rise_per_frame * column
+    rows = np.full(inside.shape, -np.inf)
+    rows[inside] = r
+    ahead = np.maximum.accumulate((rows - ramp)[:, ::-1], axis=1)[:, ::-1] + ramp
+    return np.maximum(ahead[inside], r)
+
+
 def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int) -> np.ndarray:
     """`smooth_lift` of each segment required[bounds[k]:bounds[k+1]] on its own, all at once (F,)."""
     r = np.maximum(np.asarray(required, dtype=float), 0.0)

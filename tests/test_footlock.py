@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from engine import quat
-from engine.footlock import FootTarget, foot_points, lock_legs, make_legs, smooth_lift
+from engine.footlock import FootTarget, foot_points, lock_legs, make_legs, rise_limited_segments, smooth_lift
 from engine.kinematics import forward_kinematics
 from engine.skeleton import Skeleton
 
@@ -137,3 +137,19 @@ def test_smooth_lift_never_drops_below_the_requirement(h):
     assert np.all(lift >= np.maximum(req - 0.01, 0) - 1e-12)
     if h >= 4:
         assert np.max(np.abs(np.diff(lift, 2))) < np.max(np.abs(np.diff(np.maximum(req - 0.01, 0), 2)))
+
+
+def test_a_rise_limited_lift_starts_early_enough_and_stays_within_its_segment():
+    rng = np.random.default_rng(5)
+    required = np.where(rng.random(60) < 0.2, rng.random(60) * 0.3, 0.0)
+    bounds = np.array([0, 17, 18, 40, 60])
+    rise = 0.02
+    lift = rise_limited_segments(required, bounds, rise)
+    assert np.all(lift >= required - 1e-12)
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        part, need = lift[a:b], required[a:b]
+        assert np.all(np.diff(part) <= rise + 1e-12)  # never rises faster than allowed
+        # the least such lift: each frame is what some later frame of its own segment needs, less the rise to it
+        later = np.array([max(need[i:] - rise * np.arange(b - a - i)) for i in range(b - a)])
+        np.testing.assert_allclose(part, later, atol=1e-12)
+    assert lift[17] == required[17]  # a segment of one frame takes nothing from the next

@@ -560,6 +560,20 @@ def test_stairs_whose_treads_hold_the_foot_only_just_give_no_knee_snap(library, 
     assert locked.metrics["footprint_horizontal_max_m"] <= 0.01 and locked.metrics["unreachable"] == []
 
 
+@pytest.mark.parametrize("params", [(0.32, 0.29, 0.24, -29.0), (0.30, 0.25, 0.25, -30.0), (0.35, 0.30, 0.30, -40.0)])
+def test_a_foot_leaving_a_steep_turning_climb_rises_without_a_knee_snap(params):
+    # Steps rising 0.24-0.30 m over 0.30-0.35 m while turning in (the generator's own steps, so no interpolation
+    # error), planted on their footprints' levels: the landing's level reaches close to where the swing foot
+    # takes off. Lifted only as the terrain came under it, the foot rose up to 24 cm in four frames after toe-off
+    # and the knee turned at 830-1,000 deg/s; the lift now rises ahead of the need, at most 1 m/s.
+    from engine.steps import planted_step
+    from walk_support import ProceduralSteps
+
+    names = ("forward_m", "lateral_m", "rise_m", "turn_deg")
+    motion, _, _ = planted_step(ProceduralSteps(60.0), dict(zip(names, params)), "left", 60.0)
+    assert motion.turn_speeds().max() < 700.0
+
+
 @pytest.mark.parametrize("riser, behind", [(0.17, 0.07), (0.20, 0.07), (0.17, 0.16), (0.20, 0.12)])
 def test_going_down_stairs_the_heel_clears_the_nosing_it_steps_past(library, riser, behind):
     # A footprint `behind` m past the nosing it steps down from: the back of the heel is 5 cm behind the ankle,
