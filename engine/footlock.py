@@ -236,9 +236,10 @@ def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:
 
 
 def rise_limited_segments(required: np.ndarray, bounds: np.ndarray, rise_per_frame: float) -> np.ndarray:
-    """The least lift (F,) that is at least `required` (F,) and rises by at most `rise_per_frame` a frame within
-    each segment required[bounds[k]:bounds[k+1]]: it starts rising early enough for what comes, and falls as
-    the requirement does. lift(t) = max over s >= t in t's segment of required(s) - rise·(s - t)."""
+    """A lift (F,) at least `required` (F,) that rises ahead of it by at most `rise_per_frame` a frame, from
+    nothing at the first frame of each segment required[bounds[k]:bounds[k+1]]: it starts rising early enough
+    for what comes, where it can. lift(t) = max(required(t), min(rise·(t - start), max over s >= t in t's
+    segment of required(s) - rise·(s - t)))."""
     r = np.asarray(required, dtype=float)
     lengths = np.diff(bounds)
     if not len(r) or not len(lengths):
@@ -250,7 +251,7 @@ def rise_limited_segments(required: np.ndarray, bounds: np.ndarray, rise_per_fra
     rows = np.full(inside.shape, -np.inf)
     rows[inside] = r
     ahead = np.maximum.accumulate((rows - ramp)[:, ::-1], axis=1)[:, ::-1] + ramp
-    return np.maximum(ahead[inside], r)
+    return np.maximum(np.minimum(ahead, ramp)[inside], r)
 
 
 def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int) -> np.ndarray:

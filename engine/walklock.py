@@ -37,9 +37,10 @@ if TYPE_CHECKING:  # the walk's batch views, made by engine.walk
 # A swing foot's contact points keep this far over the terrain, or without one over the floor in flight: people
 # clear the ground by 1-2 cm at the toe (at 5 mm the curve's toes looked to scuff it)
 SWING_CLEARANCE_M = 0.012
-# Over a terrain a swing foot is lifted ahead of the need, rising at most this fast (m/s) on top of its blend: lifted
-# just as needed, a foot leaving a steep turning climb rose 24 cm in four frames and the knee turned at 870 deg/s
-LIFT_RISE_M_S = 1.0
+# Over a terrain a swing foot's lift comes ahead of the need, rising at most this fast (m/s), from nothing where its
+# step begins: lifted just as needed, a foot leaving a steep turning climb rose 24 cm in four frames and the knee
+# turned at 830-990 deg/s (now 380; at 1 m/s 560-690, at 0.3 m/s 480-860)
+LIFT_RISE_M_S = 0.5
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
@@ -459,10 +460,9 @@ class FootLocking:
         landed_in = np.maximum(self._terrain_depth(leg, *landed, np.zeros(len(need))), 0.0)
         need = need - rolling_off * standing_in - landing * landed_in
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
-        ahead = rise_limited_segments(required, rows.segments, LIFT_RISE_M_S / self.fps)
-        required = np.where(free > 1e-3, ahead, 0.0)  # from where the lift is allowed
         half = max(int(round(0.04 * self.fps)), 1)
-        return smooth_lift_segments(required, rows.segments, half) * smoothstep(free / 0.15)
+        lift = smooth_lift_segments(required, rows.segments, half) * smoothstep(free / 0.15)
+        return np.where(free > 1e-3, rise_limited_segments(lift, rows.segments, LIFT_RISE_M_S / self.fps), 0.0)
 
     def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
         """How far (F,) the foot's lowest contact point (sole_points) is below the terrain plus `clear` (F,) of

@@ -148,8 +148,9 @@ def test_a_rise_limited_lift_starts_early_enough_and_stays_within_its_segment():
     assert np.all(lift >= required - 1e-12)
     for a, b in zip(bounds[:-1], bounds[1:]):
         part, need = lift[a:b], required[a:b]
-        assert np.all(np.diff(part) <= rise + 1e-12)  # never rises faster than allowed
-        # the least such lift: each frame is what some later frame of its own segment needs, less the rise to it
+        # each frame: what some later frame of its own segment needs, less the rise to it, but no more than the
+        # rise from nothing at the segment's first frame, unless the frame itself needs more
         later = np.array([max(need[i:] - rise * np.arange(b - a - i)) for i in range(b - a)])
-        np.testing.assert_allclose(part, later, atol=1e-12)
+        np.testing.assert_allclose(part, np.maximum(np.minimum(later, rise * np.arange(b - a)), need), atol=1e-12)
+        assert np.all(np.diff(part)[part[1:] > need[1:]] <= rise + 1e-12)  # where it leads, it rises at the rate
     assert lift[17] == required[17]  # a segment of one frame takes nothing from the next

@@ -565,13 +565,13 @@ def test_a_foot_leaving_a_steep_turning_climb_rises_without_a_knee_snap(params):
     # Steps rising 0.24-0.30 m over 0.30-0.35 m while turning in (the generator's own steps, so no interpolation
     # error), planted on their footprints' levels: the landing's level reaches close to where the swing foot
     # takes off. Lifted only as the terrain came under it, the foot rose up to 24 cm in four frames after toe-off
-    # and the knee turned at 830-1,000 deg/s; the lift now rises ahead of the need, at most 1 m/s.
+    # and the knee turned at 830-1,000 deg/s; the lift now rises ahead of the need, at most 0.5 m/s (380 deg/s).
     from engine.steps import planted_step
     from walk_support import ProceduralSteps
 
     names = ("forward_m", "lateral_m", "rise_m", "turn_deg")
     motion, _, _ = planted_step(ProceduralSteps(60.0), dict(zip(names, params)), "left", 60.0)
-    assert motion.turn_speeds().max() < 700.0
+    assert motion.turn_speeds().max() < 500.0
 
 
 @pytest.mark.parametrize("riser, behind", [(0.17, 0.07), (0.20, 0.07), (0.17, 0.16), (0.20, 0.12)])
