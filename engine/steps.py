@@ -9,7 +9,7 @@ import numpy as np
 
 from . import quat
 from .footlock import foot_points
-from .gait import STEP_PARAMETERS, measure_step, other_foot
+from .gait import STEP_PARAMETERS, measure_step, other_foot, step_footprints
 from .motion import Motion
 from .terrain import Terrain
 from .feet import library_legs, sole_points
@@ -23,33 +23,6 @@ STEP_CLEARANCE_M = 0.03  # at its highest, the swing foot's lowest point is this
 CLEARANCE_MARGIN_M = 0.006  # ... plus this (the walk keeps feet SWING_CLEARANCE_M above its terrain)
 RIDGE_PASSES = 2  # at most this many walks over a ridge (the second with the ridge raised by the shortfall)
 RIDGE_RADIUS_M = 0.04  # the virtual ridge that enforces it: a disc around the blend's highest swing point
-
-
-def _yaw_rotate(yaw, v):
-    """Vector(s) v (..., 3) turned by yaw about +Y (CCW seen from above; +Z -> +X for yaw = 90°)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    v = np.asarray(v, dtype=float)
-    return np.stack([c * v[..., 0] + s * v[..., 2], v[..., 1], -s * v[..., 0] + c * v[..., 2]], axis=-1)
-
-
-def step_offset(params: Mapping[str, float], foot: str) -> tuple[np.ndarray, float]:
-    """Landing footprint (position (3,), yaw radians) in the stance footprint's frame for swing `foot`:
-    the inverse of engine.gait.step_parameters (lateral and turn outward-positive)."""
-    out = 1.0 if foot == "left" else -1.0
-    other_foot(foot)  # validates the name
-    p = {name: float(params.get(name, 0.0)) for name in STEP_PARAMETERS}
-    return np.array([out * p["lateral_m"], p["rise_m"], p["forward_m"]]), out * np.radians(p["turn_deg"])
-
-
-def step_footprints(params: Mapping[str, float], foot: str) -> list[tuple[np.ndarray, float]]:
-    """Footprints i-2, i-1, i (position (3,), yaw) of the steady-state walk around one step, in the stance
-    frame: i-1 at the origin facing +Z, i at `params` for the swing `foot`, i-2 where the mirrored step
-    (same parameters, other foot) from it lands on i-1 — as engine.procedural's virtual walk."""
-    landing = step_offset(params, foot)
-    mirrored_pos, mirrored_yaw = step_offset(params, other_foot(foot))
-    behind_yaw = -mirrored_yaw
-    behind = -_yaw_rotate(behind_yaw, mirrored_pos)
-    return [(behind, behind_yaw), (np.zeros(3), 0.0), landing]
 
 
 def footprint_terrain(prints, ridge=None, foot_centre_m: float = 0.0, cell_m: float = TERRAIN_CELL_M,

@@ -468,6 +468,10 @@ class WalkSynthesizer:
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[rows.step]
         origin = np.array([f.position for f in batch.stances])[rows.step]
         root, rot = placed_steps(origin, yaw_q, raw_root, raw_rot)
+        if self.foot_locking:  # a clamped step's body goes on toward its footprints (before its joins are smoothed)
+            left, landed = self._locking.clamp_offsets(batch)
+            if np.any(left) or np.any(landed):
+                root = root + self._locking.body_shift(rows, left, landed, rows.step, rows.time)
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
         window = np.maximum(np.minimum(self.blend_window_s, rows.k3 - rows.k0), 1e-6)
         fade_in = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / window[sidx])

@@ -14,7 +14,8 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 # (near a step's edge a foot rises before it moves on, and comes over it before it drops; toes standing in the
 # riser ahead draw back out of it as the heel rises; the depth a foot stands in on its own footprint is left to
 # it), or without one kept above the footprints' level; either way a foot stepping down from where it did not
-# come up to is brought down from the path its blend takes off a step above.
+# come up to is brought down from the path its blend takes off a step above. A step whose length the library
+# clamped (a sidestep, a step back) has its body and swing foot carried on toward its footprints.
 # engine.walk prepares what this starts from: each foot as blended and placed, the landings' corrections and the
 # lock weights.
 
@@ -29,7 +30,7 @@ from .easing import smoothstep
 from .feet import sole_points
 from .footlock import FootTarget, Leg, legs_transforms, lock_legs, rise_limited_segments, smooth_lift_segments
 from .kinematics import rotate_fixed
-from .gait import FEET
+from .gait import FEET, step_footprints
 
 if TYPE_CHECKING:  # the walk's batch views, made by engine.walk
     from .walk import BatchRows, JoinState, StepBatch
@@ -48,6 +49,7 @@ BACK_OUT_M = tuple(0.01 * k for k in range(13))  # how far a foot may draw its t
 # ... leaving them at most this much deeper in it than the best would: the swing lift takes a few centimetres out
 # more smoothly than the last centimetres of drawing back (tight stairs' climbs: median 612 -> 578 deg/s)
 BACK_OUT_SLACK_M = 0.05
+CLAMP_RETARGET_M = 0.05  # a clamped step is retargeted onto its footprints in full from this far off (FootLocking.clamp_offsets)
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
 # Shares of the swing: a foot flying too high comes down over the first, and is let go from the second (over a
 # terrain the third) to the landing (FootLocking._descent_excess)
@@ -65,14 +67,17 @@ class FootLocking:
 
     def __init__(self, skeleton, legs: dict[str, Leg], fps: float, terrain, footsteps: list):
         self.skeleton, self.legs, self.fps, self.terrain, self.footsteps = skeleton, legs, float(fps), terrain, footsteps
+        self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (clamp_offsets)
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot):
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
         the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,)."""
         n = rows.n
+        left, landed = self.clamp_offsets(batch)
+        swing = self.swing_shift(rows, left, landed, feet)  # (rows: the steps' end poses too)
         targets, reach, landing_goal, pins = self._targets(batch, rows, feet, landings, state.foot_end, rot_out,
-                                                           weight, w_off, w_on, roll_in)
+                                                           weight, w_off, w_on, roll_in, swing)
         fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
         landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
         drop, carried = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop,
@@ -84,16 +89,69 @@ class FootLocking:
             free = targets[foot].ankle - pins[foot]
             targets[foot].ankle = free + self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg,
                                                             targets[foot].softness, rows.sidx)
-        self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in)
+        moved = swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
+        self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved)
         for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
             targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in):
+    def clamp_offsets(self, batch) -> tuple[np.ndarray, np.ndarray]:
+        """Where a step's forward length was clamped to the library's domain (a sidestep, a step back, one in
+        place), how far (S, 3; horizontal, world) the footprint it lands on lies along the step from where the
+        clamped length puts it, and, where the step before was clamped so too, how far the footprint it leaves lies
+        from where the clamped step's steady state puts it; all of it from a clamp of CLAMP_RETARGET_M on, less
+        below. Blended as a 0.3 m forward step and pulled back onto its footprints, a sidestep's body rocked 17 cm
+        forward and back every step and its swing foot looped 17 cm ahead; the body and the swing foot now go on
+        toward them (body_shift, swing_shift). A landing too wide, too narrow or turned too far is left to the
+        lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed."""
+        left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
+        for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
+            short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
+            share = float(smoothstep(abs(short) / CLAMP_RETARGET_M)) if plan.clamped else 0.0
+            self._retargeted[landing.index] = share
+            if share == 0.0:
+                continue
+            given = step_footprints({**plan.requested, **plan.params}, plan.foot)
+            turn = quat.from_yaw(np.array(stance.yaw))
+            landed[s] = share * quat.mul_vec(turn, np.array([0.0, 0.0, short]))
+            # the blend takes off where the clamped steady state has the footprint left, as carried over from the
+            # step before: where that one was retargeted too (a walk of such steps), from there
+            before = self._retargeted.get(landing.index - 1, 0.0)
+            if landing.index >= 2 and before > 0.0:
+                left[s] = share * before * (self.footsteps[landing.index - 2].position
+                                            - (stance.position + quat.mul_vec(turn, given[0][0])))
+        left[:, 1] = landed[:, 1] = 0.0
+        return left, landed
+
+    @staticmethod
+    def body_shift(rows: BatchRows, left, landed, step, time) -> np.ndarray:
+        """The body's share (R, 3) at rows of steps `step` (R,) and times `time` (R,) on their clocks: from half
+        the offset of the footprint left to half that of the one landed on over the step (it is between them)."""
+        k0, k3 = rows.k0[step], rows.k3[step]
+        along = np.clip((time - k0) / np.maximum(k3 - k0, 1e-6), 0.0, 1.0)[:, None]
+        return 0.5 * (left[step] + along * (landed[step] - left[step]))
+
+    @staticmethod
+    def swing_shift(rows: BatchRows, left, landed, feet) -> np.ndarray:
+        """The swing foot's (rows, 3): from the offset of the footprint left to that of the one landed on, as far
+        as its blend has gone from its step's first pose to its last (`feet`: each foot as blended and placed), so
+        that the blend's own way forward is taken back."""
+        step = rows.step
+        if not np.any(left) and not np.any(landed):
+            return np.zeros((len(step), 3))
+        ankle = np.where(rows.swing_left[step][:, None], feet["left"].ankle, feet["right"].ankle)
+        a, b = ankle[rows.starts][step], ankle[rows.ends][step]
+        way = (b - a) * [1.0, 0.0, 1.0]
+        gone = np.clip(np.sum((ankle - a) * way, axis=-1) / np.maximum(np.sum(way * way, axis=-1), 1e-12), 0.0, 1.0)
+        return left[step] + gone[:, None] * (landed[step] - left[step])
+
+    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in, swing):
         """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), where
         each landing ankle stands at heel strike (n, 3), and the part of each target (n, 3) that holds a
-        rolling-off foot's pivot (FootLocking._pivot_pinned), to be cut short where the leg cannot reach it."""
+        rolling-off foot's pivot (FootLocking._pivot_pinned), to be cut short where the leg cannot reach it.
+        A swing foot's blended path goes on by `swing` (rows, 3; swing_shift) toward a clamped step's
+        footprints."""
         n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
         targets, reach, landing_goal, pins = {}, {}, {}, {}
         use_off = (w_off >= w_on)[:, None]
@@ -101,6 +159,7 @@ class FootLocking:
             swing_f = rows.swinging(foot)
             blended, landing = feet[foot], landings[foot]
             pos, frot, stand = blended.ankle, blended.rotation, blended.standing
+            pos = pos + np.where(rows.swings(foot)[rows.step][:, None], swing, 0.0)
             # Roll-off: this foot's own motion carried over from where it stood at the end of the step
             # before (continuity); the first step of a walk keeps the blended start.
             start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
@@ -242,12 +301,18 @@ class FootLocking:
                 carry_in = max(last_smooth[step], carry_in * last_fade[step])
         return np.maximum(smooth, carry[sidx] * fade_in), carry
 
-    def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in):
+    def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in,
+                         moved):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
         level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
         sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
-        and the knee straightened at 600 deg/s (504 with none)."""
+        and the knee straightened at 600 deg/s (504 with none). `moved` (n, 3) is how far a swing foot goes on toward
+        the footprints asked for, beyond its body (_clamp_shifts): where the lock does not hold it."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
+
+        def onward(foot):
+            return np.where(rows.swinging(foot), 1.0 - np.clip(targets[foot].weight, 0.0, 1.0), 0.0)[:, None] * moved
+
         if self.terrain is None:
             lowered = self._descent_excess(batch, rows, DESCENT_RELEASE)
             for foot in FEET:
@@ -257,7 +322,7 @@ class FootLocking:
                 clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
                 down = np.where(swing_f, lowered, 0.0)
                 targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
-                                                           batch, rows, down)
+                                                           batch, rows, down) + onward(foot)
             return
         # the first step's foot stands on no footprint (where its blend starts it: on a slope down, in the
         # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
@@ -272,6 +337,7 @@ class FootLocking:
             advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, rolling, local,
                                          rows.k0[sidx], k1, rows.k3[sidx], landing_goal[foot], rows.segment)
             advance[:, 1] -= np.where(swing_f, lowered, 0.0)  # (the lift then keeps it over the terrain)
+            advance += onward(foot)
             landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
             lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
                                     advance, rows, (local < k1) & ~none_behind, landed,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engine.gait import other_foot, step_parameters
-from engine.steps import footprint_terrain, planted_step, step_footprints
+from engine.gait import other_foot, step_footprints, step_parameters
+from engine.steps import footprint_terrain, planted_step
 
 NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
 POINTS = [dict(zip(NAMES, p)) for p in ([0.62, 0.18, 0.1, -43.8], [0.4, 0.3, -0.25, 20.0], [0.7, 0.12, 0.0, 0.0])]

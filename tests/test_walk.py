@@ -892,6 +892,45 @@ def test_without_a_terrain_a_foot_clears_the_footprint_it_left(library):
     assert max(balls) <= 0.005 and max(tips) <= 0.01, (max(balls), max(tips))
 
 
+def _sidestep_course(pairs=6, stride=0.3):
+    # strafing left: each foot steps `stride` to the side, none ahead
+    steps = []
+    for k in range(pairs):
+        steps.append({"foot": "left", "position": [0.1 + stride * k, 0.0, 0.0], "yaw_deg": 0.0})
+        steps.append({"foot": "right", "position": [-0.05 + stride * k, 0.0, 0.0], "yaw_deg": 0.0})
+    return steps
+
+
+def test_a_sidestepping_walk_keeps_its_body_and_feet_to_their_footprints(library):
+    # Footprints to the side, none ahead: every step is clamped to the library's shortest forward one (0.3 m).
+    # Blended as that step and pulled back onto its footprints, the body rocked 17 cm forward and back every
+    # step and the swing foot looped 17 cm ahead of them; a clamped step's body and swing foot now go on
+    # toward its footprints.
+    steps = _sidestep_course()
+    walk, legs = synthesize_walk(library, steps), library_legs(library)
+    assert all(s["clamped"] for s in walk.steps)
+    g = global_positions(walk.motion)
+    after_first = slice(walk.steps[1]["start_frame"], None)  # (the first step comes from behind its footprint)
+    assert np.ptp(walk.motion.root_positions[after_first, 2]) < 0.02
+    for s in walk.steps[1:]:
+        ankle = g[s["start_frame"]:s["end_frame"] + 1, walk.motion.skeleton.index(library.rig[f"{s['foot']}_ankle"])]
+        assert np.abs(ankle[:, 2]).max() < 0.1  # (the heel rising ahead of the toes takes it 7-9 cm forward)
+    assert walk.motion.turn_speeds().max() < 520.0
+    assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
+
+
+def test_walking_backwards_turns_no_joint_fast(library):
+    # Every step clamped to a 0.3 m forward one, each 0.6 m from its footprint: the landing's correction moved the
+    # foot back in the last tenth of a second and the knee turned at 885 deg/s, and the body went forward at
+    # 0.58 m/s within each step and back at up to 3 m/s across its joins. Now it goes back at an even 0.58 m/s.
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, -0.3 * i],
+              "yaw_deg": 0.0} for i in range(8)]
+    walk = synthesize_walk(library, steps)
+    assert walk.motion.turn_speeds().max() < 700.0
+    assert np.ptp(np.diff(walk.motion.root_positions[walk.steps[1]["start_frame"]:, 2])) * walk.motion.fps < 0.2
+    assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
+
+
 def test_the_body_comes_down_without_a_jolt_where_a_step_begins(library):
     # Walking backwards (every step clamped to a 0.3 m forward one) the standing leg needs the body far down.
     # What a step's smoothing sees coming grew in as the larger of it and the need: where they crossed the body
