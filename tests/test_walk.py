@@ -921,6 +921,17 @@ def test_a_sidestepping_walk_keeps_its_body_and_feet_to_their_footprints(library
     assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
 
 
+def test_stepping_in_place_keeps_the_body_still(library):
+    # Every footprint beside the first two: the blend's body went 0.3 m forward every step and came back across
+    # the join, rocking 17 cm.
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, 0.0],
+              "yaw_deg": 0.0} for i in range(8)]
+    walk = synthesize_walk(library, steps)
+    assert np.ptp(walk.motion.root_positions[walk.steps[1]["start_frame"]:, 2]) < 0.01
+    assert walk.motion.turn_speeds().max() < 520.0
+    assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
+
+
 def test_walking_backwards_turns_no_joint_fast(library):
     # Every step clamped to a 0.3 m forward one, each 0.6 m from its footprint: the landing's correction moved the
     # foot back in the last tenth of a second and the knee turned at 885 deg/s, and the body went forward at
