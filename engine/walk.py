@@ -468,10 +468,10 @@ class WalkSynthesizer:
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[rows.step]
         origin = np.array([f.position for f in batch.stances])[rows.step]
         root, rot = placed_steps(origin, yaw_q, raw_root, raw_rot)
-        if self.foot_locking:  # a clamped step's body goes on toward its footprints (before its joins are smoothed)
-            left, landed = self._locking.clamp_offsets(batch)
-            if np.any(left) or np.any(landed):
-                root = root + self._locking.body_shift(rows, left, landed, rows.step, rows.time)
+        clamp = self._locking.clamp_offsets(batch) if self.foot_locking else None
+        if clamp is not None and (np.any(clamp[0]) or np.any(clamp[1])):
+            # a clamped step's body goes on toward its footprints (before its joins are smoothed)
+            root = root + self._locking.body_shift(rows, *clamp, rows.step, rows.time)
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
         window = np.maximum(np.minimum(self.blend_window_s, rows.k3 - rows.k0), 1e-6)
         fade_in = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / window[sidx])
@@ -501,7 +501,7 @@ class WalkSynthesizer:
         drop = np.zeros(n)
         if self.foot_locking and n:
             rot_out, info["missing"], drop, carried = self._locking.lock(
-                batch, rows, feet, landings, state, root_out, rot_out, weight, w_off, w_on, roll_in, fade_in, raw_rot)
+                batch, rows, feet, landings, state, root_out, rot_out, weight, w_off, w_on, roll_in, fade_in, raw_rot, clamp)
             if S > 1:
                 before_last.drop = float(carried[S - 1])
         else:

@@ -70,11 +70,12 @@ class FootLocking:
         self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (clamp_offsets)
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
-             roll_in, fade_in, raw_rot):
+             roll_in, fade_in, raw_rot, clamp):
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
-        the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,)."""
+        the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,).
+        `clamp` is the batch's clamp_offsets (the body already carried on by them)."""
         n = rows.n
-        left, landed = self.clamp_offsets(batch)
+        left, landed = clamp
         swing = self.swing_shift(rows, left, landed, feet)  # (rows: the steps' end poses too)
         targets, reach, landing_goal, pins = self._targets(batch, rows, feet, landings, state.foot_end, rot_out,
                                                            weight, w_off, w_on, roll_in, swing)
