@@ -308,7 +308,7 @@ class FootLocking:
         level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
         sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
         and the knee straightened at 600 deg/s (504 with none). `moved` (n, 3) is how far a swing foot goes on toward
-        the footprints asked for, beyond its body (_clamp_shifts): where the lock does not hold it."""
+        the footprints asked for, beyond its body (clamp_offsets): where the lock does not hold it."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
 
         def onward(foot):
