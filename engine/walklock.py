@@ -76,7 +76,8 @@ class FootLocking:
         `clamp` is the batch's clamp_offsets (the body already carried on by them)."""
         n = rows.n
         left, landed = clamp
-        swing = self.swing_shift(rows, left, landed, feet)  # (rows: the steps' end poses too)
+        # (rows: the steps' end poses too; None: no step of the batch is carried on)
+        swing = self.swing_shift(rows, left, landed, feet) if np.any(left) or np.any(landed) else None
         targets, reach, landing_goal, pins = self._targets(batch, rows, feet, landings, state.foot_end, rot_out,
                                                            weight, w_off, w_on, roll_in, swing)
         fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
@@ -90,7 +91,7 @@ class FootLocking:
             free = targets[foot].ankle - pins[foot]
             targets[foot].ankle = free + self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg,
                                                             targets[foot].softness, rows.sidx)
-        moved = swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
+        moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved)
         for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
             targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
@@ -139,8 +140,6 @@ class FootLocking:
         as its blend has gone from its step's first pose to its last (`feet`: each foot as blended and placed), so
         that the blend's own way forward is taken back."""
         step = rows.step
-        if not np.any(left) and not np.any(landed):
-            return np.zeros((len(step), 3))
         ankle = np.where(rows.swing_left[step][:, None], feet["left"].ankle, feet["right"].ankle)
         a, b = ankle[rows.starts][step], ankle[rows.ends][step]
         way = (b - a) * [1.0, 0.0, 1.0]
@@ -151,8 +150,8 @@ class FootLocking:
         """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), where
         each landing ankle stands at heel strike (n, 3), and the part of each target (n, 3) that holds a
         rolling-off foot's pivot (FootLocking._pivot_pinned), to be cut short where the leg cannot reach it.
-        A swing foot's blended path goes on by `swing` (rows, 3; swing_shift) toward a clamped step's
-        footprints."""
+        A swing foot's blended path goes on by `swing` (rows, 3; swing_shift; None: not at all) toward a
+        clamped step's footprints."""
         n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
         targets, reach, landing_goal, pins = {}, {}, {}, {}
         use_off = (w_off >= w_on)[:, None]
@@ -160,7 +159,8 @@ class FootLocking:
             swing_f = rows.swinging(foot)
             blended, landing = feet[foot], landings[foot]
             pos, frot, stand = blended.ankle, blended.rotation, blended.standing
-            pos = pos + np.where(rows.swings(foot)[rows.step][:, None], swing, 0.0)
+            if swing is not None:
+                pos = pos + np.where(rows.swings(foot)[rows.step][:, None], swing, 0.0)
             # Roll-off: this foot's own motion carried over from where it stood at the end of the step
             # before (continuity); the first step of a walk keeps the blended start.
             start_pos, start_rot = pos[starts].copy(), frot[starts].copy()
@@ -308,10 +308,12 @@ class FootLocking:
         level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
         sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
         and the knee straightened at 600 deg/s (504 with none). `moved` (n, 3) is how far a swing foot goes on toward
-        the footprints asked for, beyond its body (clamp_offsets): where the lock does not hold it."""
+        the footprints asked for, beyond its body (clamp_offsets; None: nowhere): where the lock does not hold it."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
 
         def onward(foot):
+            if moved is None:
+                return 0.0
             return np.where(rows.swinging(foot), 1.0 - np.clip(targets[foot].weight, 0.0, 1.0), 0.0)[:, None] * moved
 
         if self.terrain is None:
