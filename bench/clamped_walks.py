@@ -1,0 +1,62 @@
+"""Walks whose step lengths the default library does not reach (every step clamped to its 0.3 m forward minimum):
+strafing, stepping in place, walking backwards; prints a table.
+
+    .venv/bin/python bench/clamped_walks.py
+
+With foot locking: how far the body goes forward and back (its range along the walk's heading and the range of its
+speed there), how far a swing ankle strays ahead of or behind the footprints it leaves and lands on, the fastest
+joint turn, the footprint error and the skate. The first step is left out of the body's figures: its trailing foot
+comes from where its blend has it, behind the first footprint."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+
+def courses() -> dict[str, list[dict]]:
+    def foot(i):
+        return "left" if i % 2 == 0 else "right"
+
+    strafe = [{"foot": foot(i), "position": [0.3 * (i // 2) + (0.1 if i % 2 == 0 else -0.05), 0.0, 0.0], "yaw_deg": 0.0}
+              for i in range(12)]
+    in_place = [{"foot": foot(i), "position": [0.1 if i % 2 == 0 else -0.1, 0.0, 0.0], "yaw_deg": 0.0} for i in range(8)]
+    backwards = [{"foot": foot(i), "position": [0.1 if i % 2 == 0 else -0.1, 0.0, -0.3 * i], "yaw_deg": 0.0}
+                 for i in range(8)]
+    return {"strafing 0.3 m": strafe, "in place": in_place, "backwards 0.3 m": backwards}
+
+
+def main() -> int:
+    from engine.walk import synthesize_walk
+    from walk_metrics import load_library
+
+    library = load_library("default", ROOT / "var" / "cache")
+    print(f"{'course':<16} {'clamped':>7} {'body cm':>7} {'body m/s':>13} {'ankle off cm':>12} {'fastest':>7} "
+          f"{'h max mm':>8} {'skate mm':>8}")
+    for name, steps in courses().items():
+        walk = synthesize_walk(library, steps)
+        motion = walk.motion
+        first = walk.steps[1]["start_frame"]
+        z = motion.root_positions[first:, 2]  # every course heads along +Z
+        speed = np.diff(z) * motion.fps
+        g = motion.global_positions()
+        off = 0.0
+        for s in walk.steps[1:]:
+            ankle = g[s["start_frame"]:s["end_frame"] + 1, motion.skeleton.index(library.rig[f"{s['foot']}_ankle"])]
+            ends = [steps[s["footstep"] - 2]["position"][2], steps[s["footstep"]]["position"][2]]
+            off = max(off, ankle[:, 2].max() - max(ends), min(ends) - ankle[:, 2].min())
+        m = walk.metrics
+        print(f"{name:<16} {sum(s['clamped'] for s in walk.steps):>3}/{len(walk.steps):<3} {100 * np.ptp(z):7.1f} "
+              f"{speed.min():6.2f}..{speed.max():5.2f} {100 * off:12.1f} {motion.turn_speeds().max():7.0f} "
+              f"{1000 * m['footprint_horizontal_max_m']:8.2f} {1000 * m['foot_skate_max_m']:8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
