@@ -114,16 +114,16 @@ class FootLocking:
             self._retargeted[landing.index] = share
             if share == 0.0:
                 continue
-            given = step_footprints({**plan.requested, **plan.params}, plan.foot)
             turn = quat.from_yaw(np.array(stance.yaw))
             landed[s] = share * quat.mul_vec(turn, np.array([0.0, 0.0, short]))
             # the blend takes off where the clamped steady state has the footprint left, as carried over from the
             # step before: where that one was retargeted too (a walk of such steps), from there
             before = self._retargeted.get(landing.index - 1, 0.0)
             if landing.index >= 2 and before > 0.0:
+                given = step_footprints({**plan.requested, **plan.params}, plan.foot)
                 left[s] = share * before * (self.footsteps[landing.index - 2].position
                                             - (stance.position + quat.mul_vec(turn, given[0][0])))
-        left[:, 1] = landed[:, 1] = 0.0
+        left[:, 1] = 0.0  # (the landing's offset is along the step already)
         return left, landed
 
     @staticmethod
