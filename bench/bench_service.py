@@ -2,9 +2,10 @@
 
 Prints engine-only time, end-to-end p50/p99 latency and throughput with 1 and 8 concurrent clients, the NDJSON
 stream's first-frame and last-line times, and the server's resident memory with the default library loaded
-before and after 1,000 walk requests.
+before and after 1,000 walk requests. Then eight clients' throughput against `stopy serve --workers N` for N = 1, 2
+and the CPU count, in alternating rounds.
 
-    .venv/bin/python bench/bench_service.py [--requests 100] [--memory-requests 1000]
+    .venv/bin/python bench/bench_service.py [--requests 100] [--memory-requests 1000] [--worker-rounds 3]
 
 Engine-only and one-client requests alternate, so both see the same machine load.
 """
@@ -98,7 +99,10 @@ def rss_mb(pid: int) -> float:
 def start_server(port: int, env: dict[str, str]) -> subprocess.Popen:
     command = [sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app", "--port", str(port),
                "--host", "127.0.0.1", "--log-level", "warning", "--no-access-log"]
-    process = subprocess.Popen(command, cwd=ROOT, env=env)
+    return wait_for_health(subprocess.Popen(command, cwd=ROOT, env=env), port)
+
+
+def wait_for_health(process: subprocess.Popen, port: int) -> subprocess.Popen:
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
         try:
@@ -163,10 +167,62 @@ def row(clients: int, latencies: list[float], wall: float, frames: int, engine_p
     )
 
 
+def start_cli_server(port: int, env: dict[str, str], workers: int) -> subprocess.Popen:
+    """`stopy serve --workers N` as a user runs it; waits for /health."""
+    command = [sys.executable, "-m", "service.cli", "serve", "--port", str(port), "--workers", str(workers),
+               "--log-level", "warning"]
+    return wait_for_health(subprocess.Popen(command, cwd=ROOT, env=env), port)
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory of a process and its worker processes (not multiprocessing's resource tracker)."""
+    total = rss_mb(pid)
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and b"resource_tracker" not in cmdline:
+            total += rss_mb(int(stat.parent.name))
+    return total
+
+
+def workers_table(args, body: bytes, env: dict[str, str], frames: int) -> None:
+    """Eight clients' throughput against 1, 2, ... worker processes, in alternating rounds (medians)."""
+    counts = sorted({1, 2, os.cpu_count() or 2})
+    rates: dict[int, list[float]] = {n: [] for n in counts}
+    p50s: dict[int, list[float]] = {n: [] for n in counts}
+    memory: dict[int, float] = {}
+    for _ in range(args.worker_rounds):
+        for workers in counts:
+            port = free_port()
+            server = start_cli_server(port, env, workers)
+            try:
+                url = f"http://127.0.0.1:{port}/v1/libraries/default/walk"
+                latencies, wall = run_clients(url, body, 8, max(1, args.requests // 8))
+                rates[workers].append(len(latencies) / wall)
+                p50s[workers].append(statistics.median(latencies))
+                memory[workers] = tree_rss_mb(server.pid)
+            finally:
+                server.terminate()
+                server.wait(timeout=30)
+    base = statistics.median(rates[1])
+    print(f"\n`stopy serve --workers N`, eight clients, {args.worker_rounds} alternating rounds (medians); "
+          f"{os.cpu_count()} CPU cores, the clients on them too")
+    print("| workers | walks/s | frames/s | p50 ms | vs 1 worker | RSS MB (all processes) |")
+    print("|--------:|--------:|---------:|-------:|------------:|-----------------------:|")
+    for workers in counts:
+        rate = statistics.median(rates[workers])
+        print(f"| {workers:7d} | {rate:7.1f} | {rate * frames:8.0f} | {statistics.median(p50s[workers]) * 1e3:6.1f} "
+              f"| {rate / base:10.2f}x | {memory[workers]:22.0f} |", flush=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--requests", type=int, default=100, help="requests per concurrency level")
     parser.add_argument("--memory-requests", type=int, default=1000, help="walk requests before the second RSS reading")
+    parser.add_argument("--worker-rounds", type=int, default=3, help="rounds of the workers table (0: skip it)")
     parser.add_argument("--cache-dir", type=Path, default=ROOT / "var" / "cache")
     args = parser.parse_args()
 
@@ -215,6 +271,9 @@ def main() -> int:
           f"({rss_after - rss_before:+.1f} MB)")
     ratio = statistics.median(one_client) / engine_p50
     print(f"end-to-end / engine-only (1 client, p50): {ratio:.2f}x (target <= 2x)")
+    if args.worker_rounds > 0:
+        with tempfile.TemporaryDirectory() as library_dir:
+            workers_table(args, body, dict(env, STOPY_LIBRARY_DIR=library_dir), frames)
     return 0
 
 

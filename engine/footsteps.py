@@ -10,6 +10,7 @@ import numpy as np
 
 from .gait import FEET, STEP_PARAMETERS, step_parameters
 from .library import DOMAIN_SLACK
+from .limits import MAX_FOOTSTEPS, MIN_FOOTSTEPS
 from .terrain import MAX_ABS_M, Terrain, TerrainError
 from .text import quoted
 from .values import is_real
@@ -18,8 +19,6 @@ from .values import is_real
 # - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`); steps
 #   outside the domain but within reach are clamped to it (an error only for a strict walk).
 
-MIN_FOOTSTEPS = 3
-MAX_FOOTSTEPS = 1000
 FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used

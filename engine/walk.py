@@ -29,10 +29,11 @@ from . import quat
 from .easing import smoothstep
 from .feet import library_legs, pitch_deg, plane_tilt, standing_ankle
 from .footlock import legs_transforms
-from .footsteps import (MAX_FOOTSTEPS, MIN_FOOTSTEPS, Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits,
-                        input_error, parse_footstep, plan_step, validate_walk, walk_settings)
+from .footsteps import (Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits, input_error, parse_footstep,
+                        plan_step, validate_walk, walk_settings)
 from .gait import FEET
 from .kinematics import rotate_fixed
+from .limits import MAX_FOOTSTEPS, MIN_FOOTSTEPS
 from .motion import Motion
 from .walklock import FootLocking
 from .walkmetrics import walk_metrics

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import os
 import threading
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
@@ -56,8 +55,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     )
     app.state.settings = settings
     app.state.registry = registry
-    # More threads than cores only adds GIL contention and per-thread memory arenas to CPU-bound synthesis.
-    app.state.synthesis_slots = threading.BoundedSemaphore(settings.max_parallel_synthesis or os.cpu_count() or 2)
+    app.state.synthesis_slots = threading.BoundedSemaphore(settings.synthesis_slots())
     app.state.live_sessions = 0  # open live walks (counted on the event loop)
     install_error_handlers(app)
     for name in ROUTER_MODULES:

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from engine.footsteps import MAX_FOOTSTEPS
+from engine.limits import MAX_FOOTSTEPS
 
 FPS_MIN = 1
 FPS_MAX = 240
 LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # an imported library's id (a folder name)
 LIBRARY_ID_RULE = "1-64 letters, digits, '_', '.' or '-', the first a letter or digit"  # the pattern, in words
 MAX_TITLE_CHARS = 200  # an imported library's title
+MAX_WORKERS = 64  # server processes
 
 
 class Settings(BaseSettings):
@@ -36,10 +38,20 @@ class Settings(BaseSettings):
         16, ge=1, description="Live (WebSocket) walks open at once: each holds its frames, up to max_frames (~46 MB)."
     )
     max_parallel_synthesis: int = Field(
-        0, ge=0, description="Walks/steps synthesised at once (CPU-bound under the GIL); 0 = one per CPU core."
+        0, ge=0, description="Walks/steps synthesised at once in one server process (CPU-bound under the GIL); "
+        "0 = the CPU cores shared out among the workers, at least one each."
+    )
+    workers: int = Field(
+        1, ge=1, le=MAX_WORKERS, description="Server processes of `stopy serve` on one port, each with its own copy of the "
+        "libraries (about 230 MB with `default`): walks are synthesised on as many cores at once."
     )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
+
+    def synthesis_slots(self) -> int:
+        """Walks/steps one server process synthesises at once: more threads than its share of the cores only adds GIL
+        contention and per-thread memory arenas."""
+        return self.max_parallel_synthesis or max(1, (os.cpu_count() or 2) // self.workers)
 
     def fps_problem(self, fps: float) -> str | None:
         """Why `fps` is refused, or None."""

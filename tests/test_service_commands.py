@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
+
+import pytest
 
 from service.cli import build_parser
 from service.commands.openapi import openapi_text
@@ -68,6 +71,32 @@ def test_serve_command_defaults_to_loopback(monkeypatch):
     assert {"/health", "/v1/libraries/{id}/walk"} <= set(app.openapi()["paths"])
 
 
+def test_serve_hands_more_workers_to_uvicorns_supervisor_on_a_factory_each_imports(monkeypatch, capsys):
+    import sys
+
+    from service.cli import main
+
+    calls = []
+    monkeypatch.setattr("os.execv", lambda path, argv: calls.append((path, argv)))
+    monkeypatch.setattr("uvicorn.run", lambda app, **kwargs: calls.append(("uvicorn.run", app)))
+    monkeypatch.setenv("STOPY_WORKERS", "3")
+    assert main(["serve"]) == 0
+    path, argv = calls[-1]
+    assert path == sys.executable and argv[:5] == [sys.executable, "-m", "uvicorn", "service.app:create_app", "--factory"]
+    options = dict(zip(argv[5::2], argv[6::2]))
+    assert options == {"--workers": "3", "--host": "127.0.0.1", "--port": "8000", "--log-level": "info"}
+    assert main(["serve", "--workers", "2", "--port", "8123"]) == 0
+    assert dict(zip(calls[-1][1][5::2], calls[-1][1][6::2]))["--workers"] == "2"
+    assert os.environ["STOPY_WORKERS"] == "2"  # what the workers' own settings read
+    monkeypatch.setenv("STOPY_WORKERS", "0")
+    assert main(["serve"]) == 2 and "STOPY_WORKERS" in capsys.readouterr().err
+    for bad in ("0", "65", "two"):
+        with pytest.raises(SystemExit):
+            main(["serve", "--workers", bad])
+        assert "--workers" in capsys.readouterr().err
+    assert len(calls) == 2
+
+
 def test_docker_image_runs_the_service_unprivileged_with_a_healthcheck():
     dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
     lines = [line.strip() for line in dockerfile.splitlines() if line.strip() and not line.startswith("#")]
@@ -117,3 +146,108 @@ def test_commands_refuse_a_fifo_instead_of_waiting_on_it(tmp_path, monkeypatch, 
             assert "not a regular file" in capsys.readouterr().err, argv
     finally:
         done.set()
+
+
+def _children(pid: int) -> list[int]:
+    """Worker processes of a server (multiprocessing's resource tracker left out)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid and b"resource_tracker" not in cmdline:
+            out.append(int(stat.parent.name))
+    return sorted(out)
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes(
+        tmp_path, tmp_path_factory, default_library, saved_library_files):
+    import socket
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    import httpx2
+
+    from service_support import API_KEY, AUTH, straight_course
+
+    if not Path("/proc/self/stat").exists():
+        pytest.skip("needs /proc to tell the workers apart")
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = dict(os.environ, STOPY_LIBRARY_DIR=str(tmp_path / "libraries"), STOPY_API_KEY=API_KEY,
+               STOPY_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "default-library-cache"))  # built
+    env.pop("STOPY_WORKERS", None)
+    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--workers", "2", "--port", str(port),
+                               "--log-level", "warning"], cwd=ROOT, env=env)
+    base = f"http://127.0.0.1:{port}"
+    body = {"footsteps": straight_course(8)}
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert server.poll() is None and time.monotonic() < deadline, "the server did not come up"
+            try:
+                if httpx2.get(f"{base}/health", timeout=2).status_code == 200:
+                    break
+            except httpx2.HTTPError:
+                time.sleep(0.1)
+        workers = _children(server.pid)
+        assert len(workers) == 2, workers
+        assert "numpy" not in Path(f"/proc/{server.pid}/maps").read_text(), "the supervisor loaded the engine"
+
+        # walks on fresh connections from four clients at once, until both workers have synthesised some
+        before = {pid: _cpu_seconds(pid) for pid in workers}
+        answers, lock = [], threading.Lock()
+
+        def client():
+            for _ in range(4):
+                response = httpx2.post(f"{base}/v1/libraries/default/walk", json=body, timeout=60)
+                with lock:
+                    answers.append((response.status_code, response.content))
+
+        while True:
+            threads = [threading.Thread(target=client) for _ in range(4)]
+            for thread in threads:
+                thread.start()
+            for thread in threads:
+                thread.join()
+            busy = {pid: _cpu_seconds(pid) - before[pid] for pid in workers}
+            if all(seconds >= 0.1 for seconds in busy.values()):  # ~10 walks each
+                break
+            assert time.monotonic() < deadline, f"one worker never walked: CPU seconds {busy}"
+        assert {status for status, _ in answers} == {200}
+        assert len({content for _, content in answers}) == 1, "the workers answered the same walk differently"
+
+        # an import through one connection is served on fresh ones (either worker); so is its delete
+        multipart = [("files", (name, content, "application/octet-stream")) for name, content in saved_library_files]
+        imported = httpx2.post(f"{base}/v1/libraries", data={"id": "shared"}, files=multipart, headers=AUTH, timeout=120)
+        assert imported.status_code == 201, imported.text
+        for _ in range(8):
+            assert httpx2.post(f"{base}/v1/libraries/shared/walk", json={"footsteps": straight_course(4)},
+                               timeout=60).status_code == 200
+        assert httpx2.delete(f"{base}/v1/libraries/shared", headers=AUTH, timeout=30).status_code == 204
+        for _ in range(8):
+            assert httpx2.get(f"{base}/v1/libraries/shared", timeout=30).status_code == 404
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    stopped = time.monotonic() + 10
+    while any(_running(pid) for pid in workers) and time.monotonic() < stopped:
+        time.sleep(0.1)
+    assert not [pid for pid in workers if _running(pid)], "workers outlived the server"

@@ -11,6 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.settings import Settings
+from conftest import SMALL_GRID
 from service_support import API_KEY, AUTH, make_app, make_settings, straight_course
 
 
@@ -20,20 +21,6 @@ def fresh(tmp_path, default_library):
     settings = make_settings(tmp_path)
     with TestClient(make_app(settings, default_library)) as test_client:
         yield test_client, settings
-
-
-SMALL_GRID = {"forward_m": (0.4, 0.8), "lateral_m": (0.1, 0.25), "rise_m": (0.0,), "turn_deg": (0.0,)}
-
-
-@pytest.fixture(scope="session")
-def saved_library_files(tmp_path_factory) -> list[tuple[str, bytes]]:
-    """A small procedural library written by Library.save, as (relative name, bytes) for a multipart upload."""
-    from engine.procedural import default_library as build
-
-    root = tmp_path_factory.mktemp("saved")
-    build(root / "cache", grid=SMALL_GRID).save(root / "lib")
-    folder = root / "lib"
-    return [(str(p.relative_to(folder)), p.read_bytes()) for p in sorted(folder.rglob("*")) if p.is_file()]
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from engine import quat
 from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
-from engine.footsteps import MAX_FOOTSTEPS, WalkError, hard_limits, parse_footstep
+from engine.footsteps import WalkError, hard_limits, parse_footstep
+from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import course_names, global_positions, library, load_course, rolloff_slides, rough_course, stairs_course  # noqa: F401 (fixture)

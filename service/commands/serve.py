@@ -3,20 +3,48 @@
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+
+from service.settings import MAX_WORKERS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("serve", help="run the HTTP service (built-in `default` library included)")
     parser.add_argument("--host", default="127.0.0.1", help="interface to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    parser.add_argument("--workers", type=_worker_count, default=None,
+                        help="server processes on the port (default: STOPY_WORKERS, else 1); each loads the libraries")
     parser.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     parser.set_defaults(run=run)
 
 
+def _worker_count(text: str) -> int:
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 1 <= count <= MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_WORKERS}, got {count}")
+    return count
+
+
 def run(args: argparse.Namespace) -> int:
-    import uvicorn
+    from service.settings import Settings
 
-    from service.app import create_app
+    if args.workers is not None:
+        os.environ["STOPY_WORKERS"] = str(args.workers)  # the workers read their settings (and share of the cores) anew
+    settings = Settings()
+    if settings.workers == 1:
+        import uvicorn
 
-    uvicorn.run(create_app(), host=args.host, port=args.port, log_level=args.log_level)
+        from service.app import create_app
+
+        uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level)
+    else:
+        # uvicorn's own supervisor in place of this process (which has loaded the engine, ~70 MB): each worker
+        # imports the app factory itself
+        os.execv(sys.executable, [sys.executable, "-m", "uvicorn", "service.app:create_app", "--factory",
+                                  "--workers", str(settings.workers), "--host", args.host, "--port", str(args.port),
+                                  "--log-level", args.log_level])
     return 0
