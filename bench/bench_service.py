@@ -114,15 +114,17 @@ def wait_for_health(process: subprocess.Popen, port: int) -> subprocess.Popen:
     raise RuntimeError("server did not come up")
 
 
-def run_clients(url: str, body: bytes, clients: int, per_client: int) -> tuple[list[float], float]:
-    """Latencies of every request and the wall time, `clients` threads each with its own keep-alive connection."""
+def run_clients(url: str, body: bytes, clients: int, per_client: int, fresh: bool = False) -> tuple[list[float], float]:
+    """Latencies of every request and the wall time, `clients` threads each with its own keep-alive connection
+    (`fresh`: a new connection for every request)."""
     latencies: list[float] = []
     lock = threading.Lock()
     headers = {"content-type": "application/json"}
+    limits = httpx2.Limits(max_keepalive_connections=0) if fresh else httpx2.Limits()
 
     def client() -> None:
         mine = []
-        with httpx2.Client(timeout=60) as http:
+        with httpx2.Client(timeout=60, limits=limits) as http:
             http.post(url, content=body, headers=headers).raise_for_status()  # connect + warm
             for _ in range(per_client):
                 t0 = time.perf_counter()
@@ -191,8 +193,9 @@ def tree_rss_mb(pid: int) -> float:
 def workers_table(args, body: bytes, env: dict[str, str], frames: int) -> None:
     """Eight clients' throughput against 1, 2, ... worker processes, in alternating rounds (medians)."""
     counts = sorted({1, 2, os.cpu_count() or 2})
-    rates: dict[int, list[float]] = {n: [] for n in counts}
-    p50s: dict[int, list[float]] = {n: [] for n in counts}
+    kinds = {"keep-alive": False, "fresh": True}
+    rates = {(n, k): [] for n in counts for k in kinds}
+    p50s = {(n, k): [] for n in counts for k in kinds}
     memory: dict[int, float] = {}
     for _ in range(args.worker_rounds):
         for workers in counts:
@@ -200,22 +203,28 @@ def workers_table(args, body: bytes, env: dict[str, str], frames: int) -> None:
             server = start_cli_server(port, env, workers)
             try:
                 url = f"http://127.0.0.1:{port}/v1/libraries/default/walk"
-                latencies, wall = run_clients(url, body, 8, max(1, args.requests // 8))
-                rates[workers].append(len(latencies) / wall)
-                p50s[workers].append(statistics.median(latencies))
+                for kind, fresh in kinds.items():
+                    latencies, wall = run_clients(url, body, 8, max(1, args.requests // 8), fresh)
+                    rates[workers, kind].append(len(latencies) / wall)
+                    p50s[workers, kind].append(statistics.median(latencies))
                 memory[workers] = tree_rss_mb(server.pid)
             finally:
                 server.terminate()
                 server.wait(timeout=30)
-    base = statistics.median(rates[1])
-    print(f"\n`stopy serve --workers N`, eight clients, {args.worker_rounds} alternating rounds (medians); "
-          f"{os.cpu_count()} CPU cores, the clients on them too")
-    print("| workers | walks/s | frames/s | p50 ms | vs 1 worker | RSS MB (all processes) |")
-    print("|--------:|--------:|---------:|-------:|------------:|-----------------------:|")
+    print(f"\n`stopy serve --workers N`, eight clients on keep-alive connections or a fresh connection a request, "
+          f"{args.worker_rounds} alternating rounds: median (lowest-highest); {os.cpu_count()} CPU cores, the clients "
+          "on them too")
+    print("| workers | connections | walks/s | frames/s | p50 ms | vs 1 worker | RSS MB (all processes) |")
+    print("|--------:|:------------|--------:|---------:|-------:|------------:|-----------------------:|")
     for workers in counts:
-        rate = statistics.median(rates[workers])
-        print(f"| {workers:7d} | {rate:7.1f} | {rate * frames:8.0f} | {statistics.median(p50s[workers]) * 1e3:6.1f} "
-              f"| {rate / base:10.2f}x | {memory[workers]:22.0f} |", flush=True)
+        for kind in kinds:
+            got = rates[workers, kind]
+            rate = statistics.median(got)
+            spread = f"{rate:5.1f} ({min(got):.0f}-{max(got):.0f})"
+            print(f"| {workers:7d} | {kind:11s} | {spread} | {rate * frames:8.0f} "
+                  f"| {statistics.median(p50s[workers, kind]) * 1e3:6.1f} "
+                  f"| {rate / statistics.median(rates[1, kind]):10.2f}x | {memory[workers]:22.0f} |", flush=True)
+    print("(the kernel hands each new connection to one worker: a few keep-alive clients may all land on one)")
 
 
 def main() -> int:
