@@ -176,6 +176,7 @@ def _running(pid: int) -> bool:
 
 def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes(
         tmp_path, tmp_path_factory, default_library, saved_library_files):
+    import signal
     import socket
     import subprocess
     import sys
@@ -244,6 +245,15 @@ def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes
         assert httpx2.delete(f"{base}/v1/libraries/shared", headers=AUTH, timeout=30).status_code == 204
         for _ in range(8):
             assert httpx2.get(f"{base}/v1/libraries/shared", timeout=30).status_code == 404
+
+        # a worker killed (out of memory, say) is replaced, and the walks go on
+        os.kill(workers[0], signal.SIGKILL)
+        while len(now := _children(server.pid)) != 2 or workers[0] in now:
+            assert time.monotonic() < deadline + 60, f"the killed worker was not replaced: {now}"
+            time.sleep(0.1)
+        workers = now
+        for _ in range(4):
+            assert httpx2.post(f"{base}/v1/libraries/default/walk", json=body, timeout=60).content == answers[0][1]
     finally:
         server.terminate()
         server.wait(timeout=30)
