@@ -35,7 +35,7 @@ class Settings(BaseSettings):
         60_000, ge=2, description="Most frames in one walk (bounds the answer: about 95 MB of JSON with the 22 joints of default)."
     )
     max_live_sessions: int = Field(
-        16, ge=1, description="Live (WebSocket) walks open at once: each holds its frames, up to max_frames (~46 MB)."
+        16, ge=1, description="Live (WebSocket) walks open at once in one server process: each holds its frames, up to max_frames (~46 MB)."
     )
     max_parallel_synthesis: int = Field(
         0, ge=0, description="Walks/steps synthesised at once in one server process (CPU-bound under the GIL); "
