@@ -261,3 +261,15 @@ def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes
     while any(_running(pid) for pid in workers) and time.monotonic() < stopped:
         time.sleep(0.1)
     assert not [pid for pid in workers if _running(pid)], "workers outlived the server"
+
+
+def test_each_worker_synthesises_on_its_share_of_the_cores(monkeypatch):
+    from service.settings import Settings
+
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+    assert Settings(_env_file=None).synthesis_slots() == 8
+    assert Settings(_env_file=None, workers=3).synthesis_slots() == 2
+    assert Settings(_env_file=None, workers=16).synthesis_slots() == 1  # at least one each
+    assert Settings(_env_file=None, workers=2, max_parallel_synthesis=5).synthesis_slots() == 5  # as told
+    monkeypatch.setattr("os.cpu_count", lambda: None)  # unknown: two
+    assert Settings(_env_file=None).synthesis_slots() == 2
