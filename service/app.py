@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import threading
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
 
@@ -17,6 +16,7 @@ from service.head import HeadAsGet
 from service.registry import Registry
 from service.routers.viewer import STATIC_DIR
 from service.settings import Settings
+from service.synthesis import Synthesis
 
 # Routers, one module per resource under service.routers, each exposing `router`.
 ROUTER_MODULES = ["health", "libraries", "walks", "live", "courses", "viewer"]
@@ -45,6 +45,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
         threadpool_limits(limits=1, user_api="blas")
         await run_in_threadpool(registry.load_all)
         yield
+        app.state.synthesis.shutdown()
 
     app = FastAPI(
         title="Stopy",
@@ -55,7 +56,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     )
     app.state.settings = settings
     app.state.registry = registry
-    app.state.synthesis_slots = threading.BoundedSemaphore(settings.synthesis_slots())
+    app.state.synthesis = Synthesis(settings.synthesis_slots())
     app.state.live_sessions = 0  # open live walks (counted on the event loop)
     install_error_handlers(app)
     for name in ROUTER_MODULES:

@@ -1,9 +1,9 @@
-"""Request dependencies: the app's settings and registry, a library by id, and the bearer key for writes."""
+"""Request dependencies: the app's settings, registry and synthesis threads, a library by id, and the bearer key for
+writes."""
 
 from __future__ import annotations
 
 import hmac
-import threading
 from collections.abc import Callable, Coroutine
 from typing import Annotated, Any
 
@@ -13,6 +13,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.registry import Registry
 from service.settings import Settings
+from service.synthesis import Synthesis
 
 _bearer = HTTPBearer(auto_error=False, description="The key set in STOPY_API_KEY.")
 
@@ -25,9 +26,9 @@ def get_registry(request: Request) -> Registry:
     return request.app.state.registry
 
 
-def get_synthesis_slots(request: Request) -> threading.BoundedSemaphore:
-    """Held while a walk or step is synthesised and serialised (sync endpoints run in the thread pool)."""
-    return request.app.state.synthesis_slots
+def get_synthesis(request: Request) -> Synthesis:
+    """The threads a walk or step is synthesised and serialised on (not the request's own)."""
+    return request.app.state.synthesis
 
 
 def get_library(
@@ -74,5 +75,5 @@ class KeyFirstRoute(APIRoute):
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RegistryDep = Annotated[Registry, Depends(get_registry)]
-SlotsDep = Annotated[threading.BoundedSemaphore, Depends(get_synthesis_slots)]
+SynthesisDep = Annotated[Synthesis, Depends(get_synthesis)]
 LibraryDep = Annotated[tuple[str, Any], Depends(get_library)]

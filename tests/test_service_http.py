@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import orjson
 import pytest
@@ -389,52 +392,61 @@ def test_a_walk_longer_than_max_frames_is_refused_before_any_frame(tmp_path, def
             assert end["type"] == "end" and end["metrics"]["frame_count"] <= 300
 
 
-class CountingSlots:
-    """The app's synthesis slots, counting who holds one."""
+class ThreadWatchingLibrary:
+    """A library that records, on every blend, the thread it runs on and how many blends run at once."""
 
-    def __init__(self, slots):
-        self._slots, self.held, self.entered = slots, 0, 0
-
-    def __enter__(self):
-        self._slots.acquire()
-        self.held += 1
-        self.entered += 1
-        return self
-
-    def __exit__(self, *exc):
-        self.held -= 1
-        self._slots.release()
-
-
-class SlotWatchingLibrary:
-    """A library that records, on every blend, whether a synthesis slot is held."""
-
-    def __init__(self, library, slots: CountingSlots):
-        self._library, self._slots, self.blends_outside = library, slots, 0
+    def __init__(self, library):
+        self._library, self.threads, self.running, self.most = library, [], 0, 0
+        self._lock = threading.Lock()
+        self.meet: threading.Barrier | None = None  # when set, its parties' worth of next blends wait there
+        self._to_meet = 0
 
     def __getattr__(self, name):
         return getattr(self._library, name)
 
     def blend_steps(self, params, foot):
-        self.blends_outside += self._slots.held == 0
-        return self._library.blend_steps(params, foot)
+        with self._lock:
+            self.threads.append(threading.current_thread().name)
+            self.running += 1
+            self.most = max(self.most, self.running)
+            meet = None
+            if self.meet is not None:
+                if self._to_meet == 0:
+                    self._to_meet = self.meet.parties
+                meet = self.meet
+                self._to_meet -= 1
+                if self._to_meet == 0:
+                    self.meet = None  # the last to arrive: later blends do not wait
+        try:
+            if meet is not None:
+                meet.wait()  # only as many blends as the synthesis threads can meet here
+            time.sleep(0.01)  # long enough for blends of other requests to overlap, were they let
+            return self._library.blend_steps(params, foot)
+        finally:
+            with self._lock:
+                self.running -= 1
 
 
-def test_streamed_and_live_walks_are_synthesised_in_a_slot(tmp_path, default_library):
-    """STOPY_MAX_PARALLEL_SYNTHESIS bounds every walk: NDJSON chunks and live steps too, not only JSON."""
+def test_every_walk_and_step_is_synthesised_on_the_synthesis_threads(tmp_path, default_library):
+    """JSON, BVH and NDJSON walks, steps and live steps all run on the app's synthesis threads (never on the request
+    threads or the event loop), and STOPY_MAX_PARALLEL_SYNTHESIS bounds how many run at once."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from fastapi.testclient import TestClient
 
     from service_support import make_app, make_settings
 
-    app = make_app(make_settings(tmp_path, max_parallel_synthesis=1), default_library)
-    slots = app.state.synthesis_slots = CountingSlots(app.state.synthesis_slots)
-    watched = SlotWatchingLibrary(default_library, slots)
+    app = make_app(make_settings(tmp_path, max_parallel_synthesis=2), default_library)
+    watched = ThreadWatchingLibrary(default_library)
     app.state.registry.add("watched", watched)
     course = straight_course(8)
+    walk = "/v1/libraries/watched/walk"
     with TestClient(app) as test_client:
-        lines = test_client.post("/v1/libraries/watched/walk", json={"footsteps": course, "format": "ndjson"}).text.splitlines()
+        lines = test_client.post(walk, json={"footsteps": course, "format": "ndjson"}).text.splitlines()
         assert orjson.loads(lines[-1])["type"] == "end"
-        assert slots.entered >= 3  # one per chunk
+        assert test_client.post(walk, json={"footsteps": course, "format": "bvh"}).status_code == 200
+        step = test_client.post("/v1/libraries/watched/step", json={"params": {"forward_m": 0.6}, "foot": "left"})
+        assert step.status_code == 200, step.text
         with test_client.websocket_connect("/v1/libraries/watched/live") as ws:
             ws.send_json({"type": "start", "footsteps": course[:2]})
             assert ws.receive_json()["type"] == "header" and ws.receive_json()["type"] == "step"
@@ -442,4 +454,9 @@ def test_streamed_and_live_walks_are_synthesised_in_a_slot(tmp_path, default_lib
             assert ws.receive_json()["type"] == "step"
             ws.send_json({"type": "end"})
             assert ws.receive_json()["type"] == "end"
-    assert watched.blends_outside == 0 and slots.held == 0
+        watched.meet = threading.Barrier(2, timeout=10)  # two blends at once, or the walk fails
+        with ThreadPoolExecutor(6) as clients:  # six walks at once
+            answers = list(clients.map(lambda _: test_client.post(walk, json={"footsteps": course}).status_code, range(6)))
+    assert answers == [200] * 6
+    assert watched.threads and all(name.startswith("synthesis") for name in watched.threads), set(watched.threads)
+    assert len(set(watched.threads)) <= 2 and watched.most == 2

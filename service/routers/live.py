@@ -8,7 +8,6 @@ from typing import Any
 import orjson
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
-from starlette.concurrency import run_in_threadpool
 
 from engine.footsteps import WalkError
 from engine.walk import WalkChunk, WalkSynthesizer
@@ -62,12 +61,6 @@ class LiveWalk:
                 rotations=frames(closing.rotations),
             )
         return message
-
-
-def _in_slot(slots, work, *args):
-    """`work(*args)` holding one of the synthesis slots, as the HTTP walks do."""
-    with slots:
-        return work(*args)
 
 
 def _error(detail: Any) -> str:
@@ -158,7 +151,7 @@ async def _send(websocket: WebSocket, text: str) -> None:
 
 async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Settings, place: _Place) -> None:
     """The messages of one live walk, until it ends or the client goes."""
-    slots = websocket.app.state.synthesis_slots
+    synthesis = websocket.app.state.synthesis
     engine_errors = engine_error_types()
     session: LiveWalk | None = None
     try:
@@ -182,7 +175,7 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     first = not place.held
                     place.take()  # before the walk is made: two starts at once cannot both pass the limit
                     try:
-                        session = await run_in_threadpool(_in_slot, slots, LiveWalk, library, body, settings.max_frames)
+                        session = await synthesis.run_async(LiveWalk, library, body, settings.max_frames)
                     except BaseException:
                         if first:  # a start that failed holds no place
                             place.release()
@@ -198,10 +191,10 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     if session.footstep_count >= settings.max_footsteps:
                         raise WalkError([{"footstep": session.footstep_count, "field": "footstep",
                                           "message": f"at most {settings.max_footsteps} footsteps per walk"}])
-                    step = await run_in_threadpool(_in_slot, slots, session.add, body.footstep.model_dump())
+                    step = await synthesis.run_async(session.add, body.footstep.model_dump())
                     await _send(websocket, dumps(step).decode())
                 else:
-                    await _send(websocket, dumps(await run_in_threadpool(_in_slot, slots, session.end)).decode())
+                    await _send(websocket, dumps(await synthesis.run_async(session.end)).decode())
                     await websocket.close(code=1000)
                     return
             except engine_errors as error:

@@ -10,11 +10,12 @@ from fastapi.responses import Response
 from engine.gait import STEP_PARAMETERS
 from engine.steps import planted_step
 from engine.walk import iter_walk, synthesize_walk
-from service.deps import LibraryDep, SettingsDep, SlotsDep
+from service.deps import LibraryDep, SettingsDep, SynthesisDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
 from service.payloads import ORJSONResponse
 from service.routers.common import MOTION_RESPONSES, error_responses, invalid, motion_answer, stream_answer
 from service.settings import Settings
+from service.synthesis import Synthesis
 
 router = APIRouter(prefix="/v1/libraries/{id}", tags=["walks"])
 
@@ -39,7 +40,7 @@ def check_params(library: Any, params: dict[str, float]) -> None:
 
 
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
-def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
+def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep) -> Response:
     """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3.
 
     `format=ndjson` streams: the first step's frames leave as soon as it is synthesised, the rest batch by batch.
@@ -49,25 +50,27 @@ def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, slots: S
     footsteps, options = body.walk_arguments(settings.max_frames)
     if body.format == "ndjson":
         # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
-        # leave as soon as that step is synthesised, the rest in growing batches, each in a synthesis slot.
-        stream = iter_walk(lib, footsteps, first_chunk_soon=True, **options)
-        return stream_walk(library_id, lib, stream, options["fps"], slots)
-    with slots:
+        # leave as soon as that step is synthesised, the rest in growing batches, each on a synthesis thread.
+        stream = synthesis.run(iter_walk, lib, footsteps, first_chunk_soon=True, **options)
+        return stream_walk(library_id, lib, stream, options["fps"], synthesis)
+
+    def answer() -> Response:
         result = synthesize_walk(lib, footsteps, **options)
         return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
+    return synthesis.run(answer)
 
-def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, slots) -> Response:
+
+def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthesis: Synthesis) -> Response:
     """NDJSON: header, the frames of each chunk as `iter_walk` yields it, then steps and metrics. Each chunk is
-    made holding one of the synthesis `slots` (not while the client reads it)."""
+    made on a synthesis thread (which is free again while the client reads it)."""
     steps: dict[int, dict] = {}  # by footstep: the closing chunk repeats the last step with its final end_frame
     metrics: dict[str, Any] = {}
 
     def synthesised():
         chunks = iter(stream)
         while True:
-            with slots:
-                chunk = next(chunks, None)
+            chunk = synthesis.run(next, chunks, None)
             if chunk is None:
                 return
             yield chunk
@@ -86,7 +89,7 @@ def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, slots) 
 
 
 @router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")
-def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, slots: SlotsDep) -> Response:
+def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep) -> Response:
     """One step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped.
 
     By default planted as in a walk (the blend with its feet locked on the steady-state footprints);
@@ -95,8 +98,8 @@ def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, slots: S
     library_id, lib = library
     check_fps(body.fps, settings)
     check_params(lib, body.params)
-    with slots:
-        motion, keytimes, info = planted_step(lib, body.params, body.foot, body.fps, foot_locking=body.foot_locking)
+    motion, keytimes, info = synthesis.run(planted_step, lib, body.params, body.foot, body.fps,
+                                           foot_locking=body.foot_locking)
     steps = [
         {
             "footstep": 0,
