@@ -11,7 +11,7 @@ services:
       # Set STOPY_API_KEY in the shell (or an .env file) to enable import and delete.
       STOPY_API_KEY: ${STOPY_API_KEY:-}
       STOPY_MAX_FOOTSTEPS: ${STOPY_MAX_FOOTSTEPS:-1000}
-      # Server processes (about 230 MB each): up to one per core the container may use.
+      # Server processes (about 190 MB each): up to one per core the container may use.
       STOPY_WORKERS: ${STOPY_WORKERS:-1}
     volumes:
       - stopy-data:/data

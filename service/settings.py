@@ -43,7 +43,7 @@ class Settings(BaseSettings):
     )
     workers: int = Field(
         1, ge=1, le=MAX_WORKERS, description="Server processes of `stopy serve` on one port, each with its own copy of the "
-        "libraries (about 230 MB with `default`): walks are synthesised on as many cores at once."
+        "libraries (about 190 MB with `default`): walks are synthesised on as many cores at once."
     )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
