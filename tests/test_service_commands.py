@@ -212,8 +212,13 @@ def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes
         assert len(workers) == 2, workers
         assert "numpy" not in Path(f"/proc/{server.pid}/maps").read_text(), "the supervisor loaded the engine"
 
-        # walks on fresh connections from four clients at once, until both workers have synthesised some
-        before = {pid: _cpu_seconds(pid) for pid in workers}
+        # both workers started and idle (their CPU time still), then walks on fresh connections from four clients
+        # at once, until both workers have synthesised some
+        before = {pid: -1.0 for pid in workers}
+        while (now := {pid: _cpu_seconds(pid) for pid in workers}) != before:
+            assert time.monotonic() < deadline, "the workers never settled"
+            before = now
+            time.sleep(0.5)
         answers, lock = [], threading.Lock()
 
         def client():
