@@ -1,7 +1,7 @@
 """Service overhead: a 20-step walk at 60 fps in JSON through uvicorn on loopback vs the engine alone.
 
 Prints engine-only time, end-to-end p50/p99 latency and throughput with 1 and 8 concurrent clients, the NDJSON
-stream's first-frame and last-line times, and the server's resident memory with the default library loaded
+stream's first-frame and last-line times, the live WebSocket's reply to each footstep, and the server's resident memory with the default library loaded
 before and after 1,000 walk requests. Then eight clients' throughput against `stopy serve --workers N` for N = 1, 2
 and the CPU count, in alternating rounds.
 
@@ -161,6 +161,36 @@ def ndjson_arrivals(url: str, footsteps: list[dict], repeats: int) -> tuple[list
     return first, last
 
 
+def live_latencies(port: int, footsteps: list[dict], cache_dir: Path) -> tuple[list[float], list[float]]:
+    """Per footstep after the first two: seconds from sending it over the live WebSocket to its step's reply, and
+    the engine alone (`WalkSynthesizer.add` in this process) for the same footstep, alternating."""
+    from websockets.sync.client import connect
+
+    from engine.procedural import default_library
+    from engine.walk import WalkSynthesizer
+
+    library = default_library(cache_dir)
+    over_socket, engine = [], []
+    with connect(f"ws://127.0.0.1:{port}/v1/libraries/default/live", open_timeout=30) as ws:
+        ws.send(orjson.dumps({"type": "start", "footsteps": footsteps[:2], "fps": FPS}).decode())
+        orjson.loads(ws.recv(timeout=30)), orjson.loads(ws.recv(timeout=30))  # header, the first step
+        local = WalkSynthesizer(library, fps=FPS)
+        for footstep in footsteps[:2]:
+            local.add(footstep)
+        for footstep in footsteps[2:]:
+            t0 = time.perf_counter()
+            ws.send(orjson.dumps({"type": "footstep", "footstep": footstep}).decode())
+            reply = orjson.loads(ws.recv(timeout=30))
+            over_socket.append(time.perf_counter() - t0)
+            assert reply["type"] == "step", reply
+            t0 = time.perf_counter()
+            local.add(footstep)
+            engine.append(time.perf_counter() - t0)
+        ws.send('{"type": "end"}')
+        ws.recv(timeout=30)
+    return over_socket, engine
+
+
 def row(clients: int, latencies: list[float], wall: float, frames: int, engine_p50: float) -> str:
     p50, rate = statistics.median(latencies), len(latencies) / wall
     return (
@@ -266,6 +296,11 @@ def main() -> int:
             sent += 10
             print(f"\nNDJSON stream of the same walk: first frame after {statistics.median(first) * 1e3:.0f} ms, "
                   f"last line after {statistics.median(last) * 1e3:.0f} ms (p50 of 10)", flush=True)
+            live, live_engine = live_latencies(port, course(60), args.cache_dir)
+            print(f"live WebSocket, a footstep at a time ({len(live)} after the first two): its step's reply after "
+                  f"p50 {statistics.median(live) * 1e3:.1f} ms, p99 {percentile(live, 99) * 1e3:.1f} ms; the engine alone "
+                  f"p50 {statistics.median(live_engine) * 1e3:.1f} ms "
+                  f"({statistics.median(live) / statistics.median(live_engine):.2f}x)", flush=True)
             remaining = args.memory_requests - sent
             if remaining > 0:
                 per_client = math.ceil(remaining / 4)
