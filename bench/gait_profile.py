@@ -8,7 +8,9 @@ extension on the way from terminal stance to that peak (a knee that reverses), h
 strike (from the swing's last frame to the stance's first: the knee kinks), pelvis excursion, and the fastest knee
 turn of the step. Measured human walking: knee ~5° at heel strike, 15-20° in loading, 35-40° at
 toe-off, 60-65° in swing; pelvis 4-5 cm at comfortable steps. Then, over every step of the default library's grid
-(both feet, 60 fps, as the library is built), the fastest joint turn and the least swing clearance."""
+(both feet, 60 fps, as the library is built), the fastest joint turn and the least swing clearance. Last, where
+../shared/data/cmu is present, the same knee figures of real capture (CMU 35_01, 0.71-0.73 m steps, low-passed as
+on import), measured the same way from the joints' centres: the peer a joint-centre skeleton is to be judged by."""
 
 from __future__ import annotations
 
@@ -48,7 +50,46 @@ def main() -> int:
     print(f"\nthe default library's {len(checks)} grid steps at 60 fps: the fastest joint turn "
           f"{max(c['max_speed_deg_s'] for c in checks):.0f}°/s (knee {max(c['max_knee_speed_deg_s'] for c in checks):.0f}°/s); "
           f"the swing sole at least {100 * min(c['swing_clearance_m'] for c in checks):.1f} cm over the ground at its peak")
+    capture_knees()
     return 0
+
+
+def capture_knees() -> None:
+    """Knee flexion of CMU 35_01 at each heel strike, at the other foot's heel strikes, at toe-off, and its swing
+    peaks and reversals, from its contacts as the importer detects them."""
+    from engine.contacts import detect_foot_contacts
+    from engine.gait import FEET
+    from engine.importer import prepare_clips
+    from engine.segment import foot_points
+
+    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu" / "35_01.bvh"
+    if not path.is_file():
+        print("\n(CMU 35_01 absent: no capture to compare with)")
+        return
+    prepared = prepare_clips([(path.name, path.read_text())])
+    (_, motion, _), rig = prepared.clips[0], prepared.rig
+    points = foot_points(motion, rig)
+    contacts = {f: detect_foot_contacts(*points[f], motion.fps, f) for f in FEET}
+    g = motion.global_positions()
+    rows = {"heel strike": [], "other strikes": [], "toe-off": [], "peak": [], "reversal": []}
+    for foot, other in (("left", "right"), ("right", "left")):
+        hip, knee, ankle = (motion.skeleton.index(rig[f"{foot}_{r}"]) for r in ("hip", "knee", "ankle"))
+        thigh, shin = g[:, hip] - g[:, knee], g[:, ankle] - g[:, knee]
+        cos = np.sum(thigh * shin, axis=-1) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
+        flexion = 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        own, theirs = contacts[foot], contacts[other]
+        rows["heel strike"] += flexion[own.strikes].tolist()
+        rows["other strikes"] += flexion[theirs.strikes].tolist()
+        rows["toe-off"] += flexion[own.toe_offs].tolist()
+        for start in theirs.strikes:  # from the other heel strike to this leg's swing peak (before its next strike)
+            ahead = own.strikes[own.strikes > start]
+            if len(ahead):
+                swing = flexion[start:ahead[0]]
+                rising = swing[:np.argmax(swing) + 1]
+                rows["peak"].append(float(swing.max()))
+                rows["reversal"].append(float(np.max(np.maximum.accumulate(rising) - rising)))
+    print(f"\nCMU 35_01 as imported ({motion.fps:g} fps, both knees), degrees: "
+          + ", ".join(f"{name} {min(v):.0f}-{max(v):.0f}" for name, v in rows.items() if v))
 
 
 if __name__ == "__main__":
