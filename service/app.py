@@ -56,7 +56,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     )
     app.state.settings = settings
     app.state.registry = registry
-    app.state.synthesis = Synthesis(settings.synthesis_slots())
+    app.state.synthesis = Synthesis(settings.synthesis_threads())
     app.state.live_sessions = 0  # open live walks (counted on the event loop)
     install_error_handlers(app)
     for name in ROUTER_MODULES:

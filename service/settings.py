@@ -48,7 +48,7 @@ class Settings(BaseSettings):
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
 
-    def synthesis_slots(self) -> int:
+    def synthesis_threads(self) -> int:
         """Walks/steps one server process synthesises at once: more threads than its share of the cores only adds GIL
         contention and per-thread memory arenas."""
         return self.max_parallel_synthesis or max(1, (os.cpu_count() or 2) // self.workers)

@@ -272,9 +272,9 @@ def test_each_worker_synthesises_on_its_share_of_the_cores(monkeypatch):
     from service.settings import Settings
 
     monkeypatch.setattr("os.cpu_count", lambda: 8)
-    assert Settings(_env_file=None).synthesis_slots() == 8
-    assert Settings(_env_file=None, workers=3).synthesis_slots() == 2
-    assert Settings(_env_file=None, workers=16).synthesis_slots() == 1  # at least one each
-    assert Settings(_env_file=None, workers=2, max_parallel_synthesis=5).synthesis_slots() == 5  # as told
+    assert Settings(_env_file=None).synthesis_threads() == 8
+    assert Settings(_env_file=None, workers=3).synthesis_threads() == 2
+    assert Settings(_env_file=None, workers=16).synthesis_threads() == 1  # at least one each
+    assert Settings(_env_file=None, workers=2, max_parallel_synthesis=5).synthesis_threads() == 5  # as told
     monkeypatch.setattr("os.cpu_count", lambda: None)  # unknown: two
-    assert Settings(_env_file=None).synthesis_slots() == 2
+    assert Settings(_env_file=None).synthesis_threads() == 2
