@@ -1,9 +1,9 @@
 """Service overhead: a 20-step walk at 60 fps in JSON through uvicorn on loopback vs the engine alone.
 
 Prints engine-only time, end-to-end p50/p99 latency and throughput with 1 and 8 concurrent clients, the NDJSON
-stream's first-frame and last-line times, the live WebSocket's reply to each footstep, and the server's resident memory with the default library loaded
-before and after 1,000 walk requests. Then eight clients' throughput against `stopy serve --workers N` for N = 1, 2
-and the CPU count, in alternating rounds.
+stream's first-frame and last-line times, the live WebSocket's reply to each footstep, and the server's resident
+memory with the default library loaded before and after 1,000 walk requests. Then eight clients' throughput against
+`stopy serve --workers N` for N = 1, 2 and the CPU count, in alternating rounds.
 
     .venv/bin/python bench/bench_service.py [--requests 100] [--memory-requests 1000] [--worker-rounds 3]
 
@@ -173,7 +173,8 @@ def live_latencies(port: int, footsteps: list[dict], cache_dir: Path) -> tuple[l
     over_socket, engine = [], []
     with connect(f"ws://127.0.0.1:{port}/v1/libraries/default/live", open_timeout=30) as ws:
         ws.send(orjson.dumps({"type": "start", "footsteps": footsteps[:2], "fps": FPS}).decode())
-        orjson.loads(ws.recv(timeout=30)), orjson.loads(ws.recv(timeout=30))  # header, the first step
+        for _ in range(2):  # the header, the first step
+            ws.recv(timeout=30)
         local = WalkSynthesizer(library, fps=FPS)
         for footstep in footsteps[:2]:
             local.add(footstep)

@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine.procedural import DEFAULT_GRID, TOE_OFF, generate_step, knee_cycle, step_checks  # noqa: E402
+from engine.procedural import DEFAULT_GRID, TOE_OFF, generate_step, knee_cycle, knee_flexion_deg, step_checks  # noqa: E402
 
 
 def main() -> int:
@@ -38,7 +38,7 @@ def main() -> int:
         knee, height, phase = knee_cycle(params, args.fps)
         at = lambda x: float(knee[np.argmin(np.abs(phase - x))])  # noqa: E731
         rising = knee[(phase >= 0.35) & (phase <= phase[np.argmax(knee)])]
-        reversal = float(np.max(np.maximum.accumulate(rising) - rising))
+        reversal = extension(rising)
         jump = ((knee[1] - knee[0]) - (knee[-1] - knee[-2])) * args.fps  # the cycle starts and ends at heel strike
         motion, keys = generate_step(params, "left", 60.0)
         speed = step_checks(motion, keys, "left", params)["max_knee_speed_deg_s"]
@@ -52,6 +52,11 @@ def main() -> int:
           f"the swing sole at least {100 * min(c['swing_clearance_m'] for c in checks):.1f} cm over the ground at its peak")
     capture_knees()
     return 0
+
+
+def extension(rising: np.ndarray) -> float:
+    """The most a knee on its way to a peak extends (degrees) before it bends on."""
+    return float(np.max(np.maximum.accumulate(rising) - rising))
 
 
 def capture_knees() -> None:
@@ -73,10 +78,7 @@ def capture_knees() -> None:
     g = motion.global_positions()
     rows = {"heel strike": [], "other strikes": [], "toe-off": [], "peak": [], "reversal": []}
     for foot, other in (("left", "right"), ("right", "left")):
-        hip, knee, ankle = (motion.skeleton.index(rig[f"{foot}_{r}"]) for r in ("hip", "knee", "ankle"))
-        thigh, shin = g[:, hip] - g[:, knee], g[:, ankle] - g[:, knee]
-        cos = np.sum(thigh * shin, axis=-1) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
-        flexion = 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        flexion = knee_flexion_deg(g, *(motion.skeleton.index(rig[f"{foot}_{r}"]) for r in ("hip", "knee", "ankle")))
         own, theirs = contacts[foot], contacts[other]
         rows["heel strike"] += flexion[own.strikes].tolist()
         rows["other strikes"] += flexion[theirs.strikes].tolist()
@@ -87,7 +89,7 @@ def capture_knees() -> None:
                 swing = flexion[start:ahead[0]]
                 rising = swing[:np.argmax(swing) + 1]
                 rows["peak"].append(float(swing.max()))
-                rows["reversal"].append(float(np.max(np.maximum.accumulate(rising) - rising)))
+                rows["reversal"].append(extension(rising))
     print(f"\nCMU 35_01 as imported ({motion.fps:g} fps, both knees), degrees: "
           + ", ".join(f"{name} {min(v):.0f}-{max(v):.0f}" for name, v in rows.items() if v))
 

@@ -718,18 +718,22 @@ def foot_lowest_points(global_rotations: np.ndarray, global_positions: np.ndarra
     return np.minimum(np.minimum(heel[:, 1], ball[:, 1]), tip[:, 1])
 
 
+def knee_flexion_deg(global_positions: np.ndarray, hip: int, knee: int, ankle: int) -> np.ndarray:
+    """Knee flexion (...,) in degrees from the joints' centres (..., J, 3): 0 with the leg straight."""
+    thigh = global_positions[..., hip, :] - global_positions[..., knee, :]
+    shin = global_positions[..., ankle, :] - global_positions[..., knee, :]
+    cos = quat.dot(thigh, shin) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
+    return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def knee_cycle(params: Mapping[str, float], fps: float = 120.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The left knee over one steady-state gait cycle from its heel strike (the right step, then the left):
     flexion in degrees from the joint positions, pelvis height and the cycle fraction, per frame (T,)."""
     knees, heights, phases = [], [], []
     for half, foot in enumerate(("right", "left")):
         motion, _ = generate_step(params, foot, fps)
-        skel = motion.skeleton
-        g = motion.global_positions()
-        thigh = g[:, skel.index("LeftUpLeg")] - g[:, skel.index("LeftLeg")]
-        shin = g[:, skel.index("LeftFoot")] - g[:, skel.index("LeftLeg")]
-        cos = quat.dot(thigh, shin) / (np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shin, axis=-1))
-        knees.append(180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        joints = (motion.skeleton.index(name) for name in ("LeftUpLeg", "LeftLeg", "LeftFoot"))
+        knees.append(knee_flexion_deg(motion.global_positions(), *joints))
         heights.append(motion.root_positions[:, 1])
         phases.append(0.5 * (half + motion.times / motion.times[-1]))
     return np.concatenate(knees), np.concatenate(heights), np.concatenate(phases)
