@@ -54,12 +54,13 @@ class StepBlend:
         return self._sampler(np.atleast_1d(np.asarray(times, dtype=float)))
 
     def frame_times(self, fps: float) -> np.ndarray:
-        """K_0 + i/fps for i = 0 .. round(duration·fps): the last frame lands on the last keytime."""
-        count = int(round(self.duration * fps)) + 1
+        """K_0 + i/fps up to the first at or past K_last, which is held at K_last: the last frame is the heel
+        strike, less than a frame after the one before (as a walk's steps end)."""
+        count = int(np.ceil(self.duration * fps - 1e-9)) + 1
         return np.minimum(self.keytimes[0] + np.arange(count) / fps, self.keytimes[-1])
 
     def to_motion(self, fps: float) -> Motion:
-        """Frames at K_0, K_0 + 1/fps, ... covering [K_0, K_last]."""
+        """Frames at K_0, K_0 + 1/fps, ... covering [K_0, K_last], the last at K_last."""
         root, rot = self.sample(self.frame_times(fps))
         return Motion(self.skeleton, fps, root, rot)
 

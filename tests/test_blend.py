@@ -110,11 +110,15 @@ def test_fast_path_stays_within_the_stated_bound_of_the_exact_path():
 def test_to_motion_covers_the_keytimes():
     _, ex = swing_library(n=4)
     keys = np.stack([e.keytimes for e in ex])
-    step = exact_step(ex[0].motion.skeleton, [e.motion for e in ex], keys, np.full(4, 0.25))
-    m = step.to_motion(60)
-    assert m.frame_count == int(round(step.duration * 60)) + 1
-    root, _ = step.sample([step.keytimes[0], step.keytimes[-1]])
-    np.testing.assert_allclose(m.root_positions[[0, -1]], root, atol=1e-9)
+    # a duration just past a whole frame count (rounded, it would end short of the heel strike) and one just short
+    for w in (np.array([0.152, 0.452, 0.187, 0.209]), np.full(4, 0.25)):
+        step = exact_step(ex[0].motion.skeleton, [e.motion for e in ex], keys, w)
+        m = step.to_motion(60)
+        frames = step.duration * 60
+        assert m.frame_count == int(np.ceil(frames)) + 1, frames
+        root, _ = step.sample([step.keytimes[0], step.keytimes[-1]])
+        np.testing.assert_allclose(m.root_positions[[0, -1]], root, atol=1e-9)
+        np.testing.assert_allclose(np.diff(step.frame_times(60))[:-1], 1 / 60)  # on the frame clock but the last
 
 
 def test_adaptive_grid_is_denser_where_the_motion_bends():
