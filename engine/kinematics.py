@@ -77,15 +77,17 @@ def two_bone_ik(
 
     hinge = quat.cross(upper, lower)
     straight = _length(hinge) < 1e-6 * np.maximum(lu * ll, 1e-12)
+    # a straight chain bends about any axis across it: across the pole's plane where there is one
+    fallback = quat.cross(upper, np.where(np.abs(_unit(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     if pole_dir is not None:
-        fallback = quat.cross(np.asarray(pole_dir, dtype=float), upper)
+        pole = np.asarray(pole_dir, dtype=float)
+        across = quat.cross(pole, upper)
+        fallback = np.where((_length(across) > 1e-6 * np.maximum(_length(pole) * lu, 1e-12))[..., None], across, fallback)
         # bent away from the pole (a knee a little past straight): bend back through straight toward it,
         # about the same hinge reversed, rather than further away and then half a turn about the target line
-        backward = ~straight & (quat.dot(hinge, fallback) < 0.0)
+        backward = ~straight & (quat.dot(hinge, across) < 0.0)
         hinge = np.where(backward[..., None], -hinge, hinge)
         bend_now = np.where(backward, -bend_now, bend_now)
-    else:
-        fallback = quat.cross(upper, np.where(np.abs(_unit(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     hinge = np.where(straight[..., None], fallback, hinge)
     mid_delta = quat.from_axis_angle(_unit(hinge), bend_wanted - bend_now)
 
@@ -94,7 +96,6 @@ def two_bone_ik(
     if pole_dir is not None:
         axis = _unit(t - a)
         knee = quat.mul_vec(root_delta, upper)
-        pole = np.asarray(pole_dir, dtype=float)
         k_perp = knee - quat.dot(knee, axis)[..., None] * axis
         p_perp = pole - quat.dot(pole, axis)[..., None] * axis
         twist = np.arctan2(quat.dot(quat.cross(k_perp, p_perp), axis), quat.dot(k_perp, p_perp))

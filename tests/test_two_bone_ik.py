@@ -81,3 +81,15 @@ def test_a_slightly_hyperextended_knee_bends_forward_without_twisting_the_thigh(
         assert np.abs(gpos2[:, 3] - target).max() < 1e-6  # near straight, arccos keeps ~1e-8 rad
         axis = quat.to_scaled_axis(new_knee)
         assert np.abs(axis[:, 1:]).max() < 1e-9 and axis[0, 0] > 0.0  # bent forward about the knee's own X
+
+
+def test_a_straight_chain_along_its_pole_still_reaches_with_unit_rotations():
+    # A straight thigh pointing along the pole (a leg raised straight forward) gives no hinge across the
+    # pole's plane: the chain bends about another axis across it, and the rotations stay rotations.
+    hip, knee, ankle = np.array([0.0, 1.0, 0.0]), np.array([0.0, 1.0, 0.45]), np.array([0.0, 1.0, 0.9])
+    for pole in ([0.0, 0.0, 1.0], [0.0, 0.0, -2.0]):
+        target = np.array([0.0, 0.9, 0.5])
+        root_delta, mid_delta = two_bone_ik(hip, knee, ankle, target, np.array(pole))
+        np.testing.assert_allclose([np.linalg.norm(root_delta), np.linalg.norm(mid_delta)], 1.0, atol=1e-12)
+        end = hip + quat.mul_vec(root_delta, knee - hip) + quat.mul_vec(quat.mul(root_delta, mid_delta), ankle - knee)
+        np.testing.assert_allclose(end, target, atol=1e-9)
