@@ -51,9 +51,9 @@ def test_rotation_sum_matches_the_analytic_normalised_sum_and_negative_weights()
     thetas = np.array([0.1, 0.7, -0.4])
     sk = Skeleton(("Root", "Tip"), [-1, 0], [[0, 0, 0], [0, 1, 0]])
     motions = []
-    for th in thetas:
+    for sign, th in zip((1.0, -1.0, -1.0), thetas):
         rot = quat.identity((11, 2))
-        rot[:, 1] = -quat.from_axis_angle(Y, np.full(11, th))  # sign flips must not matter
+        rot[:, 1] = sign * quat.from_axis_angle(Y, np.full(11, th))  # some examples' signs flipped: it must not matter
         motions.append(Motion(sk, 10, np.zeros((11, 3)), rot))
     k = np.tile([0.0, 0.5, 1.0], (3, 1))
     for w in (np.array([0.2, 0.5, 0.3]), np.array([1.4, -0.6, 0.2])):
@@ -67,6 +67,16 @@ def test_hemisphere_alignment_rule():
     q[[1, 3]] *= -1
     al = align_examples(q)
     assert np.all(al @ al[0] > 0)
+    # the reference is the examples' common one, not example 0: here the last example lies in the other
+    # hemisphere of the sum aligned to example 0 alone, and is flipped into the sum's
+    q = quat.normalize(np.array([[-0.284, 0.67, -0.191, -0.659], [-0.073, 0.25, -0.956, -0.138],
+                                 [-0.107, -0.396, 0.721, -0.558], [-0.431, 0.045, 0.862, -0.262]]))
+    to_first = quat.align_hemisphere(q, q[0])
+    reference = quat.normalize(to_first.sum(axis=0))
+    assert to_first[3] @ reference < 0.0
+    al = align_examples(q)
+    assert np.all(al @ reference > 0.0)
+    np.testing.assert_allclose(np.abs(al), np.abs(q))  # each example only flipped, if at all
 
 
 def swing_library(n=12, joints=6):

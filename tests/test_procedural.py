@@ -56,7 +56,7 @@ def test_skeleton_is_an_adult_in_a_t_pose():
     assert np.isclose(gpos[sk.index("LeftFoot"), 1], ANKLE_HEIGHT)
     tip = gpos[sk.index("LeftToeBase")] + sk.end_sites[sk.index("LeftToeBase")]
     assert abs(tip[1]) < 1e-9  # flat foot: the toe tip is on the ground
-    assert gpos[sk.index("LeftHand"), 0] > 0.6 > -gpos[sk.index("RightHand"), 0] - 1.2  # arms out along ±X
+    assert gpos[sk.index("LeftHand"), 0] > 0.6 and -gpos[sk.index("RightHand"), 0] > 0.6  # arms out along ±X
     for name in sk.names:
         if name.startswith("Left"):
             right = sk.index("Right" + name[4:])

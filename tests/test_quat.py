@@ -220,9 +220,15 @@ def test_between_takes_u_to_v(u, v):
 
 @PROPERTY
 @given(unit)
-def test_matrix_conversions_match_scipy(q):
-    np.testing.assert_allclose(quat.to_matrix(q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
+def test_matrices_rotate_vectors_as_the_quaternions_do(q):
+    # (the conversions are scipy's: what is ours is the order [x, y, z, w] and the batch shapes)
+    v = np.array([[0.3, -1.2, 0.5], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(v @ quat.to_matrix(q).T, quat.mul_vec(q, v), atol=1e-12)
     assert same_rotation(quat.from_matrix(quat.to_matrix(q)), q)
+    batch = np.stack([q, quat.mul(q, q)] * 3).reshape(2, 3, 4)
+    m = quat.to_matrix(batch)
+    assert m.shape == (2, 3, 3, 3) and quat.from_matrix(m).shape == (2, 3, 4)
+    np.testing.assert_allclose(m[1, 2] @ v[0], quat.mul_vec(batch[1, 2], v[0]), atol=1e-12)
 
 
 def test_from_euler_rejects_unknown_orders():

@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from engine import quat
+from engine import walk as walk_module
 from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
 from engine.footsteps import WalkError, hard_limits, parse_footstep
@@ -199,19 +200,28 @@ def test_one_clock_no_dropped_or_doubled_time(library, fps):
     assert walk.motion.fps == fps
 
 
-def test_offset_smoothing_leaves_no_jump_at_joins(library):
+def _join_jumps(walk) -> tuple[float, float]:
+    """The root's fastest move at a join over its median speed; the fastest joint turn at a join over inside steps'."""
+    speed = np.linalg.norm(np.diff(walk.motion.root_positions, axis=0), axis=-1) * walk.motion.fps
+    joins = [s["start_frame"] - 1 for s in walk.steps[1:]]
+    ang = walk.motion.turn_speeds().max(axis=1)
+    return speed[joins].max() / np.median(speed), ang[joins].max() / np.delete(ang, joins).max()
+
+
+def test_offset_smoothing_leaves_no_jump_at_joins(library, monkeypatch):
     steps = straight(8)
     for i, s in enumerate(steps):  # a varied walk so consecutive steps really differ
         s["position"][2] += 0.08 * np.sin(1.7 * i)
         s["yaw_deg"] = 8.0 * np.sin(1.3 * i)
-    walk = synthesize_walk(library, steps, foot_locking=False)
-    root = walk.motion.root_positions
-    speed = np.linalg.norm(np.diff(root, axis=0), axis=-1) * walk.motion.fps
-    joins = [s["start_frame"] for s in walk.steps[1:]]
-    assert speed[[j - 1 for j in joins]].max() < 1.5 * np.median(speed)  # no root jump
-    ang = walk.motion.turn_speeds().max(axis=1)
-    inside = np.delete(ang, [j - 1 for j in joins])
-    assert ang[[j - 1 for j in joins]].max() <= 1.5 * inside.max()
+    root, turn = _join_jumps(synthesize_walk(library, steps, foot_locking=False))
+    assert root < 1.5 and turn <= 1.0, (root, turn)
+    # the smoothing alone, without the carry-over that starts each step from the one before's parameters
+    monkeypatch.setattr(walk_module, "carry_over_strength", lambda params, previous: np.zeros(len(params)))
+    root, turn = _join_jumps(synthesize_walk(library, steps, foot_locking=False))
+    assert root < 1.5 and turn <= 1.0, (root, turn)
+    # and without either, the joins jump (5.9x the root's median speed, 1.1x the fastest turn inside)
+    root, turn = _join_jumps(synthesize_walk(library, steps, foot_locking=False, blend_window_s=1e-4))
+    assert root > 3.0 and turn > 1.0, (root, turn)
 
 
 def test_offset_smoothing_is_the_seed_formula_on_root_and_rotations():

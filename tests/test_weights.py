@@ -41,6 +41,28 @@ def test_continuity_and_locality():
     assert b[0] == 1.0 and np.all(b[u >= 1.0] == 0.0) and np.abs(np.diff(b, 2)).max() < 1e-4
 
 
+def test_each_rbf_reaches_twice_its_nearest_neighbour_and_no_further():
+    # SEED: R_i is centred at p_i with a radius twice the distance to the nearest other example (scaled units)
+    p = scattered()
+    w = CardinalWeights.fit(p)
+    s = w.scale_points(p)
+    dist = np.linalg.norm(s[:, None] - s[None], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    np.testing.assert_allclose(w.radii, 2.0 * dist.min(axis=1), rtol=1e-12)
+    probe = scattered(500, seed=5)
+    lin, rbf = w.basis(probe)
+    reach = np.linalg.norm(w.scale_points(probe)[:, None] - s[None], axis=-1) / w.radii
+    assert np.all(rbf[reach >= 1.0] == 0.0) and np.all(rbf[reach < 0.99] > 0.0)
+    assert 0.05 < (reach < 1.0).mean() < 0.9  # each probe sees some of the RBFs, not all
+    # beyond every support the weights are the least-squares hyperplane alone
+    far = p.mean(axis=0) + 5.0 * (p.max(axis=0) - p.min(axis=0))
+    np.testing.assert_allclose(w(far), w.basis(far)[0] @ w.a, atol=1e-12)
+    # pseudo-examples (points past the examples) leave the examples' own radii alone
+    refit = CardinalWeights.fit(np.concatenate([p, probe[:5]]), np.concatenate([np.eye(30), w(probe[:5])]), example_count=30,
+                                linear_from=w)
+    np.testing.assert_allclose(refit.radii[:30], w.radii, rtol=1e-12)
+
+
 def test_scaling_makes_units_irrelevant():
     p = scattered()
     probe = scattered(50, seed=3)
