@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -68,7 +69,7 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     shape = _shape(a.shape, b.shape)
-    if a.size + b.size <= 8 * SMALL_BATCH:
+    if math.prod(shape) <= 4 * SMALL_BATCH:  # the product's size, whatever the inputs broadcast from
         # few numpy calls (the products a_i b_j, then one small matrix product): call overhead rules here
         a, b = _as(a, shape).reshape(-1, 4), _as(b, shape).reshape(-1, 4)
         return ((a[:, _MAJOR] * b[:, _MINOR]) @ _PRODUCT).reshape(shape)

@@ -241,3 +241,17 @@ def test_cross_matches_numpy_and_broadcasts():
     a, b = rng.normal(size=(7, 1, 3)), rng.normal(size=(5, 3))
     np.testing.assert_allclose(quat.cross(a, b), np.cross(a, b), atol=1e-15)
     np.testing.assert_allclose(quat.cross([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0])
+
+
+def test_a_broadcast_product_takes_no_more_memory_than_its_result_needs():
+    # a few inputs broadcast to many products: the few-calls path (16 products a quaternion) is for small results
+    import tracemalloc
+
+    rng = np.random.default_rng(4)
+    a, b = quat.normalize(rng.normal(size=(256, 1, 4))), quat.normalize(rng.normal(size=(1, 256, 4)))
+    tracemalloc.start()
+    out = quat.mul(a, b)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 3 * out.nbytes, (peak, out.nbytes)
+    np.testing.assert_allclose(out[17, 200], quat.mul(a[17, 0], b[0, 200]), atol=1e-15)
