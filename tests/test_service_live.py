@@ -77,8 +77,10 @@ def test_bad_messages_get_errors_and_the_connection_stays_usable(client):
 
         ws.send_text("this is not json")
         assert "JSON" in ws.receive_json()["detail"]
-        ws.send_json({"type": "dance"})
-        assert ws.receive_json()["type"] == "error"
+        for kind in ("dance", ["start"], {"a": 1}, 1, None):
+            ws.send_json({"type": kind})
+            error = ws.receive_json()
+            assert error["type"] == "error" and "'type' must be one of" in error["detail"], (kind, error)
         ws.send_json({"type": "footstep", "footstep": {**course[3], "position": [0, 0]}})
         error = ws.receive_json()
         assert error["type"] == "error" and error["detail"][0]["field"].startswith("position")

@@ -74,7 +74,7 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
     except orjson.JSONDecodeError as error:
         return _error(f"not JSON: {error}")
     kind = data.get("type") if isinstance(data, dict) else None
-    if kind not in MESSAGES:
+    if not isinstance(kind, str) or kind not in MESSAGES:
         return _error(f"'type' must be one of {sorted(MESSAGES)}, got {kind!r}")
     try:
         return kind, MESSAGES[kind].model_validate_json(text)
