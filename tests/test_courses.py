@@ -28,6 +28,7 @@ def client(tmp_path):
     (tmp_path / "flat.json").write_text(json.dumps({"footsteps": COURSE["footsteps"]}))
     (tmp_path / "notes.json").write_text(json.dumps({"something": "else"}))
     (tmp_path / "broken.json").write_text("{not json")
+    (tmp_path / "odd.json").write_text(json.dumps({"footsteps": [], "fps": "fast"}))  # no summary fits it
     app = FastAPI()
     app.include_router(courses.router)
     app.dependency_overrides[courses.courses_dir] = lambda: tmp_path

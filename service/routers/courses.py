@@ -61,8 +61,8 @@ def course_summary(name: str, course: dict) -> dict:
 def list_courses(folder: Path = Depends(courses_dir)) -> dict:
     summaries = []
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        try:
-            summaries.append(course_summary(path.stem, read_course(path)))
+        try:  # (pydantic's ValidationError is a ValueError: a summary that is not one, e.g. fps "fast")
+            summaries.append(CourseSummary.model_validate(course_summary(path.stem, read_course(path))))
         except ValueError:
             continue  # not a course (e.g. another kind of example file): leave it out of the list
     return {"courses": summaries}
