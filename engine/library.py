@@ -783,6 +783,17 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
     for role, joint in rig.items():
         if not isinstance(joint, str) or joint not in skeleton.names:
             raise LibraryError(f"rig role {role!r} names joint {joint!r}, which the skeleton lacks")
+    for foot in FEET:  # a leg is named whole or not at all (a library without legs interpolates, but cannot walk)
+        roles = [f"{foot}_{part}" for part in ("hip", "knee", "ankle", "toe")]
+        named = [r for r in roles if r in rig]
+        if named and len(named) < len(roles):
+            raise LibraryError(f"rig names {', '.join(named)} but not {', '.join(r for r in roles if r not in rig)}: "
+                               f"a leg needs all four roles, or none")
+        if named:
+            hip, knee, ankle = (skeleton.index(rig[r]) for r in roles[:3])
+            if skeleton.parents[knee] != hip or skeleton.parents[ankle] != knee:
+                raise LibraryError(f"rig: {foot}_ankle {rig[roles[2]]!r} must be the child of {foot}_knee {rig[roles[1]]!r}, "
+                                   f"and that of {foot}_hip {rig[roles[0]]!r}")
     if fps is not None and not (is_real(fps) and 1 <= fps <= 10_000):
         raise LibraryError(f"fps must be a number of frames per second from 1 to 10000, got {fps!r}")
     if ankle_height is not None and not (np.isfinite(ankle_height) and 0 < ankle_height < 10.0):

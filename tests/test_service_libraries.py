@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from engine.humanoid import HUMANOID_RIG
 from service.settings import Settings
 from conftest import SMALL_GRID
 from service_support import API_KEY, AUTH, make_app, make_settings, straight_course
@@ -333,7 +334,9 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
         return changed_library_json(saved_library_files, change)
 
     for key, value, needle in (("ankle_height", float("nan"), "ankle_height"), ("fps", float("nan"), "fps"),
-                               ("fps", -5, "fps"), ("rig", {"left_ankle": "NoSuchJoint"}, "NoSuchJoint")):
+                               ("fps", -5, "fps"), ("rig", {"left_ankle": "NoSuchJoint"}, "NoSuchJoint"),
+                               ("rig", {**HUMANOID_RIG, "left_ankle": "Hips"}, "child of left_knee"),
+                               ("rig", {k: v for k, v in HUMANOID_RIG.items() if k != "right_toe"}, "not right_toe")):
         response = upload(client, "odd", with_doc(lambda d: d.update({key: value})))
         assert response.status_code == 422, (key, value, response.text)
         assert needle in response.json()["detail"][0]["message"], response.json()

@@ -182,3 +182,16 @@ def test_a_failed_write_leaves_the_old_output_whole(stopy, tmp_path, capsys, mon
     assert "No space left on device" in capsys.readouterr().err
     assert out.read_bytes() == before  # untouched
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["ok.json", "walk.bvh", "dir.bvh"])  # no temporary left
+
+
+def test_a_library_that_cannot_walk_is_one_line_naming_it(library, tmp_path, capsys, monkeypatch):  # noqa: F811
+    import copy
+
+    footless = copy.copy(library)
+    footless.ankle_height = None  # (as a saved library without one: it interpolates, but cannot walk)
+    monkeypatch.setattr(walk_command, "load_library", lambda library_id, settings=None: footless)
+    out = tmp_path / "o.json"
+    assert cli.main(["walk", str(EXAMPLES / "straight.json"), "-o", str(out), "--library", "footless"]) == 2
+    err = capsys.readouterr().err
+    assert "library 'footless'" in err and "ankle height" in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()

@@ -106,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
         walk = synthesize_walk(library, footsteps, **options)
     except WalkError as error:
         return _refused(args.course, [(e["footstep"], e["field"], e["message"]) for e in error.errors])
+    except ValueError as error:  # the library's, not the course's: one that cannot walk (no legs, no ankle height)
+        print(f"stopy walk: library {args.library!r}: {error}", file=sys.stderr)
+        return 2
     if out.suffix.lower() == ".bvh":
         data = write_bvh(walk.motion).encode()
     else:
