@@ -229,6 +229,7 @@ def adaptive_generic_grid(motions: Sequence[Motion], keytimes: np.ndarray, count
     return np.concatenate(out + [np.array([k.shape[1] - 1.0])])
 
 
+MAX_GRID_BYTES = 1_000_000_000  # one foot's grid (the default library's: 42 MB before its still columns are dropped)
 GRID_CHUNK = 128  # grid samples resampled at a time while building (bounds the temporary float64 arrays)
 
 
@@ -254,14 +255,21 @@ class GenericGrid:
             self.samples_per_interval = auto_samples_per_interval(motions, k)
             self.generic = adaptive_generic_grid(motions, k, self.samples_per_interval)
         else:
-            # samples in each keytime interval (K-1,)
-            self.samples_per_interval = np.broadcast_to(np.asarray(samples_per_interval, dtype=int), (k.shape[1] - 1,)).copy()
+            counts = np.asarray(samples_per_interval, dtype=int)
+            if counts.ndim > 1 or counts.size not in (1, k.shape[1] - 1):
+                raise ValueError(f"samples_per_interval gives {counts.size} numbers for {k.shape[1] - 1} keytime "
+                                 f"intervals: give one, or one per interval")
+            self.samples_per_interval = np.broadcast_to(counts, (k.shape[1] - 1,)).copy()  # (K-1,)
             self.generic = generic_grid(k.shape[1], self.samples_per_interval)  # (S,)
         self.keytimes = k  # (n, K)
         self.joint_count = motions[0].skeleton.joint_count
         self.columns: tuple[np.ndarray, np.ndarray] | None = None  # (permutation, signs) of a mirrored grid
         n, s = k.shape[0], self.generic.size
         self.column_count = 3 + 4 * self.joint_count
+        size = s * n * self.column_count * np.dtype(dtype).itemsize
+        if size > MAX_GRID_BYTES:
+            raise ValueError(f"the generic-time grid of {n} examples at {s} samples each would take {size / 1e6:,.0f} MB, "
+                             f"more than {MAX_GRID_BYTES / 1e6:,.0f} MB: fewer examples, or fewer samples_per_interval")
         poses = np.empty((s, n, self.column_count), dtype=dtype)
         at = self.keytime_sample_indices()
         self.keytime_samples = np.empty((n, k.shape[1], self.column_count))  # float64, for refinement

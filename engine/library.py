@@ -235,6 +235,11 @@ class Library:
             "error_measure": None if measure is None else _describe(measure),
         }
         lib.examples = _with_mirrors(examples, mirror)
+        for foot in FEET:
+            count = sum(e.foot == foot for e in lib.examples)
+            if count > MAX_EXAMPLES_PER_FOOT:
+                raise LibraryError(f"{count} examples of the {foot} foot (mirror images included): a library holds at most "
+                                   f"{MAX_EXAMPLES_PER_FOOT} a foot")
         lib._hash = lib._compute_hash()
         cached = _read_cache(cache_dir, lib._hash)
         names = [p.name for p in lib.parameters]
@@ -714,6 +719,7 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
         raise
 
 
+MAX_EXAMPLES_PER_FOOT = 1000  # (the default library: 81) the fit solves a system of their number, the grid holds each
 MAX_CLIP_BYTES = 64_000_000  # a saved example's clip larger than this is refused
 
 

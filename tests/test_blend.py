@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from engine import quat
 from engine.blend import FastBlender, GenericGrid, align_examples, blend_exact, exact_step
@@ -200,3 +201,18 @@ def test_separately_made_steps_mix_toward_another_at_the_same_generic_time():
     np.testing.assert_allclose(quat.angle_between(rot[:, 1], quat.from_axis_angle(Y, 0.3 * g)), 0.0, atol=1e-6)
     r1, _ = steps.sample(np.ones(1, int), generic_time_inverse(g[-1:], kb))
     np.testing.assert_allclose(root[-1], r1[0], atol=1e-9)
+
+
+def test_a_grid_past_its_memory_bound_is_refused_before_it_is_made(monkeypatch):
+    import engine.blend as blend_module
+
+    _, ex = swing_library(n=4)
+    motions, keys = [e.motion for e in ex], np.stack([e.keytimes for e in ex])
+    needed = GenericGrid(motions, keys, 40).generic.size * 4 * (3 + 4 * motions[0].skeleton.joint_count) * 4
+    monkeypatch.setattr(blend_module, "MAX_GRID_BYTES", needed - 1)
+    with pytest.raises(ValueError, match="4 examples at 121 samples each"):
+        GenericGrid(motions, keys, 40)
+    monkeypatch.setattr(blend_module, "MAX_GRID_BYTES", needed)
+    assert GenericGrid(motions, keys, 40).poses.shape[:2] == (121, 4)
+    with pytest.raises(ValueError, match="2 numbers for 3 keytime intervals"):
+        GenericGrid(motions, keys, [40, 40])

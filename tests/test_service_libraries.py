@@ -355,6 +355,19 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
         assert "samples_per_interval" in response.json()["detail"][0]["message"], response.json()
     assert visible_entries(settings.library_dir) == []
 
+    # more examples than a library holds (each one a grid row per sample: 6,000 took 6 GB), or one count of
+    # grid samples per keytime interval that is not one a keytime interval
+    def many(doc):
+        first = doc["examples"][0]
+        doc["examples"] = [{**first, "name": f"copy{i}", "params": {**first["params"], "forward_m": 0.4 + 4e-4 * i}}
+                           for i in range(1001)]
+
+    crowded = upload(client, "odd", with_doc(many))
+    assert crowded.status_code == 422 and "at most 1000 a foot" in crowded.text, crowded.text
+    intervals = upload(client, "odd", with_doc(lambda d: d["settings"].update(samples_per_interval=[4, 4])))
+    assert intervals.status_code == 422 and "2 numbers for 3 keytime intervals" in intervals.text, intervals.text
+    assert visible_entries(settings.library_dir) == []
+
     footless = upload(client, "footless", with_doc(lambda d: d.update(ankle_height=None)))
     assert footless.status_code == 201, footless.text
     for route, body in (("walk", {"footsteps": straight_course(3)}), ("step", {"foot": "left"})):
