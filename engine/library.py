@@ -809,7 +809,7 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
 def _clip_stem(name: str, taken: set[str]) -> str:
     """A file name for an example's clip: its name made safe, shortened and made unique by a hash of the
     name where needed (names that differ only in unsafe characters or case must not share a file)."""
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "clip"
+    stem = re.sub(r"^\.|[^A-Za-z0-9_.-]+", "_", name) or "clip"  # (no hidden file: an upload may not hold one)
     if len(stem) > 100 or stem.lower() in taken:
         stem = f"{stem[:100]}-{hashlib.sha256(name.encode()).hexdigest()[:12]}"
     taken.add(stem.lower())

@@ -217,14 +217,15 @@ def test_mirrored_grid_equals_a_resampled_one():
 
 
 def test_examples_whose_names_sanitise_alike_or_run_long_keep_their_own_clips(tmp_path):
-    ex = reach_examples(3)[:4]
-    names = ["step 1", "step_1", "Step_1", "x" * 300]
+    ex = reach_examples(3)[:5]
+    names = ["step 1", "step_1", "Step_1", "x" * 300, "../../etc/x.bvh_23-91"]  # (the last: a client's file name)
     for e, name in zip(ex, names):
         e.name = name
     lib = Library.build("reach", "Reach", arm_skeleton(), ex, REACH_PARAMETERS, mirror=False)
     folder = lib.save(tmp_path / "reach")
-    clips = sorted(p.name for p in (folder / "clips").glob("*.bvh"))
-    assert len(clips) == 4 and max(len(c) for c in clips) <= 120
+    clips = sorted(p.name for p in (folder / "clips").iterdir())
+    assert len(clips) == 5 and max(len(c) for c in clips) <= 120
+    assert not any(c.startswith(".") for c in clips), clips  # no hidden file: the folder uploads as it is
     loaded = Library.load(folder)
     for name, e in zip(names, ex):
         mine = next(m for m in loaded.examples if m.name == name)
