@@ -10,6 +10,7 @@ import math
 import os
 import re
 import stat
+import sys
 import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
@@ -436,10 +437,12 @@ class Library:
             raise LibraryError(f"{folder} holds no {LIBRARY_FILE}") from None
         except json.JSONDecodeError as e:
             raise LibraryError(f"{path}: not valid JSON ({e})") from None
-        except RecursionError:
-            raise LibraryError(f"{path}: nested too deeply to be a library") from None
         except UnicodeDecodeError as e:
             raise LibraryError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+        except ValueError:  # Python's limit on the digits of an integer
+            raise LibraryError(f"{path}: a number in it has more than {sys.get_int_max_str_digits()} digits") from None
+        except RecursionError:
+            raise LibraryError(f"{path}: nested too deeply to be a library") from None
         if not isinstance(doc, dict) or doc.get("format", FORMAT) != FORMAT:
             found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
             raise LibraryError(f"{path}: not a library of format {FORMAT!r} (found {found!r})")
@@ -508,8 +511,8 @@ def _document_problem(doc: dict) -> str | None:
             if not isinstance(p[key], str):
                 return f"parameters[{i}].{key} must be a string, got {kind(p[key])}"
         for key in ("min", "max", "typical"):
-            if not is_real(p[key]):
-                return f"parameters[{i}].{key} must be a finite number, got {kind(p[key])}"
+            if not (is_real(p[key]) and abs(p[key]) <= MAX_PARAMETER_MAGNITUDE):
+                return f"parameters[{i}].{key} must be a finite number within ±{MAX_PARAMETER_MAGNITUDE:g}, got {kind(p[key])}"
     if not isinstance(examples, list) or not examples:
         return f"examples must be a non-empty list, got {'an empty list' if examples == [] else kind(examples)}"
     names = [p["name"] for p in parameters]
@@ -524,8 +527,8 @@ def _document_problem(doc: dict) -> str | None:
         if not isinstance(params, dict):
             return f"examples[{i}].params must be an object of parameter name -> number, got {kind(params)}"
         for name in names:  # the library's parameters (other keys are notes, and are left alone)
-            if name in params and not is_real(params[name]):
-                return f"examples[{i}].params.{name} must be a finite number, got {kind(params[name])}"
+            if name in params and not (is_real(params[name]) and abs(params[name]) <= MAX_PARAMETER_MAGNITUDE):
+                return f"examples[{i}].params.{name} must be a finite number within ±{MAX_PARAMETER_MAGNITUDE:g}, got {kind(params[name])}"
         keys = e.get("keytimes_s")
         if not isinstance(keys, list):
             return f"examples[{i}].keytimes_s must be a list of finite numbers (seconds), got {kind(keys)}"
@@ -538,6 +541,9 @@ def _document_problem(doc: dict) -> str | None:
     for key in ("fps", "ankle_height"):
         if doc.get(key) is not None and not is_real(doc[key]):
             return f"{key} must be a finite number or null, got {kind(doc[key])}"
+    mirror = (doc.get("settings") or {}).get("mirror")
+    if mirror is not None and not isinstance(mirror, bool):
+        return f"settings.mirror must be true, false or null, got {kind(mirror)}"
     return None
 
 
@@ -719,6 +725,7 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
         raise
 
 
+MAX_PARAMETER_MAGNITUDE = 1e6  # a step parameter (metres, degrees) beyond this is no step: ranges must stay computable
 MAX_EXAMPLES_PER_FOOT = 1000  # (the default library: 81) the fit solves a system of their number, the grid holds each
 MAX_CLIP_BYTES = 64_000_000  # a saved example's clip larger than this is refused
 
@@ -773,10 +780,10 @@ def _refine_settings(values) -> RefineSettings:
         settings = RefineSettings(**values)
     except TypeError as e:
         raise LibraryError(f"settings.refine: {e}") from None
-    for key, limit in REFINE_LIMITS.items():
+    for key, limit in REFINE_LIMITS.items():  # counts
         v = getattr(settings, key)
-        if v is not None and not (isinstance(v, (int, float)) and 0 <= v <= limit):
-            raise LibraryError(f"settings.refine.{key} must lie within 0..{limit}, got {v!r}")
+        if v is not None and not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= limit):
+            raise LibraryError(f"settings.refine.{key} must be a whole number within 0..{limit}, got {quoted(v)}")
     for key in ("tolerance", "min_separation"):
         v = getattr(settings, key)
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):

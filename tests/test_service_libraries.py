@@ -368,6 +368,22 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     assert intervals.status_code == 422 and "2 numbers for 3 keytime intervals" in intervals.text, intervals.text
     assert visible_entries(settings.library_dir) == []
 
+    # ranges past any step (they overflowed into NaN weights), settings of the wrong kind, a huge number
+    for change, needle in ((lambda d: d["parameters"][0].update(min=-1e308, max=1e308), "parameters[0].min"),
+                           (lambda d: d["settings"].update(mirror="yes"), "settings.mirror"),
+                           (lambda d: d["settings"]["refine"].update(batch=1.5), "settings.refine.batch"),
+                           (lambda d: d["settings"]["refine"].update(batch=True), "settings.refine.batch"),
+                           (lambda d: d.update(title="t" * 201), "title is 201 characters")):
+        response = upload(client, "odd", with_doc(change))
+        assert response.status_code == 422 and needle in response.text, (needle, response.text)
+    document = dict(saved_library_files)["library.json"].replace(b'"fps": 60.0', b'"fps": ' + b"9" * 5000)
+    assert document != dict(saved_library_files)["library.json"]
+    digits = upload(client, "odd", [(n, document if n == "library.json" else c) for n, c in saved_library_files])
+    assert digits.status_code == 422 and "more than 4300 digits" in digits.text, digits.text
+    twice = upload(client, "odd", [*saved_library_files, ("library.json", b"{}")])
+    assert twice.status_code == 422 and "sent already" in twice.text, twice.text
+    assert visible_entries(settings.library_dir) == []
+
     footless = upload(client, "footless", with_doc(lambda d: d.update(ankle_height=None)))
     assert footless.status_code == 201, footless.text
     for route, body in (("walk", {"footsteps": straight_course(3)}), ("step", {"foot": "left"})):

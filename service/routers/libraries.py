@@ -13,6 +13,7 @@ from starlette.concurrency import run_in_threadpool
 from engine.bvh import bvh_text
 from engine.capture import MAX_SMOOTH_HZ, MIN_SMOOTH_HZ, SMOOTH_HZ, smooth_hz_problem
 from engine.importer import import_capture
+from engine.text import quoted
 from service import payloads
 from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.models import LibraryDetail, LibraryList
@@ -124,9 +125,13 @@ def _build_library(
     """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
         raise invalid("files", "no files uploaded")
+    seen: dict[str, int] = {}
     for index, (name, _) in enumerate(uploads):  # before any work: a NUL ends the name in any file system
         if "\0" in name:
             raise invalid(f"files[{index}]", f"file name {name!r} holds a NUL character")
+        if name in seen:  # the second would silently take the first's place
+            raise invalid(f"files[{index}]", f"file name {quoted(name)} was sent already, as files[{seen[name]}]")
+        seen[name] = index
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
         return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title)
     if title is not None:
@@ -135,6 +140,10 @@ def _build_library(
     if PurePosixPath("library.json") not in targets:
         raise invalid("files", "upload either BVH capture files only, or a saved library's files with its "
                                "library.json at the top")
+    document = uploads[targets.index(PurePosixPath("library.json"))][1]
+    title = _saved_title(document)
+    if title is not None and len(title) > MAX_TITLE_CHARS:  # as an imported library's (a saved one loads whatever it says)
+        raise invalid("files", f"library.json: title is {len(title)} characters long; at most {MAX_TITLE_CHARS}")
     for index, ((name, content), target) in enumerate(zip(uploads, targets)):
         try:
             (staged / target).parent.mkdir(parents=True, exist_ok=True)
@@ -142,6 +151,16 @@ def _build_library(
         except OSError as error:  # e.g. "a" and "a/b" both uploaded, or a name the file system refuses
             raise invalid(f"files[{index}]", f"file name {name!r} cannot be stored: {error.strerror or error}") from error
     return None
+
+
+def _saved_title(document: bytes) -> str | None:
+    """The title a saved library's library.json gives (None: none, or not readable: loading it will say why)."""
+    try:
+        doc = json.loads(document)
+    except (ValueError, RecursionError):
+        return None
+    title = doc.get("title") if isinstance(doc, dict) else None
+    return title if isinstance(title, str) else None
 
 
 def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title=None) -> dict[str, Any]:
