@@ -186,6 +186,19 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
         # a broken library can be deleted to clear it
         assert client.delete("/v1/libraries/broken", headers=AUTH).status_code == 204
         assert client.get("/health").json()["failed"] == []
+        # folders written, broken or removed by others while the server runs show on the next look
+        late = settings.library_dir / "late"
+        late.mkdir()
+        (late / "library.json").write_text("[]")
+        copied = settings.library_dir / "copied"
+        for name, content in saved_library_files:
+            (copied / name).parent.mkdir(parents=True, exist_ok=True)
+            (copied / name).write_bytes(content)
+        health = client.get("/health").json()
+        assert [f["id"] for f in health["failed"]] == ["late"] and "copied" in health["libraries"], health
+        (late / "library.json").unlink()
+        late.rmdir()
+        assert client.get("/health").json()["failed"] == []
     assert not leftover.exists() and not broken.exists()
 
 
