@@ -26,6 +26,7 @@ UNITS = {"forward_m": "m", "lateral_m": "m", "rise_m": "m", "turn_deg": "deg"}
 MIN_SPREAD = {"forward_m": 0.02, "lateral_m": 0.05, "rise_m": 0.08, "turn_deg": 10.0}
 DUPLICATE_TOLERANCE = np.array([0.03, 0.02, 0.02, 3.0])  # forward, lateral, rise m; turn deg
 MIN_SECONDS = 0.5  # a clip shorter than this cannot hold a step
+CAPTURE_FPS = (20.0, 1000.0)  # below, a foot's stance is a few frames (contacts hold at 30); capture runs at 24 to 480
 
 
 def import_capture(
@@ -158,6 +159,10 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
     partner = None
     toe_notes: list[str] = []
     for name, m in motions:
+        if not CAPTURE_FPS[0] <= m.fps <= CAPTURE_FPS[1]:
+            raise CaptureError(f"{name}: {m.fps:g} frames a second ({m.frame_count} frames, {m.duration:.3g} s): walking "
+                               f"capture is read at {CAPTURE_FPS[0]:g} to {CAPTURE_FPS[1]:g} fps (its Frame Time from "
+                               f"{1 / CAPTURE_FPS[1]:g} to {1 / CAPTURE_FPS[0]:g} s)")
         m, full_rig, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
         partner = partner_map(m.skeleton, full_rig)
         if partner is not None:

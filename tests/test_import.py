@@ -116,6 +116,18 @@ def test_unknown_rig_needs_a_mapping_and_a_mapping_overrides():
         recognise_rig(mb, {"left_elbow": "LeftLeg"})
 
 
+def test_a_clip_at_a_frame_rate_no_capture_runs_at_says_so():
+    # 0.0001 s frames were all cut as pose jumps ("only 0 usable frames"); a 7 fps walk found "no foot standing"
+    from engine.procedural import TYPICAL_PARAMS, generate_step
+
+    text = write_bvh(generate_step(TYPICAL_PARAMS, "left", 60.0)[0])
+    frame_time = next(line for line in text.splitlines() if line.startswith("Frame Time:"))
+    for seconds, fps in ((0.0001, "10000"), (1 / 7, "7")):
+        odd = text.replace(frame_time, f"Frame Time: {seconds:.6f}")
+        with pytest.raises(CaptureError, match=f"clip.bvh: {fps} frames a second .*read at 20 to 1000 fps"):
+            import_capture([("clip.bvh", odd)], library_id="x")
+
+
 def detected_strikes(name: str) -> dict[str, np.ndarray]:
     """Heel strikes the importer's contact stage finds in a CMU file, in the file's frame numbers."""
     prep = prepare_clips([(name, cmu_text(name))])
