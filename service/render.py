@@ -142,6 +142,7 @@ def render_contact_sheet(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib import cm
+    from matplotlib.collections import LineCollection
 
     if motion.frame_count == 0:
         raise RenderError("the motion has no frames")
@@ -189,16 +190,17 @@ def render_contact_sheet(
         top.fill(a, c, facecolor=colour, alpha=0.25, edgecolor=colour, linewidth=1.0)
         side.plot([a.min(), a.max()], [fp.position[1]] * 2, color=colour, linewidth=3, alpha=0.6, solid_capstyle="butt")
 
-    for colour, f in zip(colours, frames):
-        a, c, y = project(gpos[f])
-        for p, j in bones:
-            lw = 1.8 if j in left else 1.2
-            side.plot([a[p], a[j]], [y[p], y[j]], color=colour, linewidth=lw, alpha=0.9)
-            top.plot([a[p], a[j]], [c[p], c[j]], color=colour, linewidth=lw, alpha=0.9)
-        for j, site in ends:
-            ea, ec, ey = project(site[f])
-            side.plot([a[j], ea], [y[j], ey], color=colour, linewidth=1.2, alpha=0.9)
-            top.plot([a[j], ea], [c[j], ec], color=colour, linewidth=1.2, alpha=0.9)
+    # every figure's bones (parent -> joint) and end sites (joint -> site) as one collection a view: a rig of
+    # thousands of joints draws in seconds (one artist a bone took minutes)
+    starts = np.array([p for p, _ in bones] + [j for j, _ in ends], dtype=int)
+    tips = np.concatenate([gpos[frames][:, [j for _, j in bones]]] + [site[frames][:, None] for _, site in ends], axis=1)
+    a0, c0, y0 = project(gpos[frames][:, starts])  # (figures, segments)
+    a1, c1, y1 = project(tips)
+    widths = np.tile([1.8 if j in left else 1.2 for _, j in bones] + [1.2] * len(ends), len(frames))
+    segment_colours = np.repeat(colours, len(starts), axis=0)
+    for ax, (u0, u1) in ((side, (y0, y1)), (top, (c0, c1))):
+        segments = np.stack([np.stack([a0, u0], -1), np.stack([a1, u1], -1)], axis=2).reshape(-1, 2, 2)
+        ax.add_collection(LineCollection(segments, colors=segment_colours, linewidths=widths, alpha=0.9))
 
     side.set_xlim(*a_lim)
     top.set_xlim(*a_lim)
