@@ -13,6 +13,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from engine.bvh import BVHError
 from service.payloads import ORJSONResponse
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE
 
 log = logging.getLogger("stopy.service")
 BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a body it cannot decode
@@ -49,6 +50,8 @@ def validation_items(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
             message = (f"not valid JSON at character {loc[-1]}" if loc else "not valid JSON") + (f": {reason}" if reason else "")
         elif error.get("type") == "model_attributes_type" and loc == ["body"]:
             message = f"{message}: send a JSON object with Content-Type: application/json"
+        elif error.get("type") == "string_pattern_mismatch" and (error.get("ctx") or {}).get("pattern") == LIBRARY_ID_PATTERN:
+            message = f"a library id is {LIBRARY_ID_RULE}"  # the rule in words, as the CLI says it
         items.append(
             {
                 "footstep": footstep,

@@ -11,7 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from engine.humanoid import HUMANOID_RIG
-from service.settings import Settings
+from service.settings import LIBRARY_ID_RULE, Settings
 from conftest import SMALL_GRID
 from service_support import API_KEY, AUTH, make_app, make_settings, straight_course
 
@@ -112,6 +112,7 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     assert long_title.status_code == 422 and long_title.json()["detail"][0]["field"] == "title", long_title.text
     bad_id = upload(client, "../escape", saved_library_files)
     assert bad_id.status_code == 422 and "id" in bad_id.json()["detail"][0]["field"]
+    assert bad_id.json()["detail"][0]["message"] == f"a library id is {LIBRARY_ID_RULE}", bad_id.text
     traversal = upload(client, "ok", [("../../evil.json", b"{}")])
     assert traversal.status_code == 422 and traversal.json()["detail"][0]["field"] == "files[0]"
     # a file name with a NUL in it (sent as raw bytes: a client library would drop it) named the library
