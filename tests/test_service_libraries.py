@@ -441,7 +441,8 @@ def test_a_broken_multipart_upload_is_a_422_naming_the_body_and_the_key_comes_fi
     for kwargs, needle in ((dict(files=many, data={"id": "many"}), "Too many files"),
                            (dict(files=[("files", ("a.bvh", b"x"))], data={"id": "big", "mapping": "x" * 1_100_000}),
                             "Part exceeded maximum size"),
-                           (dict(content=b"--x\r\n", headers={"content-type": "multipart/form-data"}), "boundary")):
+                           (dict(content=b"--x\r\n", headers={"content-type": "multipart/form-data"}), "boundary"),
+                           (dict(files=[("files", ("x" * 5000 + ".bvh", b"x"))], data={"id": "long"}), "file name")):
         headers = {**AUTH, **kwargs.pop("headers", {})}
         response = client.post("/v1/libraries", headers=headers, **kwargs)
         assert response.status_code == 422, response.text
