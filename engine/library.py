@@ -804,7 +804,7 @@ def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_he
                                f"a leg needs all four roles, or none")
         if named:
             hip, knee, ankle = (skeleton.index(rig[r]) for r in roles[:3])
-            if skeleton.parents[knee] != hip or skeleton.parents[ankle] != knee:
+            if skeleton.chain(ankle)[-3:] != [hip, knee, ankle]:  # as the leg IK needs it (footlock.make_legs)
                 raise LibraryError(f"rig: {foot}_ankle {rig[roles[2]]!r} must be the child of {foot}_knee {rig[roles[1]]!r}, "
                                    f"and that of {foot}_hip {rig[roles[0]]!r}")
     if fps is not None and not (is_real(fps) and 1 <= fps <= 10_000):

@@ -96,8 +96,8 @@ def install_error_handlers(app: FastAPI) -> None:
                 while (root.__cause__ or root.__context__) is not None:  # what the form parser was told
                     root = root.__cause__ or root.__context__
                 if root is not error and str(root) != error.detail:  # why the multipart data was invalid
-                    message += f" ({root}; a part's headers, its file name among them, must fit in 4 KB)" \
-                        if "header size" in str(root) else f" ({root})"
+                    why = "; a part's headers, its file name among them, must fit in 4 KB" if "header size" in str(root) else ""
+                    message += f" ({root}{why})"
             else:
                 message = f"the body could not be read: {type(cause).__name__}: {cause}" if cause else BODY_PARSE_ERROR
             item = {"footstep": None, "field": "body", "message": message, "loc": ["body"], "msg": message,
