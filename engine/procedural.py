@@ -63,6 +63,7 @@ HEEL_RISE_POWER = 3  # heel pitch grows as x**power over heel-off..toe-off: slow
 MID_STANCE = 0.5  # pelvis over the stance foot
 TOE_OFF = 0.2  # K1 of the next step: 20 % into the step, end of double support
 FLIGHT = 1.0 - TOE_OFF
+PASS_SHARE = 0.05  # K2 (the swing foot passing the stance foot) at least this share of the flight from either end
 
 TOE_TIP_POINT = TOE_JOINT + TOE_TIP  # toe tip relative to the ankle with the toe joint straight
 # The flat foot for the walking measure: a heel strike is measured where the foot rolls flat about its heel.
@@ -297,12 +298,12 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     vel3 = vel3 * flight_s
     horiz = CubicHermiteSpline(knots, np.stack([ankle1, ankle3]), np.stack([vel1, vel3]))(u)
 
-    # Keep the swing ankle clear of the stance ankle (at the origin) where the feet pass.
+    # Keep the swing ankle clear of the stance ankle (at the origin) where the feet pass, on the swing foot's
+    # own side (+X, left of the travel): a sharp outward turn's chord can run on the stance foot's other side,
+    # and pushing it further that way swung the foot through the stance leg.
     d = ankle3[[0, 2]] - ankle1[[0, 2]]
-    normal = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
-    sep = float(np.dot(ankle1[[0, 2]], normal))
-    if sep < 0.0:
-        normal, sep = -normal, -sep
+    normal = np.array([d[1], -d[0]]) / max(np.linalg.norm(d), 1e-9)
+    sep = float(np.dot(ankle1[[0, 2]], normal))  # how far the chord passes on that side (< 0: on the other)
     bulge = _smooth_relu(0.11 - sep, 0.02) * np.sin(np.pi * u) ** 2
     horiz[:, 0] += bulge * normal[0]
     horiz[:, 2] += bulge * normal[1]
@@ -349,15 +350,26 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
 
 
 def _flight_pass_fraction(start, end, style: _Style) -> float:
-    """Fraction of the flight at which the swing ankle passes the stance ankle (z = 0), along its path."""
+    """Fraction of the flight at which the swing ankle passes the stance ankle (z = 0), along its path, kept
+    within PASS_SHARE of either end of the flight.
+
+    A short step turning inward leaves with its foot level with the stance foot or ahead of it: it has passed
+    at toe-off, or before, and its K2 comes PASS_SHARE into the flight, next to its neighbours' that pass just
+    after toe-off. (Such a step's K2 was put half-way: at 0.3 m turning 45° inward the foot passed 3 % into the
+    flight at 0.2 m wide and had passed at 0.25 m; blended between them, the toe-off to passing phase lasted
+    10 ms and the ankle turned at 1,000°/s.)"""
     tau = 1.0 + TOE_OFF + FLIGHT * np.linspace(0.0, 1.0, 201)
     z = _foot_track(tau, start, end, style)[0][:, 2]
     u = np.linspace(0.0, 1.0, 201)
     crossing = np.flatnonzero((z[:-1] < 0.0) & (z[1:] >= 0.0))
-    if crossing.size == 0:
-        return 0.5
-    i = int(crossing[0])
-    return float(u[i] + (u[i + 1] - u[i]) * (-z[i]) / (z[i + 1] - z[i]))
+    if z[0] >= 0.0:
+        passed = 0.0
+    elif crossing.size == 0:  # never level with the stance foot: it passes (if at all) as it lands
+        passed = 1.0
+    else:
+        i = int(crossing[0])
+        passed = float(u[i] + (u[i + 1] - u[i]) * (-z[i]) / (z[i + 1] - z[i]))
+    return float(np.clip(passed, PASS_SHARE, 1.0 - PASS_SHARE))
 
 
 def _catmull_rom(points: np.ndarray, s: np.ndarray) -> np.ndarray:

@@ -75,8 +75,8 @@ def pace_agreement(keytimes: np.ndarray, other: np.ndarray) -> np.ndarray:
     """How far (S,) a carry-over may go between blends with keytimes (S, K) and `other` (S, K): 1 while each
     phase between keytimes (heel strike, toe-off, swing foot passing, heel strike) of one lasts at least half
     as long as the other's, 0 where one lasts a quarter or less. Sampled at the same generic time, a blend whose
-    double support is a frame long, or whose swing foot passes 11 ms after toe-off (a short inward turn), would
-    race the other through its own phase in that time."""
+    double support is a frame long, or whose swing foot passes just after toe-off, would race the other through
+    its own phase in that time."""
     ratio = np.ones(len(keytimes))
     for a, b in zip(range(keytimes.shape[1] - 1), range(1, keytimes.shape[1])):
         d, e = keytimes[:, b] - keytimes[:, a], other[:, b] - other[:, a]

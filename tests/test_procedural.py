@@ -225,3 +225,37 @@ def test_bad_input_is_a_clear_value_error(params, foot, fps, match):
     with pytest.raises(StepParameterError, match=match):
         generate_step(params, foot, fps)
     assert issubclass(StepParameterError, ValueError)
+
+
+def test_the_swing_foot_passes_the_stance_foot_at_a_keytime_that_moves_smoothly_with_the_step():
+    # A short step turning inward leaves level with the stance foot or ahead of it: its K2 came 3 % into the
+    # flight at 0.2 m wide and half-way at 0.25 m, and blends between such steps raced through that phase.
+    from engine.procedural import FLIGHT, PASS_SHARE, TOE_OFF
+
+    for turn in (-45.0, 0.0, 45.0):
+        shares = []
+        for lateral in np.linspace(0.05, 0.35, 31):
+            params = {"forward_m": 0.3, "lateral_m": float(lateral), "rise_m": 0.0, "turn_deg": turn}
+            _, keys = generate_step(params, "left", 120)
+            shares.append((keys[2] / keys[3] - TOE_OFF) / FLIGHT)
+        shares = np.array(shares)
+        assert np.all((shares >= PASS_SHARE - 1e-9) & (shares <= 1 - PASS_SHARE + 1e-9)), (turn, shares)
+        assert np.abs(np.diff(shares)).max() < 0.05, (turn, shares)
+
+
+@pytest.mark.parametrize("turn", [-45.0, 0.0, 45.0])
+def test_the_swing_foot_passes_on_its_own_side_of_the_stance_foot(turn):
+    # A long step turning sharply outward swung the foot across to the stance foot's other side (27 cm over at
+    # 0.9 m), through the stance leg.
+    for forward, lateral in itertools.product((0.3, 0.6, 0.9), (0.05, 0.2, 0.35)):
+        params = {"forward_m": forward, "lateral_m": lateral, "rise_m": 0.0, "turn_deg": turn}
+        motion, keys = generate_step(params, "left", 120)
+        gpos = motion.global_positions()
+        names = motion.skeleton.names
+        swing, stance = gpos[:, names.index("LeftFoot")], gpos[:, names.index("RightFoot")]
+        flight = np.arange(motion.frame_count) / motion.fps > keys[1]
+        alongside = flight & (np.abs(swing[:, 2] - stance[:, 2]) < 0.05)
+        if not alongside.any():  # (a short inward turn's foot leaves ahead of the stance foot: passed already)
+            assert np.all(swing[flight, 2] > stance[flight, 2]), params
+            continue
+        assert (swing[alongside, 0] - stance[alongside, 0]).min() > 0.06, params  # left of it (+X), clear of it

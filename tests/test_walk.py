@@ -224,6 +224,21 @@ def test_offset_smoothing_leaves_no_jump_at_joins(library, monkeypatch):
     assert root > 3.0 and turn > 1.0, (root, turn)
 
 
+def test_turning_in_place_has_no_pop_at_toe_off(library):
+    # 45 degrees a footstep on the spot: every step at the corner of the library's domain (0.3 m, turning 45
+    # degrees inward). Its examples' swing feet passed the stance foot 3 % into the flight and half-way: blended,
+    # that phase lasted 10 ms and the ankle turned at 1,028 deg/s at 240 fps (1,205 with locking).
+    steps = []
+    for i in range(10):
+        yaw = np.radians(45.0 * i)
+        side = 0.1 if i % 2 == 0 else -0.1
+        steps.append({"foot": "left" if i % 2 == 0 else "right", "yaw_deg": 45.0 * i,
+                      "position": [side * np.cos(yaw), 0.0, -side * np.sin(yaw)]})
+    free = synthesize_walk(library, steps, fps=240, foot_locking=False).motion.turn_speeds().max()
+    locked = synthesize_walk(library, steps, fps=240).motion.turn_speeds().max()
+    assert free < 500.0 and locked < 800.0, (free, locked)
+
+
 def test_offset_smoothing_is_the_seed_formula_on_root_and_rotations():
     # M'(t) = f(s)·D + M(t): f = 1 gives the previous step's end pose, f = 0 the step's own, f = 1/2 half the offset
     rng = np.random.default_rng(3)
