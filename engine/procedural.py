@@ -299,8 +299,9 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     horiz = CubicHermiteSpline(knots, np.stack([ankle1, ankle3]), np.stack([vel1, vel3]))(u)
 
     # Keep the swing ankle clear of the stance ankle (at the origin) where the feet pass, on the swing foot's
-    # own side (+X, left of the travel): a sharp outward turn's chord can run on the stance foot's other side,
-    # and pushing it further that way swung the foot through the stance leg.
+    # own side: +X, left of the travel (a step's flight is the left foot's; right steps are its mirror image).
+    # A sharp outward turn's chord can run on the stance foot's other side, and pushing it further that way
+    # swung the foot through the stance leg.
     d = ankle3[[0, 2]] - ankle1[[0, 2]]
     normal = np.array([d[1], -d[0]]) / max(np.linalg.norm(d), 1e-9)
     sep = float(np.dot(ankle1[[0, 2]], normal))  # how far the chord passes on that side (< 0: on the other)
