@@ -243,10 +243,12 @@ class Registry:
             failure = self._failures.pop(library_id, None)
             content = _content_hash(library)
             shared = any(_content_hash(other) == content for other in self._libraries.values())
-        if folder is None and failure is not None:
-            folder = Path(failure.path)
-        if folder is not None and folder.exists():
-            self._discard(folder)
+            if folder is None and failure is not None:
+                folder = Path(failure.path)
+            # out of the way before the lock goes: a delete racing this one finds no folder to load again
+            trash = self._move_away(folder) if folder is not None else None
+        if trash is not None:
+            self._delete(trash)
         if content and not shared:  # its fitted interpolator goes with it (one served twice keeps it)
             from engine.library import discard_cache
 
@@ -254,11 +256,22 @@ class Registry:
         return library is not None or failure is not None
 
     def _discard(self, folder: Path) -> None:
+        trash = self._move_away(folder)
+        if trash is not None:
+            self._delete(trash)
+
+    @staticmethod
+    def _move_away(folder: Path) -> Path | None:
+        """Rename a library folder to a temporary name (so it vanishes at once); None if it is gone already."""
         trash = folder.with_name(f"{TEMP_PREFIX}{uuid.uuid4().hex}")
         try:
             os.rename(folder, trash)
         except FileNotFoundError:  # deleted by another process meanwhile
-            return
+            return None
+        return trash
+
+    @staticmethod
+    def _delete(trash: Path) -> None:
         if trash.is_symlink():  # a library linked in from elsewhere: the link goes, what it points at stays
             trash.unlink()
         else:

@@ -309,6 +309,41 @@ def test_publishing_races_between_processes_are_conflicts_not_errors(tmp_path, d
     registry._discard(settings.library_dir / "never-there")  # a folder deleted by another process: no error
 
 
+def test_of_two_deletes_at_once_one_deletes_and_the_other_finds_nothing(tmp_path, default_library, saved_library_files,
+                                                                         monkeypatch):
+    # The second reloaded the folder the first had stopped serving but not yet renamed away: both answered 204.
+    import threading
+
+    from service.registry import Registry
+
+    settings = make_settings(tmp_path)
+    folder = settings.library_dir / "twice"
+    for name, content in saved_library_files:
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_bytes(content)
+    registry = Registry(settings, default_factory=lambda cache_dir: default_library)
+    registry.refresh()
+    assert "twice" in registry.ids()
+    deleting, go_on = threading.Event(), threading.Event()
+    delete = Registry._delete
+
+    def slow_delete(trash):  # the first delete pauses while its folder's files are removed
+        deleting.set()
+        go_on.wait(10)
+        delete(trash)
+
+    monkeypatch.setattr(Registry, "_delete", staticmethod(slow_delete))
+    results = {}
+    first = threading.Thread(target=lambda: results.setdefault("first", registry.remove("twice")))
+    first.start()
+    assert deleting.wait(10)
+    results["second"] = registry.remove("twice")
+    go_on.set()
+    first.join(10)
+    assert results == {"first": True, "second": False}
+    assert not folder.exists() and "twice" not in registry.ids()
+
+
 def test_a_folder_written_into_the_library_dir_is_served_without_restart(fresh, saved_library_files):
     client, settings = fresh
     staged = settings.library_dir.parent / "staged"
