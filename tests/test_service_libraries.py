@@ -431,6 +431,9 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     assert digits.status_code == 422 and "more than 4300 digits" in digits.text, digits.text
     twice = upload(client, "odd", [*saved_library_files, ("library.json", b"{}")])
     assert twice.status_code == 422 and "sent already" in twice.text, twice.text
+    clip = next(n for n, _ in saved_library_files if n.startswith("clips/"))
+    respelt = upload(client, "odd", [*saved_library_files, (clip.replace("/", "//"), b"x")])
+    assert respelt.status_code == 422 and "sent already" in respelt.text, respelt.text
     assert visible_entries(settings.library_dir) == []
 
     footless = upload(client, "footless", with_doc(lambda d: d.update(ankle_height=None)))

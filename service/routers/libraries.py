@@ -125,18 +125,16 @@ def _build_library(
     """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
         raise invalid("files", "no files uploaded")
-    seen: dict[str, int] = {}
     for index, (name, _) in enumerate(uploads):  # before any work: a NUL ends the name in any file system
         if "\0" in name:
             raise invalid(f"files[{index}]", f"file name {name!r} holds a NUL character")
-        if name in seen:  # the second would silently take the first's place
-            raise invalid(f"files[{index}]", f"file name {quoted(name)} was sent already, as files[{seen[name]}]")
-        seen[name] = index
+    _refuse_repeats([name for name, _ in uploads], uploads)
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
         return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title)
     if title is not None:
         raise invalid("title", "a saved library's files carry its title (in library.json): send title with BVH capture only")
     targets = [_safe_relative(name, index) for index, (name, _) in enumerate(uploads)]
+    _refuse_repeats(targets, uploads)  # the same file under two spellings ("a/b", "a\\b", "a//b")
     if PurePosixPath("library.json") not in targets:
         raise invalid("files", "upload either BVH capture files only, or a saved library's files with its "
                                "library.json at the top")
@@ -151,6 +149,17 @@ def _build_library(
         except OSError as error:  # e.g. "a" and "a/b" both uploaded, or a name the file system refuses
             raise invalid(f"files[{index}]", f"file name {name!r} cannot be stored: {error.strerror or error}") from error
     return None
+
+
+def _refuse_repeats(keys: list, uploads: list[tuple[str, bytes]]) -> None:
+    """A 422 naming the first upload whose key (its name, or where it is stored) an earlier one has: the second
+    would silently take the first's place."""
+    seen: dict[Any, int] = {}
+    for index, key in enumerate(keys):
+        if key in seen:
+            raise invalid(f"files[{index}]", f"file name {quoted(uploads[index][0])} was sent already, as "
+                                             f"{quoted(uploads[seen[key]][0])} (files[{seen[key]}])")
+        seen[key] = index
 
 
 def _saved_title(document: bytes) -> str | None:
