@@ -1,12 +1,15 @@
 """Walks whose step lengths the default library does not reach (every step clamped to its 0.3 m forward minimum):
-strafing, stepping in place, walking backwards; prints a table.
+strafing, stepping in place, walking backwards, turning on the spot; prints two tables.
 
     .venv/bin/python bench/clamped_walks.py
 
 With foot locking: how far the body goes forward and back (its range along the walk's heading and the range of its
 speed there), how far a swing ankle strays ahead of or behind the footprints it leaves and lands on, the fastest
 joint turn, the footprint error and the skate. The first step is left out of the body's figures: its trailing foot
-comes from where its blend has it, behind the first footprint."""
+comes from where its blend has it, behind the first footprint.
+
+Turning on the spot, 45 degrees a footstep (every step at the corner of the library's domain: 0.3 m, the turn
+clamped to 45 degrees inward), at 60 and 240 fps: the fastest joint turn of the free blend and with locking."""
 
 from __future__ import annotations
 
@@ -36,6 +39,9 @@ def main() -> int:
     from engine.walk import synthesize_walk
     from walk_metrics import load_library
 
+    sys.path.insert(0, str(ROOT / "tests"))
+    from walk_support import turning_on_the_spot
+
     library = load_library("default", ROOT / "var" / "cache")
     print(f"{'course':<16} {'clamped':>7} {'body cm':>7} {'body m/s':>13} {'ankle off cm':>12} {'fastest':>7} "
           f"{'h max mm':>8} {'skate mm':>8}")
@@ -54,6 +60,13 @@ def main() -> int:
         m = walk.metrics
         print(f"{name:<16} {sum(s['clamped'] for s in walk.steps):>3}/{len(walk.steps):<3} {100 * np.ptp(z):7.1f} "
               f"{speed.min():6.2f}..{speed.max():5.2f} {100 * off:12.1f} {motion.turn_speeds().max():7.0f} "
+              f"{1000 * m['footprint_horizontal_max_m']:8.2f} {1000 * m['foot_skate_max_m']:8.2f}")
+    print(f"\n{'turning on the spot, 45°':<26} {'fps':>4} {'free °/s':>8} {'locked °/s':>10} {'h max mm':>8} {'skate mm':>8}")
+    for fps in (60.0, 240.0):
+        free = synthesize_walk(library, turning_on_the_spot(), fps=fps, foot_locking=False)
+        walk = synthesize_walk(library, turning_on_the_spot(), fps=fps)
+        m = walk.metrics
+        print(f"{'':<26} {fps:4.0f} {free.motion.turn_speeds().max():8.0f} {walk.motion.turn_speeds().max():10.0f} "
               f"{1000 * m['footprint_horizontal_max_m']:8.2f} {1000 * m['foot_skate_max_m']:8.2f}")
     return 0
 

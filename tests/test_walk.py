@@ -16,7 +16,8 @@ from engine.footsteps import WalkError, hard_limits, parse_footstep
 from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.walklock import MAX_DROP_OF_LEG
-from walk_support import course_names, global_positions, library, load_course, rolloff_slides, rough_course, stairs_course  # noqa: F401 (fixture)
+from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
+                          stairs_course, turning_on_the_spot)
 
 COURSES = course_names()
 
@@ -227,13 +228,8 @@ def test_offset_smoothing_leaves_no_jump_at_joins(library, monkeypatch):
 def test_turning_in_place_has_no_pop_at_toe_off(library):
     # 45 degrees a footstep on the spot: every step at the corner of the library's domain (0.3 m, turning 45
     # degrees inward). Its examples' swing feet passed the stance foot 3 % into the flight and half-way: blended,
-    # that phase lasted 10 ms and the ankle turned at 1,028 deg/s at 240 fps (1,205 with locking).
-    steps = []
-    for i in range(10):
-        yaw = np.radians(45.0 * i)
-        side = 0.1 if i % 2 == 0 else -0.1
-        steps.append({"foot": "left" if i % 2 == 0 else "right", "yaw_deg": 45.0 * i,
-                      "position": [side * np.cos(yaw), 0.0, -side * np.sin(yaw)]})
+    # that phase lasted 10 ms and a joint turned at 1,070 deg/s at 240 fps (1,205 with locking).
+    steps = turning_on_the_spot()
     free = synthesize_walk(library, steps, fps=240, foot_locking=False).motion.turn_speeds().max()
     locked = synthesize_walk(library, steps, fps=240).motion.turn_speeds().max()
     assert free < 500.0 and locked < 800.0, (free, locked)

@@ -121,6 +121,17 @@ def library(default_library):
     return default_library
 
 
+def turning_on_the_spot(count: int = 10, turn_deg: float = 45.0) -> list[dict]:
+    """Footsteps turning `turn_deg` a footstep about one point, 0.2 m apart: every step at the default library's
+    corner (0.3 m forward, the turn clamped to 45 degrees inward)."""
+    steps = []
+    for i in range(count):
+        yaw, side = np.radians(turn_deg * i), (0.1 if i % 2 == 0 else -0.1)
+        steps.append({"foot": "left" if i % 2 == 0 else "right", "yaw_deg": turn_deg * i,
+                      "position": [side * float(np.cos(yaw)), 0.0, -side * float(np.sin(yaw))]})
+    return steps
+
+
 def rough_course(seed: int) -> tuple[list[dict], float]:
     """8 footsteps rising or falling up to 0.25 m a step, turning up to 30 degrees, 0.3-0.9 m long and 6-34 cm
     wide, at 30, 60 or 120 fps."""
