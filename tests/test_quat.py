@@ -196,7 +196,8 @@ def test_unroll_makes_sequences_continuous(q, seed):
 @given(units, unit)
 def test_align_hemisphere(q, ref):
     out = quat.align_hemisphere(q, ref)
-    assert np.all(np.sum(out * ref, axis=-1) >= 0)
+    # (where q is at right angles to ref either sign will do: the dot product's sign is then rounding's)
+    assert np.all(np.sum(out * ref, axis=-1) >= -1e-12)
     assert same_rotation(out, q)
 
 
