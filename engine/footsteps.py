@@ -88,8 +88,8 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
         elif far:
             errors.append(input_error(index, "position", f"component(s) {far} lie beyond ±{MAX_ABS_M:g} m, got {list(pos)}"))
         else:
-            y = pos[1]
-            if y is None:
+            y, filled = pos[1], pos[1] is None
+            if filled:
                 y = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
             xyz = np.array([float(pos[0]), float(y), float(pos[2])])
     yaw = _field(raw, "yaw_deg", None)
@@ -100,7 +100,9 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
     heading = float(np.radians(yaw))
     slope = np.zeros(2)
     if terrain is not None and abs(xyz[1] - float(terrain.height(xyz[0], xyz[2]))) <= ON_GROUND_M:
-        slope = terrain.support_slope(xyz[0], xyz[2], heading)
+        slope, above = terrain.support(xyz[0], xyz[2], heading)
+        if filled:  # the height the terrain gives is where the sole rests (over a hollow: its heel and toe)
+            xyz[1] += above
     return Footstep(index, foot, xyz, heading, slope)
 
 

@@ -12,11 +12,13 @@ from .values import is_real
 MAX_SAMPLES = 1_000_000  # a 1000 x 1000 grid; larger fields are refused rather than slowly parsed
 MAX_ABS_M = 1e6  # heights, the origin and the cell size beyond this many metres are refused (no walk needs them)
 # A foot's support plane is read from the ground under its sole: heel, middle and toe along the heading
-# (metres ahead of the ankle's ground point) and both sides of the middle. Ground that bends by more than
-# PLANAR_TOLERANCE_M across the sole (a step's edge, a stone's rim) is no plane: the foot stays level.
+# (metres ahead of the ankle's ground point) and both sides of the middle. Ground that bends up by more than
+# PLANAR_TOLERANCE_M across the sole (a step's edge, a stone's rim) is no plane: the foot stays level. Ground
+# that bends down under it by less than MAX_HOLLOW_M (the foot of a slope) holds the foot from heel to toe.
 SOLE_ALONG_M = (-0.05, 0.06, 0.17)
 SOLE_ACROSS_M = 0.04
 PLANAR_TOLERANCE_M = 0.004
+MAX_HOLLOW_M = 0.02  # a hollow deeper than this under the sole (a riser ahead of the toes) is no slope's foot
 MAX_SUPPORT_SLOPE = 0.5  # rise per metre (~27°): steeper ground is not stood on flat-footed
 MIN_SUPPORT_SLOPE = 1e-4  # below this the ground counts as level (e.g. rounding on a flat top)
 
@@ -137,9 +139,10 @@ class Terrain:
         top = h[k1, i0] * (1.0 - a) + h[k1, i1] * a
         return bottom * (1.0 - b) + top * b
 
-    def support_slope(self, x: float, z: float, yaw: float) -> np.ndarray:
-        """Slope (dy/dx, dy/dz) (2,) of the plane a foot at ground point (x, z) heading `yaw` stands on:
-        zero where the ground under the sole is not one plane (see PLANAR_TOLERANCE_M)."""
+    def support(self, x: float, z: float, yaw: float) -> tuple[np.ndarray, float]:
+        """Slope (dy/dx, dy/dz) (2,) of the plane a foot at ground point (x, z) heading `yaw` stands on (zero
+        where the ground under the sole is not one plane, see PLANAR_TOLERANCE_M), and how far that plane lies
+        above the ground at (x, z): 0, but over a hollow, where the sole spans it from heel to toe."""
         ahead = np.array([np.sin(yaw), np.cos(yaw)])
         side = np.array([np.cos(yaw), -np.sin(yaw)])
         heel, mid, toe = (np.array([x, z]) + d * ahead for d in SOLE_ALONG_M)
@@ -149,13 +152,19 @@ class Terrain:
         with np.errstate(all="ignore"):  # absurd heights overflow: then there is no plane
             along = (h[2] - h[0]) / (a2 - a0)
             across = (h[3] - h[4]) / (b0 - b1)
-            # bend: how far the middle lies off the heel-toe line and off the side-side line
-            bend = max(abs(h[1] - (h[0] + along * (a1 - a0))), abs(h[1] - 0.5 * (h[3] + h[4])))
+            # how far the middle lies above (> 0: a crest) or below (< 0: a hollow) the heel-toe and side-side lines
+            off = np.array([h[1] - (h[0] + along * (a1 - a0)), h[1] - 0.5 * (h[3] + h[4])])
             slope = along * ahead + across * side
             size = float(np.hypot(*slope))
-        if not (bend <= PLANAR_TOLERANCE_M and np.isfinite(size) and size >= MIN_SUPPORT_SLOPE):
-            return np.zeros(2)
-        return slope * min(1.0, MAX_SUPPORT_SLOPE / size)
+        # one plane; or a shallow hollow (the foot of a slope), which the sole spans from heel to toe: tilted
+        # onto it, as on its plane, not level with its toes in the rising ground
+        rests = np.all(off <= PLANAR_TOLERANCE_M) and np.all(off >= -MAX_HOLLOW_M)
+        if not (rests and np.isfinite(size) and size >= MIN_SUPPORT_SLOPE):
+            return np.zeros(2), 0.0
+        scale = min(1.0, MAX_SUPPORT_SLOPE / size)
+        # the heel-toe line at the ankle's ground point, over the ground there (on one plane, none)
+        above = float(h[0] - a0 * along * scale - self.height(x, z))
+        return slope * scale, max(above, 0.0)
 
     def height_at(self, points) -> np.ndarray:
         """Ground height below points (..., 3) (their x and z)."""

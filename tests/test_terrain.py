@@ -82,17 +82,34 @@ def test_invalid_terrain_names_the_field(bad, field):
     assert field in str(err.value)
 
 
-def test_support_slope_is_the_plane_under_the_sole_and_level_across_edges():
+def test_support_is_the_plane_under_the_sole_and_level_across_edges():
     from engine.terrain import MAX_SUPPORT_SLOPE
 
     xs, zs = np.arange(0.0, 4.01, 0.05), np.arange(0.0, 4.01, 0.05)
     ramp = Terrain([0.0, 0.0], 0.05, 0.06 * xs[None, :] - 0.03 * zs[:, None])  # y = 0.06 x - 0.03 z
     for yaw in np.radians([0.0, 30.0, 90.0, -135.0]):
-        np.testing.assert_allclose(ramp.support_slope(2.0, 2.0, yaw), [0.06, -0.03], atol=1e-12)
+        slope, above = ramp.support(2.0, 2.0, yaw)
+        np.testing.assert_allclose(slope, [0.06, -0.03], atol=1e-12)
+        assert above == pytest.approx(0.0, abs=1e-12)
     # a step's edge under the sole: no plane, the foot stays level
     step = Terrain([0.0, 0.0], 0.01, np.where(np.arange(0.0, 2.0, 0.01) >= 1.0, 0.17, 0.0)[:, None].repeat(3, axis=1))
-    assert np.all(step.support_slope(0.01, 0.95, 0.0) == 0.0)
-    assert np.all(step.support_slope(0.01, 0.5, 0.0) == 0.0)  # on the flat tread
+    assert np.all(step.support(0.01, 0.95, 0.0)[0] == 0.0)
+    assert np.all(step.support(0.01, 0.5, 0.0)[0] == 0.0)  # on the flat tread
     # too steep to stand flat-footed on: capped
     steep = Terrain([0.0, 0.0], 0.05, 0.9 * zs[:, None].repeat(3, axis=1))
-    assert np.hypot(*steep.support_slope(0.05, 2.0, 0.0)) == pytest.approx(MAX_SUPPORT_SLOPE)
+    assert np.hypot(*steep.support(0.05, 2.0, 0.0)[0]) == pytest.approx(MAX_SUPPORT_SLOPE)
+
+
+def test_a_slope_starting_under_the_sole_holds_the_foot_from_heel_to_toe():
+    # Level, then rising 20 % from z = 1 (under the ankle): the foot stood level with its toes 34 mm into the
+    # slope. It rests on the heel and the toe (their line: 0.034 m over the 0.22 m between them) and the
+    # footprint's height the terrain fills in is where that line passes over the ankle's ground point.
+    zs = np.arange(0.0, 2.01, 0.01)
+    foot_of_slope = Terrain([0.0, 0.0], 0.01, (0.2 * np.maximum(zs - 1.0, 0.0))[:, None].repeat(3, axis=1))
+    slope, above = foot_of_slope.support(0.01, 1.0, 0.0)
+    np.testing.assert_allclose(slope, [0.0, 0.034 / 0.22], atol=1e-9)
+    assert above == pytest.approx(0.05 * 0.034 / 0.22)
+    # a riser ahead of the toes (a hollow 8.5 cm deep under the heel-toe line) is no slope's foot: level
+    riser = Terrain([0.0, 0.0], 0.01, np.where(zs >= 1.0, 0.17, 0.0)[:, None].repeat(3, axis=1))
+    slope, above = riser.support(0.01, 0.88, 0.0)
+    assert np.all(slope == 0.0) and above == 0.0

@@ -674,6 +674,29 @@ def test_a_walk_that_starts_downhill_starts_with_its_trailing_foot_out_of_the_sl
         assert walk.motion.turn_speeds().max() < 600.0
 
 
+@pytest.mark.parametrize("grade", [0.2, 0.3])
+def test_a_foot_at_the_foot_of_a_slope_rests_on_heel_and_toe_not_toes_in_the_slope(library, grade):
+    # Level ground, then a rise starting right under the ankle of footprint 3: the ground under that sole is no
+    # plane, so the foot stood level and its toes went 41 mm into a 20 % slope (61 mm into a 30 % one).
+    from engine.terrain import Terrain
+    from engine.feet import sole_points
+
+    zs = np.arange(-1.0, 6.01, 0.02)
+    heights = grade * np.maximum(zs - 1.8, 0.0)[:, None].repeat(51, axis=1)
+    terrain = {"heightfield": {"origin": [-0.5, -1.0], "cell_m": 0.02, "heights": heights.tolist()}}
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, 0.6 * i],
+              "yaw_deg": 0.0} for i in range(8)]
+    ground, legs = Terrain.from_spec(terrain), library_legs(library)
+    walk = synthesize_walk(library, steps, fps=60, terrain=terrain)
+    grot, gpos = walk.motion.global_transforms()
+    depth = 0.0
+    for leg in legs.values():
+        sole = gpos[:, None, leg.ankle] + sole_points(leg, library.skeleton, grot[:, leg.ankle], walk.motion.rotations[:, leg.toe])
+        depth = max(depth, float((ground.height_at(sole) - sole[..., 1]).max()))
+    assert depth <= 0.005, f"a sole {depth * 1000:.1f} mm into the terrain"
+    assert walk.metrics["footprint_vertical_max_m"] <= 0.001 and walk.metrics["footprint_horizontal_max_m"] <= 0.001
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
