@@ -88,10 +88,9 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
         elif far:
             errors.append(input_error(index, "position", f"component(s) {far} lie beyond ±{MAX_ABS_M:g} m, got {list(pos)}"))
         else:
-            y, filled = pos[1], pos[1] is None
-            if filled:
-                y = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
-            xyz = np.array([float(pos[0]), float(y), float(pos[2])])
+            ground = float(terrain.height(pos[0], pos[2])) if terrain is not None else 0.0
+            filled = pos[1] is None
+            xyz = np.array([float(pos[0]), ground if filled else float(pos[1]), float(pos[2])])
     yaw = _field(raw, "yaw_deg", None)
     if not is_real(yaw):
         errors.append(input_error(index, "yaw_deg", f"must be a finite number of degrees, got {quoted(yaw)}"))
@@ -99,7 +98,7 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
         raise WalkError(errors)
     heading = float(np.radians(yaw))
     slope = np.zeros(2)
-    if terrain is not None and abs(xyz[1] - float(terrain.height(xyz[0], xyz[2]))) <= ON_GROUND_M:
+    if terrain is not None and abs(xyz[1] - ground) <= ON_GROUND_M:
         slope, above = terrain.support(xyz[0], xyz[2], heading)
         if filled:  # the height the terrain gives is where the sole rests (over a hollow: its heel and toe)
             xyz[1] += above
