@@ -13,6 +13,7 @@ import numpy as np
 from scipy.ndimage import convolve1d, maximum_filter1d
 
 from . import quat
+from .easing import smoothstep
 from .gait import FEET, rig_indices
 from .kinematics import rotate_fixed, two_bone_ik
 from .skeleton import Skeleton
@@ -252,6 +253,41 @@ def rise_limited_segments(required: np.ndarray, bounds: np.ndarray, rise_per_fra
     rows[inside] = r
     ahead = np.maximum.accumulate((rows - ramp)[:, ::-1], axis=1)[:, ::-1] + ramp
     return np.maximum(np.minimum(ahead, ramp)[inside], r)
+
+
+def spread_ascent_segments(lift: np.ndarray, bounds: np.ndarray, rise_per_frame: float) -> np.ndarray:
+    """Ramps (F,) toward each lift that comes too soon after its segment's first frame to be reached at
+    `rise_per_frame` (lift[s] > rise·s, s counted from the segment's start): each rises to it smoothly from that
+    first frame, max over such s >= t of lift(s)·smoothstep(t / s), instead of the lift jumping when it is due.
+    Nothing where every lift can be reached (rise_limited_segments rises to those)."""
+    r = np.asarray(lift, dtype=float)
+    out = np.zeros_like(r)
+    frame = np.arange(len(r))
+    segment = np.searchsorted(bounds, frame, side="right") - 1
+    too_soon = r > rise_per_frame * (frame - bounds[segment])
+    for g in np.unique(segment[too_soon]):  # the few steps with such a lift (over an obstacle near the toes)
+        a, b = bounds[g], bounds[g + 1]
+        k, late = np.arange(b - a), np.flatnonzero(too_soon[a:b])
+        ramps = r[a + late] * smoothstep(k[:, None] / np.maximum(late, 1))  # (frames, lifts too soon)
+        out[a:b] = np.where(k[:, None] <= late, ramps, 0.0).max(axis=1)
+    return out
+
+
+def spread_descent_segments(lift: np.ndarray, needed: np.ndarray, allowed: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """From the last frame of each segment where a lift is `needed` (F, bool) to its last frame where one is
+    `allowed` (F, bool; the foot lands after it), the lift there coming down smoothly to nothing (F,), over all
+    that time instead of at once."""
+    r = np.asarray(lift, dtype=float)
+    frame = np.arange(len(r))
+    segment = np.searchsorted(bounds, frame, side="right") - 1
+    last_needed, last_allowed = np.full(len(bounds) - 1, -1), np.full(len(bounds) - 1, -1)
+    np.maximum.at(last_needed, segment[needed], frame[needed])
+    np.maximum.at(last_allowed, segment[allowed], frame[allowed])
+    a, b = last_needed[segment], last_allowed[segment]
+    down = (a >= 0) & (frame >= a) & (frame <= b) & (b > a)
+    out = np.zeros_like(r)
+    out[down] = r[a[down]] * (1.0 - smoothstep((frame[down] - a[down]) / (b[down] - a[down])))
+    return out
 
 
 def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int) -> np.ndarray:

@@ -28,7 +28,8 @@ import numpy as np
 from . import quat
 from .easing import smoothstep
 from .feet import sole_points
-from .footlock import FootTarget, Leg, legs_transforms, lock_legs, rise_limited_segments, smooth_lift_segments
+from .footlock import (FootTarget, Leg, legs_transforms, lock_legs, rise_limited_segments, smooth_lift_segments,
+                       spread_ascent_segments, spread_descent_segments)
 from .kinematics import rotate_fixed
 from .gait import FEET, step_footprints
 
@@ -530,8 +531,17 @@ class FootLocking:
         need = need - rolling_off * standing_in - landing * landed_in
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
-        lift = smooth_lift_segments(required, rows.segments, half) * smoothstep(free / 0.15)
-        return np.where(free > 1e-3, rise_limited_segments(lift, rows.segments, LIFT_RISE_M_S / self.fps), 0.0)
+        lift = smooth_lift_segments(required, rows.segments, half)
+        # Over an obstacle near either footprint (a wall, a kerb, a trench's rim) the lift comes down over all the
+        # time left to the landing (not cut short by the landing's fade), and rises from the step's first frame where
+        # it is due too soon to rise to at LIFT_RISE_M_S: over a 30 cm wall 5 cm past the toes the knee turned at
+        # 1,128 deg/s, over one 5 cm behind the landing heel at 1,188 (now 749 and 800; bench/obstacles.py).
+        allowed = free > 1e-3
+        down = spread_descent_segments(lift, required > 0.0, allowed, rows.segments)
+        lift = np.maximum(lift * smoothstep(free / 0.15), down)
+        rise = LIFT_RISE_M_S / self.fps
+        lift = np.maximum(rise_limited_segments(lift, rows.segments, rise), spread_ascent_segments(lift, rows.segments, rise))
+        return np.where(allowed, lift, 0.0)
 
     def _terrain_depth(self, leg: Leg, ankle, rotation, toe_rotation, clear) -> np.ndarray:
         """How far (F,) the foot's lowest contact point (sole_points) is below the terrain plus `clear` (F,) of

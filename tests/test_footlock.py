@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from engine import quat
-from engine.footlock import FootTarget, foot_points, lock_legs, make_legs, rise_limited_segments, smooth_lift
+from engine.footlock import (FootTarget, foot_points, lock_legs, make_legs, rise_limited_segments, smooth_lift,
+                             spread_ascent_segments, spread_descent_segments)
 from engine.kinematics import forward_kinematics
 from engine.skeleton import Skeleton
 
@@ -154,3 +155,34 @@ def test_a_rise_limited_lift_starts_early_enough_and_stays_within_its_segment():
         np.testing.assert_allclose(part, np.maximum(np.minimum(later, rise * np.arange(b - a)), need), atol=1e-12)
         assert np.all(np.diff(part)[part[1:] > need[1:]] <= rise + 1e-12)  # where it leads, it rises at the rate
     assert lift[17] == required[17]  # a segment of one frame takes nothing from the next
+
+
+def test_a_lift_due_too_soon_rises_smoothly_from_its_segments_first_frame():
+    bounds = np.array([0, 20, 40])
+    lift = np.zeros(40)
+    lift[4:7] = 0.3  # due 4 frames in: beyond a rise of 0.02 a frame
+    lift[32] = 0.1  # due 12 frames into the second segment: within reach at that rise
+    ramp = spread_ascent_segments(lift, bounds, 0.02)
+    assert ramp[0] == 0.0 and np.all(np.diff(ramp[:5]) > 0.0) and np.diff(ramp[:3], 2)[0] > 0.0  # eases in from nothing
+    np.testing.assert_allclose(ramp[4:7], 0.3)  # there when due, and held while due
+    assert np.all(ramp[7:20] == 0.0)  # nothing after the last lift due too soon
+    assert np.all(ramp[20:] == 0.0)  # a lift within reach is rise_limited_segments' to rise to
+    # each segment on its own: the same lift a segment later ramps from that segment's first frame
+    shifted = np.roll(lift, 20)
+    shifted[:20] = 0.0
+    np.testing.assert_allclose(spread_ascent_segments(shifted, bounds, 0.02)[20:], ramp[:20])
+
+
+def test_a_lift_comes_down_over_all_the_time_left_until_the_foot_lands():
+    bounds = np.array([0, 30, 50])
+    lift = np.zeros(50)
+    lift[5:11] = 0.25
+    needed = lift > 0.0
+    allowed = np.zeros(50, bool)
+    allowed[:26] = True  # the foot lands after frame 25
+    allowed[30:45] = True  # the second segment needs no lift
+    down = spread_descent_segments(lift, needed, allowed, bounds)
+    assert np.all(down[:10] == 0.0) and down[10] == pytest.approx(0.25)
+    assert np.all(np.diff(down[10:26]) < 0.0) and down[25] == 0.0  # smoothly down to nothing as it lands
+    assert np.diff(down[10:12])[0] > np.diff(down[16:18])[0]  # slow at first, fastest half-way
+    assert np.all(down[26:] == 0.0)

@@ -17,7 +17,7 @@ from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
-                          stairs_course, turning_on_the_spot)
+                          stairs_course, turning_on_the_spot, wall_course)
 
 COURSES = course_names()
 
@@ -672,6 +672,21 @@ def test_a_walk_that_starts_downhill_starts_with_its_trailing_foot_out_of_the_sl
             assert depth <= 0.001, f"{fps} fps: the {leg.foot} foot {depth * 1000:.1f} mm into the slope"
         assert walk.metrics["terrain_penetration_max_m"] <= 0.001
         assert walk.motion.turn_speeds().max() < 600.0
+
+
+@pytest.mark.parametrize("side", ["take-off", "landing"])
+def test_stepping_over_a_wall_by_a_footprint_lifts_and_lowers_the_foot_without_a_pop(library, side):
+    # A 30 cm wall 5 cm past the toes of the foot leaving, or behind the heel of the foot landing: the lift rose
+    # when due (or came down as the landing faded in) within a few frames, and the knee turned at 1,128-1,258
+    # deg/s (1,188-1,441 landing) at 60-240 fps.
+    steps, terrain = wall_course(0.30, 0.05, side)
+    for fps in (60, 240):
+        walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
+        fastest = float(walk.motion.turn_speeds().max())
+        assert fastest < 950.0, f"{fps} fps: a joint turned at {fastest:.0f} deg/s"
+        m = walk.metrics  # (a standing toe tip reaches the wall's foot: the footprint's own, as on stairs)
+        assert m["swing_terrain_penetration_max_m"] <= 0.001, f"{fps} fps: a swing sole in the wall"
+        assert m["footprint_vertical_max_m"] <= 0.001 and m["footprint_horizontal_max_m"] <= 0.001
 
 
 @pytest.mark.parametrize("grade", [0.2, 0.3])

@@ -163,3 +163,15 @@ def stairs_course(tread, riser, count, down=False, cell=0.02, on=None):
     steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, float(v)],
               "yaw_deg": 0.0} for i, v in enumerate(z)]
     return steps, {"heightfield": {"origin": [-0.4, -1.0], "cell_m": cell, "heights": heights.tolist()}}
+
+
+def wall_course(height, gap, side="take-off", thickness=0.12, cell=0.02):
+    """Eight level footprints 0.7 m apart with a wall `height` tall and `thickness` thick across the way between
+    footprints 3 and 4: `gap` ahead of footprint 3's toe tip (17 cm ahead of its ankle; side "take-off") or behind
+    footprint 4's heel (9 cm behind its ankle; side "landing"). Height 0.15 m or so is a kerb."""
+    start = 2.1 + 0.17 + gap if side == "take-off" else 2.8 - 0.09 - gap - thickness
+    zs = np.arange(-1.0, 6.01, cell)
+    heights = np.where((zs >= start) & (zs < start + thickness), height, 0.0)[:, None].repeat(52, axis=1)
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, None, 0.7 * i],
+              "yaw_deg": 0.0} for i in range(8)]
+    return steps, {"heightfield": {"origin": [-0.5, -1.0], "cell_m": cell, "heights": heights.tolist()}}
