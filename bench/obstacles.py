@@ -11,7 +11,6 @@ of the foot that lands (landing); walked with foot locking. A walking knee stays
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -27,18 +26,13 @@ GAPS = (0.05, 0.15, 0.30)
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fps", type=float, nargs="+", default=[60.0, 240.0])
-    parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
-    args = parser.parse_args()
-
     from engine.walk import synthesize_walk
-    from walk_metrics import load_library
+    from walk_metrics import frame_rates_and_library
     from walk_support import wall_course
 
-    library = load_library("default", args.cache_dir)
+    frame_rates, library = frame_rates_and_library(__doc__)
     print("fastest joint turn (°/s) per wall height and gap, with locking; worst swing depth and footprint error after")
-    for fps in args.fps:
+    for fps in frame_rates:
         for side in ("take-off", "landing"):
             print(f"\n{side} side, {fps:g} fps: gap (m) " + " ".join(f"{g:>6.2f}" for g in GAPS))
             depth = error = 0.0

@@ -44,6 +44,17 @@ def load_library(name: str, cache_dir):
     return library
 
 
+def frame_rates_and_library(doc: str, fps=(60.0, 240.0)):
+    """A bench's command line (its docstring's first line; --fps, several; --cache-dir) and the default library."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--fps", type=float, nargs="+", default=list(fps))
+    parser.add_argument("--cache-dir", default=str(Path(__file__).resolve().parents[1] / "var" / "cache"))
+    args = parser.parse_args()
+    return args.fps, load_library("default", args.cache_dir)
+
+
 def twenty_steps() -> list[dict]:
     out, centre, heading = [], np.zeros(2), 0.0
     for i in range(21):

@@ -172,3 +172,18 @@ def rotate_fixed(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     v = np.ascontiguousarray(vectors, dtype=float)
     table = _fixed_table(v.tobytes(), v.size // 3)
     return (_quadratic(_rows(q, 4)) @ table).reshape(q.shape[:-1] + v.shape)
+
+
+def segment_closest(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The closest points (..., 3) of segments p0-p1 and q0-q1 (each (..., 3)): one on each."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e = np.einsum("...k,...k->...", d1, d1), np.einsum("...k,...k->...", d2, d2)
+    b, c, f = np.einsum("...k,...k->...", d1, d2), np.einsum("...k,...k->...", d1, r), np.einsum("...k,...k->...", d2, r)
+    denom = a * e - b * b  # |d1|²|d2|² sin²: nothing for parallel segments
+    s = np.where(denom > 1e-12 * a * e, np.clip((b * f - c * e) / np.where(denom > 0.0, denom, 1.0), 0.0, 1.0), 0.0)
+    point_q = e <= 1e-24  # q of no length: its one point
+    t = np.where(point_q, 0.0, (b * s + f) / np.where(point_q, 1.0, e))
+    # t outside [0, 1] (or q a point): clamp it and find s again for that point of q
+    t_c = np.clip(t, 0.0, 1.0)
+    s = np.where((t != t_c) | point_q, np.clip((b * t_c - c) / np.maximum(a, 1e-24), 0.0, 1.0), s)
+    return p0 + s[..., None] * d1, q0 + t_c[..., None] * d2

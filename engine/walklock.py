@@ -30,8 +30,8 @@ from .easing import smoothstep
 from .feet import sole_points
 from .footlock import (FootTarget, Leg, legs_transforms, lock_legs, rise_limited_segments, smooth_lift_segments,
                        spread_ascent_segments, spread_descent_segments)
-from .kinematics import rotate_fixed
-from .gait import FEET, step_footprints
+from .kinematics import rotate_fixed, segment_closest
+from .gait import FEET, other_foot, step_footprints
 
 if TYPE_CHECKING:  # the walk's batch views, made by engine.walk
     from .walk import BatchRows, JoinState, StepBatch
@@ -57,6 +57,8 @@ CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the flo
 DESCENT_GROW, DESCENT_RELEASE, DESCENT_RELEASE_TERRAIN = 0.3, 0.55, 0.3
 PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
 TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.006, 0.1  # ... and as it lifts: let go as its tip rises this far, or this long after toe-off
+CLEAR_OF_FOOT_M = 0.10  # a swing foot's sole passes at least this far from the standing foot's ...
+CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes this far apart leave about 1 cm between feet)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
@@ -94,6 +96,7 @@ class FootLocking:
                                                             targets[foot].softness, rows.sidx)
         moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved)
+        self._clear_of_standing_foot(rows, targets, fk)
         for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
             targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
@@ -302,6 +305,46 @@ class FootLocking:
             if bounds[step + 1] > bounds[step]:
                 carry_in = max(last_smooth[step], carry_in * last_fade[step])
         return np.maximum(smooth, carry[sidx] * fade_in), carry
+
+    def _clear_of_standing_foot(self, rows: BatchRows, targets, fk) -> None:
+        """Move each swing foot sideways (its target's lift) where its sole would pass within CLEAR_OF_FOOT_M of the
+        standing foot's sole, or within CLEAR_OF_SHIN_M of its shin (each as a line: the sole from the heel to the
+        tip of the straight toe, the shin from the ankle to the knee): to its own side of the standing foot, as the
+        blends pass, smoothly, all of it while the foot flies free. Turning sharply, crossing over or setting off
+        again from feet together, the soles passed 2-3 cm apart and the shins 1 cm."""
+        half = max(int(round(0.06 * self.fps)), 1)
+        for foot in FEET:
+            other = other_foot(foot)
+            leg, stance_leg, target = self.legs[foot], self.legs[other], targets[foot]
+            free = np.where(rows.swinging(foot), 1.0 - np.clip(target.weight, 0.0, 1.0), 0.0)
+            at = np.flatnonzero(free > 1e-3)
+            if not len(at):
+                continue
+            ankle, rotation = self._aimed_foot(target, fk[foot], leg, at)
+            ankle = ankle + target.lift[at]
+            sole = ankle[:, None] + rotate_fixed(rotation, self._sole_line(leg))  # (m, 2, 3) heel, toe tip
+            o_ankle, o_rotation = targets[other].ankle[at], targets[other].rotation[at]
+            o_sole = o_ankle[:, None] + rotate_fixed(o_rotation, self._sole_line(stance_leg))
+            # the swing sole against the standing sole and against the standing shin, in one batch (2, m, 3)
+            a, b = segment_closest(sole[None, :, 0], sole[None, :, 1], np.stack([o_sole[:, 0], o_ankle]),
+                                   np.stack([o_sole[:, 1], fk[other][1][stance_leg.knee][at]]))
+            apart = a - b
+            room = np.array([CLEAR_OF_FOOT_M, CLEAR_OF_SHIN_M])[:, None]
+            short = np.sqrt(np.maximum(room**2 - apart[..., 1] ** 2, 0.0)) - np.hypot(apart[..., 0], apart[..., 2])
+            need = np.zeros(rows.n)
+            need[at] = np.maximum(short.max(axis=0), 0.0)
+            if not np.any(need > 0.0):
+                continue
+            side = rotate_fixed(o_rotation, np.array([1.0 if foot == "left" else -1.0, 0.0, 0.0])) * [1.0, 0.0, 1.0]
+            way = np.zeros((rows.n, 3))
+            way[at] = side / np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
+            push = smooth_lift_segments(need, rows.segments, half) * smoothstep(free / 0.5)
+            target.lift = target.lift + push[:, None] * way
+
+    def _sole_line(self, leg: Leg) -> np.ndarray:
+        """The sole as a line in the foot's frame (2, 3): the heel, the tip of the straight toe."""
+        tip = self.skeleton.offsets[leg.toe] + (leg.toe_tip if leg.toe_tip is not None else 0.0)
+        return np.stack([leg.heel_local, tip])
 
     def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in,
                          moved):

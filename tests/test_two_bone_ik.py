@@ -93,3 +93,25 @@ def test_a_straight_chain_along_its_pole_still_reaches_with_unit_rotations():
         np.testing.assert_allclose([np.linalg.norm(root_delta), np.linalg.norm(mid_delta)], 1.0, atol=1e-12)
         end = hip + quat.mul_vec(root_delta, knee - hip) + quat.mul_vec(quat.mul(root_delta, mid_delta), ankle - knee)
         np.testing.assert_allclose(end, target, atol=1e-9)
+
+
+def test_closest_points_of_two_segments_are_on_them_and_no_farther_than_any_other_pair():
+    from engine.kinematics import segment_closest
+
+    rng = np.random.default_rng(11)
+    p0, p1, q0, q1 = (rng.normal(size=(300, 3)) for _ in range(4))
+    p1[:20] = p0[:20]  # segments of no length
+    q1[10:30] = q0[10:30] + 1e-14 * rng.normal(size=(20, 3))
+    across = np.cross(p1[40:60] - p0[40:60], rng.normal(size=(20, 3)))
+    across /= np.linalg.norm(across, axis=-1, keepdims=True)
+    q0[40:60], q1[40:60] = p0[40:60] + across, p1[40:60] + across  # parallel, 1 apart
+    a, b = segment_closest(p0, p1, q0, q1)
+    s = np.linspace(0.0, 1.0, 201)[:, None]
+    for i in range(300):
+        pa, qb = p0[i] + s * (p1[i] - p0[i]), q0[i] + s * (q1[i] - q0[i])
+        sampled = np.linalg.norm(pa[:, None] - qb[None], axis=-1).min()
+        assert np.linalg.norm(a[i] - b[i]) <= sampled + 1e-12
+        # each point lies on its segment
+        for x, u, v in ((a[i], p0[i], p1[i]), (b[i], q0[i], q1[i])):
+            assert np.linalg.norm(x - u) + np.linalg.norm(v - x) <= np.linalg.norm(v - u) + 1e-9
+    np.testing.assert_allclose(np.linalg.norm(a[40:60] - b[40:60], axis=-1), 1.0, atol=1e-9)

@@ -17,7 +17,7 @@ from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
-                          stairs_course, turning_on_the_spot, wall_course)
+                          crossing_over, stairs_course, swing_gaps, turning_back, turning_on_the_spot, wall_course)
 
 COURSES = course_names()
 
@@ -672,6 +672,19 @@ def test_a_walk_that_starts_downhill_starts_with_its_trailing_foot_out_of_the_sl
             assert depth <= 0.001, f"{fps} fps: the {leg.foot} foot {depth * 1000:.1f} mm into the slope"
         assert walk.metrics["terrain_penetration_max_m"] <= 0.001
         assert walk.motion.turn_speeds().max() < 600.0
+
+
+@pytest.mark.parametrize("course, soles, shins", [(lambda: crossing_over(0.06), 0.09, 0.10), (lambda: turning_back(2), 0.06, 0.09)],
+                         ids=["crossing over", "turning back"])
+def test_a_swing_foot_passes_clear_of_the_standing_foot_and_shin(library, course, soles, shins):
+    # Crossing over, and turning back on the spot, the swing foot's sole passed 6.3-6.7 cm (4.7) from the standing
+    # foot's and the shins 7.7 cm (4.5-5.0) apart, measured as lines while the foot is 4 cm or more in the air.
+    legs = library_legs(library)
+    for fps in (60, 240):
+        walk = synthesize_walk(library, course(), fps=fps)
+        feet, legs_apart = swing_gaps(walk, legs)
+        assert feet >= soles and legs_apart >= shins, (fps, feet, legs_apart)
+        assert walk.motion.turn_speeds().max() < 700.0
 
 
 @pytest.mark.parametrize("side", ["take-off", "landing"])

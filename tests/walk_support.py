@@ -115,6 +115,42 @@ def rolloff_slides(walk, legs, rise: float = 0.001) -> tuple[list[float], list[f
     return balls, tips
 
 
+def swing_gaps(walk, legs, air: float = 0.04, samples: int = 41) -> tuple[float, float]:
+    """The closest the swing foot's sole (heel to toe tip) comes to the standing foot's sole, and the swing shin
+    (ankle to knee) to the standing shin, while the swing foot is in the air (every sole point over `air` above
+    both footprints' heights: not where it leaves or lands on its footprints, which may lie closer), from the
+    frames: each as lines, measured by sampling `samples` points along each."""
+    from engine import quat
+
+    grot, gpos = walk.motion.global_transforms()
+    u = np.linspace(0.0, 1.0, samples)[:, None]
+
+    def line(a, b):  # (F, samples, 3)
+        return a[:, None] + u[None] * (b - a)[:, None]
+
+    def gap(p, q):
+        return np.sqrt(((p[:, :, None] - q[:, None]) ** 2).sum(-1)).min(axis=(1, 2))
+
+    feet, shins = [np.inf], [np.inf]
+    heights = [f["position"][1] for f in walk.footsteps]
+    for s in walk.steps:
+        i, frames = s["footstep"], np.arange(s["start_frame"], s["end_frame"] + 1)
+        swing, stand = legs[s["foot"]], legs["left" if s["foot"] == "right" else "right"]
+        soles = {}
+        for leg in (swing, stand):
+            heel = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.heel_local)
+            tip = gpos[frames, leg.toe] + quat.mul_vec(grot[frames, leg.toe], leg.toe_tip)
+            soles[leg.foot] = line(heel, tip)
+        floor = max(heights[i], heights[i - 2] if i >= 2 else heights[i])
+        up = soles[swing.foot][..., 1].min(axis=1) > floor + air
+        if not up.any():
+            continue
+        f = frames[up]
+        feet.append(float(gap(soles[swing.foot][up], soles[stand.foot][up]).min()))
+        shins.append(float(gap(line(gpos[f, swing.ankle], gpos[f, swing.knee]), line(gpos[f, stand.ankle], gpos[f, stand.knee])).min()))
+    return min(feet), min(shins)
+
+
 @pytest.fixture(scope="session")
 def library(default_library):
     """The built-in default library (built once per session by the shared fixture)."""
@@ -130,6 +166,27 @@ def turning_on_the_spot(count: int = 10, turn_deg: float = 45.0) -> list[dict]:
         steps.append({"foot": "left" if i % 2 == 0 else "right", "yaw_deg": turn_deg * i,
                       "position": [side * float(np.cos(yaw)), 0.0, -side * float(np.sin(yaw))]})
     return steps
+
+
+def crossing_over(by: float, count: int = 10) -> list[dict]:
+    """Footprints 0.65 m apart, each `by` past the line the walk follows on the other foot's side (0: in one line)."""
+    return [{"foot": "left" if i % 2 == 0 else "right", "position": [-by if i % 2 == 0 else by, 0.0, 0.65 * i],
+             "yaw_deg": 0.0} for i in range(count)]
+
+
+def turning_back(footsteps: int, count: int = 12) -> list[dict]:
+    """A walk (0.65 m steps, 0.2 m wide) that turns back over `footsteps` footsteps 0.2 m apart, then walks away."""
+    pos, yaw, out = np.zeros(2), 0.0, []
+    for i in range(count):
+        side = 0.1 if i % 2 == 0 else -0.1
+        x, z = pos + side * np.array([np.cos(yaw), -np.sin(yaw)])
+        out.append({"foot": "left" if i % 2 == 0 else "right", "position": [float(x), 0.0, float(z)], "yaw_deg": float(np.degrees(yaw))})
+        turning = 4 <= i < 4 + footsteps
+        turn = np.radians(180.0 / footsteps) if turning else 0.0
+        heading = yaw + 0.5 * turn
+        yaw += turn
+        pos = pos + (0.2 if turning else 0.65) * np.array([np.sin(heading), np.cos(heading)])
+    return out
 
 
 def rough_course(seed: int) -> tuple[list[dict], float]:
