@@ -24,6 +24,11 @@ ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on t
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
 FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
+# The ground a swing foot passes over (within SWEPT_HALF_WIDTH_M of the line between the footprints it leaves and
+# lands on) rises at most this far above both: over 0.6 m a joint turned at 1,200-1,600 deg/s, over 0.7 m at 2,300-5,400
+# (the leg cannot lift the foot over it), over 1 m the foot went through it.
+MAX_OBSTACLE_M = 0.6
+SWEPT_HALF_WIDTH_M = 0.05
 LIMIT_SLACK = 1e-9  # a step exactly at a hard limit, measured from positions with rounding, is still allowed
 PARAMETER_FIELD = {"forward_m": "position", "lateral_m": "position", "rise_m": "position", "turn_deg": "yaw_deg"}
 
@@ -158,6 +163,20 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
     return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
 
 
+def obstacle_errors(terrain: Terrain, flights: Sequence[tuple[Footstep, Footstep]]) -> list[dict]:
+    """Errors of swing feet (from one footprint to the next of the same foot, or for a walk's first step from
+    its first footprint) whose way the ground blocks: higher than MAX_OBSTACLE_M above both footprints."""
+    errors = []
+    for start, landing in flights:
+        over = terrain.highest_between(start.position[[0, 2]], landing.position[[0, 2]], SWEPT_HALF_WIDTH_M) \
+            - max(start.position[1], landing.position[1])
+        if over > MAX_OBSTACLE_M:
+            errors.append(input_error(landing.index, "position",
+                                      f"impossible step from footstep {start.index}: the ground between them rises "
+                                      f"{over:.2f} m above both, a step clears at most {MAX_OBSTACLE_M:g} m"))
+    return errors
+
+
 def _pair_parameters(pairs: Sequence[tuple[Footstep, Footstep]]) -> np.ndarray:
     """step_parameters (P, 4) of (stance, landing) pairs, measured together per landing foot."""
     out = np.empty((len(pairs), len(STEP_PARAMETERS)))
@@ -219,6 +238,8 @@ def validate_walk(library, footsteps, *, fps=60.0, strict=False, terrain=None):
             if strict and plan.clamped:
                 errors.append(clamp_error(library, plan))
             plans.append(plan)
+        if terrain is not None:
+            errors.extend(obstacle_errors(terrain, [(parsed[max(i - 2, 0)], parsed[i]) for i in range(1, len(parsed))]))
     if errors:
         raise WalkError(errors)
     return parsed, plans, terrain

@@ -166,6 +166,17 @@ class Terrain:
         above = float(h[0] - a0 * along * scale - self.height(x, z))
         return slope * scale, max(above, 0.0)
 
+    def highest_between(self, a, b, half_width: float) -> float:
+        """The highest ground within `half_width` of the line from a to b (each (x, z)): sampled along it (at least
+        every half cell, at most 400 samples) on it and at both sides."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        way = b - a
+        length = float(np.hypot(*way))
+        count = int(min(max(np.ceil(length / (0.5 * self.cell_m)), 1), 400)) + 1
+        side = np.array([way[1], -way[0]]) / length if length > 0.0 else np.array([1.0, 0.0])
+        pts = (a + np.linspace(0.0, 1.0, count)[:, None] * way)[:, None] + np.array([-1.0, 0.0, 1.0])[:, None] * half_width * side
+        return float(self.height(pts[..., 0], pts[..., 1]).max())
+
     def height_at(self, points) -> np.ndarray:
         """Ground height below points (..., 3) (their x and z)."""
         p = np.asarray(points, dtype=float)

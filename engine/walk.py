@@ -30,7 +30,7 @@ from .easing import smoothstep
 from .feet import library_legs, pitch_deg, plane_tilt, standing_ankle
 from .footlock import legs_transforms
 from .footsteps import (Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits, input_error, parse_footstep,
-                        plan_step, validate_walk, walk_settings)
+                        obstacle_errors, plan_step, validate_walk, walk_settings)
 from .gait import FEET
 from .kinematics import rotate_fixed
 from .limits import MAX_FOOTSTEPS, MIN_FOOTSTEPS
@@ -300,6 +300,8 @@ class WalkSynthesizer:
         plan, errors = plan_step(self.library, prev, fs, self.limits)
         if self.strict and plan.clamped:
             errors.append(clamp_error(self.library, plan))
+        if self.terrain is not None:
+            errors.extend(obstacle_errors(self.terrain, [(self.footsteps[max(index - 2, 0)], fs)]))
         if errors:
             raise WalkError(errors)
         return self.add_planned([fs], [plan], last=last)[0]

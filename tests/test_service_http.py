@@ -13,6 +13,7 @@ from engine.bvh import parse_bvh
 from engine.steps import planted_step
 from engine.walk import synthesize_walk
 from service_support import client, curve_course, service_app, service_settings, straight_course  # noqa: F401 (fixtures)
+from walk_support import wall_course
 
 WALK = "/v1/libraries/default/walk"
 
@@ -259,6 +260,17 @@ def test_engine_errors_name_the_footstep(client):
     response = client.post(WALK, json={"footsteps": far})
     assert response.status_code == 422
     assert 4 in [item["footstep"] for item in response.json()["detail"]], response.json()
+
+
+def test_a_wall_no_step_clears_is_refused_naming_the_footsteps_over_it(client):
+    steps, terrain = wall_course(0.8, 0.1, "take-off")
+    response = client.post(WALK, json={"footsteps": steps, "terrain": terrain})
+    assert response.status_code == 422
+    detail = response.json()["detail"]
+    assert {item["footstep"] for item in detail} == {4, 5}, detail  # both feet pass over it
+    assert all("rises 0.80 m" in item["message"] for item in detail)
+    steps, terrain = wall_course(0.5, 0.1, "take-off")
+    assert client.post(WALK, json={"footsteps": steps, "terrain": terrain}).status_code == 200
 
 
 def test_strict_walk_refuses_out_of_domain_steps_which_are_clamped_otherwise(client):

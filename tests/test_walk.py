@@ -356,6 +356,25 @@ def test_a_bad_live_footstep_is_refused_and_the_walk_goes_on(library):
     assert walk.motion.frame_count == walk.steps[-1]["end_frame"] + 1
 
 
+def test_a_footstep_over_a_wall_no_step_clears_is_refused_and_the_walk_goes_on(library):
+    # A wall 0.8 m tall between footprints 2 and 4: the leg cannot lift the foot over it (over 0.7 m, joints
+    # turned at 2,300-5,400 deg/s; over 1 m the foot went through it). Refused as an impossible step, live and
+    # planned; a footstep short of the wall is taken instead.
+    steps, terrain = wall_course(0.8, 0.1, "take-off")
+    errors = errors_of(lambda: synthesize_walk(library, steps, terrain=terrain))
+    assert [(e["footstep"], e["field"]) for e in errors] == [(4, "position"), (5, "position")]
+    assert "footstep 2" in errors[0]["message"] and "rises 0.80 m" in errors[0]["message"]
+    live = WalkSynthesizer(library, fps=60, terrain=terrain)
+    for s in steps[:4]:
+        live.add(s)
+    with pytest.raises(WalkError) as err:
+        live.add(steps[4])
+    assert err.value.errors[0]["footstep"] == 4 and len(live.footsteps) == 4
+    short_of_it = {**steps[4], "position": [steps[4]["position"][0], None, steps[3]["position"][2] + 0.1]}
+    live.add(short_of_it)
+    assert [s["footstep"] for s in live.walk().steps] == [1, 2, 3, 4]
+
+
 # ------------------------------------------------------------------------------------ quality per course
 
 
