@@ -23,7 +23,12 @@ FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
-FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.6, 0.6), "turn_deg": (-90, 90)}
+FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.5, 0.5), "turn_deg": (-90, 90)}
+# A step rises or falls at most this far (or as far as its library's own domain goes): the domain widened by its
+# width gave the built-in library +-0.9 m, and stepping 0.55 m down a joint turned at 2,900-4,200 deg/s, 0.6 m down
+# at 4,600-6,200, 0.9 m down the footprints were missed by 67 mm (0.5 m down: 1,100-1,250 deg/s; 0.5 m up: 760-830,
+# the standing leg stretched to reach).
+MAX_STEP_RISE_M = 0.5
 # The ground a swing foot passes over (within SWEPT_HALF_WIDTH_M of the line between the footprints it leaves and
 # lands on) rises at most this far above both: over 0.6 m a joint turned at 1,200-1,600 deg/s, over 0.7 m at 2,300-5,400
 # (the leg cannot lift the foot over it), over 1 m the foot went through it.
@@ -132,11 +137,15 @@ class StepPlan:
 
 def hard_limits(library) -> dict[str, tuple[float, float]]:
     """Per parameter, the range beyond which a step is impossible: the domain widened by its width
-    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m."""
+    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m; a rise at most MAX_STEP_RISE_M."""
     out = dict(FALLBACK_HARD_LIMITS)
     for spec in library.parameters:
         width = spec.max - spec.min
-        out[spec.name] = (spec.min - max(width, abs(spec.min)), spec.max + max(width, abs(spec.max)))
+        lo, hi = spec.min - max(width, abs(spec.min)), spec.max + max(width, abs(spec.max))
+        if spec.name == "rise_m":
+            cap = max(MAX_STEP_RISE_M, abs(spec.min), abs(spec.max))
+            lo, hi = max(lo, -cap), min(hi, cap)
+        out[spec.name] = (lo, hi)
     return out
 
 

@@ -356,6 +356,20 @@ def test_a_bad_live_footstep_is_refused_and_the_walk_goes_on(library):
     assert walk.motion.frame_count == walk.steps[-1]["end_frame"] + 1
 
 
+@pytest.mark.parametrize("rise", [0.55, -0.55, 0.9])
+def test_a_step_rising_or_falling_over_half_a_metre_is_refused(library, rise):
+    # The domain widened by its width let the built-in library take +-0.9 m: 0.55 m down a joint turned at
+    # 2,900-4,200 deg/s, 0.9 m down the footprints were missed by 67 mm.
+    steps = straight(6)
+    for s in steps[3:]:
+        s["position"][1] = rise
+    errors = errors_of(lambda: synthesize_walk(library, steps))
+    assert [(e["footstep"], e["field"]) for e in errors] == [(3, "position")]
+    assert "rise_m" in errors[0]["message"] and "-0.5 to 0.5 m" in errors[0]["message"]
+    steps[3]["position"][1] = steps[4]["position"][1] = steps[5]["position"][1] = 0.45 * np.sign(rise)
+    synthesize_walk(library, steps)  # within the limit: taken
+
+
 def test_a_footstep_over_a_wall_no_step_clears_is_refused_and_the_walk_goes_on(library):
     # A wall 0.8 m tall between footprints 2 and 4: the leg cannot lift the foot over it (over 0.7 m, joints
     # turned at 2,300-5,400 deg/s; over 1 m the foot went through it). Refused as an impossible step, live and
