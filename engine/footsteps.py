@@ -29,6 +29,10 @@ FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "ris
 # at 4,600-6,200, 0.9 m down the footprints were missed by 67 mm (0.5 m down: 1,100-1,250 deg/s; 0.5 m up: 760-830,
 # the standing leg stretched to reach).
 MAX_STEP_RISE_M = 0.5
+# Footprints a step goes between (the stance foot's and the landing foot's) lie at most this far apart, across the
+# ground, or as far as the library's own domain reaches: the built-in library took steps up to 1.8 m, and from 1.4 m
+# its legs could not reach them (from 1.6 m the footprints were missed by 2-10 cm).
+MAX_STEP_SPAN_M = 1.35
 # The ground a swing foot passes over (within SWEPT_HALF_WIDTH_M of the line between the footprints it leaves and
 # lands on) rises at most this far above both: over 0.6 m a joint turned at 1,200-1,600 deg/s, over 0.7 m at 2,300-5,400
 # (the leg cannot lift the foot over it), over 1 m the foot went through it.
@@ -149,6 +153,13 @@ def hard_limits(library) -> dict[str, tuple[float, float]]:
     return out
 
 
+def step_span_limit(library) -> float:
+    """How far apart (m, across the ground) a step's two footprints may lie: MAX_STEP_SPAN_M, or the farthest
+    its library's domain reaches (forward and sideways at once)."""
+    domain = {spec.name: max(abs(spec.min), abs(spec.max)) for spec in library.parameters}
+    return max(MAX_STEP_SPAN_M, float(np.hypot(domain.get("forward_m", 0.0), domain.get("lateral_m", 0.0))))
+
+
 def beyond_reach(limits: Mapping[str, tuple[float, float]], values: Mapping[str, float]) -> list[tuple[str, float, float, float]]:
     """(name, value, lo, hi) of the `values` outside their hard `limits` (rounding at a limit allowed)."""
     return [(name, values[name], lo, hi) for name, (lo, hi) in limits.items()
@@ -167,6 +178,10 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
         errors.append(input_error(landing.index, PARAMETER_FIELD.get(name, "position"),
                              f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
                              f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
+    span, most = float(np.hypot(*(landing.position - stance.position)[[0, 2]])), step_span_limit(library)
+    if not errors and span > most + LIMIT_SLACK:
+        errors.append(input_error(landing.index, "position", f"impossible step from footstep {stance.index}: the "
+                                  f"footprints lie {span:.3g} m apart, a step spans at most {most:.3g} m"))
     known = {spec.name for spec in library.parameters}
     params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
     return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors

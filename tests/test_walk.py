@@ -12,7 +12,7 @@ from engine import quat
 from engine import walk as walk_module
 from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
-from engine.footsteps import WalkError, hard_limits, parse_footstep
+from engine.footsteps import WalkError, hard_limits, parse_footstep, step_span_limit
 from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.walklock import MAX_DROP_OF_LEG
@@ -91,14 +91,17 @@ def test_impossible_steps_are_errors_naming_the_footstep(library):
     steps[2]["yaw_deg"] = 150.0
     e = errors_of(lambda: synthesize_walk(library, steps))
     assert any(x["footstep"] == 2 and x["field"] == "yaw_deg" for x in e)
-    # a step exactly at the limit (its length measured from positions, with rounding) is allowed
-    reach = hard_limits(library)["forward_m"][1]
-    steps = straight(5)
-    steps[2]["position"][2] = 2.1  # 2.1 + 1.8 - 2.1 = 1.8000000000000003 in floating point
-    for i in (3, 4):
-        steps[i]["position"][2] = steps[i - 1]["position"][2] + (reach if i == 3 else 0.6)
-    assert steps[3]["position"][2] - steps[2]["position"][2] > reach
-    assert synthesize_walk(library, steps).steps[2]["clamped"]
+    # a step exactly at a limit (its length measured from positions, with rounding) is allowed, a little more is not
+    most = step_span_limit(library)
+    for over, allowed in ((0.0, True), (0.01, False)):
+        steps = straight(5)
+        for i in (3, 4):
+            steps[i]["position"][2] = steps[i - 1]["position"][2] + (np.sqrt(most**2 - 0.2**2) + over if i == 3 else 0.6)
+        steps[3]["position"][0] = steps[2]["position"][0] - 0.2  # (the feet 0.2 m apart sideways)
+        if allowed:
+            assert synthesize_walk(library, steps).steps[2]["clamped"]
+        else:
+            assert [x["footstep"] for x in errors_of(lambda: synthesize_walk(library, steps))] == [3]
 
 
 def test_out_of_domain_steps_are_clamped_and_flagged_or_strict_errors(library):
@@ -582,17 +585,19 @@ def test_every_leg_reaches_its_targets(course_walks, name):
 
 
 def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to_the_floor(library):
-    # 1.5 m between the feet, the library's longest step 0.9: the root used to come down to 0.14 m to reach it
+    # 1.3 m between the feet and half a metre up, the library's longest step 0.9 and highest 0.3: the legs cannot
+    # reach it even with the body down all it may come (a 1.5 m step, allowed before, brought the root down to 0.14 m)
     steps = straight(5, step=0.7)
     for later in steps[3:]:
-        later["position"][2] += 0.8
+        later["position"][1] += 0.5
+        later["position"][2] += 0.55
     walk = synthesize_walk(library, steps)
     free = synthesize_walk(library, steps, foot_locking=False)
     leg = library_legs(library)["left"]
     length = float(np.linalg.norm(library.skeleton.offsets[leg.knee]) + np.linalg.norm(library.skeleton.offsets[leg.ankle]))
     assert walk.steps[2]["clamped"]
     assert walk.motion.root_positions[:, 1].min() >= free.motion.root_positions[:, 1].min() - MAX_DROP_OF_LEG * length - 0.02
-    assert any(u["step"] == 3 for u in walk.metrics["unreachable"])  # stretched as far as it goes, and reported
+    assert any(u["step"] == 4 for u in walk.metrics["unreachable"])  # stretched as far as it goes, and reported
 
 
 @pytest.mark.parametrize("tread, riser, count, down", [(0.30, 0.17, 2, False), (0.314, 0.149, 4, False),
