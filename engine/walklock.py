@@ -310,8 +310,8 @@ class FootLocking:
         """Move each swing foot sideways (its target's lift) where its sole would pass within CLEAR_OF_FOOT_M of the
         standing foot's sole, or within CLEAR_OF_SHIN_M of its shin (each as a line: the sole from the heel to the
         tip of the straight toe, the shin from the ankle to the knee): to its own side of the standing foot, as the
-        blends pass, smoothly, all of it while the foot flies free. Turning sharply, crossing over or setting off
-        again from feet together, the soles passed 2-3 cm apart and the shins 1 cm."""
+        blends pass, smoothly, all of it while the foot flies free. Crossing over by 6 cm the soles passed 3.2 cm
+        apart and the shins 7.2 cm, turning back in two footsteps 2.4 and 3.6 cm (bench/leg_clearance.py)."""
         half = max(int(round(0.06 * self.fps)), 1)
         for foot in FEET:
             other = other_foot(foot)
