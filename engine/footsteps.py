@@ -16,8 +16,10 @@ from .text import quoted
 from .values import is_real
 
 # - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
-# - Impossible steps (errors): beyond the library's domain by more than its width (`hard_limits`); steps
-#   outside the domain but within reach are clamped to it (an error only for a strict walk).
+# - Impossible steps (errors): beyond the library's domain by more than its width, rising or falling more than
+#   MAX_STEP_RISE_M, footprints farther apart than MAX_STEP_SPAN_M (`hard_limits`), or over ground higher than
+#   MAX_OBSTACLE_M (`obstacle_errors`); steps outside the domain but within reach are clamped to it (an error only
+#   for a strict walk).
 
 FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
@@ -141,8 +143,9 @@ class StepPlan:
 
 def hard_limits(library) -> dict[str, tuple[float, float]]:
     """Per parameter, the range beyond which a step is impossible: the domain widened by its width
-    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m; a rise at most MAX_STEP_RISE_M."""
-    out = dict(FALLBACK_HARD_LIMITS)
+    (and by at least its own magnitude), e.g. forward 0.3-0.9 m -> -0.3-1.8 m; a rise at most MAX_STEP_RISE_M.
+    And "span_m": how far apart its footprints may lie (step_span_limit)."""
+    out = dict(FALLBACK_HARD_LIMITS, span_m=(0.0, step_span_limit(library)))
     for spec in library.parameters:
         width = spec.max - spec.min
         lo, hi = spec.min - max(width, abs(spec.min)), spec.max + max(width, abs(spec.max))
@@ -173,12 +176,13 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
         values = step_parameters(stance.position, stance.yaw, landing.position, landing.yaw, landing.foot)
     requested = {name: float(v) for name, v in zip(STEP_PARAMETERS, values)}
     errors = []
-    for name, v, lo, hi in beyond_reach(limits or hard_limits(library), requested):
+    limits = limits or hard_limits(library)
+    for name, v, lo, hi in beyond_reach(limits, requested):
         unit = "°" if name.endswith("_deg") else " m"
         errors.append(input_error(landing.index, PARAMETER_FIELD.get(name, "position"),
                              f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
                              f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
-    span, most = float(np.hypot(*(landing.position - stance.position)[[0, 2]])), step_span_limit(library)
+    span, most = float(np.hypot(*(landing.position - stance.position)[[0, 2]])), limits["span_m"][1]
     if not errors and span > most + LIMIT_SLACK:
         errors.append(input_error(landing.index, "position", f"impossible step from footstep {stance.index}: the "
                                   f"footprints lie {span:.3g} m apart, a step spans at most {most:.3g} m"))
