@@ -37,7 +37,7 @@ MAX_STEP_RISE_M = 0.5
 MAX_STEP_SPAN_M = 1.35
 # The ground a swing foot passes over (within SWEPT_HALF_WIDTH_M of the line between the footprints it leaves and
 # lands on) rises at most this far above both: over 0.6 m a joint turned at 1,200-1,600 deg/s, over 0.7 m at 2,300-5,400
-# (the leg cannot lift the foot over it), over 1 m the foot went through it.
+# (the leg cannot lift the foot over it), over 1 m at 5,700-5,900, and through a 3 m wall the foot went 1.4 m deep.
 MAX_OBSTACLE_M = 0.6
 SWEPT_HALF_WIDTH_M = 0.05
 LIMIT_SLACK = 1e-9  # a step exactly at a hard limit, measured from positions with rounding, is still allowed

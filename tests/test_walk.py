@@ -375,8 +375,8 @@ def test_a_step_rising_or_falling_over_half_a_metre_is_refused(library, rise):
 
 def test_a_footstep_over_a_wall_no_step_clears_is_refused_and_the_walk_goes_on(library):
     # A wall 0.8 m tall between footprints 2 and 4: the leg cannot lift the foot over it (over 0.7 m, joints
-    # turned at 2,300-5,400 deg/s; over 1 m the foot went through it). Refused as an impossible step, live and
-    # planned; a footstep short of the wall is taken instead.
+    # turned at 2,300-5,400 deg/s; through a 3 m wall the foot went 1.4 m deep). Refused as an impossible step,
+    # live and planned; a footstep short of the wall is taken instead.
     steps, terrain = wall_course(0.8, 0.1, "take-off")
     errors = errors_of(lambda: synthesize_walk(library, steps, terrain=terrain))
     assert [(e["footstep"], e["field"]) for e in errors] == [(4, "position"), (5, "position")]
