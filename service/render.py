@@ -14,6 +14,7 @@ from engine.motion import Motion
 from engine.skeleton import Skeleton
 
 FOOT_BACK, FOOT_FRONT, FOOT_HALF_WIDTH = 0.06, 0.20, 0.045  # footprint outline around the ankle's ground point
+SET_OFF_M = 0.25  # the way a walk sets off: where its root first gets this far from where it started
 
 
 class RenderError(ValueError):
@@ -119,12 +120,18 @@ def detect_footprints(motion: Motion, speed_limit: float = 0.15, min_duration: f
 
 
 def _plane_frame(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
-    """Origin and unit 'along' direction (x, z) of the walk's overall horizontal travel."""
+    """Origin and unit 'along' direction (x, z) of the walk's horizontal travel: the way its root spreads most,
+    pointing the way it sets off (a walk that turns back ends near its start, so start to end says little)."""
     root = motion.root_positions[:, [0, 2]]
-    d = root[-1] - root[0]
-    if np.linalg.norm(d) < 1e-6:
-        d = np.array([0.0, 1.0])
-    return root[0], d / np.linalg.norm(d)
+    centred = root - root.mean(axis=0)
+    spread, ways = np.linalg.eigh(centred.T @ centred)
+    if spread[-1] <= 1e-12 * max(len(root), 1):  # stepping in place: the default heading, +Z
+        return root[0], np.array([0.0, 1.0])
+    along = ways[:, -1]
+    gone = root - root[0]
+    away = np.flatnonzero(np.linalg.norm(gone, axis=-1) > SET_OFF_M)
+    lead = gone[away[0]] if len(away) else gone[-1]
+    return root[0], along if lead @ along >= 0.0 else -along
 
 
 def render_contact_sheet(

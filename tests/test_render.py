@@ -100,3 +100,20 @@ def test_cli_reports_bad_input(tmp_path, capsys, name, content, message):
     assert message in capsys.readouterr().err
     with pytest.raises(RenderError):
         load_motion(path)
+
+
+def test_the_sheet_lies_along_the_way_a_walk_goes_even_when_it_turns_back():
+    # A walk out 2.6 m and back 2.6 m ends 0.3 m to the side of its start: the start-to-end line put the
+    # "along" axis across the walk, and every figure stood in one column.
+    from service.render import _plane_frame
+
+    skeleton = _walk(1)[0].skeleton
+    t = np.linspace(0.0, 1.0, 200)
+    out_and_back = np.stack([0.3 * t, np.zeros_like(t), 2.6 * np.sin(np.pi * t)], axis=-1)
+    sideways = np.stack([1.5 * t, np.zeros_like(t), 0.05 * t], axis=-1)
+    for path, expected in ((out_and_back, [0.0, 1.0]), (sideways, [1.0, 0.0]), (-sideways, [-1.0, 0.0]),
+                           (np.zeros((50, 3)), [0.0, 1.0])):
+        rotations = quat.identity((len(path), skeleton.joint_count))
+        origin, along = _plane_frame(Motion(skeleton, 60, path, rotations))
+        np.testing.assert_allclose(origin, path[0, [0, 2]])
+        np.testing.assert_allclose(along, expected, atol=0.05)
