@@ -142,8 +142,10 @@ def render_contact_sheet(
     figures: int | None = None,
     title: str | None = None,
     dpi: int = 110,
+    terrain=None,
 ) -> Path:
-    """Write a PNG: side view (distance along the walk vs height) over a top view, figures at regular times."""
+    """Write a PNG: side view (distance along the walk vs height) over a top view, figures at regular times; with
+    a `terrain` (engine.terrain.Terrain), the side view shows the ground under the walker's path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,6 +179,15 @@ def render_contact_sheet(
     margin = 0.25
     a_lim = (min(a_all.min(), fa.min(initial=np.inf)) - margin, max(a_all.max(), fa.max(initial=-np.inf)) + margin)
     y_lim = (min(y_all.min(), fy.min(initial=np.inf)) - 0.1, y_all.max() + 0.1)
+    if terrain is not None:  # the highest ground under the root's path and the footprints, per centimetre along the walk
+        path = np.concatenate([motion.root_positions, fp_points])
+        ga, _, _ = project(path)
+        bins = np.floor((ga - ga.min()) / 0.01).astype(int)
+        ground = np.full(bins.max() + 1, -np.inf)
+        np.maximum.at(ground, bins, terrain.height(path[:, 0], path[:, 2]))
+        seen = np.isfinite(ground)
+        ground_a, ground_y = ga.min() + 0.01 * (np.flatnonzero(seen) + 0.5), ground[seen]
+        y_lim = (min(y_lim[0], ground_y.min() - 0.1), y_lim[1])
     c_half = max(np.abs(c_all).max(), np.abs(fc).max(initial=0.0)) + margin
     width = a_lim[1] - a_lim[0]
     scale = float(np.clip(16.0 / width, 0.6, 3.0))  # inches per metre
@@ -185,6 +196,9 @@ def render_contact_sheet(
         2, 1, figsize=(width * scale + 1.8, sum(heights) + 1.6), gridspec_kw={"height_ratios": heights}
     )
     colours = cm.viridis(frames / max(motion.frame_count - 1, 1))
+    if terrain is not None:
+        side.fill_between(ground_a, y_lim[0], ground_y, color="0.9", linewidth=0, zorder=0)
+        side.plot(ground_a, ground_y, color="0.6", linewidth=0.8, zorder=0)
 
     for fp in footprints:
         heel_to_toe = np.array([np.sin(fp.yaw), 0.0, np.cos(fp.yaw)])

@@ -117,3 +117,30 @@ def test_the_sheet_lies_along_the_way_a_walk_goes_even_when_it_turns_back():
         origin, along = _plane_frame(Motion(skeleton, 60, path, rotations))
         np.testing.assert_allclose(origin, path[0, [0, 2]])
         np.testing.assert_allclose(along, expected, atol=0.05)
+
+
+def test_a_course_with_a_terrain_draws_the_ground_under_the_walk(tmp_path, capsys):
+    import matplotlib.image
+
+    motion, prints = _walk(4, {"rise_m": 0.15, "forward_m": 0.35})
+    bvh = tmp_path / "up.bvh"
+    write_bvh(motion, bvh)
+    zs = np.arange(-1.0, 3.0, 0.05)
+    # a stair under each footprint: the ground as high as the footprint standing on it
+    heights = np.array([max([p[1] for _, p in prints if p[2] <= z + 0.1] + [0.0]) for z in zs])
+    course = {"footsteps": [{"foot": f, "position": p.tolist(), "yaw_deg": 0.0} for f, p in prints],
+              "terrain": {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 0.05, "heights": np.repeat(heights[:, None], 40, 1).tolist()}}}
+    path = tmp_path / "course.json"
+    drawn = {}
+    for with_ground in (True, False):
+        doc = course if with_ground else {"footsteps": course["footsteps"]}
+        path.write_text(json.dumps(doc))
+        out = tmp_path / f"{with_ground}.png"
+        assert main(["render", str(bvh), "-o", str(out), "--footsteps", str(path)]) == 0, capsys.readouterr().err
+        pixels = matplotlib.image.imread(out)[..., :3]
+        drawn[with_ground] = int(np.all(np.abs(pixels - 0.9) < 0.01, axis=-1).sum())  # the ground's light grey
+    assert drawn[True] > 3 * drawn[False], drawn  # (without it: the grid's and the footprints' own grey)
+    course["terrain"]["heightfield"]["cell_m"] = -1
+    path.write_text(json.dumps(course))
+    assert main(["render", str(bvh), "-o", str(tmp_path / "x.png"), "--footsteps", str(path)]) == 2
+    assert "terrain.heightfield.cell_m" in capsys.readouterr().err

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from engine.terrain import Terrain, TerrainError
 from service.commands.inputs import read_input
 from service.render import RenderError, footprints_from_json, load_motion, render_contact_sheet
 
@@ -16,7 +17,8 @@ def register(subparsers) -> None:
     render.add_argument("-o", "--output", required=True, help="PNG file to write")
     render.add_argument("--figures", type=int, default=None, help="number of stick figures (default: one per ~0.18 s)")
     render.add_argument("--footsteps", default=None,
-                        help="course JSON whose footsteps to draw (default: the input's own, or detected from the feet)")
+                        help="course JSON whose footsteps (and terrain, if it has one) to draw (default: the input's own "
+                             "footsteps, or those detected from the feet)")
     render.add_argument("--title", default=None)
     render.set_defaults(run=run)
 
@@ -27,6 +29,7 @@ def run(args) -> int:
         return 2
     try:
         motion, footprints = load_motion(args.input)
+        terrain = None
         if args.footsteps:
             try:
                 course = json.loads(read_input(args.footsteps).decode("utf-8-sig"))
@@ -35,10 +38,14 @@ def run(args) -> int:
             if not isinstance(course, dict) or not isinstance(course.get("footsteps"), list):
                 raise RenderError(f"{args.footsteps}: a course is an object with a list of 'footsteps'")
             footprints = footprints_from_json(course)
+            try:
+                terrain = Terrain.from_spec(course.get("terrain"))
+            except TerrainError as e:
+                raise RenderError(f"{args.footsteps}: terrain.{e.field} {e.message}") from None
         if args.figures is not None and args.figures < 1:
             raise RenderError("--figures must be at least 1")
         out = render_contact_sheet(motion, args.output, footprints=footprints, figures=args.figures,
-                                   title=args.title or Path(args.input).name)
+                                   title=args.title or Path(args.input).name, terrain=terrain)
     except (RenderError, OSError, json.JSONDecodeError, ValueError) as e:
         print(f"stopy render: {e}", file=sys.stderr)
         return 2
