@@ -121,6 +121,7 @@ def swing_gaps(walk, legs, air: float = 0.04, samples: int = 41) -> tuple[float,
     both footprints' heights: not where it leaves or lands on its footprints, which may lie closer), from the
     frames: each as lines, measured by sampling `samples` points along each."""
     from engine import quat
+    from engine.gait import other_foot
 
     grot, gpos = walk.motion.global_transforms()
     u = np.linspace(0.0, 1.0, samples)[:, None]
@@ -135,7 +136,7 @@ def swing_gaps(walk, legs, air: float = 0.04, samples: int = 41) -> tuple[float,
     heights = [f["position"][1] for f in walk.footsteps]
     for s in walk.steps:
         i, frames = s["footstep"], np.arange(s["start_frame"], s["end_frame"] + 1)
-        swing, stand = legs[s["foot"]], legs["left" if s["foot"] == "right" else "right"]
+        swing, stand = legs[s["foot"]], legs[other_foot(s["foot"])]
         soles = {}
         for leg in (swing, stand):
             heel = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.heel_local)
