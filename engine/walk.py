@@ -49,6 +49,7 @@ LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or 
 LANDING_CORRECTION_M_S = 0.35  # takes at this mean speed (up to 0.4 of the swing, so it never overlaps the release)
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
+PLANTED_YAW_SWING = 0.5  # a standing foot keeps its footprint's yaw until this share of the swing (K1..K3), its own by K3
 
 
 def gait_change(params: Mapping[str, float], previous: Mapping[str, float]) -> float:
@@ -597,8 +598,9 @@ class WalkSynthesizer:
         feet = {}
         for foot, leg in self.legs.items():
             grot, gpos = raw_fk[foot]
-            a, r = gpos[leg.ankle], grot[leg.ankle]
+            a = gpos[leg.ankle]
             on_it = ~rows.swings(foot)[rows.step]
+            r = self._on_footprint_yaw(leg, grot[leg.ankle], on_it, rows)
             sloped = np.flatnonzero(on_it & np.any(stance_slope != 0.0, axis=1))
             slope = None
             if len(sloped):
@@ -612,6 +614,18 @@ class WalkSynthesizer:
                                       pitch_deg(toe, slope) - leg.flat_pitch_deg, origin + quat.mul_vec(yaw_q, stand),
                                       r, slope)
         return feet
+
+    def _on_footprint_yaw(self, leg, rotation, on_it, rows: BatchRows) -> np.ndarray:
+        """A standing foot's rotation (rows, 4, in the step's own frame) turned about the vertical onto its footprint's
+        yaw (the frame's +Z, by its toe's direction, as a landing is turned) until PLANTED_YAW_SWING of the swing,
+        then less and less, to none at the step's end: its heel rising, it pivots on its ball as blended, and it
+        leaves as blended. Two steps' poses mixed (a carry-over between unlike steps) turned a flat foot by up to
+        3.8° on its footprint and back."""
+        toe = rotate_fixed(rotation, self.skeleton.offsets[leg.toe])
+        swing = np.maximum(rows.k3 - rows.k1, 1e-6)[rows.step]
+        hold = (rows.k1 + PLANTED_YAW_SWING * (rows.k3 - rows.k1))[rows.step]
+        keep = np.where(on_it, 1.0 - smoothstep((rows.time - hold) / ((1.0 - PLANTED_YAW_SWING) * swing)), 0.0)
+        return quat.mul(quat.from_yaw(-keep * np.arctan2(toe[:, 0], toe[:, 2])), rotation)
 
     def _landings(self, batch, rows: BatchRows, feet, raw_rot) -> dict[str, _Landing]:
         """Per foot, the corrections that turn each blended landing onto its footprint's yaw (and tilt it onto

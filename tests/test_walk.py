@@ -468,7 +468,7 @@ def test_course_with_foot_locking_plants_every_foot(course_walks, library, name)
     assert worst_h <= 0.01, f"{name}: ankle {worst_h * 100:.2f} cm off its footprint"
     assert worst_v <= 0.01, f"{name}: foot {worst_v * 100:.2f} cm off its footprint's height"
     assert worst_skate <= 0.005, f"{name}: standing ankle drifts {worst_skate * 1000:.1f} mm"
-    assert worst_yaw <= 2.0, f"{name}: standing foot {worst_yaw:.1f}° off its footprint's heading"
+    assert worst_yaw <= 0.25, f"{name}: standing foot {worst_yaw:.2f}° off its footprint's heading"
     # the last footprint is reached at the closing heel strike: the heel rests where the flat foot's heel
     # will, and the ankle is behind the footprint by the roll still to come (the foot is toe-up)
     last = walk.footsteps[-1]
@@ -478,6 +478,36 @@ def test_course_with_foot_locking_plants_every_foot(course_walks, library, name)
     flat_heel = np.array(last["position"]) + quat.mul_vec(quat.from_yaw(np.radians(last["yaw_deg"])), HEEL_POINT * [1, 0, 1])
     assert np.linalg.norm(heel[[0, 2]] - flat_heel[[0, 2]]) <= 0.01
     assert 0.01 <= np.linalg.norm(ankle[[0, 2]] - np.array(last["position"])[[0, 2]]) <= 0.04
+
+
+# Footprints at uneven heights and headings: each step's blend starts as a mix with the step before's parameters,
+# and the mix turned a standing foot by up to 3.8° on its footprint and back.
+UNEVEN = [{"foot": "left", "position": [0.108, 0.0, 0.0], "yaw_deg": -1.4}, {"foot": "right", "position": [-0.04, -0.149, 0.593], "yaw_deg": 13.7},
+          {"foot": "left", "position": [0.212, 0.123, 1.144], "yaw_deg": -0.6}, {"foot": "right", "position": [0.13, 0.183, 1.8], "yaw_deg": -3.6},
+          {"foot": "left", "position": [0.384, -0.133, 2.266], "yaw_deg": -10.2}, {"foot": "right", "position": [0.17, 0.108, 3.051], "yaw_deg": -18.0},
+          {"foot": "left", "position": [0.428, -0.043, 3.653], "yaw_deg": -27.0}, {"foot": "right", "position": [0.162, -0.061, 4.363], "yaw_deg": 7.5},
+          {"foot": "left", "position": [0.504, 0.149, 5.054], "yaw_deg": -0.3}, {"foot": "right", "position": [0.37, 0.149, 5.745], "yaw_deg": 34.0}]
+
+
+@pytest.mark.parametrize("fps", [30, 60, 240])
+def test_a_flat_standing_foot_keeps_its_footprints_heading(library, fps):
+    """While its heel and toe tip rest on the footprint (within 3 mm of its height), a standing foot's heading
+    (ankle to toe joint) is its footprint's: it does not turn on the ground."""
+    walk = synthesize_walk(library, UNEVEN, fps=fps)
+    grot = walk.motion.global_transforms()[0]
+    legs = library_legs(library)
+    worst = 0.0
+    for j, fp in enumerate(walk.footsteps[:-1]):
+        step = next(s for s in walk.steps if s["footstep"] == j + 1)
+        frames = np.arange(step["start_frame"], step["end_frame"] + 1)
+        ankle, pts = (g[frames] for g in foot_geometry(walk.motion, library, fp["foot"]))
+        heel = ankle + quat.mul_vec(grot[frames, legs[fp["foot"]].ankle], HEEL_POINT)
+        flat = (np.abs(heel[:, 1] - fp["position"][1]) <= 0.003) & (np.abs(pts[:, -1, 1] - fp["position"][1]) <= 0.003)
+        assert flat.sum() >= 0.3 * len(frames)
+        heading = (pts[:, 1] - ankle)[flat]
+        turn = np.degrees(np.arctan2(heading[:, 0], heading[:, 2])) - fp["yaw_deg"]
+        worst = max(worst, np.abs((turn + 180.0) % 360.0 - 180.0).max())
+    assert worst <= 0.4, f"a standing foot turns {worst:.2f}° off its footprint's heading"
 
 
 @pytest.mark.parametrize("name", COURSES)
