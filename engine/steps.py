@@ -13,7 +13,7 @@ from .gait import STEP_PARAMETERS, measure_step, other_foot, step_footprints
 from .motion import Motion
 from .terrain import Terrain
 from .feet import library_legs, sole_points
-from .footsteps import WalkError, beyond_reach, hard_limits, validate_walk
+from .footsteps import LIMIT_SLACK, WalkError, beyond_reach, hard_limits, validate_walk
 from .walk import LOCK_FADE_S, WalkSynthesizer
 from .walklock import SWING_CLEARANCE_M
 
@@ -95,10 +95,16 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
     (`Library.blend(...).to_motion(fps)`).
     """
     known = [spec.name for spec in library.parameters]
-    clamped_params, clamped = library.clamp({k: v for k, v in params.items() if k in known})
+    limits = hard_limits(library)
+    requested = {spec.name: float(params.get(spec.name, spec.typical)) for spec in library.parameters}
+    errors = impossible_params(limits, requested)  # as a walk refuses them; within reach, clamped
+    if errors:
+        raise WalkError(errors)
+    clamped_params, clamped = library.clamp(requested)
     blend = library.blend(clamped_params, foot)
     keytimes = blend.keytimes - blend.keytimes[0]
-    info = {"params": dict(clamped_params), "clamped": bool(clamped), "duration_s": float(blend.duration)}
+    info = {"params": dict(clamped_params), "clamped": bool(clamped), "requested": requested,
+            "duration_s": float(blend.duration)}
     if not foot_locking:
         return blend.to_motion(fps), keytimes, {**info, "footprints": None, "metrics": None}
 
@@ -112,9 +118,8 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
         realised.update({n: float(params.get(n, measured[STEP_PARAMETERS.index(n)])) for n in missing})
     # Parameters the library does not vary are taken as given: a step nobody can take is an error naming it.
     given = {n: realised[n] for n in params if n not in known and n in realised}
-    errors = [{"footstep": None, "field": f"params.{name}",
-               "message": f"{name} = {v:.3g} is no step anyone can take (from {lo:.3g} to {hi:.3g})"}
-              for name, v, lo, hi in beyond_reach(hard_limits(library), given)]
+    info["requested"].update(given)
+    errors = impossible_params(limits, {**requested, **given})
     if errors:
         raise WalkError(errors)
     prints = step_footprints(realised, foot)
@@ -142,6 +147,19 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
         peak = swing_peak(library, motion, keytimes - start, foot, levels, higher)[1]
     info.update(footprints=footsteps, metrics=walk.metrics, start_offset_s=float(start))
     return motion, keytimes - start, info
+
+
+def impossible_params(limits: Mapping[str, tuple[float, float]], values: Mapping[str, float]) -> list[dict]:
+    """Errors naming the step parameters in `values` no step can take (beyond their hard `limits`, as
+    engine.footsteps.hard_limits gives them), or, all in reach, footprints farther apart than a step spans."""
+    errors = [{"footstep": None, "field": f"params.{name}",
+               "message": f"{name} = {v:.3g} is no step anyone can take (from {lo:.3g} to {hi:.3g})"}
+              for name, v, lo, hi in beyond_reach(limits, values)]
+    span, most = float(np.hypot(values.get("forward_m", 0.0), values.get("lateral_m", 0.0))), limits["span_m"][1]
+    if not errors and span > most + LIMIT_SLACK:
+        errors.append({"footstep": None, "field": "params", "message": f"forward_m and lateral_m put the footprints "
+                       f"{span:.3g} m apart: no step anyone can take (a step spans at most {most:.3g} m)"})
+    return errors
 
 
 def _walk_step(library, footsteps, terrain, fps: float):

@@ -212,6 +212,7 @@ class StepInfo(BaseModel):
     end_frame: int
     params: dict[str, float]
     clamped: bool
+    requested: dict[str, float] | None = Field(None, description="The step's parameters as asked for, before clamping.")
 
 
 class MotionOut(BaseModel):

@@ -328,10 +328,18 @@ def test_step_in_its_own_frame_and_clamping(client, default_library):
     assert raw.json()["metrics"]["foot_locking"] is False
 
     forward = default_library.parameters[0]
-    far = client.post("/v1/libraries/default/step", json={"foot": "left", "params": {forward.name: forward.max + 5}})
+    far = client.post("/v1/libraries/default/step", json={"foot": "left", "params": {forward.name: forward.max + 0.3}})
     assert far.status_code == 200
     assert far.json()["steps"][0]["clamped"] is True
     assert far.json()["steps"][0]["params"][forward.name] == pytest.approx(forward.max)
+    assert far.json()["steps"][0]["requested"][forward.name] == pytest.approx(forward.max + 0.3)
+    # beyond any step's reach, as a walk refuses it: the parameter named (as a walk names its footstep)
+    for params, field in (({forward.name: forward.max + 5}, f"params.{forward.name}"), ({"turn_deg": 720.0}, "params.turn_deg"),
+                          ({"forward_m": 1.3, "lateral_m": 0.6}, "params")):
+        for locking in (True, False):
+            refused = client.post("/v1/libraries/default/step", json={"foot": "left", "params": params, "foot_locking": locking})
+            assert refused.status_code == 422 and field_of(refused) == [field], refused.text
+            assert "no step anyone can take" in refused.json()["detail"][0]["message"]
 
     bvh = client.post("/v1/libraries/default/step", json={"foot": "left", "format": "bvh"})
     assert parse_bvh(bvh.text).frame_count == client.post("/v1/libraries/default/step", json={"foot": "left"}).json()["frame_count"]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from engine.gait import other_foot, step_footprints, step_parameters
+from engine.footsteps import WalkError, hard_limits
 from engine.steps import footprint_terrain, planted_step
 
 NAMES = ("forward_m", "lateral_m", "rise_m", "turn_deg")
@@ -49,6 +50,22 @@ def test_planted_step_frames_keytimes_and_raw_option(default_library):
 
 def test_out_of_domain_parameters_are_clamped(default_library):
     forward = default_library.parameters[0]
-    motion, _, info = planted_step(default_library, {forward.name: forward.max + 1.0}, "right", 30)
+    motion, _, info = planted_step(default_library, {forward.name: forward.max + 0.3}, "right", 30)
     assert info["clamped"] is True and info["params"][forward.name] == pytest.approx(forward.max)
+    assert info["requested"][forward.name] == pytest.approx(forward.max + 0.3)
     assert motion.fps == 30
+
+
+@pytest.mark.parametrize("foot_locking", [True, False])
+def test_parameters_no_step_can_take_are_refused_as_in_a_walk(default_library, foot_locking):
+    limits = hard_limits(default_library)
+    for params, field in (({"forward_m": limits["forward_m"][1] + 0.01}, "params.forward_m"),
+                          ({"rise_m": limits["rise_m"][0] - 0.01}, "params.rise_m"),
+                          ({"turn_deg": 720.0}, "params.turn_deg"),
+                          ({"forward_m": 1.3, "lateral_m": 0.6}, "params")):  # each in reach, 1.43 m apart
+        with pytest.raises(WalkError) as refused:
+            planted_step(default_library, params, "left", 30, foot_locking=foot_locking)
+        assert [e["field"] for e in refused.value.errors] == [field]
+    # at the limits, the step is taken (clamped)
+    _, _, info = planted_step(default_library, {"rise_m": limits["rise_m"][0]}, "left", 30, foot_locking=foot_locking)
+    assert info["clamped"] is True

@@ -90,7 +90,8 @@ def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthes
 
 @router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")
 def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep) -> Response:
-    """One step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped.
+    """One step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped, those
+    no step can take (as a walk refuses them) are a 422.
 
     By default planted as in a walk (the blend with its feet locked on the steady-state footprints);
     `foot_locking: false` gives the raw blend of the examples.
@@ -108,6 +109,7 @@ def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesi
             "end_frame": motion.frame_count - 1,
             "params": info["params"],
             "clamped": info["clamped"],
+            "requested": info["requested"],
         }
     ]
     metrics = {"duration_s": info["duration_s"], "keytimes_s": keytimes, "foot_locking": body.foot_locking}
