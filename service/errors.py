@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -17,6 +18,16 @@ from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE
 
 log = logging.getLogger("stopy.service")
 BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a body it cannot decode
+
+
+def unreadable_json(error: BaseException) -> str:
+    """Why a JSON text could not be read, in words rather than Python's: nested too deeply, a number with too many
+    digits, or the parser's own message."""
+    if isinstance(error, RecursionError):
+        return "the JSON is nested too deeply"
+    if isinstance(error, ValueError) and "integer string conversion" in str(error):
+        return f"a number in the JSON has more than {sys.get_int_max_str_digits():,} digits"
+    return str(error)
 
 
 def split_location(loc: tuple | list) -> tuple[int | None, str]:
@@ -99,7 +110,8 @@ def install_error_handlers(app: FastAPI) -> None:
                     why = "; a part's headers, its file name among them, must fit in 4 KB" if "header size" in str(root) else ""
                     message += f" ({root}{why})"
             else:
-                message = f"the body could not be read: {type(cause).__name__}: {cause}" if cause else BODY_PARSE_ERROR
+                message = BODY_PARSE_ERROR if cause is None else "the body could not be read: " + (
+                    unreadable_json(cause) if isinstance(cause, (RecursionError, ValueError)) else f"{type(cause).__name__}: {cause}")
             item = {"footstep": None, "field": "body", "message": message, "loc": ["body"], "msg": message,
                     "type": "body_unreadable"}
             return ORJSONResponse({"detail": [item]}, status_code=422)

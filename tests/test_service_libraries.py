@@ -106,6 +106,7 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     client, settings = fresh
     digits = upload(client, "ok", saved_library_files, mapping='{"left_ankle": ' + "9" * 5000 + "}")  # past int's digit limit
     assert digits.status_code == 422 and digits.json()["detail"][0]["field"] == "mapping", digits.text
+    assert "more than 4,300 digits" in digits.json()["detail"][0]["message"], digits.text
     titled = upload(client, "ok", saved_library_files, title="Mine")  # a saved library carries its own title
     assert titled.status_code == 422 and titled.json()["detail"][0]["field"] == "title", titled.text
     long_title = upload(client, "ok", saved_library_files, title="t" * 201)

@@ -100,8 +100,8 @@ def test_odd_course_files_exit_2_with_one_line(stopy, tmp_path, capsys):
         "null.json": (json.dumps({"footsteps": None}), "footsteps: Input should be a valid array"),
         "text.json": (json.dumps({"footsteps": "abc"}), "footsteps: Input should be a valid array"),
         "latin.json": (b"\xff\xfe{", "cannot read course"),
-        "deep.json": ("[" * 100_000 + "]" * 100_000, "cannot read course"),
-        "digits.json": ('{"footsteps": [], "fps": ' + "9" * 5000 + "}", "cannot read course"),
+        "deep.json": ("[" * 100_000 + "]" * 100_000, "deep.json: the JSON is nested too deeply"),
+        "digits.json": ('{"footsteps": [], "fps": ' + "9" * 5000 + "}", "a number in the JSON has more than 4,300 digits"),
         "strict.json": (json.dumps({"footsteps": footsteps, "strict": "no"}), "strict: Input should be a valid boolean"),
         "locking.json": (json.dumps({"footsteps": footsteps, "foot_locking": "false"}), "foot_locking: Input should be a valid boolean"),
         # the HTTP body's schema: a misspelt key is an error, not quietly dropped

@@ -66,10 +66,10 @@ def run(args) -> int:
         return fail(f"--title is {len(args.title)} characters long; at most {MAX_TITLE_CHARS}")
     try:
         mapping = parse_mapping(args.mapping)
-    except (OSError, ValueError) as e:
-        return fail(f"--map is not valid: {e}")
-    except RecursionError:
-        return fail("--map is not valid: nested too deeply")
+    except (OSError, ValueError, RecursionError) as e:
+        from service.errors import unreadable_json
+
+        return fail(f"--map is not valid: {unreadable_json(e)}")
     clips = []
     for path in args.clips:
         try:

@@ -34,7 +34,9 @@ def run(args) -> int:
             try:
                 course = json.loads(read_input(args.footsteps).decode("utf-8-sig"))
             except (UnicodeDecodeError, ValueError, RecursionError) as e:
-                raise RenderError(f"{args.footsteps}: not a course JSON file ({e})") from None
+                from service.errors import unreadable_json
+
+                raise RenderError(f"{args.footsteps}: not a course JSON file ({unreadable_json(e)})") from None
             if not isinstance(course, dict) or not isinstance(course.get("footsteps"), list):
                 raise RenderError(f"{args.footsteps}: a course is an object with a list of 'footsteps'")
             footprints = footprints_from_json(course)

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from engine.bvh import write_bvh
     from engine.footsteps import WalkError
     from engine.walk import synthesize_walk
-    from service.errors import validation_items
+    from service.errors import unreadable_json, validation_items
     from service.models import WalkRequest
 
     out = Path(args.output)
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         text = data.decode("utf-8-sig")
         json.loads(text)  # a file that is no JSON (or nested or sized past any course) cannot be read
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:  # ValueError: bad JSON too
-        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else unreadable_json(error)
         print(f"stopy walk: cannot read course {args.course}: {reason}", file=sys.stderr)
         return 2
     try:

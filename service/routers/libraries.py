@@ -16,6 +16,7 @@ from engine.importer import import_capture
 from engine.text import quoted
 from service import payloads
 from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
+from service.errors import unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
@@ -110,7 +111,7 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
     try:
         roles = json.loads(mapping)
     except ValueError as error:  # JSONDecodeError, or an integer past Python's digit limit
-        raise invalid("mapping", f"not JSON: {error}") from error
+        raise invalid("mapping", f"not JSON: {unreadable_json(error)}") from error
     except RecursionError as error:
         raise invalid("mapping", "nested too deeply: expected an object of role -> joint name strings") from error
     if not isinstance(roles, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in roles.items()):
