@@ -15,7 +15,7 @@ from . import quat
 from .gait import FEET, ROLES
 from .motion import Motion
 from .skeleton import Skeleton
-from .units import guess_unit
+from .units import guess_unit, rest_positions
 
 
 class CaptureError(ValueError):
@@ -103,6 +103,11 @@ def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) 
             raise CaptureError(f"{foot}_toe joint {toe!r} is not below the {foot} ankle {rig[f'{foot}_ankle']!r}",
                                field="mapping" if f"{foot}_toe" in mapping else None)
     if "hips" in mapping:
+        hips, legs = skeleton.index(mapping["hips"]), [skeleton.index(rig[f"{f}_hip"]) for f in FEET]
+        if any(hips == j or hips not in skeleton.chain(j) for j in legs):  # the pelvis carries both legs
+            raise CaptureError(f"hips joint {mapping['hips']!r} is not above both hip joints "
+                               f"({rig['left_hip']!r}, {rig['right_hip']!r}): the pelvis is where the two legs meet",
+                               field="mapping")
         rig["hips"] = mapping["hips"]
     else:  # the pelvis is where the two legs meet
         left, right = (skeleton.chain(skeleton.index(rig[f"{f}_hip"])) for f in FEET)
@@ -148,6 +153,19 @@ def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dic
     return Motion(new, motion.fps, motion.root_positions, rot, trans), {r: rig[r] for r in ROLES}, notes
 
 
+def proportions_problem(skeleton: Skeleton, rig: Mapping[str, str]) -> str | None:
+    """Why the rest pose is no person's, if it is not: hip joints farther apart than a leg (thigh and shin) is long
+    (an offset typed wrong, a leg 1e6 units to the side: its import found "no foot ever stands still")."""
+    pos, _ = rest_positions(skeleton)
+    hip, knee, ankle = ([skeleton.index(rig[f"{f}_{part}"]) for f in FEET] for part in ("hip", "knee", "ankle"))
+    width = float(np.linalg.norm(pos[hip[0]] - pos[hip[1]]))
+    leg = float(np.max(np.linalg.norm(pos[knee] - pos[hip], axis=-1) + np.linalg.norm(pos[ankle] - pos[knee], axis=-1)))
+    if leg > 0 and width > leg:
+        return (f"the hip joints {rig['left_hip']!r} and {rig['right_hip']!r} are {width:.4g} units apart and the legs "
+                f"{leg:.4g} long: no person's proportions; check the skeleton's offsets")
+    return None
+
+
 def scaled_motion(motion: Motion, scale: float) -> Motion:
     """The same motion with every length multiplied by `scale`."""
     trans = None if motion.translations is None else motion.translations * scale
@@ -158,6 +176,11 @@ def unit_scale(skeleton: Skeleton, scale: float | None) -> tuple[float, str]:
     """Metres per file unit: the given one, or guessed from the leg length; with a sentence saying which."""
     guess = guess_unit(skeleton)
     if scale is None:
+        leg = guess.leg_length * guess.scale_to_m
+        if guess.leg_length > 0 and not LEG_RANGE_M[0] <= leg <= LEG_RANGE_M[1]:
+            raise CaptureError(  # the nearest unit leaves them far from anyone's: the rest pose is not a person
+                f"the legs are {guess.leg_length:.4g} units long, {leg:.3g} m even in {guess.unit_name}, the unit that "
+                f"comes nearest a person's ({LEG_RANGE_M[0]}-{LEG_RANGE_M[1]} m): check the skeleton's offsets")
         return guess.scale_to_m, guess.message
     if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
         raise CaptureError(f"scale must be a positive number of metres per file unit, got {scale!r}")

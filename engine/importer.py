@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import BVHWarning, parse_bvh
-from .capture import (SMOOTH_HZ, CaptureError, low_pass, partner_map, recognise_rig, scaled_motion,
+from .capture import (SMOOTH_HZ, CaptureError, low_pass, partner_map, proportions_problem, recognise_rig, scaled_motion,
                       smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
@@ -153,6 +153,8 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
     for name, m in motions[1:]:
         _same_skeleton(first_name, first, name, m)
     rig = recognise_rig(first.skeleton, mapping)
+    if (problem := proportions_problem(first.skeleton, rig)) is not None:
+        raise CaptureError(f"{first_name}: {problem}")
     metres, unit_message = unit_scale(first.skeleton, scale)
     notes = [unit_message] + [note for _, _, read in parsed for note in read]
     prepared = []

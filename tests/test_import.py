@@ -14,7 +14,7 @@ import pytest
 from conftest import CMU_DIR, ROOT
 from engine import quat
 from engine.bvh import parse_bvh, write_bvh
-from engine.capture import CaptureError, low_pass, partner_map, recognise_rig, scaled_motion, symmetric_motion
+from engine.capture import CaptureError, low_pass, partner_map, recognise_rig, scaled_motion, symmetric_motion, unit_scale, proportions_problem
 from engine.contacts import detect_foot_contacts
 from engine.gait import FEET, footprint, rig_indices, step_parameters
 from engine.importer import import_capture, prepare_clips
@@ -114,6 +114,32 @@ def test_unknown_rig_needs_a_mapping_and_a_mapping_overrides():
     assert info.value.field == "mapping"
     with pytest.raises(CaptureError, match="unknown role"):
         recognise_rig(mb, {"left_elbow": "LeftLeg"})
+    # hips that do not carry both legs (an import then failed as "no steady walking steps", the hips racing)
+    assert recognise_rig(mb, {"hips": "Hips"})["hips"] == "Hips"
+    for joint in ("LeftFoot", "LeftUpLeg"):
+        with pytest.raises(CaptureError, match="is not above both hip joints") as info:
+            recognise_rig(mb, {"hips": joint})
+        assert info.value.field == "mapping"
+
+
+def test_legs_no_unit_makes_a_persons_are_refused_naming_the_offsets():
+    skeleton = leg_skeleton(CONVENTIONS["motionbuilder"])
+    metres, _ = unit_scale(skeleton, None)
+    for factor in (1e6, 1e-5):  # a leg offset typed 1e6 came out "no foot ever stands still"
+        with pytest.raises(CaptureError, match="check the skeleton's offsets"):
+            unit_scale(skeleton.scaled(factor), None)
+    assert unit_scale(skeleton.scaled(100.0), None)[0] == pytest.approx(metres / 100.0)
+
+
+def test_hips_farther_apart_than_a_leg_is_long_are_refused():
+    skeleton = leg_skeleton(CONVENTIONS["motionbuilder"])
+    rig = recognise_rig(skeleton)
+    assert proportions_problem(skeleton, rig) is None
+    hip = skeleton.index("LeftUpLeg")
+    offsets = skeleton.offsets.copy()
+    offsets[hip, 0] = 1e6  # one leg a long way to the side
+    wide = Skeleton(skeleton.names, skeleton.parents, offsets, skeleton.channels, skeleton.end_sites)
+    assert "check the skeleton's offsets" in proportions_problem(wide, rig)
 
 
 def test_a_clip_at_a_frame_rate_no_capture_runs_at_says_so():
