@@ -60,6 +60,29 @@ def test_live_frames_are_the_walk_frames(client):
     np.testing.assert_allclose(rotations, walk["rotations"], atol=1e-9)
 
 
+def test_a_second_start_begins_a_new_walk(client):
+    """A `start` during a walk drops it and begins another from its own footsteps (a character set down
+    elsewhere), on the same connection and place: frames from 0, as a fresh connection would get them."""
+    course, other = straight_course(5), curve_course(5)
+    _, fresh_steps, fresh_end = live_walk(client, other)
+    with client.websocket_connect(LIVE) as ws:
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
+        ws.receive_json(), ws.receive_json()
+        ws.send_json({"type": "footstep", "footstep": course[2]})
+        assert ws.receive_json()["footstep"] == 2
+        ws.send_json({"type": "start", "footsteps": other[:2], "fps": 60})
+        assert ws.receive_json()["type"] == "header"
+        steps = [ws.receive_json()]
+        for footstep in other[2:]:
+            ws.send_json({"type": "footstep", "footstep": footstep})
+            steps.append(ws.receive_json())
+        ws.send_json({"type": "end"})
+        end = ws.receive_json()
+    assert [s["start_frame"] for s in steps] == [s["start_frame"] for s in fresh_steps] and steps[0]["start_frame"] == 0
+    np.testing.assert_allclose(np.concatenate([s["rotations"] for s in steps]), np.concatenate([s["rotations"] for s in fresh_steps]), atol=1e-12)
+    assert end["metrics"]["frame_count"] == fresh_end["metrics"]["frame_count"]
+
+
 def test_bad_messages_get_errors_and_the_connection_stays_usable(client):
     course = straight_course(5)
     with client.websocket_connect(LIVE) as ws:
