@@ -108,8 +108,7 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
     if not foot_locking:
         return blend.to_motion(fps), keytimes, {**info, "footprints": None, "metrics": None}
 
-    if getattr(library, "ankle_height", None) is None:
-        raise ValueError("the library has no ankle height: a step planted on its footprints needs one")
+    library_legs(library)  # a library that cannot walk (no legs, no ankle height) says so as a walk does
     realised = dict(clamped_params)
     missing = [name for name in STEP_PARAMETERS if name not in realised]
     if missing:

@@ -457,6 +457,14 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     assert legless.status_code == 201, legless.text
     walk = client.post("/v1/libraries/legless/walk", json={"footsteps": straight_course(3)})
     assert walk.status_code == 422 and "cannot walk" in walk.text and "left_hip" in walk.text, walk.text
+    # a step says it in the same words (a library varying only some parameters measured the rest first, and
+    # named the left ankle)
+    planar = upload(client, "planar-legless", with_doc(lambda d: (d.pop("rig"), d.update(
+        parameters=[p for p in d["parameters"] if p["name"] in ("forward_m", "lateral_m")]))))
+    assert planar.status_code == 201, planar.text
+    for library_id in ("legless", "planar-legless"):
+        step = client.post(f"/v1/libraries/{library_id}/step", json={"foot": "left"})
+        assert step.status_code == 422 and step.json()["detail"] == walk.json()["detail"], step.text
 
 
 def test_a_step_beyond_reach_in_a_parameter_the_library_holds_fixed_names_that_parameter(fresh, saved_library_files):
