@@ -131,6 +131,15 @@ def test_legs_no_unit_makes_a_persons_are_refused_naming_the_offsets():
     assert unit_scale(skeleton.scaled(100.0), None)[0] == pytest.approx(metres / 100.0)
 
 
+def test_a_title_is_one_line_of_printable_text():
+    from service.settings import title_problem
+
+    assert title_problem("Ana's walk 🚶‍♀️ (Zürich, 2026)") is None  # emoji sequences and accents are text
+    assert "U+0000, U+001B" in title_problem("a\x00b\x1b[31m")
+    assert "U+202E" in title_problem("abc\u202edef")
+    assert "201 characters" in title_problem("t" * 201)
+
+
 def test_hips_farther_apart_than_a_leg_is_long_are_refused():
     skeleton = leg_skeleton(CONVENTIONS["motionbuilder"])
     rig = recognise_rig(skeleton)

@@ -111,6 +111,10 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     assert titled.status_code == 422 and titled.json()["detail"][0]["field"] == "title", titled.text
     long_title = upload(client, "ok", saved_library_files, title="t" * 201)
     assert long_title.status_code == 422 and long_title.json()["detail"][0]["field"] == "title", long_title.text
+    for odd, code in (("a\x00b", "U+0000"), ("two\nlines", "U+000A"), ("abc\u202edef", "U+202E")):  # stored as given before
+        answer = upload(client, "ok", saved_library_files, title=odd)
+        assert answer.status_code == 422 and answer.json()["detail"][0]["field"] == "title", answer.text
+        assert code in answer.json()["detail"][0]["message"], answer.text
     bad_id = upload(client, "../escape", saved_library_files)
     assert bad_id.status_code == 422 and "id" in bad_id.json()["detail"][0]["field"]
     assert bad_id.json()["detail"][0]["message"] == f"a library id is {LIBRARY_ID_RULE}", bad_id.text
@@ -423,7 +427,8 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
                            (lambda d: d["settings"].update(mirror="yes"), "settings.mirror"),
                            (lambda d: d["settings"]["refine"].update(batch=1.5), "settings.refine.batch"),
                            (lambda d: d["settings"]["refine"].update(batch=True), "settings.refine.batch"),
-                           (lambda d: d.update(title="t" * 201), "title is 201 characters")):
+                           (lambda d: d.update(title="t" * 201), "title is 201 characters"),
+                           (lambda d: d.update(title="a\u202eb"), "title holds U+202E")):
         response = upload(client, "odd", with_doc(change))
         assert response.status_code == 422 and needle in response.text, (needle, response.text)
     document = dict(saved_library_files)["library.json"].replace(b'"fps": 60.0', b'"fps": ' + b"9" * 5000)

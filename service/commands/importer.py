@@ -13,7 +13,7 @@ from engine.importer import import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.inputs import read_input
 from service.commands.output import write_folder
-from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, title_problem
 
 LIBRARY_ID = re.compile(LIBRARY_ID_PATTERN)  # whole ids only (fullmatch): `$` also matches before a final newline
 
@@ -62,8 +62,8 @@ def run(args) -> int:
         return fail(f"library id {args.library_id!r} must be {LIBRARY_ID_RULE}")
     if args.library_id == DEFAULT_ID:
         return fail(f"library id {DEFAULT_ID!r} is the built-in library; choose another id")
-    if args.title is not None and len(args.title) > MAX_TITLE_CHARS:
-        return fail(f"--title is {len(args.title)} characters long; at most {MAX_TITLE_CHARS}")
+    if args.title is not None and (problem := title_problem(args.title)) is not None:
+        return fail(f"--title {problem}")
     try:
         mapping = parse_mapping(args.mapping)
     except (OSError, ValueError, RecursionError) as e:

@@ -20,7 +20,7 @@ from service.errors import unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
-from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, title_problem
 from service.routers.common import error_responses, invalid
 
 router = APIRouter(prefix="/v1/libraries", tags=["libraries"], route_class=KeyFirstRoute)  # the import: key, then body
@@ -73,6 +73,8 @@ async def import_library(
     if registry.get(id) is not None or registry.is_builtin(id):
         raise HTTPException(409, f"library {id!r} exists already")
     roles = _parse_mapping(mapping)
+    if title is not None and (problem := title_problem(title)) is not None:
+        raise invalid("title", f"the title {problem}")
     if (problem := smooth_hz_problem(smooth_hz)) is not None:
         raise invalid("smooth_hz", problem)
     uploads = [(upload.filename or "", await upload.read()) for upload in files]
@@ -141,8 +143,8 @@ def _build_library(
                                "library.json at the top")
     document = uploads[targets.index(PurePosixPath("library.json"))][1]
     title = _saved_title(document)
-    if title is not None and len(title) > MAX_TITLE_CHARS:  # as an imported library's (a saved one loads whatever it says)
-        raise invalid("files", f"library.json: title is {len(title)} characters long; at most {MAX_TITLE_CHARS}")
+    if title is not None and (problem := title_problem(title)) is not None:  # as an imported library's
+        raise invalid("files", f"library.json: title {problem}")
     for index, ((name, content), target) in enumerate(zip(uploads, targets)):
         try:
             (staged / target).parent.mkdir(parents=True, exist_ok=True)
