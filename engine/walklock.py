@@ -60,6 +60,7 @@ TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.006, 0.1  # ... and as it lifts: let go as it
 CLEAR_OF_FOOT_M = 0.10  # a swing foot's sole passes at least this far from the standing foot's ...
 CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes this far apart leave about 1 cm between feet)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
+LIFT_OFF_CUT_M = 0.03  # a held rolling-off foot the leg falls this far short of lifts toward the hip (_within_reach)
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 
@@ -271,7 +272,10 @@ class FootLocking:
         the hip (F, 3; within `softness` (F,) of full extension a soft leg falls short), or, where the ankle is
         beyond it already, farther away: holding a trailing foot back on a stair up overstretched the leg by 3 mm.
         Once cut within a step (`sidx` (F,): each frame's), it stays so: let go as the hip came nearer, the
-        offset came back at once and snapped the knee (1,040 deg/s)."""
+        offset came back at once and snapped the knee (1,040 deg/s). Where it is cut by a little (up to
+        LIFT_OFF_CUT_M, less and less), the ankle goes instead to the reachable place nearest the held one (toward
+        the hip: the foot lifts off its pivot rather than slide along the ground; its toe tip slid by up to 43 mm
+        between steps of unlike lengths); cut by more (a step beyond the library's reach), it is let go along."""
         a = ankle - hip
         full = np.minimum(REACH_FRACTION, 1.0 - softness / self._leg_length(leg)) * self._leg_length(leg)
         reach = np.maximum(full, np.linalg.norm(a, axis=-1))
@@ -281,7 +285,11 @@ class FootLocking:
         share = np.where(pp > 1e-12, np.clip((root - ap) / np.maximum(pp, 1e-12), 0.0, 1.0), 1.0)
         # the least share so far in each step: shares in [0, 1], each step's lowered below all before it
         share = np.minimum.accumulate(share - 2.0 * sidx) + 2.0 * sidx
-        return share[:, None] * offset
+        cut = share[:, None] * offset
+        held = a + offset
+        nearest = hip + held * np.minimum(1.0, reach / np.maximum(np.linalg.norm(held, axis=-1), 1e-12))[:, None] - ankle
+        lift_off = 1.0 - smoothstep((1.0 - share) * np.sqrt(pp) / LIFT_OFF_CUT_M)
+        return cut + lift_off[:, None] * (nearest - cut)
 
     def _root_drop(self, batch, rows: BatchRows, need, drop_before: float, fade_in) -> tuple[np.ndarray, np.ndarray]:
         """How far (n,) the root comes down, from what the legs' reach needs (n,), and the drop carried into each

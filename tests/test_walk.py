@@ -947,6 +947,29 @@ def test_a_rolling_off_foot_does_not_slide_on_the_ground(course_walks, library, 
     assert max(tips) <= 0.01, f"{name}: the toe tip slides {1000 * max(tips):.1f} mm"
 
 
+# Steps of unlike lengths (0.2 to 0.9 m): where the trailing leg cannot reach a held foot's pivot, the foot was
+# let go along the ground, its toe tip sliding 39 mm at 60 fps.
+UNLIKE_LENGTHS = [{"foot": "left", "position": [0.063, 0.0, 0.0], "yaw_deg": 0.0}, {"foot": "right", "position": [-0.068, 0.0, 0.142], "yaw_deg": 1.0},
+                  {"foot": "left", "position": [0.106, 0.0, 1.022], "yaw_deg": 2.5}, {"foot": "right", "position": [0.01, 0.0, 1.925], "yaw_deg": 3.6},
+                  {"foot": "left", "position": [0.279, 0.0, 2.797], "yaw_deg": 6.5}, {"foot": "right", "position": [0.228, 0.0, 3.702], "yaw_deg": 7.8},
+                  {"foot": "left", "position": [0.513, 0.0, 4.24], "yaw_deg": 8.1}, {"foot": "right", "position": [0.455, 0.0, 5.153], "yaw_deg": 10.3},
+                  {"foot": "left", "position": [0.665, 0.0, 5.25], "yaw_deg": 6.7}, {"foot": "right", "position": [0.531, 0.0, 6.152], "yaw_deg": 1.9},
+                  {"foot": "left", "position": [0.696, 0.0, 6.434], "yaw_deg": 4.3}, {"foot": "right", "position": [0.542, 0.0, 6.564], "yaw_deg": 2.1}]
+
+
+@pytest.mark.parametrize("course, fps", [("unlike", 60), ("long", 30), ("long", 60), ("long", 120)])
+def test_a_foot_the_leg_falls_just_short_of_lifts_off_rather_than_slides(library, course, fps):
+    """The trailing leg at full reach: the foot goes to the reachable place nearest its held pivot (it lifts),
+    not along the ground. 1.05 m steps (clamped to the library's 0.9 m) slid the toe tip 12-18 mm."""
+    steps = UNLIKE_LENGTHS if course == "unlike" else [
+        {"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, 1.05 * i], "yaw_deg": 0.0}
+        for i in range(8)]
+    walk = synthesize_walk(library, steps, fps=fps)
+    balls, tips = rolloff_slides(walk, library_legs(library))
+    assert max(balls) <= 0.003 and max(tips) <= 0.003, f"ball {1000 * max(balls):.1f} mm, toe tip {1000 * max(tips):.1f} mm"
+    assert walk.motion.turn_speeds().max() < 700.0
+
+
 def test_a_foot_leaving_a_winding_walk_rises_before_it_moves_on(library):
     # Turning and changing length every step, a foot's blend carried it on fast at toe-off while its toe tip was
     # still within a millimetre of the ground: it skimmed 13.7 mm in a frame. Its pivot is now held until the tip
