@@ -272,10 +272,11 @@ class FootLocking:
         the hip (F, 3; within `softness` (F,) of full extension a soft leg falls short), or, where the ankle is
         beyond it already, farther away: holding a trailing foot back on a stair up overstretched the leg by 3 mm.
         Once cut within a step (`sidx` (F,): each frame's), it stays so: let go as the hip came nearer, the
-        offset came back at once and snapped the knee (1,040 deg/s). Where it is cut by a little (up to
+        offset came back at once and snapped the knee (1,040 deg/s). But where it is cut by a little (up to
         LIFT_OFF_CUT_M, less and less), the ankle goes instead to the reachable place nearest the held one (toward
-        the hip: the foot lifts off its pivot rather than slide along the ground; its toe tip slid by up to 43 mm
-        between steps of unlike lengths); cut by more (a step beyond the library's reach), it is let go along."""
+        the hip: the foot lifts off its pivot rather than slide along the ground, and comes back as smoothly as
+        the hip nears; its toe tip slid by up to 43 mm between steps of unlike lengths); cut by more (a step
+        beyond the library's reach), it is let go along as before."""
         a = ankle - hip
         full = np.minimum(REACH_FRACTION, 1.0 - softness / self._leg_length(leg)) * self._leg_length(leg)
         reach = np.maximum(full, np.linalg.norm(a, axis=-1))
