@@ -111,6 +111,12 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     assert titled.status_code == 422 and titled.json()["detail"][0]["field"] == "title", titled.text
     long_title = upload(client, "ok", saved_library_files, title="t" * 201)
     assert long_title.status_code == 422 and long_title.json()["detail"][0]["field"] == "title", long_title.text
+    # a field given twice (its last value was taken, silently)
+    multipart = [("files", (name, content, "application/octet-stream")) for name, content in saved_library_files]
+    for data, field in (({"id": ["twoa", "twob"]}, "id"), ({"id": "ok", "smooth_hz": ["4", "6"]}, "smooth_hz")):
+        twice = client.post("/v1/libraries", data=data, files=multipart, headers=AUTH)
+        assert twice.status_code == 422 and twice.json()["detail"][0]["field"] == field, twice.text
+        assert "given 2 times" in twice.json()["detail"][0]["message"]
     for odd, code in (("a\x00b", "U+0000"), ("two\nlines", "U+000A"), ("abc\u202edef", "U+202E")):  # stored as given before
         answer = upload(client, "ok", saved_library_files, title=odd)
         assert answer.status_code == 422 and answer.json()["detail"][0]["field"] == "title", answer.text

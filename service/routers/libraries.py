@@ -6,7 +6,7 @@ import json
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
+from fastapi import APIRouter, Depends, File, Form, HTTPException, Request, UploadFile
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
@@ -23,6 +23,7 @@ from service.registry import Registry
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, title_problem
 from service.routers.common import error_responses, invalid
 
+IMPORT_FIELDS = ("id", "scale", "mapping", "smooth_hz", "title")  # the import's form fields but its files
 router = APIRouter(prefix="/v1/libraries", tags=["libraries"], route_class=KeyFirstRoute)  # the import: key, then body
 
 
@@ -55,6 +56,7 @@ def library_detail(library: LibraryDep) -> ORJSONResponse:
     summary="Import capture into a new library",
 )
 async def import_library(
+    request: Request,
     registry: RegistryDep,
     id: Annotated[str, Form(description=f"The new library's id: {LIBRARY_ID_RULE}.", pattern=LIBRARY_ID_PATTERN)],
     files: Annotated[list[UploadFile], File(description="BVH clips of walking (or the files of a saved library).")],
@@ -70,6 +72,10 @@ async def import_library(
     """Cut uploaded walking capture (BVH) into steps and serve it as library `id`; the answer's `import` says
     which steps were kept or rejected and why. The files of a saved library (`library.json`, `clips/...`) are
     accepted as they are. The library folder is written under a temporary name and renamed when complete."""
+    form = await request.form()  # (read already for the fields above: a field given twice kept its last value)
+    for field in IMPORT_FIELDS:
+        if len(form.getlist(field)) > 1:
+            raise invalid(field, f"given {len(form.getlist(field))} times; give it once")
     if registry.get(id) is not None or registry.is_builtin(id):
         raise HTTPException(409, f"library {id!r} exists already")
     roles = _parse_mapping(mapping)
