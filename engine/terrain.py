@@ -18,7 +18,9 @@ MAX_ABS_M = 1e6  # heights, the origin and the cell size beyond this many metres
 SOLE_ALONG_M = (-0.05, 0.06, 0.17)
 SOLE_ACROSS_M = 0.04
 PLANAR_TOLERANCE_M = 0.004
-MAX_HOLLOW_M = 0.02  # a hollow deeper than this under the sole (a riser ahead of the toes) is no slope's foot
+MAX_HOLLOW_M = 0.02  # a hollow deeper than this under the sole (a riser ahead of the toes) is no slope's foot ...
+MAX_GROUND_SLOPE = 1.0  # ... where the ground under the sole, heel to toe, rises or falls steeper than this (an edge)
+SOLE_STEP_M = 0.01  # ... sampled this often
 MAX_SUPPORT_SLOPE = 0.5  # rise per metre (~27°): steeper ground is not stood on flat-footed
 MIN_SUPPORT_SLOPE = 1e-4  # below this the ground counts as level (e.g. rounding on a flat top)
 
@@ -158,13 +160,24 @@ class Terrain:
             size = float(np.hypot(*slope))
         # one plane; or a shallow hollow (the foot of a slope), which the sole spans from heel to toe: tilted
         # onto it, as on its plane, not level with its toes in the rising ground
-        rests = np.all(off <= PLANAR_TOLERANCE_M) and np.all(off >= -MAX_HOLLOW_M)
-        if not (rests and np.isfinite(size) and size >= MIN_SUPPORT_SLOPE):
+        rests = np.all(off <= PLANAR_TOLERANCE_M) and (np.all(off >= -MAX_HOLLOW_M) or self._no_edge(heel, toe))
+        if not (rests and np.isfinite(size)):
             return np.zeros(2), 0.0
-        scale = min(1.0, MAX_SUPPORT_SLOPE / size)
+        # (a line all but level is level: rounding on a flat top; over a hollow it still lies above the ground)
+        scale = min(1.0, MAX_SUPPORT_SLOPE / size) if size >= MIN_SUPPORT_SLOPE else 0.0
         # the heel-toe line at the ankle's ground point, over the ground there (on one plane, none)
         above = float(h[0] - a0 * along * scale - self.height(x, z))
         return slope * scale, max(above, 0.0)
+
+    def _no_edge(self, heel: np.ndarray, toe: np.ndarray) -> bool:
+        """Whether the ground from heel to toe (each (x, z)) is all slopes no steeper than MAX_GROUND_SLOPE: a valley
+        the sole spans (its toe tip went 22 mm into the far side of one of 30 % slopes), not a riser's edge."""
+        count = int(np.ceil(np.linalg.norm(toe - heel) / SOLE_STEP_M)) + 1
+        along = heel + np.linspace(0.0, 1.0, count)[:, None] * (toe - heel)
+        h = self.height(along[:, 0], along[:, 1])
+        with np.errstate(all="ignore"):
+            steepest = np.max(np.abs(np.diff(h))) * (count - 1) / np.linalg.norm(toe - heel)
+        return bool(steepest <= MAX_GROUND_SLOPE)
 
     def highest_between(self, a, b, half_width: float) -> float:
         """The highest ground within `half_width` of the line from a to b (each (x, z)): sampled along it (at least

@@ -113,3 +113,11 @@ def test_a_slope_starting_under_the_sole_holds_the_foot_from_heel_to_toe():
     riser = Terrain([0.0, 0.0], 0.01, np.where(zs >= 1.0, 0.17, 0.0)[:, None].repeat(3, axis=1))
     slope, above = riser.support(0.01, 0.88, 0.0)
     assert np.all(slope == 0.0) and above == 0.0
+    # a valley (30 % slopes meeting under the sole, a hollow 3.3 cm deep under the heel-toe line) is ground, not
+    # a riser's edge: the sole spans it from heel to toe (it stood level, its toes 22 mm into the far slope)
+    valley = Terrain([0.0, 0.0], 0.01, (0.3 * np.abs(zs - 1.0))[:, None].repeat(3, axis=1))
+    slope, above = valley.support(0.01, 0.94, 0.0)
+    np.testing.assert_allclose(slope, [0.0, 0.0], atol=1e-9)  # heel and toe at one height: level, but raised
+    assert above == pytest.approx(0.3 * 0.11 - 0.3 * 0.06)
+    slope, above = valley.support(0.01, 0.90, 0.0)  # heel farther up the near side: tilted onto the line
+    np.testing.assert_allclose(slope, [0.0, 0.3 * (0.07 - 0.15) / 0.22], atol=1e-9)

@@ -793,6 +793,31 @@ def test_a_foot_at_the_foot_of_a_slope_rests_on_heel_and_toe_not_toes_in_the_slo
     assert walk.metrics["footprint_vertical_max_m"] <= 0.001 and walk.metrics["footprint_horizontal_max_m"] <= 0.001
 
 
+@pytest.mark.parametrize("fps", [30, 60])
+def test_a_foot_standing_across_a_valley_spans_it_from_heel_to_toe(library, fps):
+    """22 % slopes meeting under footprint 4's sole: it stood level at the crease, its toe tip 22.7 mm into the far
+    slope. Its sole now rests on the line from heel to toe (the toe tip, beyond that line's end, 6.9 mm in)."""
+    from engine.feet import sole_points
+    from engine.terrain import Terrain
+
+    steps = [{"foot": "left", "position": [0.085, None, 0.0], "yaw_deg": 0.0}, {"foot": "right", "position": [-0.093, None, 0.633], "yaw_deg": 2.5},
+             {"foot": "left", "position": [0.204, None, 1.125], "yaw_deg": 8.5}, {"foot": "right", "position": [0.055, None, 1.839], "yaw_deg": 2.9},
+             {"foot": "left", "position": [0.202, None, 2.45], "yaw_deg": -4.7}, {"foot": "right", "position": [-0.069, None, 2.967], "yaw_deg": -5.6},
+             {"foot": "left", "position": [0.062, None, 3.46], "yaw_deg": -6.9}, {"foot": "right", "position": [-0.203, None, 3.974], "yaw_deg": -11.2}]
+    zs, xs = np.arange(-1.0, 5.0, 0.02), np.arange(-1.0, 1.0, 0.02)
+    spec = {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 0.02,
+                            "heights": ((0.223 * np.abs(zs - 2.5))[:, None] * np.ones((1, len(xs)))).tolist()}}
+    walk, terrain = synthesize_walk(library, steps, fps=fps, terrain=spec), Terrain.from_spec(spec)
+    grot, gpos = walk.motion.global_transforms()
+    deepest = 0.0
+    for leg in library_legs(library).values():
+        pts = gpos[:, leg.ankle][:, None] + sole_points(leg, walk.motion.skeleton, grot[:, leg.ankle], walk.motion.rotations[:, leg.toe])
+        depth = terrain.height(pts[..., 0].ravel(), pts[..., 2].ravel()).reshape(pts.shape[:2]) - pts[..., 1]
+        deepest = max(deepest, float(depth.max()))
+    assert deepest <= 0.008, f"a sole point {1000 * deepest:.1f} mm into the ground"
+    assert walk.metrics["footprint_vertical_max_m"] <= 0.001 and walk.motion.turn_speeds().max() < 600.0
+
+
 def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, library):
     course = load_course("slope")
     planes = footprint_planes(course)
