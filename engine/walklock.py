@@ -56,7 +56,7 @@ CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the flo
 # terrain the third) to the landing (FootLocking._descent_excess)
 DESCENT_GROW, DESCENT_RELEASE, DESCENT_RELEASE_TERRAIN = 0.3, 0.55, 0.3
 PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
-TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.006, 0.1  # ... and as it lifts: let go as its tip rises this far, or this long after toe-off
+TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.012, 0.1  # ... and as it lifts: let go as its tip rises this far, or this long after toe-off
 CLEAR_OF_FOOT_M = 0.10  # a swing foot's sole passes at least this far from the standing foot's ...
 CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes this far apart leave about 1 cm between feet)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
@@ -223,7 +223,8 @@ class FootLocking:
             # after toe-off, while its tip is still within TOE_OFF_HOLD_M of its height at toe-off (the last
             # frame rolling off) and for at most TOE_OFF_HOLD_S, less and less, and once let go for good (a foot
             # stepping down goes below it):
-            # the foot rises before it moves on (it skimmed the ground for a frame, 19 mm, on winding walks)
+            # the foot rises before it moves on (it skimmed the ground for a frame, 19 mm, on winding walks; let go
+            # from 6 mm up, its tip still slid 15 mm there and 6.5 mm on a straight walk)
             last = np.full(len(rows.bounds) - 1, -1)
             np.maximum.at(last, rows.sidx[rolling], np.flatnonzero(rolling))
             off = rows.swinging(foot) & ~rolling & (last[rows.sidx] >= 0)

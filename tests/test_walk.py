@@ -966,10 +966,11 @@ def test_without_a_terrain_a_swing_foot_stays_above_the_level_it_walks_on(course
 def test_a_rolling_off_foot_does_not_slide_on_the_ground(course_walks, library, name):
     # As the heel rises the foot turns about its toe joint, then its toe tip, and neither slides. The blend's own
     # roll-off slid the toe tip along the ground by 21 mm on the curve (median of the steps; 26 mm at most),
-    # 79 mm on the stones and the ball 13 mm on the stairs. Measured while each is within 1 mm of its height.
+    # 79 mm on the stones and the ball 13 mm on the stairs. Measured while each is within 1 mm of its height. Held
+    # only until its tip had risen 6 mm, the toe tip slid 6.5 mm on the straight course and 5.6 on the zigzag.
     balls, tips = rolloff_slides(course_walks[name, True], library_legs(library))
     assert max(balls) <= 0.005, f"{name}: the ball slides {1000 * max(balls):.1f} mm"
-    assert max(tips) <= 0.01, f"{name}: the toe tip slides {1000 * max(tips):.1f} mm"
+    assert max(tips) <= 0.004, f"{name}: the toe tip slides {1000 * max(tips):.1f} mm"
 
 
 # Steps of unlike lengths (0.2 to 0.9 m): where the trailing leg cannot reach a held foot's pivot, the foot was
