@@ -117,8 +117,8 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
         realised.update({n: float(params.get(n, measured[STEP_PARAMETERS.index(n)])) for n in missing})
     # Parameters the library does not vary are taken as given: a step nobody can take is an error naming it.
     given = {n: realised[n] for n in params if n not in known and n in realised}
-    info["requested"].update(given)
-    errors = impossible_params(limits, {**requested, **given})
+    requested.update(given)  # (info's: the step reports them as asked for)
+    errors = impossible_params(limits, requested)
     if errors:
         raise WalkError(errors)
     prints = step_footprints(realised, foot)

@@ -17,6 +17,7 @@ LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # an imported library
 LIBRARY_ID_RULE = "1-64 letters, digits, '_', '.' or '-', the first a letter or digit"  # the pattern, in words
 MAX_TITLE_CHARS = 200  # an imported library's title
 BIDI_CONTROLS = set("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")  # text direction overrides
+MAX_WORKERS = 64  # server processes
 
 
 def title_problem(title: str) -> str | None:
@@ -28,7 +29,6 @@ def title_problem(title: str) -> str | None:
     if odd:
         return f"holds {', '.join(f'U+{ord(c):04X}' for c in odd)}: a title is one line of printable text"
     return None
-MAX_WORKERS = 64  # server processes
 
 
 class Settings(BaseSettings):
