@@ -1,7 +1,8 @@
 """Foot locking: a post-process that pins standing feet to their footprints and lifts swing feet over terrain."""
 
 # Each leg is solved by analytic two-bone IK (hip-knee-ankle); the foot's global rotation is then set
-# directly, so the ankle joint absorbs the change. Weights blend every correction in and out smoothly.
+# directly, so the ankle joint absorbs the change, but for a twist about the leg beyond what an ankle can take:
+# the knee turns with the foot for that. Weights blend every correction in and out smoothly.
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from .kinematics import rotate_fixed, two_bone_ik
 from .skeleton import Skeleton
 
 UP = np.array([0.0, 1.0, 0.0])
+ANKLE_TWIST_RAD = np.radians(10.0)  # the most of a foot's twist about the leg its ankle takes (lock_legs)
 
 
 @dataclass(frozen=True)
@@ -190,6 +192,13 @@ def lock_legs(
         goal = soft_reach(a, goal, length, stacked(lambda f, *_: targets[f].softness))
     goal_rot = quat.slerp(ankle_rot, stacked(lambda f, *_: targets[f].rotation), w)
     pole = quat.mul_vec(hip_rot, constant([legs[f].pole_local for f in feet]))
+    # the knee turns with the foot: of the foot's correction, what twists it about the leg beyond the little an
+    # ankle can (ANKLE_TWIST_RAD, softly) is the hip's to make. Turning on the spot, the ankle was twisted 55 deg.
+    axis = goal - a
+    axis = axis / np.maximum(np.sqrt(np.einsum("...k,...k->...", axis, axis)), 1e-12)[..., None]
+    twist = quat.twist_angle(quat.mul(goal_rot, quat.inv(ankle_rot)), axis)
+    hip_twist = twist - ANKLE_TWIST_RAD * np.tanh(twist / ANKLE_TWIST_RAD)
+    pole = quat.mul_vec(quat.from_axis_angle(axis, hip_twist), pole)
     root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
     new_hip = quat.mul(root_delta, hip_rot)
     new_knee = quat.mul(root_delta, quat.mul(mid_delta, knee_rot))

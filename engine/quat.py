@@ -150,6 +150,13 @@ def to_axis_angle(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return axis, angle
 
 
+def twist_angle(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Angle (...,) of the twist of q about the unit `axis` (...,3), in [-pi, pi]: q = swing·twist with the
+    twist about `axis` and the swing about an axis across it."""
+    q = np.where(q[..., 3:] < 0.0, -q, q)
+    return 2.0 * np.arctan2(dot(q[..., :3], axis), q[..., 3])
+
+
 def from_yaw(yaw: np.ndarray) -> np.ndarray:
     """Rotation about +Y by `yaw` radians (counter-clockwise seen from above)."""
     yaw = np.asarray(yaw, dtype=float)

@@ -220,6 +220,17 @@ def test_between_takes_u_to_v(u, v):
 
 
 @PROPERTY
+@given(vec3.filter(lambda v: np.linalg.norm(v) > 1e-3), vec3, st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.booleans())
+def test_twist_angle_is_the_turn_about_the_axis_of_a_swing_twist_product(axis, across, angle, swing, negated):
+    u = axis / np.linalg.norm(axis)
+    side = np.cross(u, across)
+    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-6 else np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    q = quat.mul(quat.from_axis_angle(side / np.linalg.norm(side), swing), quat.from_axis_angle(u, angle))
+    assert quat.twist_angle(-q if negated else q, u) == pytest.approx(angle, abs=1e-9)  # q and -q alike
+    assert quat.twist_angle(quat.from_axis_angle(side / np.linalg.norm(side), swing), u) == pytest.approx(0.0, abs=1e-9)
+
+
+@PROPERTY
 @given(unit)
 def test_matrices_rotate_vectors_as_the_quaternions_do(q):
     # (the conversions are scipy's: what is ours is the order [x, y, z, w] and the batch shapes)

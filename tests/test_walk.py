@@ -238,6 +238,18 @@ def test_turning_in_place_has_no_pop_at_toe_off(library):
     assert free < 500.0 and locked < 800.0, (free, locked)
 
 
+@pytest.mark.parametrize("course", ["turning on the spot", "turning back in two footsteps"])
+def test_a_foot_turned_by_the_lock_turns_its_leg_not_its_ankle(library, course):
+    # Turning 45 or 90 degrees a footstep, the lock turns each foot far from its blend (which turns at most 45
+    # degrees, from a zig-zag's footprint). Set on the shin as it was, the ankle twisted 55 and 45 degrees about it.
+    steps = turning_on_the_spot() if course == "turning on the spot" else turning_back(2)
+    motion = synthesize_walk(library, steps).motion
+    for leg in library_legs(library).values():
+        shin = motion.skeleton.offsets[leg.ankle] / np.linalg.norm(motion.skeleton.offsets[leg.ankle])
+        twist = np.degrees(np.abs(quat.twist_angle(motion.rotations[:, leg.ankle], shin)))
+        assert twist.max() < 15.0, (leg.foot, twist.max())
+
+
 def test_velocity_ease_adds_a_velocity_at_the_start_and_nothing_after_its_window():
     from engine.walk import velocity_ease
 
