@@ -88,10 +88,6 @@ def _reach(knee_deg: float) -> float:
 
 MAX_REACH = _reach(MIN_KNEE)
 STANCE_REACH = _reach(9.0)  # hip to ankle at mid-stance, before the pelvis drops
-# Heel-strike speed of the ankle: forward, relative to its mean flight speed, and down (m/s). At 0.3 and 0.3 the
-# heel stopped dead on contact and the knee's speed jumped by 420-630 deg/s in a frame at 120 fps
-LANDING_FORWARD = 0.05
-LANDING_DOWN = 0.2
 ARM_DOWN = np.radians(80.0)  # arms hang 10° away from the body
 
 
@@ -233,9 +229,16 @@ def _pitch_point(pitch, point):
     return np.concatenate([np.full(c.shape, point[0]), y * c - z * s, y * s + z * c], axis=-1)
 
 
+def _roll_down(x):
+    """Share of the heel-strike pitch rolled off at x in [0, 1] of the roll-down: 0 to 1, leaving at slope 1 (the
+    ankle goes on at the speed it landed with) and arriving flat at slope 0."""
+    x = np.clip(x, 0.0, 1.0)
+    return x + x * x - x * x * x
+
+
 def _contact_pitch(c, style: _Style):
     """Foot pitch during contact phase c in [0, 1 + TOE_OFF]: roll-down, flat, heel-off."""
-    roll = style.heel_strike_pitch * (1.0 - smoothstep(c / FOOT_FLAT))
+    roll = style.heel_strike_pitch * (1.0 - _roll_down(c / FOOT_FLAT))
     x = np.clip((c - HEEL_OFF) / (1.0 + TOE_OFF - HEEL_OFF), 0.0, 1.0)
     heel = style.toe_off_pitch * x**HEEL_RISE_POWER
     return np.where(c < HEEL_OFF, roll, heel)
@@ -289,13 +292,11 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     ankle3 = pb + _rotate_y(yb, _contact_ankle(np.array(0.0), style)[0])
     u = np.clip((tau - 1.0 - TOE_OFF) / FLIGHT, 0.0, 1.0)
     knots = np.array([0.0, 1.0])
-    # The heel arrives slowly, still moving forward and down (then stops on contact): the swing leg's reach
-    # grows until the strike instead of the knee snapping straight before it.
-    travel = ankle3 - ankle1
-    travel[1] = 0.0
-    flight_s = FLIGHT * style.duration
-    vel3 = LANDING_FORWARD * travel / flight_s + np.array([0.0, -LANDING_DOWN, 0.0])
-    vel3 = vel3 * flight_s
+    # The ankle arrives as it goes on rolling down about the heel (so the heel itself lands at rest): its speed
+    # does not jump at the strike, and neither does the knee's.
+    on_tau = np.array([0.0, h])
+    p3l, p3h = _contact_ankle(on_tau, style)[0]
+    vel3 = _rotate_y(yb, (p3h - p3l) / h) * FLIGHT
     horiz = CubicHermiteSpline(knots, np.stack([ankle1, ankle3]), np.stack([vel1, vel3]))(u)
 
     # Keep the swing ankle clear of the stance ankle (at the origin) where the feet pass, on the swing foot's
@@ -312,7 +313,8 @@ def _foot_track(tau, start, end, style: _Style, pitch_offset=None):
     pitch_curve = CubicHermiteSpline(
         [0.0, 0.5, 1.0],
         [style.toe_off_pitch, np.radians(5.0), style.heel_strike_pitch],
-        [HEEL_RISE_POWER * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0), 0.0],
+        [HEEL_RISE_POWER * style.toe_off_pitch / (1.0 - HEEL_OFF + TOE_OFF) * FLIGHT, -np.radians(60.0),
+         -style.heel_strike_pitch / FOOT_FLAT * FLIGHT],  # turning on as the roll-down does
     )
     flight_pitch = pitch_curve(u)
     # The ankle kept within its range (see _left_step): the toe-off offset fades out over the first

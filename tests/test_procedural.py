@@ -170,14 +170,16 @@ def test_knee_flexes_through_pre_swing_without_reversing(forward):
         assert np.max(np.maximum.accumulate(rising) - rising) <= 3.0, p  # no extension on the way to the peak
 
 
-@pytest.mark.parametrize("forward", [0.3, 0.5, 0.7, 0.8])
-def test_the_knee_turns_at_heel_strike_without_a_kink(forward):
-    # The knee extends into heel strike and flexes in loading; the heel arriving at 0.3 of the flight's mean
-    # speed (and the ankle 0.3 m/s down) stopped dead on contact, and the knee's speed jumped by 420-630 deg/s
-    # from the swing's last frame to the stance's first at 120 fps: a kink at every heel strike.
-    knee, _, _ = knee_cycle({"forward_m": forward}, 120.0)  # from the left heel strike to the next
+@pytest.mark.parametrize("params", [{"forward_m": 0.3}, {"forward_m": 0.5}, {"forward_m": 0.7}, {"forward_m": 0.8},
+                                    {"forward_m": 0.7, "rise_m": -0.12}, {"forward_m": 0.5, "lateral_m": 0.3, "turn_deg": 30}])
+def test_the_knee_turns_at_heel_strike_without_a_kink(params):
+    # The knee extends into heel strike and flexes in loading. The heel arriving at 0.3 of the flight's mean speed
+    # (and the ankle 0.3 m/s down) stopped dead on contact, and the knee's speed jumped by 420-630 deg/s from the
+    # swing's last frame to the stance's first at 120 fps; arriving slower, by 280-350, as the ankle still stopped
+    # dead there. It now lands going on as it rolls down about the heel.
+    knee, _, _ = knee_cycle(params, 120.0)  # from the left heel strike to the next
     jump = ((knee[1] - knee[0]) - (knee[-1] - knee[-2])) * 120.0
-    assert jump <= 360.0, jump
+    assert jump <= 240.0, jump
 
 
 def test_right_step_is_the_mirror_image_of_the_left_step():

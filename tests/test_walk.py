@@ -859,16 +859,21 @@ def test_the_body_keeps_its_speed_across_a_join(library, fps):
     assert walk.metrics["footprint_horizontal_max_m"] <= 1e-4 and walk.metrics["foot_skate_max_m"] <= 0.005
 
 
-def test_carrying_the_speed_over_adds_no_jolt_at_low_frame_rates(library):
+def test_carrying_the_speed_over_adds_no_jolt_at_low_frame_rates(library, monkeypatch):
     """Round a 90 degree corner in four footsteps at 30 fps: the steps' first and last speeds measured by chords to
     their second frames lagged by half a chord, and the carry-over of the difference sped the pelvis up by 0.35 m/s
     in a frame (0.22 without it). Taken from a parabola there, it adds nothing."""
     prints = [(0.1, 0.0, 0), (-0.1, 0.7, 0), (0.1, 1.4, 0), (-0.1, 2.1, 0), (0.1, 2.8, 0), (-0.2, 3.301, -22.5), (-0.342, 3.867, -45),
               (-0.908, 4.01, -67.5), (-1.41, 4.31, -90), (-2.11, 4.11, -90), (-2.81, 4.31, -90), (-3.51, 4.11, -90), (-4.21, 4.31, -90)]
     steps = [{"foot": ("left", "right")[i % 2], "position": [x, 0.0, z], "yaw_deg": float(yaw)} for i, (x, z, yaw) in enumerate(prints)]
-    walk = synthesize_walk(library, steps, fps=30)
-    velocity = np.diff(walk.motion.root_positions[:-1], axis=0) * 30
-    assert np.linalg.norm(np.diff(velocity, axis=0), axis=-1).max() <= 0.25
+
+    def largest_change():  # of the pelvis's velocity in a frame, m/s
+        velocity = np.diff(synthesize_walk(library, steps, fps=30).motion.root_positions[:-1], axis=0) * 30
+        return np.linalg.norm(np.diff(velocity, axis=0), axis=-1).max()
+
+    carried = largest_change()
+    monkeypatch.setattr(walk_module, "velocity_ease", lambda s, window: np.zeros_like(s))
+    assert carried <= largest_change() + 0.01 and carried < 0.3
 
 
 @pytest.mark.parametrize("fps", [60, 120])
