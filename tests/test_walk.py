@@ -927,6 +927,19 @@ def test_course_joins_are_no_faster_than_inside_steps(course_walks, name):
         assert walk.metrics["join_to_inside_ratio"] == pytest.approx(ratio, rel=1e-6)
 
 
+@pytest.mark.parametrize("name", COURSES)
+def test_course_joins_at_120_fps_are_no_faster_than_inside_steps(library, name):
+    # A step ends at a heel strike: where the generator's ankle stopped dead on contact, the knee's speed jumped
+    # there, and at 120 fps the stones' joins turned a joint 1.12x faster than anything inside their steps.
+    course = load_course(name)
+    walk = synthesize_walk(library, course["footsteps"], fps=120, terrain=course.get("terrain"))
+    speed = walk.motion.turn_speeds().max(axis=1)
+    near = np.zeros(len(speed), bool)
+    for s in walk.steps[1:]:
+        near[s["start_frame"] - 2: s["start_frame"] + 1] = True
+    assert speed[near].max() <= speed[~near].max(), f"{name}: joins {speed[near].max() / speed[~near].max():.2f}x"
+
+
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
 def test_course_swing_foot_stays_above_the_terrain(course_walks, library, name):
     from engine.terrain import Terrain
