@@ -780,15 +780,25 @@ def _refine_settings(values) -> RefineSettings:
         settings = RefineSettings(**values)
     except TypeError as e:
         raise LibraryError(f"settings.refine: {e}") from None
-    for key, limit in REFINE_LIMITS.items():  # counts
+    for key, limit in REFINE_LIMITS.items():  # counts (only the pseudo-example cap may be null: as many as examples)
         v = getattr(settings, key)
-        if v is not None and not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= limit):
-            raise LibraryError(f"settings.refine.{key} must be a whole number within 0..{limit}, got {quoted(v)}")
+        if (v is not None or key != "max_pseudo_examples") and not (
+                isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= limit):
+            nullable = "null or " if key == "max_pseudo_examples" else ""
+            raise LibraryError(f"settings.refine.{key} must be {nullable}a whole number within 0..{limit}, got {quoted(v)}")
     for key in ("tolerance", "min_separation"):
         v = getattr(settings, key)
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-            raise LibraryError(f"settings.refine.{key} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_float(v) and v >= 0):
+            raise LibraryError(f"settings.refine.{key} must be a finite number >= 0, got {quoted(v)}")
     return settings
+
+
+def _finite_float(v: int | float) -> bool:
+    """Whether a JSON number is a finite float (a whole number past the float range is not)."""
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_height: float | None) -> None:

@@ -313,6 +313,15 @@ def test_a_saved_library_may_only_use_clips_inside_its_folder(tmp_path):
         ({"examples": [{**example, "params": {**example["params"], first["name"]: None}}] + doc["examples"][1:]},
          rf"examples\[0\]\.params\.{first['name']} must be a finite number"),
         ({"parameters": []}, "parameters must be a non-empty list, got an empty list"),
+        # null counts (only the pseudo-example cap may be) and a whole number past the float range came out as
+        # "TypeError: '<' not supported ..." and "ufunc 'isfinite' not supported"
+        *(({"settings": {**doc["settings"], "refine": {**doc["settings"]["refine"], key: None}}},
+           rf"settings\.refine\.{key} must be a whole number within 0\.\.\d+, got None")
+          for key in ("patience", "max_rounds", "batch", "newton_iterations", "candidates_per_dimension")),
+        ({"settings": {**doc["settings"], "refine": {**doc["settings"]["refine"], "tolerance": 10**400}}},
+         r"settings\.refine\.tolerance must be a finite number >= 0"),
+        ({"settings": {**doc["settings"], "refine": {**doc["settings"]["refine"], "min_separation": True}}},
+         r"settings\.refine\.min_separation must be a finite number >= 0, got True"),
     ):
         (folder / "library.json").write_text(json.dumps({**doc, **change}))
         with pytest.raises(LibraryError, match=reason):
