@@ -64,6 +64,7 @@ class Registry:
         self._failures: dict[str, LoadFailure] = {}
         self._stamps: dict[str, tuple | None] = {}  # folder id -> identity of the folder as loaded (or failed)
         self._load_lock = threading.Lock()  # one folder load at a time (they are rare)
+        self._publishing: set[str] = set()  # ids whose folders are being loaded by publish (not served yet)
         self._loaded = False
 
     # -- loading -------------------------------------------------------------------------------
@@ -111,12 +112,15 @@ class Registry:
             self._stamps[folder_id] = stamp
         return library
 
-    def sync(self, library_id: str) -> None:
+    def sync(self, library_id: str, wait: bool = True) -> None:
         """Bring one folder library in line with the library dir: load it if it appeared or was replaced,
-        stop serving it if it disappeared. The built-in and in-memory libraries are left alone."""
+        stop serving it if it disappeared. The built-in and in-memory libraries are left alone, and so is one being
+        published (its import loads it). Without `wait`, a folder is left as it was while another is loading."""
         if self.is_builtin(library_id) or not _is_folder_name(library_id):
             return
         with self._lock:
+            if library_id in self._publishing:
+                return
             if library_id in self._libraries and library_id not in self._folders:
                 return  # served from memory (Registry.add)
             known = self._stamps.get(library_id, _UNSEEN)
@@ -124,19 +128,24 @@ class Registry:
         stamp = _folder_stamp(folder)
         if stamp == known or (stamp is None and known is _UNSEEN):
             return  # unchanged, or an id that never had a folder
-        with self._load_lock:
+        if not self._load_lock.acquire(blocking=wait):
+            return
+        try:
             stamp = _folder_stamp(folder)
             with self._lock:
-                if stamp == self._stamps.get(library_id, _UNSEEN):
-                    return  # another thread brought it in line meanwhile
+                if library_id in self._publishing or stamp == self._stamps.get(library_id, _UNSEEN):
+                    return  # being published, or another thread brought it in line meanwhile
                 if stamp is None:  # deleted elsewhere
                     self._drop(library_id)
                     self._failures.pop(library_id, None)
                     return
             self.load_folder(folder)
+        finally:
+            self._load_lock.release()
 
-    def refresh(self) -> None:
-        """Sync every folder library, known or new (for listings)."""
+    def refresh(self, wait: bool = True) -> None:
+        """Sync every folder library, known or new (for listings); without `wait`, leave the ones another thread's
+        load would hold up (a fit takes seconds: /health must answer at once)."""
         library_dir = Path(self.settings.library_dir)
         try:
             names = {p.name for p in library_dir.iterdir() if _is_folder_name(p.name) and p.is_dir()}
@@ -145,7 +154,7 @@ class Registry:
         with self._lock:
             known = set(self._stamps)
         for library_id in sorted(names | known):
-            self.sync(library_id)
+            self.sync(library_id, wait)
 
     def add(self, library_id: str, library: Any) -> None:
         """Serve an in-memory library (not written to the library dir) under `library_id`."""
@@ -224,14 +233,19 @@ class Registry:
                 if error.errno in (errno.EEXIST, errno.ENOTEMPTY):
                     raise FileExistsError(library_id) from error
                 raise
-        library = self.load_folder(final)
-        if library is None:
+            self._publishing.add(library_id)  # lookups meanwhile must not load (fit) it a second time
+        try:
+            library = self.load_folder(final)
+            if library is None:
+                with self._lock:
+                    failure = self._failures.pop(library_id, None)
+                    self._drop(library_id)
+                self._discard(final)
+                raise ValueError(failure.error if failure else f"library {library_id!r} did not load")
+            return library
+        finally:
             with self._lock:
-                failure = self._failures.pop(library_id, None)
-                self._drop(library_id)
-            self._discard(final)
-            raise ValueError(failure.error if failure else f"library {library_id!r} did not load")
-        return library
+                self._publishing.discard(library_id)
 
     def remove(self, library_id: str) -> bool:
         """Stop serving an imported library and delete its folder (renamed away first, so it vanishes at once)."""

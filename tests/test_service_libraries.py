@@ -320,6 +320,54 @@ def test_publishing_races_between_processes_are_conflicts_not_errors(tmp_path, d
     registry._discard(settings.library_dir / "never-there")  # a folder deleted by another process: no error
 
 
+def test_a_library_being_published_is_fitted_once_and_health_does_not_wait_for_it(tmp_path, default_library,
+                                                                                   saved_library_files):
+    # Publishing renamed the folder into place, then fitted it without holding the load lock: a lookup meanwhile
+    # saw a new folder and fitted it a second time, and /health waited for that fit (8-11 s for a large library).
+    import threading
+    import time
+
+    from service.registry import Registry
+
+    settings = make_settings(tmp_path)
+    loading, go_on, loads = threading.Event(), threading.Event(), []
+
+    def slow_load(folder, cache_dir):
+        loads.append(folder.name)
+        loading.set()
+        go_on.wait(10)
+        return default_library
+
+    registry = Registry(settings, default_factory=lambda cache_dir: default_library, folder_loader=slow_load)
+    registry.load_all()
+    staged = registry.temp_folder()
+    write_folder(staged, saved_library_files)
+    published = {}
+    thread = threading.Thread(target=lambda: published.setdefault("library", registry.publish("big", staged)))
+    thread.start()
+    assert loading.wait(10)
+    started = time.monotonic()
+    registry.refresh(wait=False)  # as /health does
+    assert registry.get("big") is None and "big" not in registry.ids()  # not served before its import answers
+    registry.refresh()  # as a listing does
+    assert time.monotonic() - started < 5.0 and loads == ["big"]
+    go_on.set()
+    thread.join(10)
+    assert published["library"] is default_library and registry.get("big") is default_library and loads == ["big"]
+    # a folder another worker wrote, being fitted for a walk's lookup: /health answers meanwhile
+    loading.clear(), go_on.clear()
+    write_folder(settings.library_dir / "other", saved_library_files)
+    thread = threading.Thread(target=lambda: registry.get("other"))
+    thread.start()
+    assert loading.wait(10)
+    started = time.monotonic()
+    registry.refresh(wait=False)
+    assert time.monotonic() - started < 5.0 and "other" not in registry.ids()
+    go_on.set()
+    thread.join(10)
+    assert registry.get("other") is default_library and loads == ["big", "other"]
+
+
 def test_of_two_deletes_at_once_one_deletes_and_the_other_finds_nothing(tmp_path, default_library, saved_library_files,
                                                                          monkeypatch):
     # The second reloaded the folder the first had stopped serving but not yet renamed away: both answered 204.

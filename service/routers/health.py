@@ -15,7 +15,7 @@ router = APIRouter(tags=["health"])
 
 @router.get("/health", response_model=HealthOut, response_class=ORJSONResponse)
 def health(registry: RegistryDep) -> ORJSONResponse:
-    registry.refresh()  # as the listing does: folders written, broken or removed by others since the last look
+    registry.refresh(wait=False)  # folders written, broken or removed by others; not waiting on a fit in progress
     return ORJSONResponse(
         {"status": "ok", "libraries": sorted(registry.ids()),
          "failed": [{"id": f.id, "path": Path(f.path).name, "error": registry.public(f.error)} for f in registry.failures()]}
