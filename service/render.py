@@ -16,6 +16,8 @@ from engine.terrain import MAX_ABS_M
 
 FOOT_BACK, FOOT_FRONT, FOOT_HALF_WIDTH = 0.06, 0.20, 0.045  # footprint outline around the ankle's ground point
 SET_OFF_M = 0.25  # the way a walk sets off: where its root first gets this far from where it started
+MAX_RENDER_M = 2.0 * MAX_ABS_M  # roots and footprints drawn: a walk on footprints at the edge of their range renders
+MAX_OFFSET_M = 1e3  # a joint's offset from its parent (a skeleton in centimetres is still far within it)
 
 
 class RenderError(ValueError):
@@ -33,12 +35,19 @@ def motion_from_json(doc: dict) -> Motion:
     """A Motion from Stopy's motion JSON (a walk or step answer: skeleton, fps, root_positions, rotations)."""
     try:
         joints = doc["skeleton"]["joints"]
-        skeleton = Skeleton([j["name"] for j in joints], [j["parent"] for j in joints], [j["offset"] for j in joints])
+        names, parents = [j["name"] for j in joints], [j["parent"] for j in joints]
+        offsets = [_point(j["offset"], f"motion JSON: skeleton.joints[{k}].offset", MAX_OFFSET_M) for k, j in enumerate(joints)]
+        bad = next((k for k, name in enumerate(names) if not (isinstance(name, str) and name)), None)
+        if bad is not None:
+            raise RenderError(f"motion JSON: skeleton.joints[{bad}].name must be a non-empty string, got {names[bad]!r}")
+        skeleton = Skeleton(names, parents, offsets)
         fps, root = float(doc["fps"]), np.asarray(doc["root_positions"], dtype=float)
         rotations = np.asarray(doc["rotations"], dtype=float)
     except KeyError as e:
         raise RenderError(f"motion JSON lacks the field {e}") from None
     except (TypeError, ValueError) as e:
+        if isinstance(e, RenderError):
+            raise
         raise RenderError(f"motion JSON is malformed: {e}") from None
     # named in the answer's words (matplotlib's and numpy's were about figure sizes and gradients)
     if not (np.isfinite(fps) and fps > 0):
@@ -50,19 +59,40 @@ def motion_from_json(doc: dict) -> Motion:
                           f"quaternions (one a joint), got shape {rotations.shape}")
     if not (np.all(np.isfinite(root)) and np.all(np.isfinite(rotations))):
         raise RenderError("motion JSON: root_positions and rotations must be finite numbers (null is none)")
-    if np.abs(root).max() > MAX_ABS_M:
-        raise RenderError(f"motion JSON: root_positions must lie within ±{MAX_ABS_M:g} m")
-    return Motion(skeleton, fps, root, rotations)
+    if np.abs(root).max() > MAX_RENDER_M:
+        raise RenderError(f"motion JSON: root_positions must lie within ±{MAX_RENDER_M:g} m")
+    size = np.abs(rotations).max(axis=-1)  # (their length, computed without overflow)
+    length = size * np.linalg.norm(rotations / np.maximum(size, 1e-300)[..., None], axis=-1)
+    if not np.all((length > 1e-6) & (length < 1e6)):
+        raise RenderError("motion JSON: rotations must be quaternions of length near 1 (between 1e-6 and 1e6)")
+    return Motion(skeleton, fps, root, rotations / length[..., None])
+
+
+def _point(value, what: str, limit: float) -> np.ndarray:
+    """[x, y, z] as 3 finite numbers within ±limit metres, or a RenderError naming `what`."""
+    try:
+        point = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        point = None
+    if point is None or point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise RenderError(f"{what} must be [x, y, z], three finite numbers, got {value!r}")
+    if np.abs(point).max() > limit:
+        raise RenderError(f"{what} must lie within ±{limit:g} m, got {value!r}")
+    return point
 
 
 def footprints_from_json(doc: dict) -> list[Footprint]:
     """Footprints of a course or request (`footsteps: [{foot, position, yaw_deg}]`), if it has any."""
     out = []
     for f in doc.get("footsteps") or []:
+        k = len(out)
         try:
-            out.append(Footprint(str(f["foot"]), np.asarray(f["position"], dtype=float), np.radians(float(f.get("yaw_deg", 0.0)))))
+            yaw = float(f.get("yaw_deg", 0.0))
+            out.append(Footprint(str(f["foot"]), _point(f["position"], f"footstep {k}: position", MAX_RENDER_M), np.radians(yaw)))
         except (KeyError, TypeError, ValueError, AttributeError) as e:
-            raise RenderError(f"footstep {len(out)} is malformed: {e}") from None
+            raise RenderError(e if isinstance(e, RenderError) else f"footstep {k} is malformed: {e}") from None
+        if not np.isfinite(yaw):
+            raise RenderError(f"footstep {k}: yaw_deg must be a finite number, got {f.get('yaw_deg')!r}")
     return out
 
 
@@ -253,7 +283,9 @@ def render_contact_sheet(
         ax.grid(True, linewidth=0.3, alpha=0.5)
     sm = cm.ScalarMappable(cmap=cm.viridis, norm=matplotlib.colors.Normalize(0.0, max(motion.duration, 1e-6)))
     fig.colorbar(sm, ax=[side, top], fraction=0.02, pad=0.01, label="time (s)")
-    fig.suptitle(title or f"{motion.frame_count} frames at {motion.fps:g} fps, {motion.duration:.2f} s", fontsize=11)
+    # a title is drawn as written ($ would start matplotlib's math text)
+    fig.suptitle(title.replace("$", r"\$") if title else f"{motion.frame_count} frames at {motion.fps:g} fps, "
+                 f"{motion.duration:.2f} s", fontsize=11)
     out_path = Path(out_path)
     fig.savefig(out_path, dpi=dpi)
     plt.close(fig)

@@ -79,7 +79,11 @@ def test_cli_refuses_other_outputs_and_odd_course_files(tmp_path, capsys):
     write_bvh(motion, bvh)
     assert main(["render", str(bvh), "-o", str(tmp_path / "x.jpg")]) == 2
     assert ".png" in capsys.readouterr().err
-    for content in ("[1, 2]", '{"footsteps": 5}', '{"footsteps": [7]}', "{"):
+    # a title is drawn as written (matplotlib's math text failed on it), a footprint beyond any walk is named
+    assert main(["render", str(bvh), "-o", str(tmp_path / "t.png"), "--title", "$$x^_{"]) == 0
+    capsys.readouterr()
+    for content in ("[1, 2]", '{"footsteps": 5}', '{"footsteps": [7]}', "{",
+                    '{"footsteps": [{"foot": "left", "position": [1e300, 0, 0]}]}'):
         course = tmp_path / "course.json"
         course.write_text(content)
         assert main(["render", str(bvh), "-o", str(tmp_path / "x.png"), "--footsteps", str(course)]) == 2, content
@@ -89,6 +93,13 @@ def test_cli_refuses_other_outputs_and_odd_course_files(tmp_path, capsys):
 
 ONE_JOINT = '{"skeleton": {"joints": [{"name": "Hips", "parent": -1, "offset": [0, 0, 0]}]}, "fps": 60, ' \
             '"root_positions": %s, "rotations": %s}'
+
+
+def _two_joints(name, offset, rotation, more) -> str:
+    """A two-frame motion JSON of a root and one joint `name` at `offset` turned by `rotation`, `more` fields after."""
+    joints = [{"name": "Hips", "parent": -1, "offset": [0, 0, 0]}, {"name": name, "parent": 0, "offset": offset}]
+    return json.dumps({"skeleton": {"joints": joints}, "fps": 60, "root_positions": [[0, 1, 0], [0, 1, 0]],
+                       "rotations": [[[0, 0, 0, 1], rotation]] * 2})[:-1] + more + "}"
 
 
 @pytest.mark.parametrize("name, content, message", [
@@ -102,6 +113,13 @@ ONE_JOINT = '{"skeleton": {"joints": [{"name": "Hips", "parent": -1, "offset": [
     ("walk.json", ONE_JOINT % ("[]", "[]"), "2 or more [x, y, z] frames"),
     ("walk.json", ONE_JOINT % ("[[0, 1, 0]]", "[[[0, 0, 0, 1]]]"), "2 or more [x, y, z] frames"),
     ("walk.json", ONE_JOINT % ("[[0, 1, 0], [0, 1, 0]]", "[[[0, 0, 1]], [[0, 0, 1]]]"), "quaternions"),
+    # and these in a traceback, or in matplotlib's or numpy's words
+    ("walk.json", _two_joints(None, [0, 0, 0], [0, 0, 0, 1], ""), "skeleton.joints[1].name must be a non-empty string"),
+    ("walk.json", _two_joints("Spine", [1e308, 0, 0], [0, 0, 0, 1], ""), "skeleton.joints[1].offset must lie within"),
+    ("walk.json", _two_joints("Spine", [0, 0], [0, 0, 0, 1], ""), "skeleton.joints[1].offset must be [x, y, z]"),
+    ("walk.json", _two_joints("Spine", [0, 1, 0], [0, 0, 0, 1e308], ""), "quaternions of length near 1"),
+    ("walk.json", _two_joints("Spine", [0, 1, 0], [0, 0, 0, 1], ', "footsteps": [{"foot": "left", "position": [1, 2]}]'),
+     "footstep 0: position must be [x, y, z]"),
 ])
 def test_cli_reports_bad_input(tmp_path, capsys, name, content, message):
     path = tmp_path / name
