@@ -12,7 +12,7 @@ from .gait import FEET, STEP_PARAMETERS, step_parameters
 from .library import DOMAIN_SLACK
 from .limits import MAX_FOOTSTEPS, MIN_FOOTSTEPS
 from .terrain import MAX_ABS_M, Terrain, TerrainError
-from .text import quoted
+from .text import against, quoted
 from .values import is_real
 
 # - Footstep `position` is [x, y, z]; y may be null: the terrain's height there, 0 without a terrain.
@@ -180,12 +180,12 @@ def plan_step(library, stance: Footstep, landing: Footstep, limits=None, values=
     for name, v, lo, hi in beyond_reach(limits, requested):
         unit = "°" if name.endswith("_deg") else " m"
         errors.append(input_error(landing.index, PARAMETER_FIELD.get(name, "position"),
-                             f"impossible step from footstep {stance.index}: {name} = {v:.3g}{unit}, "
+                             f"impossible step from footstep {stance.index}: {name} = {against(v, lo, hi)}{unit}, "
                              f"a step can span {lo:.3g} to {hi:.3g}{unit}"))
     span, most = float(np.hypot(*(landing.position - stance.position)[[0, 2]])), limits["span_m"][1]
     if not errors and span > most + LIMIT_SLACK:
         errors.append(input_error(landing.index, "position", f"impossible step from footstep {stance.index}: the "
-                                  f"footprints lie {span:.3g} m apart, a step spans at most {most:.3g} m"))
+                                  f"footprints lie {against(span, most)} m apart, a step spans at most {most:.3g} m"))
     known = {spec.name for spec in library.parameters}
     params, clamped = library.clamp({k: v for k, v in requested.items() if k in known})
     return StepPlan(landing.index, landing.foot, requested, params, bool(clamped)), errors
@@ -222,7 +222,7 @@ def clamp_error(library, plan: StepPlan) -> dict:
     for spec in library.parameters:
         v = plan.requested.get(spec.name, spec.typical)
         if not spec.min - DOMAIN_SLACK <= v <= spec.max + DOMAIN_SLACK:
-            parts.append(f"{spec.name} = {v:.3g} outside [{spec.min:g}, {spec.max:g}]")
+            parts.append(f"{spec.name} = {against(v, spec.min, spec.max)} outside [{spec.min:g}, {spec.max:g}]")
     return input_error(plan.footstep, "position", "step outside the library's domain (strict): " + ", ".join(parts))
 
 

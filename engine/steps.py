@@ -12,6 +12,7 @@ from .footlock import foot_points
 from .gait import STEP_PARAMETERS, measure_step, other_foot, step_footprints
 from .motion import Motion
 from .terrain import Terrain
+from .text import against
 from .feet import library_legs, sole_points
 from .footsteps import LIMIT_SLACK, WalkError, beyond_reach, hard_limits, validate_walk
 from .walk import LOCK_FADE_S, WalkSynthesizer
@@ -149,12 +150,12 @@ def impossible_params(limits: Mapping[str, tuple[float, float]], values: Mapping
     """Errors naming the step parameters in `values` no step can take (beyond their hard `limits`, as
     engine.footsteps.hard_limits gives them), or, all in reach, footprints farther apart than a step spans."""
     errors = [{"footstep": None, "field": f"params.{name}",
-               "message": f"{name} = {v:.3g} is no step anyone can take (from {lo:.3g} to {hi:.3g})"}
+               "message": f"{name} = {against(v, lo, hi)} is no step anyone can take (from {lo:.3g} to {hi:.3g})"}
               for name, v, lo, hi in beyond_reach(limits, values)]
     span, most = float(np.hypot(values.get("forward_m", 0.0), values.get("lateral_m", 0.0))), limits["span_m"][1]
     if not errors and span > most + LIMIT_SLACK:
         errors.append({"footstep": None, "field": "params", "message": f"forward_m and lateral_m put the footprints "
-                       f"{span:.3g} m apart: no step anyone can take (a step spans at most {most:.3g} m)"})
+                       f"{against(span, most)} m apart: no step anyone can take (a step spans at most {most:.3g} m)"})
     return errors
 
 

@@ -350,6 +350,12 @@ def test_step_in_its_own_frame_and_clamping(client, default_library):
             refused = client.post("/v1/libraries/default/step", json={"foot": "left", "params": params, "foot_locking": locking})
             assert refused.status_code == 422 and field_of(refused) == [field], refused.text
             assert "no step anyone can take" in refused.json()["detail"][0]["message"]
+    # just past a limit, the value is shown to as many digits as set it apart ("1.8 ... (from -0.3 to 1.8)" before)
+    refused = client.post("/v1/libraries/default/step", json={"foot": "left", "params": {"forward_m": 1.8004}})
+    assert refused.status_code == 422 and "forward_m = 1.8004 is no step" in refused.json()["detail"][0]["message"]
+    footsteps = [{"foot": f, "position": [0.0, 0.0, z], "yaw_deg": 0.0} for f, z in (("left", 0), ("right", 1.3504), ("left", 2.7))]
+    refused = client.post("/v1/libraries/default/walk", json={"footsteps": footsteps})
+    assert refused.status_code == 422 and "footprints lie 1.3504 m apart" in refused.text, refused.text
 
     bvh = client.post("/v1/libraries/default/step", json={"foot": "left", "format": "bvh"})
     assert parse_bvh(bvh.text).frame_count == client.post("/v1/libraries/default/step", json={"foot": "left"}).json()["frame_count"]

@@ -69,3 +69,11 @@ def test_parameters_no_step_can_take_are_refused_as_in_a_walk(default_library, f
     # at the limits, the step is taken (clamped)
     _, _, info = planted_step(default_library, {"rise_m": limits["rise_m"][0]}, "left", 30, foot_locking=foot_locking)
     assert info["clamped"] is True
+
+
+def test_a_value_just_past_a_limit_is_shown_apart_from_it():
+    from engine.text import against
+
+    assert against(1.8004, -0.3, 1.8) == "1.8004" and against(1.9, -0.3, 1.8) == "1.9"
+    assert against(0.29996, 0.3, 0.9) == "0.29996" and against(1.8, 1.8) == "1.8"  # (equal: nothing to tell apart)
+    assert against(0.714321, 0.71432) == "0.714321"  # a limit shown to 6 digits too
