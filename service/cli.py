@@ -35,9 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValidationError as error:
         if error.title != "Settings":  # a command's own input is reported by the command
             raise
-        for item in error.errors():  # a STOPY_* variable the server would refuse too
-            name = "STOPY_" + "_".join(str(part) for part in item["loc"]).upper()
-            print(f"stopy {args.command}: {name}: {item['msg']}", file=sys.stderr)
+        for item in error.errors():  # a STOPY_* variable the server would refuse too (or two that disagree)
+            name = "STOPY_" + "_".join(str(part) for part in item["loc"]).upper() + ": " if item["loc"] else ""
+            message = item["msg"].removeprefix("Value error, ")
+            print(f"stopy {args.command}: {name}{message}", file=sys.stderr)
         return 2
 
 

@@ -6,7 +6,7 @@ import os
 import unicodedata
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from engine.limits import MAX_FOOTSTEPS
@@ -60,6 +60,12 @@ class Settings(BaseSettings):
     )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
+
+    @model_validator(mode="after")
+    def _fps_range(self) -> Settings:
+        if self.fps_min > self.fps_max:  # every walk would be refused, "between 100 and 10"
+            raise ValueError(f"STOPY_FPS_MIN ({self.fps_min}) must not exceed STOPY_FPS_MAX ({self.fps_max})")
+        return self
 
     def synthesis_threads(self) -> int:
         """Walks/steps one server process synthesises at once: more threads than its share of the cores only adds GIL

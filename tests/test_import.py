@@ -406,6 +406,22 @@ def test_cli_import_refuses_the_built_in_id(tmp_path, monkeypatch, capsys):
     assert "built-in" in capsys.readouterr().err and not (tmp_path / "libs").exists()
 
 
+def test_cli_import_names_a_library_folder_it_cannot_write_into(cmu_files, tmp_path, monkeypatch, capsys):
+    # a file as STOPY_LIBRARY_DIR was "library 'x' already exists in ...", a folder no one can write into (under a
+    # file, or /proc) a traceback
+    from service.cli import main
+
+    monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
+    plain = tmp_path / "plain.txt"
+    plain.write_text("not a folder")
+    for library_dir, needle in ((plain, "is not a folder"), (plain / "libs", "cannot write into the library folder")):
+        monkeypatch.setenv("STOPY_LIBRARY_DIR", str(library_dir))
+        assert main(["import", str(CMU_DIR / "35_01.bvh"), "--id", "x"]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and "STOPY_LIBRARY_DIR" in err and "Traceback" not in err, err
+    assert plain.read_text() == "not a folder"
+
+
 def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, tmp_path, monkeypatch, capsys):
     from service.cli import main
 
@@ -438,7 +454,8 @@ def test_cli_import_refuses_bad_input_with_exit_2_and_writes_nothing(cmu_files, 
                          ([str(tmp_path / "missing.bvh"), "--id", "x"], "cannot read"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "nl\n"], "library id"),
                          ([str(CMU_DIR / "35_01.bvh"), "--id", "../up"], "library id"),
-                         ([str(CMU_DIR / "35_01.bvh"), "--id", "_under"], "the first a letter or digit")):
+                         ([str(CMU_DIR / "35_01.bvh"), "--id", "_under"], "the first a letter or digit"),
+                         ([str(CMU_DIR / "35_01.bvh"), str(CMU_DIR / "35_01.bvh"), "--id", "x"], "given twice")):
         assert main(["import", *args]) == 2
         out, err = capsys.readouterr()
         assert needle in err and out == "", (args, err)

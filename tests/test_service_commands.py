@@ -94,6 +94,10 @@ def test_serve_hands_more_workers_to_uvicorns_supervisor_on_a_factory_each_impor
         with pytest.raises(SystemExit):
             main(["serve", "--workers", bad])
         assert "--workers" in capsys.readouterr().err
+    for bad in ("99999", "-1", "http"):  # (bind's own check was a traceback)
+        with pytest.raises(SystemExit):
+            main(["serve", "--port", bad])
+        assert "--port" in capsys.readouterr().err
     assert len(calls) == 2
 
 

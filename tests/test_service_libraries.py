@@ -225,6 +225,11 @@ def test_settings_come_from_the_environment(monkeypatch, tmp_path):
         monkeypatch.setenv("STOPY_MAX_FOOTSTEPS", beyond)
         with pytest.raises(ValueError, match="max_footsteps"):
             Settings()
+    monkeypatch.setenv("STOPY_MAX_FOOTSTEPS", "12")
+    monkeypatch.setenv("STOPY_FPS_MIN", "100")  # with the highest 10, every walk was refused "between 100 and 10"
+    monkeypatch.setenv("STOPY_FPS_MAX", "10")
+    with pytest.raises(ValueError, match="STOPY_FPS_MIN"):
+        Settings()
 
 
 def test_import_real_capture_over_http(fresh, cmu_files):

@@ -70,14 +70,20 @@ def run(args) -> int:
         from service.errors import unreadable_json
 
         return fail(f"--map is not valid: {unreadable_json(e)}")
-    clips = []
+    clips, given = [], {}
     for path in args.clips:
+        name = Path(path).name
+        if name in given:  # clips are named by their file names: the second would take the first's place
+            return fail(f"clip {name!r} is given twice ({given[name]} and {path})")
+        given[name] = path
         try:
-            clips.append((Path(path).name, bvh_text(read_input(path))))
+            clips.append((name, bvh_text(read_input(path))))
         except OSError as e:
             return fail(f"cannot read {path}: {e.strerror or e}")
     target_root, cache = folders()
     target = target_root / args.library_id
+    if target_root.exists() and not target_root.is_dir():
+        return fail(f"the library folder {target_root} (STOPY_LIBRARY_DIR) is not a folder")
     if target.exists() and not args.replace:
         return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
     try:
@@ -94,6 +100,8 @@ def run(args) -> int:
         write_folder(target, fill, replace=args.replace)
     except FileExistsError:  # imported by another process (the server, another import) meanwhile
         return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
+    except OSError as e:
+        return fail(f"cannot write into the library folder {target_root} (STOPY_LIBRARY_DIR): {e.strerror or e}")
     print(format_summary(summary, target))
     return 0
 

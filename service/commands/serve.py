@@ -12,21 +12,29 @@ from service.settings import MAX_WORKERS
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("serve", help="run the HTTP service (built-in `default` library included)")
     parser.add_argument("--host", default="127.0.0.1", help="interface to listen on (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    parser.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000; 0: any free one)")
     parser.add_argument("--workers", type=_worker_count, default=None,
                         help="server processes on the port (default: STOPY_WORKERS, else 1); each loads the libraries")
     parser.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     parser.set_defaults(run=run)
 
 
-def _worker_count(text: str) -> int:
+def _whole_number(text: str, low: int, high: int) -> int:
     try:
-        count = int(text)
+        value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if not 1 <= count <= MAX_WORKERS:
-        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_WORKERS}, got {count}")
-    return count
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"must be between {low} and {high}, got {value}")
+    return value
+
+
+def _worker_count(text: str) -> int:
+    return _whole_number(text, 1, MAX_WORKERS)
+
+
+def _port(text: str) -> int:
+    return _whole_number(text, 0, 65535)  # (bind's own check came out as a traceback)
 
 
 def run(args: argparse.Namespace) -> int:
