@@ -26,6 +26,8 @@ def unreadable_json(error: BaseException) -> str:
     digits, or the parser's own message."""
     if isinstance(error, RecursionError):
         return "the JSON is nested too deeply"
+    if isinstance(error, UnicodeDecodeError):  # (its byte order mark, or its zero bytes, said which encoding)
+        return f"the JSON is not valid {error.encoding.upper()} text (byte {error.start}: {error.reason})"
     if isinstance(error, ValueError) and "integer string conversion" in str(error):
         return f"a number in the JSON has more than {sys.get_int_max_str_digits():,} digits"
     return str(error)

@@ -250,7 +250,9 @@ def test_non_finite_numbers_in_raw_json_are_422(client):
     assert item["field"] == "body" and item["message"].startswith("not valid JSON at character 15"), item
     # said in words, not Python's (a RecursionError, sys.set_int_max_str_digits)
     for raw, words in ((b"[" * 100_000 + b"]" * 100_000, "the JSON is nested too deeply"),
-                       (b'{"footsteps": [], "fps": ' + b"9" * 5000 + b"}", "a number in the JSON has more than 4,300 digits")):
+                       (b'{"footsteps": [], "fps": ' + b"9" * 5000 + b"}", "a number in the JSON has more than 4,300 digits"),
+                       (b'{"footsteps": "\xff"}', "the JSON is not valid UTF-8 text (byte 15: invalid start byte)"),
+                       (b"\xff\xfe{", "the JSON is not valid UTF-16-LE text (byte 2: truncated data)")):
         unreadable = client.post(WALK, content=raw, headers={"content-type": "application/json"})
         assert unreadable.status_code == 422 and unreadable.json()["detail"][0]["field"] == "body"
         assert unreadable.json()["detail"][0]["message"] == f"the body could not be read: {words}", unreadable.text
