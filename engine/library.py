@@ -788,17 +788,9 @@ def _refine_settings(values) -> RefineSettings:
             raise LibraryError(f"settings.refine.{key} must be {nullable}a whole number within 0..{limit}, got {quoted(v)}")
     for key in ("tolerance", "min_separation"):
         v = getattr(settings, key)
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_float(v) and v >= 0):
+        if not (is_real(v) and v >= 0):
             raise LibraryError(f"settings.refine.{key} must be a finite number >= 0, got {quoted(v)}")
     return settings
-
-
-def _finite_float(v: int | float) -> bool:
-    """Whether a JSON number is a finite float (a whole number past the float range is not)."""
-    try:
-        return math.isfinite(float(v))
-    except OverflowError:
-        return False
 
 
 def _validate_settings(skeleton: Skeleton, rig: Mapping[str, str], fps, ankle_height: float | None) -> None:

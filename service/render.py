@@ -35,19 +35,22 @@ def motion_from_json(doc: dict) -> Motion:
     """A Motion from Stopy's motion JSON (a walk or step answer: skeleton, fps, root_positions, rotations)."""
     try:
         joints = doc["skeleton"]["joints"]
-        names, parents = [j["name"] for j in joints], [j["parent"] for j in joints]
-        offsets = [_point(j["offset"], f"motion JSON: skeleton.joints[{k}].offset", MAX_OFFSET_M) for k, j in enumerate(joints)]
-        bad = next((k for k, name in enumerate(names) if not (isinstance(name, str) and name)), None)
-        if bad is not None:
-            raise RenderError(f"motion JSON: skeleton.joints[{bad}].name must be a non-empty string, got {names[bad]!r}")
+        names, parents, offsets = ([j[key] for j in joints] for key in ("name", "parent", "offset"))
+    except KeyError as e:
+        raise RenderError(f"motion JSON lacks the field {e}") from None
+    except TypeError as e:
+        raise RenderError(f"motion JSON is malformed: {e}") from None
+    bad = next((k for k, name in enumerate(names) if not (isinstance(name, str) and name)), None)
+    if bad is not None:
+        raise RenderError(f"motion JSON: skeleton.joints[{bad}].name must be a non-empty string, got {names[bad]!r}")
+    offsets = [_point(o, f"motion JSON: skeleton.joints[{k}].offset", MAX_OFFSET_M) for k, o in enumerate(offsets)]
+    try:
         skeleton = Skeleton(names, parents, offsets)
         fps, root = float(doc["fps"]), np.asarray(doc["root_positions"], dtype=float)
         rotations = np.asarray(doc["rotations"], dtype=float)
     except KeyError as e:
         raise RenderError(f"motion JSON lacks the field {e}") from None
     except (TypeError, ValueError) as e:
-        if isinstance(e, RenderError):
-            raise
         raise RenderError(f"motion JSON is malformed: {e}") from None
     # named in the answer's words (matplotlib's and numpy's were about figure sizes and gradients)
     if not (np.isfinite(fps) and fps > 0):
@@ -84,15 +87,14 @@ def _point(value, what: str, limit: float) -> np.ndarray:
 def footprints_from_json(doc: dict) -> list[Footprint]:
     """Footprints of a course or request (`footsteps: [{foot, position, yaw_deg}]`), if it has any."""
     out = []
-    for f in doc.get("footsteps") or []:
-        k = len(out)
+    for k, f in enumerate(doc.get("footsteps") or []):
         try:
-            yaw = float(f.get("yaw_deg", 0.0))
-            out.append(Footprint(str(f["foot"]), _point(f["position"], f"footstep {k}: position", MAX_RENDER_M), np.radians(yaw)))
+            foot, position, yaw = str(f["foot"]), f["position"], float(f.get("yaw_deg", 0.0))
         except (KeyError, TypeError, ValueError, AttributeError) as e:
-            raise RenderError(e if isinstance(e, RenderError) else f"footstep {k} is malformed: {e}") from None
+            raise RenderError(f"footstep {k} is malformed: {e}") from None
         if not np.isfinite(yaw):
             raise RenderError(f"footstep {k}: yaw_deg must be a finite number, got {f.get('yaw_deg')!r}")
+        out.append(Footprint(foot, _point(position, f"footstep {k}: position", MAX_RENDER_M), np.radians(yaw)))
     return out
 
 
