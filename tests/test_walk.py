@@ -861,8 +861,8 @@ def test_the_body_keeps_its_speed_across_a_join(library, fps):
 
 def test_carrying_the_speed_over_adds_no_jolt_at_low_frame_rates(library, monkeypatch):
     """Round a 90 degree corner in four footsteps at 30 fps: the steps' first and last speeds measured by chords to
-    their second frames lagged by half a chord, and the carry-over of the difference sped the pelvis up by 0.35 m/s
-    in a frame (0.22 without it). Taken from a parabola there, it adds nothing."""
+    their second frames lagged by half a chord, and the carry-over of the difference sped the pelvis up by 0.33-0.35
+    m/s in a frame (0.22-0.25 without it). Taken from a parabola there, it adds nothing."""
     prints = [(0.1, 0.0, 0), (-0.1, 0.7, 0), (0.1, 1.4, 0), (-0.1, 2.1, 0), (0.1, 2.8, 0), (-0.2, 3.301, -22.5), (-0.342, 3.867, -45),
               (-0.908, 4.01, -67.5), (-1.41, 4.31, -90), (-2.11, 4.11, -90), (-2.81, 4.31, -90), (-3.51, 4.11, -90), (-4.21, 4.31, -90)]
     steps = [{"foot": ("left", "right")[i % 2], "position": [x, 0.0, z], "yaw_deg": float(yaw)} for i, (x, z, yaw) in enumerate(prints)]
@@ -913,15 +913,21 @@ def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, 
     assert worst_lift <= 0.004, f"a standing foot {worst_lift * 1000:.1f} mm off the slope at heel or toe"
 
 
+def _fastest_at_and_between_joins(walk) -> tuple[float, float]:
+    """The fastest joint turn over the frame pairs around the steps' joins, and over all the others (deg/s)."""
+    speed = walk.motion.turn_speeds().max(axis=1)
+    near = np.zeros(len(speed), bool)
+    for s in walk.steps[1:]:
+        near[s["start_frame"] - 2: s["start_frame"] + 1] = True
+    return speed[near].max(), speed[~near].max()
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_course_joins_are_no_faster_than_inside_steps(course_walks, name):
     for locking in (True, False):
         walk = course_walks[name, locking]
-        speed = walk.motion.turn_speeds().max(axis=1)
-        near = np.zeros(len(speed), bool)
-        for s in walk.steps[1:]:
-            near[s["start_frame"] - 2: s["start_frame"] + 1] = True
-        ratio = speed[near].max() / speed[~near].max()
+        at, between = _fastest_at_and_between_joins(walk)
+        ratio = at / between
         if locking:
             assert ratio <= 1.5, f"{name}: joins {ratio:.2f}x the fastest inside a step"
         assert walk.metrics["join_to_inside_ratio"] == pytest.approx(ratio, rel=1e-6)
@@ -932,12 +938,8 @@ def test_course_joins_at_120_fps_are_no_faster_than_inside_steps(library, name):
     # A step ends at a heel strike: where the generator's ankle stopped dead on contact, the knee's speed jumped
     # there, and at 120 fps the stones' joins turned a joint 1.12x faster than anything inside their steps.
     course = load_course(name)
-    walk = synthesize_walk(library, course["footsteps"], fps=120, terrain=course.get("terrain"))
-    speed = walk.motion.turn_speeds().max(axis=1)
-    near = np.zeros(len(speed), bool)
-    for s in walk.steps[1:]:
-        near[s["start_frame"] - 2: s["start_frame"] + 1] = True
-    assert speed[near].max() <= speed[~near].max(), f"{name}: joins {speed[near].max() / speed[~near].max():.2f}x"
+    at, between = _fastest_at_and_between_joins(synthesize_walk(library, course["footsteps"], fps=120, terrain=course.get("terrain")))
+    assert at <= between, f"{name}: joins {at / between:.2f}x the fastest inside a step"
 
 
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
