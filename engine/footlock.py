@@ -192,14 +192,15 @@ def lock_legs(
         goal = soft_reach(a, goal, length, stacked(lambda f, *_: targets[f].softness))
     goal_rot = quat.slerp(ankle_rot, stacked(lambda f, *_: targets[f].rotation), w)
     pole = quat.mul_vec(hip_rot, constant([legs[f].pole_local for f in feet]))
+    root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
     # the knee turns with the foot: of the foot's correction, what twists it about the leg beyond the little an
-    # ankle can (ANKLE_TWIST_RAD, softly) is the hip's to make. Turning on the spot, the ankle was twisted 55 deg.
+    # ankle can (ANKLE_TWIST_RAD, softly) is the hip's to make, as a turn of the solved leg about the hip-goal line
+    # (turning on the spot the ankle was twisted 55 deg; a pole turned by as much made the knee flip past 90 deg)
     axis = goal - a
     axis = axis / np.maximum(np.sqrt(np.einsum("...k,...k->...", axis, axis)), 1e-12)[..., None]
     twist = quat.twist_angle(quat.mul(goal_rot, quat.inv(ankle_rot)), axis)
     hip_twist = twist - ANKLE_TWIST_RAD * np.tanh(twist / ANKLE_TWIST_RAD)
-    pole = quat.mul_vec(quat.from_axis_angle(axis, hip_twist), pole)
-    root_delta, mid_delta = two_bone_ik(a, b, c, goal, pole)
+    root_delta = quat.mul(quat.from_axis_angle(axis, hip_twist), root_delta)
     new_hip = quat.mul(root_delta, hip_rot)
     new_knee = quat.mul(root_delta, quat.mul(mid_delta, knee_rot))
     hip_local = quat.mul(quat.inv(parent), new_hip)

@@ -250,6 +250,17 @@ def test_a_foot_turned_by_the_lock_turns_its_leg_not_its_ankle(library, course):
         assert twist.max() < 15.0, (leg.foot, twist.max())
 
 
+@pytest.mark.parametrize("fps", [60, 120])
+def test_a_leg_turned_past_a_right_angle_about_itself_does_not_flip_its_knee(library, fps):
+    # 0.3 m up onto a footprint turned 45 degrees in (clamped, from a 60 degree turn before it): the lock twists the
+    # right foot 92 degrees about the leg. Handed to the IK as a pole turned as far, the knee's bend flipped past
+    # 90 degrees and back, 180 degrees in a frame (10,771 deg/s at 60 fps).
+    steps = [{"foot": "right", "position": [1.9776, 0.0, 5.1357], "yaw_deg": -30.0},
+             {"foot": "left", "position": [1.8776, 0.3, 5.4357], "yaw_deg": 30.0},
+             {"foot": "right", "position": [1.7508, 0.6, 5.6125], "yaw_deg": 75.0}]
+    assert synthesize_walk(library, steps, fps=fps).motion.turn_speeds().max() < 800.0
+
+
 def test_velocity_ease_adds_a_velocity_at_the_start_and_nothing_after_its_window():
     from engine.walk import velocity_ease
 
