@@ -517,7 +517,7 @@ class WalkSynthesizer:
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[rows.step]
         origin = np.array([f.position for f in batch.stances])[rows.step]
         root, rot = placed_steps(origin, yaw_q, raw_root, raw_rot)
-        clamp = self._locking.clamp_offsets(batch) if self.foot_locking else None
+        clamp = self._locking.footprint_offsets(batch) if self.foot_locking else None
         if clamp is not None and (np.any(clamp[0]) or np.any(clamp[1])):
             # a clamped step's body goes on toward its footprints (before its joins are smoothed)
             root = root + self._locking.body_shift(rows, *clamp, rows.step, rows.time)

@@ -50,7 +50,11 @@ BACK_OUT_M = tuple(0.01 * k for k in range(13))  # how far a foot may draw its t
 # ... leaving them at most this much deeper in it than the best would: the swing lift takes a few centimetres out
 # more smoothly than the last centimetres of drawing back (tight stairs' climbs: median 612 -> 578 deg/s)
 BACK_OUT_SLACK_M = 0.05
-CLAMP_RETARGET_M = 0.05  # a clamped step is retargeted onto its footprints in full from this far off (FootLocking.clamp_offsets)
+CLEAR_START_RISE_M = 0.05  # a walk's first trailing foot starts where the ground is no higher above the first footprint ...
+CLEAR_START_TRIES = 11  # ... trying this many places from where its blend starts it to CLEAR_START_AHEAD_M past
+CLEAR_START_AHEAD_M = 0.15  # the first footprint's level
+CLEAR_START_SOLE_M = (-0.08, 0.22, 0.05)  # the ground under the foot: from behind its ankle to ahead of it, and to each side
+CLAMP_RETARGET_M = 0.05  # a clamped step is retargeted onto its footprints in full from this far off (FootLocking.footprint_offsets)
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
 # Shares of the swing: a foot flying too high comes down over the first, and is let go from the second (over a
 # terrain the third) to the landing (FootLocking._descent_excess)
@@ -71,13 +75,13 @@ class FootLocking:
 
     def __init__(self, skeleton, legs: dict[str, Leg], fps: float, terrain, footsteps: list):
         self.skeleton, self.legs, self.fps, self.terrain, self.footsteps = skeleton, legs, float(fps), terrain, footsteps
-        self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (clamp_offsets)
+        self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (footprint_offsets)
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
         the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,).
-        `clamp` is the batch's clamp_offsets (the body already carried on by them); `drop_before_closing` the drop of
+        `clamp` is the batch's footprint_offsets (the body already carried on by them); `drop_before_closing` the drop of
         the frame before the batch's closing frame, if that is its only frame."""
         n = rows.n
         left, landed = clamp
@@ -104,7 +108,7 @@ class FootLocking:
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def clamp_offsets(self, batch) -> tuple[np.ndarray, np.ndarray]:
+    def footprint_offsets(self, batch) -> tuple[np.ndarray, np.ndarray]:
         """Where a step's forward length was clamped to the library's domain (a sidestep, a step back, one in
         place), how far (S, 3; horizontal, world) the footprint it lands on lies along the step from where the
         clamped length puts it, and, where the step before was clamped so too, how far the footprint it leaves lies
@@ -112,7 +116,8 @@ class FootLocking:
         below. Blended as a 0.3 m forward step and pulled back onto its footprints, a sidestep's body rocked 17 cm
         forward and back every step and its swing foot looped 17 cm ahead; the body and the swing foot now go on
         toward them (body_shift, swing_shift). A landing too wide, too narrow or turned too far is left to the
-        lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed."""
+        lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's first step leaves
+        from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
@@ -134,7 +139,29 @@ class FootLocking:
                 asked = step_footprints({**plan.params, **plan.requested}, plan.foot)
                 left[s] = share * quat.mul_vec(turn, asked[0][0] - given[0][0])
         left[:, 1] = 0.0  # (the landing's offset is along the step already)
+        for s, landing in enumerate(batch.landings):
+            if landing.index == 1 and self.terrain is not None:
+                left[s] += self._clear_start(batch.plans[s], batch.stances[s], left[s])
         return left, landed
+
+    def _clear_start(self, plan, stance, left) -> np.ndarray:
+        """How far (3,) forward a walk's first step takes its trailing foot's start (it stands on no footprint: where
+        its blend starts it, `left` on) for the ground under it to lie no higher than CLEAR_START_RISE_M above the
+        first footprint: on toward it and a little past it (CLEAR_START_TRIES, CLEAR_START_AHEAD_M); not at all where it
+        is clear already, or nowhere. With a wall behind the first footprint the foot stood on top of it, the leg stretched up 0.9 m,
+        and came down at 1,360 deg/s."""
+        behind, behind_yaw = step_footprints({**plan.requested, **plan.params}, plan.foot)[0]
+        turn = quat.from_yaw(np.array(stance.yaw))
+        start = stance.position + quat.mul_vec(turn, behind) + left
+        ahead = quat.mul_vec(turn, np.array([0.0, 0.0, 1.0]))
+        sole = quat.mul_vec(quat.from_yaw(np.array(stance.yaw + behind_yaw)), np.array([0.0, 0.0, 1.0]))[[0, 2]]
+        for way in np.linspace(0.0, max(-behind[2], 0.0) + CLEAR_START_AHEAD_M, CLEAR_START_TRIES):
+            at = (start + way * ahead)[[0, 2]]
+            ground = self.terrain.highest_between(at + CLEAR_START_SOLE_M[0] * sole, at + CLEAR_START_SOLE_M[1] * sole,
+                                                  CLEAR_START_SOLE_M[2])
+            if ground <= stance.position[1] + CLEAR_START_RISE_M:
+                return way * ahead * [1.0, 0.0, 1.0]
+        return np.zeros(3)
 
     @staticmethod
     def body_shift(rows: BatchRows, left, landed, step, time) -> np.ndarray:
@@ -372,7 +399,7 @@ class FootLocking:
         level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
         sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
         and the knee straightened at 600 deg/s (504 with none). `moved` (n, 3) is how far a swing foot goes on toward
-        the footprints asked for, beyond its body (clamp_offsets; None: nowhere): where the lock does not hold it."""
+        the footprints asked for, beyond its body (footprint_offsets; None: nowhere): where the lock does not hold it."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
 
         def onward(foot):

@@ -953,6 +953,22 @@ def test_course_joins_at_120_fps_are_no_faster_than_inside_steps(library, name):
     assert at <= between, f"{name}: joins {at / between:.2f}x the fastest inside a step"
 
 
+@pytest.mark.parametrize("gap", [0.0, 0.05, 0.4])
+def test_a_walk_starting_against_a_wall_starts_its_trailing_foot_on_the_floor(library, gap):
+    # The first step's trailing foot stands on no footprint: where its blend starts it, 0.65 m behind, it was lifted
+    # onto whatever stood there. In front of a 0.8 m wall it stood on top of it and came down at 3,300-5,100 deg/s.
+    cell = 0.02
+    zs = np.arange(-2.0, 6.0, cell)
+    heights = np.where(zs < -0.06 - gap, 0.8, 0.0)[:, None].repeat(61, axis=1)  # from `gap` behind the first heel
+    terrain = {"heightfield": {"origin": [-0.6, -2.0], "cell_m": cell, "heights": heights.tolist()}}
+    steps = [{"foot": ("left", "right")[i % 2], "position": [(0.1, -0.1)[i % 2], None, 0.65 * i], "yaw_deg": 0.0}
+             for i in range(6)]
+    walk = synthesize_walk(library, steps, terrain=terrain)
+    ankle = global_positions(walk.motion)[0, library_legs(library)["right"].ankle]
+    assert ankle[1] < 0.2 and walk.motion.turn_speeds().max() < 700.0, (ankle, walk.motion.turn_speeds().max())
+    assert walk.metrics["swing_terrain_penetration_max_m"] <= 0.01 and walk.metrics["footprint_horizontal_max_m"] <= 1e-4
+
+
 @pytest.mark.parametrize("name", [n for n in COURSES if "terrain" in load_course(n)])
 def test_course_swing_foot_stays_above_the_terrain(course_walks, library, name):
     from engine.terrain import Terrain
