@@ -7,6 +7,7 @@ import functools
 import numpy as np
 
 from . import quat
+from .easing import smoothstep
 
 
 def forward_kinematics(
@@ -41,6 +42,11 @@ def two_bone_angles(upper: np.ndarray, lower: np.ndarray, reach: np.ndarray) -> 
     return np.arccos(np.clip(cos_root, -1.0, 1.0)), np.pi - np.arccos(np.clip(cos_mid, -1.0, 1.0))
 
 
+POLE_SIDE_SIN = 0.3  # a pole closer than asin(0.3) = 17 deg to the root->target line is followed less and less ...
+POLE_TURN_MAX = np.radians(120.0)  # ... and so is one the chain would turn more than this for (pole_turn)
+BACKWARD_BEND_MAX = np.radians(20.0)  # a chain bent less than this away from its pole bends back through straight
+
+
 def _length(v: np.ndarray) -> np.ndarray:
     return np.sqrt(quat.dot(v, v))
 
@@ -61,7 +67,7 @@ def two_bone_ik(
     The middle joint bends about its current hinge (the normal of the root-mid-end plane, reversed where the
     chain bends away from `pole_dir`; for a straight chain, `cross(pole_dir, upper bone)`), so a hinge joint
     stays a hinge. With `pole_dir`, the whole chain is then twisted about the root->target axis so the middle
-    joint points toward `pole_dir` (e.g. a knee forward). Apply as: new global root rotation = root_delta·G_root, new
+    joint points toward `pole_dir` (e.g. a knee forward), as far as `pole_turn` has it. Apply as: new global root rotation = root_delta·G_root, new
     global mid rotation = root_delta·mid_delta·G_mid (`two_bone_ik_local` does this for you).
     An unreachable target stretches the chain straight toward it.
     """
@@ -83,9 +89,10 @@ def two_bone_ik(
         pole = np.asarray(pole_dir, dtype=float)
         across = quat.cross(pole, upper)
         fallback = np.where((_length(across) > 1e-6 * np.maximum(_length(pole) * lu, 1e-12))[..., None], across, fallback)
-        # bent away from the pole (a knee a little past straight): bend back through straight toward it,
-        # about the same hinge reversed, rather than further away and then half a turn about the target line
-        backward = ~straight & (quat.dot(hinge, across) < 0.0)
+        # bent a little away from the pole (a knee a little past straight): bend back through straight toward it,
+        # about the same hinge reversed, rather than further away and then half a turn about the target line. (Bent
+        # well away, it is turned toward the pole, if at all: reversed, a pole passing its line flipped the bend.)
+        backward = ~straight & (quat.dot(hinge, across) < 0.0) & (bend_now < BACKWARD_BEND_MAX)
         hinge = np.where(backward[..., None], -hinge, hinge)
         bend_now = np.where(backward, -bend_now, bend_now)
     hinge = np.where(straight[..., None], fallback, hinge)
@@ -100,8 +107,20 @@ def two_bone_ik(
         p_perp = pole - quat.dot(pole, axis)[..., None] * axis
         twist = np.arctan2(quat.dot(quat.cross(k_perp, p_perp), axis), quat.dot(k_perp, p_perp))
         ok = (_length(k_perp) > 1e-9) & (_length(p_perp) > 1e-9)
-        root_delta = quat.mul(quat.from_axis_angle(axis, np.where(ok, twist, 0.0)), root_delta)
+        off = _length(p_perp) / np.maximum(_length(pole), 1e-12)
+        root_delta = quat.mul(quat.from_axis_angle(axis, pole_turn(np.where(ok, twist, 0.0), off)), root_delta)
     return root_delta, mid_delta
+
+
+def pole_turn(full: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """How far (radians, ...) a two-bone chain turns about its root->target line toward its pole, of the `full` turn
+    (in [-pi, pi]) that points its middle joint at it, the pole `off` (the sine of its angle to the line) off it.
+
+    All of it from POLE_SIDE_SIN off the line and up to POLE_TURN_MAX, less and less nearer the line or farther
+    round, and none on it or half round: there the pole names no side (passing the line it swapped sides, and the
+    chain spun half round and back in a frame), and which way round is a toss-up (the turn flipped from one way to
+    the other). So the chain turns continuously however its pole moves."""
+    return full * smoothstep(off / POLE_SIDE_SIN) * smoothstep((np.pi - np.abs(full)) / (np.pi - POLE_TURN_MAX))
 
 
 def two_bone_ik_local(

@@ -21,7 +21,12 @@ def _leg(n, rng, bend=0.3):
     return parents, local, rots, grot, gpos
 
 
-def test_end_reaches_reachable_targets_and_knee_stays_a_hinge():
+def test_end_reaches_reachable_targets_and_knee_stays_a_hinge(monkeypatch):
+    import engine.kinematics as kinematics
+
+    full = []  # the turns toward the pole that point the knee at it, as the solve asks for them
+    turn = kinematics.pole_turn
+    monkeypatch.setattr(kinematics, "pole_turn", lambda twist, off: full.append(twist) or turn(twist, off))
     rng = np.random.default_rng(3)
     n = 200
     parents, local, rots, grot, gpos = _leg(n, rng)
@@ -36,14 +41,49 @@ def test_end_reaches_reachable_targets_and_knee_stays_a_hinge():
     assert np.abs(gpos2[:, 3] - target).max() < 1e-9
     axis = quat.to_scaled_axis(new_knee)
     assert np.abs(axis[:, 1:]).max() < 1e-9  # still a pure rotation about the knee's own X axis
-    # The knee lies on the pole's side of the hip-target line.
+    # The knee lies on the pole's side of the hip-target line, where the pole names one (17 deg or more off the
+    # line) and the knee is turned no more than 120 deg about the line for it (pole_turn: farther, less and less).
     u = (target - hip) / np.linalg.norm(target - hip, axis=-1, keepdims=True)
     k = gpos2[:, 2] - hip
     k_perp = k - np.sum(k * u, axis=-1, keepdims=True) * u
     p_perp = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    ok = np.linalg.norm(p_perp, axis=-1) > 0.3
+    ok = (np.linalg.norm(p_perp, axis=-1) > 0.3) & (np.abs(full[0]) <= np.radians(120.0))
     cos = np.sum(k_perp * p_perp, axis=-1) / (np.linalg.norm(k_perp, axis=-1) * np.linalg.norm(p_perp, axis=-1))
-    assert np.all(cos[ok] > 0.999)
+    assert ok.sum() > 0.8 * n and np.all(cos[ok] > 0.999)
+
+
+def test_pole_turn_is_all_of_it_where_the_pole_names_a_side_near_and_none_on_the_line_or_half_round():
+    from engine.kinematics import pole_turn
+
+    full = np.radians(np.linspace(-180.0, 180.0, 721))
+    np.testing.assert_array_equal(pole_turn(full[np.abs(full) <= np.radians(120.0)], 0.3), full[np.abs(full) <= np.radians(120.0)])
+    assert np.all(pole_turn(full, 0.0) == 0.0) and pole_turn(np.pi, 1.0) == 0.0 and pole_turn(-np.pi, 1.0) == 0.0
+    turned = pole_turn(full, 0.2)
+    assert np.all(np.abs(turned) <= np.abs(full)) and np.all(turned * full >= 0.0)  # less of it, the same way round
+    assert np.abs(np.diff(pole_turn(full, 1.0))).max() < np.radians(2.0)  # no jump, half round included
+
+
+def test_the_chain_turns_continuously_as_its_pole_passes_the_target_line_or_the_far_side_of_its_bend():
+    # A knee bent forward (+Z), the ankle target below the hip; the pole swept round the hip-target line 0.15 (9 deg)
+    # and 0.9 off it, across the far side of the bend, and straight across the line. Followed all the way, the pole
+    # turned the chain half round in one step where it crossed the line; followed less near the line only, the turn
+    # toward it flipped from +180 to -180 degrees (scaled down) where it passed the far side.
+    hip, knee, ankle = np.zeros(3), np.array([0.0, -0.42, 0.1]), np.array([0.0, -0.8, 0.0])
+    target = np.array([0.05, -0.75, 0.05])
+    line = target / np.linalg.norm(target)
+    across = np.cross(line, [1.0, 0.0, 0.0])
+    across /= np.linalg.norm(across)
+    angles = np.radians(np.arange(-180.0, 180.01, 0.5))
+    side = quat.mul_vec(quat.from_axis_angle(np.broadcast_to(line, (angles.size, 3)), angles), across)
+    through = np.linspace(-0.5, 0.5, 1001)[:, None]  # straight across the line, from one side to the other
+    for pole in (np.sqrt(1.0 - 0.15**2) * line + 0.15 * side, np.sqrt(1.0 - 0.9**2) * line + 0.9 * side,
+                 line + through * across):
+        root_delta, mid_delta = two_bone_ik(hip, knee, ankle, np.broadcast_to(target, pole.shape), pole)
+        knees = quat.mul_vec(root_delta, knee)
+        steps = np.degrees(np.arccos(np.clip(np.sum(knees[1:] * knees[:-1], axis=-1) / np.sum(knees[1:] * knees[1:], axis=-1), -1, 1)))
+        assert steps.max() < 2.0, steps.max()
+        ends = knees + quat.mul_vec(quat.mul(root_delta, mid_delta), ankle - knee)
+        assert np.abs(ends - target).max() < 1e-9
 
 
 def test_unreachable_target_stretches_toward_it_and_straight_chain_bends_toward_pole():
