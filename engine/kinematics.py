@@ -67,8 +67,9 @@ def two_bone_ik(
     The middle joint bends about its current hinge (the normal of the root-mid-end plane, reversed where the
     chain bends away from `pole_dir`; for a straight chain, `cross(pole_dir, upper bone)`), so a hinge joint
     stays a hinge. With `pole_dir`, the whole chain is then twisted about the root->target axis so the middle
-    joint points toward `pole_dir` (e.g. a knee forward), as far as `pole_turn` has it. Apply as: new global root rotation = root_delta·G_root, new
-    global mid rotation = root_delta·mid_delta·G_mid (`two_bone_ik_local` does this for you).
+    joint points toward `pole_dir` (e.g. a knee forward), as far as `pole_turn` has it. Apply as: new global root
+    rotation = root_delta·G_root, new global mid rotation = root_delta·mid_delta·G_mid (`two_bone_ik_local` does
+    this for you).
     An unreachable target stretches the chain straight toward it.
     """
     a = np.asarray(root_pos, dtype=float)

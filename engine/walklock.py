@@ -147,9 +147,9 @@ class FootLocking:
     def _clear_start(self, plan, stance, left) -> np.ndarray:
         """How far (3,) forward a walk's first step takes its trailing foot's start (it stands on no footprint: where
         its blend starts it, `left` on) for the ground under it to lie no higher than CLEAR_START_RISE_M above the
-        first footprint: on toward it and a little past it (CLEAR_START_TRIES, CLEAR_START_AHEAD_M); not at all where it
-        is clear already, or nowhere. With a wall behind the first footprint the foot stood on top of it, the leg stretched up 0.9 m,
-        and came down at 1,360 deg/s."""
+        first footprint: on toward it and a little past it (CLEAR_START_TRIES, CLEAR_START_AHEAD_M); not at all
+        where it is clear already, or nowhere. In front of a 0.8 m wall the foot stood on top of it, the ankle 0.91 m
+        up, and came down at 3,300-5,100 deg/s."""
         behind, behind_yaw = step_footprints({**plan.requested, **plan.params}, plan.foot)[0]
         turn = quat.from_yaw(np.array(stance.yaw))
         start = stance.position + quat.mul_vec(turn, behind) + left
