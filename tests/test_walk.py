@@ -261,6 +261,17 @@ def test_a_leg_turned_past_a_right_angle_about_itself_does_not_flip_its_knee(lib
     assert synthesize_walk(library, steps, fps=fps).motion.turn_speeds().max() < 800.0
 
 
+@pytest.mark.parametrize("fps", [60, 120])
+def test_a_leg_whose_knee_direction_passes_its_hip_ankle_line_does_not_spin(library, fps):
+    # A 1.05 m stride 0.3 m down, then a crossed step 0.25 m back up onto the first level: the swing thigh's knee
+    # direction passed within a degree of the hip-to-ankle line, swapped sides, and the leg spun half round about
+    # it and back in a frame (6,028 deg/s at 60 fps, 16,605 at 120).
+    steps = [{"foot": "left", "position": [1.0957, 0.0, 0.5055], "yaw_deg": 81.63},
+             {"foot": "right", "position": [2.1381, -0.3, 0.6336], "yaw_deg": 81.63},
+             {"foot": "left", "position": [1.8762, 0.0, 0.6962], "yaw_deg": 81.63}]
+    assert synthesize_walk(library, steps, fps=fps).motion.turn_speeds().max() < 800.0
+
+
 def test_velocity_ease_adds_a_velocity_at_the_start_and_nothing_after_its_window():
     from engine.walk import velocity_ease
 
