@@ -7,7 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .feet import sole_points, standing_ankle
+from . import quat
+from .feet import plane_tilt, sole_points, standing_ankle
 from .footlock import Leg, foot_points, legs_transforms
 from .footsteps import Footstep
 from .gait import FEET
@@ -118,7 +119,12 @@ def footprint_errors(motion: Motion, footsteps: Sequence[Footstep], legs: dict[s
         v = np.abs(above.min(axis=1))
         drift = a - a[first][np.searchsorted(groups, g)]
         skate = np.sqrt(np.einsum("fk,fk->f", drift, drift))
-        heading = pts[frames, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw
+        heading = pts[frames, 1] - a  # ankle -> toe joint, as engine.gait.footprint measures yaw ...
+        tilted = np.flatnonzero(np.any(fs_slope[g] != 0.0, axis=1))
+        if len(tilted):  # ... before its foot was tilted onto a slope about the ankle (on a cross-slope the tilt
+            # swings the toe joint sideways, the sole keeping its heading: that read as up to 10 deg of yaw)
+            tilt = plane_tilt(fs_slope[g[tilted]], quat.identity(len(tilted)))[0]
+            heading[tilted] = quat.mul_vec(quat.inv(tilt), heading[tilted])
         turn = np.abs(np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs_yaw[g])))
         sizes = np.diff(np.append(first, len(g)))
         reduce = {}

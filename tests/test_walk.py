@@ -15,6 +15,7 @@ from engine.feet import library_legs
 from engine.footsteps import WalkError, hard_limits, parse_footstep, step_span_limit
 from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
+from engine.gait import other_foot
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
                           crossing_over, stairs_course, swing_gaps, turning_back, turning_on_the_spot, wall_course)
@@ -531,6 +532,23 @@ UNEVEN = [{"foot": "left", "position": [0.108, 0.0, 0.0], "yaw_deg": -1.4}, {"fo
           {"foot": "left", "position": [0.384, -0.133, 2.266], "yaw_deg": -10.2}, {"foot": "right", "position": [0.17, 0.108, 3.051], "yaw_deg": -18.0},
           {"foot": "left", "position": [0.428, -0.043, 3.653], "yaw_deg": -27.0}, {"foot": "right", "position": [0.162, -0.061, 4.363], "yaw_deg": 7.5},
           {"foot": "left", "position": [0.504, 0.149, 5.054], "yaw_deg": -0.3}, {"foot": "right", "position": [0.37, 0.149, 5.745], "yaw_deg": 34.0}]
+
+
+def test_the_yaw_metric_reads_a_foot_tilted_onto_a_cross_slope_by_its_heading_not_its_tilt(library):
+    # Straight across a 35 % cross-slope: the standing feet, tilted onto it about the ankle, swing their toe joints
+    # sideways while their soles keep the footprints' heading (heel to toe tip within 0.05 deg); read by the ankle to
+    # toe joint as it was, that was 9.7 deg of yaw error.
+    xs, zs = np.arange(-1.0, 1.01, 0.05), np.arange(-1.0, 6.01, 0.05)
+    terrain = {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 0.05, "heights": np.tile(0.35 * xs, (len(zs), 1)).round(5).tolist()}}
+    steps = [{"foot": ("left", "right")[i % 2], "position": [(0.1, -0.1)[i % 2], None, 0.65 * i], "yaw_deg": 0.0} for i in range(8)]
+    walk = synthesize_walk(library, steps, terrain=terrain)
+    grot, gpos = walk.motion.global_transforms()
+    legs = library_legs(library)
+    for s in walk.steps:  # the soles' own heading, mid-step, of the standing foot
+        leg, f = legs[other_foot(s["foot"])], (s["start_frame"] + s["end_frame"]) // 2
+        sole = gpos[f, leg.toe] + quat.mul_vec(grot[f, leg.toe], leg.toe_tip) - gpos[f, leg.ankle] - quat.mul_vec(grot[f, leg.ankle], leg.heel_local)
+        assert abs(np.degrees(np.arctan2(sole[0], sole[2]))) < 0.2
+    assert walk.metrics["footprint_yaw_max_deg"] < 0.2
 
 
 @pytest.mark.parametrize("fps", [30, 60, 240])
