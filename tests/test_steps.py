@@ -76,4 +76,4 @@ def test_a_value_just_past_a_limit_is_shown_apart_from_it():
 
     assert against(1.8004, -0.3, 1.8) == "1.8004" and against(1.9, -0.3, 1.8) == "1.9"
     assert against(0.29996, 0.3, 0.9) == "0.29996" and against(1.8, 1.8) == "1.8"  # (equal: nothing to tell apart)
-    assert against(0.714321, 0.71432) == "0.714321"  # a limit shown to 6 digits too
+    assert against(0.714321, 0.71432) == "0.714321"  # (0.7143 would lie below the limit, the value above it)
