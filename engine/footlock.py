@@ -97,7 +97,7 @@ def make_legs(
             root = np.zeros(sample_rotations.shape[:-2] + (3,)) if sample_root is None else sample_root
             grot, gpos = chain_transforms(skeleton, chain, root, sample_rotations)
             a, b, c = gpos[hip], gpos[knee], gpos[ankle]
-            axis = (c - a) / np.maximum(np.linalg.norm(c - a, axis=-1, keepdims=True), 1e-12)
+            axis = quat.normalize(c - a)
             off = (b - a) - np.sum((b - a) * axis, axis=-1, keepdims=True) * axis
             local = quat.mul_vec(quat.inv(grot[hip]), off)
             weight = np.linalg.norm(off, axis=-1)

@@ -51,10 +51,6 @@ def _length(v: np.ndarray) -> np.ndarray:
     return np.sqrt(quat.dot(v, v))
 
 
-def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return v / np.maximum(_length(v), eps)[..., None]
-
-
 def two_bone_ik(
     root_pos: np.ndarray,
     mid_pos: np.ndarray,
@@ -85,7 +81,7 @@ def two_bone_ik(
     hinge = quat.cross(upper, lower)
     straight = _length(hinge) < 1e-6 * np.maximum(lu * ll, 1e-12)
     # a straight chain bends about any axis across it: across the pole's plane where there is one
-    fallback = quat.cross(upper, np.where(np.abs(_unit(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    fallback = quat.cross(upper, np.where(np.abs(quat.normalize(upper)[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     if pole_dir is not None:
         pole = np.asarray(pole_dir, dtype=float)
         across = quat.cross(pole, upper)
@@ -97,12 +93,12 @@ def two_bone_ik(
         hinge = np.where(backward[..., None], -hinge, hinge)
         bend_now = np.where(backward, -bend_now, bend_now)
     hinge = np.where(straight[..., None], fallback, hinge)
-    mid_delta = quat.from_axis_angle(_unit(hinge), bend_wanted - bend_now)
+    mid_delta = quat.from_axis_angle(quat.normalize(hinge), bend_wanted - bend_now)
 
     end_bent = b + quat.mul_vec(mid_delta, lower)
     root_delta = quat.between(end_bent - a, t - a)
     if pole_dir is not None:
-        axis = _unit(t - a)
+        axis = quat.normalize(t - a)
         knee = quat.mul_vec(root_delta, upper)
         k_perp = knee - quat.dot(knee, axis)[..., None] * axis
         p_perp = pole - quat.dot(pole, axis)[..., None] * axis

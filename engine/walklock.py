@@ -384,7 +384,7 @@ class FootLocking:
                 continue
             side = rotate_fixed(o_rotation, np.array([1.0 if foot == "left" else -1.0, 0.0, 0.0])) * [1.0, 0.0, 1.0]
             way = np.zeros((rows.n, 3))
-            way[at] = side / np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
+            way[at] = quat.normalize(side)
             push = smooth_lift_segments(need, rows.segments, half) * smoothstep(free / 0.5)
             target.lift = target.lift + push[:, None] * way
 
@@ -587,8 +587,7 @@ class FootLocking:
         draw back, along their heading, to take their toes out of a riser: the least of BACK_OUT_M that leaves
         them at most BACK_OUT_SLACK_M deeper in the terrain than the one that goes least deep. On 0.20-0.24 m
         treads the toes reach 10-11 cm into the next riser."""
-        heading = rotate_fixed(rotation, self.skeleton.offsets[leg.toe]) * [1.0, 0.0, 1.0]
-        heading /= np.maximum(np.linalg.norm(heading, axis=-1, keepdims=True), 1e-12)
+        heading = quat.normalize(rotate_fixed(rotation, self.skeleton.offsets[leg.toe]) * [1.0, 0.0, 1.0])
         back = -np.asarray(BACK_OUT_M)[:, None, None] * heading  # (B, S, 3)
         pts = (ankle + back)[:, :, None, :] + sole
         depth = np.max(self.terrain.height_at(pts) - pts[..., 1], axis=-1)  # (B, S)
