@@ -43,6 +43,9 @@ SWING_CLEARANCE_M = 0.012
 # step begins: lifted just as needed, a foot leaving a steep turning climb rose 24 cm in four frames and the knee
 # turned at 830-990 deg/s (now 380; at 1 m/s 560-690, at 0.3 m/s 480-860)
 LIFT_RISE_M_S = 0.5
+# A rolling-off foot's pivot is let go by this share of its swing from toe-off (FootLocking._pivot_pinned; a landing's
+# lock fades in over 0.4 of it at most)
+TOE_OFF_RELEASE_SWING = 0.6
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
@@ -59,8 +62,6 @@ CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the flo
 # Shares of the swing: a foot flying too high comes down over the first, and is let go from the second (over a
 # terrain the third) to the landing (FootLocking._descent_excess)
 DESCENT_GROW, DESCENT_RELEASE, DESCENT_RELEASE_TERRAIN = 0.3, 0.55, 0.3
-PIN_FULL_M, PIN_MOST_M, PIN_CLIMB_M = 0.02, 0.04, 0.05  # how far a climbing foot's pivot is held (FootLocking._pivot_pinned)
-TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.012, 0.1  # ... and as it lifts: let go as its tip rises this far, or this long after toe-off
 CLEAR_OF_FOOT_M = 0.10  # a swing foot's sole passes at least this far from the standing foot's ...
 CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes this far apart leave about 1 cm between feet)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
@@ -96,12 +97,14 @@ class FootLocking:
         root_out[:, 1] -= drop
         down = drop[:, None] * np.array([0.0, 1.0, 0.0])
         fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
+        held = {}
         for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
             free = targets[foot].ankle - pins[foot]
-            targets[foot].ankle = free + self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg,
-                                                            targets[foot].softness, rows.sidx)
+            held[foot] = self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg, targets[foot].softness, rows.sidx)
+            targets[foot].ankle = free + held[foot]
         moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
-        self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved)
+        self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved,
+                              held)
         self._clear_of_standing_foot(rows, targets, fk)
         for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
             targets[foot].softness = np.maximum(targets[foot].softness, self._overreach_softness(targets[foot], fk[foot], leg))
@@ -209,34 +212,35 @@ class FootLocking:
             off_rot = quat.mul(carry[sidx], frot[:n])
             # A free or rolling-off leg reaches softly (from K0 to K1 the softness grows in).
             soft = np.where(swing_f, SOFT_REACH_M * roll_in * (1.0 - w_on), 0.0)
-            pin = self._pivot_pinned(foot, start_pos, start_rot, off_pos, off_rot, rot_out[:, self.legs[foot].toe], batch, rows)
-            off_pos = off_pos + pin
+            rolling = swing_f & (rows.local <= rows.k1[sidx])
+            pin = self._pivot_pinned(foot, start_pos, start_rot, off_pos, off_rot, rot_out[:, self.legs[foot].toe], rolling,
+                                     rows)
             # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle stands where the foot rolls down from onto its footprint
             goal = np.array([f.position for f in batch.landings]) + landing.stand
             on_pos = goal[sidx] + quat.mul_vec(landing.turn[sidx], pos[:n] - pos[ends][sidx])
             on_rot = quat.mul(landing.foot_turn[sidx], frot[:n])
             landing_goal[foot] = goal[sidx]
-            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos, on_pos), stand[:n])
             rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
+            pins[foot] = np.where((swing_f & use_off[:, 0])[:, None], pin, 0.0)
+            ankle = np.where(swing_f[:, None], np.where(use_off, off_pos + pin, on_pos), stand[:n])
             ankle = self._above_takeoff(foot, ankle, rotation, rot_out[:, self.legs[foot].toe],
                                         np.where(swing_f & use_off[:, 0], w_off, 0.0), batch, sidx)
             targets[foot] = FootTarget(ankle, rotation, weight[foot], softness=soft)
-            pins[foot] = np.where((swing_f & use_off[:, 0])[:, None], pin, 0.0)
             # the root comes down for standing, landing and (as their lock fades) rolling-off legs: on a
             # steep climb the body would otherwise rise faster than the trailing foot can push off
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
         return targets, reach, landing_goal, pins
 
-    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, batch, rows: BatchRows) -> np.ndarray:
-        """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still until toe-off: its toe joint
-        (the foot turns about it as the heel rises), from where it was at its step's start (start_pos, start_rot:
-        (S, ...)), then its toe tip as the ball rises above it (toe_rot (n, 4): the toe's local rotation), and
-        after toe-off until the tip has risen (TOE_OFF_HOLD_M, TOE_OFF_HOLD_S); held from then while the lock
-        lets go. The blend's own roll-off slides the foot: on a turn, as the foot yaws, the toe tip by 21 mm on
-        the curve (median of the steps)."""
+    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, rolling, rows: BatchRows) -> np.ndarray:
+        """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still while it rolls off (`rolling`,
+        n): its toe joint (the foot turns about it as the heel rises), from where it was at its step's start
+        (start_pos, start_rot: (S, ...)), then its toe tip as the ball rises above it (toe_rot (n, 4): the toe's
+        local rotation); then let go by TOE_OFF_RELEASE_SWING of the swing. The blend's own roll-off slides the
+        foot: on a turn, as the foot yaws, the toe tip by 21 mm on the curve (median of the steps); a step carried
+        over from a longer one moves it on by the difference (from a level onto tight stairs, 19 cm). It is held
+        all the way, climbing too: held at most 4 cm there, the toe slid up to 6 cm on steep rough climbs."""
         leg = self.legs[foot]
-        rolling = rows.swinging(foot) & (rows.local <= rows.k1[rows.sidx])
         if not np.any(rolling):
             return np.zeros_like(off_pos)
         joint = off_pos + rotate_fixed(off_rot, self.skeleton.offsets[leg.toe])
@@ -250,37 +254,27 @@ class FootLocking:
         # a step's first frame moves from where its foot stood at the step's start
         first = rows.bounds[:-1][(rows.bounds[:-1] < rows.bounds[1:]) & rolling[np.minimum(rows.bounds[:-1], rows.n - 1)]]
         step[first] = joint[first] - (start_pos + rotate_fixed(start_rot, self.skeleton.offsets[leg.toe]))[rows.sidx[first]]
-        holding = rolling.astype(float)
-        if leg.toe_tip is not None:
-            # after toe-off, while its tip is still within TOE_OFF_HOLD_M of its height at toe-off (the last
-            # frame rolling off) and for at most TOE_OFF_HOLD_S, less and less, and once let go for good (a foot
-            # stepping down goes below it):
-            # the foot rises before it moves on (it skimmed the ground for a frame, 19 mm, on winding walks; let go
-            # from 6 mm up, its tip still slid 15 mm there and 6.5 mm on a straight walk)
-            last = np.full(len(rows.bounds) - 1, -1)
-            np.maximum.at(last, rows.sidx[rolling], np.flatnonzero(rolling))
-            off = rows.swinging(foot) & ~rolling & (last[rows.sidx] >= 0)
-            rise = tip[:, 1] - tip[np.maximum(last, 0), 1][rows.sidx]
-            since = rows.local - rows.k1[rows.sidx]
-            lifting = (1.0 - smoothstep(rise / TOE_OFF_HOLD_M)) * (1.0 - smoothstep(since / TOE_OFF_HOLD_S))
-            holding = np.where(off, lifting, holding)
-            holding = np.minimum.accumulate(holding - 2.0 * rows.sidx) + 2.0 * rows.sidx  # (each step's own)
-        step *= holding[:, None]
         step[:, 1] = 0.0
-        moved = np.cumsum(step, axis=0)
+        moved = np.cumsum(step * rolling[:, None], axis=0)
         before = np.concatenate([np.zeros((1, 3)), moved])[rows.bounds[:-1]]  # what earlier steps moved
         pin = before[rows.sidx] - moved
-        # Climbing (from PIN_CLIMB_M, fully from twice it), up to PIN_FULL_M is held entirely, beyond it less and
-        # less, to PIN_MOST_M at most: the trailing leg pushes the body up, and holding its foot back the 7 cm the
-        # blend moves it on (from a level onto tight stairs) snapped its knee at 940 deg/s. Level, down, or up a
-        # stone a few centimetres higher (where it is 8 cm), it is held all the way.
-        climb = np.array([f.position[1] - self.footsteps[f.index - 2].position[1] if f.index >= 2 else 0.0
-                          for f in batch.landings])[rows.sidx]
-        length = np.linalg.norm(pin, axis=-1)
-        most = PIN_MOST_M - PIN_FULL_M
-        capped = PIN_FULL_M + most * np.tanh(np.maximum(length - PIN_FULL_M, 0.0) / most)
-        held = length + smoothstep((climb - PIN_CLIMB_M) / PIN_CLIMB_M) * (np.minimum(capped, length) - length)
-        return pin * (held / np.maximum(length, 1e-12))[:, None]
+        # Let go from the last frame rolling off on a cubic Hermite that leaves at the speed that would keep the
+        # pivot still on (its motion into the next frame): the foot's own motion takes over from rest. (Let go
+        # as its tip rose 12 mm, the ankle's speed jumped in a frame by the way a carry-over moves it on: from a
+        # level onto tight stairs by 2.6 m/s, and the knee turned at 520 deg/s.)
+        last = np.full(len(rows.bounds) - 1, -1)
+        np.maximum.at(last, rows.sidx[rolling], np.flatnonzero(rolling))
+        after = np.flatnonzero(~rolling & (last[rows.sidx] >= 0))  # (its step's rows after it)
+        if len(after):
+            s = rows.sidx[after]
+            at, nxt = np.maximum(last, 0), np.minimum(np.maximum(last, 0) + 1, rows.n - 1)
+            rate = -step[nxt] / np.maximum(rows.local[nxt] - rows.local[at], 1e-6)[:, None]
+            rate[(nxt >= rows.bounds[1:]) | (nxt == at)] = 0.0  # (no frame after it in its step)
+            t0 = rows.local[at][s]
+            span = np.maximum(rows.k1[s] + TOE_OFF_RELEASE_SWING * (rows.k3[s] - rows.k1[s]) - t0, 1e-6)
+            u = np.clip((rows.local[after] - t0) / span, 0.0, 1.0)[:, None]
+            pin[after] = ((2 * u - 3) * u * u + 1) * pin[at[s]] + ((u - 2) * u + 1) * u * span[:, None] * rate[s]
+        return pin
 
     def _descent_excess(self, batch, rows: BatchRows, release: float) -> np.ndarray:
         """How far (n,) a swing foot flies too high where its step goes down from where it did not come down to:
@@ -394,7 +388,7 @@ class FootLocking:
         return np.stack([leg.heel_local, tip])
 
     def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in,
-                         moved):
+                         moved, held):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
         level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
         sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
@@ -402,10 +396,9 @@ class FootLocking:
         the footprints asked for, beyond its body (footprint_offsets; None: nowhere): where the lock does not hold it."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
 
-        def onward(foot):
-            if moved is None:
-                return 0.0
-            return np.where(rows.swinging(foot), 1.0 - np.clip(targets[foot].weight, 0.0, 1.0), 0.0)[:, None] * moved
+        def onward(foot):  # (the pivot is let go on its own time, not as the lock lets go of the foot)
+            unheld = np.where(rows.swinging(foot), 1.0 - np.clip(targets[foot].weight, 0.0, 1.0), 0.0)[:, None]
+            return unheld * ((0.0 if moved is None else moved) + held[foot])
 
         if self.terrain is None:
             lowered = self._descent_excess(batch, rows, DESCENT_RELEASE)

@@ -1182,6 +1182,18 @@ def test_a_rolling_off_foot_does_not_slide_where_the_step_length_changes(library
     assert walk.motion.turn_speeds().max() < 700.0
 
 
+@pytest.mark.parametrize("seed", [3, 14, 165, 84])
+def test_a_rolling_off_foot_does_not_slide_on_a_steep_climb_after_an_unlike_step(library, seed):
+    # Rough walks (rises up to 0.25 m a step, turns up to 30 degrees) where a step carries over from one of another
+    # length: held at most 4 cm on a climb, then let go as its tip rose, the toe tip slid 48-60 mm on the ground
+    # (seeds 3, 14 and 165); where the trailing leg fell short of the held pivot, 41 mm in a frame (seed 84).
+    steps, fps = rough_course(seed)
+    walk = synthesize_walk(library, steps, fps=fps)
+    balls, tips = rolloff_slides(walk, library_legs(library))
+    assert max(balls) <= 0.005 and max(tips) <= 0.005, (max(balls), max(tips))
+    assert walk.motion.turn_speeds().max() < 700.0
+
+
 @pytest.mark.parametrize("before, after", [(0.5, 0.8), (0.8, 0.5)])
 def test_the_pelvis_speeds_up_or_slows_down_without_a_lurch_where_the_step_length_changes(library, before, after):
     # A longer step's pelvis starts farther behind its stance foot and goes faster. Turned onto it with the pose's
@@ -1259,7 +1271,9 @@ def test_a_sidestepping_walk_keeps_its_body_and_feet_to_their_footprints(library
     assert np.ptp(walk.motion.root_positions[:, 2]) < 0.02
     for s in walk.steps[1:]:
         ankle = g[s["start_frame"]:s["end_frame"] + 1, walk.motion.skeleton.index(library.rig[f"{s['foot']}_ankle"])]
-        assert np.abs(ankle[:, 2]).max() < 0.1  # (the heel rising ahead of the toes takes it 7-9 cm forward)
+        # (the heel rising ahead of the toes takes it 9-11 cm forward: it turns about its toes, which are let go over
+        # the swing; let go at toe-off, 7-9 cm)
+        assert np.abs(ankle[:, 2]).max() < 0.12
     assert walk.motion.turn_speeds().max() < 520.0
     assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
 
