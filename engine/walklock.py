@@ -44,8 +44,10 @@ SWING_CLEARANCE_M = 0.012
 # turned at 830-990 deg/s (now 380; at 1 m/s 560-690, at 0.3 m/s 480-860)
 LIFT_RISE_M_S = 0.5
 # A rolling-off foot's pivot is let go by this share of its swing from toe-off (FootLocking._pivot_pinned; a landing's
-# lock fades in over 0.4 of it at most)
+# lock fades in over 0.4 of it at most); a step carried on toward its footprints holds it until the tip rises this far,
+# or this long after toe-off
 TOE_OFF_RELEASE_SWING = 0.6
+TOE_OFF_HOLD_M, TOE_OFF_HOLD_S = 0.012, 0.1
 LANDED_DEPTH_FROM = 0.25  # the depth a landed foot will stand in is left to it from this far into its landing fade
 APPROACH_S = 0.25  # near a step's edge a swing foot is held back this long after toe-off, or comes early this long
 APPROACH_SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)  # before heel strike, by the first of these shares of its way that clears it
@@ -97,11 +99,15 @@ class FootLocking:
         root_out[:, 1] -= drop
         down = drop[:, None] * np.array([0.0, 1.0, 0.0])
         fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
-        held = {}
+        held, flying = {}, {}
+        retargeted = self._retargeted_rows(batch, rows)
         for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
             free = targets[foot].ankle - pins[foot]
-            held[foot] = self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg, targets[foot].softness, rows.sidx)
+            flying[foot] = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
+            held[foot] = self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg, targets[foot].softness, rows.sidx,
+                                            flying[foot])
             targets[foot].ankle = free + held[foot]
+            held[foot] = np.where(flying[foot][:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
         moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved,
                               held)
@@ -214,7 +220,7 @@ class FootLocking:
             soft = np.where(swing_f, SOFT_REACH_M * roll_in * (1.0 - w_on), 0.0)
             rolling = swing_f & (rows.local <= rows.k1[sidx])
             pin = self._pivot_pinned(foot, start_pos, start_rot, off_pos, off_rot, rot_out[:, self.legs[foot].toe], rolling,
-                                     rows)
+                                     batch, rows)
             # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle stands where the foot rolls down from onto its footprint
             goal = np.array([f.position for f in batch.landings]) + landing.stand
@@ -232,14 +238,28 @@ class FootLocking:
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
         return targets, reach, landing_goal, pins
 
-    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, rolling, rows: BatchRows) -> np.ndarray:
+    def _retargeted_rows(self, batch, rows: BatchRows) -> np.ndarray:
+        """Whether each row's step is carried on toward its footprints (footprint_offsets: its length was clamped)."""
+        return np.array([self._retargeted.get(f.index, 0.0) > 0.0 for f in batch.landings])[rows.sidx]
+
+    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, rolling, batch, rows: BatchRows
+                      ) -> np.ndarray:
         """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still while it rolls off (`rolling`,
         n): its toe joint (the foot turns about it as the heel rises), from where it was at its step's start
         (start_pos, start_rot: (S, ...)), then its toe tip as the ball rises above it (toe_rot (n, 4): the toe's
-        local rotation); then let go by TOE_OFF_RELEASE_SWING of the swing. The blend's own roll-off slides the
-        foot: on a turn, as the foot yaws, the toe tip by 21 mm on the curve (median of the steps); a step carried
-        over from a longer one moves it on by the difference (from a level onto tight stairs, 19 cm). It is held
-        all the way, climbing too: held at most 4 cm there, the toe slid up to 6 cm on steep rough climbs."""
+        local rotation). The blend's own roll-off slides the foot: on a turn, as the foot yaws, the toe tip by 21 mm
+        on the curve (median of the steps); a step carried over from one of another length moves it on by the
+        difference (from a level onto tight stairs, 19 cm). It is held all the way, climbing too: held at most 4 cm
+        there, the toe slid up to 6 cm on steep rough climbs.
+
+        Then it is let go by TOE_OFF_RELEASE_SWING of the swing, on a cubic Hermite that leaves at the speed that
+        would keep the pivot still on (the blend's motion into the next frame): the foot's own motion takes over
+        from rest. (Let go as its tip rose 12 mm, the ankle's speed jumped in a frame by the way a carry-over moves
+        it on: from a level onto tight stairs by 2.6 m/s, and the knee turned at 520 deg/s.) A step carried on
+        toward its footprints (footprint_offsets) is another step's blend, whose motion at toe-off is not its
+        foot's: its pivot is held on until the tip has risen (TOE_OFF_HOLD_M, TOE_OFF_HOLD_S), and then as long
+        as the lock holds the foot (let go over the swing so, a sidestep's ankle went 1 cm farther forward and a
+        step backwards turned a foot at 685 deg/s, 614 before)."""
         leg = self.legs[foot]
         if not np.any(rolling):
             return np.zeros_like(off_pos)
@@ -255,25 +275,31 @@ class FootLocking:
         first = rows.bounds[:-1][(rows.bounds[:-1] < rows.bounds[1:]) & rolling[np.minimum(rows.bounds[:-1], rows.n - 1)]]
         step[first] = joint[first] - (start_pos + rotate_fixed(start_rot, self.skeleton.offsets[leg.toe]))[rows.sidx[first]]
         step[:, 1] = 0.0
-        moved = np.cumsum(step * rolling[:, None], axis=0)
-        before = np.concatenate([np.zeros((1, 3)), moved])[rows.bounds[:-1]]  # what earlier steps moved
-        pin = before[rows.sidx] - moved
-        # Let go from the last frame rolling off on a cubic Hermite that leaves at the speed that would keep the
-        # pivot still on (its motion into the next frame): the foot's own motion takes over from rest. (Let go
-        # as its tip rose 12 mm, the ankle's speed jumped in a frame by the way a carry-over moves it on: from a
-        # level onto tight stairs by 2.6 m/s, and the knee turned at 520 deg/s.)
         last = np.full(len(rows.bounds) - 1, -1)
         np.maximum.at(last, rows.sidx[rolling], np.flatnonzero(rolling))
-        after = np.flatnonzero(~rolling & (last[rows.sidx] >= 0))  # (its step's rows after it)
-        if len(after):
-            s = rows.sidx[after]
+        after = ~rolling & (last[rows.sidx] >= 0)  # (its step's rows after it)
+        retargeted = self._retargeted_rows(batch, rows)
+        holding = rolling.astype(float)
+        if leg.toe_tip is not None and np.any(retargeted):
+            # less and less as the tip rises or time passes, and once let go for good (a foot stepping down goes below it)
+            rise = tip[:, 1] - tip[np.maximum(last, 0), 1][rows.sidx]
+            since = rows.local - rows.k1[rows.sidx]
+            lifting = (1.0 - smoothstep(rise / TOE_OFF_HOLD_M)) * (1.0 - smoothstep(since / TOE_OFF_HOLD_S))
+            holding = np.where(after & retargeted, lifting, holding)
+            holding = np.minimum.accumulate(holding - 2.0 * rows.sidx) + 2.0 * rows.sidx  # (each step's own)
+        moved = np.cumsum(step * holding[:, None], axis=0)
+        before = np.concatenate([np.zeros((1, 3)), moved])[rows.bounds[:-1]]  # what earlier steps moved
+        pin = before[rows.sidx] - moved
+        released = np.flatnonzero(after & ~retargeted)
+        if len(released):
+            s = rows.sidx[released]
             at, nxt = np.maximum(last, 0), np.minimum(np.maximum(last, 0) + 1, rows.n - 1)
             rate = -step[nxt] / np.maximum(rows.local[nxt] - rows.local[at], 1e-6)[:, None]
             rate[(nxt >= rows.bounds[1:]) | (nxt == at)] = 0.0  # (no frame after it in its step)
             t0 = rows.local[at][s]
             span = np.maximum(rows.k1[s] + TOE_OFF_RELEASE_SWING * (rows.k3[s] - rows.k1[s]) - t0, 1e-6)
-            u = np.clip((rows.local[after] - t0) / span, 0.0, 1.0)[:, None]
-            pin[after] = ((2 * u - 3) * u * u + 1) * pin[at[s]] + ((u - 2) * u + 1) * u * span[:, None] * rate[s]
+            u = np.clip((rows.local[released] - t0) / span, 0.0, 1.0)[:, None]
+            pin[released] = ((2 * u - 3) * u * u + 1) * pin[at[s]] + ((u - 2) * u + 1) * u * span[:, None] * rate[s]
         return pin
 
     def _descent_excess(self, batch, rows: BatchRows, release: float) -> np.ndarray:
@@ -294,7 +320,7 @@ class FootLocking:
         let_go = 1.0 - smoothstep((rows.local - k1 - release * swing) / ((1.0 - release) * swing))
         return excess[rows.sidx] * grow * let_go
 
-    def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx) -> np.ndarray:
+    def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx, flying) -> np.ndarray:
         """`offset` (F, 3) cut short where it would take the ankle (F, 3) beyond where the leg reaches fully from
         the hip (F, 3; within `softness` (F,) of full extension a soft leg falls short), or, where the ankle is
         beyond it already, farther away: holding a trailing foot back on a stair up overstretched the leg by 3 mm.
@@ -303,7 +329,9 @@ class FootLocking:
         LIFT_OFF_CUT_M, less and less), the ankle goes instead to the reachable place nearest the held one (toward
         the hip: the foot lifts off its pivot rather than slide along the ground, and comes back as smoothly as
         the hip nears; its toe tip slid by up to 43 mm between steps of unlike lengths); cut by more (a step
-        beyond the library's reach), it is let go along as before."""
+        beyond the library's reach), it is let go along as before. In `flying` (F,) rows (a pivot let go over the
+        swing, _pivot_pinned) it goes to that nearest place however far it is cut: cut there, the ankle jumped 5 cm
+        in a frame (a sharp turn at 120 fps, 926 deg/s)."""
         a = ankle - hip
         full = np.minimum(REACH_FRACTION, 1.0 - softness / self._leg_length(leg)) * self._leg_length(leg)
         reach = np.maximum(full, np.linalg.norm(a, axis=-1))
@@ -316,7 +344,7 @@ class FootLocking:
         cut = share[:, None] * offset
         held = a + offset
         nearest = hip + held * np.minimum(1.0, reach / np.maximum(np.linalg.norm(held, axis=-1), 1e-12))[:, None] - ankle
-        lift_off = 1.0 - smoothstep((1.0 - share) * np.sqrt(pp) / LIFT_OFF_CUT_M)
+        lift_off = np.where(flying, 1.0, 1.0 - smoothstep((1.0 - share) * np.sqrt(pp) / LIFT_OFF_CUT_M))
         return cut + lift_off[:, None] * (nearest - cut)
 
     def _root_drop(self, batch, rows: BatchRows, need, drop_before: float, fade_in,

@@ -1194,6 +1194,24 @@ def test_a_rolling_off_foot_does_not_slide_on_a_steep_climb_after_an_unlike_step
     assert walk.motion.turn_speeds().max() < 700.0
 
 
+SHARP_TURN = [{"foot": "left", "position": [0.057, 0.0, -0.105], "yaw_deg": 61.5}, {"foot": "right", "position": [0.59, 0.0, 0.457], "yaw_deg": 61.5},
+              {"foot": "left", "position": [1.362, 0.0, 0.604], "yaw_deg": 61.5}, {"foot": "right", "position": [1.779, 0.0, 1.103], "yaw_deg": 61.5},
+              {"foot": "left", "position": [1.963, 0.0, 1.128], "yaw_deg": -28.5}, {"foot": "right", "position": [1.842, 0.0, 0.987], "yaw_deg": -118.5},
+              {"foot": "left", "position": [1.115, 0.0, 0.865], "yaw_deg": -118.5}, {"foot": "right", "position": [0.594, 0.0, 0.308], "yaw_deg": -118.5},
+              {"foot": "left", "position": [-0.101, 0.0, 0.204], "yaw_deg": -118.5}, {"foot": "right", "position": [-0.617, 0.0, -0.35], "yaw_deg": -118.5},
+              {"foot": "left", "position": [-1.409, 0.0, -0.508], "yaw_deg": -118.5}]
+
+
+@pytest.mark.parametrize("fps", [120, 240])
+def test_a_pivot_let_go_beyond_the_legs_reach_does_not_snap_the_foot_back(library, fps):
+    # Turning back over two footsteps from 0.7-0.9 m strides: after toe-off the held pivot lay beyond the swing leg's
+    # reach, and the cut that keeps it short (for good, once made) took it away in a frame: the ankle turned at 682
+    # and 834 deg/s for a frame (926 at 120 fps with the pivot let go over the swing, the ankle 5 cm back in a frame).
+    # It now goes to the nearest place the leg reaches.
+    walk = synthesize_walk(library, SHARP_TURN, fps=fps)
+    assert walk.motion.turn_speeds().max() < 650.0
+
+
 @pytest.mark.parametrize("before, after", [(0.5, 0.8), (0.8, 0.5)])
 def test_the_pelvis_speeds_up_or_slows_down_without_a_lurch_where_the_step_length_changes(library, before, after):
     # A longer step's pelvis starts farther behind its stance foot and goes faster. Turned onto it with the pose's
@@ -1271,9 +1289,7 @@ def test_a_sidestepping_walk_keeps_its_body_and_feet_to_their_footprints(library
     assert np.ptp(walk.motion.root_positions[:, 2]) < 0.02
     for s in walk.steps[1:]:
         ankle = g[s["start_frame"]:s["end_frame"] + 1, walk.motion.skeleton.index(library.rig[f"{s['foot']}_ankle"])]
-        # (the heel rising ahead of the toes takes it 9-11 cm forward: it turns about its toes, which are let go over
-        # the swing; let go at toe-off, 7-9 cm)
-        assert np.abs(ankle[:, 2]).max() < 0.12
+        assert np.abs(ankle[:, 2]).max() < 0.1  # (the heel rising ahead of the toes takes it 7-9 cm forward)
     assert walk.motion.turn_speeds().max() < 520.0
     assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
 
