@@ -90,8 +90,10 @@ class FootLocking:
         left, landed = clamp
         # (rows: the steps' end poses too; None: no step of the batch is carried on)
         swing = self.swing_shift(rows, left, landed, feet) if np.any(left) or np.any(landed) else None
+        # (a step carried on toward its footprints holds its rolling-off foot's pivot as it did: _pivot_pinned)
+        retargeted = np.array([self._retargeted.get(f.index, 0.0) > 0.0 for f in batch.landings])[rows.sidx]
         targets, reach, landing_goal, pins = self._targets(batch, rows, feet, landings, state.foot_end, rot_out,
-                                                           weight, w_off, w_on, roll_in, swing)
+                                                           weight, w_off, w_on, roll_in, swing, retargeted)
         fk = legs_transforms(self.skeleton, self.legs, root_out, rot_out)
         landing = {foot: rows.swinging(foot) & (w_off < w_on) for foot in FEET}
         drop, carried = self._root_drop(batch, rows, self._reach_need(targets, reach, fk, n, landing), state.drop,
@@ -99,15 +101,14 @@ class FootLocking:
         root_out[:, 1] -= drop
         down = drop[:, None] * np.array([0.0, 1.0, 0.0])
         fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
-        held, flying = {}, {}
-        retargeted = self._retargeted_rows(batch, rows)
+        held = {}
         for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
             free = targets[foot].ankle - pins[foot]
-            flying[foot] = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
+            flying = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
             held[foot] = self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg, targets[foot].softness, rows.sidx,
-                                            flying[foot])
+                                            flying)
             targets[foot].ankle = free + held[foot]
-            held[foot] = np.where(flying[foot][:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
+            held[foot] = np.where(flying[:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
         moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved,
                               held)
@@ -192,12 +193,13 @@ class FootLocking:
         gone = np.clip(np.sum((ankle - a) * way, axis=-1) / np.maximum(np.sum(way * way, axis=-1), 1e-12), 0.0, 1.0)
         return left[step] + gone[:, None] * (landed[step] - left[step])
 
-    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in, swing):
+    def _targets(self, batch, rows: BatchRows, feet, landings, foot_end, rot_out, weight, w_off, w_on, roll_in, swing,
+                 retargeted):
         """The lock's ankle targets per foot, how much each leg's reach brings the body down (n,), where
         each landing ankle stands at heel strike (n, 3), and the part of each target (n, 3) that holds a
         rolling-off foot's pivot (FootLocking._pivot_pinned), to be cut short where the leg cannot reach it.
         A swing foot's blended path goes on by `swing` (rows, 3; swing_shift; None: not at all) toward a
-        clamped step's footprints."""
+        clamped step's footprints; `retargeted` (n,) marks the frames of such steps."""
         n, sidx, starts, ends = rows.n, rows.sidx, rows.starts, rows.ends
         targets, reach, landing_goal, pins = {}, {}, {}, {}
         use_off = (w_off >= w_on)[:, None]
@@ -220,7 +222,7 @@ class FootLocking:
             soft = np.where(swing_f, SOFT_REACH_M * roll_in * (1.0 - w_on), 0.0)
             rolling = swing_f & (rows.local <= rows.k1[sidx])
             pin = self._pivot_pinned(foot, start_pos, start_rot, off_pos, off_rot, rot_out[:, self.legs[foot].toe], rolling,
-                                     batch, rows)
+                                     retargeted, rows)
             # Landing: move the blended landing onto the requested footprint (the interpolation error);
             # at heel strike the ankle stands where the foot rolls down from onto its footprint
             goal = np.array([f.position for f in batch.landings]) + landing.stand
@@ -238,11 +240,7 @@ class FootLocking:
             reach[foot] = np.where(swing_f, np.maximum(w_on, w_off), 1.0)
         return targets, reach, landing_goal, pins
 
-    def _retargeted_rows(self, batch, rows: BatchRows) -> np.ndarray:
-        """Whether each row's step is carried on toward its footprints (footprint_offsets: its length was clamped)."""
-        return np.array([self._retargeted.get(f.index, 0.0) > 0.0 for f in batch.landings])[rows.sidx]
-
-    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, rolling, batch, rows: BatchRows
+    def _pivot_pinned(self, foot, start_pos, start_rot, off_pos, off_rot, toe_rot, rolling, retargeted, rows: BatchRows
                       ) -> np.ndarray:
         """Horizontal ankle offsets (n, 3) that keep a rolling-off foot's pivot still while it rolls off (`rolling`,
         n): its toe joint (the foot turns about it as the heel rises), from where it was at its step's start
@@ -256,10 +254,10 @@ class FootLocking:
         would keep the pivot still on (the blend's motion into the next frame): the foot's own motion takes over
         from rest. (Let go as its tip rose 12 mm, the ankle's speed jumped in a frame by the way a carry-over moves
         it on: from a level onto tight stairs by 2.6 m/s, and the knee turned at 520 deg/s.) A step carried on
-        toward its footprints (footprint_offsets) is another step's blend, whose motion at toe-off is not its
-        foot's: its pivot is held on until the tip has risen (TOE_OFF_HOLD_M, TOE_OFF_HOLD_S), and then as long
-        as the lock holds the foot (let go over the swing so, a sidestep's ankle went 1 cm farther forward and a
-        step backwards turned a foot at 685 deg/s, 614 before)."""
+        toward its footprints (`retargeted`, n: footprint_offsets) is another step's blend, whose motion at toe-off
+        is not its foot's: its pivot is held on until the tip has risen (TOE_OFF_HOLD_M, TOE_OFF_HOLD_S), and then
+        as long as the lock holds the foot (let go over the swing so, a sidestep's ankle went 1 cm farther forward
+        and a step backwards turned a foot at 685 deg/s, 614 before)."""
         leg = self.legs[foot]
         if not np.any(rolling):
             return np.zeros_like(off_pos)
@@ -278,7 +276,6 @@ class FootLocking:
         last = np.full(len(rows.bounds) - 1, -1)
         np.maximum.at(last, rows.sidx[rolling], np.flatnonzero(rolling))
         after = ~rolling & (last[rows.sidx] >= 0)  # (its step's rows after it)
-        retargeted = self._retargeted_rows(batch, rows)
         holding = rolling.astype(float)
         if leg.toe_tip is not None and np.any(retargeted):
             # less and less as the tip rises or time passes, and once let go for good (a foot stepping down goes below it)
