@@ -1,8 +1,9 @@
 """Engine speed of walk synthesis: a 20-step walk at 60 fps with and without foot locking; prints a table.
 
-    .venv/bin/python bench/bench_walk.py [--repeat 31] [--library default|true]
+    .venv/bin/python bench/bench_walk.py [--repeat 31] [--library default|true] [--blas-threads 1]
 
-Engine time only (library loaded and warm, no service). Each walk is split into the library's blend
+Engine time only (library loaded and warm, no service), with one BLAS thread as the service runs it (`--blas-threads
+0`: the BLAS library's own default). Each walk is split into the library's blend
 (`library.blend_steps` + `StepBlends.sample`) and the walk code (everything else: validation, placement, joining,
 timing, FK, foot locking, terrain checks, metrics). The walk code is also timed alone, with every blend sample
 memoised. The four configurations run in round robin, `--repeat` rounds, so a slow spell of the (shared)
@@ -202,9 +203,16 @@ def main() -> int:
     parser.add_argument("--library", default="default", choices=["default", "true"])
     parser.add_argument("--cache-dir", default=str(ROOT / "var" / "cache"))
     parser.add_argument("--no-scaling", action="store_true", help="skip the table over frame rates")
+    parser.add_argument("--blas-threads", type=int, default=1,
+                        help="BLAS threads (1, as the service runs; 0: the BLAS library's default)")
     args = parser.parse_args()
 
+    import scipy.linalg  # noqa: F401  (SciPy may bring a BLAS of its own: loaded first, so the limit covers it)
+    from threadpoolctl import threadpool_limits
     from walk_metrics import load_library
+
+    if args.blas_threads > 0:
+        threadpool_limits(limits=args.blas_threads, user_api="blas")
 
     library = load_library(args.library, args.cache_dir)
     speed_table(library, args.library, args.repeat)
