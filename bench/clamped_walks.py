@@ -1,5 +1,6 @@
 """Walks whose step lengths the default library does not reach (every step clamped to its 0.3 m forward minimum):
-strafing, stepping in place, walking backwards, turning on the spot; prints two tables.
+strafing, stepping in place, walking backwards, turning on the spot; and one stride longer than its longest among
+steps it takes; prints three tables.
 
     .venv/bin/python bench/clamped_walks.py
 
@@ -9,7 +10,11 @@ joint turn, the footprint error and the skate; the body's figures from the first
 second step on (the first step's trailing foot comes from no footprint).
 
 Turning on the spot, 45 degrees a footstep (every step at the corner of the library's domain: 0.3 m, the turn
-clamped to 45 degrees inward), at 60 and 240 fps: the fastest joint turn of the free blend and with locking."""
+clamped to 45 degrees inward), at 60 and 240 fps: the fastest joint turn of the free blend and with locking.
+
+One long stride (1.1 to 1.3 m, clamped to the library's 0.9 m) among 0.65 m steps, at 60 and 144 fps, with locking:
+how far the body comes down within 0.15 s of the long stride's heel strike (it is low already there, as in a
+lunge), the body's fastest vertical and horizontal speed over the walk, and the fastest joint turn."""
 
 from __future__ import annotations
 
@@ -67,7 +72,28 @@ def main() -> int:
         m = walk.metrics
         print(f"{'':<26} {fps:4.0f} {free.motion.turn_speeds().max():8.0f} {walk.motion.turn_speeds().max():10.0f} "
               f"{1000 * m['footprint_horizontal_max_m']:8.2f} {1000 * m['foot_skate_max_m']:8.2f}")
+    print(f"\n{'one long stride':<16} {'fps':>4} {'landed m':>8} {'then down cm':>12} {'up/down m/s':>11} "
+          f"{'ahead m/s':>9} {'fastest':>7} {'h max mm':>8} {'skate mm':>8}")
+    for stride in (1.1, 1.2, 1.3):
+        for fps in (60.0, 144.0):
+            walk = synthesize_walk(library, long_stride(stride), fps=fps)
+            root, m = walk.motion.root_positions, walk.metrics
+            landed = next(s for s in walk.steps if s["footstep"] == 5)["end_frame"]
+            height = root[landed, 1]
+            down = height - root[landed:landed + int(0.15 * fps), 1].min()
+            up_down = np.abs(np.diff(root[:, 1])).max() * fps
+            ahead = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=1).max() * fps
+            print(f"{f'{stride} m':<16} {fps:4.0f} {height:8.3f} {100 * down:12.1f} {up_down:11.2f} {ahead:9.2f} "
+                  f"{walk.motion.turn_speeds().max():7.0f} {1000 * m['footprint_horizontal_max_m']:8.2f} "
+                  f"{1000 * m['foot_skate_max_m']:8.2f}")
     return 0
+
+
+def long_stride(stride: float) -> list[dict]:
+    """Straight 0.65 m steps, and footprint 5 `stride` past footprint 4."""
+    zs = np.cumsum([0.0] + [0.65] * 4 + [stride] + [0.65] * 4)
+    return [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, float(z)],
+             "yaw_deg": 0.0} for i, z in enumerate(zs)]
 
 
 if __name__ == "__main__":

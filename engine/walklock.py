@@ -15,7 +15,8 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 # riser ahead draw back out of it as the heel rises; the depth a foot stands in on its own footprint is left to
 # it), or without one kept above the footprints' level; either way a foot stepping down from where it did not
 # come up to is brought down from the path its blend takes off a step above. A step whose length the library
-# clamped (a sidestep, a step back) has its body and swing foot carried on toward its footprints.
+# clamped (a sidestep, a step back, a long stride) has its body and swing foot carried on toward its footprints,
+# and the step after it from the footprint it leaves.
 # engine.walk prepares what this starts from: each foot as blended and placed, the landings' corrections and the
 # lock weights.
 
@@ -68,6 +69,7 @@ CLEAR_OF_FOOT_M = 0.10  # a swing foot's sole passes at least this far from the 
 CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes this far apart leave about 1 cm between feet)
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 LIFT_OFF_CUT_M = 0.03  # a held rolling-off foot the leg falls this far short of lifts toward the hip (_within_reach)
+TOE_OFF_NEAREST_S = 0.1  # ... and however far, more and more from this long before toe-off
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 
@@ -79,6 +81,7 @@ class FootLocking:
     def __init__(self, skeleton, legs: dict[str, Leg], fps: float, terrain, footsteps: list):
         self.skeleton, self.legs, self.fps, self.terrain, self.footsteps = skeleton, legs, float(fps), terrain, footsteps
         self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (footprint_offsets)
+        self._params = {}  # footstep index -> its step's parameters (the clamped ones over those asked for)
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
@@ -105,8 +108,11 @@ class FootLocking:
         for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
             free = targets[foot].ankle - pins[foot]
             flying = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
+            # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight)
+            nearest = np.where(rows.swinging(foot) & ~retargeted, smoothstep(
+                (rows.local - rows.k1[rows.sidx]) / TOE_OFF_NEAREST_S + 1.0), 0.0)
             held[foot] = self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg, targets[foot].softness, rows.sidx,
-                                            flying)
+                                            nearest)
             targets[foot].ankle = free + held[foot]
             held[foot] = np.where(flying[:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
         moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
@@ -121,9 +127,9 @@ class FootLocking:
     def footprint_offsets(self, batch) -> tuple[np.ndarray, np.ndarray]:
         """Where a step's forward length was clamped to the library's domain (a sidestep, a step back, one in
         place), how far (S, 3; horizontal, world) the footprint it lands on lies along the step from where the
-        clamped length puts it, and, where the step before was clamped so too, how far the footprint it leaves lies
-        from where the clamped step's steady state puts it; all of it from a clamp of CLAMP_RETARGET_M on, less
-        below. Blended as a 0.3 m forward step and pulled back onto its footprints, a sidestep's body rocked 17 cm
+        clamped length puts it, and, where the step before was carried on so, how far the footprint it leaves lies
+        from where its blend takes off (a step not clamped itself too: after a long stride); all of it from a clamp
+        of CLAMP_RETARGET_M on, less below. Blended as a 0.3 m forward step and pulled back onto its footprints, a sidestep's body rocked 17 cm
         forward and back every step and its swing foot looped 17 cm ahead; the body and the swing foot now go on
         toward them (body_shift, swing_shift). A landing too wide, too narrow or turned too far is left to the
         lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's first step leaves
@@ -133,17 +139,27 @@ class FootLocking:
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
             share = float(smoothstep(abs(short) / CLAMP_RETARGET_M)) if plan.clamped else 0.0
             self._retargeted[landing.index] = share
-            if share == 0.0:
+            self._params[landing.index] = {**plan.requested, **plan.params}
+            before = self._retargeted.get(landing.index - 1, 0.0) if landing.index >= 2 else 0.0
+            if share == 0.0 and before == 0.0:
                 continue
             turn = quat.from_yaw(np.array(stance.yaw))
             landed[s] = share * quat.mul_vec(turn, np.array([0.0, 0.0, short]))
-            # the blend takes off where the clamped steady state has the footprint left, as carried over from the
-            # step before: where that one was retargeted too (a walk of such steps), from there
-            before = self._retargeted.get(landing.index - 1, 0.0)
-            given = step_footprints({**plan.requested, **plan.params}, plan.foot)
-            if landing.index >= 2 and before > 0.0:
-                left[s] = share * before * (self.footsteps[landing.index - 2].position
-                                            - (stance.position + quat.mul_vec(turn, given[0][0])))
+            given = step_footprints(self._params[landing.index], plan.foot)
+            if before > 0.0:
+                # The step before was carried on toward its footprints, so this one leaves from farther than its blend
+                # takes off. Where this one is carried on too (a walk of such steps), from where its clamped steady
+                # state has the footprint left; as far as it is not, along the step from where its blend starts it
+                # (its steady state carried over from the step before's): after a clamped long stride the body went
+                # on at the blend's pace while the trailing foot stood 30 cm farther back, and came down 24 cm more
+                # at up to 2.8 m/s (the landing knee at 820 deg/s).
+                apart = self.footsteps[landing.index - 2].position - stance.position
+                start = given[0][0]
+                if batch.carry[s] > 0.0:
+                    start = start + batch.carry[s] * (step_footprints(self._params[landing.index - 1], plan.foot)[0][0] - start)
+                ahead = quat.mul_vec(turn, np.array([0.0, 0.0, 1.0]))
+                along = np.dot(apart - quat.mul_vec(turn, start), ahead) * ahead
+                left[s] = before * (share * (apart - quat.mul_vec(turn, given[0][0])) + (1.0 - share) * along)
             elif landing.index == 1 and short < 0.0:  # the walk's first, shorter than any: it comes from where a walk
                 # of its steps as asked would (from farther back, a longer one's legs were overstretched)
                 asked = step_footprints({**plan.params, **plan.requested}, plan.foot)
@@ -317,7 +333,7 @@ class FootLocking:
         let_go = 1.0 - smoothstep((rows.local - k1 - release * swing) / ((1.0 - release) * swing))
         return excess[rows.sidx] * grow * let_go
 
-    def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx, flying) -> np.ndarray:
+    def _within_reach(self, ankle, offset, hip, leg: Leg, softness, sidx, nearest) -> np.ndarray:
         """`offset` (F, 3) cut short where it would take the ankle (F, 3) beyond where the leg reaches fully from
         the hip (F, 3; within `softness` (F,) of full extension a soft leg falls short), or, where the ankle is
         beyond it already, farther away: holding a trailing foot back on a stair up overstretched the leg by 3 mm.
@@ -326,9 +342,11 @@ class FootLocking:
         LIFT_OFF_CUT_M, less and less), the ankle goes instead to the reachable place nearest the held one (toward
         the hip: the foot lifts off its pivot rather than slide along the ground, and comes back as smoothly as
         the hip nears; its toe tip slid by up to 43 mm between steps of unlike lengths); cut by more (a step
-        beyond the library's reach), it is let go along as before. In `flying` (F,) rows (a pivot let go over the
-        swing, _pivot_pinned) it goes to that nearest place however far it is cut: cut there, the ankle jumped 5 cm
-        in a frame (a sharp turn at 120 fps, 926 deg/s)."""
+        beyond the library's reach), it is let go along as before. By `nearest` (F,) it goes to that nearest place
+        however far it is cut: in flight (a pivot let go over the swing, _pivot_pinned; cut there, the ankle jumped
+        5 cm in a frame, a sharp turn at 120 fps, 926 deg/s) and more and more over the last TOE_OFF_NEAREST_S
+        before toe-off (cut on its last frame on the ground and not in the next, the ankle went 2 cm aside and back,
+        a long stride's turn at 60 fps)."""
         a = ankle - hip
         full = np.minimum(REACH_FRACTION, 1.0 - softness / self._leg_length(leg)) * self._leg_length(leg)
         reach = np.maximum(full, np.linalg.norm(a, axis=-1))
@@ -340,9 +358,10 @@ class FootLocking:
         share = np.minimum.accumulate(share - 2.0 * sidx) + 2.0 * sidx
         cut = share[:, None] * offset
         held = a + offset
-        nearest = hip + held * np.minimum(1.0, reach / np.maximum(np.linalg.norm(held, axis=-1), 1e-12))[:, None] - ankle
-        lift_off = np.where(flying, 1.0, 1.0 - smoothstep((1.0 - share) * np.sqrt(pp) / LIFT_OFF_CUT_M))
-        return cut + lift_off[:, None] * (nearest - cut)
+        closest = hip + held * np.minimum(1.0, reach / np.maximum(np.linalg.norm(held, axis=-1), 1e-12))[:, None] - ankle
+        lift_off = 1.0 - smoothstep((1.0 - share) * np.sqrt(pp) / LIFT_OFF_CUT_M)
+        lift_off = lift_off + nearest * (1.0 - lift_off)
+        return cut + lift_off[:, None] * (closest - cut)
 
     def _root_drop(self, batch, rows: BatchRows, need, drop_before: float, fade_in,
                    drop_before_closing: float) -> tuple[np.ndarray, np.ndarray]:

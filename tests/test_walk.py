@@ -677,13 +677,14 @@ def test_every_leg_reaches_its_targets(course_walks, name):
 
 
 def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to_the_floor(library):
-    # 1.3 m along between the feet and half a metre up, the library's longest step 0.9 and highest 0.3: the legs
-    # cannot reach it even with the body down all it may come (a 1.5 m step, allowed before, brought the root down
-    # to 0.14 m; 1.25 m is reached once the body keeps its speed across the joins)
+    # Two steps 1.3 m along between the feet and half a metre up each, the library's longest step 0.9 and highest
+    # 0.3: the legs cannot reach them even with the body down all it may come (a 1.5 m step, allowed before, brought
+    # the root down to 0.14 m; one 1.3 m step among others is reached once the body keeps its speed across the joins
+    # and the step after it leaves from where its trailing foot stands)
     steps = straight(5, step=0.7)
-    for later in steps[3:]:
-        later["position"][1] += 0.5
-        later["position"][2] += 0.6
+    for i, later in enumerate(steps[3:]):
+        later["position"][1] += 0.5 * (i + 1)
+        later["position"][2] += 0.6 * (i + 1)
     walk = synthesize_walk(library, steps)
     free = synthesize_walk(library, steps, foot_locking=False)
     leg = library_legs(library)["left"]
@@ -1292,6 +1293,44 @@ def test_a_sidestepping_walk_keeps_its_body_and_feet_to_their_footprints(library
         assert np.abs(ankle[:, 2]).max() < 0.1  # (the heel rising ahead of the toes takes it 7-9 cm forward)
     assert walk.motion.turn_speeds().max() < 520.0
     assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
+
+
+@pytest.mark.parametrize("fps", [60.0, 144.0])
+def test_after_one_long_stride_the_body_goes_on_without_dropping(library, fps):
+    # One 1.2 m stride among 0.65 m ones, clamped to the library's longest (0.9 m) and carried on toward its
+    # footprint. The next step's blend went on at its own pace while its trailing foot stood 30 cm farther back
+    # than the blend took off: the body came down 12-14 cm more within 80 ms (down at 2.8-3.5 m/s), the landing knee
+    # turned at 820-1,170 deg/s and the body surged forward at 2.4 m/s.
+    zs = np.cumsum([0.0] + [0.65] * 4 + [1.2] + [0.65] * 4)
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, float(z)],
+              "yaw_deg": 0.0} for i, z in enumerate(zs)]
+    walk = synthesize_walk(library, steps, fps=fps)
+    assert [s["clamped"] for s in walk.steps] == [s["footstep"] == 5 for s in walk.steps]
+    root = walk.motion.root_positions
+    landed = next(s for s in walk.steps if s["footstep"] == 5)["end_frame"]
+    after = root[landed:landed + int(0.15 * fps), 1]
+    assert root[landed, 1] - after.min() < 0.06  # (a lunge's body is low already where it lands)
+    assert np.abs(np.diff(root[:, 1])).max() * fps < 2.0
+    assert np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=1).max() * fps < 2.0
+    assert walk.motion.turn_speeds().max() < 700.0
+    assert walk.metrics["footprint_horizontal_max_m"] <= 0.01 and walk.metrics["foot_skate_max_m"] <= 0.005
+    assert not walk.metrics["unreachable"]
+
+
+def test_a_rolling_off_foot_cut_short_at_toe_off_does_not_jump_aside(library):
+    # Long strides that turn (each clamped to 0.9 m, the body carried on toward the footprints): the leg fell short
+    # of the held pivot on the last frame before toe-off, which cut it there and not in the next frame (in flight
+    # it goes to the nearest place the leg reaches). The ankle went 2 cm aside and back in two frames, 145 m/s².
+    xz_yaw = [(0.127, 0.0, 0.0), (-0.127, 0.649, 0.0), (0.055, 1.735, -7.56), (-0.458, 2.456, -30.72),
+              (-0.64, 3.344, -24.96), (-1.311, 4.181, -24.96)]
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [x, 0.0, z], "yaw_deg": yaw}
+             for i, (x, z, yaw) in enumerate(xz_yaw)]
+    walk, legs = synthesize_walk(library, steps), library_legs(library)
+    gpos = global_positions(walk.motion)
+    for s in walk.steps[1:]:
+        ankle = gpos[s["start_frame"]:s["end_frame"] + 1, legs[s["foot"]].ankle]
+        acceleration = np.linalg.norm(np.diff(ankle, 2, axis=0), axis=-1) * walk.motion.fps**2
+        assert acceleration.max() < 70.0, (s["footstep"], acceleration.max())  # (34-50 m/s² at most in each step)
 
 
 def test_stepping_in_place_keeps_the_body_still(library):
