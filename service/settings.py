@@ -72,6 +72,12 @@ class Settings(BaseSettings):
         contention and per-thread memory arenas."""
         return self.max_parallel_synthesis or max(1, (os.cpu_count() or 2) // self.workers)
 
+    def ws_max_size(self) -> int:
+        """The largest WebSocket message the server reads (uvicorn's `ws_max_size`): a live message over
+        max_body_bytes is refused in words and the walk goes on, so it must be read first (beyond what uvicorn
+        reads, the connection is closed with 1009). Twice the limit, and at least uvicorn's own 16 MiB."""
+        return max(16 * 1024 * 1024, 2 * self.max_body_bytes)
+
     def fps_problem(self, fps: float) -> str | None:
         """Why `fps` is refused, or None."""
         if not self.fps_min <= fps <= self.fps_max:

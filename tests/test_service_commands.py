@@ -10,6 +10,7 @@ import pytest
 
 from service.cli import build_parser
 from service.commands.openapi import openapi_text
+from service.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = ROOT / "openapi" / "openapi.json"
@@ -68,6 +69,7 @@ def test_serve_command_defaults_to_loopback(monkeypatch):
     assert args.run(parser.parse_args(["serve", "--host", "0.0.0.0", "--port", "8123"])) == 0
     app, kwargs = calls[0]
     assert (kwargs["host"], kwargs["port"]) == ("0.0.0.0", 8123)
+    assert kwargs["ws_max_size"] == app.state.settings.ws_max_size() > app.state.settings.max_body_bytes
     assert {"/health", "/v1/libraries/{id}/walk"} <= set(app.openapi()["paths"])
 
 
@@ -84,7 +86,8 @@ def test_serve_hands_more_workers_to_uvicorns_supervisor_on_a_factory_each_impor
     path, argv = calls[-1]
     assert path == sys.executable and argv[:5] == [sys.executable, "-m", "uvicorn", "service.app:create_app", "--factory"]
     options = dict(zip(argv[5::2], argv[6::2]))
-    assert options == {"--workers": "3", "--host": "127.0.0.1", "--port": "8000", "--log-level": "info"}
+    assert options == {"--workers": "3", "--host": "127.0.0.1", "--port": "8000", "--log-level": "info",
+                       "--ws-max-size": str(Settings().ws_max_size())}
     assert main(["serve", "--workers", "2", "--port", "8123"]) == 0
     assert dict(zip(calls[-1][1][5::2], calls[-1][1][6::2]))["--workers"] == "2"
     assert os.environ["STOPY_WORKERS"] == "2"  # what the workers' own settings read
@@ -273,8 +276,6 @@ def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes
 
 
 def test_each_worker_synthesises_on_its_share_of_the_cores(monkeypatch):
-    from service.settings import Settings
-
     monkeypatch.setattr("os.cpu_count", lambda: 8)
     assert Settings(_env_file=None).synthesis_threads() == 8
     assert Settings(_env_file=None, workers=3).synthesis_threads() == 2

@@ -43,10 +43,15 @@ class GatedLibrary:
 @pytest.fixture
 def live_server(tmp_path, default_library):
     """(base url, app) for a uvicorn server on a free loopback port, stopped afterwards."""
-    app = make_app(make_settings(tmp_path), default_library)
+    yield from serving(make_app(make_settings(tmp_path), default_library))
+
+
+def serving(app):
+    """Serve `app` with uvicorn on a free loopback port as `stopy serve` does: yields (base url, app), then stops it."""
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on",
+                                           ws_max_size=app.state.settings.ws_max_size()))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30
@@ -110,3 +115,20 @@ def test_live_protocol_over_a_real_websocket(live_server):
         ws.send('{"type": "end"}')
         end = orjson.loads(ws.recv(timeout=30))
         assert end["type"] == "end" and [s["footstep"] for s in end["steps"]] == [1, 2, 3]
+
+
+def test_a_live_message_over_the_body_limit_is_refused_in_words_however_large_the_limit(tmp_path, default_library):
+    # With STOPY_MAX_BODY_BYTES over uvicorn's own 16 MiB, a message between the two closed the connection (1009)
+    # before the service read it: neither its error nor the limit set.
+    from websockets.sync.client import connect
+
+    settings = make_settings(tmp_path, max_body_bytes=9_000_000)
+    for base, _ in serving(make_app(settings, default_library)):
+        with connect(base.replace("http://", "ws://") + "/v1/libraries/default/live", open_timeout=10,
+                     max_size=None) as ws:
+            course = straight_course(3)
+            ws.send(orjson.dumps({"type": "start", "footsteps": course[:2], "fps": 30, "padding": " " * 17_000_000}).decode())
+            error = orjson.loads(ws.recv(timeout=30))
+            assert error["type"] == "error" and "9000000 bytes" in error["detail"], error
+            ws.send(orjson.dumps({"type": "start", "footsteps": course[:2], "fps": 30}).decode())
+            assert orjson.loads(ws.recv(timeout=30))["type"] == "header"  # the connection stayed open
