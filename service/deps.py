@@ -11,6 +11,7 @@ from fastapi import Depends, HTTPException, Path, Request, Response
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from service.errors import shown
 from service.registry import Registry
 from service.settings import Settings
 from service.synthesis import Synthesis
@@ -32,16 +33,16 @@ def get_synthesis(request: Request) -> Synthesis:
 
 
 def get_library(
-    library_id: Annotated[str, Path(alias="id", description="Library id, e.g. `default`.", max_length=64)],
+    library_id: Annotated[str, Path(alias="id", description="Library id, e.g. `default`.")],
     registry: Annotated[Registry, Depends(get_registry)],
 ) -> tuple[str, Any]:
     library = registry.get(library_id)
     if library is None:
         failure = registry.failure(library_id)
         if failure is not None:
-            raise HTTPException(404, f"library {library_id!r} is not served: its folder failed to load "
+            raise HTTPException(404, f"library {shown(library_id)} is not served: its folder failed to load "
                                      f"({registry.public(failure.error)})")
-        raise HTTPException(404, f"library {library_id!r} not found; known: {sorted(registry.ids())}")
+        raise HTTPException(404, f"library {shown(library_id)} not found; known: {sorted(registry.ids())}")
     return library_id, library
 
 

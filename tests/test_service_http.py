@@ -93,6 +93,12 @@ def test_unknown_library_is_404_naming_it(client):
     for odd in ("%00", "a%00b", "%2e%2e", "..%5c..", "default%00"):  # no folder can hold these: unknown too
         response = client.get(f"/v1/libraries/{odd}")
         assert response.status_code == 404, (odd, response.text)
+    long_id = "a" * 5000  # longer than any id may be: unknown as well (it was a 422), and not echoed whole
+    for method, path in [("get", ""), ("head", ""), ("post", "/walk"), ("delete", "")]:
+        response = client.request(method, f"/v1/libraries/{long_id}{path}", json={"footsteps": straight_course(3)},
+                                  headers={"Authorization": f"Bearer {client.app.state.settings.api_key}"})
+        assert response.status_code == 404, (method, path, response.text)
+        assert method == "head" or ("a" * 64 in response.json()["detail"] and len(response.text) < 500)
 
 
 # ---- walks ------------------------------------------------------------------------------------

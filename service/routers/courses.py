@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, HTTPException
 from pydantic import BaseModel, Field
 
 from service.deps import SettingsDep
+from service.errors import shown
 
 # The repo's examples/ folder (service/routers -> repo root); `STOPY_COURSES_DIR` points elsewhere,
 # e.g. in a container where the package is installed without the source tree.
@@ -75,9 +76,8 @@ def list_courses(folder: Path = Depends(courses_dir)) -> dict:
 )
 def get_course(name: str, folder: Path = Depends(courses_dir)) -> dict:
     if not COURSE_NAME.fullmatch(name) or not (folder / f"{name}.json").is_file():
-        shown = name if len(name) <= 64 else name[:64] + "..."
         known = sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
-        raise HTTPException(404, f"no course named {shown!r}; known: {known}")
+        raise HTTPException(404, f"no course named {shown(name)}; known: {known}")
     path = folder / f"{name}.json"
     try:
         return read_course(path)

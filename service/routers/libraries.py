@@ -16,7 +16,7 @@ from engine.importer import import_capture
 from engine.text import quoted
 from service import payloads
 from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
-from service.errors import unreadable_json
+from service.errors import shown, unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
@@ -109,7 +109,7 @@ def delete_library(id: str, registry: RegistryDep) -> Response:
     if registry.is_builtin(id):
         raise HTTPException(403, f"the built-in library {id!r} cannot be deleted")
     if not registry.remove(id):
-        raise HTTPException(404, f"library {id!r} not found")
+        raise HTTPException(404, f"library {shown(id)} not found")
     return Response(status_code=204)
 
 
@@ -202,8 +202,7 @@ def _safe_relative(name: str, index: int) -> PurePosixPath:
     if not name or "\0" in name or path.is_absolute() or ".." in path.parts or any(p.startswith(".") for p in path.parts):
         raise invalid(f"files[{index}]", f"file name {name!r} must be a relative path inside the library")
     if len(path.parts) > 8 or any(len(p.encode()) > MAX_NAME_BYTES for p in path.parts):
-        shown = name if len(name) <= 80 else name[:80] + "..."
-        raise invalid(f"files[{index}]", f"file name {shown!r} is too long (at most 8 folders deep, "
+        raise invalid(f"files[{index}]", f"file name {shown(name, 80)} is too long (at most 8 folders deep, "
                                          f"{MAX_NAME_BYTES} bytes a part)")
     return path
 
