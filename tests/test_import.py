@@ -137,6 +137,8 @@ def test_a_title_is_one_line_of_printable_text():
     assert title_problem("Ana's walk 🚶‍♀️ (Zürich, 2026)") is None  # emoji sequences and accents are text
     assert "U+0000, U+001B" in title_problem("a\x00b\x1b[31m")
     assert "U+202E" in title_problem("abc\u202edef")
+    for odd in ("\u2028", "\u2029", "\u200f", "\u061c", "\ud800"):  # separators Python splits lines at, direction marks
+        assert f"U+{ord(odd):04X}" in title_problem(f"a{odd}b"), odd
     assert "201 characters" in title_problem("t" * 201)
 
 
