@@ -117,6 +117,9 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
         twice = client.post("/v1/libraries", data=data, files=multipart, headers=AUTH)
         assert twice.status_code == 422 and twice.json()["detail"][0]["field"] == field, twice.text
         assert "given 2 times" in twice.json()["detail"][0]["message"]
+    misspelt = upload(client, "ok", saved_library_files, smoothhz="1")  # it was dropped, and the default used
+    assert misspelt.status_code == 422 and misspelt.json()["detail"][0]["field"] == "smoothhz", misspelt.text
+    assert "unknown field" in misspelt.json()["detail"][0]["message"] and "smooth_hz" in misspelt.json()["detail"][0]["message"]
     for odd, code in (("a\x00b", "U+0000"), ("two\nlines", "U+000A"), ("abc\u202edef", "U+202E")):  # stored as given before
         answer = upload(client, "ok", saved_library_files, title=odd)
         assert answer.status_code == 422 and answer.json()["detail"][0]["field"] == "title", answer.text

@@ -73,6 +73,9 @@ async def import_library(
     which steps were kept or rejected and why. The files of a saved library (`library.json`, `clips/...`) are
     accepted as they are. The library folder is written under a temporary name and renamed when complete."""
     form = await request.form()  # (read already for the fields above: a field given twice kept its last value)
+    unknown = sorted(set(form.keys()) - {*IMPORT_FIELDS, "files"})
+    if unknown:  # (a misspelt option was dropped without a word, as no JSON body's is)
+        raise invalid(unknown[0], f"unknown field {shown(unknown[0])}; the fields are {', '.join(('files',) + IMPORT_FIELDS)}")
     for field in IMPORT_FIELDS:
         if len(form.getlist(field)) > 1:
             raise invalid(field, f"given {len(form.getlist(field))} times; give it once")
