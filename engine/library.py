@@ -36,6 +36,7 @@ LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 SAVE_PRECISION = 9  # decimals of the BVH clips a library is saved as (fits and hashes see these values)
 DOMAIN_SLACK = 1e-9  # a parameter this close outside the domain is on its edge, not clamped (rounding)
+MIN_STEP_S = 0.1  # an example step lasts at least this long from its first keytime to its last (a fast run: 0.2-0.3 s)
 
 
 class LibraryError(ValueError):
@@ -612,6 +613,15 @@ def _validate(skeleton: Skeleton, examples: list[Example], parameters: list[Para
         if e.motion.skeleton.names != skeleton.names:
             raise LibraryError(f"example {e.name}: its skeleton's joints differ from the library's")
         e.keytimes = validate_keytimes(e.keytimes, e.motion.duration, name=f"keytimes of {e.name}")
+        # (a saved library whose steps last milliseconds walked 5 footsteps in 2 frames, its joints at 7,000 deg/s)
+        if e.keytimes[-1] - e.keytimes[0] < MIN_STEP_S:
+            raise LibraryError(f"example {e.name}: its step lasts {e.keytimes[-1] - e.keytimes[0]:.3g} s from its first "
+                               f"keytime to its last; a step takes at least {MIN_STEP_S:g} s")
+        brief = np.flatnonzero(np.diff(e.keytimes) * e.motion.fps < 1.0 - 1e-6)
+        if brief.size:
+            i = int(brief[0])
+            raise LibraryError(f"example {e.name}: K{i} to K{i + 1} is {e.keytimes[i + 1] - e.keytimes[i]:.3g} s, less "
+                               f"than a frame of its clip (1/{e.motion.fps:g} s)")
     stack_keytimes([e.keytimes for e in examples], [e.name for e in examples])
     for spec in parameters:
         if not spec.min <= spec.typical <= spec.max:

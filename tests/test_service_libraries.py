@@ -490,7 +490,10 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
                            (lambda d: d["settings"]["refine"].update(batch=1.5), "settings.refine.batch"),
                            (lambda d: d["settings"]["refine"].update(batch=True), "settings.refine.batch"),
                            (lambda d: d.update(title="t" * 201), "title is 201 characters"),
-                           (lambda d: d.update(title="a\u202eb"), "title holds U+202E")):
+                           (lambda d: d.update(title="a\u202eb"), "title holds U+202E"),
+                           # steps of milliseconds (5 footsteps walked in 2 frames, joints at 7,000 deg/s)
+                           (lambda d: d["examples"][0].update(keytimes_s=[0.0, 0.001, 0.002, 0.003]), "at least 0.1 s"),
+                           (lambda d: d["examples"][0].update(keytimes_s=[0.0, 0.2, 0.201, 0.5]), "less than a frame")):
         response = upload(client, "odd", with_doc(change))
         assert response.status_code == 422 and needle in response.text, (needle, response.text)
     document = dict(saved_library_files)["library.json"].replace(b'"fps": 60.0', b'"fps": ' + b"9" * 5000)
