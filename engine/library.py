@@ -736,7 +736,9 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
 
 
 MAX_PARAMETER_MAGNITUDE = 1e6  # a step parameter (metres, degrees) beyond this is no step: ranges must stay computable
-MAX_EXAMPLES_PER_FOOT = 1000  # (the default library: 81) the fit solves a system of their number, the grid holds each
+# (the default library: 81) the fit solves a system of their number, the grid holds each: a saved library at this cap
+# takes about 36 s to load and fit on one core, two thirds of it the grid's resampling, whatever its refinement settings
+MAX_EXAMPLES_PER_FOOT = 1000
 MAX_CLIP_BYTES = 64_000_000  # a saved example's clip larger than this is refused
 
 
@@ -759,8 +761,9 @@ def _clip_file(folder: Path, clip, name) -> Path:
     return path
 
 
-# Stored refinement settings at these limits fit in seconds (at the previous ones, 1000 rounds of 4096
-# candidates a dimension with 100 Newton steps, one upload kept a core busy for 7 minutes); the defaults are
+# Stored refinement settings at these limits fit in seconds (162 examples of one parameter: 6.6 s, 3.6 with the
+# defaults; at the previous limits, 1000 rounds of 4096 candidates a dimension with 100 Newton steps, one upload
+# kept a core busy for 7 minutes); the defaults are
 # 40 rounds, 128 candidates, 6 Newton steps, batches of 16.
 REFINE_LIMITS = {"max_rounds": 200, "candidates_per_dimension": 512, "newton_iterations": 20, "batch": 64,
                  "patience": 50, "max_pseudo_examples": 2000}
