@@ -11,7 +11,7 @@ from fastapi import Depends, HTTPException, Path, Request, Response
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.errors import shown
+from engine.text import quoted
 from service.registry import Registry
 from service.settings import Settings
 from service.synthesis import Synthesis
@@ -40,9 +40,9 @@ def get_library(
     if library is None:
         failure = registry.failure(library_id)
         if failure is not None:
-            raise HTTPException(404, f"library {shown(library_id)} is not served: its folder failed to load "
+            raise HTTPException(404, f"library {quoted(library_id)} is not served: its folder failed to load "
                                      f"({registry.public(failure.error)})")
-        raise HTTPException(404, f"library {shown(library_id)} not found; known: {sorted(registry.ids())}")
+        raise HTTPException(404, f"library {quoted(library_id)} not found; known: {sorted(registry.ids())}")
     return library_id, library
 
 

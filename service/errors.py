@@ -21,11 +21,6 @@ BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a 
 TAIL_BYTES = 256  # of each request body, kept to tell a multipart body cut short
 
 
-def shown(text: str, limit: int = 64) -> str:
-    """`text` quoted for a message, cut after `limit` characters (a name the client sent may be long)."""
-    return repr(text if len(text) <= limit else text[:limit] + "...")
-
-
 def unreadable_json(error: BaseException) -> str:
     """Why a JSON text could not be read, in words rather than Python's: nested too deeply, a number with too many
     digits, or the parser's own message."""

@@ -98,7 +98,7 @@ def test_unknown_library_is_404_naming_it(client):
         response = client.request(method, f"/v1/libraries/{long_id}{path}", json={"footsteps": straight_course(3)},
                                   headers={"Authorization": f"Bearer {client.app.state.settings.api_key}"})
         assert response.status_code == 404, (method, path, response.text)
-        assert method == "head" or ("a" * 64 in response.json()["detail"] and len(response.text) < 500)
+        assert method == "head" or ("a" * 50 in response.json()["detail"] and len(response.text) < 500)
 
 
 # ---- walks ------------------------------------------------------------------------------------

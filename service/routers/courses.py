@@ -9,8 +9,8 @@ from pathlib import Path
 from fastapi import APIRouter, Depends, HTTPException
 from pydantic import BaseModel, Field
 
+from engine.text import quoted
 from service.deps import SettingsDep
-from service.errors import shown
 
 # The repo's examples/ folder (service/routers -> repo root); `STOPY_COURSES_DIR` points elsewhere,
 # e.g. in a container where the package is installed without the source tree.
@@ -77,7 +77,7 @@ def list_courses(folder: Path = Depends(courses_dir)) -> dict:
 def get_course(name: str, folder: Path = Depends(courses_dir)) -> dict:
     if not COURSE_NAME.fullmatch(name) or not (folder / f"{name}.json").is_file():
         known = sorted(p.stem for p in folder.glob("*.json")) if folder.is_dir() else []
-        raise HTTPException(404, f"no course named {shown(name)}; known: {known}")
+        raise HTTPException(404, f"no course named {quoted(name)}; known: {known}")
     path = folder / f"{name}.json"
     try:
         return read_course(path)

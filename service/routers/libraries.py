@@ -16,7 +16,7 @@ from engine.importer import import_capture
 from engine.text import quoted
 from service import payloads
 from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
-from service.errors import shown, unreadable_json
+from service.errors import unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
@@ -75,7 +75,7 @@ async def import_library(
     form = await request.form()  # (read already for the fields above: a field given twice kept its last value)
     unknown = sorted(set(form.keys()) - {*IMPORT_FIELDS, "files"})
     if unknown:  # (a misspelt option was dropped without a word, as no JSON body's is)
-        raise invalid(unknown[0], f"unknown field {shown(unknown[0])}; the fields are {', '.join(('files',) + IMPORT_FIELDS)}")
+        raise invalid(unknown[0], f"unknown field {quoted(unknown[0])}; the fields are {', '.join(('files',) + IMPORT_FIELDS)}")
     for field in IMPORT_FIELDS:
         if len(form.getlist(field)) > 1:
             raise invalid(field, f"given {len(form.getlist(field))} times; give it once")
@@ -112,7 +112,7 @@ def delete_library(id: str, registry: RegistryDep) -> Response:
     if registry.is_builtin(id):
         raise HTTPException(403, f"the built-in library {id!r} cannot be deleted")
     if not registry.remove(id):
-        raise HTTPException(404, f"library {shown(id)} not found")
+        raise HTTPException(404, f"library {quoted(id)} not found")
     return Response(status_code=204)
 
 
@@ -205,7 +205,7 @@ def _safe_relative(name: str, index: int) -> PurePosixPath:
     if not name or "\0" in name or path.is_absolute() or ".." in path.parts or any(p.startswith(".") for p in path.parts):
         raise invalid(f"files[{index}]", f"file name {name!r} must be a relative path inside the library")
     if len(path.parts) > 8 or any(len(p.encode()) > MAX_NAME_BYTES for p in path.parts):
-        raise invalid(f"files[{index}]", f"file name {shown(name, 80)} is too long (at most 8 folders deep, "
+        raise invalid(f"files[{index}]", f"file name {quoted(name, 80)} is too long (at most 8 folders deep, "
                                          f"{MAX_NAME_BYTES} bytes a part)")
     return path
 
