@@ -1,6 +1,7 @@
 """Capture import quality on the CMU files: heel strikes against the hand annotations, steps kept and
 rejected, and walks of the example courses with a library imported from 35_01, low-passed (the default) and
-as captured (`smooth_hz=0`).
+as captured (`smooth_hz=0`); and how far a landing heel slides on the floor with that library and the default one,
+on straight walks whose footprints lie 0.10-0.25 m apart across the way.
 
     .venv/bin/python bench/import_quality.py
 """
@@ -96,7 +97,40 @@ def main() -> int:
                       f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
                       f"{stance_offsets(w, course['footsteps'], library).max():7.4f} "
                       f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d} {fastest:8.0f}")
+    from engine.procedural import default_library
+
+    default = default_library(ROOT / "var" / "cache")
+    print("\nlanding heels on the floor, with locking, 60 fps: straight 0.72 m steps whose footprints lie `width` apart; "
+          "per landing, how far (mm) its heel moves across the floor, within 1 mm of its footprint's level, before the "
+          "step ends: median and worst")
+    print(f"{'width m':>7s} {'35_01':>15s} {'default':>15s}")
+    for width in (0.10, 0.15, 0.20, 0.25):
+        footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0,
+                                                                               0.72 * i], "yaw_deg": 0.0} for i in range(12)]
+        cells = []
+        for library in (lib, default):
+            slides = landing_slides(synthesize_walk(library, footsteps), library)
+            cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f}")
+        print(f"{width:7.2f} {cells[0]:>15s} {cells[1]:>15s}")
     return 0
+
+
+def landing_slides(walk, lib) -> np.ndarray:
+    """Per step, how far (m) the landing foot's heel (its rearmost sole point) moves horizontally from the first frame
+    it is within 1 mm of its footprint's level to the step's last frame."""
+    from engine.feet import library_legs, sole_points
+
+    legs = library_legs(lib)
+    grot, gpos = walk.motion.global_transforms()
+    out = []
+    for s in walk.steps[1:]:
+        leg, frames = legs[s["foot"]], np.arange(s["start_frame"], s["end_frame"] + 1)
+        heel = gpos[frames, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
+                                                     walk.motion.rotations[frames, leg.toe])[:, 0]
+        low = np.flatnonzero(heel[:, 1] <= heel[-1, 1] + 0.001)
+        on = heel[low[0]:] if len(low) else heel[-1:]
+        out.append(float(np.linalg.norm((on - on[-1])[:, [0, 2]], axis=-1).max()))
+    return np.array(out)
 
 
 if __name__ == "__main__":
