@@ -20,8 +20,10 @@ sys.path.insert(0, str(ROOT))
 
 from engine.capture import CaptureError  # noqa: E402
 from engine.contacts import detect_foot_contacts  # noqa: E402
+from engine.feet import library_legs, sole_points  # noqa: E402
 from engine.gait import FEET, rig_indices  # noqa: E402
 from engine.importer import import_capture, prepare_clips  # noqa: E402
+from engine.procedural import default_library  # noqa: E402
 from engine.segment import foot_points  # noqa: E402
 from engine.walk import synthesize_walk  # noqa: E402
 
@@ -97,8 +99,6 @@ def main() -> int:
                       f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
                       f"{stance_offsets(w, course['footsteps'], library).max():7.4f} "
                       f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d} {fastest:8.0f}")
-    from engine.procedural import default_library
-
     default = default_library(ROOT / "var" / "cache")
     print("\nlanding heels on the floor, with locking, 60 fps: straight 0.72 m steps whose footprints lie `width` apart; "
           "per landing, how far (mm) its heel moves across the floor, within 1 mm of its footprint's level, before the "
@@ -118,8 +118,6 @@ def main() -> int:
 def landing_slides(walk, lib) -> np.ndarray:
     """Per step, how far (m) the landing foot's heel (its rearmost sole point) moves horizontally from the first frame
     it is within 1 mm of its footprint's level to the step's last frame."""
-    from engine.feet import library_legs, sole_points
-
     legs = library_legs(lib)
     grot, gpos = walk.motion.global_transforms()
     out = []

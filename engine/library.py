@@ -36,7 +36,7 @@ LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 SAVE_PRECISION = 9  # decimals of the BVH clips a library is saved as (fits and hashes see these values)
 DOMAIN_SLACK = 1e-9  # a parameter this close outside the domain is on its edge, not clamped (rounding)
-MIN_STEP_S = 0.1  # an example step lasts at least this long from its first keytime to its last (a fast run: 0.2-0.3 s)
+MIN_STEP_S = 0.1  # an example step lasts at least this long from its first keytime to its last (walking: 0.5-0.6 s)
 
 
 class LibraryError(ValueError):

@@ -129,11 +129,11 @@ class FootLocking:
         place), how far (S, 3; horizontal, world) the footprint it lands on lies along the step from where the
         clamped length puts it, and, where the step before was carried on so, how far the footprint it leaves lies
         from where its blend takes off (a step not clamped itself too: after a long stride); all of it from a clamp
-        of CLAMP_RETARGET_M on, less below. Blended as a 0.3 m forward step and pulled back onto its footprints, a sidestep's body rocked 17 cm
-        forward and back every step and its swing foot looped 17 cm ahead; the body and the swing foot now go on
-        toward them (body_shift, swing_shift). A landing too wide, too narrow or turned too far is left to the
-        lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's first step leaves
-        from clear ground (_clear_start)."""
+        of CLAMP_RETARGET_M on, less below. Blended as a 0.3 m forward step and pulled back onto its footprints, a
+        sidestep's body rocked 17 cm forward and back every step and its swing foot looped 17 cm ahead; the body and
+        the swing foot now go on toward them (body_shift, swing_shift). A landing too wide, too narrow or turned too
+        far is left to the lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's
+        first step leaves from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
@@ -151,8 +151,8 @@ class FootLocking:
                 # takes off. Where this one is carried on too (a walk of such steps), from where its clamped steady
                 # state has the footprint left; as far as it is not, along the step from where its blend starts it
                 # (its steady state carried over from the step before's): after a clamped long stride the body went
-                # on at the blend's pace while the trailing foot stood 30 cm farther back, and came down 24 cm more
-                # at up to 2.8 m/s (the landing knee at 820 deg/s).
+                # on at the blend's pace while the trailing foot stood 30 cm farther back, and came down 11-14 cm more
+                # at up to 2.8-3.5 m/s (the landing knee at 820-1,170 deg/s).
                 apart = self.footsteps[landing.index - 2].position - stance.position
                 start = given[0][0]
                 if batch.carry[s] > 0.0:
