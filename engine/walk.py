@@ -518,9 +518,9 @@ class WalkSynthesizer:
         origin = np.array([f.position for f in batch.stances])[rows.step]
         root, rot = placed_steps(origin, yaw_q, raw_root, raw_rot)
         clamp = self._locking.footprint_offsets(batch) if self.foot_locking else None
-        if clamp is not None and (np.any(clamp[0]) or np.any(clamp[1])):
+        if clamp is not None and clamp.any():
             # a clamped step's body goes on toward its footprints (before its joins are smoothed)
-            root = root + self._locking.body_shift(rows, *clamp, rows.step, rows.time)
+            root = root + self._locking.body_shift(rows, clamp, rows.step, rows.time)
         # Offset smoothing (SEED §6): M'(t) = f(s)·D + M(t), D = previous step's last pose - this one's first.
         window = np.maximum(np.minimum(self.blend_window_s, rows.k3 - rows.k0), 1e-6)
         fade_in = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / window[sidx])

@@ -22,7 +22,7 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -74,6 +74,18 @@ REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 
 
+class FootprintOffsets(NamedTuple):
+    """How far (S, 3; world) each step's footprints lie from where its clamped blend puts them, as far as the
+    lock carries its body and swing foot on toward them (FootLocking.footprint_offsets)."""
+    left: np.ndarray  # the footprint the step leaves ...
+    landed: np.ndarray  # ... and the one it lands on: the body and the swing foot go on toward them
+    body_left: np.ndarray  # the same, with a width clamped narrower than asked: the body alone goes on toward these
+    body_landed: np.ndarray
+
+    def any(self) -> bool:
+        return bool(np.any(self.body_left) or np.any(self.body_landed))
+
+
 class FootLocking:
     """The locking stage of one walk: its skeleton and legs, frame rate, terrain (or None) and footsteps (the
     walk's own list, which grows as footsteps are added)."""
@@ -82,6 +94,7 @@ class FootLocking:
         self.skeleton, self.legs, self.fps, self.terrain, self.footsteps = skeleton, legs, float(fps), terrain, footsteps
         self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (footprint_offsets)
         self._params = {}  # footstep index -> its step's parameters (the clamped ones over those asked for)
+        self._across = {}  # footstep index -> how far (3,) it lies across its step from where a width clamped narrower puts it
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
@@ -90,9 +103,9 @@ class FootLocking:
         `clamp` is the batch's footprint_offsets (the body already carried on by them); `drop_before_closing` the drop of
         the frame before the batch's closing frame, if that is its only frame."""
         n = rows.n
-        left, landed = clamp
+        left, landed = clamp.left, clamp.landed
         # (rows: the steps' end poses too; None: no step of the batch is carried on)
-        swing = self.swing_shift(rows, left, landed, feet) if np.any(left) or np.any(landed) else None
+        swing = self.swing_shift(rows, left, landed, feet) if clamp.any() else None
         # (a step carried on toward its footprints holds its rolling-off foot's pivot as it did: _pivot_pinned)
         retargeted = np.array([self._retargeted.get(f.index, 0.0) > 0.0 for f in batch.landings])[rows.sidx]
         targets, reach, landing_goal, pins = self._targets(batch, rows, feet, landings, state.foot_end, rot_out,
@@ -115,7 +128,7 @@ class FootLocking:
                                             nearest)
             targets[foot].ankle = free + held[foot]
             held[foot] = np.where(flying[:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
-        moved = None if swing is None else swing[:n] - self.body_shift(rows, left, landed, rows.sidx, rows.local)
+        moved = None if swing is None else swing[:n] - self.body_shift(rows, clamp, rows.sidx, rows.local)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved,
                               held)
         self._clear_of_standing_foot(rows, targets, fk)
@@ -124,26 +137,37 @@ class FootLocking:
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def footprint_offsets(self, batch) -> tuple[np.ndarray, np.ndarray]:
+    def footprint_offsets(self, batch) -> FootprintOffsets:
         """Where a step's forward length was clamped to the library's domain (a sidestep, a step back, one in
         place), how far (S, 3; horizontal, world) the footprint it lands on lies along the step from where the
         clamped length puts it, and, where the step before was carried on so, how far the footprint it leaves lies
         from where its blend takes off (a step not clamped itself too: after a long stride); all of it from a clamp
         of CLAMP_RETARGET_M on, less below. Blended as a 0.3 m forward step and pulled back onto its footprints, a
         sidestep's body rocked 17 cm forward and back every step and its swing foot looped 17 cm ahead; the body and
-        the swing foot now go on toward them (body_shift, swing_shift). A landing too wide, too narrow or turned too
-        far is left to the lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's
+        the swing foot now go on toward them (body_shift, swing_shift). Where the width was clamped narrower than
+        asked (footprints in line or crossing it), the body alone goes on across the step toward them (body_left,
+        body_landed), as it stays between the feet: with the blend's, the pelvis went over each standing foot, 25 cm
+        from side to side where the footprints crossed the line by 10 cm. A landing too wide or turned too far is
+        left to the lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's
         first step leaves from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
+        body_left, body_landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
             share = float(smoothstep(abs(short) / CLAMP_RETARGET_M)) if plan.clamped else 0.0
+            turn = quat.from_yaw(np.array(stance.yaw))
+            narrow = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
+            narrow = min(narrow, 0.0) if plan.clamped else 0.0
+            outward = 1.0 if plan.foot == "left" else -1.0
+            self._across[landing.index] = quat.mul_vec(turn, np.array([outward * narrow, 0.0, 0.0]))
+            # (the footprint left lies across from where this blend has it by as much as the step before's landing did)
+            body_left[s] = -self._across.get(landing.index - 1, np.zeros(3)) if landing.index >= 2 else 0.0
+            body_landed[s] = self._across[landing.index]
             self._retargeted[landing.index] = share
             self._params[landing.index] = {**plan.requested, **plan.params}
             before = self._retargeted.get(landing.index - 1, 0.0) if landing.index >= 2 else 0.0
             if share == 0.0 and before == 0.0:
                 continue
-            turn = quat.from_yaw(np.array(stance.yaw))
             landed[s] = share * quat.mul_vec(turn, np.array([0.0, 0.0, short]))
             given = step_footprints(self._params[landing.index], plan.foot)
             if before > 0.0:
@@ -168,7 +192,7 @@ class FootLocking:
         for s, landing in enumerate(batch.landings):
             if landing.index == 1 and self.terrain is not None:
                 left[s] += self._clear_start(batch.plans[s], batch.stances[s], left[s])
-        return left, landed
+        return FootprintOffsets(left, landed, left + body_left, landed + body_landed)
 
     def _clear_start(self, plan, stance, left) -> np.ndarray:
         """How far (3,) forward a walk's first step takes its trailing foot's start (it stands on no footprint: where
@@ -190,12 +214,13 @@ class FootLocking:
         return np.zeros(3)
 
     @staticmethod
-    def body_shift(rows: BatchRows, left, landed, step, time) -> np.ndarray:
+    def body_shift(rows: BatchRows, offsets: FootprintOffsets, step, time) -> np.ndarray:
         """The body's share (R, 3) at rows of steps `step` (R,) and times `time` (R,) on their clocks: from half
         the offset of the footprint left to half that of the one landed on over the step (it is between them)."""
         k0, k3 = rows.k0[step], rows.k3[step]
         along = np.clip((time - k0) / np.maximum(k3 - k0, 1e-6), 0.0, 1.0)[:, None]
-        return 0.5 * (left[step] + along * (landed[step] - left[step]))
+        left, landed = offsets.body_left[step], offsets.body_landed[step]
+        return 0.5 * (left + along * (landed - left))
 
     @staticmethod
     def swing_shift(rows: BatchRows, left, landed, feet) -> np.ndarray:

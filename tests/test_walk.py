@@ -819,6 +819,18 @@ def test_a_swing_foot_passes_clear_of_the_standing_foot_and_shin(library, course
         assert walk.motion.turn_speeds().max() < 700.0
 
 
+@pytest.mark.parametrize("by", [0.0, 0.06, 0.1])
+def test_footprints_in_line_or_crossing_it_keep_the_pelvis_between_the_feet(library, by):
+    # The library's narrowest step is 5 cm wide. Blended at that width and placed on each standing foot, the pelvis
+    # went over that foot: 5.4, 17.3 and 25.3 cm from side to side with the footprints in line, and 6 or 10 cm past it.
+    for fps in (60, 240):
+        walk = synthesize_walk(library, crossing_over(by), fps=fps)
+        steady = walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0]
+        assert np.ptp(steady) < 0.045, f"{fps} fps: the pelvis sways {100 * np.ptp(steady):.1f} cm"
+        assert walk.motion.turn_speeds().max() < 600.0
+        assert walk.metrics["footprint_horizontal_max_m"] <= 0.001 and walk.metrics["foot_skate_max_m"] <= 0.005
+
+
 @pytest.mark.parametrize("side", ["take-off", "landing"])
 def test_stepping_over_a_wall_by_a_footprint_lifts_and_lowers_the_foot_without_a_pop(library, side):
     # A 30 cm wall 5 cm past the toes of the foot leaving, or behind the heel of the foot landing: the lift rose
