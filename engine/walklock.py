@@ -79,7 +79,7 @@ class FootprintOffsets(NamedTuple):
     lock carries its body and swing foot on toward them (FootLocking.footprint_offsets)."""
     left: np.ndarray  # the footprint the step leaves ...
     landed: np.ndarray  # ... and the one it lands on: the body and the swing foot go on toward them
-    body_left: np.ndarray  # the same, with a width clamped narrower than asked: the body alone goes on toward these
+    body_left: np.ndarray  # the same, with the width the library clamped: the body alone goes on toward these
     body_landed: np.ndarray
 
     def any(self) -> bool:
@@ -94,7 +94,7 @@ class FootLocking:
         self.skeleton, self.legs, self.fps, self.terrain, self.footsteps = skeleton, legs, float(fps), terrain, footsteps
         self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (footprint_offsets)
         self._params = {}  # footstep index -> its step's parameters (the clamped ones over those asked for)
-        self._across = {}  # footstep index -> how far (3,) it lies across its step from where a width clamped narrower puts it
+        self._across = {}  # footstep index -> how far (3,) it lies across its step from where its clamped width puts it
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
@@ -144,22 +144,22 @@ class FootLocking:
         from where its blend takes off (a step not clamped itself too: after a long stride); all of it from a clamp
         of CLAMP_RETARGET_M on, less below. Blended as a 0.3 m forward step and pulled back onto its footprints, a
         sidestep's body rocked 17 cm forward and back every step and its swing foot looped 17 cm ahead; the body and
-        the swing foot now go on toward them (body_shift, swing_shift). Where the width was clamped narrower than
-        asked (footprints in line or crossing it), the body alone goes on across the step toward them (body_left,
-        body_landed), as it stays between the feet: with the blend's, the pelvis went over each standing foot, 25 cm
-        from side to side where the footprints crossed the line by 10 cm. A landing too wide or turned too far is
-        left to the lock alone: carried on so, a wide step's knee turned at 880 deg/s where it landed. A walk's
-        first step leaves from clear ground (_clear_start)."""
+        the swing foot now go on toward them (body_shift, swing_shift). Where the width was clamped, the body
+        alone goes on across the step toward its footprints (body_left, body_landed), as it stays between the feet:
+        with the blend's, the pelvis went over each standing foot, 25 cm from side to side where the footprints
+        crossed the line by 10 cm, 33 cm where they lay 0.6 m apart (3.2 and 8.1 cm now, as between the library's
+        narrowest and widest). The swing foot is left to the lock there, and so is a landing turned too far: carried
+        on across, a wide step's knee turned at 880 deg/s where it landed, and a crossing swing leg ran into the
+        standing one. A walk's first step leaves from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         body_left, body_landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
             share = float(smoothstep(abs(short) / CLAMP_RETARGET_M)) if plan.clamped else 0.0
             turn = quat.from_yaw(np.array(stance.yaw))
-            narrow = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
-            narrow = min(narrow, 0.0) if plan.clamped else 0.0
+            wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
             outward = 1.0 if plan.foot == "left" else -1.0
-            self._across[landing.index] = quat.mul_vec(turn, np.array([outward * narrow, 0.0, 0.0]))
+            self._across[landing.index] = quat.mul_vec(turn, np.array([outward * wider if plan.clamped else 0.0, 0.0, 0.0]))
             # (the footprint left lies across from where this blend has it by as much as the step before's landing did)
             body_left[s] = -self._across.get(landing.index - 1, np.zeros(3)) if landing.index >= 2 else 0.0
             body_landed[s] = self._across[landing.index]

@@ -819,14 +819,15 @@ def test_a_swing_foot_passes_clear_of_the_standing_foot_and_shin(library, course
         assert walk.motion.turn_speeds().max() < 700.0
 
 
-@pytest.mark.parametrize("by", [0.0, 0.06, 0.1])
-def test_footprints_in_line_or_crossing_it_keep_the_pelvis_between_the_feet(library, by):
-    # The library's narrowest step is 5 cm wide. Blended at that width and placed on each standing foot, the pelvis
-    # went over that foot: 5.4, 17.3 and 25.3 cm from side to side with the footprints in line, and 6 or 10 cm past it.
+@pytest.mark.parametrize("by, sway", [(0.0, 0.045), (0.06, 0.045), (0.1, 0.045), (-0.25, 0.09)])
+def test_footprints_narrower_or_wider_than_the_library_keep_the_pelvis_between_the_feet(library, by, sway):
+    # The library's steps are 5-35 cm wide. Blended at the nearest width and placed on each standing foot, the pelvis
+    # went over that foot: 5.4, 17.3 and 25.3 cm from side to side with the footprints in line, and 6 or 10 cm past
+    # it; 23.1 cm with them 0.5 m apart (as between the narrowest and the widest steps now: 3.2 and 8.1 cm).
     for fps in (60, 240):
         walk = synthesize_walk(library, crossing_over(by), fps=fps)
         steady = walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0]
-        assert np.ptp(steady) < 0.045, f"{fps} fps: the pelvis sways {100 * np.ptp(steady):.1f} cm"
+        assert np.ptp(steady) < sway, f"{fps} fps: the pelvis sways {100 * np.ptp(steady):.1f} cm"
         assert walk.motion.turn_speeds().max() < 600.0
         assert walk.metrics["footprint_horizontal_max_m"] <= 0.001 and walk.metrics["foot_skate_max_m"] <= 0.005
 

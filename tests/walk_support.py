@@ -170,7 +170,7 @@ def turning_on_the_spot(count: int = 10, turn_deg: float = 45.0) -> list[dict]:
 
 
 def crossing_over(by: float, count: int = 10) -> list[dict]:
-    """Footprints 0.65 m apart, each `by` past the line the walk follows on the other foot's side (0: in one line)."""
+    """Footprints 0.65 m apart, each `by` past the line the walk follows on the other foot's side (0: in one line; less: apart)."""
     return [{"foot": "left" if i % 2 == 0 else "right", "position": [-by if i % 2 == 0 else by, 0.0, 0.65 * i],
              "yaw_deg": 0.0} for i in range(count)]
 
