@@ -132,3 +132,47 @@ def test_a_live_message_over_the_body_limit_is_refused_in_words_however_large_th
             assert error["type"] == "error" and "9000000 bytes" in error["detail"], error
             ws.send(orjson.dumps({"type": "start", "footsteps": course[:2], "fps": 30}).decode())
             assert orjson.loads(ws.recv(timeout=30))["type"] == "header"  # the connection stayed open
+
+
+@pytest.mark.parametrize("request_kind", ["live walk", "import"])
+def test_a_library_loading_for_one_client_leaves_the_others_answered(live_server, monkeypatch, request_kind):
+    # A live walk or an import naming a library not loaded yet (put in the library folder by `stopy import` or
+    # another worker) loaded it on the event loop: every other client waited as long (1-2 s for a small library,
+    # about 36 s for one at the example cap).
+    from websockets.sync.client import connect
+
+    from service_support import AUTH
+
+    base, app = live_server
+    registry, lookup = app.state.registry, app.state.registry.get
+    loading, loaded = threading.Event(), threading.Event()
+
+    def slow_lookup(library_id):
+        if library_id == "loading":
+            loading.set()
+            loaded.wait(timeout=20)
+        return lookup(library_id)
+
+    monkeypatch.setattr(registry, "get", slow_lookup)
+    answers = []
+
+    def open_request():
+        if request_kind == "live walk":
+            with connect(base.replace("http://", "ws://") + "/v1/libraries/loading/live", open_timeout=30) as ws:
+                answers.append(orjson.loads(ws.recv(timeout=30)))
+        else:
+            answers.append(httpx2.post(base + "/v1/libraries", headers=AUTH, timeout=30, data={"id": "loading"},
+                                       files={"files": ("a.bvh", b"not a bvh")}).json())
+
+    other = threading.Thread(target=open_request)
+    other.start()
+    assert loading.wait(timeout=20)
+    try:  # while that library loads, another client is answered
+        health = httpx2.get(base + "/health", timeout=5)
+        assert health.status_code == 200 and not loaded.is_set()
+    finally:
+        loaded.set()
+        other.join(timeout=30)
+    assert len(answers) == 1, answers  # and that request got its own answer: no such library, or no BVH
+    assert "'loading' not found" in answers[0]["detail"] if request_kind == "live walk" else \
+        "not a readable BVH file" in answers[0]["detail"][0]["message"]

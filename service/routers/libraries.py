@@ -79,7 +79,7 @@ async def import_library(
     for field in IMPORT_FIELDS:
         if len(form.getlist(field)) > 1:
             raise invalid(field, f"given {len(form.getlist(field))} times; give it once")
-    if registry.get(id) is not None or registry.is_builtin(id):
+    if registry.is_builtin(id) or await run_in_threadpool(registry.get, id) is not None:  # (it may load: off the loop)
         raise HTTPException(409, f"library {id!r} exists already")
     roles = _parse_mapping(mapping)
     if title is not None and (problem := title_problem(title)) is not None:

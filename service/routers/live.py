@@ -8,9 +8,11 @@ from typing import Any
 
 import orjson
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from starlette.concurrency import run_in_threadpool
 from pydantic import ValidationError
 
 from engine.footsteps import WalkError
+from engine.text import quoted
 from engine.walk import WalkChunk, WalkSynthesizer
 from service.errors import engine_error_detail, engine_error_types, validation_items
 from service.models import LiveEnd, LiveFootstep, LiveStart
@@ -93,10 +95,10 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
 async def live(websocket: WebSocket, id: str) -> None:
     registry = websocket.app.state.registry
     settings: Settings = websocket.app.state.settings
-    library = registry.get(id)
+    library = await run_in_threadpool(registry.get, id)  # (a first use loads it: off the event loop)
     await websocket.accept()
     if library is None:
-        await websocket.send_text(_error(f"library {id!r} not found; known: {sorted(registry.ids())}"))
+        await websocket.send_text(_error(f"library {quoted(id)} not found; known: {sorted(registry.ids())}"))
         await websocket.close(code=1008, reason="unknown library")
         return
     state = websocket.app.state
