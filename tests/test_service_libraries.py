@@ -107,8 +107,11 @@ def test_bad_uploads_are_422_and_write_nothing(fresh, saved_library_files):
     digits = upload(client, "ok", saved_library_files, mapping='{"left_ankle": ' + "9" * 5000 + "}")  # past int's digit limit
     assert digits.status_code == 422 and digits.json()["detail"][0]["field"] == "mapping", digits.text
     assert "more than 4,300 digits" in digits.json()["detail"][0]["message"], digits.text
-    titled = upload(client, "ok", saved_library_files, title="Mine")  # a saved library carries its own title
-    assert titled.status_code == 422 and titled.json()["detail"][0]["field"] == "title", titled.text
+    # a saved library is served as saved: its own title, its steps cut, scaled and filtered (the options were dropped)
+    for field, value in (("title", "Mine"), ("scale", "0.01"), ("mapping", '{"left_ankle": "LeftToeBase"}'), ("smooth_hz", "3")):
+        given = upload(client, "ok", saved_library_files, **{field: value})
+        assert given.status_code == 422 and given.json()["detail"][0]["field"] == field, given.text
+        assert f"send {field} with BVH capture only" in given.json()["detail"][0]["message"], given.text
     long_title = upload(client, "ok", saved_library_files, title="t" * 201)
     assert long_title.status_code == 422 and long_title.json()["detail"][0]["field"] == "title", long_title.text
     # a field given twice (its last value was taken, silently)

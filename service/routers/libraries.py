@@ -89,8 +89,7 @@ async def import_library(
     uploads = [(upload.filename or "", await upload.read()) for upload in files]
     staged = registry.temp_folder()
     try:
-        summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles,
-                                          SMOOTH_HZ if smooth_hz is None else smooth_hz, title)
+        summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles, smooth_hz, title)
         library = await run_in_threadpool(_publish, registry, id, staged)
     finally:
         Registry.discard_staged(staged)
@@ -132,7 +131,7 @@ def _parse_mapping(mapping: str | None) -> dict[str, str] | None:
 
 def _build_library(
     registry: Registry, staged: Path, library_id: str, uploads: list[tuple[str, bytes]], scale: float | None, roles,
-    smooth_hz: float, title: str | None = None,
+    smooth_hz: float | None, title: str | None = None,
 ) -> dict[str, Any] | None:
     """Write the library into `staged`: BVH clips through the importer (-> its summary), or a saved library's files."""
     if not uploads:
@@ -142,9 +141,12 @@ def _build_library(
             raise invalid(f"files[{index}]", f"file name {name!r} holds a NUL character")
     _refuse_repeats([name for name, _ in uploads], uploads)
     if all(name.lower().endswith(".bvh") for name, _ in uploads):
-        return _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, title)
-    if title is not None:
-        raise invalid("title", "a saved library's files carry its title (in library.json): send title with BVH capture only")
+        return _import_bvh(registry, staged, library_id, uploads, scale, roles,
+                           SMOOTH_HZ if smooth_hz is None else smooth_hz, title)
+    options = {"scale": scale, "mapping": roles, "smooth_hz": smooth_hz, "title": title}
+    if given := [name for name, value in options.items() if value is not None]:  # (all of them were dropped unsaid)
+        raise invalid(given[0], f"a saved library's files are served as saved (its steps already cut, scaled and "
+                                f"filtered, its title in library.json): send {given[0]} with BVH capture only")
     targets = [_safe_relative(name, index) for index, (name, _) in enumerate(uploads)]
     _refuse_repeats(targets, uploads)  # the same file under two spellings ("a/b", "a\\b", "a//b")
     if PurePosixPath("library.json") not in targets:
