@@ -18,7 +18,6 @@ from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE
 
 log = logging.getLogger("stopy.service")
 BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a body it cannot decode
-TAIL_BYTES = 256  # of each request body, kept to tell a multipart body cut short
 
 
 def unreadable_json(error: BaseException) -> str:
@@ -143,23 +142,27 @@ class BodyTooLarge(HTTPException):
         super().__init__(413, f"request body is larger than {limit} bytes (the limit set by {setting})")
 
 
+def closing_delimiter(content_type: str) -> bytes | None:
+    """The line that closes a multipart/form-data body of this Content-Type (`--boundary--`), or None."""
+    if not content_type.startswith("multipart/form-data") or "boundary=" not in content_type:
+        return None
+    boundary = content_type.split("boundary=", 1)[1].split(";", 1)[0].strip().strip('"')
+    return f"--{boundary}--".encode("latin-1", "replace") if boundary else None
+
+
 def cut_short(request: Request) -> str | None:
-    """Why a multipart body is incomplete (it does not end with its closing boundary), or None."""
-    kind = request.headers.get("content-type", "")
-    if not kind.startswith("multipart/form-data") or "boundary=" not in kind:
+    """Why a multipart body is incomplete (its closing boundary never came), or None."""
+    closing = closing_delimiter(request.headers.get("content-type", ""))
+    if closing is None or request.scope.get("state", {}).get("body_closed"):
         return None
-    boundary = kind.split("boundary=", 1)[1].split(";", 1)[0].strip().strip('"')
-    tail = request.scope.get("state", {}).get("body_tail", b"")
-    if not boundary or tail.rstrip(b"\r\n").endswith(f"--{boundary}--".encode("latin-1", "replace")):
-        return None
-    return f"the multipart body ends before its closing boundary (--{boundary}--): it was cut short"
+    return f"the multipart body ends before its closing boundary ({closing.decode('latin-1')}): it was cut short"
 
 
 class BodyLimits:
     """413 for request bodies over the limit, by Content-Length up front and by the bytes actually streamed.
 
-    Uploads (POST to one of `upload_paths`) get their own, larger limit. A multipart body's last TAIL_BYTES are
-    kept in the request's state, for cut_short.
+    Uploads (POST to one of `upload_paths`) get their own, larger limit. Whether a multipart body's closing
+    boundary came (anywhere: an epilogue may follow it) is kept in the request's state, for cut_short.
     """
 
     def __init__(self, app: ASGIApp, *, max_body_bytes: int, max_upload_bytes: int, upload_paths: set[str]) -> None:
@@ -183,18 +186,20 @@ class BodyLimits:
             return await response(scope, receive, send)
         received = 0
         state = scope.setdefault("state", {})
-        multipart = headers.get("content-type", "").startswith("multipart/form-data")
+        closing = closing_delimiter(headers.get("content-type", ""))
+        seen = b""  # the end of the body so far: the closing boundary may come split across two chunks
 
         async def limited_receive() -> Message:
-            nonlocal received
+            nonlocal received, seen
             message = await receive()
             if message["type"] == "http.request":
                 chunk = message.get("body", b"")
                 received += len(chunk)
                 if received > limit:
                     raise BodyTooLarge(limit, setting)
-                if multipart:
-                    state["body_tail"] = (state.get("body_tail", b"") + chunk[-TAIL_BYTES:])[-TAIL_BYTES:]
+                if closing is not None and not state.get("body_closed"):
+                    state["body_closed"] = closing in seen + chunk
+                    seen = (seen + chunk)[-len(closing):]
             return message
 
         await self.app(scope, limited_receive, send)

@@ -582,6 +582,12 @@ def test_a_multipart_upload_cut_short_says_so(fresh, tmp_path):
         assert item["field"] == "body" and "cut short" in item["message"] and "--XyZ--" in item["message"], item
     whole = client.post("/v1/libraries", headers=headers, content=head + clip + b"\r\n--XyZ--\r\n")
     assert whole.status_code == 422 and "cut short" not in whole.text  # read whole: the clip's own fault is named
+    # whole, with an epilogue after the closing boundary (RFC 2046 allows one), but without its id: that is named
+    no_id = head.split(b"\r\n--XyZ\r\n", 1)[1]
+    for epilogue in (b"", b"this body ends here\r\n" * 50):
+        response = client.post("/v1/libraries", headers=headers, content=b"--XyZ\r\n" + no_id + clip + b"\r\n--XyZ--\r\n" + epilogue)
+        assert response.status_code == 422 and "cut short" not in response.text, response.text
+        assert response.json()["detail"][0]["field"] == "id", response.text
     assert not (fresh[1].library_dir / "cut").exists()
 
 
