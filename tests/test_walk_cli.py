@@ -163,6 +163,18 @@ def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkey
     assert stopy("walk", str(course), "-o", str(out)) == 0
 
 
+def test_fps_on_the_command_line_stands_in_for_the_courses_own(stopy, tmp_path, capsys):
+    # The course's fps was checked first: 300 was refused ("fps: Input should be less than or equal to 240")
+    # though --fps 60 was given.
+    course = tmp_path / "fast.json"
+    course.write_text(json.dumps({**load_course("straight"), "fps": 300}))
+    out = tmp_path / "o.json"
+    assert stopy("walk", str(course), "-o", str(out)) == 2
+    assert "fps" in capsys.readouterr().err
+    assert stopy("walk", str(course), "-o", str(out), "--fps", "60") == 0, capsys.readouterr().err
+    assert json.loads(out.read_text())["fps"] == 60
+
+
 def test_a_failed_write_leaves_the_old_output_whole(stopy, tmp_path, capsys, monkeypatch):
     course = tmp_path / "ok.json"
     course.write_text(json.dumps(load_course("straight")))

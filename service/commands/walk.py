@@ -76,11 +76,15 @@ def run(args: argparse.Namespace) -> int:
         if len(data) > settings.max_body_bytes:
             raise ValueError(f"larger than {settings.max_body_bytes} bytes (the limit set by STOPY_MAX_BODY_BYTES)")
         text = data.decode("utf-8-sig")
-        json.loads(text)  # a file that is no JSON (or nested or sized past any course) cannot be read
+        document = json.loads(text)  # a file that is no JSON (or nested or sized past any course) cannot be read
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:  # ValueError: bad JSON too
         reason = error.strerror if isinstance(error, OSError) and error.strerror else unreadable_json(error)
         print(f"stopy walk: cannot read course {args.course}: {reason}", file=sys.stderr)
         return 2
+    if args.fps is not None and isinstance(document, dict) and "fps" in document:
+        # --fps stands in for the course's own, checked by the server's limits below (a course's fps 300 was
+        # refused though --fps 60 was given)
+        text = json.dumps({key: value for key, value in document.items() if key != "fps"})
     try:
         course = WalkRequest.model_validate_json(text)
     except ValidationError as error:
