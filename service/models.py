@@ -208,8 +208,10 @@ class StepInfo(BaseModel):
     model_config = ConfigDict(extra="allow")
     footstep: int
     foot: str
-    start_frame: int
-    end_frame: int
+    start_frame: int = Field(description="The step's first frame.")
+    end_frame: int = Field(description=(
+        "Its last frame (inclusive; the next step starts at end_frame + 1). A step shorter than a frame's time, "
+        "at a low frame rate, owns no frame: end_frame = start_frame - 1."))
     params: dict[str, float]
     clamped: bool
     requested: dict[str, float] | None = Field(None, description="The step's parameters as asked for, before clamping.")

@@ -188,7 +188,7 @@ def test_property_invalid_courses_get_an_error_naming_the_footstep(library, inde
 # ------------------------------------------------------------------------------------ timing
 
 
-@pytest.mark.parametrize("fps", [60, 37, 24])
+@pytest.mark.parametrize("fps", [60, 37, 24, 1])
 def test_one_clock_no_dropped_or_doubled_time(library, fps):
     steps = straight(7)
     steps[3]["position"][2] += 0.1  # uneven step durations
@@ -201,6 +201,8 @@ def test_one_clock_no_dropped_or_doubled_time(library, fps):
     assert walk.motion.frame_count == int(np.ceil(boundaries[-1] * fps - 1e-9)) + 1
     for a, b in zip(walk.steps[:-1], walk.steps[1:]):
         assert b["start_frame"] == a["end_frame"] + 1
+    # (a step shorter than a frame's time owns none, at 1 fps: its end_frame is start_frame - 1)
+    assert all(s["end_frame"] >= s["start_frame"] - 1 for s in walk.steps)
     assert walk.steps[-1]["end_frame"] == walk.motion.frame_count - 1
     assert walk.motion.fps == fps
 
