@@ -47,28 +47,37 @@ def get_library(
 
 
 def require_api_key(
+    request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> None:
     if not settings.api_key:
         raise HTTPException(403, "writes are disabled: the server has no STOPY_API_KEY configured")
     if credentials is None:
-        raise HTTPException(401, "missing 'Authorization: Bearer <key>' header", headers={"WWW-Authenticate": "Bearer"})
+        scheme = request.headers.get("authorization", "").strip().split(" ", 1)[0]
+        wanted = "'Authorization: Bearer <key>' header"
+        said = f"the Authorization header's scheme is {quoted(scheme)}: send an {wanted}" if scheme else f"missing {wanted}"
+        raise HTTPException(401, said, headers={"WWW-Authenticate": "Bearer"})
     if not hmac.compare_digest(credentials.credentials.encode(), settings.api_key.encode()):
         raise HTTPException(403, "wrong API key")
 
 
 class KeyFirstRoute(APIRoute):
-    """A route whose POST checks the API key before its body is read: FastAPI reads a form body before it
-    solves the route's dependencies, so an upload without the key was taken in whole (60 MB, say) before the
-    401, and a malformed one got the parser's error instead."""
+    """A route whose POST checks the API key, then that the body is a form, before its body is read: FastAPI
+    reads a form body before it solves the route's dependencies, so an upload without the key was taken in whole
+    (60 MB, say) before the 401, and a malformed one got the parser's error instead."""
 
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         handler = super().get_route_handler()
 
         async def key_first(request: Request) -> Response:
             if request.method == "POST":
-                require_api_key(await _bearer(request), get_settings(request))
+                require_api_key(request, await _bearer(request), get_settings(request))
+                kind = request.headers.get("content-type", "")
+                if not kind.startswith("multipart/form-data"):  # (a JSON body with an id was told "id: Field required")
+                    raise HTTPException(422, [{"footstep": None, "field": "body", "message": (
+                        f"send a multipart/form-data body (curl -F id=mine -F files=@clip.bvh), not "
+                        f"{quoted(kind) if kind else 'one without a Content-Type'}")}])
             return await handler(request)
 
         return key_first

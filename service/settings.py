@@ -6,7 +6,7 @@ import os
 import unicodedata
 from pathlib import Path
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from engine.limits import MAX_FOOTSTEPS
@@ -62,6 +62,13 @@ class Settings(BaseSettings):
     )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
+
+    @field_validator("library_dir", "cache_dir", "courses_dir")
+    @classmethod
+    def _a_folder(cls, path: Path | None) -> Path | None:
+        if path is not None and path.exists() and not path.is_dir():  # (it was "[Errno 17] File exists" on first use)
+            raise ValueError(f"{str(path)!r} is not a folder")
+        return path
 
     @model_validator(mode="after")
     def _fps_range(self) -> Settings:

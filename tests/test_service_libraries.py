@@ -88,6 +88,11 @@ def test_writes_need_the_bearer_key(fresh, saved_library_files):
     assert upload(client, "x", saved_library_files, headers={"Authorization": "Bearer nope"}).status_code == 403
     assert client.delete("/v1/libraries/default").status_code == 401
     assert client.delete("/v1/libraries/default", headers={"Authorization": "Bearer nope"}).status_code == 403
+    missing = client.delete("/v1/libraries/default")
+    assert missing.json()["detail"] == "missing 'Authorization: Bearer <key>' header"
+    for response in (client.delete("/v1/libraries/default", headers={"Authorization": "Basic dXNlcjpwYXNz"}),
+                     upload(client, "x", saved_library_files, headers={"Authorization": "Basic dXNlcjpwYXNz"})):
+        assert response.status_code == 401 and "scheme is 'Basic'" in response.json()["detail"], response.text  # not "missing"
     builtin = client.delete("/v1/libraries/default", headers=AUTH)
     assert builtin.status_code == 403 and "built-in" in builtin.json()["detail"]
 
@@ -560,11 +565,25 @@ def test_a_step_beyond_reach_in_a_parameter_the_library_holds_fixed_names_that_p
 def test_files_sent_as_plain_fields_are_named_as_such(fresh):
     # the message was pydantic's: "Value error, Expected UploadFile, received: <class 'str'>"
     client, _ = fresh
-    response = client.post("/v1/libraries", headers=AUTH, data={"id": "plain", "files": "abc"})
+    body = (b'--x\r\nContent-Disposition: form-data; name="id"\r\n\r\nplain\r\n'
+            b'--x\r\nContent-Disposition: form-data; name="files"\r\n\r\nabc\r\n--x--\r\n')
+    response = client.post("/v1/libraries", headers={**AUTH, "content-type": "multipart/form-data; boundary=x"}, content=body)
     assert response.status_code == 422, response.text
     item = response.json()["detail"][0]
     assert item["field"].startswith("files") and "a form part with a filename" in item["message"], item
     assert "UploadFile" not in response.text
+
+
+def test_an_import_sent_as_json_or_a_plain_form_is_told_to_send_multipart(fresh):
+    # A JSON body holding an id was told "id: Field required, files: Field required".
+    client, settings = fresh
+    for request in ({"json": {"id": "x", "files": []}}, {"data": {"id": "x"}}, {"content": b"id=x"}):
+        response = client.post("/v1/libraries", headers=AUTH, **request)
+        assert response.status_code == 422, response.text
+        item = response.json()["detail"][0]
+        assert item["field"] == "body" and "multipart/form-data" in item["message"], (request, item)
+    assert client.post("/v1/libraries", json={"id": "x"}).status_code == 401  # the key still comes first
+    assert visible_entries(settings.library_dir) == []
 
 
 def test_a_multipart_upload_cut_short_says_so(fresh, tmp_path):

@@ -111,6 +111,12 @@ def test_bad_messages_get_errors_and_the_connection_stays_usable(client):
         ws.send_json({"type": "footstep", "footstep": {**course[3], "foot": course[2]["foot"]}})
         error = ws.receive_json()
         assert error["type"] == "error" and error["detail"][0]["footstep"] == 3, error
+        for number in ("NaN", "-Infinity"):  # no JSON, but the field is named, as over HTTP (it was "not JSON ... char 63")
+            ws.send_text('{"type": "footstep", "footstep": {"foot": "%s", "position": [%s, 0, 2], "yaw_deg": 0}}'
+                         % (course[3]["foot"], number))
+            error = ws.receive_json()
+            assert error["detail"][0]["footstep"] == 3 and error["detail"][0]["field"] == "position[0]", error
+            assert "finite" in error["detail"][0]["message"], error
 
         ws.send_json({"type": "footstep", "footstep": course[3]})  # still usable: the walk goes on
         step = ws.receive_json()

@@ -142,6 +142,14 @@ def test_a_setting_the_server_would_refuse_is_one_line_naming_it(stopy, tmp_path
     assert stopy("walk", str(EXAMPLES / "straight.json"), "-o", str(tmp_path / "o.json")) == 2
     err = capsys.readouterr().err
     assert "STOPY_MAX_BODY_BYTES" in err and "1024" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    monkeypatch.delenv("STOPY_MAX_BODY_BYTES")
+    (tmp_path / "a-file").write_text("")
+    for setting in ("STOPY_CACHE_DIR", "STOPY_LIBRARY_DIR"):  # it was "[Errno 17] File exists: ..." from the cache
+        with monkeypatch.context() as m:
+            m.setenv(setting, str(tmp_path / "a-file"))
+            assert stopy("walk", str(EXAMPLES / "straight.json"), "-o", str(tmp_path / "o.json")) == 2
+        err = capsys.readouterr().err
+        assert f"{setting}: " in err and "is not a folder" in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkeypatch):

@@ -82,8 +82,6 @@ def run(args) -> int:
             return fail(f"cannot read {path}: {e.strerror or e}")
     target_root, cache = folders()
     target = target_root / args.library_id
-    if target_root.exists() and not target_root.is_dir():
-        return fail(f"the library folder {target_root} (STOPY_LIBRARY_DIR) is not a folder")
     if target.exists() and not args.replace:
         return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
     try:

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 from typing import Any
 
 import orjson
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
-from starlette.concurrency import run_in_threadpool
 from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
 
 from engine.footsteps import WalkError
 from engine.text import quoted
@@ -76,7 +77,10 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
     try:
         data = orjson.loads(text)
     except orjson.JSONDecodeError as error:
-        return _error(f"not JSON: {error}")
+        try:  # NaN and Infinity are no JSON, yet a walk names the field that holds one (as over HTTP)
+            data = json.loads(text)
+        except (ValueError, RecursionError):
+            return _error(f"not JSON: {error}")
     kind = data.get("type") if isinstance(data, dict) else None
     if not isinstance(kind, str) or kind not in MESSAGES:
         return _error(f"'type' must be one of {sorted(MESSAGES)}, got {kind!r}")
