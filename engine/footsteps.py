@@ -23,6 +23,7 @@ from .values import is_real
 
 FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
+MAX_ABS_YAW_DEG = 1e6  # a heading beyond this many degrees is refused (past some 1e15 a float's degrees lose their units)
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
 FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.5, 0.5), "turn_deg": (-90, 90)}
@@ -110,6 +111,8 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
     yaw = _field(raw, "yaw_deg", None)
     if not is_real(yaw):
         errors.append(input_error(index, "yaw_deg", f"must be a finite number of degrees, got {quoted(yaw)}"))
+    elif abs(yaw) > MAX_ABS_YAW_DEG:  # (1e300 is no heading: the next footstep was blamed, as a step back from it)
+        errors.append(input_error(index, "yaw_deg", f"lies beyond ±{MAX_ABS_YAW_DEG:g} degrees, got {yaw:g}"))
     if errors:
         raise WalkError(errors)
     heading = float(np.radians(yaw))

@@ -176,7 +176,9 @@ def test_property_invalid_courses_get_an_error_naming_the_footstep(library, inde
         bad = data.draw(st.one_of(st.just(float("nan")), st.just(float("inf")), st.text(max_size=2)))
         steps[index]["position"][data.draw(st.sampled_from([0, 2]))] = bad
     elif field == "yaw_deg":
-        steps[index]["yaw_deg"] = data.draw(st.one_of(st.just(float("nan")), st.just(-float("inf")), st.none(), st.text(max_size=2)))
+        # (1e300 degrees is no heading: the error blamed the next footstep's position, a step back from this one)
+        steps[index]["yaw_deg"] = data.draw(st.one_of(st.just(float("nan")), st.just(-float("inf")), st.none(), st.text(max_size=2),
+                                                      st.floats(1.0e6 + 1.0, 1e300).map(lambda v: v if index % 2 else -v)))
     else:
         index = max(index, 1)
         steps[index]["foot"] = steps[index - 1]["foot"]
