@@ -11,7 +11,6 @@ import os
 import re
 import stat
 import sys
-import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 import dataclasses
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import quat
+from .cachefile import save_npz
 from .blend import ClipBank, FastBlender, GenericGrid, StepBlend, StepBlends, exact_step
 from .gait import FEET, FlatFoot, WalkingStepMeasure
 from .motion import Motion
@@ -719,20 +719,10 @@ def _read_cache(cache_dir, content_hash: str):
 def _write_cache(cache_dir, content_hash: str, interps) -> None:
     if cache_dir is None:
         return
-    path = _cache_path(cache_dir, content_hash)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {}
     for interp in interps:
         arrays.update(interp.to_arrays())
-    # write-then-rename so a concurrent reader never sees half a file
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    save_npz(_cache_path(cache_dir, content_hash), **arrays)
 
 
 MAX_PARAMETER_MAGNITUDE = 1e6  # a step parameter (metres, degrees) beyond this is no step: ranges must stay computable

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from scipy.interpolate import CubicHermiteSpline
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from . import quat
+from .cachefile import save_npz
 from .easing import smoothstep
 from .gait import STEP_PARAMETERS, FlatFoot, other_foot
 from .humanoid import (
@@ -657,10 +657,8 @@ def cached_default_examples(cache_dir, grid: Mapping[str, tuple] = DEFAULT_GRID,
         pass  # absent or unreadable: generate (and store) afresh
     examples = default_examples(grid, fps)
     try:
-        Path(cache_dir).mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(
-            tmp,
+        save_npz(  # (concurrent builders never read a half-written file)
+            path,
             names=np.array([e.name for e in examples]),
             params=np.stack([e.params for e in examples]),
             keytimes=np.stack([e.keytimes for e in examples]),
@@ -668,7 +666,6 @@ def cached_default_examples(cache_dir, grid: Mapping[str, tuple] = DEFAULT_GRID,
             roots=np.concatenate([e.motion.root_positions for e in examples]),
             rotations=np.concatenate([e.motion.rotations for e in examples]),
         )
-        os.replace(tmp, path)  # atomic: concurrent builders never read a half-written file
     except OSError:
         pass  # a read-only cache still works, it just does not speed up the next start
     return examples

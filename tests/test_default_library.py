@@ -207,6 +207,7 @@ def test_second_build_takes_the_fit_from_the_cache(default_library, tmp_path_fac
 
     cache = tmp_path_factory.getbasetemp() / "default-library-cache"
     assert len(list(cache.glob("default-examples-*.npz"))) == 1  # generated once, then read back
+    assert {path.stat().st_mode & 0o777 for path in cache.glob("*.npz")} == {0o644}  # each user of the cache reads it
     again = build(cache)
     assert again.cache_hit
     assert again.content_hash() == default_library.content_hash()  # the same examples, bit for bit

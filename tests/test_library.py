@@ -120,6 +120,9 @@ def test_cache_hit_skips_fitting_and_gives_identical_weights(tmp_path, monkeypat
 
     first = build()
     assert not first.cache_hit and list(tmp_path.glob("*.npz"))
+    # readable by the cache's other users (a CLI and a server run by two users): fits were the owner's alone
+    assert {path.stat().st_mode & 0o777 for path in tmp_path.glob("*.npz")} == {0o644}
+    assert not list(tmp_path.glob("*.tmp"))
     probe = {"target_x": 0.123, "target_z": 0.271}
 
     def no_fit(*a, **k):
