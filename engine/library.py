@@ -66,6 +66,11 @@ class Example:
     motion: Motion
     mirror_of: str | None = None  # the example this one is the mirror image of
 
+    @property
+    def is_mirror_image(self) -> bool:
+        """Made by mirror_example: by this library, or stored as an example of its own (an import's mirrors)."""
+        return self.mirror_of is not None or self.name.endswith(MIRRORED_SUFFIX)
+
 
 @dataclass
 class PseudoExample:
@@ -74,6 +79,7 @@ class PseudoExample:
 
 
 # ---------------------------------------------------------------------------------------------- mirroring
+MIRRORED_SUFFIX = ".mirrored"  # of a mirror image's name
 _SIDE_PATTERNS = [
     (re.compile(r"Left"), "Left", "Right"),
     (re.compile(r"left"), "left", "right"),
@@ -119,7 +125,7 @@ def mirror_motion(motion: Motion, joint_map: np.ndarray | None = None) -> Motion
 def mirror_example(example: Example, joint_map: np.ndarray | None = None) -> Example:
     """The same step for the other foot; parameters are outward-positive, so they stay the same."""
     other = "right" if example.foot == "left" else "left"
-    return Example(f"{example.name}.mirrored", other, example.params.copy(), example.keytimes.copy(),
+    return Example(f"{example.name}{MIRRORED_SUFFIX}", other, example.params.copy(), example.keytimes.copy(),
                    mirror_motion(example.motion, joint_map), mirror_of=example.name)
 
 

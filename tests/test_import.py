@@ -292,8 +292,13 @@ def test_stylised_and_uneven_clips_hold_no_steady_steps_and_say_why(cmu_files):
 def test_mirrors_are_exact_on_the_symmetrised_skeleton(cmu_files):
     from engine.importer import _mirrors
 
+    from service.commands.library import summary as info
+
     lib, summary = cmu_import(("35_01.bvh",))
-    own = [e for e in lib.examples if not e.name.endswith(".mirrored")]
+    own = [e for e in lib.examples if not e.is_mirror_image]
+    # `stopy library info` counts them as the import reported them (it said "0 mirrored")
+    assert info(lib)["mirrored_example_count"] == len(summary["mirrored"]) > 0
+    assert info(lib)["own_example_count"] == len(own) == len(lib.examples) - len(summary["mirrored"])
     lefts = [e for e in own if e.foot == "left"]
     full = [Example(e.name, e.foot, np.array(summary_params(summary, e.name)), e.keytimes, e.motion) for e in lefts]
     mirrored = _mirrors(full, lib.rig, lib.ankle_height, partner_map(lib.skeleton, lib.rig))

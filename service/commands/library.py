@@ -51,7 +51,7 @@ def open_library(ref: str):
 def summary(library) -> dict:
     """The JSON-ready figures `stopy library info` prints."""
     interp = library.interpolation
-    own = [e for e in library.examples if getattr(e, "mirror_of", None) is None]
+    own = [e for e in library.examples if not e.is_mirror_image]  # (an import's mirrors are stored as its own examples)
     feet = {}
     for foot, report in interp.get("feet", {}).items():
         feet[foot] = {
