@@ -17,6 +17,7 @@ from .library import Example, Library, ParameterSpec, mirror_example
 from .motion import Motion
 from .segment import (SteadySettings, ankle_height_from_contacts, find_steps, flat_poses, foot_points,
                       merge_near_duplicates, pin_stance_foot)
+from .text import not_one_line, quoted
 
 __all__ = ["CaptureError", "PreparedClips", "import_capture", "prepare_clips"]
 
@@ -152,6 +153,9 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
     first_name, first = motions[0]
     for name, m in motions[1:]:
         _same_skeleton(first_name, first, name, m)
+    for joint in first.skeleton.names:  # (they are printed: the library's detail, `stopy bvh info`)
+        if (problem := not_one_line(joint)) is not None:
+            raise CaptureError(f"{first_name}: joint {quoted(joint)} {problem}: a joint name is one line of printable text")
     rig = recognise_rig(first.skeleton, mapping)
     if (problem := proportions_problem(first.skeleton, rig)) is not None:
         raise CaptureError(f"{first_name}: {problem}")

@@ -3,22 +3,19 @@
 from __future__ import annotations
 
 import os
-import unicodedata
 from pathlib import Path
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from engine.limits import MAX_FOOTSTEPS
+from engine.text import not_one_line
 
 FPS_MIN = 1
 FPS_MAX = 240
 LIBRARY_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # an imported library's id (a folder name)
 LIBRARY_ID_RULE = "1-64 letters, digits, '_', '.' or '-', the first a letter or digit"  # the pattern, in words
 MAX_TITLE_CHARS = 200  # an imported library's title
-# text direction overrides, isolates and marks
-BIDI_CONTROLS = set("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069\u200e\u200f\u061c")
-NOT_ONE_LINE = {"Cc", "Cs", "Zl", "Zp"}  # control characters, lone surrogates, line and paragraph separators
 MAX_WORKERS = 64  # server processes
 
 
@@ -27,9 +24,8 @@ def title_problem(title: str) -> str | None:
     characters, line separators, text direction controls: a title is printed in listings and terminals)."""
     if len(title) > MAX_TITLE_CHARS:
         return f"is {len(title)} characters long; at most {MAX_TITLE_CHARS}"
-    odd = sorted({c for c in title if unicodedata.category(c) in NOT_ONE_LINE or c in BIDI_CONTROLS})
-    if odd:
-        return f"holds {', '.join(f'U+{ord(c):04X}' for c in odd)}: a title is one line of printable text"
+    if (problem := not_one_line(title)) is not None:
+        return f"{problem}: a title is one line of printable text"
     return None
 
 

@@ -142,6 +142,16 @@ def test_a_title_is_one_line_of_printable_text():
     assert "201 characters" in title_problem("t" * 201)
 
 
+def test_a_joint_name_that_does_not_print_as_one_line_is_refused():
+    # Imported as given, it was printed in the library's detail and by `stopy bvh info` (a title was refused).
+    skeleton = leg_skeleton(CONVENTIONS["motionbuilder"])
+    motion = Motion(skeleton, 60.0, np.zeros((60, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (60, skeleton.joint_count, 1)))
+    text = write_bvh(motion)
+    for odd in ("\x01", "\u202e", "\u2028"):
+        with pytest.raises(CaptureError, match=f"U\\+{ord(odd):04X}.*joint name is one line"):
+            prepare_clips([("walk.bvh", text.replace("LeftUpLeg", f"Left{odd}UpLeg"))])
+
+
 def test_hips_farther_apart_than_a_leg_is_long_are_refused():
     skeleton = leg_skeleton(CONVENTIONS["motionbuilder"])
     rig = recognise_rig(skeleton)
