@@ -152,22 +152,25 @@ class FootLocking:
         on across, a wide step's knee turned at 880 deg/s where it landed, and a crossing swing leg ran into the
         standing one. A walk's first step leaves from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
-        body_left, body_landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
+        body_landed = np.zeros((len(batch.plans), 3))  # across, in each stance frame: turned to the world's below
+        for s, plan in enumerate(batch.plans):
+            if plan.clamped:
+                wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
+                body_landed[s, 0] = wider if plan.foot == "left" else -wider
+        body_landed = quat.mul_vec(quat.from_yaw(np.array([f.yaw for f in batch.stances])), body_landed)
+        self._across.update((f.index, across) for f, across in zip(batch.landings, body_landed))
+        # (the footprint left lies across from where this blend has it by as much as the step before's landing did)
+        body_left = -np.array([self._across.get(f.index - 1, np.zeros(3)) if f.index >= 2 else np.zeros(3)
+                               for f in batch.landings])
         for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
             share = float(smoothstep(abs(short) / CLAMP_RETARGET_M)) if plan.clamped else 0.0
-            turn = quat.from_yaw(np.array(stance.yaw))
-            wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
-            outward = 1.0 if plan.foot == "left" else -1.0
-            self._across[landing.index] = quat.mul_vec(turn, np.array([outward * wider if plan.clamped else 0.0, 0.0, 0.0]))
-            # (the footprint left lies across from where this blend has it by as much as the step before's landing did)
-            body_left[s] = -self._across.get(landing.index - 1, np.zeros(3)) if landing.index >= 2 else 0.0
-            body_landed[s] = self._across[landing.index]
             self._retargeted[landing.index] = share
             self._params[landing.index] = {**plan.requested, **plan.params}
             before = self._retargeted.get(landing.index - 1, 0.0) if landing.index >= 2 else 0.0
             if share == 0.0 and before == 0.0:
                 continue
+            turn = quat.from_yaw(np.array(stance.yaw))
             landed[s] = share * quat.mul_vec(turn, np.array([0.0, 0.0, short]))
             given = step_footprints(self._params[landing.index], plan.foot)
             if before > 0.0:
