@@ -1,6 +1,6 @@
 """Walks whose step lengths the default library does not reach (every step clamped to its 0.3 m forward minimum):
-strafing, stepping in place, walking backwards, turning on the spot; and one stride longer than its longest among
-steps it takes; prints three tables.
+strafing, stepping in place, walking backwards, turning on the spot; one stride longer than its longest among
+steps it takes; and footprints narrower or wider apart than its steps go; prints four tables.
 
     .venv/bin/python bench/clamped_walks.py
 
@@ -14,7 +14,12 @@ clamped to 45 degrees inward), at 60 and 240 fps: the fastest joint turn of the 
 
 One long stride (1.1 to 1.3 m, clamped to the library's 0.9 m) among 0.65 m steps, at 60 and 144 fps, with locking:
 how far the body comes down within 0.15 s of the long stride's heel strike (it is low already there, as in a
-lunge), the body's fastest vertical and horizontal speed over the walk, and the fastest joint turn."""
+lunge), the body's fastest vertical and horizontal speed over the walk, and the fastest joint turn.
+
+Straight 0.65 m steps whose footprints lie in one line, cross it, or lie up to 0.6 m apart (the library's steps
+are 5-35 cm wide), with locking: how far the pelvis sways from side to side (from the third step to the one before
+the last), how far a swing ankle strays across from its foot's footprints, how close the swing and standing shins
+come (as lines, while the swing foot is 4 cm or more in the air), and the fastest joint turn."""
 
 from __future__ import annotations
 
@@ -45,7 +50,8 @@ def main() -> int:
     from walk_metrics import load_library
 
     sys.path.insert(0, str(ROOT / "tests"))
-    from walk_support import turning_on_the_spot
+    from engine.feet import library_legs
+    from walk_support import crossing_over, swing_gaps, turning_on_the_spot
 
     library = load_library("default", ROOT / "var" / "cache")
     print(f"{'course':<16} {'clamped':>7} {'body cm':>7} {'body m/s':>13} {'ankle off cm':>12} {'fastest':>7} "
@@ -86,6 +92,21 @@ def main() -> int:
             print(f"{f'{stride} m':<16} {fps:4.0f} {height:8.3f} {100 * down:12.1f} {up_down:11.2f} {ahead:9.2f} "
                   f"{walk.motion.turn_speeds().max():7.0f} {1000 * m['footprint_horizontal_max_m']:8.2f} "
                   f"{1000 * m['foot_skate_max_m']:8.2f}")
+    print(f"\n{'footprints':<22} {'sway cm':>7} {'ankle across cm':>15} {'shins cm':>8} {'fastest':>7} {'h max mm':>8} "
+          f"{'skate mm':>8}")
+    legs = library_legs(library)
+    for by in (0.0, 0.03, 0.06, 0.1, -0.15, -0.25, -0.3):  # each footprint `by` past the line (less: apart)
+        steps = crossing_over(by)
+        walk = synthesize_walk(library, steps)
+        sway = np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0])
+        g = walk.motion.global_positions()[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"]]
+        across = max(np.abs(g[:, walk.motion.skeleton.index(library.rig[f"{f}_ankle"]), 0] - x).max()
+                     for f, x in (("left", steps[0]["position"][0]), ("right", steps[1]["position"][0])))
+        m = walk.metrics
+        label = "in one line" if by == 0 else (f"crossing it by {100 * by:.0f} cm" if by > 0 else f"{-200 * by:.0f} cm apart")
+        print(f"{label:<22} {100 * sway:7.1f} {100 * across:15.1f} {100 * swing_gaps(walk, legs)[1]:8.1f} "
+              f"{walk.motion.turn_speeds().max():7.0f} {1000 * m['footprint_horizontal_max_m']:8.2f} "
+              f"{1000 * m['foot_skate_max_m']:8.2f}")
     return 0
 
 
