@@ -380,6 +380,8 @@ def bumpy_terrain(amplitude: float, seed: int) -> dict:
       {"foot": "left", "position": [0.09, -0.13, 2.53], "yaw_deg": 0}], None, 1.0),  # steps without frames: the drop reset
     ([{"foot": "left" if i % 2 == 0 else "right", "position": [0.3 * (i // 2) + (0.1 if i % 2 == 0 else -0.05), 0, 0],
        "yaw_deg": 0} for i in range(8)], None, 60.0),  # strafing: each clamped step carried on from the one before
+    (crossing_over(0.08, 7), None, 60.0),  # narrower and wider than the library's: each body carried across
+    (crossing_over(-0.25, 7), None, 30.0),  # from where the step before's left it
 ])
 def test_footstep_by_footstep_and_batch_by_batch_give_the_walk_of_one_batch(library, steps, terrain, fps):
     whole = synthesize_walk(library, steps, fps=fps, terrain=terrain)
