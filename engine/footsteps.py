@@ -23,7 +23,7 @@ from .values import is_real
 
 FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
-MAX_ABS_YAW_DEG = 1e6  # a heading beyond this many degrees is refused (past some 1e15 a float's degrees lose their units)
+MAX_ABS_YAW_DEG = 1e6  # a heading beyond this many degrees is refused (from about 1e16 a float skips whole degrees)
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
 # when the library does not vary a parameter: forward, lateral (outward), rise, turn (outward).
 FALLBACK_HARD_LIMITS = {"forward_m": (-0.6, 1.8), "lateral_m": (-0.3, 0.8), "rise_m": (-0.5, 0.5), "turn_deg": (-90, 90)}

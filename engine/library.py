@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from . import quat
-from .cachefile import save_npz
 from .blend import ClipBank, FastBlender, GenericGrid, StepBlend, StepBlends, exact_step
+from .cachefile import save_npz
 from .gait import FEET, FlatFoot, WalkingStepMeasure
 from .motion import Motion
 from .refine import RefineSettings, refine

@@ -6,6 +6,8 @@ from __future__ import annotations
 import unicodedata
 
 QUOTE_LIMIT = 60  # characters of a quoted value before it is cut
+BIDI_CONTROLS = set("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069\u200e\u200f\u061c")  # direction controls, marks
+NOT_ONE_LINE = {"Cc", "Cs", "Zl", "Zp"}  # control characters, lone surrogates, line and paragraph separators
 
 
 def quoted(value, limit: int = QUOTE_LIMIT) -> str:
@@ -22,11 +24,6 @@ def against(value: float, *limits: float) -> str:
         if all((float(text) > limit) == (value > limit) and (float(text) < limit) == (value < limit) for limit in limits):
             return text
     return repr(value)
-
-
-# text direction overrides, isolates and marks
-BIDI_CONTROLS = set("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069\u200e\u200f\u061c")
-NOT_ONE_LINE = {"Cc", "Cs", "Zl", "Zp"}  # control characters, lone surrogates, line and paragraph separators
 
 
 def not_one_line(text: str) -> str | None:
