@@ -7,8 +7,9 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 # (Footstep.slope, from the terrain under the sole) the standing and landing foot are tilted onto the
 # plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
 # stood, never below that footprint's plane, turning about its toe joint, then its toe tip, which stay put
-# (within the leg's reach); the landing foot is moved onto its footprint's position and yaw. Weights and
-# offsets fade; standing, landing and rolling-off legs are kept within reach by lowering the root smoothly (a
+# (within the leg's reach; a leg held straighter than its blend's lifts its ankle as toe-off nears); the
+# landing foot is moved onto its footprint's position and yaw. Weights and offsets fade; standing, landing
+# and rolling-off legs are kept within reach by lowering the root smoothly (a
 # landing leg reaching no further than the blend's; by MAX_DROP_OF_LEG at most, beyond which the leg
 # straightens softly and falls short); swing legs reach softly, and swing feet are lifted over the terrain
 # (near a step's edge a foot rises before it moves on, and comes over it before it drops; toes standing in the
@@ -16,7 +17,7 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 # it), or without one kept above the footprints' level; either way a foot stepping down from where it did not
 # come up to is brought down from the path its blend takes off a step above. A step whose length the library
 # clamped (a sidestep, a step back, a long stride) has its body and swing foot carried on toward its footprints,
-# and the step after it from the footprint it leaves.
+# and the step after it from the footprint it leaves; one whose width it clamped has its body carried across.
 # engine.walk prepares what this starts from: each foot as blended and placed, the landings' corrections and the
 # lock weights.
 
@@ -70,6 +71,9 @@ CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes th
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 LIFT_OFF_CUT_M = 0.03  # a held rolling-off foot the leg falls this far short of lifts toward the hip (_within_reach)
 TOE_OFF_NEAREST_S = 0.1  # ... and however far, more and more from this long before toe-off
+# ... when a leg lies more straight than in its blend, its ankle rises toward the blend's hip distance by up to this
+# much (by at most TOE_OFF_LIFT_M): its knee bends as it lifts off (FootLocking._toe_off_lift)
+TOE_OFF_BEND_M, TOE_OFF_LIFT_M = 0.02, 0.03
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 
@@ -122,11 +126,13 @@ class FootLocking:
             free = targets[foot].ankle - pins[foot]
             flying = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
             # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight)
-            nearest = np.where(rows.swinging(foot) & ~retargeted, smoothstep(
-                (rows.local - rows.k1[rows.sidx]) / TOE_OFF_NEAREST_S + 1.0), 0.0)
-            held[foot] = self._within_reach(free, pins[foot], fk[foot][1][leg.hip], leg, targets[foot].softness, rows.sidx,
-                                            nearest)
+            toe_off = np.where(rows.swinging(foot), smoothstep((rows.local - rows.k1[rows.sidx]) / TOE_OFF_NEAREST_S + 1.0), 0.0)
+            hip = fk[foot][1][leg.hip]
+            held[foot] = self._within_reach(free, pins[foot], hip, leg, targets[foot].softness, rows.sidx,
+                                            np.where(retargeted, 0.0, toe_off))
             targets[foot].ankle = free + held[foot]
+            targets[foot].ankle += self._toe_off_lift(targets[foot].ankle - hip, fk[foot][1][leg.ankle] - hip, leg,
+                                                      targets[foot].softness, toe_off * (1.0 - w_on))
             held[foot] = np.where(flying[:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
         moved = None if swing is None else swing[:n] - self.body_shift(rows, clamp, rows.sidx, rows.local)
         self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved,
@@ -390,6 +396,20 @@ class FootLocking:
         lift_off = 1.0 - smoothstep((1.0 - share) * np.sqrt(pp) / LIFT_OFF_CUT_M)
         lift_off = lift_off + nearest * (1.0 - lift_off)
         return cut + lift_off[:, None] * (closest - cut)
+
+    def _toe_off_lift(self, ankle, blended, leg: Leg, softness, share) -> np.ndarray:
+        """How far (F, 3) up a leg's ankle target goes, from its hip (`ankle`: F, 3), for the hip-to-ankle distance
+        to come toward the blend's (`blended`: F, 3) by up to TOE_OFF_BEND_M, by `share` (F,) of it: over the last
+        TOE_OFF_NEAREST_S before toe-off, and on in flight. Held at its pivot as the body went on (a climb, a long
+        step), the trailing leg stood straight until toe-off, its knee barely turning, then bent at 700-765 deg/s
+        in a frame as the foot followed its blend up. Lifted, not moved toward the hip: so the toe leaves the ground
+        rather than slide along it (moved toward the hip, long strides' toes slid up to 62 mm)."""
+        full = np.minimum(REACH_FRACTION, 1.0 - softness / self._leg_length(leg)) * self._leg_length(leg)
+        reach = full - share * np.clip(full - np.linalg.norm(blended, axis=-1), 0.0, TOE_OFF_BEND_M)
+        # the height under the hip at which the ankle lies `reach` from it, where it lies across the ground
+        depth = np.sqrt(np.maximum(reach**2 - ankle[:, 0] ** 2 - ankle[:, 2] ** 2, 0.0))
+        up = np.clip(-ankle[:, 1] - depth, 0.0, TOE_OFF_LIFT_M)
+        return up[:, None] * np.array([0.0, 1.0, 0.0])
 
     def _root_drop(self, batch, rows: BatchRows, need, drop_before: float, fade_in,
                    drop_before_closing: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1168,6 +1168,22 @@ def test_a_foot_the_leg_falls_just_short_of_lifts_off_rather_than_slides(library
     assert walk.motion.turn_speeds().max() < 700.0
 
 
+def test_a_trailing_leg_held_straight_bends_on_as_its_foot_lifts_off(library):
+    # Held at its pivot as the body went on up a rough climb, the trailing leg stood straight until toe-off, its knee
+    # turning at 10-60 deg/s, then bent at 740-765 deg/s in a frame as the foot followed its blend up. And where its
+    # toe was held to the last, it slid: 12.5 mm on one rough walk.
+    knees = [library.skeleton.index(library.rig[f"{foot}_knee"]) for foot in ("left", "right")]
+    for seed in (22, 153, 176, 24):
+        steps, fps = rough_course(seed)
+        walk = synthesize_walk(library, steps, fps=fps)
+        knee = float(walk.motion.turn_speeds()[:, knees].max())
+        assert knee < 600.0, f"rough walk {seed} at {fps:g} fps: a knee turned at {knee:.0f} deg/s"
+        balls, tips = rolloff_slides(walk, library_legs(library))
+        assert max(balls + tips) <= 0.006, f"rough walk {seed}: a rolling-off foot slid {1000 * max(balls + tips):.1f} mm"
+        m = walk.metrics  # (the foot lifts off its footprint, never off its landing)
+        assert m["footprint_horizontal_max_m"] <= 0.001 and m["footprint_vertical_max_m"] <= 0.001
+
+
 def test_a_foot_leaving_a_winding_walk_rises_before_it_moves_on(library):
     # Turning and changing length every step, a foot's blend carried it on fast at toe-off while its toe tip was
     # still within a millimetre of the ground: it skimmed 13.7 mm in a frame. Its pivot is now held until the tip
