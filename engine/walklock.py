@@ -71,9 +71,10 @@ CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes th
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 LIFT_OFF_CUT_M = 0.03  # a held rolling-off foot the leg falls this far short of lifts toward the hip (_within_reach)
 TOE_OFF_NEAREST_S = 0.1  # ... and however far, more and more from this long before toe-off
-# ... when a leg lies more straight than in its blend, its ankle rises toward the blend's hip distance by up to this
-# much (by at most TOE_OFF_LIFT_M): its knee bends as it lifts off (FootLocking._toe_off_lift)
-TOE_OFF_BEND_M, TOE_OFF_LIFT_M = 0.02, 0.03
+# ... and a leg straighter than its blend's lifts its ankle (by TOE_OFF_LIFT_M at most) for its hip distance to come
+# this much nearer the blend's: its knee bends on as it lifts off (_toe_off_lift; 2 cm: tight climbs at 120 fps,
+# median 598 deg/s, 544 now; 4 cm: 514, and narrow walks' worst 655 -> 683)
+TOE_OFF_BEND_M, TOE_OFF_LIFT_M = 0.03, 0.045
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 
