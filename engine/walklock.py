@@ -399,8 +399,8 @@ class FootLocking:
         return cut + lift_off[:, None] * (closest - cut)
 
     def _toe_off_lift(self, ankle, blended, leg: Leg, softness, share) -> np.ndarray:
-        """How far (F, 3) up a leg's ankle target goes, from its hip (`ankle`: F, 3), for the hip-to-ankle distance
-        to come toward the blend's (`blended`: F, 3) by up to TOE_OFF_BEND_M, by `share` (F,) of it: over the last
+        """How far (F, 3) up a leg's ankle target goes (`ankle`: F, 3, from the hip) for the hip-to-ankle distance to
+        come toward the blend's (`blended`: its ankle from the hip) by up to TOE_OFF_BEND_M, by `share` (F,): over the last
         TOE_OFF_NEAREST_S before toe-off, and on in flight. Held at its pivot as the body went on (a climb, a long
         step), the trailing leg stood straight until toe-off, its knee barely turning, then bent at 700-765 deg/s
         in a frame as the foot followed its blend up. Lifted, not moved toward the hip: so the toe leaves the ground
