@@ -84,7 +84,7 @@ class FootprintOffsets(NamedTuple):
     lock carries its body and swing foot on toward them (FootLocking.footprint_offsets)."""
     left: np.ndarray  # the footprint the step leaves ...
     landed: np.ndarray  # ... and the one it lands on: the body and the swing foot go on toward them
-    body_left: np.ndarray  # the same, with the width the library clamped: the body alone goes on toward these
+    body_left: np.ndarray  # the same, and across where the width was clamped: the body goes on toward these
     body_landed: np.ndarray
 
     def any(self) -> bool:
@@ -100,6 +100,7 @@ class FootLocking:
         self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (footprint_offsets)
         self._params = {}  # footstep index -> its step's parameters (the clamped ones over those asked for)
         self._across = {}  # footstep index -> how far (3,) it lies across its step from where its clamped width puts it
+        self._wider = {}  # footstep index -> its step was asked wider than the library's widest (its swing foot goes across too)
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
@@ -151,24 +152,27 @@ class FootLocking:
         from where its blend takes off (a step not clamped itself too: after a long stride); all of it from a clamp
         of CLAMP_RETARGET_M on, less below. Blended as a 0.3 m forward step and pulled back onto its footprints, a
         sidestep's body rocked 17 cm forward and back every step and its swing foot looped 17 cm ahead; the body and
-        the swing foot now go on toward them (body_shift, swing_shift). Where the width was clamped, the body
-        alone goes on across the step toward its footprints (body_left, body_landed), as it stays between the feet:
-        with the blend's, the pelvis went over each standing foot, 25 cm from side to side where the footprints
-        crossed the line by 10 cm, 33 cm where they lay 0.6 m apart (3.2 and 8.1 cm now, as between the library's
-        narrowest and widest). The swing foot is left to the lock there, and so is a landing turned too far: carried
-        on across, a wide step's knee turned at 880 deg/s where it landed, and a crossing swing leg ran into the
-        standing one. A walk's first step leaves from clear ground (_clear_start)."""
+        the swing foot now go on toward them (body_shift, swing_shift). Where the width was clamped, the body goes
+        on across the step toward its footprints (body_left, body_landed), as it stays between the feet: with the
+        blend's, the pelvis went over each standing foot, 25 cm from side to side where the footprints crossed the
+        line by 10 cm, 33 cm where they lay 0.6 m apart (3.2 and 8.1 cm now, as between the library's narrowest and
+        widest). Where they lie wider apart, the swing foot goes across too (it swung 25 cm inside its footprints'
+        line); where narrower, it is left to the lock, and so is a landing turned too far: carried across, a
+        crossing swing leg ran into the standing one. A walk's first step leaves from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         body_landed = np.zeros((len(batch.plans), 3))  # across, in each stance frame: turned to the world's below
-        for s, plan in enumerate(batch.plans):
+        for s, (plan, landing) in enumerate(zip(batch.plans, batch.landings)):
+            wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
             if plan.clamped:
-                wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
                 body_landed[s, 0] = wider if plan.foot == "left" else -wider
+            self._wider[landing.index] = plan.clamped and wider > 0.0
         body_landed = quat.mul_vec(quat.from_yaw(np.array([f.yaw for f in batch.stances])), body_landed)
         self._across.update((f.index, across) for f, across in zip(batch.landings, body_landed))
         # (the footprint left lies across from where this blend has it by as much as the step before's landing did)
         body_left = -np.array([self._across.get(f.index - 1, np.zeros(3)) if f.index >= 2 else np.zeros(3)
                                for f in batch.landings])
+        wide_left = np.array([[self._wider.get(f.index - 1, False)] for f in batch.landings])
+        wide_landed = np.array([[self._wider[f.index]] for f in batch.landings])
         for s, (plan, stance, landing) in enumerate(zip(batch.plans, batch.stances, batch.landings)):
             short = plan.requested.get("forward_m", 0.0) - plan.params.get("forward_m", plan.requested.get("forward_m", 0.0))
             share = float(smoothstep(abs(short) / CLAMP_RETARGET_M)) if plan.clamped else 0.0
@@ -202,7 +206,8 @@ class FootLocking:
         for s, landing in enumerate(batch.landings):
             if landing.index == 1 and self.terrain is not None:
                 left[s] += self._clear_start(batch.plans[s], batch.stances[s], left[s])
-        return FootprintOffsets(left, landed, left + body_left, landed + body_landed)
+        return FootprintOffsets(left + wide_left * body_left, landed + wide_landed * body_landed,
+                                left + body_left, landed + body_landed)
 
     def _clear_start(self, plan, stance, left) -> np.ndarray:
         """How far (3,) forward a walk's first step takes its trailing foot's start (it stands on no footprint: where

@@ -831,9 +831,14 @@ def test_footprints_narrower_or_wider_than_the_library_keep_the_pelvis_between_t
     # went over that foot: 5.4, 17.3 and 25.3 cm from side to side with the footprints in line, and 6 or 10 cm past
     # it; 23.1 cm with them 0.5 m apart (as between the narrowest and the widest steps now: 3.2 and 8.1 cm).
     for fps in (60, 240):
-        walk = synthesize_walk(library, crossing_over(by), fps=fps)
-        steady = walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0]
+        steps = crossing_over(by)
+        walk = synthesize_walk(library, steps, fps=fps)
+        frames = slice(walk.steps[2]["start_frame"], walk.steps[-2]["end_frame"])
+        steady = walk.motion.root_positions[frames, 0]
         assert np.ptp(steady) < sway, f"{fps} fps: the pelvis sways {100 * np.ptp(steady):.1f} cm"
+        if by < 0.0:  # wider apart: the swing foot goes across with the body (it swung 15 cm inside its line)
+            ankles = global_positions(walk.motion)[frames][:, [library.skeleton.index(library.rig[f"{f}_ankle"]) for f in ("left", "right")], 0]
+            assert np.abs(ankles - [steps[0]["position"][0], steps[1]["position"][0]]).max() < 0.02
         assert walk.motion.turn_speeds().max() < 600.0
         assert walk.metrics["footprint_horizontal_max_m"] <= 0.001 and walk.metrics["foot_skate_max_m"] <= 0.005
 
