@@ -144,9 +144,11 @@ class BodyTooLarge(HTTPException):
 
 def closing_delimiter(content_type: str) -> bytes | None:
     """The line that closes a multipart/form-data body of this Content-Type (`--boundary--`), or None."""
-    if not content_type.startswith("multipart/form-data") or "boundary=" not in content_type:
+    lowered = content_type.lower()
+    if not lowered.startswith("multipart/form-data") or "boundary=" not in lowered:
         return None
-    boundary = content_type.split("boundary=", 1)[1].split(";", 1)[0].strip().strip('"')
+    at = lowered.index("boundary=") + len("boundary=")  # (the boundary's own case matters, the parameter's not)
+    boundary = content_type[at:].split(";", 1)[0].strip().strip('"')
     return f"--{boundary}--".encode("latin-1", "replace") if boundary else None
 
 

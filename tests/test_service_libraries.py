@@ -583,6 +583,13 @@ def test_an_import_sent_as_json_or_a_plain_form_is_told_to_send_multipart(fresh)
         item = response.json()["detail"][0]
         assert item["field"] == "body" and "multipart/form-data" in item["message"], (request, item)
     assert client.post("/v1/libraries", json={"id": "x"}).status_code == 401  # the key still comes first
+    body = (b'--XyZ\r\nContent-Disposition: form-data; name="id"\r\n\r\nmixed\r\n--XyZ\r\nContent-Disposition: form-data; '
+            b'name="files"; filename="a.bvh"\r\n\r\nHIERARCHY\r\n--XyZ--\r\n')
+    for kind in ("Multipart/Form-Data; Boundary=XyZ", "MULTIPART/FORM-DATA; boundary=XyZ"):  # a media type's case is no matter
+        mixed = client.post("/v1/libraries", headers={**AUTH, "content-type": kind}, content=body)
+        assert mixed.status_code == 422 and "a.bvh: not a readable BVH file" in mixed.text, (kind, mixed.text)
+        cut = client.post("/v1/libraries", headers={**AUTH, "content-type": kind}, content=body[:60])
+        assert "--XyZ--" in cut.json()["detail"][0]["message"], cut.text  # (its boundary's case is kept)
     assert visible_entries(settings.library_dir) == []
 
 
