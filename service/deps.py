@@ -12,6 +12,7 @@ from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from engine.text import quoted
+from service.errors import is_form
 from service.registry import Registry
 from service.settings import Settings
 from service.synthesis import Synthesis
@@ -74,7 +75,7 @@ class KeyFirstRoute(APIRoute):
             if request.method == "POST":
                 require_api_key(request, await _bearer(request), get_settings(request))
                 kind = request.headers.get("content-type", "")
-                if not kind.lower().startswith("multipart/form-data"):  # (a media type's case is no matter)  # (a JSON body with an id was told "id: Field required")
+                if not is_form(kind):  # (a JSON body with an id was told "id: Field required")
                     raise HTTPException(422, [{"footstep": None, "field": "body", "message": (
                         f"send a multipart/form-data body (curl -F id=mine -F files=@clip.bvh), not "
                         f"{quoted(kind) if kind else 'one without a Content-Type'}")}])

@@ -142,10 +142,15 @@ class BodyTooLarge(HTTPException):
         super().__init__(413, f"request body is larger than {limit} bytes (the limit set by {setting})")
 
 
+def is_form(content_type: str) -> bool:
+    """A multipart/form-data Content-Type (a media type's case is no matter)."""
+    return content_type.lower().startswith("multipart/form-data")
+
+
 def closing_delimiter(content_type: str) -> bytes | None:
     """The line that closes a multipart/form-data body of this Content-Type (`--boundary--`), or None."""
     lowered = content_type.lower()
-    if not lowered.startswith("multipart/form-data") or "boundary=" not in lowered:
+    if not is_form(content_type) or "boundary=" not in lowered:
         return None
     at = lowered.index("boundary=") + len("boundary=")  # (the boundary's own case matters, the parameter's not)
     boundary = content_type[at:].split(";", 1)[0].strip().strip('"')
