@@ -99,6 +99,11 @@ def sole_points(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarr
     return np.concatenate([sole, tip[..., None, :]], axis=-2)
 
 
+def sole_heel(leg: Leg, skeleton, rotation: np.ndarray) -> np.ndarray:
+    """Offset from the ankle (..., 3) of the foot's rearmost contact point (sole_points' first)."""
+    return rotate_fixed(rotation, _leg_constants(leg, skeleton)[2][0])
+
+
 def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.ndarray,
                    with_toe: bool = False, slope: np.ndarray | None = None):
     """Where a standing ankle belongs (..., 3) relative to its footprint (ground point at the origin) for a

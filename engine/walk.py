@@ -28,7 +28,7 @@ import numpy as np
 
 from . import quat
 from .easing import smoothstep
-from .feet import library_legs, pitch_deg, plane_tilt, standing_ankle
+from .feet import library_legs, pitch_deg, plane_tilt, sole_heel, standing_ankle
 from .footlock import legs_transforms
 from .footsteps import (Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits, input_error, parse_footstep,
                         obstacle_errors, plan_step, validate_walk, walk_settings)
@@ -48,7 +48,12 @@ BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this l
 PARABOLA_FPS = 40.0  # up to this frame rate a step's first and last velocities come from a parabola, above from a chord
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or as long as the landing's correction
-LANDING_CORRECTION_M_S = 0.35  # takes at this mean speed (up to 0.4 of the swing, so it never overlaps the release)
+LANDING_CORRECTION_M_S = 0.35  # takes at this mean speed (up to 0.4 of the swing, so it never overlaps the release) ...
+# ... and is done as the blended heel comes down (within this of its height at heel strike, slower than this across):
+# a captured step runs on to the foot standing flat, its heel down 0.1 s before K3, and a landing moved onto footprints
+# wider apart than the capture's went on with the heel on the floor (it slid 27-64 mm) ...
+TOUCHDOWN_M, TOUCHDOWN_M_S = 0.01, 0.65
+LANDING_FASTEST_M_S = 1.0  # ... if the release leaves room for it at this mean speed at most; else it is done later
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
 PLANTED_YAW_SWING = 0.5  # a standing foot keeps its footprint's yaw until this share of the swing (K1..K3), its own by K3
@@ -275,6 +280,9 @@ class _Landing:
     foot_turn: np.ndarray  # (S, 4) and tilted onto its plane: the foot's rotations
     rotation: np.ndarray  # (S, 4) the foot's rotation at heel strike
     stand: np.ndarray  # (S, 3) the ankle at heel strike, from the footprint
+    heel: np.ndarray | None  # (R, 3) the blended heel (sole_heel), placed (with foot locking)
+    touchdown: np.ndarray  # (S,) when each step's swing foot comes down (_touchdowns; K3 without foot locking) ...
+    slide: np.ndarray  # (S, 3) ... and how far its heel then still goes across the ground
 
 
 @dataclass
@@ -549,7 +557,7 @@ class WalkSynthesizer:
         for foot in self.legs:
             feet[foot] = self._rolled_down(rows, foot, feet[foot], landings[foot].rotation, state.land_end.get(foot),
                                            raw_rot, origin, yaw_q, 1.0 - roll_in)
-        w_off, w_on = self._lock_fades(batch, rows, feet, landings)
+        w_off, w_on, w_down = self._lock_fades(batch, rows, feet, landings)
         weight = {foot: np.where(rows.swinging(foot), np.clip(w_off + w_on, 0.0, 1.0), 1.0) for foot in FEET}
         info = self._bookkeeping(batch, rows, feet, weight, w_on)
         S = len(batch.plans)
@@ -563,7 +571,7 @@ class WalkSynthesizer:
         drop = np.zeros(n)
         if self.foot_locking and n:
             rot_out, info["missing"], drop, carried = self._locking.lock(
-                batch, rows, feet, landings, state, root_out, rot_out, weight, w_off, w_on, roll_in, fade_in, raw_rot, clamp,
+                batch, rows, feet, landings, state, root_out, rot_out, weight, w_off, w_on, w_down, roll_in, fade_in, raw_rot, clamp,
                 state.drop if drop_before_closing is None else drop_before_closing)
             if S > 1:
                 before_last.drop = float(carried[S - 1])
@@ -707,7 +715,13 @@ class WalkSynthesizer:
             rotation = quat.mul(foot_turn, end_rot)
             stand = standing_ankle(leg, self.skeleton, rotation, raw_rot[rows.ends, leg.toe],
                                    slope=slope if len(sloped) else None)
-            out[foot] = _Landing(turn, foot_turn, rotation, stand)
+            heel = feet[foot].ankle + sole_heel(leg, self.skeleton, feet[foot].rotation) if self.foot_locking else None
+            out[foot] = _Landing(turn, foot_turn, rotation, stand, heel, rows.k3, np.zeros((len(rows.k3), 3)))
+        if self.foot_locking:  # (a free walk's feet go with its body: only the lock holds a heel where it lands)
+            swing_heel = np.where(rows.swing_left[rows.step][:, None], out["left"].heel, out["right"].heel)
+            touchdown, slide = self._touchdowns(rows, swing_heel)
+            for landing in out.values():
+                landing.touchdown, landing.slide = touchdown, slide
         return out
 
     def _rolled_down(self, rows: BatchRows, foot: str, blended: _BlendedFoot, land_rot, land_before, raw_rot, origin, yaw_q,
@@ -734,22 +748,55 @@ class WalkSynthesizer:
         pitch[at] = pitch_deg(toe, slope) - leg.flat_pitch_deg
         return replace(blended, standing=standing, rotation=rotation, pitch=pitch)
 
-    def _lock_fades(self, batch, rows: BatchRows, feet, landings) -> tuple[np.ndarray, np.ndarray]:
-        """The swing foot's lock weights (n,): fading out after toe-off (over LOCK_RELEASE_S) and in before heel
-        strike, over LOCK_FADE_S or longer for a large landing correction (a step far outside the library's
-        domain), without overlapping the release."""
+    def _lock_fades(self, batch, rows: BatchRows, feet, landings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The swing foot's lock weights (n,): fading out after toe-off (over LOCK_RELEASE_S) and in before its
+        blended heel comes down (_Landing.touchdown; heel strike at the latest), over LOCK_FADE_S or longer for a
+        large landing correction (a step far outside the library's domain), without overlapping the release; and
+        the fade in as it would end at heel strike, by which swing feet let go of their lift over the ground
+        (ended at touchdown, a foot held over a platform's edge dropped 15 cm in two frames)."""
         k1, k3, sidx = rows.k1, rows.k3, rows.sidx
         land_pos = np.array([f.position for f in batch.landings])
-        gap = np.zeros(len(batch.plans))
+        gap, touchdown = np.zeros(len(batch.plans)), k3.copy()
         for foot in FEET:
-            mine = rows.swing_left == (foot == "left")
+            mine = rows.swings(foot)
             gap[mine] = np.linalg.norm((land_pos + landings[foot].stand - feet[foot].ankle[rows.ends])[mine], axis=-1)
+            touchdown[mine] = landings[foot].touchdown[mine]
+        release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
         fade = np.maximum(np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)),
                                      np.minimum(gap / LANDING_CORRECTION_M_S, 0.4 * (k3 - k1))), 1e-6)
-        release = np.maximum(np.minimum(LOCK_RELEASE_S, 0.6 * (k3 - k1)), 1e-6)
+        shortest = np.maximum(np.minimum(LOCK_FADE_S, 0.3 * (k3 - k1)), gap / LANDING_FASTEST_M_S)
+        done = np.clip(touchdown, np.minimum(k1 + release + shortest, k3), k3)
         w_off = 1.0 - smoothstep((rows.local - k1[sidx]) / release[sidx])
-        w_on = smoothstep((rows.local - (k3 - fade)[sidx]) / fade[sidx])
-        return w_off, w_on
+        w_down = smoothstep((rows.local - (k3 - fade)[sidx]) / fade[sidx])
+        fade = np.maximum(np.minimum(fade, done - k1 - release), 1e-6)
+        w_on = smoothstep((rows.local - (done - fade)[sidx]) / fade[sidx])
+        return w_off, w_on, w_down
+
+    @staticmethod
+    def _touchdowns(rows: BatchRows, heel) -> tuple[np.ndarray, np.ndarray]:
+        """When (S,), on each step's clock, its swing foot's blended heel (R, 3: each row's swing foot's) first comes
+        down after its highest, within TOUCHDOWN_M over where it is at K3 and slower than TOUCHDOWN_M_S across the
+        ground (at a frame; K3 if never); and how far (S, 3) it then still goes across the ground."""
+        out, way = rows.k3.copy(), np.zeros((len(rows.k3), 3))
+        # each swing's frames from toe-off, then its step's last pose (the frames are in order of time)
+        at = np.concatenate([np.flatnonzero(rows.local >= rows.k1[rows.sidx]), rows.ends])
+        at = at[np.argsort(2 * rows.step[at] + (at >= rows.n), kind="stable")]
+        step, heel = rows.step[at], heel[at]
+        first = np.flatnonzero(np.concatenate([[True], step[1:] != step[:-1]]))
+        last = np.append(first[1:], len(at)) - 1  # (each swing's last pose)
+        group = np.repeat(np.arange(len(first)), last - first + 1)
+        height = heel[:, 1] - heel[last, 1][group]
+        speed = np.full(len(at), np.inf)  # across the ground, from the row before in the same step
+        gone = np.linalg.norm(np.diff(heel[:, [0, 2]], axis=0), axis=-1) / np.maximum(np.diff(rows.time[at]), 1e-9)
+        speed[1:] = np.where(step[1:] == step[:-1], gone, np.inf)
+        # after its highest: a running maximum per swing (swings set apart by more than any height)
+        shifted = height + (2.0 * np.abs(height).max(initial=1.0) + 1.0) * group
+        down = np.flatnonzero((np.maximum.accumulate(shifted) >= np.maximum.reduceat(shifted, first)[group])
+                              & (height <= TOUCHDOWN_M) & (speed <= TOUCHDOWN_M_S) & (at < rows.n))
+        down = down[np.concatenate([[True], group[down][1:] != group[down][:-1]])] if len(down) else down
+        out[step[down]] = rows.time[at[down]]
+        way[step[down]] = (heel[down] - heel[last[group[down]]]) * [1.0, 0.0, 1.0]
+        return out, way
 
     def _bookkeeping(self, batch, rows: BatchRows, feet, weight, w_on) -> dict:
         """Per frame, for the metrics: the footstep being made, and per foot which footprint it stands on (-1:

@@ -8,7 +8,8 @@ lowered so the legs reach them, swing feet kept over the ground, then two-bone l
 # plane about the ankle, which stays over the footprint. The rolling-off foot continues from where it
 # stood, never below that footprint's plane, turning about its toe joint, then its toe tip, which stay put
 # (within the leg's reach; a leg held straighter than its blend's lifts its ankle as toe-off nears); the
-# landing foot is moved onto its footprint's position and yaw. Weights and offsets fade; standing, landing
+# landing foot is moved onto its footprint's position and yaw by the time its heel comes down, which then stays
+# where it came down. Weights and offsets fade; standing, landing
 # and rolling-off legs are kept within reach by lowering the root smoothly (a
 # landing leg reaching no further than the blend's; by MAX_DROP_OF_LEG at most, beyond which the leg
 # straightens softly and falls short); swing legs reach softly, and swing feet are lifted over the terrain
@@ -75,6 +76,7 @@ TOE_OFF_NEAREST_S = 0.1  # ... and however far, more and more from this long bef
 # this much nearer the blend's: its knee bends on as it lifts off (_toe_off_lift; 2 cm: tight climbs at 120 fps,
 # median 598 deg/s, 544 now; 4 cm: 514, and narrow walks' worst 655 -> 683)
 TOE_OFF_BEND_M, TOE_OFF_LIFT_M = 0.03, 0.045
+TOUCHDOWN_IN_S = 0.1  # a landing heel makes up the way its blend goes on after touchdown over this long before it
 REACH_FRACTION = 0.995  # a standing leg straightens at most this far; beyond it the root is lowered ...
 MAX_DROP_OF_LEG = 0.35  # ... by at most this share of the straight leg (a deep lunge); beyond it the leg falls short
 
@@ -102,12 +104,13 @@ class FootLocking:
         self._across = {}  # footstep index -> how far (3,) it lies across its step from where its clamped width puts it
         self._wider = {}  # footstep index -> its step was asked wider than the library's widest (its swing foot goes across too)
 
-    def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on,
+    def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on, w_down,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
         """Lock the feet of a batch's frames: -> rotations (n, J, 4), per foot how far the lock missed (n,), how far
         the root came down (n,; `root_out` is lowered in place), and the drop carried into each step (S,).
         `clamp` is the batch's footprint_offsets (the body already carried on by them); `drop_before_closing` the drop of
-        the frame before the batch's closing frame, if that is its only frame."""
+        the frame before the batch's closing frame, if that is its only frame; `w_down` the landing's lock weight as it
+        would fade in by heel strike (`w_on` is in by touchdown), by which a swing foot lets go of its lift."""
         n = rows.n
         left, landed = clamp.left, clamp.landed
         # (rows: the steps' end poses too; None: no step of the batch is carried on)
@@ -137,7 +140,7 @@ class FootLocking:
                                                       targets[foot].softness, toe_off * (1.0 - w_on))
             held[foot] = np.where(flying[:, None], held[foot], 0.0)  # (let go on its own time: _lift_swing_feet)
         moved = None if swing is None else swing[:n] - self.body_shift(rows, clamp, rows.sidx, rows.local)
-        self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in, moved,
+        self._lift_swing_feet(batch, rows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_down, roll_in, moved,
                               held)
         self._clear_of_standing_foot(rows, targets, fk)
         for foot, leg in self.legs.items():  # a target beyond the straight leg (the body came down all it may)
@@ -283,6 +286,12 @@ class FootLocking:
             # at heel strike the ankle stands where the foot rolls down from onto its footprint
             goal = np.array([f.position for f in batch.landings]) + landing.stand
             on_pos = goal[sidx] + quat.mul_vec(landing.turn[sidx], pos[:n] - pos[ends][sidx])
+            # from touchdown on the heel stays where it lands: the blend's way on from there is made up just before
+            down = rows.local >= landing.touchdown[sidx]
+            ahead = smoothstep((rows.local - (landing.touchdown - TOUCHDOWN_IN_S)[sidx]) / TOUCHDOWN_IN_S)
+            way = np.where(down[:, None], (landing.heel[:n] - landing.heel[ends][sidx]) * [1.0, 0.0, 1.0],
+                           ahead[:, None] * landing.slide[sidx])
+            on_pos = on_pos - quat.mul_vec(landing.turn[sidx], way)
             on_rot = quat.mul(landing.foot_turn[sidx], frot[:n])
             landing_goal[foot] = goal[sidx]
             rotation = np.where(swing_f[:, None], np.where(use_off, off_rot, on_rot), frot[:n])
@@ -485,13 +494,14 @@ class FootLocking:
         tip = self.skeleton.offsets[leg.toe] + (leg.toe_tip if leg.toe_tip is not None else 0.0)
         return np.stack([leg.heel_local, tip])
 
-    def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_on, roll_in,
+    def _lift_swing_feet(self, batch, rows: BatchRows, targets, fk, rot_out, landing_goal, landings, raw_rot, w_down, roll_in,
                          moved, held):
         """Set each target's lift: a swing foot kept above the terrain, or without one above the footprints'
         level; either way brought down where it flies too high (_descent_excess). Over a terrain it is let go
         sooner: held as long as over the floor, coming down the stairs' top step the foot met the nosing late
         and the knee straightened at 600 deg/s (504 with none). `moved` (n, 3) is how far a swing foot goes on toward
-        the footprints asked for, beyond its body (footprint_offsets; None: nowhere): where the lock does not hold it."""
+        the footprints asked for, beyond its body (footprint_offsets; None: nowhere): where the lock does not hold it.
+        `w_down` (n,): the landing's lock weight as it would fade in by heel strike (engine.walk's _lock_fades)."""
         sidx, local, k1 = rows.sidx, rows.local, rows.k1[rows.sidx]
 
         def onward(foot):  # (the pivot is let go on its own time, not as the lock lets go of the foot)
@@ -504,7 +514,7 @@ class FootLocking:
                 swing_f = rows.swinging(foot)
                 # the clearance grows in after toe-off and is let go by the time the landing is half in (the
                 # smoothing then ends inside the step: no drop at heel strike)
-                clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_on)), 0.0)
+                clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_down)), 0.0)
                 down = np.where(swing_f, lowered, 0.0)
                 targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
                                                            batch, rows, down) + onward(foot)
@@ -516,7 +526,7 @@ class FootLocking:
         for foot in FEET:
             swing_f = rows.swinging(foot)
             # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
-            free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_on), 0.0)
+            free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_down), 0.0)
             after_toe_off = swing_f & (local > k1)
             rolling = swing_f & (local <= k1) & ~none_behind
             advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, rolling, local,
@@ -526,7 +536,7 @@ class FootLocking:
             landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
             lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
                                     advance, rows, (local < k1) & ~none_behind, landed,
-                                    smoothstep(w_on / LANDED_DEPTH_FROM))
+                                    smoothstep(w_down / LANDED_DEPTH_FROM))
             targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
 
     def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:

@@ -372,6 +372,28 @@ def test_imported_library_walks_terrain_without_leg_snaps(cmu_files):
         assert fastest <= bound, (name, fastest)
 
 
+def test_imported_landing_heels_do_not_slide_where_footprints_lie_wider_than_the_capture(cmu_files):
+    # 35_01's feet land about 0.1 m apart, and its steps end with the foot standing flat, 0.1 s or so after the heel
+    # is down: the landing's move onto footprints farther apart went on with the heel on the floor (27-64 mm)
+    from engine.feet import library_legs, sole_points
+    from engine.walk import synthesize_walk
+
+    lib, _ = cmu_import(("35_01.bvh",))
+    legs = library_legs(lib)
+    for width, fps in ((0.15, 60), (0.25, 60), (0.25, 120)):
+        footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0, 0.72 * i],
+                      "yaw_deg": 0.0} for i in range(10)]
+        walk = synthesize_walk(lib, footsteps, fps=fps)
+        grot, gpos = walk.motion.global_transforms()
+        for step in walk.steps[1:]:
+            leg, frames = legs[step["foot"]], np.arange(step["start_frame"], step["end_frame"] + 1)
+            heel = gpos[frames, leg.ankle] + sole_points(leg, lib.skeleton, grot[frames, leg.ankle],
+                                                         walk.motion.rotations[frames, leg.toe])[:, 0]
+            down = heel[np.flatnonzero(heel[:, 1] <= heel[-1, 1] + 0.001)[0]:]  # from where it is down as it stands
+            slide = np.linalg.norm((down - down[-1])[:, [0, 2]], axis=-1).max()
+            assert slide < 0.01, (width, fps, step["footstep"], slide)
+
+
 def motion_text(motion: Motion) -> str:
     return write_bvh(motion)
 
