@@ -1,7 +1,7 @@
 """Capture import quality on the CMU files: heel strikes against the hand annotations, steps kept and
 rejected, and walks of the example courses with a library imported from 35_01, low-passed (the default) and
-as captured (`smooth_hz=0`); and how far a landing heel slides on the floor with that library and the default one,
-on straight walks whose footprints lie 0.10-0.25 m apart across the way.
+as captured (`smooth_hz=0`); and how far a landing heel slides on the floor and the pelvis sways with that library and
+the default one, on straight walks whose footprints lie 0-0.25 m apart across the way.
 
     .venv/bin/python bench/import_quality.py
 """
@@ -100,18 +100,20 @@ def main() -> int:
                       f"{stance_offsets(w, course['footsteps'], library).max():7.4f} "
                       f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d} {fastest:8.0f}")
     default = default_library(ROOT / "var" / "cache")
-    print("\nlanding heels on the floor, with locking, 60 fps: straight 0.72 m steps whose footprints lie `width` apart; "
-          "per landing, how far (mm) its heel moves across the floor, within 1 mm of its footprint's level, before the "
-          "step ends: median and worst")
-    print(f"{'width m':>7s} {'35_01':>15s} {'default':>15s}")
-    for width in (0.10, 0.15, 0.20, 0.25):
+    print("\nstraight 0.72 m steps whose footprints lie `width` apart, with locking, 60 fps: per landing, how far (mm) its "
+          "heel moves across the floor, within 1 mm of its footprint's level, before the step ends (median and worst); "
+          "how far (cm) the pelvis sways from side to side, from the third step to the one before the last")
+    print(f"{'width m':>7s} {'35_01 heel':>13s} {'sway':>5s} {'default heel':>13s} {'sway':>5s}")
+    for width in (0.0, 0.05, 0.10, 0.15, 0.20, 0.25):
         footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0,
                                                                                0.72 * i], "yaw_deg": 0.0} for i in range(12)]
         cells = []
         for library in (lib, default):
-            slides = landing_slides(synthesize_walk(library, footsteps), library)
-            cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f}")
-        print(f"{width:7.2f} {cells[0]:>15s} {cells[1]:>15s}")
+            walk = synthesize_walk(library, footsteps)
+            slides = landing_slides(walk, library)
+            sway = np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0])
+            cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f} {100 * sway:5.1f}")
+        print(f"{width:7.2f} {cells[0]:>19s} {cells[1]:>19s}")
     return 0
 
 

@@ -319,6 +319,7 @@ class WalkSynthesizer:
         self.blend_window_s = float(blend_window_s)
         self.max_frames = None if max_frames is None else int(max_frames)  # a bound on the answer's size
         self.legs = library_legs(library)
+        self._varies_width = any(p.name == "lateral_m" for p in library.parameters)
         self.limits = hard_limits(library)
         self.footsteps: list[Footstep] = []
         self._locking = FootLocking(self.skeleton, self.legs, self.fps, self.terrain, self.footsteps)
@@ -525,7 +526,12 @@ class WalkSynthesizer:
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.stances]))[rows.step]
         origin = np.array([f.position for f in batch.stances])[rows.step]
         root, rot = placed_steps(origin, yaw_q, raw_root, raw_rot)
-        clamp = self._locking.footprint_offsets(batch) if self.foot_locking else None
+        feet = self._blended_feet(batch, rows, raw_root, raw_rot, origin, yaw_q)
+        landings = self._landings(batch, rows, feet, raw_rot)
+        clamp = None
+        if self.foot_locking:
+            clamp = self._locking.footprint_offsets(
+                batch, None if self._varies_width else self._landing_across(batch, rows, feet, landings))
         if clamp is not None and clamp.any():
             # a clamped step's body goes on toward its footprints (before its joins are smoothed)
             root = root + self._locking.body_shift(rows, clamp, rows.step, rows.time)
@@ -550,8 +556,6 @@ class WalkSynthesizer:
             length = np.maximum(rows.k3 - rows.k0, 1e-6)
             root_out += velocity_ease(rows.local - rows.k0[sidx], length[sidx])[:, None] * gap[sidx]
 
-        feet = self._blended_feet(batch, rows, raw_root, raw_rot, origin, yaw_q)
-        landings = self._landings(batch, rows, feet, raw_rot)
         # 0 at K0, 1 from K1 on: the heel strike's roll-down
         roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.k1 - rows.k0, 1e-6)[sidx])
         for foot in self.legs:
@@ -723,6 +727,15 @@ class WalkSynthesizer:
             for landing in out.values():
                 landing.touchdown, landing.slide = touchdown, slide
         return out
+
+    def _landing_across(self, batch, rows: BatchRows, feet, landings) -> np.ndarray:
+        """(S,) how far each step's landing footprint lies across the step, toward its swing foot's side, from where
+        its blend lands the foot (in the stance footprint's frame)."""
+        gap = np.array([f.position for f in batch.landings]) - np.where(
+            rows.swing_left[:, None], feet["left"].ankle[rows.ends] - landings["left"].stand,
+            feet["right"].ankle[rows.ends] - landings["right"].stand)
+        side = quat.mul_vec(quat.from_yaw(np.array([f.yaw for f in batch.stances])), np.array([1.0, 0.0, 0.0]))
+        return np.where(rows.swing_left, 1.0, -1.0) * np.sum(gap * side, axis=-1)
 
     def _rolled_down(self, rows: BatchRows, foot: str, blended: _BlendedFoot, land_rot, land_before, raw_rot, origin, yaw_q,
                      roll_down) -> _BlendedFoot:

@@ -148,7 +148,7 @@ class FootLocking:
         rot_out, missing = lock_legs(self.skeleton, self.legs, root_out, rot_out, targets, fk)
         return rot_out, missing, drop, carried
 
-    def footprint_offsets(self, batch) -> FootprintOffsets:
+    def footprint_offsets(self, batch, landing_across=None) -> FootprintOffsets:
         """Where a step's forward length was clamped to the library's domain (a sidestep, a step back, one in
         place), how far (S, 3; horizontal, world) the footprint it lands on lies along the step from where the
         clamped length puts it, and, where the step before was carried on so, how far the footprint it leaves lies
@@ -161,14 +161,22 @@ class FootLocking:
         line by 10 cm, 33 cm where they lay 0.6 m apart (3.2 and 8.1 cm now, as between the library's narrowest and
         widest). Where they lie wider apart, the swing foot goes across too (it swung 25 cm inside its footprints'
         line); where narrower, it is left to the lock, and so is a landing turned too far: carried across, a
-        crossing swing leg ran into the standing one. A walk's first step leaves from clear ground (_clear_start)."""
+        crossing swing leg ran into the standing one. A library that does not vary the width (an import of straight
+        walking) has every step's width so clamped, to its blend's own: `landing_across` (S,) is how far each landing
+        footprint lies across from where the blend lands the foot, toward the swing foot's side (engine.walk's
+        _landing_across); its pelvis went over each standing foot, 19 cm from side to side with footprints 0.25 m
+        apart (4.2 cm now, as at any width). A walk's first step leaves from clear ground (_clear_start)."""
         left, landed = np.zeros((len(batch.plans), 3)), np.zeros((len(batch.plans), 3))
         body_landed = np.zeros((len(batch.plans), 3))  # across, in each stance frame: turned to the world's below
         for s, (plan, landing) in enumerate(zip(batch.plans, batch.landings)):
-            wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
-            if plan.clamped:
+            if landing_across is None:
+                wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
+                across = plan.clamped
+            else:  # a library that does not vary the width: its steps' own
+                wider, across = float(landing_across[s]), True
+            if across:
                 body_landed[s, 0] = wider if plan.foot == "left" else -wider
-            self._wider[landing.index] = plan.clamped and wider > 0.0
+            self._wider[landing.index] = across and wider > 0.0
         body_landed = quat.mul_vec(quat.from_yaw(np.array([f.yaw for f in batch.stances])), body_landed)
         self._across.update((f.index, across) for f, across in zip(batch.landings, body_landed))
         # (the footprint left lies across from where this blend has it by as much as the step before's landing did)

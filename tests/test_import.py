@@ -394,6 +394,26 @@ def test_imported_landing_heels_do_not_slide_where_footprints_lie_wider_than_the
             assert slide < 0.01, (width, fps, step["footstep"], slide)
 
 
+def test_a_library_that_does_not_vary_the_width_keeps_the_pelvis_between_the_feet(cmu_files):
+    # 35_01's steps land 7.5 cm apart across the way; placed on footprints in one line or 0.25 m apart, the pelvis
+    # went over each standing foot in turn (11.3 and 19.1 cm from side to side, 4.1 at 0.10 m): now it is carried
+    # across toward the footprints as where the default library's width is clamped
+    from engine.walk import WalkSynthesizer, synthesize_walk
+
+    lib, _ = cmu_import(("35_01.bvh",))
+    for width in (0.0, 0.25):
+        footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0, 0.72 * i],
+                      "yaw_deg": 0.0} for i in range(12)]
+        walk = synthesize_walk(lib, footsteps, fps=60)
+        sway = np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0])
+        assert sway < 0.06, (width, sway)
+        assert walk.metrics["footprint_horizontal_max_m"] < 0.001
+        live = WalkSynthesizer(lib, fps=60)  # footstep by footstep: the same frames
+        for footstep in footsteps:
+            live.add(footstep)
+        np.testing.assert_allclose(live.walk().motion.rotations, walk.motion.rotations, atol=1e-9)
+
+
 def motion_text(motion: Motion) -> str:
     return write_bvh(motion)
 
