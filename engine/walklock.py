@@ -102,7 +102,7 @@ class FootLocking:
         self._retargeted = {}  # footstep index -> how much of its step's clamped length was retargeted (footprint_offsets)
         self._params = {}  # footstep index -> its step's parameters (the clamped ones over those asked for)
         self._across = {}  # footstep index -> how far (3,) it lies across its step from where its clamped width puts it
-        self._wider = {}  # footstep index -> its step was asked wider than the library's widest (its swing foot goes across too)
+        self._wider = {}  # footstep index -> its step was asked wider than its width was clamped to (its swing foot goes across too)
 
     def lock(self, batch: StepBatch, rows: BatchRows, feet, landings, state: JoinState, root_out, rot_out, weight, w_off, w_on, w_down,
              roll_in, fade_in, raw_rot, clamp, drop_before_closing: float):
@@ -171,12 +171,12 @@ class FootLocking:
         for s, (plan, landing) in enumerate(zip(batch.plans, batch.landings)):
             if landing_across is None:
                 wider = plan.requested.get("lateral_m", 0.0) - plan.params.get("lateral_m", plan.requested.get("lateral_m", 0.0))
-                across = plan.clamped
+                clamped = plan.clamped
             else:  # a library that does not vary the width: its steps' own
-                wider, across = float(landing_across[s]), True
-            if across:
+                wider, clamped = float(landing_across[s]), True
+            if clamped:
                 body_landed[s, 0] = wider if plan.foot == "left" else -wider
-            self._wider[landing.index] = across and wider > 0.0
+            self._wider[landing.index] = clamped and wider > 0.0
         body_landed = quat.mul_vec(quat.from_yaw(np.array([f.yaw for f in batch.stances])), body_landed)
         self._across.update((f.index, across) for f, across in zip(batch.landings, body_landed))
         # (the footprint left lies across from where this blend has it by as much as the step before's landing did)
