@@ -51,7 +51,7 @@ def main() -> int:
 
     sys.path.insert(0, str(ROOT / "tests"))
     from engine.feet import library_legs
-    from walk_support import crossing_over, swing_gaps, turning_on_the_spot
+    from walk_support import crossing_over, pelvis_sway, swing_gaps, turning_on_the_spot
 
     library = load_library("default", ROOT / "var" / "cache")
     print(f"{'course':<16} {'clamped':>7} {'body cm':>7} {'body m/s':>13} {'ankle off cm':>12} {'fastest':>7} "
@@ -98,7 +98,7 @@ def main() -> int:
     for by in (0.0, 0.03, 0.06, 0.1, -0.15, -0.25, -0.3):  # each footprint `by` past the line (less: apart)
         steps = crossing_over(by)
         walk = synthesize_walk(library, steps)
-        sway = np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0])
+        sway = pelvis_sway(walk)
         g = walk.motion.global_positions()[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"]]
         across = max(np.abs(g[:, walk.motion.skeleton.index(library.rig[f"{f}_ankle"]), 0] - x).max()
                      for f, x in (("left", steps[0]["position"][0]), ("right", steps[1]["position"][0])))

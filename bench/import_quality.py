@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from engine.capture import CaptureError  # noqa: E402
 from engine.contacts import detect_foot_contacts  # noqa: E402
-from engine.feet import library_legs, sole_points  # noqa: E402
+from engine.feet import library_legs  # noqa: E402
 from engine.gait import FEET, rig_indices  # noqa: E402
 from engine.importer import import_capture, prepare_clips  # noqa: E402
 from engine.procedural import default_library  # noqa: E402
@@ -104,33 +104,17 @@ def main() -> int:
           "heel moves across the floor, within 1 mm of its footprint's level, before the step ends (median and worst); "
           "how far (cm) the pelvis sways from side to side, from the third step to the one before the last")
     print(f"{'width m':>7s} {'35_01 heel':>13s} {'sway':>5s} {'default heel':>13s} {'sway':>5s}")
+    sys.path.insert(0, str(ROOT / "tests"))
+    from walk_support import crossing_over, landing_slides, pelvis_sway
+
     for width in (0.0, 0.05, 0.10, 0.15, 0.20, 0.25):
-        footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0,
-                                                                               0.72 * i], "yaw_deg": 0.0} for i in range(12)]
         cells = []
         for library in (lib, default):
-            walk = synthesize_walk(library, footsteps)
-            slides = landing_slides(walk, library)
-            sway = np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0])
-            cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f} {100 * sway:5.1f}")
+            walk = synthesize_walk(library, crossing_over(-width / 2, 12, step_m=0.72))
+            slides = landing_slides(walk, library_legs(library))
+            cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f} {100 * pelvis_sway(walk):5.1f}")
         print(f"{width:7.2f} {cells[0]:>19s} {cells[1]:>19s}")
     return 0
-
-
-def landing_slides(walk, lib) -> np.ndarray:
-    """Per step, how far (m) the landing foot's heel (its rearmost sole point) moves horizontally from the first frame
-    it is within 1 mm of its footprint's level to the step's last frame."""
-    legs = library_legs(lib)
-    grot, gpos = walk.motion.global_transforms()
-    out = []
-    for s in walk.steps[1:]:
-        leg, frames = legs[s["foot"]], np.arange(s["start_frame"], s["end_frame"] + 1)
-        heel = gpos[frames, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
-                                                     walk.motion.rotations[frames, leg.toe])[:, 0]
-        low = np.flatnonzero(heel[:, 1] <= heel[-1, 1] + 0.001)
-        on = heel[low[0]:] if len(low) else heel[-1:]
-        out.append(float(np.linalg.norm((on - on[-1])[:, [0, 2]], axis=-1).max()))
-    return np.array(out)
 
 
 if __name__ == "__main__":

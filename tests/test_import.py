@@ -375,23 +375,15 @@ def test_imported_library_walks_terrain_without_leg_snaps(cmu_files):
 def test_imported_landing_heels_do_not_slide_where_footprints_lie_wider_than_the_capture(cmu_files):
     # 35_01's feet land about 0.1 m apart, and its steps end with the foot standing flat, 0.1 s or so after the heel
     # is down: the landing's move onto footprints farther apart went on with the heel on the floor (27-64 mm)
-    from engine.feet import library_legs, sole_points
+    from engine.feet import library_legs
     from engine.walk import synthesize_walk
+    from walk_support import crossing_over, landing_slides
 
     lib, _ = cmu_import(("35_01.bvh",))
-    legs = library_legs(lib)
     for width, fps in ((0.15, 60), (0.25, 60), (0.25, 120)):
-        footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0, 0.72 * i],
-                      "yaw_deg": 0.0} for i in range(10)]
-        walk = synthesize_walk(lib, footsteps, fps=fps)
-        grot, gpos = walk.motion.global_transforms()
-        for step in walk.steps[1:]:
-            leg, frames = legs[step["foot"]], np.arange(step["start_frame"], step["end_frame"] + 1)
-            heel = gpos[frames, leg.ankle] + sole_points(leg, lib.skeleton, grot[frames, leg.ankle],
-                                                         walk.motion.rotations[frames, leg.toe])[:, 0]
-            down = heel[np.flatnonzero(heel[:, 1] <= heel[-1, 1] + 0.001)[0]:]  # from where it is down as it stands
-            slide = np.linalg.norm((down - down[-1])[:, [0, 2]], axis=-1).max()
-            assert slide < 0.01, (width, fps, step["footstep"], slide)
+        walk = synthesize_walk(lib, crossing_over(-width / 2, 10, step_m=0.72), fps=fps)
+        slides = landing_slides(walk, library_legs(lib))
+        assert slides.max() < 0.01, (width, fps, slides)
 
 
 def test_a_library_that_does_not_vary_the_width_keeps_the_pelvis_between_the_feet(cmu_files):
@@ -399,14 +391,13 @@ def test_a_library_that_does_not_vary_the_width_keeps_the_pelvis_between_the_fee
     # went over each standing foot in turn (11.3 and 19.1 cm from side to side, 4.1 at 0.10 m): now it is carried
     # across toward the footprints as where the default library's width is clamped
     from engine.walk import WalkSynthesizer, synthesize_walk
+    from walk_support import crossing_over, pelvis_sway
 
     lib, _ = cmu_import(("35_01.bvh",))
     for width in (0.0, 0.25):
-        footsteps = [{"foot": "left" if i % 2 == 0 else "right", "position": [width / 2 * (1 if i % 2 == 0 else -1), 0.0, 0.72 * i],
-                      "yaw_deg": 0.0} for i in range(12)]
+        footsteps = crossing_over(-width / 2, 12, step_m=0.72)
         walk = synthesize_walk(lib, footsteps, fps=60)
-        sway = np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0])
-        assert sway < 0.06, (width, sway)
+        assert pelvis_sway(walk) < 0.06, (width, pelvis_sway(walk))
         assert walk.metrics["footprint_horizontal_max_m"] < 0.001
         live = WalkSynthesizer(lib, fps=60)  # footstep by footstep: the same frames
         for footstep in footsteps:

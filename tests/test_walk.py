@@ -18,7 +18,8 @@ from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_
 from engine.gait import other_foot
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
-                          crossing_over, stairs_course, swing_gaps, turning_back, turning_on_the_spot, wall_course)
+                          crossing_over, pelvis_sway, stairs_course, swing_gaps, turning_back, turning_on_the_spot,
+                          wall_course)
 
 COURSES = course_names()
 
@@ -834,8 +835,7 @@ def test_footprints_narrower_or_wider_than_the_library_keep_the_pelvis_between_t
         steps = crossing_over(by)
         walk = synthesize_walk(library, steps, fps=fps)
         frames = slice(walk.steps[2]["start_frame"], walk.steps[-2]["end_frame"])
-        steady = walk.motion.root_positions[frames, 0]
-        assert np.ptp(steady) < sway, f"{fps} fps: the pelvis sways {100 * np.ptp(steady):.1f} cm"
+        assert pelvis_sway(walk) < sway, f"{fps} fps: the pelvis sways {100 * pelvis_sway(walk):.1f} cm"
         if by < 0.0:  # wider apart: the swing foot goes across with the body (it swung 15 cm inside its line)
             ankles = global_positions(walk.motion)[frames][:, [library.skeleton.index(library.rig[f"{f}_ankle"]) for f in ("left", "right")], 0]
             assert np.abs(ankles - [steps[0]["position"][0], steps[1]["position"][0]]).max() < 0.02

@@ -115,6 +115,27 @@ def rolloff_slides(walk, legs, rise: float = 0.001) -> tuple[list[float], list[f
     return balls, tips
 
 
+def landing_slides(walk, legs, rise: float = 0.001) -> np.ndarray:
+    """How far (m) each landing foot's heel (its rearmost sole point) moves over the ground, from the frames: per step,
+    the largest horizontal move to its last frame from the first frame its heel is within `rise` of its height there."""
+    from engine.feet import sole_points
+
+    grot, gpos = walk.motion.global_transforms()
+    out = []
+    for s in walk.steps[1:]:
+        leg, frames = legs[s["foot"]], np.arange(s["start_frame"], s["end_frame"] + 1)
+        heel = gpos[frames, leg.ankle] + sole_points(leg, walk.motion.skeleton, grot[frames, leg.ankle],
+                                                     walk.motion.rotations[frames, leg.toe])[:, 0]
+        on = heel[np.flatnonzero(heel[:, 1] <= heel[-1, 1] + rise)[0]:]
+        out.append(float(np.linalg.norm((on - on[-1])[:, [0, 2]], axis=-1).max()))
+    return np.array(out)
+
+
+def pelvis_sway(walk) -> float:
+    """How far (m) the pelvis goes from side to side (along x), from the walk's third step to the one before its last."""
+    return float(np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0]))
+
+
 def swing_gaps(walk, legs, air: float = 0.04, samples: int = 41) -> tuple[float, float]:
     """The closest the swing foot's sole (heel to toe tip) comes to the standing foot's sole, and the swing shin
     (ankle to knee) to the standing shin, while the swing foot is in the air (every sole point over `air` above
@@ -169,9 +190,9 @@ def turning_on_the_spot(count: int = 10, turn_deg: float = 45.0) -> list[dict]:
     return steps
 
 
-def crossing_over(by: float, count: int = 10) -> list[dict]:
-    """Footprints 0.65 m apart, each `by` past the line the walk follows on the other foot's side (0: in one line; less: apart)."""
-    return [{"foot": "left" if i % 2 == 0 else "right", "position": [-by if i % 2 == 0 else by, 0.0, 0.65 * i],
+def crossing_over(by: float, count: int = 10, step_m: float = 0.65) -> list[dict]:
+    """Footprints `step_m` apart, each `by` past the line the walk follows on the other foot's side (0: in one line; less: apart)."""
+    return [{"foot": "left" if i % 2 == 0 else "right", "position": [-by if i % 2 == 0 else by, 0.0, step_m * i],
              "yaw_deg": 0.0} for i in range(count)]
 
 
