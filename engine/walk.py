@@ -766,7 +766,7 @@ class WalkSynthesizer:
         blended heel comes down (_Landing.touchdown; heel strike at the latest), over LOCK_FADE_S or longer for a
         large landing correction (a step far outside the library's domain), without overlapping the release; and
         the fade in as it would end at heel strike, by which swing feet let go of their lift over the ground
-        (ended at touchdown, a foot held over a platform's edge dropped 15 cm in two frames)."""
+        (ended at touchdown, a foot held over a stair's edge dropped 15 cm in two frames)."""
         k1, k3, sidx = rows.k1, rows.k3, rows.sidx
         land_pos = np.array([f.position for f in batch.landings])
         gap, touchdown = np.zeros(len(batch.plans)), k3.copy()
