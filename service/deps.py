@@ -14,6 +14,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from engine.text import quoted
 from service.errors import is_form
 from service.registry import Registry
+from service.routers.common import invalid
 from service.settings import Settings
 from service.synthesis import Synthesis
 
@@ -76,9 +77,8 @@ class KeyFirstRoute(APIRoute):
                 require_api_key(request, await _bearer(request), get_settings(request))
                 kind = request.headers.get("content-type", "")
                 if not is_form(kind):  # (a JSON body with an id was told "id: Field required")
-                    raise HTTPException(422, [{"footstep": None, "field": "body", "message": (
-                        f"send a multipart/form-data body (curl -F id=mine -F files=@clip.bvh), not "
-                        f"{quoted(kind) if kind else 'one without a Content-Type'}")}])
+                    raise invalid("body", f"send a multipart/form-data body (curl -F id=mine -F files=@clip.bvh), not "
+                                          f"{quoted(kind) if kind else 'one without a Content-Type'}")
             return await handler(request)
 
         return key_first

@@ -12,7 +12,7 @@ from engine import quat
 from engine import walk as walk_module
 from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
-from engine.footsteps import WalkError, hard_limits, parse_footstep, step_span_limit
+from engine.footsteps import WalkError, parse_footstep, step_span_limit
 from engine.limits import MAX_FOOTSTEPS
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.gait import other_foot
@@ -1322,7 +1322,7 @@ def test_a_sidestepping_walk_keeps_its_body_and_feet_to_their_footprints(library
     # step and the swing foot looped 17 cm ahead of them; a clamped step's body and swing foot now go on
     # toward its footprints.
     steps = _sidestep_course()
-    walk, legs = synthesize_walk(library, steps), library_legs(library)
+    walk = synthesize_walk(library, steps)
     assert all(s["clamped"] for s in walk.steps)
     g = global_positions(walk.motion)
     # from the first frame: the first step, from no footprint, now comes from where a walk of such steps would
