@@ -1,7 +1,8 @@
 """Capture import quality on the CMU files: heel strikes against the hand annotations, steps kept and
 rejected, and walks of the example courses with a library imported from 35_01, low-passed (the default) and
 as captured (`smooth_hz=0`); and how far a landing heel slides on the floor and the pelvis sways with that library and
-the default one, on straight walks whose footprints lie 0-0.25 m apart across the way.
+the default one, on straight walks whose footprints lie 0-0.25 m apart across the way; and how fast its hips and
+knees turn on tight stairs.
 
     .venv/bin/python bench/import_quality.py
 """
@@ -114,6 +115,19 @@ def main() -> int:
             slides = landing_slides(walk, library_legs(library))
             cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f} {100 * pelvis_sway(walk):5.1f}")
         print(f"{width:7.2f} {cells[0]:>19s} {cells[1]:>19s}")
+    from walk_support import stairs_course
+
+    legs = list(rig_indices(lib.skeleton, lib.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee")]).values())
+    print("\ntight stairs with the 35_01 library (tests/walk_support.stairs_course: 10 stairs, footprints at the treads' "
+          "centres), with locking: the hips' and knees' fastest turn, degrees/s")
+    print(f"{'tread m':>7s} {'riser m':>7s} {'way':>4s} {'60 fps':>7s} {'120 fps':>7s}")
+    for tread in (0.28, 0.32, 0.36):
+        for riser in (0.12, 0.17, 0.20):
+            for down in (False, True):
+                footsteps, terrain = stairs_course(tread, riser, 10, down=down)
+                speeds = [synthesize_walk(lib, footsteps, fps=fps, terrain=terrain).motion.turn_speeds()[:, legs].max()
+                          for fps in (60, 120)]
+                print(f"{tread:7.2f} {riser:7.2f} {'down' if down else 'up':>4s} {speeds[0]:7.0f} {speeds[1]:7.0f}")
     return 0
 
 

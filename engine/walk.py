@@ -56,6 +56,13 @@ TOUCHDOWN_M, TOUCHDOWN_M_S = 0.01, 0.65
 LANDING_FASTEST_M_S = 1.0  # ... if the release leaves room for it at this mean speed at most; else it is done later
 FLAT_TOLERANCE_M = 0.002  # a standing foot is flat while its ankle is this close to its lowest ...
 FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-standing slope
+# A swing foot's roll-off (K0..K1) counts as lasting at least this long (BatchRows.rolled_off): the other foot's
+# roll-down and the rolling-off leg's softening reach (roll_in), its toe-off lift growing in and, over a terrain, its
+# lift growing in, its toes drawing back out of a riser and the depth it stood in let go. An imported step starts as
+# its stance foot settles, often as the other foot's toes leave (35_01: K1 1-3 frames after K0); these came in a
+# frame, and on stairs the trailing foot rose 15 cm in one and its knee snapped at 1,380-4,206 deg/s at every join.
+# GAIT.md's double support (~20 % of a step) is about 0.1 s; the default library's K0..K1 is 0.103 s at the least.
+ROLL_OFF_MIN_S = 0.1
 PLANTED_YAW_SWING = 0.5  # a standing foot keeps its footprint's yaw until this share of the swing (K1..K3), its own by K3
 
 
@@ -249,6 +256,12 @@ class BatchRows:
                    np.concatenate([local, np.stack([k0, k3], axis=1).ravel()]),
                    n + 2 * np.arange(S), n + 2 * np.arange(S) + 1, np.array([p.foot == "left" for p in batch.plans]),
                    np.append(firsts, n), np.searchsorted(firsts, np.arange(n), side="right") - 1, closing)
+
+    @property
+    def rolled_off(self) -> np.ndarray:
+        """(S,) when on its clock each step's swing foot has rolled off: at toe-off, ROLL_OFF_MIN_S after K0 at the
+        earliest (within the step)."""
+        return np.minimum(np.maximum(self.k1, self.k0 + ROLL_OFF_MIN_S), self.k3)
 
     def swings(self, foot: str) -> np.ndarray:
         """(S,) the steps in which `foot` swings (the others it stands in)."""
@@ -556,8 +569,8 @@ class WalkSynthesizer:
             length = np.maximum(rows.k3 - rows.k0, 1e-6)
             root_out += velocity_ease(rows.local - rows.k0[sidx], length[sidx])[:, None] * gap[sidx]
 
-        # 0 at K0, 1 from K1 on: the heel strike's roll-down
-        roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.k1 - rows.k0, 1e-6)[sidx])
+        # 0 at K0, 1 from K1 on (ROLL_OFF_MIN_S at the least): the heel strike's roll-down, the other foot's roll-off
+        roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.rolled_off - rows.k0, 1e-6)[sidx])
         for foot in self.legs:
             feet[foot] = self._rolled_down(rows, foot, feet[foot], landings[foot].rotation, state.land_end.get(foot),
                                            raw_rot, origin, yaw_q, 1.0 - roll_in)

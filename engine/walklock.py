@@ -131,7 +131,7 @@ class FootLocking:
             free = targets[foot].ankle - pins[foot]
             flying = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
             # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight)
-            toe_off = np.where(rows.swinging(foot), smoothstep((rows.local - rows.k1[rows.sidx]) / TOE_OFF_NEAREST_S + 1.0), 0.0)
+            toe_off = np.where(rows.swinging(foot), smoothstep((rows.local - rows.rolled_off[rows.sidx]) / TOE_OFF_NEAREST_S + 1.0), 0.0)
             hip = fk[foot][1][leg.hip]
             held[foot] = self._within_reach(free, pins[foot], hip, leg, targets[foot].softness, rows.sidx,
                                             np.where(retargeted, 0.0, toe_off))
@@ -531,19 +531,20 @@ class FootLocking:
         # ground behind the first footprint), so it is lifted onto the terrain from the walk's first frame
         none_behind = np.array([f.index < 2 for f in batch.landings])[sidx]
         lowered = self._descent_excess(batch, rows, DESCENT_RELEASE_TERRAIN)
+        rolled = rows.rolled_off[sidx]  # (toe-off, ROLL_OFF_MIN_S after K0 at the earliest)
         for foot in FEET:
             swing_f = rows.swinging(foot)
-            # lift grows in while the foot rolls off (K0..K1) and is allowed until it lands
+            # lift grows in while the foot rolls off (K0..rolled) and is allowed until it lands
             free = np.where(swing_f, np.where(none_behind, 1.0, roll_in) * (1.0 - w_down), 0.0)
             after_toe_off = swing_f & (local > k1)
             rolling = swing_f & (local <= k1) & ~none_behind
             advance = self._edge_offsets(targets[foot], fk[foot], rot_out, foot, after_toe_off, rolling, local,
-                                         rows.k0[sidx], k1, rows.k3[sidx], landing_goal[foot], rows.segment)
+                                         rows.k0[sidx], k1, rolled, rows.k3[sidx], landing_goal[foot], rows.segment)
             advance[:, 1] -= np.where(swing_f, lowered, 0.0)  # (the lift then keeps it over the terrain)
             advance += onward(foot)
             landed = (landing_goal[foot], landings[foot].rotation[sidx], raw_rot[rows.ends, self.legs[foot].toe][sidx])
             lift = self._swing_lift(targets[foot], fk[foot], rot_out, foot, free, np.where(after_toe_off, free, 0.0),
-                                    advance, rows, (local < k1) & ~none_behind, landed,
+                                    advance, rows, (local < rolled) & ~none_behind, landed,
                                     smoothstep(w_down / LANDED_DEPTH_FROM))
             targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
 
@@ -645,7 +646,7 @@ class FootLocking:
         """Hip to ankle of the straight leg."""
         return float(np.linalg.norm(self.skeleton.offsets[leg.knee]) + np.linalg.norm(self.skeleton.offsets[leg.ankle]))
 
-    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, rolling, local, k0, k1, k3, goal,
+    def _edge_offsets(self, target: FootTarget, fk, rot, foot, flying, rolling, local, k0, k1, rolled, k3, goal,
                       segment) -> np.ndarray:
         """Horizontal offsets (F, 3) that keep a swing foot out of a step's edge its blended path would take it
         through (the riser ahead of a foot leaving a stair, the nosing behind a foot coming down past it).
@@ -655,12 +656,13 @@ class FootLocking:
         chosen per end and segment (`segment` (F,): each frame's, see BatchRows). The foot rises before it moves on,
         and comes over the edge before it drops. A foot whose toes stood in the riser ahead (a footprint in the
         middle of a short tread) draws back out of it (_back_out) as its heel rises (`rolling` (F,): from K0 to
-        toe-off), then goes on as from there: lifted out of it at toe-off, the foot rose a riser's height in four
-        frames and the knee snapped at 900-1,100 deg/s."""
+        toe-off; all of the way by `rolled` (F,): BatchRows.rolled_off), then goes on as from there: lifted out of it
+        at toe-off, the foot rose a riser's height in four frames and the knee snapped at 900-1,100 deg/s."""
         out = np.zeros((len(local), 3))
         leave = np.where(flying, 1.0 - smoothstep((local - k1) / APPROACH_S), 0.0)
         arrive = np.where(flying, smoothstep((local - (k3 - APPROACH_S)) / APPROACH_S), 0.0)
         leg = self.legs[foot]
+        into = smoothstep((local - k0) / np.maximum(rolled - k0, 1e-6))  # (the draw-back comes in as the heel rises)
         for ramp, leaving in ((leave, True), (arrive, False)):
             rows = np.flatnonzero(ramp > 0.0)
             if not len(rows):
@@ -671,9 +673,8 @@ class FootLocking:
             back = np.zeros((len(rows), 3))
             if leaving:
                 drawn_back = self._back_out(leg, pos[first], sole[first], aimed[first])
-                back = drawn_back[where] * ramp[rows, None]
+                back = drawn_back[where] * (ramp * into)[rows, None]
                 drawn = rolling & np.isin(segment, steps)  # the roll-off before, drawing back as the heel rises
-                into = smoothstep((local - k0) / np.maximum(k1 - k0, 1e-6))
                 out[drawn] += drawn_back[np.searchsorted(steps, segment[drawn])] * into[drawn, None]
                 pos = pos + back
             # toward where the foot took off (its first flying frame) or where it lands

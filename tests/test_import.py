@@ -405,6 +405,23 @@ def test_a_library_that_does_not_vary_the_width_keeps_the_pelvis_between_the_fee
         np.testing.assert_allclose(live.walk().motion.rotations, walk.motion.rotations, atol=1e-9)
 
 
+def test_imported_library_climbs_tight_stairs_without_knee_snaps_at_joins(cmu_files):
+    # 35_01's steps start as the stance foot settles, a frame or two before the other foot's toes leave: the
+    # trailing foot's roll-off (drawing its toes out of the riser, letting go of the depth it stood in) came in
+    # a frame, and its knee snapped at every join, 1,380-2,242 deg/s at 60 fps and twice that at 120
+    from engine.walk import synthesize_walk
+    from walk_support import stairs_course
+
+    lib, _ = cmu_import(("35_01.bvh",))
+    legs = list(rig_indices(lib.skeleton, lib.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee")]).values())
+    for tread, riser in ((0.28, 0.17), (0.32, 0.2)):
+        footsteps, terrain = stairs_course(tread, riser, 10)
+        for fps in (60, 120):
+            walk = synthesize_walk(lib, footsteps, fps=fps, terrain=terrain)
+            fastest = walk.motion.turn_speeds()[:, legs].max()
+            assert fastest <= 800.0, (tread, riser, fps, fastest)
+
+
 def motion_text(motion: Motion) -> str:
     return write_bvh(motion)
 
