@@ -84,10 +84,14 @@ def main() -> int:
     if lib is None:
         return 0
     raw, _ = import_capture([("35_01.bvh", (CMU_DIR / "35_01.bvh").read_text())], library_id="bench", smooth_hz=0)
+    sys.path.insert(0, str(ROOT / "tests"))
+    from walk_support import crossing_over, landing_slides, pelvis_sway, rising_landings, stairs_course
+
     print("\nwalks of examples/*.json with the 35_01 library (metres; walk metrics + stance-ankle check; the fastest "
-          "joint turn, degrees/s), low-passed at 10 Hz / as captured")
+          "joint turn, degrees/s; landings 0.1 m or more up, over their last 0.15 s: how far the ankle goes above where "
+          "it stands at heel strike, m, and how fast it comes down, m/s), low-passed at 10 Hz / as captured")
     print(f"{'course':14s} {'lock':5s} {'capture':9s} {'h_max':>7s} {'v_max':>7s} {'skate':>7s} {'stance':>7s} {'clamped':>8s} "
-          f"{'fastest':>8s}")
+          f"{'fastest':>8s} {'over':>6s} {'down':>5s}")
     for path in sorted((ROOT / "examples").glob("*.json")):
         course = json.loads(path.read_text())
         for lock in (True, False):
@@ -96,17 +100,17 @@ def main() -> int:
                                     terrain=course.get("terrain"))
                 m = w.metrics
                 fastest = float(w.motion.turn_speeds().max())
+                rising = rising_landings(w, library_legs(library))
+                landing = f"{rising[:, 0].max():6.3f} {rising[:, 1].max():5.2f}" if len(rising) else f"{'-':>6s} {'-':>5s}"
                 print(f"{path.stem:14s} {str(lock):5s} {label:9s} {m['footprint_horizontal_max_m']:7.4f} "
                       f"{(m['footprint_vertical_max_m'] or 0):7.4f} {(m['foot_skate_max_m'] or 0):7.4f} "
                       f"{stance_offsets(w, course['footsteps'], library).max():7.4f} "
-                      f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d} {fastest:8.0f}")
+                      f"{sum(s['clamped'] for s in w.steps):3d}/{len(w.steps):<4d} {fastest:8.0f} {landing}")
     default = default_library(ROOT / "var" / "cache")
     print("\nstraight 0.72 m steps whose footprints lie `width` apart, with locking, 60 fps: per landing, how far (mm) its "
           "heel moves across the floor, within 1 mm of its footprint's level, before the step ends (median and worst); "
           "how far (cm) the pelvis sways from side to side, from the third step to the one before the last")
     print(f"{'width m':>7s} {'35_01 heel':>13s} {'sway':>5s} {'default heel':>13s} {'sway':>5s}")
-    sys.path.insert(0, str(ROOT / "tests"))
-    from walk_support import crossing_over, landing_slides, pelvis_sway
 
     for width in (0.0, 0.05, 0.10, 0.15, 0.20, 0.25):
         cells = []
@@ -115,8 +119,6 @@ def main() -> int:
             slides = landing_slides(walk, library_legs(library))
             cells.append(f"{1000 * np.median(slides):6.1f} {1000 * slides.max():6.1f} {100 * pelvis_sway(walk):5.1f}")
         print(f"{width:7.2f} {cells[0]:>19s} {cells[1]:>19s}")
-    from walk_support import stairs_course
-
     legs = list(rig_indices(lib.skeleton, lib.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee")]).values())
     print("\ntight stairs with the 35_01 library (tests/walk_support.stairs_course: 10 stairs, footprints at the treads' "
           "centres), with locking: the hips' and knees' fastest turn, degrees/s")

@@ -300,22 +300,31 @@ def spread_descent_segments(lift: np.ndarray, needed: np.ndarray, allowed: np.nd
     return out
 
 
-def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int) -> np.ndarray:
-    """`smooth_lift` of each segment required[bounds[k]:bounds[k+1]] on its own, all at once (F,)."""
+def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int,
+                         base: np.ndarray | None = None) -> np.ndarray:
+    """`smooth_lift` of each segment required[bounds[k]:bounds[k+1]] on its own, all at once (F,). With `base`
+    (F,: the height the lift is added to) the running max is of the heights to clear, base + required, less the
+    base: where the base rises toward what it must clear, the lift comes down with it rather than a window later."""
     r = np.maximum(np.asarray(required, dtype=float), 0.0)
     h = int(half_width)
     lengths = np.diff(bounds)
-    if h < 1 or not np.any(r > 0) or len(lengths) == 0 or lengths.min() < 1:
-        return np.concatenate([smooth_lift(r[a:b], h) for a, b in zip(bounds[:-1], bounds[1:])] or [r[:0]])
-    # One row per segment, zeros beyond its end (as the running max pads), then its edge value (as the
-    # average pads) over at least h more columns: each row smooths exactly as its segment alone.
+    if h < 1 or not np.any(r > 0) or len(lengths) == 0:
+        return r.copy()
+    # One row per segment, nothing beyond its end for the running max, then its edge value (as the average pads)
+    # over at least h more columns: each row smooths exactly as its segment alone.
     width = int(lengths.max()) + h
     column = np.arange(width)
     inside = column[None, :] < lengths[:, None]
     rows = np.zeros((len(lengths), width))
     rows[inside] = r
-    peak = maximum_filter1d(rows, 2 * h + 1, axis=1, mode="constant", cval=0.0)
-    last = peak[np.arange(len(lengths)), lengths - 1]
+    if base is None:
+        peak = maximum_filter1d(rows, 2 * h + 1, axis=1, mode="constant", cval=0.0)
+    else:
+        heights = np.zeros_like(rows)
+        heights[inside] = base
+        clear = np.where(rows > 0.0, rows + heights, -np.inf)
+        peak = np.maximum(maximum_filter1d(clear, 2 * h + 1, axis=1, mode="constant", cval=-np.inf) - heights, 0.0)
+    last = peak[np.arange(len(lengths)), np.maximum(lengths - 1, 0)]
     peak = np.where(inside, peak, last[:, None])
     smooth = convolve1d(peak, _hann_kernel(h), axis=1, mode="nearest")
     # A segment that needs nothing stays exactly zero (as smooth_lift returns it).

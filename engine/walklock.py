@@ -731,6 +731,12 @@ class FootLocking:
         required = np.where(free > 1e-3, np.maximum(need, 0.0), 0.0)
         half = max(int(round(0.04 * self.fps)), 1)
         lift = smooth_lift_segments(required, rows.segments, half)
+        # As the landing comes in, the lock raises the foot toward a footprint above the blend's landing, and its need
+        # of a lift falls as fast; smoothed as a lift, the lift lagged it by its window (35_01 onto the platform and the
+        # stairs: 4.5-8.6 cm over its landing, then down at 1.8-3.6 m/s). Smoothed as a height to clear it comes down
+        # with it (taken throughout, climbs of 0.20-0.24 m treads turned at 546-577 deg/s, 505-510 as a lift).
+        over = smooth_lift_segments(required, rows.segments, half, (pos + advance)[:, 1])
+        lift = lift - landing * np.maximum(lift - over, 0.0)
         # Over an obstacle near either footprint (a wall, a kerb, a trench's rim) the lift comes down over all the
         # time left to the landing (not cut short by the landing's fade), and rises from the step's first frame where
         # it is due too soon to rise to at LIFT_RISE_M_S: over a 30 cm wall 5 cm past the toes the knee turned at

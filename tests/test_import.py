@@ -422,6 +422,23 @@ def test_imported_library_climbs_tight_stairs_without_knee_snaps_at_joins(cmu_fi
             assert fastest <= 800.0, (tread, riser, fps, fastest)
 
 
+def test_imported_landings_onto_higher_footprints_come_down_without_hovering(cmu_files):
+    # 35_01's steps are level: the lock raises each landing onto a higher footprint (the platform, the stairs), and
+    # the swing lift, smoothed over a window, lagged its falling need: the foot hovered 4.5-8.6 cm over where it
+    # lands, then came down at 1.8-3.6 m/s in the last frames
+    from engine.feet import library_legs
+    from engine.walk import synthesize_walk
+    from walk_support import rising_landings
+
+    lib, _ = cmu_import(("35_01.bvh",))
+    for name in ("platform", "stairs", "stones"):
+        course = json.loads((ROOT / "examples" / f"{name}.json").read_text())
+        for fps in (60, 120):
+            walk = synthesize_walk(lib, course["footsteps"], fps=fps, terrain=course["terrain"])
+            landings = rising_landings(walk, library_legs(lib))
+            assert len(landings) and landings[:, 0].max() < 0.03 and landings[:, 1].max() < 1.6, (name, fps, landings)
+
+
 def motion_text(motion: Motion) -> str:
     return write_bvh(motion)
 

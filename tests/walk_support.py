@@ -131,6 +131,20 @@ def landing_slides(walk, legs, rise: float = 0.001) -> np.ndarray:
     return np.array(out)
 
 
+def rising_landings(walk, legs, rise: float = 0.1, last_s: float = 0.15) -> np.ndarray:
+    """Per step landing `rise` (m) or more above its stance footprint, from the frames over its last `last_s` seconds
+    down to heel strike: how far (m) its ankle goes above where it then stands, and how fast (m/s) it comes down
+    at most; (L, 2)."""
+    heights = walk.motion.global_positions()[..., 1]
+    out = []
+    for s in walk.steps:
+        if s["requested"]["rise_m"] >= rise:
+            end = s["end_frame"]
+            last = heights[max(end - int(last_s * walk.motion.fps), s["start_frame"]): end + 1, legs[s["foot"]].ankle]
+            out.append((last.max() - last[-1], -np.diff(last).min() * walk.motion.fps))
+    return np.array(out).reshape(-1, 2)
+
+
 def pelvis_sway(walk) -> float:
     """How far (m) the pelvis goes from side to side (along x), from the walk's third step to the one before its last."""
     return float(np.ptp(walk.motion.root_positions[walk.steps[2]["start_frame"]:walk.steps[-2]["end_frame"], 0]))
