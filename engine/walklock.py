@@ -72,6 +72,11 @@ CLEAR_OF_SHIN_M = 0.08  # ... and this far from its shin (as lines: sole axes th
 SOFT_REACH_M = 0.02  # swing legs approach full extension softly over the last this-many metres
 LIFT_OFF_CUT_M = 0.03  # a held rolling-off foot the leg falls this far short of lifts toward the hip (_within_reach)
 TOE_OFF_NEAREST_S = 0.1  # ... and however far, more and more from this long before toe-off
+# ... (and the toe-off lift below) grown in over this long from the step's start at the least, where toe-off comes
+# sooner (an imported step's, as its stance foot settles): at once, the straight trailing leg of a climb jumped at the
+# join; over ROLL_OFF_MIN_S (0.1 s), a stride longer than the library's held its trailing knee straight longer, and
+# it bent at 847-1,012 deg/s (699-818 now)
+TOE_OFF_IN_S = 0.05
 # ... and a leg straighter than its blend's lifts its ankle (by TOE_OFF_LIFT_M at most) for its hip distance to come
 # this much nearer the blend's: its knee bends on as it lifts off (_toe_off_lift; 2 cm: tight climbs at 120 fps,
 # median 598 deg/s, 544 now; 4 cm: 514, and narrow walks' worst 655 -> 683)
@@ -130,8 +135,9 @@ class FootLocking:
         for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
             free = targets[foot].ankle - pins[foot]
             flying = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
-            # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight)
-            toe_off = np.where(rows.swinging(foot), smoothstep((rows.local - rows.rolled_off[rows.sidx]) / TOE_OFF_NEAREST_S + 1.0), 0.0)
+            # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight; from K0 over TOE_OFF_IN_S at least)
+            lifted = np.maximum(rows.k1, rows.k0 + TOE_OFF_IN_S)[rows.sidx]
+            toe_off = np.where(rows.swinging(foot), smoothstep((rows.local - lifted) / TOE_OFF_NEAREST_S + 1.0), 0.0)
             hip = fk[foot][1][leg.hip]
             held[foot] = self._within_reach(free, pins[foot], hip, leg, targets[foot].softness, rows.sidx,
                                             np.where(retargeted, 0.0, toe_off))
