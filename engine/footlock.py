@@ -304,7 +304,8 @@ def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: i
                          base: np.ndarray | None = None) -> np.ndarray:
     """`smooth_lift` of each segment required[bounds[k]:bounds[k+1]] on its own, all at once (F,). With `base`
     (F,: the height the lift is added to) the running max is of the heights to clear, base + required, less the
-    base: where the base rises toward what it must clear, the lift comes down with it rather than a window later."""
+    base: where the base rises toward what it must clear, the lift comes down with it rather than a window later
+    (and never below what is required)."""
     r = np.maximum(np.asarray(required, dtype=float), 0.0)
     h = int(half_width)
     lengths = np.diff(bounds)
@@ -329,7 +330,8 @@ def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: i
     smooth = convolve1d(peak, _hann_kernel(h), axis=1, mode="nearest")
     # A segment that needs nothing stays exactly zero (as smooth_lift returns it).
     smooth[np.max(rows, axis=1) <= 0.0] = 0.0
-    return smooth[inside]
+    # (over a base the running max no longer bounds the average from below where the base bends or at the ends)
+    return smooth[inside] if base is None else np.maximum(smooth[inside], r)
 
 
 @functools.cache

@@ -5,6 +5,7 @@ import pytest
 
 from engine import quat
 from engine.footlock import (FootTarget, foot_points, lock_legs, make_legs, rise_limited_segments, smooth_lift,
+                             smooth_lift_segments,
                              spread_ascent_segments, spread_descent_segments)
 from engine.kinematics import forward_kinematics
 from engine.skeleton import Skeleton
@@ -138,6 +139,23 @@ def test_smooth_lift_never_drops_below_the_requirement(h):
     assert np.all(lift >= np.maximum(req - 0.01, 0) - 1e-12)
     if h >= 4:
         assert np.max(np.abs(np.diff(lift, 2))) < np.max(np.abs(np.diff(np.maximum(req - 0.01, 0), 2)))
+
+
+def test_segments_smooth_their_lifts_each_on_its_own_and_over_a_rising_base_come_down_with_the_need():
+    rng = np.random.default_rng(3)
+    req = np.where(rng.random(70) < 0.3, rng.uniform(0, 0.05, 70), 0.0)
+    bounds = np.array([0, 12, 12, 45, 70])  # an empty segment too
+    together = smooth_lift_segments(req, bounds, 3)
+    alone = np.concatenate([smooth_lift(req[a:b], 3) for a, b in zip(bounds[:-1], bounds[1:])])
+    np.testing.assert_allclose(together, alone, atol=1e-15)
+    # a foot raised 1 cm a frame toward a ledge 0.3 m up: its need falls as fast as it rises
+    base = 0.01 * np.arange(30.0)
+    need = np.maximum(0.3 - base, 0.0)
+    as_lift = smooth_lift_segments(need, np.array([0, 30]), 4)
+    as_height = smooth_lift_segments(need, np.array([0, 30]), 4, base)
+    assert np.all(as_height >= need - 1e-12) and np.all(as_lift >= need - 1e-12)
+    assert np.abs(as_height - need)[:25].max() < 1e-9  # (a straight line: nothing to smooth)
+    assert np.abs(as_lift - need)[8:25].min() > 0.039  # a window (4 frames, 4 cm) behind
 
 
 def test_a_rise_limited_lift_starts_early_enough_and_stays_within_its_segment():
