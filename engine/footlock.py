@@ -232,20 +232,6 @@ def soft_reach(root: np.ndarray, goal: np.ndarray, length: float, softness: np.n
     return root + d_vec * scale[..., None]
 
 
-def smooth_lift(required: np.ndarray, half_width: int) -> np.ndarray:
-    """A smooth lift (F,) that is at least `required` (F,) everywhere: running max, then a Hann average.
-
-    Averaging over ±h of a ±h running max never drops below the centre value, so clearance is kept.
-    """
-    r = np.maximum(np.asarray(required, dtype=float), 0.0)
-    h = int(half_width)
-    if h < 1 or not np.any(r > 0):
-        return r
-    # Zeros beyond the ends for the running max; the edge value beyond them for the average.
-    peak = maximum_filter1d(r, 2 * h + 1, mode="constant", cval=0.0)
-    return convolve1d(peak, _hann_kernel(h), mode="nearest")
-
-
 def rise_limited_segments(required: np.ndarray, bounds: np.ndarray, rise_per_frame: float) -> np.ndarray:
     """A lift (F,) at least `required` (F,) that rises ahead of it by at most `rise_per_frame` a frame, from
     nothing at the first frame of each segment required[bounds[k]:bounds[k+1]]: it starts rising early enough
@@ -302,10 +288,12 @@ def spread_descent_segments(lift: np.ndarray, needed: np.ndarray, allowed: np.nd
 
 def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: int,
                          base: np.ndarray | None = None) -> np.ndarray:
-    """`smooth_lift` of each segment required[bounds[k]:bounds[k+1]] on its own, all at once (F,). With `base`
-    (F,: the height the lift is added to) the running max is of the heights to clear, base + required, less the
-    base: where the base rises toward what it must clear, the lift comes down with it rather than a window later
-    (and never below what is required)."""
+    """A smooth lift (F,) at least `required` (F,) everywhere, each segment required[bounds[k]:bounds[k+1]] on its
+    own, all at once: a running max over ±`half_width` frames, then a Hann average over as many (an average over ±h
+    of a ±h running max never drops below the centre value, so clearance is kept). With `base` (F,: the height the
+    lift is added to) the running max is of the heights to clear, base + required, less the base: where the base
+    rises toward what it must clear, the lift comes down with it rather than a window later (and never below what
+    is required)."""
     r = np.maximum(np.asarray(required, dtype=float), 0.0)
     h = int(half_width)
     lengths = np.diff(bounds)
@@ -328,7 +316,7 @@ def smooth_lift_segments(required: np.ndarray, bounds: np.ndarray, half_width: i
     last = peak[np.arange(len(lengths)), np.maximum(lengths - 1, 0)]
     peak = np.where(inside, peak, last[:, None])
     smooth = convolve1d(peak, _hann_kernel(h), axis=1, mode="nearest")
-    # A segment that needs nothing stays exactly zero (as smooth_lift returns it).
+    # A segment that needs nothing stays exactly zero.
     smooth[np.max(rows, axis=1) <= 0.0] = 0.0
     # (over a base the running max no longer bounds the average from below where the base bends or at the ends)
     return smooth[inside] if base is None else np.maximum(smooth[inside], r)

@@ -59,10 +59,10 @@ FLAT_PITCH_DEG = 1.0  # ... and the heel-to-toe line this close to its flat-stan
 # A swing foot's roll-off (K0..K1) counts as lasting at least this long (BatchRows.rolled_off): the other foot's
 # roll-down and the rolling-off leg's softening reach (roll_in) and, over a terrain, its lift growing in, its toes
 # drawing back out of a riser and the depth it stood in let go (its toe-off lift: engine.walklock.TOE_OFF_IN_S).
-# An imported step starts as its stance foot settles, often as the other foot's toes leave (35_01: K1 1-3 frames
-# after K0); these came in a frame, and on stairs the trailing foot rose 15 cm in one and its knee snapped at
-# 1,380-4,206 deg/s at every join. GAIT.md's double support (~20 % of a step) is about 0.1 s; the default library's
-# K0..K1 is 0.103 s at the least.
+# An imported step starts as its stance foot settles, often as the other foot's toes leave (35_01's examples: K1
+# 8-58 ms after K0, its blends 1-59 ms); these came in a frame, and on stairs the trailing foot rose 15 cm in one
+# and its knee snapped at 1,380-4,206 deg/s at every join. GAIT.md's double support (~20 % of a step) is about
+# 0.1 s; the default library's K0..K1 is 0.103 s at the least.
 ROLL_OFF_MIN_S = 0.1
 PLANTED_YAW_SWING = 0.5  # a standing foot keeps its footprint's yaw until this share of the swing (K1..K3), its own by K3
 

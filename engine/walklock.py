@@ -75,7 +75,7 @@ TOE_OFF_NEAREST_S = 0.1  # ... and however far, more and more from this long bef
 # ... (and the toe-off lift below) grown in over this long from the step's start at the least, where toe-off comes
 # sooner (an imported step's, as its stance foot settles): at once, the straight trailing leg of a climb jumped at the
 # join; over ROLL_OFF_MIN_S (0.1 s), a stride longer than the library's held its trailing knee straight longer, and
-# it bent at 847-1,012 deg/s (699-818 now)
+# it bent at 847-1,012 deg/s at the joins (699-818 over this long)
 TOE_OFF_IN_S = 0.05
 # ... and a leg straighter than its blend's lifts its ankle (by TOE_OFF_LIFT_M at most) for its hip distance to come
 # this much nearer the blend's: its knee bends on as it lifts off (_toe_off_lift; 2 cm: tight climbs at 120 fps,

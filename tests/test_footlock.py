@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from engine import quat
-from engine.footlock import (FootTarget, foot_points, lock_legs, make_legs, rise_limited_segments, smooth_lift,
-                             smooth_lift_segments,
+from engine.footlock import (FootTarget, foot_points, lock_legs, make_legs, rise_limited_segments, smooth_lift_segments,
                              spread_ascent_segments, spread_descent_segments)
 from engine.kinematics import forward_kinematics
 from engine.skeleton import Skeleton
@@ -135,7 +134,7 @@ def test_smooth_lift_never_drops_below_the_requirement(h):
     req = np.where(rng.random(120) < 0.1, rng.uniform(0, 0.05, 120), 0.0)
     req[0] = 0.03  # edges too
     req[-1] = 0.02
-    lift = smooth_lift(req - 0.01, h)
+    lift = smooth_lift_segments(req - 0.01, np.array([0, req.size]), h)
     assert np.all(lift >= np.maximum(req - 0.01, 0) - 1e-12)
     if h >= 4:
         assert np.max(np.abs(np.diff(lift, 2))) < np.max(np.abs(np.diff(np.maximum(req - 0.01, 0), 2)))
@@ -146,7 +145,7 @@ def test_segments_smooth_their_lifts_each_on_its_own_and_over_a_rising_base_come
     req = np.where(rng.random(70) < 0.3, rng.uniform(0, 0.05, 70), 0.0)
     bounds = np.array([0, 12, 12, 45, 70])  # an empty segment too
     together = smooth_lift_segments(req, bounds, 3)
-    alone = np.concatenate([smooth_lift(req[a:b], 3) for a, b in zip(bounds[:-1], bounds[1:])])
+    alone = np.concatenate([smooth_lift_segments(req[a:b], np.array([0, b - a]), 3) for a, b in zip(bounds[:-1], bounds[1:])])
     np.testing.assert_allclose(together, alone, atol=1e-15)
     # a foot raised 1 cm a frame toward a ledge 0.3 m up: its need falls as fast as it rises
     base = 0.01 * np.arange(30.0)

@@ -406,7 +406,7 @@ def test_a_library_that_does_not_vary_the_width_keeps_the_pelvis_between_the_fee
 
 
 def test_imported_library_climbs_tight_stairs_without_knee_snaps_at_joins(cmu_files):
-    # 35_01's steps start as the stance foot settles, a frame or two before the other foot's toes leave: the
+    # 35_01's steps start as the stance foot settles, 1-59 ms before the other foot's toes leave: the
     # trailing foot's roll-off (drawing its toes out of the riser, letting go of the depth it stood in) came in
     # a frame, and its knee snapped at every join, 1,380-2,242 deg/s at 60 fps and twice that at 120
     from engine.walk import synthesize_walk
