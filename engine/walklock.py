@@ -132,12 +132,13 @@ class FootLocking:
         down = drop[:, None] * np.array([0.0, 1.0, 0.0])
         fk = {foot: (grot, {j: p - down for j, p in gpos.items()}) for foot, (grot, gpos) in fk.items()}
         held = {}
+        # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight; from K0 over TOE_OFF_IN_S at least)
+        lifted = np.maximum(rows.k1, rows.k0 + TOE_OFF_IN_S)[rows.sidx]
+        toward_off = smoothstep((rows.local - lifted) / TOE_OFF_NEAREST_S + 1.0)
         for foot, leg in self.legs.items():  # the body came down for a held rolling-off foot as far as it may
             free = targets[foot].ankle - pins[foot]
             flying = rows.swinging(foot) & (rows.local > rows.k1[rows.sidx]) & ~retargeted
-            # (from TOE_OFF_NEAREST_S before toe-off on, more and more as in flight; from K0 over TOE_OFF_IN_S at least)
-            lifted = np.maximum(rows.k1, rows.k0 + TOE_OFF_IN_S)[rows.sidx]
-            toe_off = np.where(rows.swinging(foot), smoothstep((rows.local - lifted) / TOE_OFF_NEAREST_S + 1.0), 0.0)
+            toe_off = np.where(rows.swinging(foot), toward_off, 0.0)
             hip = fk[foot][1][leg.hip]
             held[foot] = self._within_reach(free, pins[foot], hip, leg, targets[foot].softness, rows.sidx,
                                             np.where(retargeted, 0.0, toe_off))
