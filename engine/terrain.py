@@ -26,6 +26,18 @@ MAX_SUPPORT_SLOPE = 0.5  # rise per metre (~27°): steeper ground is not stood o
 MIN_SUPPORT_SLOPE = 1e-4  # below this the ground counts as level (e.g. rounding on a flat top)
 
 
+def _sole_axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit (x, z) ahead along heading `yaw` and to the foot's side (its right)."""
+    return np.array([np.sin(yaw), np.cos(yaw)]), np.array([np.cos(yaw), -np.sin(yaw)])
+
+
+def sole_points(x: float, z: float, yaw: float) -> np.ndarray:
+    """(x, z) (5, 2) under a foot at ground point (x, z) heading `yaw`: heel, middle, toe, and both sides of the middle."""
+    ahead, side = _sole_axes(yaw)
+    heel, mid, toe = (np.array([x, z]) + d * ahead for d in SOLE_ALONG_M)
+    return np.stack([heel, mid, toe, mid + SOLE_ACROSS_M * side, mid - SOLE_ACROSS_M * side])
+
+
 class TerrainError(ValueError):
     """An invalid terrain description; `.field` names the offending part (e.g. 'heightfield.heights[2][0]')."""
 
@@ -146,10 +158,9 @@ class Terrain:
         """Slope (dy/dx, dy/dz) (2,) of the plane a foot at ground point (x, z) heading `yaw` stands on (zero
         where the ground under the sole is not one plane, see PLANAR_TOLERANCE_M), and how far that plane lies
         above the ground at (x, z): 0, but over a hollow, where the sole spans it from heel to toe."""
-        ahead = np.array([np.sin(yaw), np.cos(yaw)])
-        side = np.array([np.cos(yaw), -np.sin(yaw)])
-        heel, mid, toe = (np.array([x, z]) + d * ahead for d in SOLE_ALONG_M)
-        pts = np.stack([heel, mid, toe, mid + SOLE_ACROSS_M * side, mid - SOLE_ACROSS_M * side])
+        ahead, side = _sole_axes(yaw)
+        pts = sole_points(x, z, yaw)
+        heel, toe = pts[0], pts[2]
         h = self.height(pts[:, 0], pts[:, 1])
         (a0, a1, a2), (b0, b1) = SOLE_ALONG_M, (SOLE_ACROSS_M, -SOLE_ACROSS_M)
         with np.errstate(all="ignore"):  # absurd heights overflow: then there is no plane
@@ -169,6 +180,12 @@ class Terrain:
         # the heel-toe line at the ankle's ground point, over the ground there (on one plane, none)
         above = float(h[0] - a0 * along * scale - self.height(x, z))
         return slope * scale, max(above, 0.0)
+
+    def lowest_under_sole(self, x: float, z: float, yaw: float) -> float:
+        """The lowest ground under a foot at ground point (x, z) heading `yaw`: at the ankle's ground point and at
+        the sole's points (see sole_points)."""
+        pts = np.concatenate([[[x, z]], sole_points(x, z, yaw)])
+        return float(self.height(pts[:, 0], pts[:, 1]).min())
 
     def _no_edge(self, heel: np.ndarray, toe: np.ndarray) -> bool:
         """Whether the ground from heel to toe (each (x, z)) is all slopes no steeper than MAX_GROUND_SLOPE: a valley

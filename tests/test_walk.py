@@ -14,6 +14,7 @@ from engine.humanoid import HEEL_POINT
 from engine.feet import library_legs
 from engine.footsteps import WalkError, parse_footstep, step_span_limit
 from engine.limits import MAX_FOOTSTEPS
+from engine.terrain import Terrain
 from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
 from engine.gait import other_foot
 from engine.walklock import MAX_DROP_OF_LEG
@@ -442,6 +443,28 @@ def test_a_footstep_over_a_wall_no_step_clears_is_refused_and_the_walk_goes_on(l
     short_of_it = {**steps[4], "position": [steps[4]["position"][0], None, steps[3]["position"][2] + 0.1]}
     live.add(short_of_it)
     assert [s["footstep"] for s in live.walk().steps] == [1, 2, 3, 4]
+
+
+def test_footprints_given_in_the_ground_are_refused_and_those_on_it_by_a_coarse_heightfield_are_taken(library):
+    # Ground 0.3 m over footprints given at 0: each foot would stand in it, the swing foot kept over it climbing
+    # out of a hole at every step (0.55 m down a joint turned at 2,000 deg/s). Each footstep is named.
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, 0.65 * i],
+              "yaw_deg": 0.0} for i in range(6)]
+    raised = lambda h, cell=0.1: {"heightfield": {"origin": [-1.0, -1.0], "cell_m": cell,  # noqa: E731
+                                                  "heights": (h * np.ones((60, 20))).tolist()}}
+    errors = errors_of(lambda: synthesize_walk(library, steps, terrain=raised(0.3)))
+    assert [(e["footstep"], e["field"]) for e in errors] == [(i, "position") for i in range(6)]
+    assert "0.3 m below the ground" in errors[0]["message"] and "y null" in errors[0]["message"]
+    with pytest.raises(WalkError):  # live, too: the footstep is refused and the walk goes on without it
+        WalkSynthesizer(library, fps=60, terrain=raised(0.3)).add(steps[0])
+    synthesize_walk(library, steps, terrain=raised(0.04))  # soft ground: taken
+    # A riser on 0.1 m cells is a ramp over a cell (bilinear): a footprint on the lower floor 3 cm short of it
+    # lies 12 cm below the ground at its ankle, but its heel stands on the floor, so it is taken.
+    riser = Terrain(np.array([-1.0, 0.0]), 0.1, np.repeat(np.where(np.arange(21) >= 10, 0.17, 0.0)[:, None], 20, axis=1))
+    near = {"foot": "left", "position": [0.1, 0.0, 0.97], "yaw_deg": 0.0}
+    assert riser.height(0.1, 0.97) > 0.1
+    assert parse_footstep(near, 3, riser).position[1] == 0.0
+    assert "below the ground" in errors_of(lambda: parse_footstep({**near, "position": [0.1, 0.0, 1.1]}, 3, riser))[0]["message"]
 
 
 # ------------------------------------------------------------------------------------ quality per course
