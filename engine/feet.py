@@ -19,18 +19,29 @@ HEEL_RISE_BAND_M = (0.002, 0.008)  # a standing foot turns from heel to ball piv
 _STANCE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def walking_problem(library) -> str | None:
+    """Why `library` cannot walk (no ankle height, a leg its rig does not name, a foot it has no steps of), or None."""
+    if getattr(library, "ankle_height", None) is None:
+        return "the library has no ankle height: walks need one"
+    try:  # every joint a leg needs, named by the rig and present in the skeleton
+        rig_indices(library.skeleton, library.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")])
+    except RigError as e:
+        return f"the library cannot walk: {e}"
+    examples = getattr(library, "examples", None)  # (None: steps made on demand, for either foot)
+    missing = [] if examples is None else [f for f in FEET if not any(e.foot == f for e in examples)]
+    if missing:  # (with mirroring off: a library of one foot's steps has no mirror images for the other)
+        return f"the library cannot walk: it has no steps of the {missing[0]} foot (swinging it)"
+    return None
+
+
 def library_legs(library) -> dict[str, Leg]:
     """Legs of the library's rig; the flat foot and the knee direction come from one typical step per foot."""
     try:
         return _STANCE_CACHE[library]
     except (KeyError, TypeError):
         pass
-    if getattr(library, "ankle_height", None) is None:
-        raise ValueError("the library has no ankle height: walks need one")
-    try:  # every joint a leg needs, named by the rig and present in the skeleton
-        rig_indices(library.skeleton, library.rig, [f"{f}_{r}" for f in FEET for r in ("hip", "knee", "ankle", "toe")])
-    except RigError as e:
-        raise ValueError(f"the library cannot walk: {e}") from None
+    if (problem := walking_problem(library)) is not None:
+        raise ValueError(problem)
     typical = {spec.name: spec.typical for spec in library.parameters}
     flat, samples = {}, []
     for swing in FEET:

@@ -36,6 +36,7 @@ LIBRARY_FILE = "library.json"
 FORMAT = "stopy-library/1"
 SAVE_PRECISION = 9  # decimals of the BVH clips a library is saved as (fits and hashes see these values)
 DOMAIN_SLACK = 1e-9  # a parameter this close outside the domain is on its edge, not clamped (rounding)
+FPS_TOLERANCE = 1e-4  # a library's fps is its clips' frame rate, as a BVH frame time of 6 or 7 digits gives it
 MIN_STEP_S = 0.1  # an example step lasts at least this long from its first keytime to its last (walking: 0.5-0.6 s)
 
 
@@ -233,6 +234,10 @@ class Library:
         # content hash and finds its fit in the cache.
         examples = [e if e.mirror_of is not None else _as_saved(e) for e in examples]
         lib.skeleton = examples[0].motion.skeleton
+        rates = sorted({float(e.motion.fps) for e in examples})
+        if fps is not None and not any(abs(fps - rate) <= FPS_TOLERANCE * rate for rate in rates):
+            raise LibraryError(f"fps {fps:g} is not the frame rate of its examples' clips "
+                               f"({', '.join(f'{rate:g}' for rate in rates)} fps)")
         lib.fps = float(fps or examples[0].motion.fps)
         measure = _resolve_measure(error_measure, lib.rig, lib.ankle_height, flat_foot)
         settings = refine_settings or RefineSettings()

@@ -40,9 +40,14 @@ def _default_library(cache_dir: Path):
 
 
 def _load_folder(folder: Path, cache_dir: Path):
-    from engine.library import Library
+    """A library folder, served only if it can walk (this service's one use of a library)."""
+    from engine.feet import walking_problem
+    from engine.library import Library, LibraryError
 
-    return Library.load(folder, cache_dir=cache_dir, library_id=folder.name)
+    library = Library.load(folder, cache_dir=cache_dir, library_id=folder.name)
+    if (problem := walking_problem(library)) is not None:
+        raise LibraryError(f"{folder}: {problem}")
+    return library
 
 
 class Registry:

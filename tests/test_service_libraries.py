@@ -451,7 +451,7 @@ def changed_library_json(files, change) -> list[tuple[str, bytes]]:
     return [(n, json.dumps(doc).encode() if n == "library.json" else c) for n, c in files]
 
 
-def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_cannot_walk(fresh, saved_library_files):
+def test_a_saved_library_with_bad_settings_or_that_cannot_walk_is_refused(fresh, saved_library_files):
     client, settings = fresh
 
     def with_doc(change):
@@ -460,7 +460,9 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     for key, value, needle in (("ankle_height", float("nan"), "ankle_height"), ("fps", float("nan"), "fps"),
                                ("fps", -5, "fps"), ("rig", {"left_ankle": "NoSuchJoint"}, "NoSuchJoint"),
                                ("rig", {**HUMANOID_RIG, "left_ankle": "Hips"}, "child of left_knee"),
-                               ("rig", {k: v for k, v in HUMANOID_RIG.items() if k != "right_toe"}, "not right_toe")):
+                               ("rig", {k: v for k, v in HUMANOID_RIG.items() if k != "right_toe"}, "not right_toe"),
+                               # (the summary said 10,000 fps of 60 fps clips)
+                               ("fps", 10000, "fps 10000 is not the frame rate of its examples' clips (60 fps)")):
         response = upload(client, "odd", with_doc(lambda d: d.update({key: value})))
         assert response.status_code == 422, (key, value, response.text)
         assert needle in response.json()["detail"][0]["message"], response.json()
@@ -515,34 +517,21 @@ def test_a_saved_library_with_bad_settings_is_refused_and_one_without_legs_canno
     assert respelt.status_code == 422 and "sent already" in respelt.text, respelt.text
     assert visible_entries(settings.library_dir) == []
 
-    footless = upload(client, "footless", with_doc(lambda d: d.update(ankle_height=None)))
-    assert footless.status_code == 201, footless.text
-    for route, body in (("walk", {"footsteps": straight_course(3)}), ("step", {"foot": "left"})):
-        answer = client.post(f"/v1/libraries/footless/{route}", json=body)
-        assert answer.status_code == 422 and "ankle height" in answer.text, (route, answer.text)
-        # as every 422 names it: a list of {footstep, field, message} (it was a bare string)
-        assert [(d["footstep"], d["field"]) for d in answer.json()["detail"]] == [(None, "library")], answer.text
-
-    # served under the id it was uploaded as, whatever its library.json says
-    one_foot = upload(client, "one-foot", with_doc(lambda d: d.update(
-        id="somebody-else", settings={**d["settings"], "mirror": False},
-        examples=[e for e in d["examples"] if e["foot"] == "left"])))
-    assert one_foot.status_code == 201, one_foot.text
-    walk = client.post("/v1/libraries/one-foot/walk", json={"footsteps": straight_course(3)})
-    assert walk.status_code == 422 and "'one-foot'" in walk.text and "somebody-else" not in walk.text, walk.text
-
-    legless = upload(client, "legless", with_doc(lambda d: d.pop("rig")))
-    assert legless.status_code == 201, legless.text
-    walk = client.post("/v1/libraries/legless/walk", json={"footsteps": straight_course(3)})
-    assert walk.status_code == 422 and "cannot walk" in walk.text and "left_hip" in walk.text, walk.text
-    # a step says it in the same words (a library varying only some parameters measured the rest first, and
-    # named the left ankle)
-    planar = upload(client, "planar-legless", with_doc(lambda d: (d.pop("rig"), d.update(
-        parameters=[p for p in d["parameters"] if p["name"] in ("forward_m", "lateral_m")]))))
-    assert planar.status_code == 201, planar.text
-    for library_id in ("legless", "planar-legless"):
-        step = client.post(f"/v1/libraries/{library_id}/step", json={"foot": "left"})
-        assert step.status_code == 422 and step.json()["detail"] == walk.json()["detail"], step.text
+    # Libraries that cannot walk are refused as they are uploaded, saying why, and nothing is kept (they were
+    # served, and every walk on them was a 422): no ankle height, no legs (as a planar one), one foot's steps alone
+    one_foot = lambda d: d.update(id="somebody-else", settings={**d["settings"], "mirror": False},  # noqa: E731
+                                  examples=[e for e in d["examples"] if e["foot"] == "left"])
+    planar_legless = lambda d: (d.pop("rig"), d.update(  # noqa: E731
+        parameters=[p for p in d["parameters"] if p["name"] in ("forward_m", "lateral_m")]))
+    for library_id, change, needle in (("footless", lambda d: d.update(ankle_height=None), "no ankle height"),
+                                       ("legless", lambda d: d.pop("rig"), "rig has no joint for role 'left_hip'"),
+                                       ("planar-legless", planar_legless, "rig has no joint for role 'left_hip'"),
+                                       ("one-foot", one_foot, "no steps of the right foot")):
+        response = upload(client, library_id, with_doc(change))
+        assert response.status_code == 422 and needle in response.text, (library_id, response.text)
+        assert "does not load" in response.text and "somebody-else" not in response.text, response.text
+        assert client.get(f"/v1/libraries/{library_id}").status_code == 404
+    assert visible_entries(settings.library_dir) == []
 
 
 def test_a_step_beyond_reach_in_a_parameter_the_library_holds_fixed_names_that_parameter(fresh, saved_library_files):
