@@ -13,6 +13,7 @@ from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from engine.bvh import BVHError
+from engine.text import quoted
 from service.payloads import ORJSONResponse
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE
 
@@ -166,7 +167,8 @@ def cut_short(request: Request) -> str | None:
 
 
 class BodyLimits:
-    """413 for request bodies over the limit, by Content-Length up front and by the bytes actually streamed.
+    """413 for request bodies over the limit, by Content-Length up front and by the bytes actually streamed; 415 for
+    a compressed one (any Content-Encoding but identity).
 
     Uploads (POST to one of `upload_paths`) get their own, larger limit. Whether a multipart body's closing
     boundary came (anywhere: an epilogue may follow it) is kept in the request's state, for cut_short.
@@ -186,6 +188,10 @@ class BodyLimits:
         else:
             limit, setting = self.max_body_bytes, "STOPY_MAX_BODY_BYTES"
         headers = Headers(scope=scope)
+        encoding = headers.get("content-encoding", "").strip()
+        if encoding.lower() not in ("", "identity"):  # (a gzip body was read as text: "not valid UTF-8, byte 1")
+            detail = f"request bodies are read as sent: Content-Encoding {quoted(encoding, 40)} is not supported; send it uncompressed"
+            return await ORJSONResponse({"detail": detail}, status_code=415)(scope, receive, send)
         declared = headers.get("content-length", "")
         if declared.isdigit() and int(declared) > limit:
             error = BodyTooLarge(limit, setting)

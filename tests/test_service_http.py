@@ -325,6 +325,17 @@ def test_body_too_large_is_413_by_header_and_by_streamed_size(client, service_se
     assert response.status_code == 413
 
 
+def test_a_compressed_body_is_415_naming_its_encoding_and_an_identity_one_is_read(client):
+    import gzip
+
+    body = orjson.dumps({"footsteps": straight_course(3)})
+    for encoding, content in (("gzip", gzip.compress(body)), ("br", body)):  # (gzip was "not valid UTF-8, byte 1")
+        response = client.post(WALK, content=content, headers={"content-type": "application/json", "content-encoding": encoding})
+        assert response.status_code == 415 and f"Content-Encoding '{encoding}'" in response.json()["detail"], response.text
+    plain = client.post(WALK, content=body, headers={"content-type": "application/json", "content-encoding": "identity"})
+    assert plain.status_code == 200, plain.text
+
+
 # ---- one step, weights ---------------------------------------------------------------------------
 def test_step_in_its_own_frame_and_clamping(client, default_library):
     typical = {p.name: p.typical for p in default_library.parameters}
