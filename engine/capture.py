@@ -15,6 +15,7 @@ from . import quat
 from .gait import FEET, ROLES
 from .motion import Motion
 from .skeleton import Skeleton
+from .text import quoted
 from .units import guess_unit, rest_positions
 
 
@@ -41,6 +42,8 @@ SMOOTH_HZ = 10.0  # default low-pass cutoff of imported capture (low_pass)
 MIN_SMOOTH_HZ = 2.0  # a lower cutoff takes the stride itself out (walking turns its joints at 1-6 Hz)
 MAX_SMOOTH_HZ = 1000.0  # above any capture's Nyquist rate: a higher cutoff is a mistake, not a choice
 LOW_PASS_ORDER = 2  # Butterworth order (each way: 4 with the backward pass)
+STILL_M = 1e-6  # a root moving less than this (in the file's units) and turning less than STILL_DOT stands still
+STILL_DOT = 1e-9  # (1 - |q0 . q|: about 0.005 degrees)
 
 
 def compact(name: str) -> str:
@@ -114,6 +117,39 @@ def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) 
         common = [j for j in left if j in right]
         rig["hips"] = skeleton.names[common[-1] if common else 0]
     return {r: rig[r] for r in ROLES if r in rig}
+
+
+def body_rooted(motion: Motion) -> tuple[Motion, list[str]]:
+    """The motion rooted at the joint that carries the body: a root above it that never moves and has it as its one
+    child (an exporter's "World", "Armature" or "Reference") is folded into it. Returns (motion, notes).
+
+    A blend moves the body by its root alone: under a still root the hips' own translation was lost, and the walks of
+    such a library went with the hips on the floor."""
+    notes = []
+    while _still_root_over_body(motion):
+        sk = motion.skeleton
+        r0, t = motion.rotations[:, 0], motion.translations
+        root = motion.root_positions + quat.mul_vec(r0, t[:, 1])
+        rot = np.concatenate([quat.mul(r0, motion.rotations[:, 1])[:, None], motion.rotations[:, 2:]], axis=1)
+        offsets = np.concatenate([root[:1], sk.offsets[2:]])
+        new = Skeleton(sk.names[1:], np.concatenate([[-1], sk.parents[2:] - 1]), offsets, sk.channels[1:],
+                       {j - 1: o for j, o in sk.end_sites.items() if j > 0})
+        trans = np.concatenate([root[:, None], t[:, 2:]], axis=1)
+        moving = np.any(np.abs(trans[:, 1:] - new.offsets[1:]) > STILL_M)
+        notes.append(f"the root joint {quoted(sk.names[0])} never moves: the body is rooted at {quoted(sk.names[1])}, "
+                     f"which carries it")
+        motion = Motion(new, motion.fps, root, rot, trans if moving else None)
+    return motion, notes
+
+
+def _still_root_over_body(motion: Motion) -> bool:
+    """Whether the root stands still (position and rotation) over a single child whose translation moves."""
+    sk, t = motion.skeleton, motion.translations
+    if sk.joint_count < 2 or sk.children(0) != [1] or t is None:
+        return False
+    still = np.ptp(motion.root_positions, axis=0).max() <= STILL_M and np.all(
+        np.abs(quat.dot(motion.rotations[:, 0], motion.rotations[:1, 0])) >= 1.0 - STILL_DOT)
+    return bool(still and np.ptp(t[:, 1], axis=0).max() > STILL_M)
 
 
 def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dict[str, str], list[str]]:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import BVHWarning, parse_bvh
-from .capture import (SMOOTH_HZ, CaptureError, low_pass, partner_map, proportions_problem, recognise_rig, scaled_motion,
+from .capture import (SMOOTH_HZ, CaptureError, body_rooted, low_pass, partner_map, proportions_problem, recognise_rig, scaled_motion,
                       smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
@@ -149,7 +149,8 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
         raise CaptureError(problem)
     smooth_hz = float(smooth_hz) if smooth_hz else None
     parsed = [_parse(name, text) for name, text in clips]
-    motions = [(name, m) for name, m, _ in parsed]
+    rooted = [(name, *body_rooted(m)) for name, m, _ in parsed]
+    motions = [(name, m) for name, m, _ in rooted]
     first_name, first = motions[0]
     for name, m in motions[1:]:
         _same_skeleton(first_name, first, name, m)
@@ -161,6 +162,7 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
         raise CaptureError(f"{first_name}: {problem}")
     metres, unit_message = unit_scale(first.skeleton, scale)
     notes = [unit_message] + [note for _, _, read in parsed for note in read]
+    notes += list(dict.fromkeys(note for _, _, folded in rooted for note in folded))  # (once, not once a clip)
     prepared = []
     partner = None
     toe_notes: list[str] = []

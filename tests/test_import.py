@@ -78,6 +78,33 @@ def test_rig_recognised_on_naming_conventions(convention, prefix):
             assert rig[f"{side}_{part}"] == prefix + names[part].format(**_side_words(side))
 
 
+def under_a_still_root(text: str, yaw_deg: float) -> str:
+    """BVH text with its root under a new root joint 'World' that never moves (turned `yaw_deg` about +Y)."""
+    head, motion = text.split("MOTION\n", 1)
+    head = head.replace("ROOT ", "ROOT World\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Yrotation Xrotation\nJOINT ", 1)
+    lines = motion.strip("\n").split("\n")
+    return head + "}\nMOTION\n" + "\n".join(lines[:2] + [f"0 {yaw_deg:g} 0 {line}" for line in lines[2:]]) + "\n"
+
+
+def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body(default_library):
+    # Exporters put the body under a still "World" or "Armature": its hips' translation was lost to the blend,
+    # and walks went with the hips on the floor (CMU 35_01 so: the pelvis 2 cm up, joints at 10,794 deg/s).
+    from engine.walk import synthesize_walk
+    from service_support import straight_course
+
+    text = write_bvh(synthesize_walk(default_library, straight_course(12), fps=60).motion)
+    plain, _ = import_capture([("walk.bvh", text)], library_id="plain")
+    course = straight_course(6)
+    expected = synthesize_walk(plain, course, fps=60).motion
+    for yaw in (0.0, 90.0):
+        library, summary = import_capture([("walk.bvh", under_a_still_root(text, yaw))], library_id="rooted")
+        assert library.skeleton.names == plain.skeleton.names
+        assert "the root joint 'World' never moves: the body is rooted at 'Hips', which carries it" in summary["notes"]
+        walk = synthesize_walk(library, course, fps=60).motion
+        np.testing.assert_allclose(walk.root_positions, expected.root_positions, atol=1e-4)
+        assert walk.root_positions[:, 1].min() > 0.85
+
+
 def test_a_frame_count_off_by_one_is_a_note_of_the_import(cmu_files):
     # the reader accepts it with a warning, which the CLI printed as Python's own and the HTTP answer left out
     text = cmu_text("35_01.bvh")
