@@ -733,7 +733,12 @@ def _write_cache(cache_dir, content_hash: str, interps) -> None:
     arrays = {}
     for interp in interps:
         arrays.update(interp.to_arrays())
-    save_npz(_cache_path(cache_dir, content_hash), **arrays)
+    path = _cache_path(cache_dir, content_hash)
+    try:
+        save_npz(path, **arrays)
+    except OSError as e:  # a cache only speeds the next load up: a read-only or full one is no reason to fail
+        warnings.warn(f"the interpolator cache {path} was not written ({e.strerror or e}): the library works, and "
+                      f"is fitted again when it next loads")
 
 
 MAX_PARAMETER_MAGNITUDE = 1e6  # a step parameter (metres, degrees) beyond this is no step: ranges must stay computable

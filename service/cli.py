@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 # Each module in service.commands registers its own sub-command(s).
 COMMAND_MODULES = [
@@ -27,9 +28,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+
+    def show(message, *_, **__) -> None:  # a warning says what it is about, as an error does (not the engine's line)
+        print(f"stopy {args.command}: warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    args = build_parser().parse_args(argv)
     try:
         return int(args.run(args) or 0)
     except ValidationError as error:

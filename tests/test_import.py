@@ -517,6 +517,34 @@ def test_cli_import_refuses_the_built_in_id(tmp_path, monkeypatch, capsys):
     assert "built-in" in capsys.readouterr().err and not (tmp_path / "libs").exists()
 
 
+def test_a_cache_that_cannot_be_written_is_a_warning_and_the_import_and_walk_go_on(default_library, tmp_path,
+                                                                                    monkeypatch, capsys):
+    # a full or read-only cache folder was a traceback (OSError: No space left on device) and no library
+    import errno
+
+    import engine.library
+    from engine.walk import synthesize_walk
+    from service.cli import main
+    from service_support import straight_course
+
+    def full(path, **arrays):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    clip = tmp_path / "walk.bvh"
+    clip.write_text(write_bvh(synthesize_walk(default_library, straight_course(12), fps=60).motion))
+    course = tmp_path / "course.json"
+    course.write_text(json.dumps({"footsteps": straight_course(5)}))
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(engine.library, "save_npz", full)
+    for args in (["import", str(clip), "--id", "mine"], ["walk", str(course), "-o", str(tmp_path / "w.json"), "--library", "mine"]):
+        assert main(args) == 0, capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert f"stopy {args[0]}: warning: the interpolator cache" in err and "No space left on device" in err, err
+        assert "Traceback" not in err and "library.py" not in err, err
+    assert json.loads((tmp_path / "w.json").read_text())["frame_count"] > 100
+
+
 def test_cli_import_names_a_library_folder_it_cannot_write_into(cmu_files, tmp_path, monkeypatch, capsys):
     # a file as STOPY_LIBRARY_DIR was "library 'x' already exists in ...", a folder no one can write into (under a
     # file, or /proc) a traceback

@@ -35,7 +35,10 @@ def load_library(library_id: str, settings: Settings | None = None):
         raise ValueError(f"library id {library_id!r} must be {LIBRARY_ID_RULE}")
     settings = settings or Settings()
     cache = Path(settings.cache_dir)
-    cache.mkdir(parents=True, exist_ok=True)
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError:  # (said when the fit is not written there: a library loads without its cache)
+        pass
     if library_id == "default":
         from engine.procedural import default_library
 
