@@ -439,7 +439,7 @@ class Library:
         A custom (non-walking) error measure is not stored: pass it again, or the library is fitted
         without refinement when it is not in the cache.
         """
-        from .bvh import read_bvh
+        from .bvh import BVHError, read_bvh
 
         folder = Path(folder)
         path = folder / LIBRARY_FILE
@@ -465,7 +465,12 @@ class Library:
             names = [p.name for p in parameters]
             examples, skeleton = [], None
             for entry in doc["examples"]:
-                motion = read_bvh(_clip_file(folder, entry["clip"], entry["name"]))
+                clip = _clip_file(folder, entry["clip"], entry["name"])
+                try:
+                    motion = read_bvh(clip)
+                except BVHError as e:  # ("12: truncated hierarchy" named neither the library nor the file)
+                    where = f"{clip}:{e.line}" if e.line is not None else str(clip)
+                    raise LibraryError(f"example {entry['name']}: {where}: {e.reason}") from None
                 if skeleton is None:
                     skeleton = motion.skeleton
                 missing = [n for n in names if n not in entry["params"]]

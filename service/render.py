@@ -102,25 +102,36 @@ def load_motion(path: str | Path) -> tuple[Motion, list[Footprint]]:
     """A BVH file (any unit; metres assumed unless it looks like centimetres) or a motion JSON file."""
     path = Path(path)
     if path.suffix.lower() == ".bvh":
-        from engine.bvh import read_bvh
+        from engine.bvh import BVHError, read_bvh
         from engine.units import guess_unit
 
-        motion = read_bvh(path)
-        scale = guess_unit(motion.skeleton).scale_to_m
-        if scale != 1.0:
-            motion = read_bvh(path, scale=scale)
+        try:
+            motion = read_bvh(path)
+            scale = guess_unit(motion.skeleton).scale_to_m
+            if scale != 1.0:
+                motion = read_bvh(path, scale=scale)
+        except BVHError as e:  # ("198: not a finite number" named no file)
+            raise RenderError(f"{path}:{e.line}: {e.reason}" if e.line is not None else f"{path}: {e.reason}") from None
+        if motion.frame_count < 2:  # (numpy's "too small to calculate a numerical gradient")
+            raise RenderError(f"{path}: has {motion.frame_count} frame; a contact sheet draws motions of 2 frames or more")
         return motion, []
     if path.suffix.lower() == ".json":
-        try:
-            from service.commands.inputs import read_input
-
-            doc = json.loads(read_input(path).decode("utf-8"))
-        except json.JSONDecodeError as e:
-            raise RenderError(f"{path}: not valid JSON ({e})") from None
-        if "root_positions" not in doc:
+        doc = read_json(path, "not valid JSON")
+        if not isinstance(doc, dict) or "root_positions" not in doc:
             raise RenderError(f"{path}: no frames (root_positions); render a walk answer, e.g. from `stopy walk`")
         return motion_from_json(doc), footprints_from_json(doc)
     raise RenderError(f"{path}: expected a .bvh or .json file")
+
+
+def read_json(path: str | Path, what: str):
+    """The JSON document in `path`; unreadable, a RenderError `path: what (why)`."""
+    from service.commands.inputs import read_input
+    from service.errors import unreadable_json
+
+    try:
+        return json.loads(read_input(path).decode("utf-8-sig"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise RenderError(f"{path}: {what} ({unreadable_json(e)})") from None
 
 
 def _foot_joints(skeleton: Skeleton) -> dict[str, tuple[int, int | None]]:

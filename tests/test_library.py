@@ -287,6 +287,13 @@ def test_a_saved_library_may_only_use_clips_inside_its_folder(tmp_path):
         with pytest.raises(LibraryError, match=reason) as info:
             Library.load(folder)
         assert "SECRET" not in str(info.value)
+    (folder / "library.json").write_text(json.dumps(doc))
+    clip = folder / doc["examples"][1]["clip"]
+    whole = clip.read_text()
+    clip.write_text(whole[:60])  # cut short: "12: truncated hierarchy ..." named no file
+    with pytest.raises(LibraryError, match=f"example {doc['examples'][1]['name']}: {clip}:[0-9]+: truncated"):
+        Library.load(folder)
+    clip.write_text(whole)
     for key, value, reason in (("format", "stopy-library/99", "format"), ("rig", [1], "rig must be an object"),
                                ("settings", {**doc["settings"], "refine": {**doc["settings"]["refine"], "max_rounds": 1e9}},
                                 "max_rounds")):

@@ -105,6 +105,12 @@ def _two_joints(name, offset, rotation, more) -> str:
 @pytest.mark.parametrize("name, content, message", [
     ("walk.txt", "x", "expected a .bvh or .json"),
     ("walk.json", "{not json", "not valid JSON"),
+    ("walk.json", "[" * 100_000 + "]" * 100_000, "walk.json: not valid JSON (the JSON is nested too deeply)"),  # (a traceback)
+    ("walk.json", "[1, 2]", "no frames"),
+    # a BVH's fault named its file (it was "2: ..." alone), and one frame was numpy's words about a gradient
+    ("walk.bvh", "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0\n", "walk.bvh:4: "),
+    ("walk.bvh", "HIERARCHY\nROOT Hips\n{\nOFFSET 0 1 0\nCHANNELS 3 Xposition Yposition Zposition\n}\nMOTION\n"
+                 "Frames: 1\nFrame Time: 0.0166667\n0 1 0\n", "walk.bvh: has 1 frame; a contact sheet draws motions of 2"),
     ("walk.json", '{"footsteps": []}', "no frames"),
     ("walk.json", '{"root_positions": [], "fps": 60}', "lacks the field"),
     # each was in matplotlib's or numpy's words (a figure size, unpacking, a gradient)

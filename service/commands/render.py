@@ -7,8 +7,7 @@ import sys
 from pathlib import Path
 
 from engine.terrain import Terrain, TerrainError
-from service.commands.inputs import read_input
-from service.render import RenderError, footprints_from_json, load_motion, render_contact_sheet
+from service.render import RenderError, footprints_from_json, load_motion, read_json, render_contact_sheet
 
 
 def register(subparsers) -> None:
@@ -31,12 +30,7 @@ def run(args) -> int:
         motion, footprints = load_motion(args.input)
         terrain = None
         if args.footsteps:
-            try:
-                course = json.loads(read_input(args.footsteps).decode("utf-8-sig"))
-            except (UnicodeDecodeError, ValueError, RecursionError) as e:
-                from service.errors import unreadable_json
-
-                raise RenderError(f"{args.footsteps}: not a course JSON file ({unreadable_json(e)})") from None
+            course = read_json(args.footsteps, "not a course JSON file")
             if not isinstance(course, dict) or not isinstance(course.get("footsteps"), list):
                 raise RenderError(f"{args.footsteps}: a course is an object with a list of 'footsteps'")
             footprints = footprints_from_json(course)
