@@ -32,7 +32,8 @@ def title_problem(title: str) -> str | None:
 class Settings(BaseSettings):
     """Where libraries live, the API key for writes, and the request limits."""
 
-    model_config = SettingsConfigDict(env_prefix="STOPY_", extra="ignore")
+    # an empty STOPY_* is unset (STOPY_LIBRARY_DIR= stored libraries in the current folder)
+    model_config = SettingsConfigDict(env_prefix="STOPY_", extra="ignore", env_ignore_empty=True)
 
     library_dir: Path = Field(Path("./var/libraries"), description="Folder holding one sub-folder per imported library.")
     cache_dir: Path = Field(Path("./var/cache"), description="Precomputed interpolators, keyed by library content.")

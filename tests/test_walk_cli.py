@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -150,6 +151,19 @@ def test_a_setting_the_server_would_refuse_is_one_line_naming_it(stopy, tmp_path
             assert stopy("walk", str(EXAMPLES / "straight.json"), "-o", str(tmp_path / "o.json")) == 2
         err = capsys.readouterr().err
         assert f"{setting}: " in err and "is not a folder" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_an_empty_setting_is_unset(monkeypatch):
+    # STOPY_LIBRARY_DIR= wrote libraries into the current folder, STOPY_CACHE_DIR= a 30 MB fit beside them
+    from service.settings import Settings
+
+    defaults = Settings()
+    for name in ("STOPY_LIBRARY_DIR", "STOPY_CACHE_DIR", "STOPY_MAX_FRAMES", "STOPY_API_KEY"):
+        monkeypatch.setenv(name, "")
+    settings = Settings()
+    assert (settings.library_dir, settings.cache_dir, settings.max_frames) == (defaults.library_dir, defaults.cache_dir,
+                                                                               defaults.max_frames)
+    assert settings.library_dir != Path("") and settings.api_key is None
 
 
 def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkeypatch):
