@@ -9,7 +9,7 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from engine.limits import MAX_FOOTSTEPS
-from engine.text import not_one_line
+from engine.text import against, not_one_line
 
 FPS_MIN = 1
 FPS_MAX = 240
@@ -87,7 +87,7 @@ class Settings(BaseSettings):
     def fps_problem(self, fps: float) -> str | None:
         """Why `fps` is refused, or None."""
         if not self.fps_min <= fps <= self.fps_max:
-            return f"fps must be between {self.fps_min} and {self.fps_max}, got {fps:g}"
+            return f"fps must be between {self.fps_min} and {self.fps_max}, got {against(fps, self.fps_min, self.fps_max)}"
         return None
 
     def walk_problems(self, body, fps: float | None = None) -> list[tuple[str, str]]:

@@ -173,6 +173,7 @@ def test_the_servers_limits_hold_for_the_cli_too(stopy, tmp_path, capsys, monkey
     for env, argv, needle in (
         ({"STOPY_MAX_FOOTSTEPS": "5"}, [], "footsteps: 12 footsteps, at most 5"),
         ({"STOPY_FPS_MAX": "30"}, ["--fps", "200"], "fps: fps must be between 1 and 30, got 200"),
+        ({}, ["--fps", "240.0001"], "fps: fps must be between 1 and 240, got 240.0001"),  # (it said "got 240")
         ({"STOPY_MAX_FRAMES": "100"}, [], "more than the 100 allowed"),
     ):
         with monkeypatch.context() as m:
