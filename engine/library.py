@@ -26,7 +26,7 @@ from .gait import FEET, FlatFoot, WalkingStepMeasure
 from .motion import Motion
 from .refine import RefineSettings, refine
 from .skeleton import Skeleton
-from .text import against, quoted
+from .text import quoted
 from .timewarp import stack_keytimes, validate_keytimes
 from .values import is_real
 from .weights import CardinalWeights
@@ -236,7 +236,7 @@ class Library:
         lib.skeleton = examples[0].motion.skeleton
         rates = sorted({float(e.motion.fps) for e in examples})
         if fps is not None and not any(abs(fps - rate) <= FPS_TOLERANCE * rate for rate in rates):
-            raise LibraryError(f"fps {against(fps, *rates)} is not the frame rate of its examples' clips "
+            raise LibraryError(f"fps {fps:.10g} is not the frame rate of its examples' clips "
                                f"({', '.join(f'{rate:g}' for rate in rates)} fps)")
         lib.fps = float(fps or examples[0].motion.fps)
         measure = _resolve_measure(error_measure, lib.rig, lib.ankle_height, flat_foot)
