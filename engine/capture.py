@@ -12,7 +12,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import quat
-from .gait import FEET, ROLES
+from .gait import FEET, ROLES, rig_indices
 from .motion import Motion
 from .skeleton import Skeleton
 from .text import quoted
@@ -187,6 +187,22 @@ def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dic
     if motion.translations is not None:
         trans = np.concatenate([motion.translations, np.broadcast_to(new.offsets[sk.joint_count:], (motion.frame_count, added, 3))], axis=1)
     return Motion(new, motion.fps, motion.root_positions, rot, trans), {r: rig[r] for r in ROLES}, notes
+
+
+def sides_problem(motion: Motion, rig: Mapping[str, str]) -> str | None:
+    """Why the rig's left leg is not on the body's left, if it is not: +Y up, facing as the toes point, the left
+    hip lies on the left (+X facing +Z) in most frames. A mapping that swaps the legs or a mirrored (left-handed)
+    export walked with the legs crossed, each foot on the other's footprints."""
+    pos = motion.global_positions()
+    joint = rig_indices(motion.skeleton, rig, [f"{f}_{part}" for f in FEET for part in ("hip", "ankle", "toe")])
+    ahead = sum(pos[:, joint[f"{f}_toe"]] - pos[:, joint[f"{f}_ankle"]] for f in FEET)
+    left = np.cross([0.0, 1.0, 0.0], ahead)  # (up x ahead: +X when facing +Z)
+    across = np.einsum("fk,fk->f", pos[:, joint["left_hip"]] - pos[:, joint["right_hip"]], left)
+    if np.mean(across > 0.0) >= 0.5:
+        return None
+    return (f"its left leg ({rig['left_hip']}) is on the body's right, as the toes point, in {np.mean(across <= 0.0):.0%} "
+            f"of the frames: the mapping swaps left and right, or the file is mirrored (a left-handed export); map "
+            f"the left roles to the joints on the body's left")
 
 
 def proportions_problem(skeleton: Skeleton, rig: Mapping[str, str]) -> str | None:

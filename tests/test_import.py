@@ -105,6 +105,25 @@ def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body(default_lib
         assert walk.root_positions[:, 1].min() > 0.85
 
 
+def test_legs_mapped_to_the_other_side_are_refused_saying_so(default_library):
+    # A mapping that swaps left and right (or a mirrored export) imported, and walked with crossed legs: the
+    # joint named LeftFoot stood on the right footprints.
+    from engine.humanoid import HUMANOID_RIG
+    from engine.walk import synthesize_walk
+    from service_support import straight_course
+
+    text = write_bvh(synthesize_walk(default_library, straight_course(12), fps=60).motion)
+    other = {"left": "right", "right": "left"}
+    swapped = {role: HUMANOID_RIG[other[role.split("_")[0]] + role[role.index("_"):]] if role.startswith(("left", "right"))
+               else joint for role, joint in HUMANOID_RIG.items()}
+    with pytest.raises(CaptureError, match="its left leg \\(RightUpLeg\\) is on the body's right, as the toes point, "
+                                           "in 100% of the frames: the mapping swaps left and right") as err:
+        import_capture([("walk.bvh", text)], library_id="swapped", mapping=swapped)
+    assert err.value.field == "mapping"
+    _, summary = import_capture([("walk.bvh", text)], library_id="as-named", mapping=HUMANOID_RIG)
+    assert summary["steps_accepted"] >= 4
+
+
 def test_a_frame_count_off_by_one_is_a_note_of_the_import(cmu_files):
     # the reader accepts it with a warning, which the CLI printed as Python's own and the HTTP answer left out
     text = cmu_text("35_01.bvh")
