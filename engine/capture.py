@@ -189,6 +189,22 @@ def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dic
     return Motion(new, motion.fps, motion.root_positions, rot, trans), {r: rig[r] for r in ROLES}, notes
 
 
+def up_problem(motion: Motion, rig: Mapping[str, str]) -> str | None:
+    """Why the legs do not hang down (-Y, hip to ankle, in most frames), if they do not: a Z-up or lying export was
+    refused as "no heel strikes found", the feet never lifting off a floor they lay across."""
+    pos = motion.global_positions()
+    joint = rig_indices(motion.skeleton, rig, [f"{f}_{part}" for f in FEET for part in ("hip", "ankle")])
+    down = sum(pos[:, joint[f"{f}_ankle"]] - pos[:, joint[f"{f}_hip"]] for f in FEET)
+    down = down / np.maximum(np.linalg.norm(down, axis=-1, keepdims=True), 1e-12)
+    if np.mean(down[:, 1] < -0.5) >= 0.5:
+        return None
+    axis = np.median(down, axis=0)
+    k = int(np.argmax(np.abs(axis)))
+    way = f"{'+-'[int(axis[k] < 0)]}{'XYZ'[k]}"
+    return (f"its legs point along {way} from hip to ankle, not down (-Y): Stopy reads +Y up; export the clip "
+            f"Y-up (a Z-up file, or one whose body lies down, cannot be cut into steps)")
+
+
 def sides_problem(motion: Motion, rig: Mapping[str, str]) -> str | None:
     """Why the rig's left leg is not on the body's left, if it is not: +Y up, facing as the toes point, the left
     hip lies on the left (+X facing +Z) in most frames. A mapping that swaps the legs or a mirrored (left-handed)

@@ -10,7 +10,8 @@ import numpy as np
 
 from .bvh import BVHWarning, parse_bvh
 from .capture import (SMOOTH_HZ, CaptureError, body_rooted, low_pass, partner_map, proportions_problem, recognise_rig, scaled_motion,
-                      sides_problem, smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, with_toe_joints)
+                      sides_problem, smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, up_problem,
+                      with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
 from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
 from .library import Example, Library, ParameterSpec, mirror_example
@@ -172,6 +173,8 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
                                f"capture is read at {CAPTURE_FPS[0]:g} to {CAPTURE_FPS[1]:g} fps (its Frame Time from "
                                f"{1 / CAPTURE_FPS[1]:g} to {1 / CAPTURE_FPS[0]:g} s)")
         m, full_rig, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
+        if (problem := up_problem(m, full_rig)) is not None:
+            raise CaptureError(f"{name}: {problem}")
         if (problem := sides_problem(m, full_rig)) is not None:
             raise CaptureError(f"{name}: {problem}", field="mapping" if mapping else None)
         partner = partner_map(m.skeleton, full_rig)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -78,15 +79,16 @@ def test_rig_recognised_on_naming_conventions(convention, prefix):
             assert rig[f"{side}_{part}"] == prefix + names[part].format(**_side_words(side))
 
 
-def under_a_still_root(text: str, yaw_deg: float) -> str:
-    """BVH text with its root under a new root joint 'World' that never moves (turned `yaw_deg` about +Y)."""
+def under_a_still_root(text: str, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> str:
+    """BVH text with its root under a new root joint 'World' that never moves, turned `yaw_deg` about +Y (after
+    `pitch_deg` about +X)."""
     head, motion = text.split("MOTION\n", 1)
     head = head.replace("ROOT ", "ROOT World\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Yrotation Xrotation\nJOINT ", 1)
     lines = motion.strip("\n").split("\n")
-    return head + "}\nMOTION\n" + "\n".join(lines[:2] + [f"0 {yaw_deg:g} 0 {line}" for line in lines[2:]]) + "\n"
+    return head + "}\nMOTION\n" + "\n".join(lines[:2] + [f"0 {yaw_deg:g} {pitch_deg:g} {line}" for line in lines[2:]]) + "\n"
 
 
-def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body(default_library):
+def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_stand_up(default_library):
     # Exporters put the body under a still "World" or "Armature": its hips' translation was lost to the blend,
     # and walks went with the hips on the floor (CMU 35_01 so: the pelvis 2 cm up, joints at 10,794 deg/s).
     from engine.walk import synthesize_walk
@@ -103,6 +105,9 @@ def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body(default_lib
         walk = synthesize_walk(library, course, fps=60).motion
         np.testing.assert_allclose(walk.root_positions, expected.root_positions, atol=1e-4)
         assert walk.root_positions[:, 1].min() > 0.85
+    # turned to lie along the floor (as a Z-up file reads) it was "no heel strikes found"
+    with pytest.raises(CaptureError, match=re.escape("its legs point along -Z from hip to ankle, not down (-Y): Stopy reads +Y up")):
+        import_capture([("walk.bvh", under_a_still_root(text, pitch_deg=90.0))], library_id="lying")
 
 
 def test_legs_mapped_to_the_other_side_are_refused_saying_so(default_library):
