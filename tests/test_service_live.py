@@ -100,6 +100,11 @@ def test_bad_messages_get_errors_and_the_connection_stays_usable(client):
 
         ws.send_text("this is not json")
         assert "JSON" in ws.receive_json()["detail"]
+        digits = '{"type": "footstep", "footstep": ' + "1" * 5000 + "}"  # (it was "number is infinity ... double")
+        for text, says in ((digits, "not JSON: a number in the JSON has more than 4,300 digits"),
+                           ("[" * 100_000 + "]" * 100_000, "not JSON: the JSON is nested too deeply")):
+            ws.send_text(text)
+            assert ws.receive_json() == {"type": "error", "detail": says}
         for kind in ("dance", ["start"], {"a": 1}, 1, None):
             ws.send_json({"type": kind})
             error = ws.receive_json()

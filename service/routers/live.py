@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 from engine.footsteps import WalkError
 from engine.text import quoted
 from engine.walk import WalkChunk, WalkSynthesizer
-from service.errors import engine_error_detail, engine_error_types, validation_items
+from service.errors import engine_error_detail, engine_error_types, unreadable_json, validation_items
 from service.models import LiveEnd, LiveFootstep, LiveStart
 from service.payloads import dumps, frames
 from service.settings import Settings
@@ -79,8 +79,8 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
     except orjson.JSONDecodeError as error:
         try:  # NaN and Infinity are no JSON, yet a walk names the field that holds one (as over HTTP)
             data = json.loads(text)
-        except (ValueError, RecursionError):
-            return _error(f"not JSON: {error}")
+        except (ValueError, RecursionError) as why:  # (said as over HTTP: 5,000 digits were "infinity as a double")
+            return _error(f"not JSON: {unreadable_json(why)}")
     kind = data.get("type") if isinstance(data, dict) else None
     if not isinstance(kind, str) or kind not in MESSAGES:
         return _error(f"'type' must be one of {sorted(MESSAGES)}, got {kind!r}")
