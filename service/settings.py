@@ -49,6 +49,10 @@ class Settings(BaseSettings):
     max_live_sessions: int = Field(
         16, ge=1, description="Live (WebSocket) walks open at once in one server process: each holds its frames, up to max_frames (~46 MB)."
     )
+    live_idle_s: float = Field(
+        600.0, gt=0, le=86_400, description="A live (WebSocket) connection that sends no message this long is closed (code "
+        "1008), and its walk's place goes to another."
+    )
     max_parallel_synthesis: int = Field(
         0, ge=0, description="Walks/steps synthesised at once in one server process (CPU-bound under the GIL); "
         "0 = the CPU cores shared out among the workers, at least one each."

@@ -218,6 +218,25 @@ def test_live_walks_open_at_once_are_capped_and_a_closed_one_frees_its_place(tmp
                     assert ws.receive_json()["type"] == "header"
 
 
+def test_a_live_walk_that_sends_nothing_for_the_idle_time_is_closed_and_frees_its_place(tmp_path, default_library):
+    # An idle client kept its place as long as it stayed connected: 16 of them locked every other live walk out.
+    from fastapi.testclient import TestClient
+
+    course = straight_course(4)
+    settings = make_settings(tmp_path, max_live_sessions=1, live_idle_s=0.3)
+    with TestClient(make_app(settings, default_library)) as test_client:
+        with test_client.websocket_connect(LIVE) as idle:
+            idle.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
+            assert [idle.receive_json()["type"] for _ in range(2)] == ["header", "step"]
+            error = idle.receive_json()  # nothing more sent: the server speaks first
+            assert error == {"type": "error", "detail": "no message for 0.3 s: the live walk is closed (STOPY_LIVE_IDLE_S)"}
+            with pytest.raises(WebSocketDisconnect) as closed:
+                idle.receive_json()
+            assert closed.value.code == 1008
+        header, steps, end = live_walk(test_client, course, fps=30)  # its place is free again
+        assert end["type"] == "end" and len(steps) == len(course) - 1
+
+
 def test_a_reply_the_client_does_not_take_lets_the_walk_go(monkeypatch):
     # A client that sends footsteps and never reads the replies kept its place for as long as it stayed
     # connected: the server waited on a full socket, so no ping timeout ever fired.

@@ -168,7 +168,13 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
     session: LiveWalk | None = None
     try:
         while True:
-            message = await websocket.receive()
+            try:  # (an idle client held its place for as long as it stayed: 16 of them locked out every live walk)
+                message = await asyncio.wait_for(websocket.receive(), settings.live_idle_s)
+            except asyncio.TimeoutError:
+                await _send(websocket, _error(f"no message for {settings.live_idle_s:g} s: the live walk is closed "
+                                              f"(STOPY_LIVE_IDLE_S)"))
+                await websocket.close(code=1008, reason="idle")
+                return
             if message["type"] == "websocket.disconnect":
                 return
             text = message.get("text")
