@@ -19,6 +19,15 @@ MAX_TITLE_CHARS = 200  # an imported library's title
 MAX_WORKERS = 64  # server processes
 
 
+def case_twin_problem(library_id: str, taken) -> str | None:
+    """Why `library_id` is refused when an id of `taken` differs from it in case alone (ids are folder names, and on
+    a file system that does not tell case apart the two are one folder), or None."""
+    twin = next((other for other in taken if other != library_id and other.lower() == library_id.lower()), None)
+    if twin is None:
+        return None
+    return f"library id {library_id!r} differs from {twin!r} only in case (ids are folder names); choose another id"
+
+
 def title_problem(title: str) -> str | None:
     """What is wrong with a library title, if anything: too long, or not one line of printable text (control
     characters, line separators, text direction controls: a title is printed in listings and terminals)."""

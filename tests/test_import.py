@@ -539,6 +539,12 @@ def test_cli_import_refuses_the_built_in_id(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
     assert main(["import", str(tmp_path / "any.bvh"), "--id", "default"]) == 2
     assert "built-in" in capsys.readouterr().err and not (tmp_path / "libs").exists()
+    (tmp_path / "any.bvh").write_text("HIERARCHY\n")
+    (tmp_path / "libs" / "mine").mkdir(parents=True)
+    for other_case, twin in (("DEFAULT", "default"), ("MINE", "mine")):  # one folder where case is not told apart
+        assert main(["import", str(tmp_path / "any.bvh"), "--id", other_case]) == 2
+        assert f"differs from '{twin}' only in case" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "libs").iterdir()) == ["mine"]
 
 
 def test_a_cache_that_cannot_be_written_is_a_warning_and_the_import_and_walk_go_on(default_library, tmp_path,

@@ -13,7 +13,7 @@ from engine.importer import import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.inputs import read_input
 from service.commands.output import write_folder
-from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, title_problem
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, case_twin_problem, title_problem
 
 LIBRARY_ID = re.compile(LIBRARY_ID_PATTERN)  # whole ids only (fullmatch): `$` also matches before a final newline
 
@@ -81,6 +81,9 @@ def run(args) -> int:
         except OSError as e:
             return fail(f"cannot read {path}: {e.strerror or e}")
     target_root, cache = folders()
+    taken = [DEFAULT_ID] + (sorted(p.name for p in target_root.iterdir()) if target_root.is_dir() else [])
+    if (problem := case_twin_problem(args.library_id, taken)) is not None:
+        return fail(problem)
     target = target_root / args.library_id
     if target.exists() and not args.replace:
         return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")

@@ -20,7 +20,7 @@ from service.errors import unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import Registry
-from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, title_problem
+from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, case_twin_problem, title_problem
 from service.routers.common import error_responses, invalid
 
 IMPORT_FIELDS = ("id", "scale", "mapping", "smooth_hz", "title")  # the import's form fields but its files
@@ -81,6 +81,8 @@ async def import_library(
             raise invalid(field, f"given {len(form.getlist(field))} times; give it once")
     if registry.is_builtin(id) or await run_in_threadpool(registry.get, id) is not None:  # (it may load: off the loop)
         raise HTTPException(409, f"library {id!r} exists already")
+    if (problem := case_twin_problem(id, registry.ids())) is not None:
+        raise HTTPException(409, problem)
     roles = _parse_mapping(mapping)
     if title is not None and (problem := title_problem(title)) is not None:
         raise invalid("title", f"the title {problem}")
