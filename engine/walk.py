@@ -44,7 +44,13 @@ CARRY_OVER_SWING = 0.45  # a step turns from the previous step's parameters into
 ROOT_CARRY_KNOTS = 7  # the root's carry-over follows the two blends' difference sampled this often a step ...
 ROOT_RATE_S = 1e-3  # ... and its rate at the start over this long
 CARRY_OVER_M = (0.01, 0.02)  # ... wholly where they differ by the second of these (gait_change), not at all below the first
-BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step)
+BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this long (capped to the step) ...
+# ... and the root's across the ground, with foot locking, over as much longer (up to the step) as keeps what its
+# fading adds to the body's speed within this: a step that comes to a halt turning in (clamped to the library's
+# shortest) starts with its pelvis 0.3 m ahead of where the walk's is, and faded over 0.25 s the body surged from
+# 1.23 to 2.32 m/s. (Up and down it fades as the joints do: a library of level steps climbing stairs is raised a
+# riser at every join, and faded slower its knees turned at up to 765 deg/s on 0.32 m treads, 433 before.)
+MAX_JOIN_SPEED_MS = 0.5
 PARABOLA_FPS = 40.0  # up to this frame rate a step's first and last velocities come from a parabola, above from a chord
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or as long as the landing's correction
@@ -159,11 +165,12 @@ def placed_steps(origin: np.ndarray, yaw_q: np.ndarray, raw_root: np.ndarray, ra
 
 
 def offset_smoothing(root: np.ndarray, rot: np.ndarray, d_root: np.ndarray, d_rot: np.ndarray, fade: np.ndarray,
-                     step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     step: np.ndarray, root_fade: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """SEED §6, M'(t) = f(s)·D + M(t), on frames (F,) of steps `step` (F,): each step's offset D (roots (S, 3),
-    rotations (S, 4)) scaled by `fade` (F,). Roots (F, 3) add f·D; rotations (F, J, 4) are pre-multiplied by
-    exp(f·log D) (= slerp(identity, D, f)), in place, on the frames where f > 0 only (exp(0) is the identity)."""
-    root = root + fade[:, None] * d_root[step]
+    rotations (S, 4)) scaled by `fade` (F,; the roots' by `root_fade` (F, 3), axis by axis, where given). Roots (F, 3)
+    add f·D; rotations (F, J, 4) are pre-multiplied by exp(f·log D) (= slerp(identity, D, f)), in place, on the frames
+    where f > 0 only (exp(0) is the identity)."""
+    root = root + (fade[:, None] if root_fade is None else root_fade) * d_root[step]
     log_d = quat.log(quat.align_hemisphere(d_rot, quat.identity()))
     half = np.linalg.norm(log_d, axis=-1)
     axis = log_d / np.where(half > 1e-12, half, 1.0)[..., None]
@@ -173,6 +180,13 @@ def offset_smoothing(root: np.ndarray, rot: np.ndarray, d_root: np.ndarray, d_ro
         partial = np.concatenate([axis[fs] * np.sin(angle)[..., None], np.cos(angle)[..., None]], axis=-1)
         rot[fading] = quat.mul(partial, rot[fading])
     return root, rot
+
+
+def root_join_window(d_root: np.ndarray, window: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """How long (S,) each step's root offset D (S, 3) takes to fade out: its `window`, or longer, up to its step's
+    `length`, where fading |D| in it would add more than MAX_JOIN_SPEED_MS to the body's speed (a smoothstep over w
+    is at its steepest 1.5 / w)."""
+    return np.clip(1.5 * np.linalg.norm(d_root, axis=-1) / MAX_JOIN_SPEED_MS, window, np.maximum(length, window))
 
 
 def velocity_ease(s: np.ndarray, window: np.ndarray) -> np.ndarray:
@@ -555,8 +569,14 @@ class WalkSynthesizer:
         end = (root[rows.starts[0]], rot[rows.starts[0]]) if state.end_pose is None else state.end_pose
         prev_root = np.concatenate([[end[0]], root[rows.ends[:-1]]])
         prev_rot = np.concatenate([[end[1]], rot[rows.ends[:-1]]])
-        root_out, rot_out = offset_smoothing(root[:n], rot[:n], prev_root - root[rows.starts],
-                                             quat.mul(prev_rot, quat.inv(rot[rows.starts])), fade_in, sidx)
+        d_root = prev_root - root[rows.starts]
+        root_fade = None
+        if self.foot_locking:  # (without it the feet go with the body: the longer a fade, the longer they slide)
+            joining = root_join_window(d_root * [1.0, 0.0, 1.0], window, rows.k3 - rows.k0)
+            across = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / joining[sidx])
+            root_fade = np.stack([across, fade_in, across], axis=-1)  # (up and down as the joints: see MAX_JOIN_SPEED_MS)
+        root_out, rot_out = offset_smoothing(root[:n], rot[:n], d_root, quat.mul(prev_rot, quat.inv(rot[rows.starts])),
+                                             fade_in, sidx, root_fade)
         # With foot locking the root's velocity is made continuous too (a slower step into a faster one had the
         # pelvis jump from 0.74 to 1.31 m/s in a frame): E = the previous step's last velocity - this one's first,
         # eased out over the step (velocity_ease; over the blend window the joints turned faster). Without
@@ -569,6 +589,10 @@ class WalkSynthesizer:
             gap[np.isnan(gap)] = 0.0
             length = np.maximum(rows.k3 - rows.k0, 1e-6)
             root_out += velocity_ease(rows.local - rows.k0[sidx], length[sidx])[:, None] * gap[sidx]
+            import os
+            if os.environ.get("ROOTFADE"):
+                fade_root = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / length[sidx])
+                root_out += (fade_root - fade_in)[:, None] * (prev_root - root[rows.starts])[sidx]
 
         # 0 at K0, 1 from K1 on (ROLL_OFF_MIN_S at the least): the heel strike's roll-down, the other foot's roll-off
         roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.rolled_off - rows.k0, 1e-6)[sidx])

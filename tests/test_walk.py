@@ -706,6 +706,25 @@ def test_every_leg_reaches_its_targets(course_walks, name):
     assert course_walks[name, True].metrics["unreachable"] == []
 
 
+@pytest.mark.parametrize("turn", [30.0, 45.0, 60.0])
+def test_coming_to_a_halt_turning_in_slows_the_body_without_a_surge(library, turn):
+    # 0.7 m steps, then two footprints side by side facing `turn` (the first closing step turns in, and is clamped
+    # to the library's shortest, 0.3 m): that step's blend starts with the pelvis 0.3 m ahead of where the walk's
+    # is, and its join offset, faded over 0.25 s, sped the body from 1.23 up to 2.02-2.32 m/s before it stopped
+    a = np.radians(turn)
+    side = 0.1 * np.array([np.cos(a), -np.sin(a)])  # half the feet's spacing toward the left foot, facing `turn`
+    steps = [{"foot": "left", "position": [0.1, 0.0, 0.0], "yaw_deg": 0.0}, {"foot": "right", "position": [-0.1, 0.0, 0.7], "yaw_deg": 0.0},
+             {"foot": "left", "position": [0.1, 0.0, 1.4], "yaw_deg": 0.0},
+             {"foot": "right", "position": [-side[0], 0.0, 1.4 - side[1]], "yaw_deg": turn},
+             {"foot": "left", "position": [side[0], 0.0, 1.4 + side[1]], "yaw_deg": turn}]
+    for fps in (30, 60, 120):
+        walk = synthesize_walk(library, steps, fps=fps)
+        assert walk.steps[-2]["clamped"]
+        speed = np.linalg.norm(np.diff(walk.motion.root_positions[:, [0, 2]], axis=0), axis=-1) * fps
+        approach = float(np.median(speed[int(0.3 * fps):int(0.6 * fps)]))
+        assert speed[int(0.6 * fps):].max() <= 1.1 * approach, (fps, approach, speed.max())
+
+
 def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to_the_floor(library):
     # Two steps 1.3 m along between the feet and half a metre up each, the library's longest step 0.9 and highest
     # 0.3: the legs cannot reach them even with the body down all it may come (a 1.5 m step, allowed before, brought
