@@ -27,7 +27,7 @@ MIN_SUPPORT_SLOPE = 1e-4  # below this the ground counts as level (e.g. rounding
 
 
 def _sole_axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unit (x, z) ahead along heading `yaw` and to the foot's side (its right)."""
+    """Unit (x, z) ahead along heading `yaw`, and across it to the left (+X facing +Z)."""
     return np.array([np.sin(yaw), np.cos(yaw)]), np.array([np.cos(yaw), -np.sin(yaw)])
 
 
