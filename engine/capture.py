@@ -189,12 +189,12 @@ def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dic
     return Motion(new, motion.fps, motion.root_positions, rot, trans), {r: rig[r] for r in ROLES}, notes
 
 
-def up_problem(motion: Motion, rig: Mapping[str, str]) -> str | None:
-    """Why the legs do not hang down (-Y, hip to ankle, in most frames), if they do not: a Z-up or lying export was
-    refused as "no heel strikes found", the feet never lifting off a floor they lay across."""
-    pos = motion.global_positions()
-    joint = rig_indices(motion.skeleton, rig, [f"{f}_{part}" for f in FEET for part in ("hip", "ankle")])
-    down = sum(pos[:, joint[f"{f}_ankle"]] - pos[:, joint[f"{f}_hip"]] for f in FEET)
+def up_problem(skeleton: Skeleton, positions: np.ndarray, rig: Mapping[str, str]) -> str | None:
+    """Why the legs do not hang down (-Y, hip to ankle, in most frames of global `positions` (F, J, 3)), if they do
+    not: a Z-up or lying export was refused as "no heel strikes found", the feet never lifting off a floor they lay
+    across."""
+    joint = rig_indices(skeleton, rig, [f"{f}_{part}" for f in FEET for part in ("hip", "ankle")])
+    down = sum(positions[:, joint[f"{f}_ankle"]] - positions[:, joint[f"{f}_hip"]] for f in FEET)
     down = down / np.maximum(np.linalg.norm(down, axis=-1, keepdims=True), 1e-12)
     if np.mean(down[:, 1] < -0.5) >= 0.5:
         return None
@@ -205,15 +205,14 @@ def up_problem(motion: Motion, rig: Mapping[str, str]) -> str | None:
             f"Y-up (a Z-up file, or one whose body lies down, cannot be cut into steps)")
 
 
-def sides_problem(motion: Motion, rig: Mapping[str, str]) -> str | None:
+def sides_problem(skeleton: Skeleton, positions: np.ndarray, rig: Mapping[str, str]) -> str | None:
     """Why the rig's left leg is not on the body's left, if it is not: +Y up, facing as the toes point, the left
-    hip lies on the left (+X facing +Z) in most frames. A mapping that swaps the legs or a mirrored (left-handed)
-    export walked with the legs crossed, each foot on the other's footprints."""
-    pos = motion.global_positions()
-    joint = rig_indices(motion.skeleton, rig, [f"{f}_{part}" for f in FEET for part in ("hip", "ankle", "toe")])
-    ahead = sum(pos[:, joint[f"{f}_toe"]] - pos[:, joint[f"{f}_ankle"]] for f in FEET)
-    left = np.cross([0.0, 1.0, 0.0], ahead)  # (up x ahead: +X when facing +Z)
-    across = np.einsum("fk,fk->f", pos[:, joint["left_hip"]] - pos[:, joint["right_hip"]], left)
+    hip lies on the left (+X facing +Z) in most frames of global `positions` (F, J, 3). A mapping that swaps the
+    legs or a mirrored (left-handed) export walked with the legs crossed, each foot on the other's footprints."""
+    joint = rig_indices(skeleton, rig, [f"{f}_{part}" for f in FEET for part in ("hip", "ankle", "toe")])
+    ahead = sum(positions[:, joint[f"{f}_toe"]] - positions[:, joint[f"{f}_ankle"]] for f in FEET)
+    left = quat.cross(np.array([0.0, 1.0, 0.0]), ahead)  # (up x ahead: +X when facing +Z)
+    across = quat.dot(positions[:, joint["left_hip"]] - positions[:, joint["right_hip"]], left)
     if np.mean(across > 0.0) >= 0.5:
         return None
     return (f"its left leg ({rig['left_hip']}) is on the body's right, as the toes point, in {np.mean(across <= 0.0):.0%} "

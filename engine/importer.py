@@ -173,9 +173,10 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
                                f"capture is read at {CAPTURE_FPS[0]:g} to {CAPTURE_FPS[1]:g} fps (its Frame Time from "
                                f"{1 / CAPTURE_FPS[1]:g} to {1 / CAPTURE_FPS[0]:g} s)")
         m, full_rig, toe_notes = with_toe_joints(scaled_motion(m, metres), rig)
-        if (problem := up_problem(m, full_rig)) is not None:
+        positions = m.global_positions()
+        if (problem := up_problem(m.skeleton, positions, full_rig)) is not None:
             raise CaptureError(f"{name}: {problem}")
-        if (problem := sides_problem(m, full_rig)) is not None:
+        if (problem := sides_problem(m.skeleton, positions, full_rig)) is not None:
             raise CaptureError(f"{name}: {problem}", field="mapping" if mapping else None)
         partner = partner_map(m.skeleton, full_rig)
         if partner is not None:

@@ -49,7 +49,8 @@ BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this l
 # fading adds to the body's speed within this: a step that comes to a halt turning in (clamped to the library's
 # shortest) starts with its pelvis 0.3 m ahead of where the walk's is, and faded over 0.25 s the body surged from
 # 1.23 to 2.32 m/s. (Up and down it fades as the joints do: a library of level steps climbing stairs is raised a
-# riser at every join, and faded slower its knees turned at up to 765 deg/s on 0.32 m treads, 433 before.)
+# riser at every join, and faded slower its knees turned at up to 765 deg/s on 0.32 m treads at 120 fps, 433
+# before.)
 MAX_JOIN_SPEED_MS = 0.5
 PARABOLA_FPS = 40.0  # up to this frame rate a step's first and last velocities come from a parabola, above from a chord
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
@@ -589,10 +590,6 @@ class WalkSynthesizer:
             gap[np.isnan(gap)] = 0.0
             length = np.maximum(rows.k3 - rows.k0, 1e-6)
             root_out += velocity_ease(rows.local - rows.k0[sidx], length[sidx])[:, None] * gap[sidx]
-            import os
-            if os.environ.get("ROOTFADE"):
-                fade_root = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / length[sidx])
-                root_out += (fade_root - fade_in)[:, None] * (prev_root - root[rows.starts])[sidx]
 
         # 0 at K0, 1 from K1 on (ROLL_OFF_MIN_S at the least): the heel strike's roll-down, the other foot's roll-off
         roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.rolled_off - rows.k0, 1e-6)[sidx])

@@ -190,7 +190,8 @@ class BodyLimits:
         headers = Headers(scope=scope)
         encoding = headers.get("content-encoding", "").strip()
         if encoding.lower() not in ("", "identity"):  # (a gzip body was read as text: "not valid UTF-8, byte 1")
-            detail = f"request bodies are read as sent: Content-Encoding {quoted(encoding, 40)} is not supported; send it uncompressed"
+            detail = (f"request bodies are read as sent: Content-Encoding {quoted(encoding, 40)} is not supported; send "
+                      f"it uncompressed")
             return await ORJSONResponse({"detail": detail}, status_code=415)(scope, receive, send)
         declared = headers.get("content-length", "")
         if declared.isdigit() and int(declared) > limit:
