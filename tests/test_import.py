@@ -90,7 +90,7 @@ def under_a_still_root(text: str, yaw_deg: float = 0.0, pitch_deg: float = 0.0) 
 
 def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_stand_up(default_library):
     # Exporters put the body under a still "World" or "Armature": its hips' translation was lost to the blend,
-    # and walks went with the hips on the floor (CMU 35_01 so: the pelvis 2 cm up, joints at 10,794 deg/s).
+    # and walks went with the hips on the floor (CMU 35_01 so: the pelvis at y = -0.02 m, joints at 10,794 deg/s).
     from engine.walk import synthesize_walk
     from service_support import straight_course
 
