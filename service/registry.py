@@ -206,6 +206,14 @@ class Registry:
         with self._lock:
             return list(self._libraries)
 
+    def taken(self) -> list[str]:
+        """Every id in use: those served, and the library dir's folders (loaded yet or not, failed or not)."""
+        try:
+            folders = [p.name for p in Path(self.settings.library_dir).iterdir() if _is_folder_name(p.name)]
+        except OSError:
+            folders = []
+        return sorted(set(self.ids()) | set(folders))
+
     def items(self) -> list[tuple[str, Any]]:
         with self._lock:
             return list(self._libraries.items())

@@ -67,9 +67,12 @@ def test_import_serve_and_delete_a_library(fresh, default_library, saved_library
 
     assert upload(client, "mine", saved_library_files).status_code == 409
     assert upload(client, "default", saved_library_files).status_code == 409
-    for other_case, twin in (("Mine", "mine"), ("DEFAULT", "default")):  # one folder where case is not told apart
+    (settings.library_dir / "unloaded").mkdir()  # a folder this server has not loaded (yet) takes its id too
+    # one folder where case is not told apart
+    for other_case, twin in (("Mine", "mine"), ("DEFAULT", "default"), ("UNLOADED", "unloaded")):
         response = upload(client, other_case, saved_library_files)
         assert response.status_code == 409 and f"differs from '{twin}' only in case" in response.text, response.text
+    (settings.library_dir / "unloaded").rmdir()
 
     with TestClient(make_app(settings, default_library)) as restarted:  # a restart serves it again
         assert "mine" in restarted.get("/health").json()["libraries"]

@@ -81,7 +81,7 @@ async def import_library(
             raise invalid(field, f"given {len(form.getlist(field))} times; give it once")
     if registry.is_builtin(id) or await run_in_threadpool(registry.get, id) is not None:  # (it may load: off the loop)
         raise HTTPException(409, f"library {id!r} exists already")
-    if (problem := case_twin_problem(id, registry.ids())) is not None:
+    if (problem := case_twin_problem(id, await run_in_threadpool(registry.taken))) is not None:
         raise HTTPException(409, problem)
     roles = _parse_mapping(mapping)
     if title is not None and (problem := title_problem(title)) is not None:
