@@ -76,7 +76,7 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
     """(type, validated model), or the error message to send back."""
     try:
         data = orjson.loads(text)
-    except orjson.JSONDecodeError as error:
+    except orjson.JSONDecodeError:
         try:  # NaN and Infinity are no JSON, yet a walk names the field that holds one (as over HTTP)
             data = json.loads(text)
         except (ValueError, RecursionError) as why:  # (said as over HTTP: 5,000 digits were "infinity as a double")
