@@ -23,9 +23,11 @@ from .values import is_real
 
 FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
-# A footprint given below the lowest ground under its sole by more than this is refused: the foot would stand in the
-# ground, and the swing foot, kept over it, climbs out of a hole at every step (0.55 m down, a joint turned at
-# 2,000 deg/s; 0.2 m, 980; 0.05 m, 505 as on the level). Soft ground and a heightfield's rounding stay within it.
+# A footprint given below the ground under its heel and at its ankle by more than this is refused: the foot would
+# stand in the ground, and the swing foot, kept over it, climbs out of a hole at every step (0.55 m down, a joint
+# turned at 2,000 deg/s; 0.2 m, 980; 0.05 m, 505 as on the level). Soft ground and a heightfield's rounding stay
+# within it, and so do toes reaching into a riser ahead (its ramp, between a coarse heightfield's samples). Taken at
+# the lowest point under the whole sole, a foot sunk 0.3 m into a block with its toe tip off it was let through.
 MAX_BELOW_GROUND_M = 0.05
 MAX_ABS_YAW_DEG = 1e6  # a heading beyond this many degrees is refused (from about 1e16 a float skips whole degrees)
 # Steps nobody can take (beyond the domain by more than its width, e.g. ~2x the longest step), used
@@ -121,12 +123,12 @@ def parse_footstep(raw, index: int, terrain: Terrain | None = None) -> Footstep:
         raise WalkError(errors)
     heading = float(np.radians(yaw))
     if terrain is not None and not filled:
-        lowest = terrain.lowest_under_sole(xyz[0], xyz[2], heading)
-        if xyz[1] < lowest - MAX_BELOW_GROUND_M:
+        under = terrain.heel_ground(xyz[0], xyz[2], heading)
+        if xyz[1] < under - MAX_BELOW_GROUND_M - LIMIT_SLACK:
             raise WalkError([input_error(index, "position", (
-                f"y = {xyz[1]:.3g} lies {lowest - xyz[1]:.3g} m below the ground under the foot (the terrain is "
-                f"{lowest:.3g} m high there at its lowest); a footprint stands at most {MAX_BELOW_GROUND_M:g} m in "
-                f"the ground (give y null to stand on the terrain)"))])
+                f"y = {xyz[1]:.3g} lies {under - xyz[1]:.3g} m below the ground under the foot (the terrain is "
+                f"{under:.3g} m high there, under its heel and ankle); a footprint stands at most "
+                f"{MAX_BELOW_GROUND_M:g} m in the ground (give y null to stand on the terrain)"))])
     slope = np.zeros(2)
     if terrain is not None and abs(xyz[1] - ground) <= ON_GROUND_M:
         slope, above = terrain.support(xyz[0], xyz[2], heading)

@@ -181,11 +181,11 @@ class Terrain:
         above = float(h[0] - a0 * along * scale - self.height(x, z))
         return slope * scale, max(above, 0.0)
 
-    def lowest_under_sole(self, x: float, z: float, yaw: float) -> float:
-        """The lowest ground under a foot at ground point (x, z) heading `yaw`: at the ankle's ground point and at
-        the sole's points (see sole_points)."""
-        pts = np.concatenate([[[x, z]], sole_points(x, z, yaw)])
-        return float(self.height(pts[:, 0], pts[:, 1]).min())
+    def heel_ground(self, x: float, z: float, yaw: float) -> float:
+        """The ground the back of a foot at ground point (x, z) heading `yaw` stands on: the lower of the heights at
+        that point and under its heel (SOLE_ALONG_M[0] along the heading); its toes may reach into a riser ahead."""
+        heel = np.array([x, z]) + SOLE_ALONG_M[0] * _sole_axes(yaw)[0]
+        return float(self.height(np.array([x, heel[0]]), np.array([z, heel[1]])).min())
 
     def _no_edge(self, heel: np.ndarray, toe: np.ndarray) -> bool:
         """Whether the ground from heel to toe (each (x, z)) is all slopes no steeper than MAX_GROUND_SLOPE: a valley

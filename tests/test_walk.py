@@ -458,6 +458,14 @@ def test_footprints_given_in_the_ground_are_refused_and_those_on_it_by_a_coarse_
     with pytest.raises(WalkError):  # live, too: the footstep is refused and the walk goes on without it
         WalkSynthesizer(library, fps=60, terrain=raised(0.3)).add(steps[0])
     synthesize_walk(library, steps, terrain=raised(0.04))  # soft ground: taken
+    for ground, y in ((0.17, 0.12), (0.34, 0.29)):  # 5 cm exactly, whatever the rounding: taken
+        parse_footstep({"foot": "left", "position": [0.1, y, 0.5], "yaw_deg": 0.0}, 0, Terrain.from_spec(raised(ground)))
+    # sunk 0.3 m into a block 0.2 m deep, its toe tip off it: refused (it walked, the ankle in the block, 1,167 deg/s)
+    block = Terrain(np.array([-1.0, 0.0]), 0.02, np.repeat(np.where((np.arange(200) >= 100) & (np.arange(200) < 110),
+                                                                     0.3, 0.0)[:, None], 100, axis=1))
+    sunk = {"foot": "left", "position": [0.1, 0.0, 2.1], "yaw_deg": 0.0}
+    assert block.height(0.1, 2.1 + 0.17) == 0.0
+    assert "0.3 m below the ground" in errors_of(lambda: parse_footstep(sunk, 3, block))[0]["message"]
     # A riser on 0.1 m cells is a ramp over a cell (bilinear): a footprint on the lower floor 3 cm short of it
     # lies 12 cm below the ground at its ankle, but its heel stands on the floor, so it is taken.
     riser = Terrain(np.array([-1.0, 0.0]), 0.1, np.repeat(np.where(np.arange(21) >= 10, 0.17, 0.0)[:, None], 20, axis=1))
