@@ -42,8 +42,7 @@ SMOOTH_HZ = 10.0  # default low-pass cutoff of imported capture (low_pass)
 MIN_SMOOTH_HZ = 2.0  # a lower cutoff takes the stride itself out (walking turns its joints at 1-6 Hz)
 MAX_SMOOTH_HZ = 1000.0  # above any capture's Nyquist rate: a higher cutoff is a mistake, not a choice
 LOW_PASS_ORDER = 2  # Butterworth order (each way: 4 with the backward pass)
-STILL_M = 1e-6  # a root moving less than this (in the file's units) and turning less than STILL_DOT stands still
-STILL_DOT = 1e-9  # (1 - |q0 . q|: about 0.005 degrees)
+CARRIER_SHARE = 1e-3  # a joint whose translation ranges over less than this share of the body's does not carry it
 
 
 def compact(name: str) -> str:
@@ -120,14 +119,20 @@ def recognise_rig(skeleton: Skeleton, mapping: Mapping[str, str] | None = None) 
 
 
 def body_rooted(motion: Motion) -> tuple[Motion, list[str]]:
-    """The motion rooted at the joint that carries the body: a root above it that never moves and has it as its one
-    child (an exporter's "World", "Armature" or "Reference") is folded into it. Returns (motion, notes).
+    """The motion rooted at the joint that carries the body: a root that does not (an exporter's "World", "Armature"
+    or "Reference", still or all but still) is folded into its one child, as often as it takes. Returns (motion,
+    notes); a root that does not carry the body and has other children besides is a CaptureError.
 
     A blend moves the body by its root alone: under a still root the hips' own translation was lost, and the walks of
-    such a library went with the hips on the floor."""
+    such a library went with the hips on the floor. (Folding is exact: the child's pose composed with the root's.)"""
     notes = []
-    while _still_root_over_body(motion):
+    while not (carries := _carriers(motion))[0] and carries.any():
         sk = motion.skeleton
+        if sk.children(0) != [1]:
+            others = [sk.names[j] for j in sk.children(0)]
+            raise CaptureError(f"the body moves by joint {quoted(sk.names[int(np.argmax(carries))])}, under the root "
+                               f"{quoted(sk.names[0])}, which does not move it and has other children too "
+                               f"({', '.join(quoted(n) for n in others)}): export the body with its own root")
         r0, t = motion.rotations[:, 0], motion.translations
         root = motion.root_positions + quat.mul_vec(r0, t[:, 1])
         rot = np.concatenate([quat.mul(r0, motion.rotations[:, 1])[:, None], motion.rotations[:, 2:]], axis=1)
@@ -135,21 +140,21 @@ def body_rooted(motion: Motion) -> tuple[Motion, list[str]]:
         new = Skeleton(sk.names[1:], np.concatenate([[-1], sk.parents[2:] - 1]), offsets, sk.channels[1:],
                        {j - 1: o for j, o in sk.end_sites.items() if j > 0})
         trans = np.concatenate([root[:, None], t[:, 2:]], axis=1)
-        moving = np.any(np.abs(trans[:, 1:] - new.offsets[1:]) > STILL_M)
-        notes.append(f"the root joint {quoted(sk.names[0])} never moves: the body is rooted at {quoted(sk.names[1])}, "
-                     f"which carries it")
+        moving = bool(np.any(np.ptp(trans[:, 1:], axis=0) > 0.0))
+        notes.append(f"the root joint {quoted(sk.names[0])} does not carry the body: folded into its one child "
+                     f"{quoted(sk.names[1])}")
         motion = Motion(new, motion.fps, root, rot, trans if moving else None)
     return motion, notes
 
 
-def _still_root_over_body(motion: Motion) -> bool:
-    """Whether the root stands still (position and rotation) over a single child whose translation moves."""
-    sk, t = motion.skeleton, motion.translations
-    if sk.joint_count < 2 or sk.children(0) != [1] or t is None:
-        return False
-    still = np.ptp(motion.root_positions, axis=0).max() <= STILL_M and np.all(
-        np.abs(quat.dot(motion.rotations[:, 0], motion.rotations[:1, 0])) >= 1.0 - STILL_DOT)
-    return bool(still and np.ptp(t[:, 1], axis=0).max() > STILL_M)
+def _carriers(motion: Motion) -> np.ndarray:
+    """Which joints (J,) carry the body: those whose translation ranges over more than CARRIER_SHARE of the most any
+    joint's does (the root's is its root position; without per-joint translations, the root alone)."""
+    ranges = np.zeros(motion.skeleton.joint_count)
+    ranges[0] = np.ptp(motion.root_positions, axis=0).max()
+    if motion.translations is not None:
+        ranges[1:] = np.ptp(motion.translations[:, 1:], axis=0).max(axis=-1)
+    return ranges > CARRIER_SHARE * ranges.max() if ranges.max() > 0.0 else ranges > 0.0
 
 
 def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dict[str, str], list[str]]:

@@ -150,7 +150,12 @@ def prepare_clips(clips: Sequence[tuple[str, str]], *, scale: float | None = Non
         raise CaptureError(problem)
     smooth_hz = float(smooth_hz) if smooth_hz else None
     parsed = [_parse(name, text) for name, text in clips]
-    rooted = [(name, *body_rooted(m)) for name, m, _ in parsed]
+    rooted = []
+    for name, m, _ in parsed:
+        try:
+            rooted.append((name, *body_rooted(m)))
+        except CaptureError as e:
+            raise CaptureError(f"{name}: {e}") from None
     motions = [(name, m) for name, m, _ in rooted]
     first_name, first = motions[0]
     for name, m in motions[1:]:

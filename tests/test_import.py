@@ -101,7 +101,7 @@ def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_st
     for yaw in (0.0, 90.0):
         library, summary = import_capture([("walk.bvh", under_a_still_root(text, yaw))], library_id="rooted")
         assert library.skeleton.names == plain.skeleton.names
-        assert "the root joint 'World' never moves: the body is rooted at 'Hips', which carries it" in summary["notes"]
+        assert "the root joint 'World' does not carry the body: folded into its one child 'Hips'" in summary["notes"]
         walk = synthesize_walk(library, course, fps=60).motion
         np.testing.assert_allclose(walk.root_positions, expected.root_positions, atol=1e-4)
         assert walk.root_positions[:, 1].min() > 0.85
