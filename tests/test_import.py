@@ -79,13 +79,17 @@ def test_rig_recognised_on_naming_conventions(convention, prefix):
             assert rig[f"{side}_{part}"] == prefix + names[part].format(**_side_words(side))
 
 
-def under_a_still_root(text: str, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> str:
-    """BVH text with its root under a new root joint 'World' that never moves, turned `yaw_deg` about +Y (after
-    `pitch_deg` about +X)."""
+def under_a_still_root(text: str, yaw_deg: float = 0.0, pitch_deg: float = 0.0, name: str = "World",
+                       prop: bool = False) -> str:
+    """BVH text with its root under a new root joint `name` that never moves, turned `yaw_deg` about +Y (after
+    `pitch_deg` about +X); with `prop`, that root has a second child, a joint 'Prop' that never moves either."""
     head, motion = text.split("MOTION\n", 1)
-    head = head.replace("ROOT ", "ROOT World\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Yrotation Xrotation\nJOINT ", 1)
+    head = head.replace("ROOT ", f"ROOT {name}\n{{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Yrotation Xrotation\nJOINT ", 1)
+    if prop:
+        head += "JOINT Prop\n{\nOFFSET 0.5 0 0\nCHANNELS 3 Zrotation Yrotation Xrotation\nEnd Site\n{\nOFFSET 0 0.1 0\n}\n}\n"
     lines = motion.strip("\n").split("\n")
-    return head + "}\nMOTION\n" + "\n".join(lines[:2] + [f"0 {yaw_deg:g} {pitch_deg:g} {line}" for line in lines[2:]]) + "\n"
+    frames = [f"0 {yaw_deg:g} {pitch_deg:g} {line}" + (" 0 0 0" if prop else "") for line in lines[2:]]
+    return head + "}\nMOTION\n" + "\n".join(lines[:2] + frames) + "\n"
 
 
 def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_stand_up(default_library):
@@ -105,6 +109,14 @@ def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_st
         walk = synthesize_walk(library, course, fps=60).motion
         np.testing.assert_allclose(walk.root_positions, expected.root_positions, atol=1e-4)
         assert walk.root_positions[:, 1].min() > 0.85
+    # under two such roots, both are folded; beside another joint, the root cannot be, and says so (both walked
+    # with the pelvis on the floor)
+    nested, summary = import_capture([("walk.bvh", under_a_still_root(under_a_still_root(text), name="Armature"))],
+                                     library_id="nested")
+    assert nested.skeleton.names == plain.skeleton.names and sum("does not carry the body" in n for n in summary["notes"]) == 2
+    with pytest.raises(CaptureError, match=re.escape("walk.bvh: the body moves by joint 'Hips', under the root 'World', "
+                                                     "which does not move it and has other children too ('Hips', 'Prop')")):
+        import_capture([("walk.bvh", under_a_still_root(text, prop=True))], library_id="beside")
     # turned to lie along the floor (as a Z-up file reads) it was "no heel strikes found"
     with pytest.raises(CaptureError, match=re.escape("its legs point along -Z from hip to ankle, not down (-Y): Stopy reads +Y up")):
         import_capture([("walk.bvh", under_a_still_root(text, pitch_deg=90.0))], library_id="lying")
