@@ -131,7 +131,7 @@ def body_rooted(motion: Motion) -> tuple[Motion, list[str]]:
         if sk.children(0) != [1]:
             others = [sk.names[j] for j in sk.children(0)]
             raise CaptureError(f"the body moves by joint {quoted(sk.names[int(np.argmax(carries))])}, under the root "
-                               f"{quoted(sk.names[0])}, which does not move it and has other children too "
+                               f"{quoted(sk.names[0])}, which does not move it and has more than one child "
                                f"({', '.join(quoted(n) for n in others)}): export the body with its own root")
         r0, t = motion.rotations[:, 0], motion.translations
         root = motion.root_positions + quat.mul_vec(r0, t[:, 1])

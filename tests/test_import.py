@@ -115,7 +115,7 @@ def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_st
                                      library_id="nested")
     assert nested.skeleton.names == plain.skeleton.names and sum("does not carry the body" in n for n in summary["notes"]) == 2
     with pytest.raises(CaptureError, match=re.escape("walk.bvh: the body moves by joint 'Hips', under the root 'World', "
-                                                     "which does not move it and has other children too ('Hips', 'Prop')")):
+                                                     "which does not move it and has more than one child ('Hips', 'Prop')")):
         import_capture([("walk.bvh", under_a_still_root(text, prop=True))], library_id="beside")
     # turned to lie along the floor (as a Z-up file reads) it was "no heel strikes found"
     with pytest.raises(CaptureError, match=re.escape("its legs point along -Z from hip to ankle, not down (-Y): Stopy reads +Y up")):
