@@ -210,3 +210,53 @@ def test_clicking_the_ground_adds_alternating_footsteps_and_walks_them(page, ser
         r, _, b = pixels[int(y - box["y"]) - 1 : int(y - box["y"]) + 2, int(x - box["x"]) - 1 : int(x - box["x"]) + 2].mean((0, 1))
         assert (b - r if step["foot"] == "left" else r - b) > 80, (step["foot"], r, b)
     assert page.errors == []
+
+
+def test_a_newer_pick_wins_a_refused_walk_shows_no_figure_and_says_why_in_view(page, server):
+    # A course picked while another still loaded was replaced by the older one; a refused walk left the last
+    # figure walking over the new footprints, with its message below the metrics, out of sight; Space on a
+    # focused Walk button walked again instead of pausing.
+    names = [c["name"] for c in httpx2.get(server + "/v1/courses").json()["courses"]]
+    slow, quick = names[0], names[-1]
+
+    def late(route):
+        time.sleep(1.0)
+        route.continue_()
+
+    page.route(f"**/v1/courses/{slow}", late)
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.select_option("#course", slow)
+    page.select_option("#course", quick)
+    wait_for_walk(page, n)
+    page.wait_for_timeout(1500)  # the slow course has come back by now
+    quick_course = httpx2.get(server + f"/v1/courses/{quick}").json()
+    assert len(json.loads(page.input_value("#footsteps"))["footsteps"]) == len(quick_course["footsteps"])
+    assert page.evaluate("window.stopyViewer.walk.steps.length") == len(quick_course["footsteps"]) - 1
+
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.click("#walk")  # focus on Walk: Space pauses, and walks nothing
+    wait_for_walk(page, n)
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    playing = page.evaluate("window.stopyViewer.playing")
+    page.keyboard.press("Space")
+    page.wait_for_timeout(300)
+    assert page.evaluate("window.stopyViewer.playing") != playing and int(page.evaluate("document.body.dataset.walkId")) == n
+
+    far = quick_course["footsteps"][:3] + [{"foot": quick_course["footsteps"][3]["foot"], "position": [0.0, 0.0, 40.0], "yaw_deg": 0.0}]
+    page.fill("#footsteps", json.dumps({"footsteps": far}))
+    page.click("#walk")
+    page.wait_for_function(f"Number(document.body.dataset.walkId) > {n} && document.body.dataset.walkState === 'error'")
+    assert page.evaluate("window.stopyViewer.walk") is None  # no figure over footprints it did not walk
+    box, height = page.locator("#status").bounding_box(), page.viewport_size["height"]
+    assert "impossible step" in page.inner_text("#status") and 0 <= box["y"] and box["y"] + box["height"] <= height, box
+    assert [e for e in page.errors if "422" not in e] == []
+
+
+def test_an_unknown_library_in_the_address_says_so_and_walks_with_default(browser, server):
+    context = browser.new_context(viewport={"width": 900, "height": 560})
+    pg = context.new_page()
+    pg.goto(server + "/?library=nope")
+    pg.wait_for_function("document.querySelector('#status').textContent.includes('nope')", timeout=20_000)
+    assert pg.inner_text("#status") == "no library named nope; walking with default"
+    assert pg.input_value("#library") == "default"
+    context.close()

@@ -393,6 +393,7 @@
     playing: true,
     lastTick: null,
     walkToken: 0,
+    courseToken: 0, // bumped by every course pick, path clear and walk of the text box: an older course load is dropped
     camera: { yaw: 0.9, pitch: 0.38, distance: 6, target: [0, 0.9, 0] },
     scene: { ground: null, terrain: null, path: null, boundsKey: "" },
     libraries: [],
@@ -521,14 +522,16 @@
 
   async function loadCourse(name) {
     if (!name) return;
+    const token = ++state.courseToken;
     try {
       const course = await getJSON(`/v1/courses/${encodeURIComponent(name)}`);
+      if (token !== state.courseToken) return; // another course was picked, or the path cleared, meanwhile
       state.freshPath = false;
       showCourse(course);
       frameCourse(course);
       await requestWalk();
     } catch (e) {
-      setStatus(`course ${name}: ${e.message}`, "error");
+      if (token === state.courseToken) setStatus(`course ${name}: ${e.message}`, "error");
     }
   }
 
@@ -544,16 +547,22 @@
 
   // ---------------------------------------------------------------- walking
   async function requestWalk(options = {}) {
+    const token = ++state.walkToken; // first: a walk still in flight is dropped, whatever this request comes to
+    const refuse = (message, kind = "error") => { // no walk: none is shown over these footprints
+      setStatus(message, kind);
+      dropWalk();
+      document.body.dataset.walkState = kind === "error" ? "error" : "idle";
+      document.body.dataset.walkId = String(token);
+    };
     let course;
-    try { course = parseCourse(); } catch (e) { setStatus(e.message, "error"); return; }
+    try { course = parseCourse(); } catch (e) { refuse(e.message); return; }
     setCourse(course);
     const library = ui.library.value;
-    if (!library) { setStatus("no library to walk with", "error"); return; }
+    if (!library) { refuse("no library to walk with"); return; }
     if (course.footsteps.length < 3) {
-      setStatus(`${course.footsteps.length} footstep(s): a walk needs at least 3 — click on the ground to add more`);
+      refuse(`${course.footsteps.length} footstep(s): a walk needs at least 3 — click on the ground to add more`, "info");
       return;
     }
-    const token = ++state.walkToken;
     document.body.dataset.walkState = "loading";
     setStatus("walking…");
     const request = {
@@ -579,10 +588,20 @@
     } catch (e) {
       if (token !== state.walkToken) return;
       setStatus(`walk refused: ${e.message}`, "error");
+      dropWalk(); // (the last walk went on over the refused course's footprints)
       document.body.dataset.walkState = "error";
-      $("metrics").classList.add("stale"); // what is still shown belongs to the previous walk
+      $("metrics").classList.add("stale"); // what is still listed belongs to the previous walk
     }
     document.body.dataset.walkId = String(token);
+  }
+
+  /** No walk on show: its figure goes (the footprints stay), and playback with it. */
+  function dropWalk() {
+    state.walk = state.fk = null;
+    state.sceneVersion++;
+    ui.scrub.disabled = ui.play.disabled = true;
+    ui.timeline.replaceChildren(); // (its steps were the dropped walk's)
+    ui.time.textContent = "no walk";
   }
 
   function showWalk(walk, course, options) {
@@ -788,12 +807,16 @@
     ui.scrub.addEventListener("input", () => {
       if (state.walk) state.time = Number(ui.scrub.value) / state.walk.fps;
     });
-    ui.walk.addEventListener("click", () => requestWalk());
+    ui.walk.addEventListener("click", () => { state.courseToken++; requestWalk(); });
+    // Space plays and pauses wherever the focus is but in a text box or a list (a focused button or checkbox took
+    // it: Walk walked again); its key-up too, as that is when a button or checkbox acts on it
+    const spaceToggles = (e) => e.code === "Space" && !e.target.closest("textarea, select, input[type=text]");
     document.addEventListener("keydown", (e) => {
-      if (e.code !== "Space" || e.target.closest("textarea, select, input, button") || !state.walk) return;
+      if (!spaceToggles(e)) return;
       e.preventDefault();
-      setPlaying(!state.playing);
+      if (state.walk && !e.repeat) setPlaying(!state.playing);
     });
+    document.addEventListener("keyup", (e) => { if (spaceToggles(e)) e.preventDefault(); });
     ui.loadCourse.addEventListener("click", () => loadCourse(ui.course.value));
     ui.course.addEventListener("change", () => loadCourse(ui.course.value));
     ui.library.addEventListener("change", () => { describeLibrary(); requestWalk(); });
@@ -802,14 +825,12 @@
     ui.clear.addEventListener("click", () => {
       let course = {};
       try { course = parseCourse(); } catch (_) { /* start over from nothing */ }
-      state.walk = state.fk = null;
+      dropWalk();
       state.walkToken++;
-      state.sceneVersion++;
-      ui.scrub.disabled = ui.play.disabled = true;
+      state.courseToken++; // a course still loading would fill the path again
+      document.body.dataset.walkState = "idle";
       ui.metrics.replaceChildren();
-      ui.timeline.replaceChildren();
       ui.stepsInfo.textContent = "";
-      ui.time.textContent = "no walk yet";
       const fresh = { footsteps: [], fps: course.fps || 60 };
       if (course.terrain) fresh.terrain = course.terrain;
       showCourse(fresh);
@@ -968,9 +989,11 @@
       ui.library.replaceChildren(...state.libraries.map((l) => new Option(`${l.title || l.id} (${l.id})`, l.id)));
       // ?library=ID picks the library, ?course=NAME the course to walk first (?course= starts an empty path)
       const query = new URLSearchParams(window.location.search);
-      const preferred = state.libraries.find((l) => l.id === (query.get("library") || "default"));
+      const asked = query.get("library");
+      const preferred = state.libraries.find((l) => l.id === (asked || "default")) || state.libraries.find((l) => l.id === "default");
       if (preferred) ui.library.value = preferred.id;
       describeLibrary();
+      const unknownLibrary = asked && asked !== ui.library.value ? `no library named ${asked}; walking with ${ui.library.value}` : null;
       const list = courses.courses || [];
       ui.course.replaceChildren(new Option("— pick a course —", ""),
         ...list.map((c) => new Option(`${c.title} — ${c.footstep_count} steps${c.has_terrain ? ", terrain" : ""}`, c.name)));
@@ -989,6 +1012,7 @@
         frameCourse(course);
         await requestWalk();
       }
+      if (unknownLibrary) setStatus(unknownLibrary, "error");
     } catch (e) {
       setStatus(`cannot reach the service: ${e.message}`, "error");
     }
