@@ -393,7 +393,8 @@
     playing: true,
     lastTick: null,
     walkToken: 0,
-    courseToken: 0, // bumped by every course pick, path clear and walk of the text box: an older course load is dropped
+    courseToken: 0, // bumped by every course pick, path clear, footstep laid on the ground and walk of the text box:
+    // a course load older than the last of them is dropped
     camera: { yaw: 0.9, pitch: 0.38, distance: 6, target: [0, 0.9, 0] },
     scene: { ground: null, terrain: null, path: null, boundsKey: "" },
     libraries: [],
@@ -760,6 +761,7 @@
     // on a path laid out from nothing, the third print tells the way: the first two face it too
     if (n === 2 && state.freshPath) steps[0].yaw_deg = steps[1].yaw_deg = yaw;
     steps.push({ foot, position: point.map((v) => round(v, 1000)), yaw_deg: yaw });
+    state.courseToken++; // (a course still loading would replace this path)
     showCourse(course);
     if (ui.autoWalk.checked && steps.length >= 3) requestWalk({ fromFootstep: Math.max(steps.length - 3, 2) });
     else setStatus(`footstep ${n} (${foot}) added`);
