@@ -249,6 +249,11 @@ def test_a_newer_pick_wins_a_refused_walk_shows_no_figure_and_says_why_in_view(p
     assert page.evaluate("window.stopyViewer.walk") is None  # no figure over footprints it did not walk
     box, height = page.locator("#status").bounding_box(), page.viewport_size["height"]
     assert "impossible step" in page.inner_text("#status") and 0 <= box["y"] and box["y"] + box["height"] <= height, box
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.fill("#footsteps", json.dumps({"footsteps": quick_course["footsteps"], "fps": 0}))  # (it walked at 60 fps)
+    page.click("#walk")
+    page.wait_for_function(f"Number(document.body.dataset.walkId) > {n} && document.body.dataset.walkState === 'error'")
+    assert "fps" in page.inner_text("#status"), page.inner_text("#status")
     assert [e for e in page.errors if "422" not in e] == []
 
 

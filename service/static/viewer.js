@@ -568,7 +568,7 @@
     setStatus("walking…");
     const request = {
       footsteps: course.footsteps,
-      fps: course.fps || 60,
+      fps: course.fps ?? 60, // (a given 0 is the server's to refuse, not 60 in its place)
       format: "json",
       foot_locking: ui.footLocking.checked,
       strict: Boolean(course.strict),
