@@ -25,7 +25,7 @@ FPS_RANGE = (1.0, 1000.0)
 ON_GROUND_M = 0.01  # a footprint this close to the terrain's height stands on the terrain (and its slope)
 # A footprint given below the ground under its heel and at its ankle by more than this is refused: the foot would
 # stand in the ground, and the swing foot, kept over it, climbs out of a hole at every step (0.55 m down, a joint
-# turned at 2,000 deg/s; 0.2 m, 980; 0.05 m, 505 as on the level). Soft ground and a heightfield's rounding stay
+# turned at 2,000 deg/s; 0.2 m, 973-977; 0.05 m, 505 as on the level). Soft ground and a heightfield's rounding stay
 # within it, and so do toes reaching into a riser ahead (its ramp, between a coarse heightfield's samples). Taken at
 # the lowest point under the whole sole, a foot sunk 0.3 m into a block with its toe tip off it was let through.
 MAX_BELOW_GROUND_M = 0.05
