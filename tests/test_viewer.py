@@ -265,3 +265,21 @@ def test_an_unknown_library_in_the_address_says_so_and_walks_with_default(browse
     assert pg.inner_text("#status") == "no library named nope; walking with default"
     assert pg.input_value("#library") == "default"
     context.close()
+
+
+def test_a_narrow_window_puts_the_view_over_the_panel_at_the_full_width(browser, server):
+    context = browser.new_context(viewport={"width": 480, "height": 800})
+    pg = context.new_page()
+    pg.goto(server + "/?course=")
+    pg.wait_for_function("document.querySelectorAll('#course option').length > 1", timeout=10_000)
+    view = pg.evaluate("(() => { const r = document.getElementById('view').getBoundingClientRect();"
+                       " return [r.left, r.top, r.width, r.height]; })()")
+    panel = pg.evaluate("(() => { const r = document.getElementById('panel').getBoundingClientRect();"
+                        " return [r.left, r.top, r.width, r.height]; })()")
+    assert view[0] == 0 and view[2] == 480, view  # the view spans the window (it was 160 px beside the panel)
+    assert 0.5 * 800 <= view[3] <= 0.6 * 800, view
+    assert panel[0] == 0 and panel[2] == 480 and panel[1] >= view[1] + view[3] - 1, (panel, view)
+    assert panel[1] + panel[3] <= 800 + 1, panel  # the panel scrolls within the window, under the view
+    pg.locator("#walk").scroll_into_view_if_needed()
+    assert pg.locator("#walk").is_visible()
+    context.close()
