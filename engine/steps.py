@@ -80,6 +80,19 @@ def swing_peak(library, motion: Motion, keytimes: np.ndarray, foot: str, terrain
     return top[[0, 2]], float(top[1])
 
 
+def requested_params(library, params: Mapping[str, float]) -> tuple[dict[str, float], dict[str, float]]:
+    """The library's parameters as asked for (their typical value where not given), and the step parameters it
+    does not vary, as given; a step nobody can take is a WalkError naming it, as a walk refuses it."""
+    known = [spec.name for spec in library.parameters]
+    requested = {spec.name: float(params.get(spec.name, spec.typical)) for spec in library.parameters}
+    # (with foot locking the footprints are put where the parameters the library does not vary say)
+    given = {n: float(params[n]) for n in params if n not in known and n in STEP_PARAMETERS}
+    errors = impossible_params(hard_limits(library), {**requested, **given})
+    if errors:
+        raise WalkError(errors)
+    return requested, given
+
+
 def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 60.0, *,
                  foot_locking: bool = True) -> tuple[Motion, np.ndarray, dict]:
     """One step of `library` landing the swing `foot` on the footprint given by `params`, realised by the walk
@@ -95,15 +108,7 @@ def planted_step(library, params: Mapping[str, float], foot: str, fps: float = 6
     `ridge` (None or {x, z, height_m}) and the walk's `metrics`. With `foot_locking=False`: the raw blend
     (`Library.blend(...).to_motion(fps)`).
     """
-    known = [spec.name for spec in library.parameters]
-    limits = hard_limits(library)
-    requested = {spec.name: float(params.get(spec.name, spec.typical)) for spec in library.parameters}
-    # Parameters the library does not vary are taken as given (with foot locking the footprints are put there):
-    # a step nobody can take is an error naming it, as a walk refuses it, in either mode; within reach, clamped.
-    given = {n: float(params[n]) for n in params if n not in known and n in STEP_PARAMETERS}
-    errors = impossible_params(limits, {**requested, **given})
-    if errors:
-        raise WalkError(errors)
+    requested, given = requested_params(library, params)
     clamped_params, clamped = library.clamp(requested)
     blend = library.blend(clamped_params, foot)
     keytimes = blend.keytimes - blend.keytimes[0]

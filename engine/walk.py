@@ -108,8 +108,9 @@ def pace_agreement(keytimes: np.ndarray, other: np.ndarray) -> np.ndarray:
 
 
 def _too_many_frames(footstep: int | None, frames: int, fps: float, max_frames: int) -> dict:
-    return input_error(footstep, "footsteps", f"the walk would have {frames} frames at {fps:g} fps, more than the "
-                                         f"{max_frames} allowed: send fewer footsteps or ask for a lower fps")
+    field = "footsteps" if footstep is None else "footstep"  # (a live walk names the footstep that passes it)
+    return input_error(footstep, field, f"the walk would have {frames} frames at {fps:g} fps, more than the "
+                                        f"{max_frames} allowed: send fewer footsteps or ask for a lower fps")
 
 
 def planned_frame_count(library, plans: Sequence[StepPlan], fps: float) -> int:

@@ -136,6 +136,7 @@ class LiveStart(Strict):
     footsteps: Annotated[list[Footstep], Field(min_length=2, max_length=2)]
     fps: Annotated[float, Field(ge=FPS_MIN, le=FPS_MAX, allow_inf_nan=False)] = 60
     foot_locking: bool = True
+    strict: bool = Field(False, description="A footstep whose step is clamped to the library's domain is refused.")
     terrain: Terrain | None = None
 
 

@@ -397,6 +397,29 @@ def test_weights_name_the_examples(client, default_library):
     assert client.post("/v1/libraries/default/weights", json={"foot": "up"}).status_code == 422
 
 
+@pytest.mark.parametrize("params", [{"forward_m": 5.0}, {"turn_deg": 136.0}, {"forward_m": 1e308}])
+def test_weights_refuse_the_parameters_no_step_can_take_as_a_step_does(client, params):
+    """They were weighed at the clamped parameters, where /step refuses them."""
+    answers = [client.post(f"/v1/libraries/default/{what}", json={"foot": "left", "params": params}) for what in ("step", "weights")]
+    assert [a.status_code for a in answers] == [422, 422], [a.text for a in answers]
+    assert answers[0].json()["detail"] == answers[1].json()["detail"]
+    assert next(iter(params)) in answers[1].json()["detail"][0]["message"]
+
+
+def test_the_live_path_over_plain_http_says_it_is_a_websocket(client):
+    response = client.get("/v1/libraries/default/live")
+    assert response.status_code == 426 and response.headers["upgrade"] == "websocket"
+    assert "WebSocket" in response.json()["detail"]
+
+
+def test_the_openapi_document_declares_the_415_and_the_courses_404_body(client):
+    paths = client.get("/openapi.json").json()["paths"]
+    for path, operation in ((p, o) for p, ops in paths.items() for m, o in ops.items() if m == "post"):
+        assert "415" in operation["responses"], path
+    assert "application/json" in paths["/v1/courses/{name}"]["get"]["responses"]["404"]["content"]
+    assert "426" in paths["/v1/libraries/{id}/live"]["get"]["responses"]
+
+
 def test_concurrent_walks_get_their_own_answers(client):
     from concurrent.futures import ThreadPoolExecutor
 
@@ -436,12 +459,15 @@ def test_a_walk_longer_than_max_frames_is_refused_before_any_frame(tmp_path, def
         with small.websocket_connect("/v1/libraries/default/live") as ws:
             ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
             assert [ws.receive_json()["type"] for _ in range(2)] == ["header", "step"]
-            kinds = []
+            answers = []
             for footstep in course[2:]:
                 ws.send_json({"type": "footstep", "footstep": footstep})
-                kinds.append(ws.receive_json()["type"])
+                answers.append(ws.receive_json())
+            kinds = [a["type"] for a in answers]
             refused = kinds.index("error")  # once the walk would pass 300 frames; the walk stays usable
             assert refused > 0 and set(kinds[:refused]) == {"step"}
+            item = answers[refused]["detail"][0]  # named as the footstep-count limit is (it said field "footsteps")
+            assert item["footstep"] == refused + 2 and item["field"] == "footstep" and "300" in item["message"], item
             ws.send_json({"type": "end"})
             end = ws.receive_json()
             assert end["type"] == "end" and end["metrics"]["frame_count"] <= 300

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from starlette.websockets import WebSocketDisconnect
@@ -81,6 +83,59 @@ def test_a_second_start_begins_a_new_walk(client):
     assert [s["start_frame"] for s in steps] == [s["start_frame"] for s in fresh_steps] and steps[0]["start_frame"] == 0
     np.testing.assert_allclose(np.concatenate([s["rotations"] for s in steps]), np.concatenate([s["rotations"] for s in fresh_steps]), atol=1e-12)
     assert end["metrics"]["frame_count"] == fresh_end["metrics"]["frame_count"]
+
+
+def test_a_refused_start_drops_the_walk_before_it_too(client):
+    """Footsteps sent after a new start that was refused are not taken as the old walk's (they were)."""
+    course = straight_course(5)
+    with client.websocket_connect(LIVE) as ws:
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
+        ws.receive_json(), ws.receive_json()
+        ws.send_json({"type": "footstep", "footstep": course[2]})
+        assert ws.receive_json()["footstep"] == 2
+        ws.send_json({"type": "start", "footsteps": [course[0], {**course[1], "position": [0, 0, 5]}], "fps": 60})
+        error = ws.receive_json()
+        assert error["type"] == "error" and error["detail"][0]["footstep"] == 1, error
+        ws.send_json({"type": "footstep", "footstep": course[3]})
+        assert "start" in ws.receive_json()["detail"]  # no walk is open
+        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
+        assert ws.receive_json()["type"] == "header"
+
+
+def test_a_strict_live_walk_refuses_a_clamped_footstep_and_goes_on(client):
+    course = straight_course(5)
+    too_long = {**course[3], "position": [course[3]["position"][0], 0.0, course[2]["position"][2] + 1.2]}
+    with client.websocket_connect(LIVE) as ws:
+        for strict in (False, True):
+            ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60, "strict": strict})
+            ws.receive_json(), ws.receive_json()
+            ws.send_json({"type": "footstep", "footstep": course[2]})
+            assert ws.receive_json()["footstep"] == 2
+            ws.send_json({"type": "footstep", "footstep": too_long})
+            answer = ws.receive_json()
+            if strict:
+                assert answer["type"] == "error" and answer["detail"][0]["footstep"] == 3, answer
+                assert "forward_m" in answer["detail"][0]["message"], answer
+                ws.send_json({"type": "footstep", "footstep": course[3]})
+                answer = ws.receive_json()
+                assert answer["type"] == "step" and not answer["clamped"], answer
+            else:
+                assert answer["type"] == "step" and answer["clamped"], answer
+
+
+def test_binary_messages_are_read_as_utf8_json_text_and_sized_by_their_bytes(tmp_path, default_library):
+    from fastapi.testclient import TestClient
+
+    course = straight_course(4)
+    settings = make_settings(tmp_path, max_body_bytes=10_000)
+    with TestClient(make_app(settings, default_library)) as test_client, test_client.websocket_connect(LIVE) as ws:
+        ws.send_bytes(b"\xff" * 6_000)  # within the limit as bytes (it was said to be over it: 18,000 as text)
+        assert ws.receive_json() == {"type": "error", "detail": "not JSON: the JSON is not valid UTF-8 text (byte 0: "
+                                                                "invalid start byte)"}
+        ws.send_bytes(b"\xff" * 10_001)
+        assert "STOPY_MAX_BODY_BYTES" in ws.receive_json()["detail"]
+        ws.send_bytes(json.dumps({"type": "start", "footsteps": course[:2], "fps": 60}).encode())
+        assert ws.receive_json()["type"] == "header"
 
 
 def test_bad_messages_get_errors_and_the_connection_stays_usable(client):

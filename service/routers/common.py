@@ -27,6 +27,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         404: "Unknown library.",
         409: "A library with that id exists already.",
         413: "Request body or upload too large.",
+        415: "A compressed request body (any `Content-Encoding` but `identity`).",
         422: "Invalid input; `detail` names the field, footstep or line.",
     }
     return {code: {"model": ErrorOut, "description": text[code]} for code in codes}
@@ -42,7 +43,7 @@ MOTION_RESPONSES: dict[int | str, dict[str, Any]] = {
             NDJSON_MEDIA: {"schema": {"type": "string"}},
         },
     },
-    **error_responses(404, 413, 422),
+    **error_responses(404, 413, 415, 422),
 }
 
 

@@ -11,6 +11,7 @@ from pydantic import BaseModel, Field
 
 from engine.text import quoted
 from service.deps import SettingsDep
+from service.models import ErrorOut
 
 # The repo's examples/ folder (service/routers -> repo root); `STOPY_COURSES_DIR` points elsewhere,
 # e.g. in a container where the package is installed without the source tree.
@@ -72,7 +73,7 @@ def list_courses(folder: Path = Depends(courses_dir)) -> dict:
 @router.get(
     "/{name}",
     summary="One example course: footsteps, fps and optional terrain (a walk request body)",
-    responses={404: {"description": "No such course"}},
+    responses={404: {"model": ErrorOut, "description": "No such course, or its file is not a course"}},
 )
 def get_course(name: str, folder: Path = Depends(courses_dir)) -> dict:
     if not COURSE_NAME.fullmatch(name) or not (folder / f"{name}.json").is_file():

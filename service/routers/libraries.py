@@ -51,7 +51,7 @@ def library_detail(library: LibraryDep) -> ORJSONResponse:
     status_code=201,
     response_model=LibraryDetail,
     response_class=ORJSONResponse,
-    responses=error_responses(401, 403, 409, 413, 422),
+    responses=error_responses(401, 403, 409, 413, 415, 422),
     dependencies=[Depends(require_api_key)],
     summary="Import capture into a new library",
 )

@@ -16,8 +16,8 @@ from engine.footsteps import WalkError
 from engine.text import quoted
 from engine.walk import WalkChunk, WalkSynthesizer
 from service.errors import engine_error_detail, engine_error_types, unreadable_json, validation_items
-from service.models import LiveEnd, LiveFootstep, LiveStart
-from service.payloads import dumps, frames
+from service.models import ErrorOut, LiveEnd, LiveFootstep, LiveStart
+from service.payloads import ORJSONResponse, dumps, frames
 from service.settings import Settings
 
 router = APIRouter(tags=["live"])
@@ -45,8 +45,8 @@ class LiveWalk:
 
     def __init__(self, library: Any, start: LiveStart, max_frames: int | None = None) -> None:
         terrain = start.terrain.model_dump() if start.terrain is not None else None
-        self.synthesizer = WalkSynthesizer(library, fps=start.fps, foot_locking=start.foot_locking, terrain=terrain,
-                                           max_frames=max_frames)
+        self.synthesizer = WalkSynthesizer(library, fps=start.fps, foot_locking=start.foot_locking, strict=start.strict,
+                                           terrain=terrain, max_frames=max_frames)
         self.first_steps = [c for c in (self.synthesizer.add(f.model_dump()) for f in start.footsteps) if c is not None]
 
     @property
@@ -93,6 +93,22 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
                 item["footstep"] = next_footstep
                 item["field"] = item["field"].removeprefix("footstep").lstrip(".") or "footstep"
         return _error(items)
+
+
+@router.get(
+    "/v1/libraries/{id}/live",
+    status_code=426,
+    summary="Live stepping over a WebSocket (a plain HTTP request is told to upgrade)",
+    responses={426: {"model": ErrorOut, "description": "Not a WebSocket request."}},
+)
+def live_over_http(id: str) -> ORJSONResponse:
+    """A WebSocket: send `{"type": "start", "footsteps": [f0, f1], "fps", "foot_locking", "strict", "terrain"}`,
+    then `{"type": "footstep", "footstep": f}` per step, then `{"type": "end"}`; the replies are `header` and the
+    step landing on f1, one `step` (its frames) per footstep, and `end` (metrics, the closing frame); a bad
+    message gets `{"type": "error", "detail"}` and the connection stays open. Over plain HTTP: 426."""
+    detail = (f"/v1/libraries/{id}/live is a WebSocket endpoint: connect with a WebSocket client (ws:// or wss://) "
+              f"and send a 'start' message")
+    return ORJSONResponse({"detail": detail}, status_code=426, headers={"Upgrade": "websocket", "Connection": "Upgrade"})
 
 
 @router.websocket("/v1/libraries/{id}/live")
@@ -177,13 +193,19 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                 return
             if message["type"] == "websocket.disconnect":
                 return
-            text = message.get("text")
-            if text is None:
-                text = (message.get("bytes") or b"").decode("utf-8", errors="replace")
-            if len(text) * 4 > settings.max_body_bytes and len(text.encode()) > settings.max_body_bytes:
+            text, data = message.get("text"), message.get("bytes") or b""
+            if len(data) > settings.max_body_bytes or (  # (a binary one by its bytes: 2 MB of 0xff read as 6 MB)
+                    text is not None and len(text) * 4 > settings.max_body_bytes
+                    and len(text.encode()) > settings.max_body_bytes):
                 await _send(websocket, _error(f"message is larger than {settings.max_body_bytes} bytes (the limit set "
                                               f"by STOPY_MAX_BODY_BYTES)"))
                 continue
+            if text is None:  # a binary message is read as UTF-8 JSON text, as over HTTP
+                try:
+                    text = data.decode("utf-8")
+                except UnicodeDecodeError as why:
+                    await _send(websocket, _error(f"not JSON: {unreadable_json(why)}"))
+                    continue
             parsed = parse_message(text, session.footstep_count if session else None)
             if isinstance(parsed, str):
                 await _send(websocket, parsed)
@@ -191,6 +213,7 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
             kind, body = parsed
             try:
                 if kind == "start":
+                    session = None  # another start drops the walk, even one refused (what follows is the new walk's)
                     problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])

@@ -8,7 +8,7 @@ from fastapi import APIRouter
 from fastapi.responses import Response
 
 from engine.gait import STEP_PARAMETERS
-from engine.steps import planted_step
+from engine.steps import planted_step, requested_params
 from engine.walk import iter_walk, synthesize_walk
 from service.deps import LibraryDep, SettingsDep, SynthesisDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
@@ -122,14 +122,15 @@ def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesi
     "/weights",
     response_model=WeightsOut,
     response_class=ORJSONResponse,
-    responses=error_responses(404, 413, 422),
+    responses=error_responses(404, 413, 415, 422),
     summary="Example weights for step parameters",
 )
 def weights(body: WeightsRequest, library: LibraryDep) -> ORJSONResponse:
-    """The interpolation weight of every example (names as in the library detail) at the clamped parameters."""
+    """The interpolation weight of every example (names as in the library detail) at the clamped parameters;
+    those no step can take are a 422, as for a step."""
     library_id, lib = library
     check_params(lib, body.params)
-    params, clamped = lib.clamp(body.params)
+    params, clamped = lib.clamp(requested_params(lib, body.params)[0])
     pairs = lib.weights(params, body.foot)
     return ORJSONResponse(
         {
