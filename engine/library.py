@@ -270,19 +270,22 @@ class Library:
                 if grid is None:
                     grid = GenericGrid(motions, keytimes, samples_per_interval)
             twin_grid = grid if foot == "left" else None
-            if cached is not None and f"{foot}/a" in cached:
-                prefix = f"{foot}/"
-                weights = CardinalWeights.from_arrays(cached, prefix)
-                interp = FootInterpolator(foot, foot_examples, weights, grid, cached[prefix + "pseudo_points"],
-                                          cached[prefix + "pseudo_weights"], json.loads(str(cached[prefix + "report"])))
-            elif twin is not None and _mirrors_of(foot_examples, twin.examples) and (
+            interp = None if cached is None else _cached_interpolator(cached, foot, foot_examples, grid, len(names))
+            if cached is not None and interp is None:  # refitted, and the cache written anew
+                warnings.warn(f"ignoring the interpolator cache {_cache_path(cache_dir, lib._hash)}: it does not fit "
+                              f"this library's {foot} examples; fitting them again")
+                cached = None
+                if grid.keytime_samples is None:  # (the cache's, or its twin's): the fit needs the samples
+                    grid = GenericGrid(motions, keytimes, samples_per_interval)
+                    twin_grid = grid if foot == "left" else None
+            if interp is None and twin is not None and _mirrors_of(foot_examples, twin.examples) and (
                 measure is None or getattr(measure, "mirror_symmetric", False)
             ):
                 # the mirror images of the other foot's examples, measured by a mirror-symmetric measure:
                 # the same points and the same refinement, so reuse them
                 interp = FootInterpolator(foot, foot_examples, twin.weights, grid, twin.pseudo_points,
                                           twin.pseudo_weights, {**twin.report, "mirrored_from": twin.foot})
-            else:
+            elif interp is None:
                 interp = _fit_foot(lib, foot, foot_examples, grid, measure, settings, names)
             lib._feet[foot] = interp
         for interp in lib._feet.values():
@@ -727,9 +730,27 @@ def _read_cache(cache_dir, content_hash: str):
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as e:  # a damaged cache file is refitted, not fatal
-        warnings.warn(f"ignoring unreadable interpolator cache {path}: {e}")
+    except Exception as e:  # noqa: BLE001 (a damaged cache file, however it fails to read, is refitted, not fatal:
+        # a cut-short one was a BadZipFile, an empty one an EOFError, a flipped byte a CRC error)
+        warnings.warn(f"ignoring unreadable interpolator cache {path}: {type(e).__name__}: {e}")
         return None
+
+
+def _cached_interpolator(cached: dict, foot: str, examples: list[Example], grid: GenericGrid,
+                         dims: int) -> FootInterpolator | None:
+    """The `foot`'s interpolator from a cache's arrays, or None where they are missing or do not fit its
+    examples (another version's file, a damaged one)."""
+    prefix, n = f"{foot}/", len(examples)
+    weights = CardinalWeights.from_arrays(cached, prefix, n, dims)
+    try:
+        points, point_weights = np.asarray(cached[prefix + "pseudo_points"]), np.asarray(cached[prefix + "pseudo_weights"])
+        report = json.loads(str(cached[prefix + "report"]))
+    except (KeyError, ValueError):
+        return None
+    if (weights is None or points.ndim != 2 or points.shape[1] != dims or point_weights.shape != (points.shape[0], n)
+            or not isinstance(report, dict)):
+        return None
+    return FootInterpolator(foot, examples, weights, grid, points, point_weights, report)
 
 
 def _write_cache(cache_dir, content_hash: str, interps) -> None:

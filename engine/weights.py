@@ -153,5 +153,18 @@ class CardinalWeights:
         return {prefix + k: getattr(self, k) for k in self.ARRAYS}
 
     @classmethod
-    def from_arrays(cls, arrays, prefix: str = "") -> CardinalWeights:
-        return cls(*(np.asarray(arrays[prefix + k]) for k in cls.ARRAYS))
+    def from_arrays(cls, arrays, prefix: str = "", examples: int | None = None,
+                    dims: int | None = None) -> CardinalWeights | None:
+        """The weights of `to_arrays`, or None where they do not fit `examples` examples of `dims` parameters
+        (or a key is missing)."""
+        try:
+            kept, lo, scale, centers, radii, a, r = (np.asarray(arrays[prefix + k]) for k in cls.ARRAYS)
+        except KeyError:
+            return None
+        k, n = int(kept.sum()), a.shape[-1] if a.ndim == 2 else -1  # (kept: which of the parameters vary)
+        if (kept.ndim != 1 or kept.dtype != bool or lo.shape != (k,) or scale.shape != (k,) or a.shape != (k + 1, n)
+                or centers.ndim != 2 or centers.shape[1] != k or radii.shape != (centers.shape[0],)
+                or r.shape != (centers.shape[0], n) or (examples is not None and n != examples)
+                or (dims is not None and kept.size != dims)):
+            return None
+        return cls(kept, lo, scale, centers, radii, a, r)

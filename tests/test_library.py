@@ -141,6 +141,54 @@ def test_cache_hit_skips_fitting_and_gives_identical_weights(tmp_path, monkeypat
     assert np.array_equal(r1, r2) and np.array_equal(q1, q2)
 
 
+def _damaged_caches(path):
+    """(how, bytes) of the cache file at `path` damaged in the ways files are: cut short, emptied, a byte flipped,
+    a key gone, arrays of another shape."""
+    import io
+    import zipfile
+
+    whole = path.read_bytes()
+    flipped = bytearray(whole)
+    flipped[len(whole) // 2] ^= 0xFF
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+
+    def npz(**values) -> bytes:
+        out = io.BytesIO()
+        np.savez(out, **values)
+        return out.getvalue()
+
+    yield "cut short", whole[: len(whole) // 2]
+    yield "empty", b""
+    yield "a byte flipped", bytes(flipped)
+    yield "a key gone", npz(**{k: v for k, v in arrays.items() if not k.endswith("pseudo_points")})
+    yield "another shape", npz(**{k: (v[:-1] if k.endswith("/a") else v) for k, v in arrays.items()})
+    yield "not a zip", b"PK" + bytes(range(256)) * 4
+    assert zipfile.is_zipfile(path)
+
+
+def test_a_damaged_cache_file_is_fitted_again_and_written_anew(tmp_path):
+    """It was a BadZipFile, EOFError or KeyError from every load (the library down for good), or, of another
+    shape, a cache hit whose weights failed in a matrix product."""
+    def build():
+        return Library.build("reach", "Reach", arm_skeleton(), reach_examples(4), REACH_PARAMETERS, mirror=False,
+                             error_measure=HandPositionMeasure(), cache_dir=tmp_path)
+
+    first = build()
+    (path,) = tmp_path.glob("*.npz")
+    good = path.read_bytes()
+    probe = {"target_x": 0.123, "target_z": 0.271}
+    for how, damaged in _damaged_caches(path):
+        path.write_bytes(damaged)
+        with pytest.warns(UserWarning, match="interpolator cache"):
+            again = build()
+        assert not again.cache_hit, how
+        np.testing.assert_allclose(again.weight_vector(probe, "left"), first.weight_vector(probe, "left"), atol=1e-12,
+                                   err_msg=how)
+        assert build().cache_hit, how  # written anew
+        path.write_bytes(good)
+
+
 def test_save_and_load_round_trip_with_cache(tmp_path, monkeypatch):
     lib = Library.build("reach", "Reach", arm_skeleton(), reach_examples(3), REACH_PARAMETERS, mirror=False,
                         error_measure=HandPositionMeasure())
