@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import errno
+import logging
 import os
 import re
 import shutil
@@ -19,6 +20,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from service.settings import Settings
+
+log = logging.getLogger("stopy.service")
 
 DEFAULT_ID = "default"
 TEMP_PREFIX = ".tmp-"
@@ -80,7 +83,11 @@ class Registry:
                 return
             self._loaded = True
         cache_dir = Path(self.settings.cache_dir)
-        cache_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            cache_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:  # (the server would not start) libraries load without it, fitted at each start
+            log.warning("the interpolator cache folder %s cannot be made (%s): libraries are fitted as they load, "
+                        "and not kept", cache_dir, error.strerror or error)
         if self.get(DEFAULT_ID) is None:
             try:
                 self._put(DEFAULT_ID, self._default_factory(cache_dir), None)
@@ -222,6 +229,18 @@ class Registry:
         with self._lock:
             return list(self._failures.values())
 
+    def squatter(self, library_id: str) -> str | None:
+        """What takes `library_id`'s place in the library dir that is no library folder (a file, a broken link),
+        said; None where nothing does."""
+        entry = Path(self.settings.library_dir) / library_id
+        try:
+            if entry.is_dir() or not (entry.is_symlink() or entry.exists()):
+                return None
+        except OSError:
+            return None
+        kind = "a broken link" if entry.is_symlink() and not entry.exists() else "a file"
+        return f"the library folder holds {kind} named {library_id!r}, which is no library: remove it or pick another id"
+
     def is_builtin(self, library_id: str) -> bool:
         return library_id == DEFAULT_ID
 
@@ -238,7 +257,7 @@ class Registry:
         """Rename a fully written staged folder to `<library_dir>/<id>` and serve it; raises if it cannot load."""
         final = Path(self.settings.library_dir) / library_id
         with self._lock:
-            if library_id in self._libraries or final.exists():
+            if library_id in self._libraries or final.exists() or final.is_symlink():
                 raise FileExistsError(library_id)
             try:
                 os.rename(staged, final)

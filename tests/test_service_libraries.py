@@ -674,3 +674,52 @@ def test_deleting_a_library_linked_into_the_library_dir_removes_the_link_and_lea
         assert client.get("/v1/libraries/linked").status_code == 404
     assert [p.name for p in settings.library_dir.iterdir()] == []
     assert sorted(p.name for p in target.iterdir()) == sorted({Path(name).parts[0] for name, _ in saved_library_files})
+
+
+@pytest.mark.parametrize("where", ["temp folder", "saved files", "publish"])
+def test_a_library_folder_that_cannot_be_written_is_a_507_and_leaves_nothing(fresh, saved_library_files, monkeypatch, where):
+    """A full or read-only library folder was a 500 (or a 422 blaming the upload's file names)."""
+    import errno
+
+    from service.registry import Registry
+
+    client, settings = fresh
+    code = errno.EROFS if where == "temp folder" else errno.ENOSPC
+
+    def full(*args, **kwargs):
+        raise OSError(code, os.strerror(code))
+
+    if where == "temp folder":
+        monkeypatch.setattr(Registry, "temp_folder", full)
+    elif where == "saved files":
+        monkeypatch.setattr(Path, "write_bytes", full)
+    else:
+        monkeypatch.setattr(os, "rename", full)
+    response = upload(client, "mine", saved_library_files)
+    assert response.status_code == 507, response.text
+    detail = response.json()["detail"]
+    assert str(settings.library_dir) in detail and ("No space left" in detail or "Read-only" in detail), detail
+    monkeypatch.undo()
+    assert visible_entries(settings.library_dir) == [] and "mine" not in served_ids(client)
+    assert upload(client, "mine", saved_library_files).status_code == 201  # the same id is free
+
+
+def test_an_id_taken_by_a_file_or_a_broken_link_in_the_library_dir_says_what_takes_it(fresh, saved_library_files):
+    client, settings = fresh
+    settings.library_dir.mkdir(parents=True, exist_ok=True)
+    (settings.library_dir / "filex").write_text("notes")
+    (settings.library_dir / "dang").symlink_to(settings.library_dir / "gone")
+    for library_id, says in (("filex", "a file named 'filex'"), ("dang", "a broken link named 'dang'")):
+        response = upload(client, library_id, saved_library_files)  # (the broken link was a 500)
+        assert response.status_code == 409 and says in response.json()["detail"], response.text
+    assert (settings.library_dir / "filex").read_text() == "notes" and (settings.library_dir / "dang").is_symlink()
+
+
+def test_a_cache_folder_that_cannot_be_made_is_a_warning_and_the_server_starts(tmp_path, default_library, caplog):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file where the cache folder's parent would be")
+    settings = make_settings(tmp_path, cache_dir=blocker / "cache")
+    with caplog.at_level("WARNING", logger="stopy.service"), TestClient(make_app(settings, default_library)) as client:
+        assert client.get("/health").json()["status"] == "ok"
+        assert "default" in served_ids(client)
+    assert any("cannot be made" in r.getMessage() and str(blocker / "cache") in r.getMessage() for r in caplog.records)

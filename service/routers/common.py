@@ -29,6 +29,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         413: "Request body or upload too large.",
         415: "A compressed request body (any `Content-Encoding` but `identity`).",
         422: "Invalid input; `detail` names the field, footstep or line.",
+        507: "The library folder cannot be written (full, read-only): nothing was imported.",
     }
     return {code: {"model": ErrorOut, "description": text[code]} for code in codes}
 

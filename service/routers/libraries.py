@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Any
@@ -51,7 +52,7 @@ def library_detail(library: LibraryDep) -> ORJSONResponse:
     status_code=201,
     response_model=LibraryDetail,
     response_class=ORJSONResponse,
-    responses=error_responses(401, 403, 409, 413, 415, 422),
+    responses=error_responses(401, 403, 409, 413, 415, 422, 507),
     dependencies=[Depends(require_api_key)],
     summary="Import capture into a new library",
 )
@@ -83,13 +84,18 @@ async def import_library(
         raise HTTPException(409, f"library {id!r} exists already")
     if (problem := case_twin_problem(id, await run_in_threadpool(registry.taken))) is not None:
         raise HTTPException(409, problem)
+    if (problem := registry.squatter(id)) is not None:  # (a broken link there was a 500, a file "exists already")
+        raise HTTPException(409, problem)
     roles = _parse_mapping(mapping)
     if title is not None and (problem := title_problem(title)) is not None:
         raise invalid("title", f"the title {problem}")
     if (problem := smooth_hz_problem(smooth_hz)) is not None:
         raise invalid("smooth_hz", problem)
     uploads = [(upload.filename or "", await upload.read()) for upload in files]
-    staged = registry.temp_folder()
+    try:
+        staged = registry.temp_folder()
+    except OSError as error:
+        raise storage_error(registry, error) from error
     try:
         summary = await run_in_threadpool(_build_library, registry, staged, id, uploads, scale, roles, smooth_hz, title)
         library = await run_in_threadpool(_publish, registry, id, staged)
@@ -163,6 +169,8 @@ def _build_library(
             (staged / target).parent.mkdir(parents=True, exist_ok=True)
             (staged / target).write_bytes(content)
         except OSError as error:  # e.g. "a" and "a/b" both uploaded, or a name the file system refuses
+            if error.errno in STORAGE_ERRNOS:  # (a full disk blamed the upload's file name)
+                raise storage_error(registry, error) from error
             raise invalid(f"files[{index}]", f"file name {name!r} cannot be stored: {error.strerror or error}") from error
     return None
 
@@ -197,8 +205,21 @@ def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, 
         )
     except ValueError as error:  # CaptureError, BVHError, RigError ...: the input is not usable walking capture
         raise invalid(getattr(error, "field", None) or "files", str(error)) from error
-    library.save(staged)
+    try:
+        library.save(staged)
+    except OSError as error:
+        raise storage_error(registry, error) from error
     return summary
+
+
+STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO}
+
+
+def storage_error(registry: Registry, error: OSError) -> HTTPException:
+    """507 for a library that cannot be written into the library dir (full, read-only, not ours): the server's
+    storage, not the upload, is at fault."""
+    return HTTPException(507, f"the library could not be stored in the library folder {registry.settings.library_dir} "
+                              f"({error.strerror or error}); nothing was imported")
 
 
 MAX_NAME_BYTES = 255  # per path component, as most file systems allow
@@ -219,5 +240,9 @@ def _publish(registry: Registry, library_id: str, staged: Path) -> Any:
         return registry.publish(library_id, staged)
     except FileExistsError as error:
         raise HTTPException(409, f"library {library_id!r} exists already") from error
+    except OSError as error:
+        if error.errno in STORAGE_ERRNOS:
+            raise storage_error(registry, error) from error
+        raise
     except ValueError as error:
         raise invalid("files", f"the uploaded library does not load: {registry.public(str(error))}") from error
