@@ -52,6 +52,9 @@ BLEND_WINDOW_S = 0.25  # offset smoothing: the join offset fades out over this l
 # riser at every join, and faded slower its knees turned at up to 765 deg/s on 0.32 m treads at 120 fps, 433
 # before.)
 MAX_JOIN_SPEED_MS = 0.5
+CARRIED_RISE_MS = (1.0, 1.5)  # a carried-over root's height follows the pose's share where that moves it up or down
+# slower than the first of these, its own way (as across the ground) from the second: onto a 0.25 m box, 0.85 m on,
+# then a 0.3 m step on it, the pose's share raised the pelvis 0.35 m in 0.2 s, at up to 2.4 m/s (now 1.2)
 PARABOLA_FPS = 40.0  # up to this frame rate a step's first and last velocities come from a parabola, above from a chord
 LOCK_RELEASE_S = 0.3  # after toe-off the foot-lock weight fades out over this long (capped to the swing) ...
 LOCK_FADE_S = 0.12  # ... and before heel strike it fades in over this long, or as long as the landing's correction
@@ -652,7 +655,7 @@ class WalkSynthesizer:
                 root, rot = blends.sample(own, times, toward, shares)
                 raw_root[mine], raw_rot[mine] = root[:len(mine)], rot[:len(mine)]
                 if len(carried):
-                    raw_root[mine] += self._root_carry(batch, rows, mine, share[mine], carried, root[len(mine):])
+                    raw_root[mine] += self._root_carry(batch, rows, mine, share[mine], carried, root[len(mine):], blends)
             else:
                 raw_root[mine], raw_rot[mine] = blends.sample(own, rows.time[mine])
         return raw_root, raw_rot
@@ -671,13 +674,13 @@ class WalkSynthesizer:
         return carried, (np.repeat(batch.index[carried], 2 * m), np.repeat((k0[:, None] + offsets).ravel(), 2),
                          np.repeat(batch.toward[carried], 2 * m), np.tile([0.0, 1.0], len(carried) * m))
 
-    def _root_carry(self, batch, rows, mine, share, carried, knot_roots) -> np.ndarray:
+    def _root_carry(self, batch, rows, mine, share, carried, knot_roots, blends) -> np.ndarray:
         """What (R, 3) to add to the blended root at rows `mine` so that it carries over on its own: it leaves
         where the previous step's parameters have it, at their speed, and meets the step's own path, at its speed,
         at the step's end (a cubic Hermite on the difference), instead of by the pose's share (R,). A longer
         step's pelvis starts farther behind its stance foot and goes faster: pulled onto it within a third of a
         second, it slowed from 0.94 to 0.57 m/s before it sped up to 1.43. `knot_roots`: the roots sampled at
-        the `carried` steps' knots (_root_knots)."""
+        the `carried` steps' knots (_root_knots); `blends`: the StepBlends sampled."""
         step = rows.step[mine]
         out = np.zeros((len(step), 3))
         k0, span = _start_and_length(batch, carried)
@@ -694,7 +697,22 @@ class WalkSynthesizer:
         u = u[:, None]
         hermite = (2 * u**3 - 3 * u**2 + 1) * gap[which] + (u**3 - 2 * u**2 + u) * span[which, None] * rate[which]
         out[rows_at] = batch.carry[step[rows_at], None] * hermite - share[rows_at, None] * mixed
-        out[:, 1] = 0.0  # the height keeps the pose's share: a longer step's lower pelvis is its pose, not its way
+        # The height keeps the pose's share (a longer step's lower pelvis is its pose, not its way), but where
+        # that share would raise or lower the pelvis faster than humans do, it goes its own way as well
+        k1 = batch.keys[carried, 1]
+        pose_span = np.maximum(k1 - k0 + CARRY_OVER_SWING * (k0 + span - k1), 1e-6)
+        knot_t = np.linspace(0.0, 1.0, ROOT_CARRY_KNOTS)[None, :] * span[:, None]
+        pose_height = batch.carry[carried, None] * (1.0 - smoothstep(knot_t / pose_span[:, None])) * track[..., 1]
+        rising = np.abs(np.diff(pose_height, axis=1)).max(axis=1) / (span / (ROOT_CARRY_KNOTS - 1))
+        lo, hi = CARRIED_RISE_MS
+        own_way = smoothstep((rising - lo) / (hi - lo))[which]
+        out[:, 1] = 0.0
+        going = np.flatnonzero(own_way > 0.0)
+        if len(going):  # (rarely: the pose's share of the height taken out exactly, not as between the knots)
+            at, own = rows_at[going], batch.index[step[rows_at[going]]]
+            times, toward = rows.time[mine][at], batch.toward[step[at]]
+            shared = (blends.sample(own, times, toward, np.ones(len(at)))[0] - blends.sample(own, times)[0])[:, 1]
+            out[at, 1] = own_way[going] * (batch.carry[step[at]] * hermite[going, 1] - share[at] * shared)
         return out
 
     def _blended_feet(self, batch, rows: BatchRows, raw_root, raw_rot, origin, yaw_q) -> dict[str, _BlendedFoot]:

@@ -733,6 +733,25 @@ def test_coming_to_a_halt_turning_in_slows_the_body_without_a_surge(library, tur
         assert speed[int(0.6 * fps):].max() <= 1.1 * approach, (fps, approach, speed.max())
 
 
+@pytest.mark.parametrize("rise, onto, then", [(0.25, 0.85, 0.3), (0.25, 0.85, 0.45), (0.3, 0.8, 0.3)])
+def test_a_long_step_up_onto_a_box_then_a_short_one_raises_the_body_without_a_surge(library, rise, onto, then):
+    # The short step carries over from the step up: at its pace the pose's share of the step up raised the pelvis
+    # 0.35 m in 0.2 s, at up to 2.4-2.7 m/s (a joint at 598-688 deg/s); its height now goes its own way
+    steps = [{"foot": "left", "position": [0.1, 0.0, 0.0], "yaw_deg": 0.0}, {"foot": "right", "position": [-0.1, 0.0, 0.65], "yaw_deg": 0.0},
+             {"foot": "left", "position": [0.1, 0.0, 1.3], "yaw_deg": 0.0}]
+    for foot, z in (("right", 1.3 + onto), ("left", 1.3 + onto + then), ("right", 1.3 + onto + then + 0.65)):
+        steps.append({"foot": foot, "position": [0.1 if foot == "left" else -0.1, rise, z], "yaw_deg": 0.0})
+    edge = 1.3 + onto - 0.15
+    terrain = {"heightfield": {"origin": [-1.0, -1.0], "cell_m": 0.05,
+                               "heights": [[rise if -1.0 + 0.05 * k >= edge else 0.0] * 41 for k in range(161)]}}
+    for fps in (30, 60, 120):
+        walk = synthesize_walk(library, steps, fps=fps, terrain=terrain)
+        assert not any(s["clamped"] for s in walk.steps)
+        rising = np.diff(walk.motion.root_positions[:, 1]) * fps
+        assert rising.max() <= 1.5, (fps, rising.max())  # (1.2 m/s, 1.4 for the 0.3 m box)
+        assert walk.metrics["terrain_penetration_max_m"] <= 1e-6
+
+
 def test_a_step_beyond_any_leg_stretches_the_leg_instead_of_dropping_the_body_to_the_floor(library):
     # Two steps 1.3 m along between the feet and half a metre up each, the library's longest step 0.9 and highest
     # 0.3: the legs cannot reach them even with the body down all it may come (a 1.5 m step, allowed before, brought
