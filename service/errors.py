@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.responses import Response
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException
 from starlette.datastructures import Headers
@@ -16,6 +17,7 @@ from engine.bvh import BVHError
 from engine.text import quoted
 from service.payloads import ORJSONResponse
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE
+from service.synthesis import ClientGone
 
 log = logging.getLogger("stopy.service")
 BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a body it cannot decode
@@ -98,6 +100,10 @@ def engine_error_types() -> tuple[type[Exception], ...]:
 
 
 def install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ClientGone)
+    async def _gone(request: Request, error: ClientGone) -> Response:  # nobody reads it: the status says why, in logs
+        return Response(status_code=499)
+
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, error: RequestValidationError) -> ORJSONResponse:
         cut = cut_short(request)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any, AsyncIterator, Awaitable, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 import orjson
@@ -93,6 +93,21 @@ def motion_payload(library_id: str, motion: Any, steps: list[dict], metrics: Map
     }
 
 
+def frame_lines(root: np.ndarray, rotations: np.ndarray, first: int) -> bytes:
+    """One `frame` line per frame of root (F, 3) and rotations (F, J, 4), indexed from `first`."""
+    root, rotations = frames(root), frames(rotations)
+    return b"".join(dumps({"type": "frame", "index": first + f, "root": root[f], "rotations": rotations[f]}) + b"\n"
+                    for f in range(root.shape[0]))
+
+
+def _failed_line(index: int) -> bytes:
+    # the status line is gone already: say so in the stream and stop (the input was checked before the first line,
+    # so this is the server's fault: logged, not shown)
+    log.exception("NDJSON stream failed after %d frames", index)
+    return dumps({"type": "error", "detail": f"the walk failed after {index} frames: an internal error, logged by the "
+                                             f"server"}) + b"\n"
+
+
 def ndjson_lines(header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, np.ndarray]], end: Any) -> Iterator[bytes]:
     """Header line, one `frame` line per frame of each chunk as it comes, then the end line.
 
@@ -102,17 +117,26 @@ def ndjson_lines(header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, n
     index = 0
     try:
         for root, rotations in chunks:
-            root, rotations = frames(root), frames(rotations)
-            lines = [
-                dumps({"type": "frame", "index": index + f, "root": root[f], "rotations": rotations[f]})
-                for f in range(root.shape[0])
-            ]
+            block = frame_lines(root, rotations, index)
             index += root.shape[0]
-            yield b"\n".join(lines) + b"\n"
-    except Exception:  # the status line is gone already: say so in the stream and stop
-        # (the input was checked before the first line, so this is the server's fault: logged, not shown)
-        log.exception("NDJSON stream failed after %d frames", index)
-        yield dumps({"type": "error", "detail": f"the walk failed after {index} frames: an internal error, logged by "
-                                                f"the server"}) + b"\n"
+            yield block
+    except Exception:
+        yield _failed_line(index)
+        return
+    yield dumps({"type": "end", **end()}) + b"\n"
+
+
+async def ndjson_stream(header: Mapping[str, Any], next_block: Callable[[], Awaitable[tuple[bytes, int] | None]],
+                        end: Any) -> AsyncIterator[bytes]:
+    """As `ndjson_lines`, from awaited blocks of frame lines: `next_block()` gives (lines, frame count), or None
+    after the last (so the frames are made and written on other threads, and the event loop only passes them on)."""
+    yield dumps({"type": "header", **header}) + b"\n"
+    index = 0
+    try:
+        while (block := await next_block()) is not None:
+            index += block[1]
+            yield block[0]
+    except Exception:
+        yield _failed_line(index)
         return
     yield dumps({"type": "end", **end()}) + b"\n"

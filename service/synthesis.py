@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+
+class ClientGone(Exception):
+    """The client of a request closed its connection before its answer was made."""
 
 
 class Synthesis:
@@ -34,9 +38,23 @@ class Synthesis:
         """`work(*args, **kwargs)` on a synthesis thread, from a request's own (blocking) thread."""
         return self._submit(work, args, kwargs).result()
 
-    async def run_async(self, work: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-        """`work(*args, **kwargs)` on a synthesis thread, awaited on the event loop."""
-        return await asyncio.wrap_future(self._submit(work, args, kwargs))
+    async def run_async(self, work: Callable[..., T], *args: Any, abandoned: Callable[[], Awaitable[Any]] | None = None,
+                        **kwargs: Any) -> T:
+        """`work(*args, **kwargs)` on a synthesis thread, awaited on the event loop. With `abandoned` (an awaitable
+        that ends when the caller's client has gone): work still queued then is dropped, and ClientGone raised
+        (100 walks whose clients had given up were all made, and a walk sent after them waited 16 s)."""
+        future = asyncio.wrap_future(self._submit(work, args, kwargs))
+        gone = None if abandoned is None else asyncio.ensure_future(abandoned())
+        try:
+            await asyncio.wait({future} if gone is None else {future, gone}, return_when=asyncio.FIRST_COMPLETED)
+            if not future.done():
+                raise ClientGone
+            return future.result()
+        finally:  # (also where the awaiting request itself is cancelled: a stream whose client went)
+            if not future.done():
+                future.cancel()  # a job still queued is dropped; one running finishes unseen (a thread cannot stop)
+            if gone is not None:
+                gone.cancel()
 
     def shutdown(self) -> None:
         """Let the threads go once their work is done."""

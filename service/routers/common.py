@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Mapping
 
-import numpy as np
 from fastapi import HTTPException
 from fastapi.responses import Response, StreamingResponse
 
@@ -64,9 +63,3 @@ def motion_answer(
         lines = payloads.ndjson_lines(header, chunks, lambda: {"steps": steps, "metrics": dict(metrics)})
         return StreamingResponse(lines, media_type=NDJSON_MEDIA)
     return payloads.ORJSONResponse(payloads.motion_payload(library_id, motion, steps, metrics))
-
-
-def stream_answer(
-    header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, np.ndarray]], end: Callable[[], dict]
-) -> StreamingResponse:
-    return StreamingResponse(payloads.ndjson_lines(header, chunks, end), media_type=NDJSON_MEDIA)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any, Iterable
 
-from fastapi import APIRouter
-from fastapi.responses import Response
+from fastapi import APIRouter, Request
+from fastapi.responses import Response, StreamingResponse
 
 from engine.gait import STEP_PARAMETERS
 from engine.steps import planted_step, requested_params
@@ -13,7 +13,8 @@ from engine.walk import iter_walk, synthesize_walk
 from service.deps import LibraryDep, SettingsDep, SynthesisDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
 from service.payloads import ORJSONResponse
-from service.routers.common import MOTION_RESPONSES, error_responses, invalid, motion_answer, stream_answer
+from service import payloads
+from service.routers.common import MOTION_RESPONSES, NDJSON_MEDIA, error_responses, invalid, motion_answer
 from service.settings import Settings
 from service.synthesis import Synthesis
 
@@ -39,8 +40,20 @@ def check_params(library: Any, params: dict[str, float]) -> None:
             raise invalid(f"params.{name}", f"unknown parameter {name!r}; this library has {names}")
 
 
+async def client_gone(request: Request) -> None:
+    """Ends when the client of `request` (its body read) has closed its connection."""
+    try:
+        while (await request.receive())["type"] != "http.disconnect":
+            pass
+    except Exception:  # noqa: BLE001 (a connection that cannot be read from is as good as gone)
+        return
+
+
+# The synthesis endpoints are coroutines: a request waiting for its turn at synthesis holds no thread of the request
+# pool, which /health, the listings and imports share (150 walks at once kept /health waiting 32 s).
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
-def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep) -> Response:
+async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep,
+               request: Request) -> Response:
     """Synthesise a walk that plants each foot on its footprint. Footsteps alternate feet; at least 3.
 
     `format=ndjson` streams: the first step's frames leave as soon as it is synthesised, the rest batch by batch.
@@ -51,45 +64,46 @@ def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, synthesi
     if body.format == "ndjson":
         # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
         # leave as soon as that step is synthesised, the rest in growing batches, each on a synthesis thread.
-        stream = synthesis.run(iter_walk, lib, footsteps, first_chunk_soon=True, **options)
+        stream = await synthesis.run_async(iter_walk, lib, footsteps, first_chunk_soon=True, **options,
+                                           abandoned=lambda: client_gone(request))
         return stream_walk(library_id, lib, stream, options["fps"], synthesis)
 
     def answer() -> Response:
         result = synthesize_walk(lib, footsteps, **options)
         return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
-    return synthesis.run(answer)
+    return await synthesis.run_async(answer, abandoned=lambda: client_gone(request))
 
 
 def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthesis: Synthesis) -> Response:
     """NDJSON: header, the frames of each chunk as `iter_walk` yields it, then steps and metrics. Each chunk is
-    made on a synthesis thread (which is free again while the client reads it)."""
+    made and written out on a synthesis thread (which is free again while the client reads it)."""
     steps: dict[int, dict] = {}  # by footstep: the closing chunk repeats the last step with its final end_frame
     metrics: dict[str, Any] = {}
+    chunks = iter(stream)
+    written = 0
 
-    def synthesised():
-        chunks = iter(stream)
-        while True:
-            chunk = synthesis.run(next, chunks, None)
-            if chunk is None:
-                return
-            yield chunk
-
-    def frames():
-        for chunk in synthesised():
+    def next_block() -> tuple[bytes, int] | None:
+        nonlocal written
+        for chunk in chunks:
             if chunk.step is not None:
                 steps[chunk.step["footstep"]] = chunk.step
             if chunk.metrics is not None:
                 metrics.update(chunk.metrics)
-            if len(chunk.root_positions):
-                yield chunk.root_positions, chunk.rotations
+            if count := len(chunk.root_positions):
+                lines, written = payloads.frame_lines(chunk.root_positions, chunk.rotations, written), written + count
+                return lines, count
+        return None
 
     header = {"skeleton": lib.skeleton.to_dict(), "fps": float(fps), "library": library_id}
-    return stream_answer(header, frames(), lambda: {"steps": list(steps.values()), "metrics": metrics})
+    end = lambda: {"steps": list(steps.values()), "metrics": metrics}  # noqa: E731
+    return StreamingResponse(payloads.ndjson_stream(header, lambda: synthesis.run_async(next_block), end),
+                             media_type=NDJSON_MEDIA)
 
 
 @router.post("/step", response_class=Response, responses=MOTION_RESPONSES, summary="One step in its own frame")
-def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep) -> Response:
+async def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep,
+               request: Request) -> Response:
     """One step: the stance footprint at the origin facing +Z; parameters outside the domain are clamped, those
     no step can take (as a walk refuses them) are a 422.
 
@@ -99,8 +113,9 @@ def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, synthesi
     library_id, lib = library
     check_fps(body.fps, settings)
     check_params(lib, body.params)
-    motion, keytimes, info = synthesis.run(planted_step, lib, body.params, body.foot, body.fps,
-                                           foot_locking=body.foot_locking)
+    motion, keytimes, info = await synthesis.run_async(planted_step, lib, body.params, body.foot, body.fps,
+                                                       foot_locking=body.foot_locking,
+                                                       abandoned=lambda: client_gone(request))
     steps = [
         {
             "footstep": 0,

@@ -1,0 +1,93 @@
+"""A real server (uvicorn on loopback) under more walks than it makes at once: /health is not kept waiting behind
+them, and a walk whose client has gone before its turn is not made."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx2
+import pytest
+import uvicorn
+
+from service.synthesis import Synthesis
+from service_support import make_app, make_settings, straight_course
+
+REQUEST_THREADS = 40  # the request thread pool's size (anyio's default), which the sync endpoints share
+
+
+class GatedSynthesis(Synthesis):
+    """Synthesis on one thread that starts no work until `gate` is set; counts the work it ran."""
+
+    def __init__(self):
+        super().__init__(1)
+        self.gate, self.ran, self._count_lock = threading.Event(), 0, threading.Lock()
+
+    def _submit(self, work, args, kwargs):
+        def gated(*a, **k):
+            self.gate.wait(60)
+            with self._count_lock:
+                self.ran += 1
+            return work(*a, **k)
+
+        return super()._submit(gated, args, kwargs)
+
+
+@pytest.fixture
+def gated_server(tmp_path, default_library):
+    """(base URL, its GatedSynthesis) of a real server on a free loopback port."""
+    app = make_app(make_settings(tmp_path), default_library)
+    config = uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning")
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 60
+    while not server.started:
+        assert thread.is_alive() and time.monotonic() < deadline, "the server did not start"
+        time.sleep(0.02)
+    app.state.synthesis = synthesis = GatedSynthesis()  # (after start-up, which makes the app's own)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    yield f"http://127.0.0.1:{port}", synthesis
+    synthesis.gate.set()
+    server.should_exit = True
+    thread.join(timeout=20)
+
+
+WALK_BODY = {"footsteps": straight_course(4), "fps": 30}
+
+
+def test_health_answers_while_more_walks_than_request_threads_wait_their_turn(gated_server):
+    """45 walks waiting for synthesis held the 40 request threads, and /health waited behind them (32 s with 150)."""
+    base, synthesis = gated_server
+    with ThreadPoolExecutor(REQUEST_THREADS + 5) as pool, httpx2.Client(base_url=base, timeout=60) as client:
+        walks = [pool.submit(client.post, "/v1/libraries/default/walk", json=WALK_BODY) for _ in range(REQUEST_THREADS + 5)]
+        time.sleep(0.5)  # (they have reached the server: none can be answered before the gate opens)
+        with httpx2.Client(base_url=base, timeout=10) as probe:
+            health = probe.get("/health")  # (a hang here times out: it was answered only once walks were)
+            listing = probe.get("/v1/libraries")
+        assert health.status_code == 200 and listing.status_code == 200
+        assert not any(w.done() for w in walks) and synthesis.ran == 0
+        synthesis.gate.set()
+        assert [w.result().status_code for w in walks] == [200] * len(walks)
+
+
+def test_a_walk_whose_client_went_before_its_turn_is_not_made(gated_server):
+    base, synthesis = gated_server
+    host, port = base.removeprefix("http://").split(":")
+    body = json.dumps(WALK_BODY).encode()
+    request = (f"POST /v1/libraries/default/walk HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
+               f"Content-Length: {len(body)}\r\n\r\n").encode() + body
+    for _ in range(5):  # sent whole, then the client goes
+        with socket.create_connection((host, int(port))) as s:
+            s.sendall(request)
+        time.sleep(0.05)
+    time.sleep(0.5)
+    with httpx2.Client(base_url=base, timeout=60) as client, ThreadPoolExecutor(1) as pool:
+        kept = pool.submit(client.post, "/v1/libraries/default/walk", json=WALK_BODY)
+        time.sleep(0.3)
+        synthesis.gate.set()
+        assert kept.result().status_code == 200
+    assert synthesis.ran <= 2, synthesis.ran  # the kept walk, and at most one that had started before its client went
