@@ -62,6 +62,11 @@ class Settings(BaseSettings):
         600.0, gt=0, le=86_400, description="A live (WebSocket) connection that sends no message this long is closed (code "
         "1008), and its walk's place goes to another."
     )
+    shutdown_grace_s: int = Field(
+        30, ge=0, le=3600, description="On SIGTERM, `stopy serve` lets requests in flight finish for this long, then "
+        "closes the connections left (a client that stopped reading its answer held the server up for as long as it "
+        "stayed)."
+    )
     max_parallel_synthesis: int = Field(
         0, ge=0, description="Walks/steps synthesised at once in one server process (CPU-bound under the GIL); "
         "0 = the CPU cores shared out among the workers, at least one each."

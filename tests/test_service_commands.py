@@ -70,6 +70,7 @@ def test_serve_command_defaults_to_loopback(monkeypatch):
     app, kwargs = calls[0]
     assert (kwargs["host"], kwargs["port"]) == ("0.0.0.0", 8123)
     assert kwargs["ws_max_size"] == app.state.settings.ws_max_size() > app.state.settings.max_body_bytes
+    assert kwargs["timeout_graceful_shutdown"] == app.state.settings.shutdown_grace_s == 30
     assert {"/health", "/v1/libraries/{id}/walk"} <= set(app.openapi()["paths"])
 
 
@@ -87,7 +88,7 @@ def test_serve_hands_more_workers_to_uvicorns_supervisor_on_a_factory_each_impor
     assert path == sys.executable and argv[:5] == [sys.executable, "-m", "uvicorn", "service.app:create_app", "--factory"]
     options = dict(zip(argv[5::2], argv[6::2]))
     assert options == {"--workers": "3", "--host": "127.0.0.1", "--port": "8000", "--log-level": "info",
-                       "--ws-max-size": str(Settings().ws_max_size())}
+                       "--ws-max-size": str(Settings().ws_max_size()), "--timeout-graceful-shutdown": "30"}
     assert main(["serve", "--workers", "2", "--port", "8123"]) == 0
     assert dict(zip(calls[-1][1][5::2], calls[-1][1][6::2]))["--workers"] == "2"
     assert os.environ["STOPY_WORKERS"] == "2"  # what the workers' own settings read
@@ -179,6 +180,54 @@ def _running(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_sigterm_stops_the_server_after_the_grace_time_though_a_client_never_reads_its_answer(tmp_path, tmp_path_factory):
+    """It waited for as long as such a client stayed ("Waiting for connections to close")."""
+    import json
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    import httpx2
+
+    from service_support import straight_course
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = dict(os.environ, STOPY_LIBRARY_DIR=str(tmp_path / "libraries"), STOPY_SHUTDOWN_GRACE_S="1",
+               STOPY_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "default-library-cache"))
+    env.pop("STOPY_WORKERS", None)
+    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(port), "--log-level",
+                               "warning"], cwd=ROOT, env=env)
+    stuck = None
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert server.poll() is None and time.monotonic() < deadline, "the server did not come up"
+            try:
+                if httpx2.get(f"http://127.0.0.1:{port}/health", timeout=2).status_code == 200:
+                    break
+            except httpx2.HTTPError:
+                time.sleep(0.1)
+        body = json.dumps({"footsteps": straight_course(400), "fps": 120}).encode()  # ~34 MB of JSON
+        stuck = socket.socket()
+        stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stuck.connect(("127.0.0.1", port))
+        stuck.sendall(b"POST /v1/libraries/default/walk HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                      b"Content-Length: " + str(len(body)).encode() + b"\r\n\r\n" + body)
+        assert stuck.recv(12).startswith(b"HTTP/1.1 200")  # the answer has begun, and is never read on
+        server.send_signal(signal.SIGTERM)
+        assert server.wait(timeout=60) in (0, -signal.SIGTERM)  # (a hang guard: it stops about a second later)
+    finally:
+        if stuck is not None:
+            stuck.close()
+        if server.poll() is None:
+            server.kill()
+            server.wait()
 
 
 def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes(
