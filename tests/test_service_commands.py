@@ -182,10 +182,9 @@ def _running(pid: int) -> bool:
         return False
 
 
-def test_sigterm_stops_the_server_after_the_grace_time_though_a_client_never_reads_its_answer(tmp_path, tmp_path_factory):
-    """It waited for as long as such a client stayed ("Waiting for connections to close")."""
-    import json
-    import signal
+def _serve(tmp_path, tmp_path_factory, *options: str, **env: str):
+    """`stopy serve` in a process of its own on a free port, with its own library folder and the tests' built
+    `default` cache, once its /health answers: (the process, its port)."""
     import socket
     import subprocess
     import sys
@@ -193,26 +192,37 @@ def test_sigterm_stops_the_server_after_the_grace_time_though_a_client_never_rea
 
     import httpx2
 
-    from service_support import straight_course
-
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    env = dict(os.environ, STOPY_LIBRARY_DIR=str(tmp_path / "libraries"), STOPY_SHUTDOWN_GRACE_S="1",
-               STOPY_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "default-library-cache"))
-    env.pop("STOPY_WORKERS", None)
-    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(port), "--log-level",
-                               "warning"], cwd=ROOT, env=env)
+    environ = dict(os.environ, STOPY_LIBRARY_DIR=str(tmp_path / "libraries"),
+                   STOPY_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "default-library-cache"), **env)  # built
+    environ.pop("STOPY_WORKERS", None)
+    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", *options, "--port", str(port),
+                               "--log-level", "warning"], cwd=ROOT, env=environ)
+    deadline = time.monotonic() + 120
+    while True:
+        if server.poll() is not None or time.monotonic() > deadline:
+            server.kill()
+            raise AssertionError("the server did not come up")
+        try:
+            if httpx2.get(f"http://127.0.0.1:{port}/health", timeout=2).status_code == 200:
+                return server, port
+        except httpx2.HTTPError:
+            time.sleep(0.1)
+
+
+def test_sigterm_stops_the_server_after_the_grace_time_though_a_client_never_reads_its_answer(tmp_path, tmp_path_factory):
+    """It waited for as long as such a client stayed ("Waiting for connections to close")."""
+    import json
+    import signal
+    import socket
+
+    from service_support import straight_course
+
+    server, port = _serve(tmp_path, tmp_path_factory, STOPY_SHUTDOWN_GRACE_S="1")
     stuck = None
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            assert server.poll() is None and time.monotonic() < deadline, "the server did not come up"
-            try:
-                if httpx2.get(f"http://127.0.0.1:{port}/health", timeout=2).status_code == 200:
-                    break
-            except httpx2.HTTPError:
-                time.sleep(0.1)
         body = json.dumps({"footsteps": straight_course(400), "fps": 120}).encode()  # ~34 MB of JSON
         stuck = socket.socket()
         stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
@@ -233,9 +243,6 @@ def test_sigterm_stops_the_server_after_the_grace_time_though_a_client_never_rea
 def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes(
         tmp_path, tmp_path_factory, default_library, saved_library_files):
     import signal
-    import socket
-    import subprocess
-    import sys
     import threading
     import time
 
@@ -245,25 +252,11 @@ def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes
 
     if not Path("/proc/self/stat").exists():
         pytest.skip("needs /proc to tell the workers apart")
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    env = dict(os.environ, STOPY_LIBRARY_DIR=str(tmp_path / "libraries"), STOPY_API_KEY=API_KEY,
-               STOPY_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "default-library-cache"))  # built
-    env.pop("STOPY_WORKERS", None)
-    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--workers", "2", "--port", str(port),
-                               "--log-level", "warning"], cwd=ROOT, env=env)
+    server, port = _serve(tmp_path, tmp_path_factory, "--workers", "2", STOPY_API_KEY=API_KEY)
     base = f"http://127.0.0.1:{port}"
     body = {"footsteps": straight_course(8)}
     try:
         deadline = time.monotonic() + 120
-        while True:
-            assert server.poll() is None and time.monotonic() < deadline, "the server did not come up"
-            try:
-                if httpx2.get(f"{base}/health", timeout=2).status_code == 200:
-                    break
-            except httpx2.HTTPError:
-                time.sleep(0.1)
         workers = _children(server.pid)
         assert len(workers) == 2, workers
         assert "numpy" not in Path(f"/proc/{server.pid}/maps").read_text(), "the supervisor loaded the engine"
