@@ -337,6 +337,9 @@ def partner_map(skeleton: Skeleton, rig: Mapping[str, str]) -> np.ndarray | None
     return out if legs_pair and symmetric else None
 
 
+STILL_TRANSLATION_M = 1e-4  # position channels of a joint that vary less than this over a clip hold a bone's length
+
+
 def symmetric_motion(motion: Motion, partner: np.ndarray) -> tuple[Motion, float]:
     """The motion on a left/right symmetric skeleton (partner bones averaged, midline joints centred).
 
@@ -345,17 +348,25 @@ def symmetric_motion(motion: Motion, partner: np.ndarray) -> tuple[Motion, float
     """
     sk = motion.skeleton
     flip = np.array([-1.0, 1.0, 1.0])
-    offsets = 0.5 * (sk.offsets + sk.offsets[partner] * flip)
+    # a joint whose position channels hold still (exporters that write them on every joint) is a bone like any
+    # other: its length is what the channels say (kept as captured, they were not averaged, and its mirror
+    # images stood 6 mm lower)
+    still = [j for j in range(1, sk.joint_count) if sk.has_position_channels(j) and motion.translations is not None
+             and np.ptp(motion.translations[:, j], axis=0).max() <= STILL_TRANSLATION_M]
+    bones = sk.offsets.copy()
+    if still:
+        bones[still] = motion.translations[0, still]
+    offsets = 0.5 * (bones + bones[partner] * flip)
     ends = {}
     for j, o in sk.end_sites.items():
         p = int(partner[j])
         ends[j] = 0.5 * (o + sk.end_sites.get(p, o * flip) * flip)
     offsets[0] = sk.offsets[0]  # the root's rest offset is replaced by its position channels anyway
-    change = float(np.abs(offsets - sk.offsets).max()) if sk.joint_count else 0.0
+    change = float(np.abs(offsets - bones).max()) if sk.joint_count else 0.0
     new = Skeleton(sk.names, sk.parents, offsets, sk.channels, ends)
     trans = None
     if motion.translations is not None:
         trans = motion.translations.copy()
-        moving = [j for j in range(1, sk.joint_count) if not sk.has_position_channels(j)]
+        moving = [j for j in range(1, sk.joint_count) if not sk.has_position_channels(j)] + still
         trans[:, moving] = offsets[moving]
     return Motion(new, motion.fps, motion.root_positions, motion.rotations, trans), change

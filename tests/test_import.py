@@ -22,7 +22,7 @@ from engine.importer import import_capture, prepare_clips
 from engine.library import Example, Library
 from engine.motion import Motion
 from engine.segment import foot_points
-from engine.skeleton import Skeleton
+from engine.skeleton import POSITION_CHANNELS, Skeleton
 
 ANNOTATIONS = json.loads((Path(__file__).parent / "data" / "cmu_contacts.json").read_text())
 
@@ -120,6 +120,35 @@ def test_capture_under_a_root_that_never_moves_is_rooted_at_the_body_and_must_st
     # turned to lie along the floor (as a Z-up file reads) it was "no heel strikes found"
     with pytest.raises(CaptureError, match=re.escape("its legs point along -Z from hip to ankle, not down (-Y): Stopy reads +Y up")):
         import_capture([("walk.bvh", under_a_still_root(text, pitch_deg=90.0))], library_id="lying")
+
+
+def test_position_channels_that_hold_still_on_every_joint_import_as_the_same_skeleton(default_library):
+    # Exporters that write six channels on every joint (their positions the bones' lengths, frame after frame):
+    # those joints' translations were kept as captured, not averaged with the other side's, and the note said
+    # they were; the library differed (its ankle height 50.9 mm against 57.2 for CMU 35_01)
+    from engine.walk import synthesize_walk
+    from service_support import straight_course
+
+    walk = synthesize_walk(default_library, straight_course(12), fps=60).motion
+    sk = walk.skeleton
+    uneven = sk.offsets.copy()
+    left = [j for j, name in enumerate(sk.names) if name.startswith("Left")]
+    uneven[left] *= 1.03  # a left side 3 % longer, as captured skeletons differ by a centimetre or so
+    plain = Motion(Skeleton(sk.names, sk.parents, uneven, sk.channels, sk.end_sites), walk.fps, walk.root_positions,
+                   walk.rotations)
+    six = tuple(POSITION_CHANNELS) + ("Zrotation", "Xrotation", "Yrotation")
+    every = Motion(Skeleton(sk.names, sk.parents, uneven, [six] * sk.joint_count, sk.end_sites), walk.fps,
+                   walk.root_positions, walk.rotations, np.broadcast_to(uneven, (walk.frame_count,) + uneven.shape).copy())
+    every.translations[:, 0] = walk.root_positions
+    texts = [write_bvh(plain), write_bvh(every)]
+    assert parse_bvh(texts[1]).skeleton.has_position_channels(3)
+    (a, a_summary), (b, b_summary) = (import_capture([("walk.bvh", text)], library_id=f"v{i}") for i, text in enumerate(texts))
+    averaged = [n for n in a_summary["notes"] if "averaged" in n]
+    assert averaged and averaged == [n for n in b_summary["notes"] if "averaged" in n]
+    assert a.ankle_height == pytest.approx(b.ankle_height, abs=1e-9)
+    course = straight_course(6)
+    np.testing.assert_allclose(synthesize_walk(b, course).motion.root_positions, synthesize_walk(a, course).motion.root_positions,
+                               atol=1e-9)
 
 
 def test_legs_mapped_to_the_other_side_are_refused_saying_so(default_library):
