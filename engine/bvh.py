@@ -598,28 +598,35 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
         has_position = [h or bool(m) for h, m in zip(has_position, moves)]
     orders = [order or sk.rotation_order(j) for j in range(J)]
 
+    children = [[] for _ in range(J)]
+    for j in range(1, J):
+        children[sk.parents[j]].append(j)
+    # the hierarchy lists the joints depth first, and the MOTION columns must follow it: a skeleton whose joints
+    # are not in that order (a toe joint added at the end) had its channels written in another
+    written, stack = [], [0]
+    while stack:
+        written.append(j := stack.pop())
+        stack.extend(reversed(children[j]))
+
     columns: list[np.ndarray] = []
-    layouts: list[tuple[str, ...]] = []
+    layouts: list[tuple[str, ...]] = [()] * J
     euler = np.empty((F, J, 3))
     for o in set(orders):
         joints = [j for j in range(J) if orders[j] == o]
         euler[:, joints] = np.rad2deg(quat.to_euler(motion.rotations[:, joints], o))
-    for j in range(J):
+    for j in written:
         chans: tuple[str, ...] = ()
         if has_position[j]:
             chans = POSITION_CHANNELS
             columns.append(local[:, j])
         chans += tuple(f"{a}rotation" for a in orders[j])
         columns.append(euler[:, j])
-        layouts.append(chans)
+        layouts[j] = chans
     values = np.concatenate(columns, axis=1)
 
     num = f"%.{precision}f"
     length = f"%.{max(precision, 6)}f"  # offsets keep at least micro-unit precision
     out = ["HIERARCHY"]
-    children = [[] for _ in range(J)]
-    for j in range(1, J):
-        children[sk.parents[j]].append(j)
 
     def emit(j: int, depth: int) -> None:
         pad = "\t" * depth

@@ -241,6 +241,19 @@ def test_round_trip_near_gimbal_lock(order):
     assert_same_motion(m, back)
 
 
+def test_a_skeleton_whose_joints_are_not_depth_first_writes_its_channels_where_its_hierarchy_lists_them():
+    # (a toe joint added at the end of a skeleton, as an import of feet without toes does): its MOTION columns
+    # were written in the skeleton's order under a hierarchy listed depth first (a walk's joints read back 0.86 m off)
+    sk = Skeleton(["root", "a", "b", "a_end", "a_tip"], [-1, 0, 0, 1, 3],
+                  [[0, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0.5, 0], [0.3, 0, 0]], end_sites={2: [0.2, 0, 0], 4: [0, 0.1, 0]})
+    rng = np.random.default_rng(3)
+    m = Motion(sk, 30.0, rng.normal(size=(12, 3)), quat.normalize(rng.normal(size=(12, 5, 4))))
+    back = parse_bvh(write_bvh(m, precision=9))
+    assert back.skeleton.names == ("root", "a", "a_end", "a_tip", "b")
+    order = [back.skeleton.names.index(n) for n in sk.names]
+    np.testing.assert_allclose(back.global_positions()[:, order], m.global_positions(), atol=1e-7)
+
+
 def test_precision_sets_the_decimals():
     base = read_bvh(VALID / "base.bvh")
     rng = np.random.default_rng(3)
