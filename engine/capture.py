@@ -157,12 +157,44 @@ def _carriers(motion: Motion) -> np.ndarray:
     return ranges > CARRIER_SHARE * ranges.max() if ranges.max() > 0.0 else ranges > 0.0
 
 
+def with_toe_tips(motion: Motion, rig: Mapping[str, str], feet=FEET) -> tuple[Motion, list[str]]:
+    """The motion with each toe joint's tip as its end site: a toe whose one child is a leaf joint (an exporter's
+    "Toe_End") has that child folded into its end site; a toe with neither is noted, its tip taken at the joint.
+    Returns (motion, notes). (The tip was the toe joint itself: the feet stood on their toe joints, 1.3 cm low.)"""
+    notes = []
+    for foot in feet:
+        sk = motion.skeleton
+        toe = sk.index(rig[f"{foot}_toe"])
+        if toe in sk.end_sites:
+            continue
+        children = sk.children(toe)
+        if len(children) != 1 or sk.children(children[0]):
+            notes.append(f"the {foot} toe {quoted(sk.names[toe])} has no end site"
+                         + (" and more than one joint under it" if children else "")
+                         + ": the foot is taken to end at the toe joint (export its End Site for the sole's full length)")
+            continue
+        leaf = children[0]
+        tip = sk.offsets[leaf] + sk.end_sites.get(leaf, np.zeros(3))  # (a leaf's own rotation is the toe's end)
+        keep = [j for j in range(sk.joint_count) if j != leaf]
+        index = {j: i for i, j in enumerate(keep)}
+        ends = {index[j]: o for j, o in sk.end_sites.items() if j != leaf}
+        ends[index[toe]] = tip
+        new = Skeleton([sk.names[j] for j in keep], [-1 if sk.parents[j] < 0 else index[int(sk.parents[j])] for j in keep],
+                       sk.offsets[keep], [sk.channels[j] for j in keep], ends)
+        trans = None if motion.translations is None else motion.translations[:, keep]
+        motion = Motion(new, motion.fps, motion.root_positions, motion.rotations[:, keep], trans)
+        notes.append(f"the {foot} toe's one joint {quoted(sk.names[leaf])} is taken as its end site")
+    return motion, notes
+
+
 def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dict[str, str], list[str]]:
-    """Add a fixed toe joint at the ankle's end site for a foot whose rig has no toe (DAZ-style feet).
+    """Add a fixed toe joint at the ankle's end site for a foot whose rig has no toe (DAZ-style feet), and give
+    every toe its tip (with_toe_tips).
 
     The footprint's heading needs a point ahead of the ankle. Returns (motion, full rig, notes).
     """
     rig = dict(rig)
+    own_toes = [foot for foot in FEET if f"{foot}_toe" in rig]  # (a toe added here ends where the ankle's end site was)
     sk = motion.skeleton
     names, parents, offsets = list(sk.names), list(sk.parents), list(sk.offsets)
     channels, ends = list(sk.channels), dict(sk.end_sites)
@@ -183,15 +215,17 @@ def with_toe_joints(motion: Motion, rig: Mapping[str, str]) -> tuple[Motion, dic
         channels.append(("Zrotation", "Xrotation", "Yrotation"))
         rig[f"{foot}_toe"] = name
         notes.append(f"{foot} foot has no toe joint: added {name!r} at the end site of {sk.names[ankle]!r}")
-    if not notes:
-        return motion, {r: rig[r] for r in ROLES}, notes
-    new = Skeleton(names, parents, offsets, channels, ends)
-    added = len(names) - sk.joint_count
-    rot = np.concatenate([motion.rotations, quat.identity((motion.frame_count, added))], axis=1)
-    trans = None
-    if motion.translations is not None:
-        trans = np.concatenate([motion.translations, np.broadcast_to(new.offsets[sk.joint_count:], (motion.frame_count, added, 3))], axis=1)
-    return Motion(new, motion.fps, motion.root_positions, rot, trans), {r: rig[r] for r in ROLES}, notes
+    if notes:
+        new = Skeleton(names, parents, offsets, channels, ends)
+        added = len(names) - sk.joint_count
+        rot = np.concatenate([motion.rotations, quat.identity((motion.frame_count, added))], axis=1)
+        trans = None
+        if motion.translations is not None:
+            trans = np.concatenate([motion.translations, np.broadcast_to(new.offsets[sk.joint_count:],
+                                                                         (motion.frame_count, added, 3))], axis=1)
+        motion = Motion(new, motion.fps, motion.root_positions, rot, trans)
+    motion, tip_notes = with_toe_tips(motion, rig, own_toes)
+    return motion, {r: rig[r] for r in ROLES}, notes + tip_notes
 
 
 def up_problem(skeleton: Skeleton, positions: np.ndarray, rig: Mapping[str, str]) -> str | None:

@@ -151,6 +151,41 @@ def test_position_channels_that_hold_still_on_every_joint_import_as_the_same_ske
                                atol=1e-9)
 
 
+def test_a_toe_end_exported_as_a_joint_is_the_toes_tip_and_a_toe_without_one_is_noted(default_library):
+    # Mixamo-style feet end in a "Toe_End" joint, not an End Site: the toe joint was taken as the foot's tip, and
+    # the feet stood on it (the body 1.3 cm lower, its ankle height 44.2 mm against 57.2 for CMU 35_01)
+    from engine.walk import synthesize_walk
+    from service_support import straight_course
+
+    walk = synthesize_walk(default_library, straight_course(12), fps=60).motion
+    sk = walk.skeleton
+    toes = [j for j in sk.end_sites if sk.names[j].endswith("ToeBase")]
+    assert len(toes) == 2
+    names, parents, offsets = list(sk.names), list(sk.parents), list(sk.offsets)
+    channels, ends = list(sk.channels), {j: o for j, o in sk.end_sites.items() if j not in toes}
+    for toe in toes:
+        names.append(sk.names[toe].replace("ToeBase", "Toe_End"))
+        parents.append(toe)
+        offsets.append(sk.end_sites[toe])
+        channels.append(("Zrotation", "Xrotation", "Yrotation"))
+        ends[len(names) - 1] = np.zeros(3)
+    rotations = np.concatenate([walk.rotations, quat.identity((walk.frame_count, 2))], axis=1)
+    ended = Motion(Skeleton(names, parents, offsets, channels, ends), walk.fps, walk.root_positions, rotations)
+    bare = Motion(Skeleton(sk.names, sk.parents, sk.offsets, sk.channels, {j: o for j, o in sk.end_sites.items() if j not in toes}),
+                  walk.fps, walk.root_positions, walk.rotations)
+    plain, _ = import_capture([("walk.bvh", write_bvh(walk))], library_id="plain")
+    with_end, summary = import_capture([("walk.bvh", write_bvh(ended))], library_id="ended")
+    assert "the left toe's one joint 'LeftToe_End' is taken as its end site" in summary["notes"]
+    assert with_end.skeleton.names == plain.skeleton.names and with_end.ankle_height == pytest.approx(plain.ankle_height, abs=1e-9)
+    course = straight_course(6)
+    np.testing.assert_allclose(synthesize_walk(with_end, course).motion.root_positions,
+                               synthesize_walk(plain, course).motion.root_positions, atol=1e-9)
+    without, summary = import_capture([("walk.bvh", write_bvh(bare))], library_id="bare")
+    assert any(n.startswith("the right toe 'RightToeBase' has no end site: the foot is taken to end at the toe joint")
+               for n in summary["notes"]), summary["notes"]
+    assert without.ankle_height < plain.ankle_height
+
+
 def test_legs_mapped_to_the_other_side_are_refused_saying_so(default_library):
     # A mapping that swaps left and right (or a mirrored export) imported, and walked with crossed legs: the
     # joint named LeftFoot stood on the right footprints.
