@@ -411,6 +411,12 @@ def _parse_frames(block: bytes, first_line: int, channel_count: int, declared: i
     wrong = value_lines[per_line[value_lines] != channel_count]
     if wrong.size:
         k = int(wrong[0])
+        frame = int(np.searchsorted(value_lines, k))  # how many frame lines come before it
+        if frame >= declared:  # (trailing text was "motion line has 6 values, expected 96")
+            raise BVHError(first_line + k, f"text after the {declared} frames the file declares ({per_line[k]} values "
+                                           f"where a frame has {channel_count}): remove it, or give the right Frames:")
+        if frame == present - 1 and per_line[k] < channel_count:
+            raise BVHError(first_line + k, f"the last frame is cut short: {per_line[k]} of its {channel_count} values")
         raise BVHError(first_line + k, f"motion line has {per_line[k]} values, expected {channel_count} (one per channel)")
     if present != declared:
         if abs(present - declared) == 1 and present > 0:

@@ -289,13 +289,13 @@ def unit_scale(skeleton: Skeleton, scale: float | None) -> tuple[float, str]:
                 f"comes nearest a person's ({LEG_RANGE_M[0]}-{LEG_RANGE_M[1]} m): check the skeleton's offsets")
         return guess.scale_to_m, guess.message
     if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
-        raise CaptureError(f"scale must be a positive number of metres per file unit, got {scale!r}")
+        raise CaptureError(f"scale must be a positive number of metres per file unit, got {scale!r}", field="scale")
     leg = guess.leg_length * scale
     if guess.leg_length > 0 and not LEG_RANGE_M[0] <= leg <= LEG_RANGE_M[1]:
         raise CaptureError(
             f"with scale {scale:g} m per unit the legs are {leg:.3g} m long, not a person's "
-            f"({LEG_RANGE_M[0]}-{LEG_RANGE_M[1]} m); the leg length guess says {guess.scale_to_m:g} ({guess.unit_name})"
-        )
+            f"({LEG_RANGE_M[0]}-{LEG_RANGE_M[1]} m); the leg length guess says {guess.scale_to_m:g} ({guess.unit_name})",
+            field="scale")
     return float(scale), f"scale {scale:g} m per unit as given (legs {leg:.2f} m)"
 
 

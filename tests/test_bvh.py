@@ -335,6 +335,8 @@ MALFORMED_CASES = {
     "motion_nan.bvh": (34, "not a finite number: 'nan'"),
     "motion_line_short.bvh": (34, "motion line has 14 values, expected 15"),
     "motion_line_long.bvh": (35, "motion line has 16 values, expected 15"),
+    "motion_trailing_text.bvh": (36, "text after the 3 frames the file declares (4 values where a frame has 15)"),
+    "motion_last_frame_cut.bvh": (35, "the last frame is cut short: 9 of its 15 values"),
     "frames_zero.bvh": (31, "Frames: 0"),
     "frame_time_zero.bvh": (32, "frame time must be a positive number of seconds"),
     "frame_time_negative.bvh": (32, "frame time must be a positive number of seconds"),

@@ -723,3 +723,22 @@ def test_a_cache_folder_that_cannot_be_made_is_a_warning_and_the_server_starts(t
         assert client.get("/health").json()["status"] == "ok"
         assert "default" in served_ids(client)
     assert any("cannot be made" in r.getMessage() and str(blocker / "cache") in r.getMessage() for r in caplog.records)
+
+
+def test_an_upload_whose_name_is_not_bvh_or_a_scale_that_makes_no_person_names_what_is_wrong(fresh, default_library):
+    # a BVH named .txt was "upload either BVH capture files only, or a saved library's files ...", a bad scale
+    # blamed the files
+    from engine.bvh import write_bvh
+    from engine.walk import synthesize_walk
+
+    client, settings = fresh
+    text = write_bvh(synthesize_walk(default_library, straight_course(12), fps=60).motion).encode()
+    named = upload(client, "named", [("walk.bvh", text), ("walk copy.txt", text)])
+    assert named.status_code == 422
+    item = named.json()["detail"][0]
+    assert item["field"] == "files[1]" and "'walk copy.txt' is no BVH file (its name does not end in .bvh)" in item["message"]
+    scaled = upload(client, "scaled", [("walk.bvh", text)], scale="0.01")
+    assert scaled.status_code == 422
+    item = scaled.json()["detail"][0]
+    assert item["field"] == "scale" and "with scale 0.01 m per unit the legs are" in item["message"], item
+    assert visible_entries(settings.library_dir) == []

@@ -158,8 +158,10 @@ def _build_library(
     targets = [_safe_relative(name, index) for index, (name, _) in enumerate(uploads)]
     _refuse_repeats(targets, uploads)  # the same file under two spellings ("a/b", "a\\b", "a//b")
     if PurePosixPath("library.json") not in targets:
-        raise invalid("files", "upload either BVH capture files only, or a saved library's files with its "
-                               "library.json at the top")
+        index = next(i for i, (name, _) in enumerate(uploads) if not name.lower().endswith(".bvh"))
+        raise invalid(f"files[{index}]", f"{quoted(uploads[index][0])} is no BVH file (its name does not end in .bvh), "
+                                         f"and no library.json came with it: upload either BVH capture files only, or "
+                                         f"a saved library's files with its library.json at the top")
     document = uploads[targets.index(PurePosixPath("library.json"))][1]
     title = _saved_title(document)
     if title is not None and (problem := title_problem(title)) is not None:  # as an imported library's
