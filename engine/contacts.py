@@ -38,6 +38,7 @@ class FootContacts:
     toe_offs: np.ndarray  # frames where a contact ends (last planted frame + 1)
     settled: np.ndarray  # per strike, the frame its ankle has come to rest (the foot stands flat)
     slides: list[tuple[int, int]] = field(default_factory=list)  # unlifted moves merged into contacts
+    cut_short: np.ndarray | None = None  # per strike, whether the clip ended before its ankle came to rest
 
 
 def smoothed(points: np.ndarray, fps: float, seconds: float) -> np.ndarray:
@@ -114,15 +115,19 @@ def detect_foot_contacts(
     intervals = runs(planted)
     strikes = np.array([a for a, _ in intervals if a > 0], dtype=int)
     toe_offs = np.array([b + 1 for _, b in intervals if b < F - 1], dtype=int)
-    settled = np.array([_settle(ankle_speed, a, b, fps, s) for a, b in intervals if a > 0], dtype=int)
-    return FootContacts(foot, planted, intervals, strikes, toe_offs, settled, slides)
+    settling = [_settle(ankle_speed, a, b, fps, s) for a, b in intervals if a > 0]
+    settled = np.array([f for f, _ in settling], dtype=int)
+    cut = np.array([c for _, c in settling], dtype=bool)
+    return FootContacts(foot, planted, intervals, strikes, toe_offs, settled, slides, cut)
 
 
-def _settle(ankle_speed: np.ndarray, start: int, end: int, fps: float, s: ContactSettings) -> int:
-    """First frame of the contact [start, end] whose ankle is at rest; the slowest frame if none is, soon."""
-    window = ankle_speed[start : min(end, start + int(round(s.settle_s * fps))) + 1]
+def _settle(ankle_speed: np.ndarray, start: int, end: int, fps: float, s: ContactSettings) -> tuple[int, bool]:
+    """First frame of the contact [start, end] whose ankle is at rest; the slowest frame if none is, soon. And
+    whether the clip ended before it could: no frame at rest, the clip's last frame sooner than settle_s on."""
+    last = start + int(round(s.settle_s * fps))
+    window = ankle_speed[start : min(end, last) + 1]
     slow = np.flatnonzero(window < s.settle_speed)
-    return start + int(slow[0] if slow.size else np.argmin(window))
+    return start + int(slow[0] if slow.size else np.argmin(window)), not slow.size and last > ankle_speed.size - 1
 
 
 def _drop_short(mask: np.ndarray, min_len: int, value: bool) -> np.ndarray:

@@ -108,6 +108,7 @@ def find_steps(
     # A step runs from the stance foot standing to the swing foot standing: each heel strike's settled
     # frame (the ankle at rest, foot flat), where the ankle is over its footprint.
     strikes = sorted((int(f), int(h), foot) for foot, c in contacts.items() for f, h in zip(c.settled, c.strikes))
+    cut_short = {int(h) for c in contacts.values() if c.cut_short is not None for h in c.strikes[c.cut_short]}
     steps = []
     for (k0, h0, stance), (k3, h3, swing) in zip(strikes[:-1], strikes[1:]):
         # A settled frame stays before the other foot's toe-off, so both feet stand at K0 and at K3.
@@ -122,6 +123,10 @@ def find_steps(
             continue
         if swing == stance:
             step.reason = f"the {swing} foot lands twice in a row (hop or shuffle of the other foot)"
+            continue
+        if h3 in cut_short:  # (at 30 fps such a step of CMU 35_01 lasted 0.47 s, the same one at 120 fps 0.55)
+            step.reason = (f"the clip ends {1000 * (motion.frame_count - 1 - h3) / fps:.0f} ms after its closing heel "
+                           f"strike, before the {swing} foot comes to rest: its end is not known")
             continue
         step.reason = _check_and_fill(step, motion, gpos, hips, idx, rig, contacts, ankle_height, s, k0, k3,
                                       stance, swing, frame_offset, min(h3, k3))

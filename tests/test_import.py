@@ -400,9 +400,29 @@ def test_a_steady_step_is_kept_whatever_the_cutoff(cmu_files):
     # The take-off footprint is measured where that foot last stood flat: at the stance heel strike its heel is
     # up and its jittery toe turned it by 35 degrees, so one of 35_01's steps read as following an unsteady one
     # at 8, 10 and 12 Hz (kept as captured and at 6 or 15 Hz).
+    # (the fifth step ends 75-83 ms before the clip does, its foot not yet at rest: refused, see below)
     for hz in (0.0, 8.0, 10.0, 12.0):
-        summary = prepare_and_find(hz)
-        assert summary == (5, []), (hz, summary)
+        accepted, reasons = prepare_and_find(hz)
+        assert accepted == 4 and len(reasons) == 1, (hz, reasons)
+        assert re.fullmatch(r"the clip ends (75|83) ms after its closing heel strike, before the right foot comes to "
+                            r"rest: its end is not known", reasons[0]), reasons
+
+
+def test_a_step_the_clip_ends_before_its_foot_comes_to_rest_is_refused_at_any_frame_rate(cmu_files):
+    # 35_01 taken at every 4th frame (30 fps): its last step, cut short by the clip's end, lasted 0.47 s (0.55 at
+    # 120 fps) and became the library's shortest, its clamped steps all 18 % quicker
+    text = cmu_text("35_01.bvh")
+    head, motion = text.split("MOTION", 1)
+    lines = [line for line in motion.strip().splitlines()[2:] if line.strip()]
+    quarter = lines[::4]
+    slow = f"{head}MOTION\nFrames: {len(quarter)}\nFrame Time: {4 / 120}\n" + "\n".join(quarter) + "\n"
+    steps = {}
+    for name, clip in (("120", text), ("30", slow)):
+        lib, _ = import_capture([(f"{name}.bvh", clip)], library_id=name)
+        own = [e for e in lib.examples if not e.is_mirror_image]
+        steps[name] = sorted(float(e.keytimes[-1] - e.keytimes[0]) for e in own)
+    assert len(steps["30"]) == len(steps["120"]) == 2, steps
+    np.testing.assert_allclose(steps["30"], steps["120"], atol=1 / 30)
 
 
 def prepare_and_find(smooth_hz: float):
