@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import warnings
 
@@ -35,7 +36,13 @@ def main(argv: list[str] | None = None) -> int:
 
     with warnings.catch_warnings():
         warnings.showwarning = show
-        return _run(args)
+        try:
+            code = _run(args)
+            sys.stdout.flush()  # (here, not at exit, where a reader gone was a traceback)
+            return code
+        except BrokenPipeError:  # the reader went (`stopy bvh info F | head`): stop quietly, as other tools do
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # (the exit's own flush would fail again)
+            return 1
 
 
 def _run(args: argparse.Namespace) -> int:

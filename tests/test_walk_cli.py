@@ -234,3 +234,18 @@ def test_a_library_that_cannot_walk_is_one_line_naming_it(library, tmp_path, cap
     err = capsys.readouterr().err
     assert "library 'footless'" in err and "ankle height" in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_reader_that_goes_before_the_output_is_written_ends_the_command_quietly(tmp_path):
+    # (`stopy bvh info FILE | head` ended in a BrokenPipeError traceback)
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    clip = ROOT / "tests" / "data" / "bvh" / "valid" / "base.bvh"
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "bvh", "info", str(clip)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # gone before anything is written
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and b"Traceback" not in err and b"BrokenPipe" not in err, err
