@@ -230,16 +230,8 @@ class Registry:
             return list(self._failures.values())
 
     def squatter(self, library_id: str) -> str | None:
-        """What takes `library_id`'s place in the library dir that is no library folder (a file, a broken link),
-        said; None where nothing does."""
-        entry = Path(self.settings.library_dir) / library_id
-        try:
-            if entry.is_dir() or not (entry.is_symlink() or entry.exists()):
-                return None
-        except OSError:
-            return None
-        kind = "a broken link" if entry.is_symlink() and not entry.exists() else "a file"
-        return f"the library folder holds {kind} named {library_id!r}, which is no library: remove it or pick another id"
+        """What takes `library_id`'s place in the library dir that is no library folder, said (squatter_problem)."""
+        return squatter_problem(Path(self.settings.library_dir), library_id)
 
     def is_builtin(self, library_id: str) -> bool:
         return library_id == DEFAULT_ID
@@ -326,6 +318,19 @@ class Registry:
     @staticmethod
     def discard_staged(staged: Path) -> None:
         shutil.rmtree(staged, ignore_errors=True)
+
+
+def squatter_problem(library_dir: Path, library_id: str) -> str | None:
+    """What takes `library_id`'s place in `library_dir` that is no library folder (a file, a broken link), said;
+    None where nothing does (an import there was a 500, or "exists already" where nothing is listed)."""
+    entry = library_dir / library_id
+    try:
+        if entry.is_dir() or not (entry.is_symlink() or entry.exists()):
+            return None
+    except OSError:
+        return None
+    kind = "a broken link" if entry.is_symlink() and not entry.exists() else "a file"
+    return f"the library folder holds {kind} named {library_id!r}, which is no library: remove it or pick another id"
 
 
 def _content_hash(library) -> str | None:

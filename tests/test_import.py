@@ -641,6 +641,13 @@ def test_cli_import_refuses_the_built_in_id(tmp_path, monkeypatch, capsys):
         assert main(["import", str(tmp_path / "any.bvh"), "--id", other_case]) == 2
         assert f"differs from '{twin}' only in case" in capsys.readouterr().err
     assert sorted(p.name for p in (tmp_path / "libs").iterdir()) == ["mine"]
+    # a file or a broken link where the library's folder would go is said, and left (--replace would have removed it)
+    (tmp_path / "libs" / "notes").write_text("mine")
+    (tmp_path / "libs" / "dang").symlink_to(tmp_path / "gone")
+    for name, says in (("notes", "a file named 'notes'"), ("dang", "a broken link named 'dang'")):
+        assert main(["import", str(tmp_path / "any.bvh"), "--id", name, "--replace"]) == 2
+        assert says in capsys.readouterr().err
+    assert (tmp_path / "libs" / "notes").read_text() == "mine" and (tmp_path / "libs" / "dang").is_symlink()
 
 
 def test_a_cache_that_cannot_be_written_is_a_warning_and_the_import_and_walk_go_on(default_library, tmp_path,

@@ -13,6 +13,7 @@ from engine.importer import import_capture
 from engine.procedural import DEFAULT_ID
 from service.commands.inputs import read_input
 from service.commands.output import write_folder
+from service.registry import squatter_problem
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, case_twin_problem, title_problem
 
 LIBRARY_ID = re.compile(LIBRARY_ID_PATTERN)  # whole ids only (fullmatch): `$` also matches before a final newline
@@ -85,6 +86,8 @@ def run(args) -> int:
     if (problem := case_twin_problem(args.library_id, taken)) is not None:
         return fail(problem)
     target = target_root / args.library_id
+    if (problem := squatter_problem(target_root, args.library_id)) is not None:  # (--replace must not delete it)
+        return fail(problem)
     if target.exists() and not args.replace:
         return fail(f"library {args.library_id!r} already exists in {target_root} (pass --replace to overwrite)")
     try:
