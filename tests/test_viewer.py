@@ -219,16 +219,19 @@ def test_a_newer_pick_wins_a_refused_walk_shows_no_figure_and_says_why_in_view(p
     names = [c["name"] for c in httpx2.get(server + "/v1/courses").json()["courses"]]
     slow, quick = names[0], names[-1]
 
-    def late(route):
-        time.sleep(1.0)
-        route.continue_()
-
-    page.route(f"**/v1/courses/{slow}", late)
+    held = []  # the slow course's request, answered once the quick one has walked (a handler that slept in it
+    # held up the test's own thread, so under load the slow course could come back first)
+    page.route(f"**/v1/courses/{slow}", held.append)
     n = int(page.evaluate("document.body.dataset.walkId"))
     page.select_option("#course", slow)
     page.select_option("#course", quick)
     wait_for_walk(page, n)
-    page.wait_for_timeout(1500)  # the slow course has come back by now
+    deadline = time.monotonic() + 20
+    while not held:
+        assert time.monotonic() < deadline, "the slow course was never asked for"
+        page.wait_for_timeout(50)
+    held[0].continue_()
+    page.wait_for_timeout(500)  # the slow course has come back by now
     quick_course = httpx2.get(server + f"/v1/courses/{quick}").json()
     assert len(json.loads(page.input_value("#footsteps"))["footsteps"]) == len(quick_course["footsteps"])
     assert page.evaluate("window.stopyViewer.walk.steps.length") == len(quick_course["footsteps"]) - 1
