@@ -27,6 +27,10 @@ DEFAULT_ID = "default"
 TEMP_PREFIX = ".tmp-"
 
 
+class PublishedAway(Exception):
+    """A published library folder that another process deleted or replaced before it had loaded here."""
+
+
 @dataclass(frozen=True)
 class LoadFailure:
     """A library folder that could not be loaded, kept so /health can say why."""
@@ -258,12 +262,15 @@ class Registry:
                     raise FileExistsError(library_id) from error
                 raise
             self._publishing.add(library_id)  # lookups meanwhile must not load (fit) it a second time
+            published = _folder_stamp(final)
         try:
             library = self.load_folder(final)
             if library is None:
                 with self._lock:
                     failure = self._failures.pop(library_id, None)
                     self._drop(library_id)
+                if _folder_stamp(final) != published:  # deleted (or replaced) by another process while it loaded
+                    raise PublishedAway(library_id)
                 self._discard(final)
                 raise ValueError(failure.error if failure else f"library {library_id!r} did not load")
             return library

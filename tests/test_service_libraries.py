@@ -742,3 +742,24 @@ def test_an_upload_whose_name_is_not_bvh_or_a_scale_that_makes_no_person_names_w
     item = scaled.json()["detail"][0]
     assert item["field"] == "scale" and "with scale 0.01 m per unit the legs are" in item["message"], item
     assert visible_entries(settings.library_dir) == []
+
+
+def test_an_import_whose_folder_another_process_deletes_while_it_loads_is_a_conflict(tmp_path, default_library,
+                                                                                     saved_library_files):
+    """(a delete through another worker, mid-load: a 422 blaming the upload, "clip ... is missing")"""
+    import shutil
+
+    from service.app import create_app
+    from service.registry import Registry, _load_folder
+
+    def deleted_meanwhile(folder, cache_dir):
+        shutil.rmtree(folder)  # as another worker's DELETE of the same id does
+        return _load_folder(folder, cache_dir)
+
+    settings = make_settings(tmp_path)
+    registry = Registry(settings, default_factory=lambda cache_dir: default_library, folder_loader=deleted_meanwhile)
+    with TestClient(create_app(settings, registry=registry)) as client:
+        response = upload(client, "racy", saved_library_files)
+        assert response.status_code == 409, response.text
+        assert "deleted or replaced by another process while it loaded" in response.json()["detail"]
+        assert "racy" not in served_ids(client)

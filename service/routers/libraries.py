@@ -20,7 +20,7 @@ from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.errors import unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
-from service.registry import Registry
+from service.registry import PublishedAway, Registry
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, case_twin_problem, title_problem
 from service.routers.common import error_responses, invalid
 
@@ -242,6 +242,9 @@ def _publish(registry: Registry, library_id: str, staged: Path) -> Any:
         return registry.publish(library_id, staged)
     except FileExistsError as error:
         raise HTTPException(409, f"library {library_id!r} exists already") from error
+    except PublishedAway as error:  # (it was a 422 blaming the upload: "clip ... is missing")
+        raise HTTPException(409, f"library {library_id!r} was deleted or replaced by another process while it loaded; "
+                                 f"import it again") from error
     except OSError as error:
         if error.errno in STORAGE_ERRNOS:
             raise storage_error(registry, error) from error
