@@ -17,7 +17,7 @@ from engine.bvh import BVHError
 from engine.text import quoted
 from service.payloads import ORJSONResponse
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE
-from service.synthesis import ClientGone
+from service.synthesis import ClientGone, ServerStopping
 
 log = logging.getLogger("stopy.service")
 BODY_PARSE_ERROR = "There was an error parsing the body"  # FastAPI's 400 for a body it cannot decode
@@ -103,6 +103,11 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ClientGone)
     async def _gone(request: Request, error: ClientGone) -> Response:  # nobody reads it: the status says why, in logs
         return Response(status_code=499)
+
+    @app.exception_handler(ServerStopping)
+    async def _stopping(request: Request, error: ServerStopping) -> ORJSONResponse:
+        return ORJSONResponse({"detail": "the server is stopping: send the request again"}, status_code=503,
+                              headers={"Retry-After": "1", "Connection": "close"})
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, error: RequestValidationError) -> ORJSONResponse:

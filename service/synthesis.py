@@ -19,6 +19,10 @@ class ClientGone(Exception):
     """The client of a request closed its connection before its answer was made."""
 
 
+class ServerStopping(Exception):
+    """The server stopped before a request's turn at synthesis came."""
+
+
 class Synthesis:
     """Runs synthesis work on its own threads; callers wait for the result (their exceptions come back to them).
     Shut down with the app, it starts its threads again for an app that starts again."""

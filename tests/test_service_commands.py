@@ -182,9 +182,9 @@ def _running(pid: int) -> bool:
         return False
 
 
-def _serve(tmp_path, tmp_path_factory, *options: str, **env: str):
+def _serve(tmp_path, tmp_path_factory, *options: str, log=None, **env: str):
     """`stopy serve` in a process of its own on a free port, with its own library folder and the tests' built
-    `default` cache, once its /health answers: (the process, its port)."""
+    `default` cache, once its /health answers: (the process, its port). `log`: a file for its stderr."""
     import socket
     import subprocess
     import sys
@@ -199,7 +199,7 @@ def _serve(tmp_path, tmp_path_factory, *options: str, **env: str):
                    STOPY_CACHE_DIR=str(tmp_path_factory.getbasetemp() / "default-library-cache"), **env)  # built
     environ.pop("STOPY_WORKERS", None)
     server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", *options, "--port", str(port),
-                               "--log-level", "warning"], cwd=ROOT, env=environ)
+                               "--log-level", "warning"], cwd=ROOT, env=environ, stderr=log)
     deadline = time.monotonic() + 120
     while True:
         if server.poll() is not None or time.monotonic() > deadline:
@@ -238,6 +238,49 @@ def test_sigterm_stops_the_server_after_the_grace_time_though_a_client_never_rea
         if server.poll() is None:
             server.kill()
             server.wait()
+
+
+def test_walks_still_waiting_when_the_grace_time_runs_out_are_503s_not_500s(tmp_path, tmp_path_factory):
+    """uvicorn cancels them: each was a 500, with a traceback in the log."""
+    import signal
+    import threading
+    import time
+
+    import httpx2
+
+    from service_support import straight_course
+
+    log = open(tmp_path / "server.log", "w+")
+    server, port = _serve(tmp_path, tmp_path_factory, log=log, STOPY_SHUTDOWN_GRACE_S="1",
+                          STOPY_MAX_PARALLEL_SYNTHESIS="1")
+    statuses, lock = [], threading.Lock()
+
+    def walk():
+        try:
+            code = httpx2.post(f"http://127.0.0.1:{port}/v1/libraries/default/walk", timeout=60,
+                               json={"footsteps": straight_course(300), "fps": 60}).status_code
+        except httpx2.HTTPError:
+            code = None  # closed unanswered, as the grace time allows
+        with lock:
+            statuses.append(code)
+
+    threads = [threading.Thread(target=walk) for _ in range(12)]
+    try:
+        for thread in threads:
+            thread.start()
+        time.sleep(1.0)  # (all sent, one synthesised at a time)
+        server.send_signal(signal.SIGTERM)
+        server.wait(timeout=60)
+        for thread in threads:
+            thread.join(timeout=60)
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.wait()
+    log.seek(0)
+    text = log.read()
+    assert len(statuses) == 12 and 500 not in statuses and 503 in statuses, statuses
+    assert "Traceback" not in text, text[-2000:]
 
 
 def test_serve_with_two_workers_walks_on_both_and_they_share_imports_and_deletes(

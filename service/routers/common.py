@@ -28,6 +28,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         413: "Request body or upload too large.",
         415: "A compressed request body (any `Content-Encoding` but `identity`).",
         422: "Invalid input; `detail` names the field, footstep or line.",
+        503: "The server stopped before the request's turn at synthesis came (send it again).",
         507: "The library folder cannot be written (full, read-only): nothing was imported.",
     }
     return {code: {"model": ErrorOut, "description": text[code]} for code in codes}
@@ -43,7 +44,7 @@ MOTION_RESPONSES: dict[int | str, dict[str, Any]] = {
             NDJSON_MEDIA: {"schema": {"type": "string"}},
         },
     },
-    **error_responses(404, 413, 415, 422),
+    **error_responses(404, 413, 415, 422, 503),
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any, Iterable
 
 from fastapi import APIRouter, Request
@@ -16,7 +17,7 @@ from service.payloads import ORJSONResponse
 from service import payloads
 from service.routers.common import MOTION_RESPONSES, NDJSON_MEDIA, error_responses, invalid, motion_answer
 from service.settings import Settings
-from service.synthesis import Synthesis
+from service.synthesis import ServerStopping, Synthesis
 
 router = APIRouter(prefix="/v1/libraries/{id}", tags=["walks"])
 
@@ -49,8 +50,19 @@ async def client_gone(request: Request) -> None:
         return
 
 
+async def synthesised(synthesis: Synthesis, request: Request, work, *args: Any) -> Any:
+    """`work(*args)` on a synthesis thread for `request`: dropped if its client goes before its turn (ClientGone),
+    a 503 if the server stops first (uvicorn cancels what is left once its grace time is out: each was a 500, with a
+    traceback in the log)."""
+    try:
+        return await synthesis.run_async(work, *args, abandoned=lambda: client_gone(request))
+    except asyncio.CancelledError:
+        raise ServerStopping from None
+
+
 # The synthesis endpoints are coroutines: a request waiting for its turn at synthesis holds no thread of the request
-# pool, which /health, the listings and imports share (150 walks at once kept /health waiting 32 s).
+# pool, which /health, the listings and imports share (150 walks at once kept /health waiting 32 s). What costs
+# time beyond the checks (the terrain's copy, the answer's encoding) is done on the synthesis thread too.
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
 async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep,
                request: Request) -> Response:
@@ -60,19 +72,22 @@ async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, sy
     """
     library_id, lib = library
     check_limits(body, settings)
-    footsteps, options = body.walk_arguments(settings.max_frames)
     if body.format == "ndjson":
         # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
         # leave as soon as that step is synthesised, the rest in growing batches, each on a synthesis thread.
-        stream = await synthesis.run_async(iter_walk, lib, footsteps, first_chunk_soon=True, **options,
-                                           abandoned=lambda: client_gone(request))
-        return stream_walk(library_id, lib, stream, options["fps"], synthesis)
+        def stream() -> tuple[Iterable, float]:
+            footsteps, options = body.walk_arguments(settings.max_frames)
+            return iter_walk(lib, footsteps, first_chunk_soon=True, **options), options["fps"]
+
+        chunks, fps = await synthesised(synthesis, request, stream)
+        return stream_walk(library_id, lib, chunks, fps, synthesis)
 
     def answer() -> Response:
+        footsteps, options = body.walk_arguments(settings.max_frames)
         result = synthesize_walk(lib, footsteps, **options)
         return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
-    return await synthesis.run_async(answer, abandoned=lambda: client_gone(request))
+    return await synthesised(synthesis, request, answer)
 
 
 def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthesis: Synthesis) -> Response:
@@ -113,24 +128,26 @@ async def step(body: StepRequest, library: LibraryDep, settings: SettingsDep, sy
     library_id, lib = library
     check_fps(body.fps, settings)
     check_params(lib, body.params)
-    motion, keytimes, info = await synthesis.run_async(planted_step, lib, body.params, body.foot, body.fps,
-                                                       foot_locking=body.foot_locking,
-                                                       abandoned=lambda: client_gone(request))
-    steps = [
-        {
-            "footstep": 0,
-            "foot": body.foot,
-            "start_frame": 0,
-            "end_frame": motion.frame_count - 1,
-            "params": info["params"],
-            "clamped": info["clamped"],
-            "requested": info["requested"],
-        }
-    ]
-    metrics = {"duration_s": info["duration_s"], "keytimes_s": keytimes, "foot_locking": body.foot_locking}
-    if body.foot_locking:
-        metrics["footprints"] = info["footprints"]
-    return motion_answer(body.format, library_id, motion, steps, metrics)
+
+    def answer() -> Response:
+        motion, keytimes, info = planted_step(lib, body.params, body.foot, body.fps, foot_locking=body.foot_locking)
+        steps = [
+            {
+                "footstep": 0,
+                "foot": body.foot,
+                "start_frame": 0,
+                "end_frame": motion.frame_count - 1,
+                "params": info["params"],
+                "clamped": info["clamped"],
+                "requested": info["requested"],
+            }
+        ]
+        metrics = {"duration_s": info["duration_s"], "keytimes_s": keytimes, "foot_locking": body.foot_locking}
+        if body.foot_locking:
+            metrics["footprints"] = info["footprints"]
+        return motion_answer(body.format, library_id, motion, steps, metrics)
+
+    return await synthesised(synthesis, request, answer)
 
 
 @router.post(
