@@ -173,15 +173,13 @@ class Terrain:
         # one plane; or a shallow hollow (the foot of a slope), which the sole spans from heel to toe: tilted
         # onto it, as on its plane, not level with its toes in the rising ground
         rests = np.all(off <= PLANAR_TOLERANCE_M) and (np.all(off >= -MAX_HOLLOW_M) or self._no_edge(heel, toe))
-        if not np.isfinite(size):
+        if not (rests and np.isfinite(size)):
             return np.zeros(2), 0.0
-        if not rests:  # level: on the ground at the ankle, or on a smooth crest's top under the sole (a bump's)
-            return np.zeros(2), self._crest_above(x, z, heel, toe, side, np.zeros(2))
         # (a line all but level is level: rounding on a flat top; over a hollow it still lies above the ground)
         scale = min(1.0, MAX_SUPPORT_SLOPE / size) if size >= MIN_SUPPORT_SLOPE else 0.0
         # the heel-toe line at the ankle's ground point, over the ground there (on one plane, none)
         above = float(h[0] - a0 * along * scale - self.height(x, z))
-        return slope * scale, max(above, self._crest_above(x, z, heel, toe, side, slope * scale))
+        return slope * scale, max(above, 0.0)
 
     def heel_ground(self, x: float, z: float, yaw: float) -> float:
         """The ground the back of a foot at ground point (x, z) heading `yaw` stands on: the lower of the heights at
@@ -189,36 +187,15 @@ class Terrain:
         heel = np.array([x, z]) + SOLE_ALONG_M[0] * _sole_axes(yaw)[0]
         return float(self.height(np.array([x, heel[0]]), np.array([z, heel[1]])).min())
 
-    def _along(self, heel: np.ndarray, toe: np.ndarray) -> np.ndarray:
-        """The ground (N,) from heel to toe (each (x, z)), every SOLE_STEP_M."""
+    def _no_edge(self, heel: np.ndarray, toe: np.ndarray) -> bool:
+        """Whether the ground from heel to toe (each (x, z)) is all slopes no steeper than MAX_GROUND_SLOPE: a valley
+        the sole spans (its toe tip went 22 mm into the far side of one of 30 % slopes), not a riser's edge."""
         count = int(np.ceil(np.linalg.norm(toe - heel) / SOLE_STEP_M)) + 1
         along = heel + np.linspace(0.0, 1.0, count)[:, None] * (toe - heel)
-        return self.height(along[:, 0], along[:, 1])
-
-    def _no_edge(self, heel: np.ndarray, toe: np.ndarray, h: np.ndarray | None = None) -> bool:
-        """Whether the ground from heel to toe (each (x, z); `h`: _along's, where read already) is all slopes no
-        steeper than MAX_GROUND_SLOPE: a valley the sole spans (its toe tip went 22 mm into the far side of one of
-        30 % slopes), not a riser's edge."""
-        h = self._along(heel, toe) if h is None else h
+        h = self.height(along[:, 0], along[:, 1])
         with np.errstate(all="ignore"):
-            steepest = np.max(np.abs(np.diff(h))) * (len(h) - 1) / np.linalg.norm(toe - heel)
+            steepest = np.max(np.abs(np.diff(h))) * (count - 1) / np.linalg.norm(toe - heel)
         return bool(steepest <= MAX_GROUND_SLOPE)
-
-    def _crest_above(self, x: float, z: float, heel: np.ndarray, toe: np.ndarray, side: np.ndarray,
-                     slope: np.ndarray) -> float:
-        """How far above the ground at (x, z) a sole on the plane of `slope` (2,) through there rests on ground
-        with no edge under it (heel to toe, on its middle and both sides): on the highest of it, over that plane
-        (held at the ankle's ground, the middle of a level sole on a bump's crest stood 11.5 mm in it); 0 where
-        there is an edge (a riser ahead of the toes stays one)."""
-        highest = -np.inf
-        for across in (0.0, SOLE_ACROSS_M, -SOLE_ACROSS_M):
-            a, b = heel + across * side, toe + across * side
-            h = self._along(a, b)
-            if not self._no_edge(a, b, h):
-                return 0.0
-            at = a + np.linspace(0.0, 1.0, len(h))[:, None] * (b - a) - np.array([x, z])
-            highest = max(highest, float(np.max(h - at @ slope)))
-        return max(highest - float(self.height(x, z)), 0.0)
 
     def highest_between(self, a, b, half_width: float) -> float:
         """The highest ground within `half_width` of the line from a to b (each (x, z)): sampled along it (at least

@@ -123,28 +123,3 @@ def test_a_slope_starting_under_the_sole_holds_the_foot_from_heel_to_toe():
     assert above == pytest.approx(0.3 * 0.11 - 0.3 * 0.06)
     slope, above = valley.support(0.01, 0.90, 0.0)  # heel farther up the near side: tilted onto the line
     np.testing.assert_allclose(slope, [0.0, 0.3 * (0.07 - 0.15) / 0.22], atol=1e-9)
-
-
-def test_a_sole_on_smooth_bumps_rests_on_their_tops_not_in_them():
-    # Ground that is no plane under the sole holds the foot level, at the ground under its ankle: on a bump's
-    # crest the middle of the sole stood 11.5 mm in it. Where that ground has no edge, the sole now rests on the
-    # highest of it, level or on its plane; a riser's edge stays one (the toes may stand in it).
-    from engine.terrain import SOLE_ACROSS_M, SOLE_ALONG_M, _sole_axes
-
-    xs, zs = np.arange(-2.0, 2.51, 0.02), np.arange(-1.0, 7.51, 0.02)
-    X, Z = np.meshgrid(xs, zs)
-    bumps = Terrain([-2.0, -1.0], 0.02, 0.05 * np.sin(2 * np.pi * X / 0.8) * np.sin(2 * np.pi * Z / 1.1)
-                    + 0.03 * np.cos(2 * np.pi * (X + Z) / 0.6))
-    rng = np.random.default_rng(5)
-    deepest = []
-    for x, z, yaw in zip(rng.uniform(-1.5, 2.0, 200), rng.uniform(-0.5, 7.0, 200), rng.uniform(-np.pi, np.pi, 200)):
-        slope, above = bumps.support(x, z, yaw)
-        ahead, side = _sole_axes(yaw)
-        along = np.linspace(SOLE_ALONG_M[0], SOLE_ALONG_M[2], 23)
-        pts = np.array([x, z]) + along[:, None, None] * ahead + np.array([-1.0, 0.0, 1.0])[:, None] * SOLE_ACROSS_M * side
-        plane = float(bumps.height(x, z)) + above + (pts - [x, z]) @ slope
-        deepest.append(float(np.max(bumps.height(pts[..., 0], pts[..., 1]) - plane)))
-    assert max(deepest) <= 1e-3, max(deepest)  # (sampled every 1 cm: between samples the crest is a little higher)
-    zs = np.arange(0.0, 2.01, 0.01)
-    riser = Terrain([0.0, 0.0], 0.01, np.where(zs >= 1.0, 0.17, 0.0)[:, None].repeat(3, axis=1))
-    assert riser.support(0.01, 0.88, 0.0)[1] == 0.0
