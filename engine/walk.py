@@ -97,6 +97,12 @@ def carry_over_strength(params: Sequence[Mapping[str, float]], previous: Sequenc
     return smoothstep((change - lo) / (hi - lo))
 
 
+def carry_over_span(k0: np.ndarray, k1: np.ndarray, k3: np.ndarray) -> np.ndarray:
+    """How long (S,) a carried-over step takes to become its own (keytimes K0, K1 and K3 of its clock): its
+    roll-off and CARRY_OVER_SWING of its swing."""
+    return np.maximum(k1 - k0 + CARRY_OVER_SWING * (k3 - k1), 1e-6)
+
+
 def pace_agreement(keytimes: np.ndarray, other: np.ndarray) -> np.ndarray:
     """How far (S,) a carry-over may go between blends with keytimes (S, K) and `other` (S, K): 1 while each
     phase between keytimes (heel strike, toe-off, swing foot passing, heel strike) of one lasts at least half
@@ -637,7 +643,7 @@ class WalkSynthesizer:
         k0, k1, k3 = rows.k0, rows.k1, rows.k3
         raw_root = np.empty((rows.step.size, 3))
         raw_rot = np.empty((rows.step.size, self.skeleton.joint_count, 4))
-        span = np.maximum(k1 - k0 + CARRY_OVER_SWING * (k3 - k1), 1e-6)
+        span = carry_over_span(k0, k1, k3)
         share = batch.carry[rows.step] * (1.0 - smoothstep((rows.time - k0[rows.step]) / span[rows.step]))
         for foot, blends in batch.blends.items():
             mine = np.flatnonzero(rows.swing_left[rows.step] == (foot == "left"))
@@ -699,8 +705,7 @@ class WalkSynthesizer:
         out[rows_at] = batch.carry[step[rows_at], None] * hermite - share[rows_at, None] * mixed
         # The height keeps the pose's share (a longer step's lower pelvis is its pose, not its way), but where
         # that share would raise or lower the pelvis faster than humans do, it goes its own way as well
-        k1 = batch.keys[carried, 1]
-        pose_span = np.maximum(k1 - k0 + CARRY_OVER_SWING * (k0 + span - k1), 1e-6)
+        pose_span = carry_over_span(k0, batch.keys[carried, 1], k0 + span)
         knot_t = np.linspace(0.0, 1.0, ROOT_CARRY_KNOTS)[None, :] * span[:, None]
         pose_height = batch.carry[carried, None] * (1.0 - smoothstep(knot_t / pose_span[:, None])) * track[..., 1]
         rising = np.abs(np.diff(pose_height, axis=1)).max(axis=1) / (span / (ROOT_CARRY_KNOTS - 1))
