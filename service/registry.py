@@ -233,10 +233,6 @@ class Registry:
         with self._lock:
             return list(self._failures.values())
 
-    def squatter(self, library_id: str) -> str | None:
-        """What takes `library_id`'s place in the library dir that is no library folder, said (squatter_problem)."""
-        return squatter_problem(Path(self.settings.library_dir), library_id)
-
     def is_builtin(self, library_id: str) -> bool:
         return library_id == DEFAULT_ID
 

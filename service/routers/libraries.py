@@ -20,7 +20,7 @@ from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.errors import unreadable_json
 from service.models import LibraryDetail, LibraryList
 from service.payloads import ORJSONResponse
-from service.registry import PublishedAway, Registry
+from service.registry import PublishedAway, Registry, squatter_problem
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, case_twin_problem, title_problem
 from service.routers.common import error_responses, invalid
 
@@ -84,7 +84,7 @@ async def import_library(
         raise HTTPException(409, f"library {id!r} exists already")
     if (problem := case_twin_problem(id, await run_in_threadpool(registry.taken))) is not None:
         raise HTTPException(409, problem)
-    if (problem := registry.squatter(id)) is not None:  # (a broken link there was a 500, a file "exists already")
+    if (problem := squatter_problem(Path(registry.settings.library_dir), id)) is not None:  # (a broken link there was a 500, a file "exists already")
         raise HTTPException(409, problem)
     roles = _parse_mapping(mapping)
     if title is not None and (problem := title_problem(title)) is not None:
