@@ -25,15 +25,17 @@ class GatedSynthesis(Synthesis):
     def __init__(self):
         super().__init__(1)
         self.gate, self.ran, self._count_lock = threading.Event(), 0, threading.Lock()
+        self.order: list[str] = []  # the work run, by name, in the order it ran
 
-    def _submit(self, work, args, kwargs):
+    def _submit(self, work, args, kwargs, urgent=False):
         def gated(*a, **k):
             self.gate.wait(60)
             with self._count_lock:
                 self.ran += 1
+                self.order.append(getattr(work, "__name__", type(work).__name__))
             return work(*a, **k)
 
-        return super()._submit(gated, args, kwargs)
+        return super()._submit(gated, args, kwargs, urgent)
 
 
 @pytest.fixture
@@ -91,3 +93,39 @@ def test_a_walk_whose_client_went_before_its_turn_is_not_made(gated_server):
         synthesis.gate.set()
         assert kept.result().status_code == 200
     assert synthesis.ran <= 2, synthesis.ran  # the kept walk, and at most one that had started before its client went
+
+
+def test_a_live_walk_goes_before_the_walks_waiting_their_turn(gated_server):
+    """A live start (and each footstep) waited behind every queued walk: 12 s behind 200."""
+    import websockets.sync.client
+
+    base, synthesis = gated_server
+    course = straight_course(4)
+    with ThreadPoolExecutor(6) as pool, httpx2.Client(base_url=base, timeout=60) as client:
+        walks = [pool.submit(client.post, "/v1/libraries/default/walk", json=WALK_BODY) for _ in range(6)]
+        time.sleep(0.5)  # (one has started, five wait)
+        with websockets.sync.client.connect(base.replace("http", "ws") + "/v1/libraries/default/live") as ws:
+            ws.send(json.dumps({"type": "start", "footsteps": course[:2], "fps": 30}))
+            time.sleep(0.3)
+            synthesis.gate.set()
+            assert json.loads(ws.recv(timeout=60))["type"] == "header"
+        assert [w.result().status_code for w in walks] == [200] * 6
+    assert synthesis.order[:2] == ["answer", "LiveWalk"], synthesis.order
+
+
+def test_urgent_work_goes_first_and_the_rest_in_the_order_it_came():
+    synthesis = Synthesis(1)
+    gate, order = threading.Event(), []
+    try:
+        first = synthesis._submit(gate.wait, (60,), {})
+        later = [synthesis._submit(order.append, (name,), {}, urgent) for name, urgent in
+                 (("a", False), ("b", False), ("live", True), ("c", False), ("live2", True))]
+        dropped = synthesis._submit(order.append, ("dropped",), {})
+        assert dropped.cancel()
+        gate.set()
+        first.result(timeout=10)
+        for future in later:
+            future.result(timeout=10)
+    finally:
+        synthesis.shutdown()
+    assert order == ["live", "live2", "a", "b", "c"]

@@ -220,7 +220,7 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     first = not place.held
                     place.take()  # before the walk is made: two starts at once cannot both pass the limit
                     try:
-                        session = await synthesis.run_async(LiveWalk, library, body, settings.max_frames)
+                        session = await synthesis.run_async(LiveWalk, library, body, settings.max_frames, urgent=True)
                     except BaseException:
                         if first:  # a start that failed holds no place
                             place.release()
@@ -236,10 +236,10 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     if session.footstep_count >= settings.max_footsteps:
                         raise WalkError([{"footstep": session.footstep_count, "field": "footstep",
                                           "message": f"at most {settings.max_footsteps} footsteps per walk"}])
-                    step = await synthesis.run_async(session.add, body.footstep.model_dump())
+                    step = await synthesis.run_async(session.add, body.footstep.model_dump(), urgent=True)
                     await _send(websocket, dumps(step).decode())
                 else:
-                    await _send(websocket, dumps(await synthesis.run_async(session.end)).decode())
+                    await _send(websocket, dumps(await synthesis.run_async(session.end, urgent=True)).decode())
                     await websocket.close(code=1000)
                     return
             except engine_errors as error:
