@@ -129,3 +129,23 @@ def test_urgent_work_goes_first_and_the_rest_in_the_order_it_came():
     finally:
         synthesis.shutdown()
     assert order == ["live", "live2", "a", "b", "c"]
+
+
+def test_a_stream_begun_goes_on_before_the_walks_waiting_their_turn(gated_server):
+    """Each of an NDJSON stream's blocks waited behind every walk queued meanwhile: the stream stalled."""
+    base, synthesis = gated_server
+    long_walk = {"footsteps": straight_course(40), "fps": 30, "format": "ndjson"}
+    with ThreadPoolExecutor(6) as pool, httpx2.Client(base_url=base, timeout=60) as client:
+        stream = pool.submit(lambda: client.post("/v1/libraries/default/walk", json=long_walk).text)
+        time.sleep(0.3)
+        walks = [pool.submit(client.post, "/v1/libraries/default/walk", json=WALK_BODY) for _ in range(5)]
+        time.sleep(0.5)
+        synthesis.gate.set()
+        lines = stream.result().splitlines()
+        assert json.loads(lines[-1])["type"] == "end"
+        assert [w.result().status_code for w in walks] == [200] * 5
+    order = synthesis.order
+    blocks = [i for i, name in enumerate(order) if name == "next_block"]
+    assert order[0] == "stream" and len(blocks) > 2, order
+    # before each block at most the one walk the thread took up while the one before was sent (it was all five)
+    assert blocks[0] <= 2 and all(b - a <= 2 for a, b in zip(blocks, blocks[1:])), order

@@ -112,7 +112,8 @@ def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthes
 
     header = {"skeleton": lib.skeleton.to_dict(), "fps": float(fps), "library": library_id}
     end = lambda: {"steps": list(steps.values()), "metrics": metrics}  # noqa: E731
-    return StreamingResponse(payloads.ndjson_stream(header, lambda: synthesis.run_async(next_block), end),
+    # (a stream begun goes before the walks waiting their turn: each of its blocks waited behind all of them)
+    return StreamingResponse(payloads.ndjson_stream(header, lambda: synthesis.run_async(next_block, urgent=True), end),
                              media_type=NDJSON_MEDIA)
 
 
