@@ -147,6 +147,7 @@ def _damaged_caches(path):
     import io
     import zipfile
 
+    assert zipfile.is_zipfile(path)  # (a cache as written, before it is damaged)
     whole = path.read_bytes()
     flipped = bytearray(whole)
     flipped[len(whole) // 2] ^= 0xFF
@@ -164,7 +165,6 @@ def _damaged_caches(path):
     yield "a key gone", npz(**{k: v for k, v in arrays.items() if not k.endswith("pseudo_points")})
     yield "another shape", npz(**{k: (v[:-1] if k.endswith("/a") else v) for k, v in arrays.items()})
     yield "not a zip", b"PK" + bytes(range(256)) * 4
-    assert zipfile.is_zipfile(path)
 
 
 def test_a_damaged_cache_file_is_fitted_again_and_written_anew(tmp_path):
