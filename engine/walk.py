@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,6 +37,7 @@ from .gait import FEET
 from .kinematics import rotate_fixed
 from .limits import MAX_FOOTSTEPS, MIN_FOOTSTEPS
 from .motion import Motion
+from .terrain import Terrain
 from .walklock import FootLocking
 from .walkmetrics import walk_metrics
 
@@ -132,6 +134,30 @@ def planned_frame_count(library, plans: Sequence[StepPlan], fps: float) -> int:
                 library.blend_steps(mine, foot).keytimes
             total += float(np.sum(keys[:, -1] - keys[:, 0]))
     return int(np.ceil(total * fps - 1e-9)) + 1
+
+
+class PlannedWalk(NamedTuple):
+    """Footsteps validated as a whole for a walk at `fps` (by `plan_walk`): parsed, the plan of each step, the terrain
+    parsed, and the walk's frame count."""
+
+    footsteps: list[Footstep]
+    plans: list[StepPlan]
+    terrain: Terrain | None
+    fps: float
+    strict: bool
+    frames: int
+    max_frames: int | None
+
+
+def plan_walk(library, footsteps, *, fps: float = 60.0, strict: bool = False, terrain=None,
+              max_frames: int | None = None) -> PlannedWalk:
+    """`footsteps` checked as a walk (WalkError lists every problem, and a walk of more than `max_frames`), before
+    any of it is synthesised; `iter_walk` and `synthesize_walk` take the result in their place."""
+    parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
+    frames = planned_frame_count(library, plans, fps)
+    if max_frames is not None and frames > max_frames:
+        raise WalkError([_too_many_frames(None, frames, fps, max_frames)])
+    return PlannedWalk(parsed, plans, terrain, float(fps), bool(strict), frames, max_frames)
 
 
 # ---------------------------------------------------------------------------------------- output
@@ -952,30 +978,35 @@ class StepBatch:
 class WalkStream(Iterator[WalkChunk]):
     """Chunks of a walk, one per step, as each is synthesised; the last chunk carries the metrics.
 
-    A list of footsteps is validated as a whole when the stream is made (every error at once) and
-    synthesised in batches of BATCH_STEPS steps, or, with `first_chunk_soon`, of 1, 2, 4, ... steps (the
+    A list of footsteps is validated as a whole when the stream is made (every error at once; or beforehand, by
+    `plan_walk`, whose PlannedWalk then stands for the footsteps, fps, strict and terrain) and synthesised in batches of BATCH_STEPS steps, or, with `first_chunk_soon`, of 1, 2, 4, ... steps (the
     first frames leave after one step's work, the rest nearly as fast as in one batch). Any other iterable
     (e.g. footsteps arriving live) is validated and synthesised footstep by footstep as it is consumed.
     """
 
-    def __init__(self, library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None,
+    def __init__(self, library, footsteps, *, fps=None, foot_locking=True, strict=None, terrain=None,
                  first_chunk_soon=False, **options):
-        if isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
+        if isinstance(footsteps, PlannedWalk):
+            if fps is not None or strict is not None or terrain is not None:
+                raise ValueError("a planned walk has its fps, strict and terrain already")
+            planned = footsteps
+            options.setdefault("max_frames", planned.max_frames)
+        elif isinstance(footsteps, (str, bytes, Mapping)) or not isinstance(footsteps, Iterable):
             raise WalkError([input_error(None, "footsteps", "must be a list of footsteps")])
-        if isinstance(footsteps, Sequence):
-            parsed, plans, terrain = validate_walk(library, footsteps, fps=fps, strict=strict, terrain=terrain)
-            self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
-                                               terrain=terrain, **options)
-            limit = self.synthesizer.max_frames
-            if limit is not None:  # refused before any frame is made (a stream must not break off)
-                frames = planned_frame_count(library, plans, fps)
-                if frames > limit:
-                    raise WalkError([_too_many_frames(None, frames, fps, limit)])
-            self._chunks = self._planned(parsed, plans, 1 if first_chunk_soon else BATCH_STEPS)
+        elif isinstance(footsteps, Sequence):
+            planned = plan_walk(library, footsteps, fps=60.0 if fps is None else fps, strict=bool(strict),
+                                terrain=terrain, max_frames=options.get("max_frames"))
         else:
-            self.synthesizer = WalkSynthesizer(library, fps=fps, foot_locking=foot_locking, strict=strict,
-                                               terrain=terrain, **options)
+            self.synthesizer = WalkSynthesizer(library, fps=60.0 if fps is None else fps, foot_locking=foot_locking,
+                                               strict=bool(strict), terrain=terrain, **options)
             self._chunks = self._live(footsteps)
+            return
+        self.synthesizer = WalkSynthesizer(library, fps=planned.fps, foot_locking=foot_locking, strict=planned.strict,
+                                           terrain=planned.terrain, **options)
+        limit = self.synthesizer.max_frames
+        if limit is not None and planned.frames > limit:  # refused before any frame is made (a stream must not break off)
+            raise WalkError([_too_many_frames(None, planned.frames, planned.fps, limit)])
+        self._chunks = self._planned(planned.footsteps, planned.plans, 1 if first_chunk_soon else BATCH_STEPS)
 
     def _planned(self, parsed, plans, size: int):
         """Batches of `size` steps, doubling up to BATCH_STEPS (the same frames whatever the batches)."""
@@ -1004,14 +1035,15 @@ class WalkStream(Iterator[WalkChunk]):
         return self.synthesizer.walk()
 
 
-def iter_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None,
+def iter_walk(library, footsteps, *, fps=None, foot_locking=True, strict=None, terrain=None,
               first_chunk_soon=False, **options) -> WalkStream:
-    """Per-step chunks of the walk along `footsteps` (see WalkStream); input errors raise WalkError here."""
+    """Per-step chunks of the walk along `footsteps` (see WalkStream; fps 60 and strict off unless given); input errors
+    raise WalkError here."""
     return WalkStream(library, footsteps, fps=fps, foot_locking=foot_locking, strict=strict, terrain=terrain,
                       first_chunk_soon=first_chunk_soon, **options)
 
 
-def synthesize_walk(library, footsteps, *, fps=60.0, foot_locking=True, strict=False, terrain=None, **options) -> Walk:
+def synthesize_walk(library, footsteps, *, fps=None, foot_locking=True, strict=None, terrain=None, **options) -> Walk:
     """The whole walk along `footsteps` (built by consuming `iter_walk`)."""
     return iter_walk(library, footsteps, fps=fps, foot_locking=foot_locking, strict=strict, terrain=terrain,
                      **options).walk()

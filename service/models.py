@@ -97,11 +97,10 @@ class WalkRequest(Strict):
     terrain: Terrain | None = None
 
     def walk_arguments(self, max_frames: int | None = None) -> tuple[list[dict], dict[str, Any]]:
-        """(footsteps, options) for engine.walk's synthesize_walk / iter_walk."""
+        """(footsteps, what they are checked for) for engine.walk's plan_walk."""
         footsteps = [footstep.model_dump() for footstep in self.footsteps]
         terrain = self.terrain.model_dump() if self.terrain is not None else None
-        return footsteps, {"fps": self.fps, "foot_locking": self.foot_locking, "strict": self.strict, "terrain": terrain,
-                           "max_frames": max_frames}
+        return footsteps, {"fps": self.fps, "strict": self.strict, "terrain": terrain, "max_frames": max_frames}
 
 
 class StepRequest(Strict):

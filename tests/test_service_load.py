@@ -16,6 +16,7 @@ import uvicorn
 from service.synthesis import Synthesis
 from service_support import make_app, make_settings, straight_course
 
+MAX_FRAMES = 2000  # frames in one walk (a longer one is refused)
 REQUEST_THREADS = 40  # the request thread pool's size (anyio's default), which the sync endpoints share
 
 
@@ -41,7 +42,7 @@ class GatedSynthesis(Synthesis):
 @pytest.fixture
 def gated_server(tmp_path, default_library):
     """(base URL, its GatedSynthesis) of a real server on a free loopback port."""
-    app = make_app(make_settings(tmp_path), default_library)
+    app = make_app(make_settings(tmp_path, max_frames=MAX_FRAMES), default_library)
     config = uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning")
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
@@ -149,3 +150,29 @@ def test_a_stream_begun_goes_on_before_the_walks_waiting_their_turn(gated_server
     assert order[0] == "stream" and len(blocks) > 2, order
     # before each block at most the one walk the thread took up while the one before was sent (it was all five)
     assert blocks[0] <= 2 and all(b - a <= 2 for a, b in zip(blocks, blocks[1:])), order
+
+
+@pytest.mark.parametrize("fmt", ["json", "ndjson"])
+def test_a_walk_no_one_can_take_is_refused_at_once_not_at_its_turn(gated_server, fmt):
+    """The checks of a walk as a whole (feet alternating, a step no one can take, its frame count) ran on the
+    synthesis thread: a bad walk waited behind every walk queued before it for its 422."""
+    base, synthesis = gated_server
+    repeated_foot = straight_course(4)
+    repeated_foot[2]["foot"] = repeated_foot[1]["foot"]
+    too_far = straight_course(4)
+    too_far[3]["position"][2] += 5.0
+    with ThreadPoolExecutor(2) as pool, httpx2.Client(base_url=base, timeout=60) as client:
+        queued = pool.submit(client.post, "/v1/libraries/default/walk", json=WALK_BODY)
+        time.sleep(0.3)
+        with httpx2.Client(base_url=base, timeout=10) as probe:  # (a wait for the gate times out)
+            answers = [probe.post("/v1/libraries/default/walk", json={"footsteps": footsteps, "format": fmt})
+                       for footsteps in (repeated_foot, too_far)]
+            long_walk = probe.post("/v1/libraries/default/walk",
+                                   json={"footsteps": straight_course(60), "fps": 240, "format": fmt})
+        assert [a.status_code for a in answers + [long_walk]] == [422] * 3
+        assert [min(d["footstep"] for d in a.json()["detail"]) for a in answers] == [2, 3]
+        assert "frames" in long_walk.json()["detail"][0]["message"]
+        assert synthesis.ran == 0 and not queued.done()
+        synthesis.gate.set()
+        assert queued.result().status_code == 200
+    assert synthesis.ran == 1

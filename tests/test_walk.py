@@ -15,7 +15,8 @@ from engine.feet import library_legs
 from engine.footsteps import WalkError, parse_footstep, step_span_limit
 from engine.limits import MAX_FOOTSTEPS
 from engine.terrain import Terrain
-from engine.walk import WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, synthesize_walk
+from engine.walk import (WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, plan_walk,
+                         synthesize_walk)
 from engine.gait import other_foot
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
@@ -309,6 +310,18 @@ def test_offset_smoothing_is_the_seed_formula_on_root_and_rotations():
 
 
 # ------------------------------------------------------------------------------------ streaming
+
+
+def test_a_walk_planned_beforehand_is_the_walk_of_its_footsteps(library):
+    steps = straight(6)
+    planned = plan_walk(library, steps, fps=50, max_frames=10_000)
+    walk, direct = synthesize_walk(library, planned), synthesize_walk(library, steps, fps=50)
+    np.testing.assert_array_equal(walk.motion.rotations, direct.motion.rotations)
+    assert walk.motion.fps == 50 and planned.frames == walk.motion.frame_count
+    with pytest.raises(ValueError, match="fps, strict and terrain"):
+        synthesize_walk(library, planned, fps=60)  # (which fps would it be?)
+    with pytest.raises(WalkError, match="more than the 100 allowed"):
+        plan_walk(library, steps, fps=50, max_frames=100)
 
 
 def test_chunks_concatenate_to_the_walk_and_the_last_carries_metrics(library):

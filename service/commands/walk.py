@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     from engine.bvh import write_bvh
     from engine.footsteps import WalkError
-    from engine.walk import synthesize_walk
+    from engine.walk import plan_walk, synthesize_walk
     from service.errors import unreadable_json, validation_items
     from service.models import WalkRequest
 
@@ -105,11 +105,11 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as error:
         print(f"stopy walk: {error}", file=sys.stderr)
         return 2
-    footsteps, options = course.walk_arguments(settings.max_frames)
-    options.update(fps=fps, foot_locking=options["foot_locking"] and not args.no_foot_locking,
-                   strict=options["strict"] or args.strict)
+    footsteps, checks = course.walk_arguments(settings.max_frames)
+    checks.update(fps=fps, strict=checks["strict"] or args.strict)
     try:
-        walk = synthesize_walk(library, footsteps, **options)
+        walk = synthesize_walk(library, plan_walk(library, footsteps, **checks),
+                               foot_locking=course.foot_locking and not args.no_foot_locking)
     except WalkError as error:
         return _refused(args.course, [(e["footstep"], e["field"], e["message"]) for e in error.errors])
     except ValueError as error:  # the library's, not the course's: one that cannot walk (no legs, no ankle height)

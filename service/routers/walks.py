@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import functools
 from typing import Any, Iterable
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
 from engine.gait import STEP_PARAMETERS
 from engine.steps import planted_step, requested_params
-from engine.walk import iter_walk, synthesize_walk
+from engine.walk import PlannedWalk, iter_walk, plan_walk, synthesize_walk
 from service.deps import LibraryDep, SettingsDep, SynthesisDep
 from service.models import StepRequest, WalkRequest, WeightsOut, WeightsRequest
 from service.payloads import ORJSONResponse
@@ -50,19 +53,33 @@ async def client_gone(request: Request) -> None:
         return
 
 
-async def synthesised(synthesis: Synthesis, request: Request, work, *args: Any) -> Any:
-    """`work(*args)` on a synthesis thread for `request`: dropped if its client goes before its turn (ClientGone),
-    a 503 if the server stops first (uvicorn cancels what is left once its grace time is out: each was a 500, with a
-    traceback in the log)."""
+@contextlib.contextmanager
+def stopping_is_503():
+    """uvicorn cancels what is left once its grace time is out: each was a 500, with a traceback in the log."""
     try:
-        return await synthesis.run_async(work, *args, abandoned=lambda: client_gone(request))
+        yield
     except asyncio.CancelledError:
         raise ServerStopping from None
 
 
+async def synthesised(synthesis: Synthesis, request: Request, work, *args: Any) -> Any:
+    """`work(*args)` on a synthesis thread for `request`: dropped if its client goes before its turn (ClientGone),
+    a 503 if the server stops first."""
+    with stopping_is_503():
+        return await synthesis.run_async(work, *args, abandoned=lambda: client_gone(request))
+
+
+async def planned_walk(lib: Any, body: WalkRequest, settings: Settings) -> PlannedWalk:
+    """The walk's footsteps checked as a whole before it waits its turn: a bad one is a 422 at once (it came after
+    every walk queued before it). On the request pool, as a thousand footsteps take 50 ms."""
+    footsteps, checks = body.walk_arguments(settings.max_frames)
+    with stopping_is_503():
+        return await run_in_threadpool(functools.partial(plan_walk, lib, footsteps, **checks))
+
+
 # The synthesis endpoints are coroutines: a request waiting for its turn at synthesis holds no thread of the request
 # pool, which /health, the listings and imports share (150 walks at once kept /health waiting 32 s). What costs
-# time beyond the checks (the terrain's copy, the answer's encoding) is done on the synthesis thread too.
+# time beyond the checks (the answer's encoding) is done on the synthesis thread.
 @router.post("/walk", response_class=Response, responses=MOTION_RESPONSES, summary="Walk along footsteps")
 async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, synthesis: SynthesisDep,
                request: Request) -> Response:
@@ -72,19 +89,17 @@ async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, sy
     """
     library_id, lib = library
     check_limits(body, settings)
+    planned = await planned_walk(lib, body, settings)  # (a bad walk is a 422 before any frame, streamed or not)
     if body.format == "ndjson":
-        # The whole walk is validated here (a bad one is a 422 before any frame); its first step's frames
-        # leave as soon as that step is synthesised, the rest in growing batches, each on a synthesis thread.
-        def stream() -> tuple[Iterable, float]:
-            footsteps, options = body.walk_arguments(settings.max_frames)
-            return iter_walk(lib, footsteps, first_chunk_soon=True, **options), options["fps"]
+        # it waits its turn as a walk does; then its first step's frames leave as soon as that step is synthesised,
+        # the rest in growing batches, each on a synthesis thread
+        def stream() -> Iterable:
+            return iter_walk(lib, planned, foot_locking=body.foot_locking, first_chunk_soon=True)
 
-        chunks, fps = await synthesised(synthesis, request, stream)
-        return stream_walk(library_id, lib, chunks, fps, synthesis)
+        return stream_walk(library_id, lib, await synthesised(synthesis, request, stream), planned.fps, synthesis)
 
     def answer() -> Response:
-        footsteps, options = body.walk_arguments(settings.max_frames)
-        result = synthesize_walk(lib, footsteps, **options)
+        result = synthesize_walk(lib, planned, foot_locking=body.foot_locking)
         return motion_answer(body.format, library_id, result.motion, result.steps, result.metrics)
 
     return await synthesised(synthesis, request, answer)
