@@ -85,21 +85,36 @@ def test_a_second_start_begins_a_new_walk(client):
     assert end["metrics"]["frame_count"] == fresh_end["metrics"]["frame_count"]
 
 
-def test_a_refused_start_drops_the_walk_before_it_too(client):
+@pytest.mark.parametrize("refused", [
+    {"footsteps": "impossible"},  # refused by the engine: a step of 5 m
+    {"fps": 1000},  # refused as a message: its fields (these kept the walk before it going)
+    {"footsteps": "one"},
+    {"pace": "brisk"},
+])
+def test_a_refused_start_drops_the_walk_before_it_too(client, refused):
     """Footsteps sent after a new start that was refused are not taken as the old walk's (they were)."""
     course = straight_course(5)
+    start = {"type": "start", "footsteps": course[:2], "fps": 60}
+    footsteps = {"impossible": [course[0], {**course[1], "position": [0, 0, 5]}], "one": course[:1]}
     with client.websocket_connect(LIVE) as ws:
-        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
+        ws.send_json(start)
         ws.receive_json(), ws.receive_json()
         ws.send_json({"type": "footstep", "footstep": course[2]})
         assert ws.receive_json()["footstep"] == 2
-        ws.send_json({"type": "start", "footsteps": [course[0], {**course[1], "position": [0, 0, 5]}], "fps": 60})
+        ws.send_json({**start, **refused, "footsteps": footsteps.get(refused.get("footsteps"), start["footsteps"])})
         error = ws.receive_json()
-        assert error["type"] == "error" and error["detail"][0]["footstep"] == 1, error
+        assert error["type"] == "error", error
         ws.send_json({"type": "footstep", "footstep": course[3]})
         assert "start" in ws.receive_json()["detail"]  # no walk is open
-        ws.send_json({"type": "start", "footsteps": course[:2], "fps": 60})
+        ws.send_json(start)
         assert ws.receive_json()["type"] == "header"
+
+
+def test_a_message_of_no_known_type_is_not_repeated_back_whole(client):
+    with client.websocket_connect(LIVE) as ws:
+        ws.send_json({"type": "x" * 100_000})
+        error = ws.receive_json()
+    assert error["type"] == "error" and "'type' must be one of" in error["detail"] and len(error["detail"]) < 200
 
 
 def test_a_strict_live_walk_refuses_a_clamped_footstep_and_goes_on(client):
@@ -306,3 +321,24 @@ def test_a_reply_the_client_does_not_take_lets_the_walk_go(monkeypatch):
     monkeypatch.setattr(live, "SEND_TIMEOUT_S", 0.05)
     with pytest.raises(live._Stalled):
         asyncio.run(live._send(Unread(), "{}"))
+
+
+def test_after_its_end_a_connection_walks_again_and_holds_no_place_meanwhile(tmp_path, default_library):
+    """The server closed the connection after `end`: a game ending one walk and starting the next could not."""
+    from fastapi.testclient import TestClient
+
+    course = straight_course(4)
+    with TestClient(make_app(make_settings(tmp_path, max_live_sessions=1), default_library)) as test_client:
+        fresh = live_walk(test_client, course, fps=30)
+        with test_client.websocket_connect(LIVE) as ws:
+            for _ in range(2):
+                ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
+                header, steps = ws.receive_json(), [ws.receive_json()]
+                for footstep in course[2:]:
+                    ws.send_json({"type": "footstep", "footstep": footstep})
+                    steps.append(ws.receive_json())
+                ws.send_json({"type": "end"})
+                assert (header, steps, ws.receive_json()) == fresh
+                ws.send_json({"type": "footstep", "footstep": course[2]})
+                assert "start" in ws.receive_json()["detail"]  # the walk is over
+                assert live_walk(test_client, course, fps=30) == fresh  # its place is free for another connection

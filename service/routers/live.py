@@ -72,27 +72,27 @@ def _error(detail: Any) -> str:
     return dumps({"type": "error", "detail": detail}).decode()
 
 
-def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str:
-    """(type, validated model), or the error message to send back."""
+def parse_message(text: str, next_footstep: int | None) -> tuple[str | None, Any, str | None]:
+    """(type, validated model, None), or (the type it names if known, None, the error message to send back)."""
     try:
         data = orjson.loads(text)
     except orjson.JSONDecodeError:
         try:  # NaN and Infinity are no JSON, yet a walk names the field that holds one (as over HTTP)
             data = json.loads(text)
         except (ValueError, RecursionError) as why:  # (said as over HTTP: 5,000 digits were "infinity as a double")
-            return _error(f"not JSON: {unreadable_json(why)}")
+            return None, None, _error(f"not JSON: {unreadable_json(why)}")
     kind = data.get("type") if isinstance(data, dict) else None
     if not isinstance(kind, str) or kind not in MESSAGES:
-        return _error(f"'type' must be one of {sorted(MESSAGES)}, got {kind!r}")
+        return None, None, _error(f"'type' must be one of {sorted(MESSAGES)}, got {quoted(kind)}")
     try:
-        return kind, MESSAGES[kind].model_validate_json(text)
+        return kind, MESSAGES[kind].model_validate_json(text), None
     except ValidationError as error:
         items = validation_items(error.errors())
         for item in items:
             if kind == "footstep" and item["loc"][:1] == ["footstep"]:  # name it like the walk does
                 item["footstep"] = next_footstep
                 item["field"] = item["field"].removeprefix("footstep").lstrip(".") or "footstep"
-        return _error(items)
+        return kind, None, _error(items)
 
 
 @router.get(
@@ -104,8 +104,9 @@ def parse_message(text: str, next_footstep: int | None) -> tuple[str, Any] | str
 def live_over_http(id: str) -> ORJSONResponse:
     """A WebSocket: send `{"type": "start", "footsteps": [f0, f1], "fps", "foot_locking", "strict", "terrain"}`,
     then `{"type": "footstep", "footstep": f}` per step, then `{"type": "end"}`; the replies are `header` and the
-    step landing on f1, one `step` (its frames) per footstep, and `end` (metrics, the closing frame); a bad
-    message gets `{"type": "error", "detail"}` and the connection stays open. Over plain HTTP: 426."""
+    step landing on f1, one `step` (its frames) per footstep, and `end` (metrics, the closing frame), after which
+    another `start` may follow; a bad message gets `{"type": "error", "detail"}` and the connection stays open.
+    Over plain HTTP: 426."""
     detail = (f"/v1/libraries/{id}/live is a WebSocket endpoint: connect with a WebSocket client (ws:// or wss://) "
               f"and send a 'start' message")
     return ORJSONResponse({"detail": detail}, status_code=426, headers={"Upgrade": "websocket", "Connection": "Upgrade"})
@@ -206,14 +207,14 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                 except UnicodeDecodeError as why:
                     await _send(websocket, _error(f"not JSON: {unreadable_json(why)}"))
                     continue
-            parsed = parse_message(text, session.footstep_count if session else None)
-            if isinstance(parsed, str):
-                await _send(websocket, parsed)
+            kind, body, refusal = parse_message(text, session.footstep_count if session else None)
+            if kind == "start":
+                session = None  # another start drops the walk, even one refused (what follows is the new walk's)
+            if refusal is not None:
+                await _send(websocket, refusal)
                 continue
-            kind, body = parsed
             try:
                 if kind == "start":
-                    session = None  # another start drops the walk, even one refused (what follows is the new walk's)
                     problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
@@ -238,10 +239,10 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                                           "message": f"at most {settings.max_footsteps} footsteps per walk"}])
                     step = await synthesis.run_async(session.add, body.footstep.model_dump(), urgent=True)
                     await _send(websocket, dumps(step).decode())
-                else:
-                    await _send(websocket, dumps(await synthesis.run_async(session.end, urgent=True)).decode())
-                    await websocket.close(code=1000)
-                    return
+                else:  # the walk is done; the connection stays for another start, and the place is free meanwhile
+                    end, session = await synthesis.run_async(session.end, urgent=True), None
+                    place.release()
+                    await _send(websocket, dumps(end).decode())
             except engine_errors as error:
                 await _send(websocket, _error(engine_error_detail(error)))
     except WebSocketDisconnect:
