@@ -58,7 +58,12 @@ def require_api_key(
     if credentials is None:
         scheme = request.headers.get("authorization", "").strip().split(" ", 1)[0]
         wanted = "'Authorization: Bearer <key>' header"
-        said = f"the Authorization header's scheme is {quoted(scheme)}: send an {wanted}" if scheme else f"missing {wanted}"
+        if not scheme:
+            said = f"missing {wanted}"
+        elif scheme.lower() == "bearer":  # (it was told its scheme is 'Bearer', as if that were wrong)
+            said = f"the Authorization header has no key after 'Bearer': send an {wanted}"
+        else:
+            said = f"the Authorization header's scheme is {quoted(scheme)}: send an {wanted}"
         raise HTTPException(401, said, headers={"WWW-Authenticate": "Bearer"})
     if not hmac.compare_digest(credentials.credentials.encode(), settings.api_key.encode()):
         raise HTTPException(403, "wrong API key")

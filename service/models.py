@@ -204,6 +204,46 @@ class LibraryDetail(LibrarySummary):
     interpolation: dict[str, Any]
 
 
+class ClipReport(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    name: str
+    frames: int
+    fps: float
+    heel_strikes: dict[str, list[int]] = Field(description="Frames of each foot's heel strikes in the clip.")
+    toe_offs: dict[str, list[int]]
+    steps_found: int
+    steps_accepted: int
+
+
+class ImportReport(BaseModel):
+    """What an import of capture made of it: the rig and units it read, and each step found, kept or why not."""
+
+    model_config = ConfigDict(extra="allow")
+    library: str
+    unit: str = Field(description="The file unit taken, and why.")
+    scale_to_m: float
+    smooth_hz: float
+    rig: dict[str, str] = Field(description="Joint names by rig role.")
+    ankle_height_m: float
+    notes: list[str]
+    clips: list[ClipReport]
+    steps_found: int
+    steps_accepted: int
+    steps_merged: int = Field(description="Accepted steps merged into another as near duplicates.")
+    steps_rejected: list[dict[str, Any]] = Field(description="Each step refused, with its reason.")
+    accepted: list[dict[str, Any]]
+    mirrored: list[str] = Field(description="Examples added as the other foot's mirror of one found.")
+    example_count: int
+    parameters: list[dict[str, Any]]
+    held_at_typical: dict[str, float] = Field(description="Step parameters the capture does not vary, at their value.")
+    interpolation: dict[str, Any]
+
+
+class LibraryImported(LibraryDetail):
+    import_: ImportReport | None = Field(None, alias="import", description=(
+        "The import's report (capture only: the files of a saved library are taken as they are)."))
+
+
 class StepInfo(BaseModel):
     model_config = ConfigDict(extra="allow")
     footstep: int

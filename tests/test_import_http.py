@@ -7,6 +7,7 @@ from fastapi.testclient import TestClient
 
 from conftest import CMU_DIR
 from service_support import AUTH, make_app, make_settings, straight_course
+from service.models import ImportReport, LibraryImported
 
 
 @pytest.fixture
@@ -31,6 +32,8 @@ def test_http_import_of_real_capture_then_a_walk(fresh, cmu_files):
     assert r.status_code == 201, r.text
     body = r.json()
     assert body["import"]["steps_accepted"] >= 4 and body["import"]["steps_found"] >= body["import"]["steps_accepted"]
+    # the answer is what the OpenAPI contract says, its import report too (which the schema did not have)
+    assert LibraryImported.model_validate(body).import_ is not None and set(body["import"]) == set(ImportReport.model_fields)
     assert {e["foot"] for e in body["examples"]} == {"left", "right"}
     assert entries(settings.library_dir) == ["cmu35"]
     assert body["title"] == "cmu35 (imported capture)"

@@ -99,6 +99,9 @@ def test_writes_need_the_bearer_key(fresh, saved_library_files):
     for response in (client.delete("/v1/libraries/default", headers={"Authorization": "Basic dXNlcjpwYXNz"}),
                      upload(client, "x", saved_library_files, headers={"Authorization": "Basic dXNlcjpwYXNz"})):
         assert response.status_code == 401 and "scheme is 'Basic'" in response.json()["detail"], response.text  # not "missing"
+    for header in ("Bearer", "Bearer  ", "bearer"):
+        keyless = client.delete("/v1/libraries/default", headers={"Authorization": header})
+        assert keyless.status_code == 401 and "no key after 'Bearer'" in keyless.json()["detail"], keyless.text
     builtin = client.delete("/v1/libraries/default", headers=AUTH)
     assert builtin.status_code == 403 and "built-in" in builtin.json()["detail"]
 
@@ -677,7 +680,8 @@ def test_deleting_a_library_linked_into_the_library_dir_removes_the_link_and_lea
 
 
 @pytest.mark.parametrize("where", ["temp folder", "saved files", "publish"])
-def test_a_library_folder_that_cannot_be_written_is_a_507_and_leaves_nothing(fresh, saved_library_files, monkeypatch, where):
+def test_a_library_folder_that_cannot_be_written_is_a_507_and_leaves_nothing(fresh, saved_library_files, monkeypatch, where,
+                                                                            caplog):
     """A full or read-only library folder was a 500 (or a 422 blaming the upload's file names)."""
     import errno
 
@@ -698,7 +702,8 @@ def test_a_library_folder_that_cannot_be_written_is_a_507_and_leaves_nothing(fre
     response = upload(client, "mine", saved_library_files)
     assert response.status_code == 507, response.text
     detail = response.json()["detail"]
-    assert str(settings.library_dir) in detail and ("No space left" in detail or "Read-only" in detail), detail
+    assert "STOPY_LIBRARY_DIR" in detail and ("No space left" in detail or "Read-only" in detail), detail
+    assert str(settings.library_dir) not in detail and str(settings.library_dir) in caplog.text  # (said to the log only)
     monkeypatch.undo()
     assert visible_entries(settings.library_dir) == [] and "mine" not in served_ids(client)
     assert upload(client, "mine", saved_library_files).status_code == 201  # the same id is free

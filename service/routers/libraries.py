@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import json
+import logging
 from pathlib import Path, PurePosixPath
 from typing import Annotated, Any
 
@@ -18,13 +19,14 @@ from engine.text import quoted
 from service import payloads
 from service.deps import KeyFirstRoute, LibraryDep, RegistryDep, require_api_key
 from service.errors import unreadable_json
-from service.models import LibraryDetail, LibraryList
+from service.models import LibraryDetail, LibraryImported, LibraryList
 from service.payloads import ORJSONResponse
 from service.registry import PublishedAway, Registry, squatter_problem
 from service.settings import LIBRARY_ID_PATTERN, LIBRARY_ID_RULE, MAX_TITLE_CHARS, case_twin_problem, title_problem
 from service.routers.common import error_responses, invalid
 
 IMPORT_FIELDS = ("id", "scale", "mapping", "smooth_hz", "title")  # the import's form fields but its files
+log = logging.getLogger("stopy.service")
 router = APIRouter(prefix="/v1/libraries", tags=["libraries"], route_class=KeyFirstRoute)  # the import: key, then body
 
 
@@ -50,7 +52,7 @@ def library_detail(library: LibraryDep) -> ORJSONResponse:
 @router.post(
     "",
     status_code=201,
-    response_model=LibraryDetail,
+    response_model=LibraryImported,
     response_class=ORJSONResponse,
     responses=error_responses(401, 403, 409, 413, 415, 422, 507),
     dependencies=[Depends(require_api_key)],
@@ -220,8 +222,9 @@ STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.E
 def storage_error(registry: Registry, error: OSError) -> HTTPException:
     """507 for a library that cannot be written into the library dir (full, read-only, not ours): the server's
     storage, not the upload, is at fault."""
-    return HTTPException(507, f"the library could not be stored in the library folder {registry.settings.library_dir} "
-                              f"({error.strerror or error}); nothing was imported")
+    log.warning("an import could not be stored in the library folder %s: %s", registry.settings.library_dir, error)
+    return HTTPException(507, f"the library could not be stored in the server's library folder (STOPY_LIBRARY_DIR): "
+                              f"{error.strerror or error}; nothing was imported")
 
 
 MAX_NAME_BYTES = 255  # per path component, as most file systems allow
