@@ -67,6 +67,11 @@ class Settings(BaseSettings):
         "closes the connections left (a client that stopped reading its answer held the server up for as long as it "
         "stayed)."
     )
+    client_stall_s: float = Field(
+        30.0, gt=0, le=86_400, description="An HTTP connection whose client reads nothing of its answer, or sends "
+        "nothing more of its request, this long is dropped (an unread answer was held, in memory, as long as its client "
+        "stayed)."
+    )
     max_parallel_synthesis: int = Field(
         0, ge=0, description="Walks/steps synthesised at once in one server process (CPU-bound under the GIL); "
         "0 = the CPU cores shared out among the workers, at least one each."

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from service.cli import build_parser
+from service.connections import StallLimitedProtocol
 from service.commands.openapi import openapi_text
 from service.settings import Settings
 
@@ -71,6 +72,7 @@ def test_serve_command_defaults_to_loopback(monkeypatch):
     assert (kwargs["host"], kwargs["port"]) == ("0.0.0.0", 8123)
     assert kwargs["ws_max_size"] == app.state.settings.ws_max_size() > app.state.settings.max_body_bytes
     assert kwargs["timeout_graceful_shutdown"] == app.state.settings.shutdown_grace_s == 30
+    assert kwargs["http"] is StallLimitedProtocol
     assert {"/health", "/v1/libraries/{id}/walk"} <= set(app.openapi()["paths"])
 
 
@@ -88,7 +90,8 @@ def test_serve_hands_more_workers_to_uvicorns_supervisor_on_a_factory_each_impor
     assert path == sys.executable and argv[:5] == [sys.executable, "-m", "uvicorn", "service.app:create_app", "--factory"]
     options = dict(zip(argv[5::2], argv[6::2]))
     assert options == {"--workers": "3", "--host": "127.0.0.1", "--port": "8000", "--log-level": "info",
-                       "--ws-max-size": str(Settings().ws_max_size()), "--timeout-graceful-shutdown": "30"}
+                       "--ws-max-size": str(Settings().ws_max_size()), "--timeout-graceful-shutdown": "30",
+                       "--http": "service.connections:StallLimitedProtocol"}
     assert main(["serve", "--workers", "2", "--port", "8123"]) == 0
     assert dict(zip(calls[-1][1][5::2], calls[-1][1][6::2]))["--workers"] == "2"
     assert os.environ["STOPY_WORKERS"] == "2"  # what the workers' own settings read
@@ -368,3 +371,65 @@ def test_each_worker_synthesises_on_its_share_of_the_cores(monkeypatch):
     assert Settings(_env_file=None, workers=2, max_parallel_synthesis=5).synthesis_threads() == 5  # as told
     monkeypatch.setattr("os.cpu_count", lambda: None)  # unknown: two
     assert Settings(_env_file=None).synthesis_threads() == 2
+
+
+def test_a_connection_whose_client_reads_nothing_or_sends_nothing_more_is_let_go(tmp_path, tmp_path_factory):
+    """An unread answer was held (in memory) as long as its client stayed: ten unread 90 MB walks took the server
+    from 410 MB to 1.5 GB; a request half sent, or none on a new connection, held its connection as long."""
+    import json
+    import socket
+    import time
+
+    import httpx2
+    import websockets.sync.client
+
+    from service_support import straight_course
+
+    log = open(tmp_path / "server.log", "w+")
+    server, port = _serve(tmp_path, tmp_path_factory, log=log, STOPY_CLIENT_STALL_S="1")
+    base = f"http://127.0.0.1:{port}"
+
+    def connect(rcvbuf=None):
+        sock = socket.socket()
+        if rcvbuf:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        sock.connect(("127.0.0.1", port))
+        sock.settimeout(60)  # (a hang guard: each is let go after about a second)
+        return sock
+
+    def drained(sock) -> int:
+        """Bytes read until the server has closed or dropped the connection."""
+        total = 0
+        try:
+            while chunk := sock.recv(1 << 16):
+                total += len(chunk)
+        except ConnectionResetError:
+            pass
+        return total
+
+    try:
+        with websockets.sync.client.connect(f"ws://127.0.0.1:{port}/v1/libraries/default/live") as live:
+            body = json.dumps({"footsteps": straight_course(200), "fps": 120}).encode()  # ~17 MB of JSON
+            unread = connect(rcvbuf=4096)
+            unread.sendall(b"POST /v1/libraries/default/walk HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                           b"Content-Length: " + str(len(body)).encode() + b"\r\n\r\n" + body)
+            head = unread.recv(4096)
+            assert head.startswith(b"HTTP/1.1 200"), head
+            length = int(head.lower().split(b"content-length:")[1].split(b"\r\n")[0])
+            half_sent, silent = connect(), connect()
+            half_sent.sendall(b"POST /v1/libraries/default/walk HTTP/1.1\r\nHost: x\r\nContent-Length: 1000\r\n\r\n{")
+            time.sleep(3)  # nothing read, nothing more sent
+            assert drained(unread) < length / 2  # dropped: most of the answer never left
+            assert drained(half_sent) == 0 and drained(silent) == 0  # closed without a word
+            # a live walk idle as long is not an HTTP request: it stays, and a walk read as it comes is whole
+            live.send(json.dumps({"type": "start", "footsteps": straight_course(3)[:2], "fps": 30}))
+            assert json.loads(live.recv(timeout=30))["type"] == "header"
+        walk = httpx2.post(f"{base}/v1/libraries/default/walk", json={"footsteps": straight_course(200), "fps": 120},
+                           timeout=60)
+        assert walk.status_code == 200 and len(walk.content) > length / 2
+    finally:
+        server.terminate()
+        server.wait(timeout=60)
+    log.seek(0)
+    text = log.read()
+    assert "read nothing of its answer for 1 s" in text and "Traceback" not in text, text

@@ -48,7 +48,9 @@ def run(args: argparse.Namespace) -> int:
 
         from service.app import create_app
 
-        uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level,
+        from service.connections import StallLimitedProtocol
+
+        uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level, http=StallLimitedProtocol,
                     ws_max_size=settings.ws_max_size(), timeout_graceful_shutdown=settings.shutdown_grace_s)
     else:
         # uvicorn's own supervisor in place of this process (which has loaded the engine, ~70 MB): each worker
@@ -56,5 +58,6 @@ def run(args: argparse.Namespace) -> int:
         os.execv(sys.executable, [sys.executable, "-m", "uvicorn", "service.app:create_app", "--factory",
                                   "--workers", str(settings.workers), "--host", args.host, "--port", str(args.port),
                                   "--log-level", args.log_level, "--ws-max-size", str(settings.ws_max_size()),
+                                  "--http", "service.connections:StallLimitedProtocol",
                                   "--timeout-graceful-shutdown", str(settings.shutdown_grace_s)])
     return 0
