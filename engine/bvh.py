@@ -574,6 +574,11 @@ def _motion_from_channels(skeleton: Skeleton, fps: float, values: np.ndarray, sc
 # ---------------------------------------------------------------------------- writing
 
 
+# The root's position channels hold where it is: its OFFSET is written as zero, as CMU's files have it. Readers differ
+# on a root with both (three.js adds them), and a walk's BVH stood 0.98 m up in those that add.
+ROOT_OFFSET = np.zeros(3)
+
+
 def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | None = None, precision: int = 6) -> str:
     """BVH text for `motion` (written to `path` too when given).
 
@@ -638,7 +643,7 @@ def write_bvh(motion: Motion, path: str | Path | None = None, *, order: str | No
         pad = "\t" * depth
         out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.names[j]}")
         out.append(pad + "{")
-        out.append(f"{pad}\tOFFSET " + " ".join(length % x for x in sk.offsets[j]))
+        out.append(f"{pad}\tOFFSET " + " ".join(length % x for x in (ROOT_OFFSET if j == 0 else sk.offsets[j])))
         out.append(f"{pad}\tCHANNELS {len(layouts[j])} " + " ".join(layouts[j]))
         for c in children[j]:
             emit(c, depth + 1)

@@ -52,7 +52,7 @@ def read_quietly(path: Path, **kw) -> Motion:
 def assert_same_motion(a: Motion, b: Motion, rot_tol=1e-6, pos_tol=1e-6):
     assert a.frame_count == b.frame_count
     assert a.skeleton.joint_count == b.skeleton.joint_count
-    np.testing.assert_allclose(a.skeleton.offsets, b.skeleton.offsets, atol=pos_tol)
+    np.testing.assert_allclose(a.skeleton.offsets[1:], b.skeleton.offsets[1:], atol=pos_tol)  # (the root's is written 0)
     assert quat.angle_between(a.rotations, b.rotations).max() < rot_tol
     np.testing.assert_allclose(a.root_positions, b.root_positions, atol=pos_tol)
     np.testing.assert_allclose(a.local_positions(), b.local_positions(), atol=pos_tol)
@@ -226,6 +226,26 @@ def test_round_trip_with_position_channels_in_every_order(order, tmp_path):
     assert_same_motion(m, back)
     assert back.skeleton.has_position_channels(1) and back.skeleton.has_position_channels(3)
     assert not back.skeleton.has_position_channels(2)
+
+
+def test_the_root_is_written_where_it_is_whether_a_reader_adds_its_offset_or_not(default_library):
+    """A walk's root OFFSET was the rest pelvis height (0.98 m) beside its absolute position channels: readers
+    that add the two (three.js's BVHLoader) stood the walk 0.98 m up."""
+    from engine.walk import synthesize_walk
+    from service_support import straight_course
+
+    walk = synthesize_walk(default_library, straight_course(4), fps=30).motion
+    sk = walk.skeleton
+    offsets = sk.offsets.copy()
+    offsets[0] = [0.0, 0.98, 0.0]  # a rest pose standing on the ground, as the generator's skeleton has it
+    motion = Motion(Skeleton(sk.names, sk.parents, offsets, sk.channels, sk.end_sites), walk.fps, walk.root_positions,
+                    walk.rotations)
+    text = write_bvh(motion)
+    root = text.split("MOTION")[0].splitlines()
+    assert root[1].startswith("ROOT") and root[3].split() == ["OFFSET", "0.000000", "0.000000", "0.000000"], root[:5]
+    channels = np.array([[float(v) for v in line.split()[:3]] for line in text.split("Frame Time:")[1].splitlines()[1:]])
+    np.testing.assert_allclose(channels, motion.root_positions, atol=1e-6)  # offset + channels, or channels alone
+    np.testing.assert_allclose(parse_bvh(text).root_positions, motion.root_positions, atol=1e-6)
 
 
 @pytest.mark.parametrize("order", quat.EULER_ORDERS)
