@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from typing import Any, AsyncIterator, Awaitable, Callable, Iterable, Iterator, Mapping
 
@@ -129,14 +130,19 @@ def ndjson_lines(header: Mapping[str, Any], chunks: Iterable[tuple[np.ndarray, n
 async def ndjson_stream(header: Mapping[str, Any], next_block: Callable[[], Awaitable[tuple[bytes, int] | None]],
                         end: Any) -> AsyncIterator[bytes]:
     """As `ndjson_lines`, from awaited blocks of frame lines: `next_block()` gives (lines, frame count), or None
-    after the last (so the frames are made and written on other threads, and the event loop only passes them on)."""
+    after the last (so the frames are made and written on other threads, and the event loop only passes them on).
+    Each block is asked for as the one before arrives, so it is made while that one is sent."""
     yield dumps({"type": "header", **header}) + b"\n"
     index = 0
+    coming = asyncio.ensure_future(next_block())
     try:
-        while (block := await next_block()) is not None:
+        while (block := await coming) is not None:
+            coming = asyncio.ensure_future(next_block())
             index += block[1]
             yield block[0]
     except Exception:
         yield _failed_line(index)
         return
+    finally:
+        coming.cancel()  # (a client gone: a block not begun is not made)
     yield dumps({"type": "end", **end()}) + b"\n"

@@ -148,8 +148,9 @@ def test_a_stream_begun_goes_on_before_the_walks_waiting_their_turn(gated_server
     order = synthesis.order
     blocks = [i for i, name in enumerate(order) if name == "next_block"]
     assert order[0] == "stream" and len(blocks) > 2, order
-    # before each block at most the one walk the thread took up while the one before was sent (it was all five)
-    assert blocks[0] <= 2 and all(b - a <= 2 for a, b in zip(blocks, blocks[1:])), order
+    # before each block only a walk the thread took up before the stream asked for it: one, or two when the event
+    # loop is slow to pass a block on (it was all five)
+    assert blocks[0] <= 3 and all(b - a <= 3 for a, b in zip(blocks, blocks[1:])), " ".join(order)
 
 
 @pytest.mark.parametrize("fmt", ["json", "ndjson"])
