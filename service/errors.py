@@ -10,6 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import Response
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException
+from starlette.routing import Match
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -99,6 +100,21 @@ def engine_error_types() -> tuple[type[Exception], ...]:
     return (ValueError, BVHError)
 
 
+HTTP_METHODS = ("DELETE", "GET", "PATCH", "POST", "PUT")
+
+
+def allowed_methods(request: Request) -> str:
+    """The Allow header of a 405 (RFC 9110 §15.5.6): every method a route takes on the request's path, HEAD with GET
+    (service.head answers it). The router's own named the first route's alone: `allow: GET` where DELETE is served
+    too."""
+    routes = request.app.router.routes
+    methods = {m for m in HTTP_METHODS
+               if any(route.matches({**request.scope, "method": m})[0] is Match.FULL for route in routes)}
+    if "GET" in methods:
+        methods.add("HEAD")
+    return ", ".join(sorted(methods))
+
+
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ClientGone)
     async def _gone(request: Request, error: ClientGone) -> Response:  # nobody reads it: the status says why, in logs
@@ -135,7 +151,10 @@ def install_error_handlers(app: FastAPI) -> None:
             item = {"footstep": None, "field": "body", "message": message, "loc": ["body"], "msg": message,
                     "type": "body_unreadable"}
             return ORJSONResponse({"detail": [item]}, status_code=422)
-        return ORJSONResponse({"detail": error.detail}, status_code=error.status_code, headers=error.headers)
+        headers = error.headers
+        if error.status_code == 405:  # (the router names the methods of the first route on the path alone)
+            headers = {**(headers or {}), "Allow": allowed_methods(request)}
+        return ORJSONResponse({"detail": error.detail}, status_code=error.status_code, headers=headers)
 
     async def _engine(request: Request, error: Exception) -> ORJSONResponse:
         return ORJSONResponse({"detail": engine_error_detail(error)}, status_code=422)

@@ -58,6 +58,17 @@ def test_head_of_an_unknown_library_or_a_post_only_route_is_the_get_error(client
     assert client.head(WALK).status_code == 405  # walks are POST only, as for GET
 
 
+@pytest.mark.parametrize("method, path, allowed", [
+    ("PUT", "/v1/libraries/default", "DELETE, GET, HEAD"),  # (said `GET`: DELETE is served there too)
+    ("PUT", "/v1/libraries", "GET, HEAD, POST"),
+    ("GET", WALK, "POST"),
+    ("DELETE", "/health", "GET, HEAD"),
+])
+def test_a_method_not_allowed_names_every_method_its_path_takes(client, method, path, allowed):
+    response = client.request(method, path)
+    assert response.status_code == 405 and response.headers["allow"] == allowed, response.headers
+
+
 def test_library_list_and_detail(client, default_library):
     listing = client.get("/v1/libraries").json()["libraries"]
     summary = next(item for item in listing if item["id"] == "default")
