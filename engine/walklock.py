@@ -64,6 +64,9 @@ CLEAR_START_AHEAD_M = 0.15  # the first footprint's level
 CLEAR_START_SOLE_M = (-0.08, 0.22, 0.05)  # the ground under the foot: from behind its ankle to ahead of it, and to each side
 CLAMP_RETARGET_M = 0.05  # a clamped step is retargeted onto its footprints in full from this far off (FootLocking.footprint_offsets)
 CLEARANCE_IN_S = 0.1  # without a terrain, a swing foot's clearance over the floor grows in over this long after toe-off
+# ... or by the time its ankle has gone this far (m), if sooner: a short clamped step carried over from a long one swings
+# its foot fast from toe-off, and its toe tip skimmed the floor at 2-3 mm for 3-5 cm at up to 2.7 m/s
+CLEARANCE_IN_M = 0.03
 # Shares of the swing: a foot flying too high comes down over the first, and is let go from the second (over a
 # terrain the third) to the landing (FootLocking._descent_excess)
 DESCENT_GROW, DESCENT_RELEASE, DESCENT_RELEASE_TERRAIN = 0.3, 0.55, 0.3
@@ -529,7 +532,10 @@ class FootLocking:
                 swing_f = rows.swinging(foot)
                 # the clearance grows in after toe-off and is let go by the time the landing is half in (the
                 # smoothing then ends inside the step: no drop at heel strike)
-                clear = np.where(swing_f, smoothstep((local - k1) / CLEARANCE_IN_S) * (1.0 - smoothstep(2.0 * w_down)), 0.0)
+                grown = np.maximum(smoothstep((local - k1) / CLEARANCE_IN_S),
+                                   smoothstep(self._gone_since_toe_off(targets[foot].ankle, rows, swing_f & (local > k1))
+                                              / CLEARANCE_IN_M))
+                clear = np.where(swing_f, grown * (1.0 - smoothstep(2.0 * w_down)), 0.0)
                 down = np.where(swing_f, lowered, 0.0)
                 targets[foot].lift = self._over_footprints(targets[foot], fk[foot], rot_out, foot, swing_f, clear,
                                                            batch, rows, down) + onward(foot)
@@ -554,6 +560,19 @@ class FootLocking:
                                     advance, rows, (local < rolled) & ~none_behind, landed,
                                     smoothstep(w_down / LANDED_DEPTH_FROM))
             targets[foot].lift = np.where(swing_f, lift, 0.0)[:, None] * np.array([0.0, 1.0, 0.0]) + advance
+
+    @staticmethod
+    def _gone_since_toe_off(ankle: np.ndarray, rows: BatchRows, flying: np.ndarray) -> np.ndarray:
+        """How far (n,) each `flying` ankle (n, 3) has gone across the ground since its segment's first frame in
+        flight (0 elsewhere): a step's flight is one run of frames in its segment."""
+        gone = np.zeros(len(flying))
+        at = np.flatnonzero(flying)
+        if len(at):
+            segment = rows.segment[at]
+            first = at[np.r_[True, segment[1:] != segment[:-1]]][np.cumsum(np.r_[True, segment[1:] != segment[:-1]]) - 1]
+            way = ankle[at][:, [0, 2]] - ankle[first][:, [0, 2]]
+            gone[at] = np.sqrt(np.einsum("ij,ij->i", way, way))
+        return gone
 
     def _above_takeoff(self, foot, ankle, rotation, toe_rotation, weight, batch, sidx) -> np.ndarray:
         """Ankle targets (F, 3) of a rolling-off foot raised where its heel, ball or toe tip would go below the

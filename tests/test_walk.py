@@ -17,7 +17,7 @@ from engine.limits import MAX_FOOTSTEPS
 from engine.terrain import Terrain
 from engine.walk import (WalkSynthesizer, carry_over_strength, iter_walk, offset_smoothing, pace_agreement, plan_walk,
                          synthesize_walk)
-from engine.gait import other_foot
+from engine.gait import FEET, other_foot
 from engine.walklock import MAX_DROP_OF_LEG
 from walk_support import (course_names, global_positions, library, load_course, rolloff_slides, rough_course,  # noqa: F401 (fixture)
                           crossing_over, pelvis_sway, stairs_course, swing_gaps, turning_back, turning_on_the_spot,
@@ -1504,6 +1504,28 @@ def test_the_toe_clears_the_floor_after_toe_off(course_walks, library):
         _, _, points = foot_points(motion.skeleton, leg, motion.root_positions[frames], motion.rotations[frames])
         lowest.append(points[..., 1].min())
     assert min(lowest) >= 0.005, f"the toe {1000 * min(lowest):.1f} mm over the floor after toe-off"
+
+
+@pytest.mark.parametrize("fps", [60, 144])
+def test_a_toe_swung_fast_from_toe_off_clears_the_floor(library, fps):
+    """Stopping and going (0.65, 0.25, 0.9, 0.25 m steps): a short step, clamped and carried over from a long one,
+    swings its foot 0.9 m from toe-off at once; its toe tip skimmed the floor at 1.8-2.8 mm at up to 2.7 m/s,
+    where a steady walk's is 12 mm up by 1.5 m/s."""
+    from engine.footlock import foot_points
+
+    z = np.cumsum([0.0, 0.65, 0.25, 0.9, 0.25, 0.95, 0.3, 0.25, 0.9, 0.65])
+    steps = [{"foot": FEET[i % 2], "position": [0.1 - 0.2 * (i % 2), 0.0, float(z[i])], "yaw_deg": 0.0}
+             for i in range(len(z))]
+    walk = synthesize_walk(library, steps, fps=fps)
+    motion, legs = walk.motion, library_legs(library)
+    assert any(s["clamped"] for s in walk.steps)
+    for s in walk.steps:
+        frames = np.arange(s["start_frame"], s["end_frame"] + 1)
+        _, _, points = foot_points(motion.skeleton, legs[s["foot"]], motion.root_positions[frames],
+                                   motion.rotations[frames])
+        tip = points[:, -1]
+        speed = np.r_[0.0, np.linalg.norm(np.diff(tip[:, [0, 2]], axis=0), axis=1) * fps]
+        assert tip[speed > 1.5, 1].min() >= 0.008, (s["footstep"], 1000 * tip[speed > 1.5, 1].min())
 
 
 @pytest.mark.parametrize("name", COURSES)
