@@ -12,6 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from threadpoolctl import threadpool_limits
 
 from service.errors import BodyLimits, install_error_handlers
+from service.routers.live import websocket_not_found
 from service.head import HeadAsGet
 from service.registry import Registry
 from service.routers.viewer import STATIC_DIR
@@ -61,6 +62,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
     install_error_handlers(app)
     for name in ROUTER_MODULES:
         app.include_router(importlib.import_module(f"service.routers.{name}").router)
+    app.router.default = websocket_not_found(app.router.not_found)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.add_middleware(
         BodyLimits,

@@ -342,3 +342,15 @@ def test_after_its_end_a_connection_walks_again_and_holds_no_place_meanwhile(tmp
                 ws.send_json({"type": "footstep", "footstep": course[2]})
                 assert "start" in ws.receive_json()["detail"]  # the walk is over
                 assert live_walk(test_client, course, fps=30) == fresh  # its place is free for another connection
+
+
+@pytest.mark.parametrize("path", ["/v1/libraries/default/live/", "/v1/libraries/default/walk", "/live"])
+def test_a_websocket_to_a_path_that_has_none_is_a_404_naming_the_live_path(client, path):
+    """It was a bare 403 from the server, as if the walk were forbidden."""
+    from starlette.testclient import WebSocketDenialResponse
+
+    with pytest.raises(WebSocketDenialResponse) as denied:
+        with client.websocket_connect(path):
+            pass
+    assert denied.value.status_code == 404 and "/v1/libraries/{id}/live" in denied.value.json()["detail"]
+    assert client.get("/nowhere").status_code == 404  # (and HTTP's not-found is as it was)

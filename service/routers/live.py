@@ -112,6 +112,20 @@ def live_over_http(id: str) -> ORJSONResponse:
     return ORJSONResponse({"detail": detail}, status_code=426, headers={"Upgrade": "websocket", "Connection": "Upgrade"})
 
 
+def websocket_not_found(not_found):
+    """The app router's default (`not_found`: its own) with a WebSocket to a path that has none answered 404, naming
+    where live walks are (the server said a bare 403, as for a walk refused)."""
+
+    async def default(scope, receive, send) -> None:
+        if scope["type"] != "websocket" or "websocket.http.response" not in scope.get("extensions", {}):
+            return await not_found(scope, receive, send)
+        detail = (f"no WebSocket at {quoted(scope.get('path', ''), 120)}: live walks are at "
+                  f"/v1/libraries/{{id}}/live")
+        await WebSocket(scope, receive, send).send_denial_response(ORJSONResponse({"detail": detail}, status_code=404))
+
+    return default
+
+
 @router.websocket("/v1/libraries/{id}/live")
 async def live(websocket: WebSocket, id: str) -> None:
     registry = websocket.app.state.registry
