@@ -65,6 +65,8 @@ def validation_items(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
             footstep, field = None, "body"
             reason = (error.get("ctx") or {}).get("error")
             message = (f"not valid JSON at character {loc[-1]}" if loc else "not valid JSON") + (f": {reason}" if reason else "")
+        elif error.get("type") == "missing" and loc == ["body"]:  # (said "Field required", of no field)
+            message = "the request has no body: send a JSON object with Content-Type: application/json"
         elif error.get("type") == "model_attributes_type" and loc == ["body"]:
             message = f"{message}: send a JSON object with Content-Type: application/json"
         elif error.get("type") == "string_pattern_mismatch" and (error.get("ctx") or {}).get("pattern") == LIBRARY_ID_PATTERN:

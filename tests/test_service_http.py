@@ -552,3 +552,11 @@ def test_every_walk_and_step_is_synthesised_on_the_synthesis_threads(tmp_path, d
     assert answers == [200] * 6
     assert watched.threads and all(name.startswith("synthesis") for name in watched.threads), set(watched.threads)
     assert len(set(watched.threads)) <= 2 and watched.most == 2
+
+
+@pytest.mark.parametrize("path", [WALK, "/v1/libraries/default/step", "/v1/libraries/default/weights"])
+def test_a_request_with_no_body_is_told_so(client, path):
+    response = client.post(path)  # (it was "Field required", of no field named)
+    assert response.status_code == 422
+    item = response.json()["detail"][0]
+    assert item["field"] == "body" and item["message"].startswith("the request has no body"), item

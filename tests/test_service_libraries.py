@@ -714,10 +714,13 @@ def test_an_id_taken_by_a_file_or_a_broken_link_in_the_library_dir_says_what_tak
     settings.library_dir.mkdir(parents=True, exist_ok=True)
     (settings.library_dir / "filex").write_text("notes")
     (settings.library_dir / "dang").symlink_to(settings.library_dir / "gone")
-    for library_id, says in (("filex", "a file named 'filex'"), ("dang", "a broken link named 'dang'")):
+    (settings.library_dir / "hollow").mkdir()  # (refused only once the whole upload was cut into steps)
+    for library_id, says in (("filex", "a file named 'filex'"), ("dang", "a broken link named 'dang'"),
+                             ("hollow", "a folder named 'hollow' that serves no library")):
         response = upload(client, library_id, saved_library_files)  # (the broken link was a 500)
         assert response.status_code == 409 and says in response.json()["detail"], response.text
     assert (settings.library_dir / "filex").read_text() == "notes" and (settings.library_dir / "dang").is_symlink()
+    assert list((settings.library_dir / "hollow").iterdir()) == []
 
 
 def test_a_cache_folder_that_cannot_be_made_is_a_warning_and_the_server_starts(tmp_path, default_library, caplog):

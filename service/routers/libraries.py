@@ -88,6 +88,9 @@ async def import_library(
         raise HTTPException(409, problem)
     if (problem := squatter_problem(Path(registry.settings.library_dir), id)) is not None:  # (a broken link there was a 500, a file "exists already")
         raise HTTPException(409, problem)
+    if (Path(registry.settings.library_dir) / id).is_dir():  # (refused once the whole upload was cut into steps)
+        raise HTTPException(409, f"the library folder holds a folder named {id!r} that serves no library (empty, or "
+                                 f"it failed to load: /health lists those): remove it or pick another id")
     roles = _parse_mapping(mapping)
     if title is not None and (problem := title_problem(title)) is not None:
         raise invalid("title", f"the title {problem}")
