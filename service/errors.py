@@ -10,7 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import Response
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException
-from starlette.routing import Match
+from starlette.routing import Match, Mount
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -109,9 +109,11 @@ def allowed_methods(request: Request) -> str:
     """The Allow header of a 405 (RFC 9110 §15.5.6): every method a route takes on the request's path, HEAD with GET
     (service.head answers it). The router's own named the first route's alone: `allow: GET` where DELETE is served
     too."""
-    routes = request.app.router.routes
+    routes = [route for route in request.app.router.routes if not isinstance(route, Mount)]
     methods = {m for m in HTTP_METHODS
                if any(route.matches({**request.scope, "method": m})[0] is Match.FULL for route in routes)}
+    if not methods:  # a mounted app's: the static files, which serve GET
+        methods = {"GET"}
     if "GET" in methods:
         methods.add("HEAD")
     return ", ".join(sorted(methods))

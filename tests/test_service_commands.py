@@ -421,12 +421,31 @@ def test_a_connection_whose_client_reads_nothing_or_sends_nothing_more_is_let_go
             time.sleep(3)  # nothing read, nothing more sent
             assert drained(unread) < length / 2  # dropped: most of the answer never left
             assert drained(half_sent) == 0 and drained(silent) == 0  # closed without a word
-            # a live walk idle as long is not an HTTP request: it stays, and a walk read as it comes is whole
+            # a live walk idle as long is not an HTTP request: it stays
             live.send(json.dumps({"type": "start", "footsteps": straight_course(3)[:2], "fps": 30}))
             assert json.loads(live.recv(timeout=30))["type"] == "header"
-        walk = httpx2.post(f"{base}/v1/libraries/default/walk", json={"footsteps": straight_course(200), "fps": 120},
-                           timeout=60)
-        assert walk.status_code == 200 and len(walk.content) > length / 2
+        # a reader slow but steady (the answer, written whole, fills the buffer for as long as it takes) is not let go
+        small = json.dumps({"footsteps": straight_course(100), "fps": 120}).encode()  # ~11 MB: past the socket buffers
+        slow = connect(rcvbuf=65536)
+        slow.sendall(b"POST /v1/libraries/default/walk HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                     b"Content-Length: " + str(len(small)).encode() + b"\r\n\r\n" + small)
+        answer, started = b"", time.monotonic()
+        while b"\r\n\r\n" not in answer or len(answer.split(b"\r\n\r\n", 1)[1]) < int(
+                answer.lower().split(b"content-length:")[1].split(b"\r\n")[0]):
+            chunk = slow.recv(65536)
+            assert chunk, f"cut off after {len(answer)} bytes"
+            answer += chunk
+            time.sleep(0.02)
+        assert time.monotonic() - started > 2  # (read over longer than the stall time)
+        slow.close()
+        # and a keep-alive connection idle between requests is uvicorn's to close (after 5 s), not the stall time's
+        with httpx2.Client(base_url=base, timeout=10) as client:
+            first = client.get("/health")
+            time.sleep(1.5)
+            again = client.get("/health")
+        assert first.status_code == again.status_code == 200
+        assert first.extensions["network_stream"] is not None
+        assert first.extensions["network_stream"] is again.extensions["network_stream"]  # one connection
     finally:
         server.terminate()
         server.wait(timeout=60)

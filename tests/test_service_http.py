@@ -63,6 +63,7 @@ def test_head_of_an_unknown_library_or_a_post_only_route_is_the_get_error(client
     ("PUT", "/v1/libraries", "GET, HEAD, POST"),
     ("GET", WALK, "POST"),
     ("DELETE", "/health", "GET, HEAD"),
+    ("POST", "/static/index.html", "GET, HEAD"),  # (the static files' own 405 had an empty Allow)
 ])
 def test_a_method_not_allowed_names_every_method_its_path_takes(client, method, path, allowed):
     response = client.request(method, path)

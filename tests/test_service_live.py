@@ -342,6 +342,12 @@ def test_after_its_end_a_connection_walks_again_and_holds_no_place_meanwhile(tmp
                 ws.send_json({"type": "footstep", "footstep": course[2]})
                 assert "start" in ws.receive_json()["detail"]  # the walk is over
                 assert live_walk(test_client, course, fps=30) == fresh  # its place is free for another connection
+            ws.send_json({"type": "start", "footsteps": course[:2], "fps": 30})
+            assert ws.receive_json()["type"] == "header"
+            ws.receive_json()
+            ws.send_json({"type": "start", "footsteps": course[:2], "fps": 1000})  # refused: no walk, and no place
+            assert ws.receive_json()["type"] == "error"
+            assert live_walk(test_client, course, fps=30) == fresh
 
 
 @pytest.mark.parametrize("path", ["/v1/libraries/default/live/", "/v1/libraries/default/walk", "/live"])

@@ -222,8 +222,9 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     await _send(websocket, _error(f"not JSON: {unreadable_json(why)}"))
                     continue
             kind, body, refusal = parse_message(text, session.footstep_count if session else None)
-            if kind == "start":
-                session = None  # another start drops the walk, even one refused (what follows is the new walk's)
+            if kind == "start":  # another start drops the walk, even one refused (what follows is the new walk's),
+                session = None  # and its place: a walk that is refused holds none
+                place.release()
             if refusal is not None:
                 await _send(websocket, refusal)
                 continue
@@ -232,13 +233,11 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
-                    first = not place.held
                     place.take()  # before the walk is made: two starts at once cannot both pass the limit
                     try:
                         session = await synthesis.run_async(LiveWalk, library, body, settings.max_frames, urgent=True)
                     except BaseException:
-                        if first:  # a start that failed holds no place
-                            place.release()
+                        place.release()  # a start that failed holds no place
                         raise
                     header = {"type": "header", "library": id, "skeleton": library.skeleton.to_dict(),
                               "fps": float(body.fps)}
