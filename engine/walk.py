@@ -979,8 +979,9 @@ class WalkStream(Iterator[WalkChunk]):
     """Chunks of a walk, one per step, as each is synthesised; the last chunk carries the metrics.
 
     A list of footsteps is validated as a whole when the stream is made (every error at once; or beforehand, by
-    `plan_walk`, whose PlannedWalk then stands for the footsteps, fps, strict and terrain) and synthesised in batches of BATCH_STEPS steps, or, with `first_chunk_soon`, of 1, 2, 4, ... steps (the
-    first frames leave after one step's work, the rest nearly as fast as in one batch). Any other iterable
+    `plan_walk`, whose PlannedWalk then stands for the footsteps, fps, strict and terrain) and synthesised in
+    batches of BATCH_STEPS steps, or, with `first_chunk_soon`, of 1, 2, 4, ... steps (the first frames leave after
+    one step's work, the rest nearly as fast as in one batch). Any other iterable
     (e.g. footsteps arriving live) is validated and synthesised footstep by footstep as it is consumed.
     """
 

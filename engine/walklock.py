@@ -569,7 +569,8 @@ class FootLocking:
         at = np.flatnonzero(flying)
         if len(at):
             segment = rows.segment[at]
-            first = at[np.r_[True, segment[1:] != segment[:-1]]][np.cumsum(np.r_[True, segment[1:] != segment[:-1]]) - 1]
+            starts = np.r_[True, segment[1:] != segment[:-1]]
+            first = at[starts][np.cumsum(starts) - 1]
             way = ankle[at][:, [0, 2]] - ankle[first][:, [0, 2]]
             gone[at] = np.sqrt(np.einsum("ij,ij->i", way, way))
         return gone
