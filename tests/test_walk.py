@@ -1528,6 +1528,29 @@ def test_a_toe_swung_fast_from_toe_off_clears_the_floor(library, fps):
         assert tip[speed > 1.5, 1].min() >= 0.008, (s["footstep"], 1000 * tip[speed > 1.5, 1].min())
 
 
+@pytest.mark.parametrize("degrees", [12.0, 20.0])
+def test_a_ball_the_heel_rises_over_stays_put_across_a_slope(library, degrees):
+    """Tilted across a slope, a standing foot pitched up over its ball headed aside (its heading taken after the
+    tilt), and the ball slid 14 mm across a 20 deg slope as the heel rose (8.5 at 12 deg; 0.3 on level ground)."""
+    from engine import quat
+
+    cell, rise = 0.02, np.tan(np.radians(degrees))
+    x = -0.6 + cell * np.arange(61)
+    heights = np.tile(rise * x, (301, 1))  # heights[k][i]: z = -1 + k cell, x = -0.6 + i cell
+    terrain = {"heightfield": {"origin": [-0.6, -1.0], "cell_m": cell, "heights": heights.tolist()}}
+    steps = [{"foot": FEET[i % 2], "position": [0.1 - 0.2 * (i % 2), None, 0.6 * i], "yaw_deg": 0.0} for i in range(7)]
+    walk = synthesize_walk(library, steps, fps=60, terrain=terrain)
+    grot, gpos = walk.motion.global_transforms()
+    legs = library_legs(library)
+    for before, leaving in zip(walk.steps[1:], walk.steps[2:]):  # the foot stands in `before`, rolls off in `leaving`
+        leg = legs[leaving["foot"]]
+        frames = np.arange(before["start_frame"], leaving["start_frame"] + 1)
+        ball = gpos[frames, leg.ankle] + quat.mul_vec(grot[frames, leg.ankle], leg.ball_local)
+        on = np.abs(ball[:, 1] - rise * ball[:, 0]) < 0.002  # on the ground under it
+        moved = np.linalg.norm((ball[on] - ball[on][0])[:, [0, 2]], axis=-1).max()
+        assert moved <= 0.003, (leaving["footstep"], 1000 * moved)
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_metrics_are_reported_with_and_without_foot_locking(course_walks, name):
     for locking in (True, False):
