@@ -134,10 +134,9 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     fwd = vec[..., 4, :]
     tilt = None
     if slope is not None:
-        normal = np.stack([-slope[..., 0], np.ones(slope.shape[:-1]), -slope[..., 1]], axis=-1)
-        tilt = quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal)
+        tilt = slope_tilt(slope)
         # the heading before the foot was tilted: tilted across a slope, a foot pitched up over its ball heads
-        # aside (by 11 deg at 30 deg of pitch on a 20 deg cross slope), and its ball slid 14 mm across as the heel rose
+        # aside, and its ball slid 9 mm across a 20 deg slope as the heel rose
         fwd = quat.mul_vec(quat.inv(tilt), fwd)
     h = np.hypot(fwd[..., 0], fwd[..., 2])
     level = h > 0.0
@@ -166,12 +165,17 @@ def standing_ankle(leg: Leg, skeleton, rotation: np.ndarray, toe_rotation: np.nd
     return (stand, vec[..., 2, :]) if with_toe else stand
 
 
+def slope_tilt(slope: np.ndarray) -> np.ndarray:
+    """The rotations (..., 4) from +Y onto the normals of the planes y = s·(x, z) of slopes (..., 2)."""
+    normal = np.stack([-slope[..., 0], np.ones(slope.shape[:-1]), -slope[..., 1]], axis=-1)
+    return quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal)
+
+
 def plane_tilt(slope: np.ndarray, yaw_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For planes of slopes (k, 2) (world) and frames turned by yaw_q (k, 4): the rotations (k, 4) from +Y
     onto each plane's normal and the slopes (k, 2), both in the turned frame."""
-    raw = quat.mul_vec(quat.inv(yaw_q), np.stack([slope[:, 0], np.zeros(len(slope)), slope[:, 1]], axis=-1))
-    normal = np.stack([-raw[:, 0], np.ones(len(raw)), -raw[:, 2]], axis=-1)
-    return quat.between(np.broadcast_to([0.0, 1.0, 0.0], normal.shape), normal), raw[:, [0, 2]]
+    raw = quat.mul_vec(quat.inv(yaw_q), np.stack([slope[:, 0], np.zeros(len(slope)), slope[:, 1]], axis=-1))[:, [0, 2]]
+    return slope_tilt(raw), raw
 
 
 def pitch_deg(toe: np.ndarray, slope: np.ndarray | None) -> np.ndarray:

@@ -29,7 +29,7 @@ import numpy as np
 
 from . import quat
 from .easing import smoothstep
-from .feet import library_legs, pitch_deg, plane_tilt, sole_heel, standing_ankle
+from .feet import library_legs, pitch_deg, plane_tilt, slope_tilt, sole_heel, standing_ankle
 from .footlock import legs_transforms
 from .footsteps import (Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits, input_error, parse_footstep,
                         obstacle_errors, plan_step, validate_walk, walk_settings)
@@ -792,7 +792,7 @@ class WalkSynthesizer:
         yaw_q = quat.from_yaw(np.array([f.yaw for f in batch.landings]))
         slope = np.array([f.slope for f in batch.landings])
         sloped = np.flatnonzero(np.any(slope != 0.0, axis=1))
-        tilt = plane_tilt(slope[sloped], quat.identity(len(sloped)))[0] if len(sloped) else None
+        tilt = slope_tilt(slope[sloped]) if len(sloped) else None
         out = {}
         for foot, leg in self.legs.items():
             end_rot = feet[foot].rotation[rows.ends]

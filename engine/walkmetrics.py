@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import quat
-from .feet import plane_tilt, sole_points, standing_ankle
+from .feet import slope_tilt, sole_points, standing_ankle
 from .footlock import Leg, foot_points, legs_transforms
 from .footsteps import Footstep
 from .gait import FEET
@@ -123,7 +123,7 @@ def footprint_errors(motion: Motion, footsteps: Sequence[Footstep], legs: dict[s
         tilted = np.flatnonzero(np.any(fs_slope[g] != 0.0, axis=1))
         if len(tilted):  # ... before its foot was tilted onto a slope about the ankle (on a cross-slope the tilt
             # swings the toe joint sideways, the sole keeping its heading: that read as up to 10 deg of yaw)
-            tilt = plane_tilt(fs_slope[g[tilted]], quat.identity(len(tilted)))[0]
+            tilt = slope_tilt(fs_slope[g[tilted]])
             heading[tilted] = quat.mul_vec(quat.inv(tilt), heading[tilted])
         turn = np.abs(np.degrees(gait_wrap(np.arctan2(heading[:, 0], heading[:, 2]) - fs_yaw[g])))
         sizes = np.diff(np.append(first, len(g)))

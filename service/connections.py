@@ -88,8 +88,8 @@ class StallLimitedProtocol(H11Protocol):
 
     def _unread_bytes(self) -> int:
         """Bytes of the answer the client has not taken yet: the transport's buffer, and the socket's send queue
-        where the system tells it (the kernel takes more from the buffer only once a third of its own is free: a
-        client reading 1.3 MB/s left the buffer as it was for over a second)."""
+        where the system tells it (the kernel takes more from the buffer in large pieces: a client reading 1.3 MB/s
+        left the buffer as it was for over a second)."""
         queued = 0
         sock = self.transport.get_extra_info("socket")
         if sock is not None and hasattr(termios, "TIOCOUTQ"):
