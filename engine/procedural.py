@@ -455,7 +455,12 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
         phase = 2.0 * np.pi * (tau - MID_STANCE)
         root[:, 1] -= style.bob * 0.5 * (1.0 - np.cos(phase))
 
-        heading = 0.5 * np.radians(p["turn_deg"])  # steady state: every step's heading is halfway between its feet
+        # The pelvis heads halfway between the feet; the chest and the head turn on evenly from the stance
+        # footprint's heading to the landing's, so they chain whatever the turns and a walk turning alike at every
+        # step looks round at one rate. (Held halfway too, on a curve they turned in a burst after every join and
+        # then stood still.)
+        heading = 0.5 * np.radians(p["turn_deg"])
+        looking = 2.0 * heading * tau
         cyc = np.pi * tau
         pelvis_yaw = heading + style.pelvis_yaw * np.cos(cyc)
         pelvis_rot = quat.mul(
@@ -496,12 +501,12 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
         J = skel.index
         rotations[:, J("Hips")] = pelvis_rot
 
-        # Spine counter-rotates and leans; the head stays level, looking along the heading.
-        thorax = quat.mul(quat.from_yaw(heading - 0.7 * style.pelvis_yaw * np.cos(cyc)), _rot_x(np.full_like(t, style.lean)))
+        # Spine counter-rotates and leans; the head stays level, looking the way the chest turns.
+        thorax = quat.mul(quat.from_yaw(looking - 0.7 * style.pelvis_yaw * np.cos(cyc)), _rot_x(np.full_like(t, style.lean)))
         spine = quat.mul(quat.inv(pelvis_rot), thorax)
         for name in ("Spine", "Spine1", "Spine2"):
             rotations[:, J(name)] = quat.slerp(quat.identity(t.size), spine, np.full(t.size, 1.0 / 3.0))
-        head = quat.mul(quat.from_yaw(np.full_like(t, heading)), _rot_x(np.full_like(t, style.head_pitch)))
+        head = quat.mul(quat.from_yaw(looking), _rot_x(np.full_like(t, style.head_pitch)))
         neck = quat.mul(quat.inv(thorax), head)
         for name in ("Neck", "Head"):
             rotations[:, J(name)] = quat.slerp(quat.identity(t.size), neck, np.full(t.size, 0.5))

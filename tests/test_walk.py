@@ -1060,6 +1060,22 @@ def test_standing_feet_lie_on_the_slope_and_level_feet_stay_level(course_walks, 
     assert worst_lift <= 0.004, f"a standing foot {worst_lift * 1000:.1f} mm off the slope at heel or toe"
 
 
+@pytest.mark.parametrize("name", ["curve", "zigzag"])
+def test_on_a_turning_walk_the_head_turns_on_without_stopping(course_walks, library, name):
+    # Each step's chest and head heading ran halfway between its footprints: on a curve they turned in a burst
+    # after every join (at 2.7x the path's rate) and stood still for the rest of the step, 41-44 % of the frames.
+    walk = course_walks[name, True]
+    head = walk.motion.global_transforms()[0][:, library.skeleton.index("Head")]
+    ahead = quat.mul_vec(head, np.array([0.0, 0.0, 1.0]))
+    rate = np.degrees(np.diff(np.unwrap(np.arctan2(ahead[:, 0], ahead[:, 2])))) * walk.motion.fps
+    prints = np.array([f["yaw_deg"] for f in walk.footsteps])
+    turning = [s for s in walk.steps[2:-2] if abs(prints[s["footstep"]] - prints[s["footstep"] - 1]) >= 10.0]
+    frames = np.concatenate([np.arange(s["start_frame"], s["end_frame"] + 1) for s in turning])
+    assert len(turning) >= 4
+    still = np.mean(np.abs(rate[frames]) < 2.0)
+    assert still <= 0.1, f"the head stood still in {100 * still:.0f} % of the turning steps' frames"
+
+
 def _fastest_at_and_between_joins(walk) -> tuple[float, float]:
     """The fastest joint turn over the frame pairs around the steps' joins, and over all the others (deg/s)."""
     speed = walk.motion.turn_speeds().max(axis=1)
