@@ -447,9 +447,11 @@ class Library:
         folder = Path(folder)
         path = folder / LIBRARY_FILE
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
+            text = _read_library_file(path)
         except FileNotFoundError:
             raise LibraryError(f"{folder} holds no {LIBRARY_FILE}") from None
+        try:
+            doc = json.loads(text.decode("utf-8"))
         except json.JSONDecodeError as e:
             raise LibraryError(f"{path}: not valid JSON ({e})") from None
         except UnicodeDecodeError as e:
@@ -772,6 +774,25 @@ MAX_PARAMETER_MAGNITUDE = 1e6  # a step parameter (metres, degrees) beyond this 
 # takes about 36 s to load and fit on one core, two thirds of it the grid's resampling, whatever its refinement settings
 MAX_EXAMPLES_PER_FOOT = 1000
 MAX_CLIP_BYTES = 64_000_000  # a saved example's clip larger than this is refused
+
+
+MAX_LIBRARY_FILE_BYTES = 16_000_000  # a library.json larger than this is refused (MAX_EXAMPLES_PER_FOOT's take ~1 MB)
+
+
+def _read_library_file(path: Path) -> bytes:
+    """The bytes of a library.json: a regular file of at most MAX_LIBRARY_FILE_BYTES. Opened without blocking and
+    checked before it is read: a FIFO there held the server's start for ever, and /dev/zero filled its memory."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise LibraryError(f"{path}: not a regular file")
+        with os.fdopen(os.dup(fd), "rb") as f:
+            data = f.read(MAX_LIBRARY_FILE_BYTES + 1)
+    finally:
+        os.close(fd)
+    if len(data) > MAX_LIBRARY_FILE_BYTES:
+        raise LibraryError(f"{path}: larger than {MAX_LIBRARY_FILE_BYTES} bytes")
+    return data
 
 
 def _clip_file(folder: Path, clip, name) -> Path:

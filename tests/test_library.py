@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -207,6 +209,20 @@ def test_save_and_load_round_trip_with_cache(tmp_path, monkeypatch):
     assert np.array_equal(again.weight_vector(probe, "left"), loaded.weight_vector(probe, "left"))
     with pytest.raises(LibraryError, match="no library.json"):
         Library.load(tmp_path / "nowhere")
+
+
+def test_a_library_file_that_is_no_regular_file_or_too_large_is_refused_at_once(tmp_path):
+    # A FIFO as library.json held the loader (and a server's start) for ever; /dev/zero filled the memory.
+    fifo, device, large = (tmp_path / name for name in ("fifo", "device", "large"))
+    for folder in (fifo, device, large):
+        folder.mkdir()
+    os.mkfifo(fifo / "library.json")
+    (device / "library.json").symlink_to("/dev/zero")
+    with open(large / "library.json", "wb") as f:
+        f.truncate(library_module.MAX_LIBRARY_FILE_BYTES + 1)
+    for folder, reason in ((fifo, "not a regular file"), (device, "not a regular file"), (large, "larger than")):
+        with pytest.raises(LibraryError, match=reason):
+            Library.load(folder)
 
 
 def test_cli_library_info_by_path_and_id(tmp_path, monkeypatch, capsys):
