@@ -14,6 +14,7 @@ import re
 import shutil
 import stat
 import threading
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ log = logging.getLogger("stopy.service")
 
 DEFAULT_ID = "default"
 TEMP_PREFIX = ".tmp-"
+STALE_TEMP_S = 86_400  # a temporary folder of a process this module cannot see (on another host) is left this long
 
 
 class PublishedAway(Exception):
@@ -101,8 +103,9 @@ class Registry:
         if not library_dir.is_dir():
             return
         for folder in sorted(library_dir.iterdir()):
-            if folder.name.startswith(TEMP_PREFIX):  # left by a write that never finished
-                shutil.rmtree(folder, ignore_errors=True)
+            if folder.name.startswith(TEMP_PREFIX):
+                if _abandoned(folder):  # left by a write that never finished
+                    shutil.rmtree(folder, ignore_errors=True)
             elif folder.is_dir() and not folder.name.startswith("."):
                 self.load_folder(folder)
 
@@ -241,7 +244,7 @@ class Registry:
         """A fresh hidden folder inside the library dir (same file system, so the final rename is atomic)."""
         library_dir = Path(self.settings.library_dir)
         library_dir.mkdir(parents=True, exist_ok=True)
-        folder = library_dir / f"{TEMP_PREFIX}{uuid.uuid4().hex}"
+        folder = library_dir / _temp_name()
         folder.mkdir()
         return folder
 
@@ -304,7 +307,7 @@ class Registry:
     @staticmethod
     def _move_away(folder: Path) -> Path | None:
         """Rename a library folder to a temporary name (so it vanishes at once); None if it is gone already."""
-        trash = folder.with_name(f"{TEMP_PREFIX}{uuid.uuid4().hex}")
+        trash = folder.with_name(_temp_name())
         try:
             os.rename(folder, trash)
         except FileNotFoundError:  # deleted by another process meanwhile
@@ -321,6 +324,29 @@ class Registry:
     @staticmethod
     def discard_staged(staged: Path) -> None:
         shutil.rmtree(staged, ignore_errors=True)
+
+
+def _temp_name() -> str:
+    """A temporary folder's name: it says which process writes it, so another one starting does not take it away."""
+    return f"{TEMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex}"
+
+
+def _abandoned(folder: Path) -> bool:
+    """Whether a temporary folder is left by a process that has gone (a server or worker starting removed the
+    folder of an import another was writing: a 500), or is older than STALE_TEMP_S (one named without a process,
+    or by a process on another host sharing the folder)."""
+    pid = folder.name[len(TEMP_PREFIX):].partition("-")[0]
+    if pid.isdigit() and int(pid) != os.getpid():
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            pass  # alive, another user's
+    try:
+        return time.time() - folder.lstat().st_mtime > STALE_TEMP_S
+    except OSError:
+        return False
 
 
 def squatter_problem(library_dir: Path, library_id: str) -> str | None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -204,8 +206,16 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
     broken = settings.library_dir / "broken"
     broken.mkdir(parents=True)
     (broken / "library.json").write_text("{ half a library")
-    leftover = settings.library_dir / ".tmp-interrupted"
-    leftover.mkdir()
+    # temporary folders of writes that never finished go: one of a process that has gone, one older than a day;
+    # one another process (a second server, a sibling worker) is writing stays, or its import was a 500
+    writer = subprocess.Popen(["sleep", "60"])
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    leftover, old, live = (settings.library_dir / name for name in (
+        f".tmp-{gone.pid}-interrupted", ".tmp-interrupted", f".tmp-{writer.pid}-writing"))
+    for folder in (leftover, old, live):
+        folder.mkdir()
+    os.utime(old, (time.time() - 2 * 86_400,) * 2)
     with TestClient(make_app(settings, default_library)) as client:
         health = client.get("/health").json()
         assert health["status"] == "ok"
@@ -231,7 +241,9 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
         (late / "library.json").unlink()
         late.rmdir()
         assert client.get("/health").json()["failed"] == []
-    assert not leftover.exists() and not broken.exists()
+    writer.kill()
+    assert not leftover.exists() and not old.exists() and not broken.exists()
+    assert live.is_dir()
 
 
 def test_settings_come_from_the_environment(monkeypatch, tmp_path):
