@@ -793,6 +793,25 @@ def test_a_library_folder_written_without_replace_never_replaces_one_that_appear
     assert sorted(p.name for p in (tmp_path / "libs").iterdir()) == ["afile", "fresh", "racex"]
 
 
+def test_a_library_folder_replaced_is_never_missing_even_to_a_crash(tmp_path, monkeypatch):
+    # The replace was two renames (the old folder away, the new one in): a crash between them left the library
+    # under a hidden '.<id>.old.<pid>' only, served by nothing, and a server said 404 for it in between.
+    from service.commands import output
+
+    target = tmp_path / "libs" / "swap"
+    output.write_folder(target, lambda folder: (folder / "library.json").write_text("old"))
+
+    def crash(*args):
+        raise OSError("killed at a rename")  # as if the process had stopped there
+    monkeypatch.setattr(output.os, "rename", crash)
+    output.write_folder(target, lambda folder: (folder / "library.json").write_text("new"))
+    assert (target / "library.json").read_text() == "new"
+    assert [p.name for p in target.parent.iterdir()] == ["swap"]  # the old one gone with the staged folder
+    (target.parent / "afile").write_text("not a library")  # a file in the way is swapped out and removed too
+    output.write_folder(target.parent / "afile", lambda folder: (folder / "library.json").write_text("new"))
+    assert sorted(p.name for p in target.parent.iterdir()) == ["afile", "swap"]
+
+
 def test_renamed_rig_imports_the_same_steps(cmu_files):
     """Suffix-style names (Foot_l / Foot_r) and a Mixamo prefix: same rig roles, same steps, mirrors still exact."""
     import re

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ctypes
 import errno
+import functools
 import os
 import shutil
 import sys
@@ -58,13 +60,43 @@ def write_folder(target: str | os.PathLike, fill: Callable[[Path], None], replac
                 raise
             return
         old = None
-        if target.exists():
+        if os.path.lexists(target) and exchange(staged, target):
+            old = staged  # the two swapped in one step: `target` was never missing, even to a crash
+        elif target.exists():
             old = target.with_name(f".{target.name[:40]}.old.{os.getpid()}")
             os.rename(target, old)
-        os.rename(staged, target)
+            os.rename(staged, target)
+        else:
+            os.rename(staged, target)
         if old is not None and (old.is_symlink() or not old.is_dir()):  # a file (or a link) was in the way
             old.unlink()
         elif old is not None:
             shutil.rmtree(old, ignore_errors=True)
     finally:
         shutil.rmtree(staged, ignore_errors=True)
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap what two paths name in one step (Linux's renameat2 with RENAME_EXCHANGE); False where the system or
+    its file system cannot, and the caller renames in two steps. (In two, a crash between them left the library
+    replaced on the command line under a hidden name only, and a server said 404 for it in between.)"""
+    call = getattr(_libc(), "renameat2", None)
+    if call is None:
+        return False
+    if call(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
+
+
+@functools.lru_cache(maxsize=1)
+def _libc():
+    try:
+        return ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
