@@ -719,8 +719,8 @@ def discard_cache(cache_dir, content_hash: str) -> None:
     the libraries it serves."""
     try:
         _cache_path(cache_dir, content_hash).unlink()
-    except FileNotFoundError:
-        pass
+    except OSError:
+        pass  # gone already, or a cache that cannot be written: it stays, keyed by content, and is served to no other
 
 
 def _read_cache(cache_dir, content_hash: str):

@@ -283,14 +283,16 @@ class Registry:
         with self._lock:
             folder = self._folders.get(library_id)
             library = self._libraries.get(library_id)
-            self._drop(library_id)
-            failure = self._failures.pop(library_id, None)
-            content = _content_hash(library)
-            shared = any(_content_hash(other) == content for other in self._libraries.values())
+            failure = self._failures.get(library_id)
             if folder is None and failure is not None:
                 folder = Path(failure.path)
-            # out of the way before the lock goes: a delete racing this one finds no folder to load again
+            # out of the way before the lock goes: a delete racing this one finds no folder to load again; one
+            # that cannot be moved (a read-only folder) raises here, and the library is served on
             trash = self._move_away(folder) if folder is not None else None
+            self._drop(library_id)
+            self._failures.pop(library_id, None)
+            content = _content_hash(library)
+            shared = any(_content_hash(other) == content for other in self._libraries.values())
         if trash is not None:
             self._delete(trash)
         if content and not shared:  # its fitted interpolator goes with it (one served twice keeps it)

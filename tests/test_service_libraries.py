@@ -246,6 +246,41 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
     assert live.is_dir()
 
 
+def test_a_delete_the_storage_refuses_is_a_507_and_the_library_is_served_on(tmp_path, default_library, saved_library_files,
+                                                                          monkeypatch):
+    # A read-only library folder made DELETE a 500 (and the library was no longer listed, though its files
+    # stayed); a cache folder that cannot be written made it a 500 after the library was gone.
+    import errno
+
+    from engine import library as library_module
+    from service import registry as registry_module
+
+    settings = make_settings(tmp_path)
+    write_folder(settings.library_dir / "good", saved_library_files)
+    real_rename, real_unlink = os.rename, Path.unlink
+
+    def read_only(*args):
+        raise OSError(errno.EROFS, "Read-only file system")
+    with TestClient(make_app(settings, default_library)) as client:
+        monkeypatch.setattr(registry_module.os, "rename", read_only)
+        response = client.delete("/v1/libraries/good", headers=AUTH)
+        assert response.status_code == 507, response.text
+        detail = response.json()["detail"]
+        assert "STOPY_LIBRARY_DIR" in detail and "Read-only file system" in detail and "still served" in detail
+        assert str(settings.library_dir) not in detail
+        assert "good" in served_ids(client)
+        assert client.post("/v1/libraries/good/walk", json={"footsteps": straight_course(3)}).status_code == 200
+        monkeypatch.setattr(registry_module.os, "rename", real_rename)
+
+        def cache_read_only(path, *args, **kwargs):
+            if path.parent == settings.cache_dir:
+                raise OSError(errno.EROFS, "Read-only file system")
+            return real_unlink(path, *args, **kwargs)
+        monkeypatch.setattr(library_module.Path, "unlink", cache_read_only)
+        assert client.delete("/v1/libraries/good", headers=AUTH).status_code == 204
+        assert "good" not in served_ids(client) and not (settings.library_dir / "good").exists()
+
+
 def test_settings_come_from_the_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
     monkeypatch.setenv("STOPY_API_KEY", API_KEY)

@@ -29,7 +29,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         415: "A compressed request body (any `Content-Encoding` but `identity`).",
         422: "Invalid input; `detail` names the field, footstep or line.",
         503: "The server stopped before the request's turn at synthesis came (send it again).",
-        507: "The library folder cannot be written (full, read-only): nothing was imported.",
+        507: "The library folder cannot be written (full, read-only): nothing was imported or deleted.",
     }
     return {code: {"model": ErrorOut, "description": text[code]} for code in codes}
 

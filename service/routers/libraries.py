@@ -116,14 +116,23 @@ async def import_library(
     "/{id}",
     status_code=204,
     response_class=Response,
-    responses=error_responses(401, 403, 404),
+    responses=error_responses(401, 403, 404, 507),
     dependencies=[Depends(require_api_key)],
     summary="Delete an imported library",
 )
 def delete_library(id: str, registry: RegistryDep) -> Response:
     if registry.is_builtin(id):
         raise HTTPException(403, f"the built-in library {id!r} cannot be deleted")
-    if not registry.remove(id):
+    try:
+        removed = registry.remove(id)
+    except OSError as error:
+        if error.errno not in STORAGE_ERRNOS:
+            raise
+        log.warning("library %r could not be removed from the library folder %s: %s", id,
+                    registry.settings.library_dir, error)
+        raise HTTPException(507, f"the library could not be removed from the server's library folder "
+                                 f"(STOPY_LIBRARY_DIR): {error.strerror or error}; it is still served") from error
+    if not removed:
         raise HTTPException(404, f"library {quoted(id)} not found")
     return Response(status_code=204)
 
