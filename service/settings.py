@@ -80,6 +80,10 @@ class Settings(BaseSettings):
         1, ge=1, le=MAX_WORKERS, description="Server processes of `stopy serve` on one port, each with its own copy of the "
         "libraries (about 190 MB with `default`): walks are synthesised on as many cores at once."
     )
+    cors_origins: str = Field(
+        "", description="Web origins (comma-separated, e.g. 'http://localhost:5173'; '*' for any) whose pages may call "
+        "the API and open live walks; unset: pages from the server's own origin only (and clients that are no web page)."
+    )
     fps_min: int = Field(FPS_MIN, ge=FPS_MIN, le=FPS_MAX)
     fps_max: int = Field(FPS_MAX, ge=FPS_MIN, le=FPS_MAX)
 
@@ -95,6 +99,18 @@ class Settings(BaseSettings):
         if self.fps_min > self.fps_max:  # every walk would be refused, "between 100 and 10"
             raise ValueError(f"STOPY_FPS_MIN ({self.fps_min}) must not exceed STOPY_FPS_MAX ({self.fps_max})")
         return self
+
+    def allowed_origins(self) -> list[str]:
+        """STOPY_CORS_ORIGINS as a list (without trailing slashes, as browsers send an Origin)."""
+        return [o.strip().rstrip("/") for o in self.cors_origins.split(",") if o.strip()]
+
+    def origin_allowed(self, origin: str | None, host: str | None) -> bool:
+        """Whether a page from `origin` may open a live walk on the server reached as `host`: no Origin (no web
+        page), the server's own, or one of allowed_origins."""
+        if origin is None:
+            return True
+        allowed = self.allowed_origins()
+        return "*" in allowed or origin.rstrip("/") in allowed or origin.partition("://")[2] == host
 
     def synthesis_threads(self) -> int:
         """Walks/steps one server process synthesises at once: more threads than its share of the cores only adds GIL

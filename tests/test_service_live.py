@@ -360,3 +360,34 @@ def test_a_websocket_to_a_path_that_has_none_is_a_404_naming_the_live_path(clien
             pass
     assert denied.value.status_code == 404 and "/v1/libraries/{id}/live" in denied.value.json()["detail"]
     assert client.get("/nowhere").status_code == 404  # (and HTTP's not-found is as it was)
+
+
+@pytest.mark.parametrize("allowed", ["", "http://game.example:5173"])
+def test_pages_of_other_origins_reach_the_api_and_live_walks_only_when_allowed(tmp_path, default_library, allowed):
+    # The API sent no CORS headers (a game served from its own dev server could not call it), while any page a
+    # user opened could take the live walks.
+    from fastapi.testclient import TestClient
+    from starlette.testclient import WebSocketDenialResponse
+
+    game, other = "http://game.example:5173", "http://elsewhere.example"
+    with TestClient(make_app(make_settings(tmp_path, cors_origins=allowed), default_library)) as test_client:
+        preflight = test_client.options("/v1/libraries/default/walk", headers={
+            "Origin": game, "Access-Control-Request-Method": "POST", "Access-Control-Request-Headers": "content-type"})
+        listing = test_client.get("/v1/libraries", headers={"Origin": game})
+        if allowed:
+            assert preflight.status_code == 200 and preflight.headers["access-control-allow-origin"] == game
+            assert listing.headers["access-control-allow-origin"] == game
+        else:
+            assert "access-control-allow-origin" not in listing.headers
+        assert "access-control-allow-origin" not in test_client.get("/v1/libraries", headers={"Origin": other}).headers
+        for origin, welcome in ((None, True), ("http://testserver", True), (game, bool(allowed)), (other, False)):
+            headers = {} if origin is None else {"Origin": origin}
+            if welcome:
+                with test_client.websocket_connect("/v1/libraries/default/live", headers=headers) as ws:
+                    ws.send_json({"type": "start", "footsteps": curve_course(2)})
+                    assert ws.receive_json()["type"] == "header", origin
+            else:
+                with pytest.raises(WebSocketDenialResponse) as denied:
+                    with test_client.websocket_connect("/v1/libraries/default/live", headers=headers):
+                        pass
+                assert denied.value.status_code == 403 and "STOPY_CORS_ORIGINS" in denied.value.json()["detail"]

@@ -130,6 +130,13 @@ def websocket_not_found(not_found):
 async def live(websocket: WebSocket, id: str) -> None:
     registry = websocket.app.state.registry
     settings: Settings = websocket.app.state.settings
+    origin = websocket.headers.get("origin")
+    if not settings.origin_allowed(origin, websocket.headers.get("host")):
+        # any page a user opened could take the live walks (browsers let every page open a WebSocket)
+        detail = f"pages from {quoted(origin, 120)} may not open live walks here (STOPY_CORS_ORIGINS)"
+        if "websocket.http.response" in websocket.scope.get("extensions", {}):
+            return await websocket.send_denial_response(ORJSONResponse({"detail": detail}, status_code=403))
+        return await websocket.close(code=1008, reason=detail[:120])
     library = await run_in_threadpool(registry.get, id)  # (a first use loads it: off the event loop)
     await websocket.accept()
     if library is None:
