@@ -286,3 +286,45 @@ def test_a_narrow_window_puts_the_view_over_the_panel_at_the_full_width(browser,
     pg.locator("#walk").scroll_into_view_if_needed()
     assert pg.locator("#walk").is_visible()
     context.close()
+
+
+def test_an_edited_course_drops_the_walk_and_a_pasted_courses_keys_are_the_servers_to_judge(page, server):
+    # Edited footprints were redrawn while the old walk went on over bare ground; a course the page itself refused
+    # left the last walk's metrics looking current; unknown keys walked as if they were not there, and a pasted
+    # foot_locking was overridden by the checkbox unsaid.
+    course = shortest_course(server)
+    steps = httpx2.get(server + f"/v1/courses/{course['name']}").json()["footsteps"]
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.fill("#footsteps", json.dumps({"footsteps": steps}))
+    page.click("#walk")
+    wait_for_walk(page, n)
+    moved = [{**s, "position": [s["position"][0] + 1.5, s["position"][1], s["position"][2]]} for s in steps]
+    page.fill("#footsteps", json.dumps({"footsteps": moved}))
+    page.locator("#footsteps").dispatch_event("change")
+    assert page.evaluate("window.stopyViewer.walk") is None
+    assert "stale" in page.get_attribute("#metrics", "class") and "Walk" in page.inner_text("#status")
+
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.click("#walk")
+    wait_for_walk(page, n)
+    assert "stale" not in (page.get_attribute("#metrics", "class") or "")
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.fill("#footsteps", "{not json")
+    page.click("#walk")
+    page.wait_for_function(f"Number(document.body.dataset.walkId) > {n}")
+    assert "stale" in page.get_attribute("#metrics", "class")
+
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.fill("#footsteps", json.dumps({"footsteps": steps, "speed": 2}))
+    page.click("#walk")
+    page.wait_for_function(f"Number(document.body.dataset.walkId) > {n} && document.body.dataset.walkState === 'error'")
+    assert "speed" in page.inner_text("#status"), page.inner_text("#status")
+
+    assert page.is_checked("#foot-locking")
+    n = int(page.evaluate("document.body.dataset.walkId"))
+    page.fill("#footsteps", json.dumps({"footsteps": steps, "foot_locking": False}))
+    page.click("#walk")
+    wait_for_walk(page, n)
+    assert not page.is_checked("#foot-locking") and "foot_locking" not in page.input_value("#footsteps")
+    assert page.evaluate("window.stopyViewer.walk.metrics.foot_locking") is False
+    assert [e for e in page.errors if "422" not in e] == []

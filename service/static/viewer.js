@@ -552,11 +552,19 @@
     const refuse = (message, kind = "error") => { // no walk: none is shown over these footprints
       setStatus(message, kind);
       dropWalk();
+      $("metrics").classList.add("stale"); // what is still listed belongs to the previous walk
       document.body.dataset.walkState = kind === "error" ? "error" : "idle";
       document.body.dataset.walkId = String(token);
     };
     let course;
     try { course = parseCourse(); } catch (e) { refuse(e.message); return; }
+    if ("foot_locking" in course) {
+      // the checkbox is the one switch: a pasted course's own goes into it (the checkbox overrode it unsaid)
+      const { foot_locking: given, ...rest } = course;
+      if (typeof given === "boolean") ui.footLocking.checked = given;
+      course = rest;
+      showCourse(course);
+    }
     setCourse(course);
     const library = ui.library.value;
     if (!library) { refuse("no library to walk with"); return; }
@@ -567,12 +575,10 @@
     document.body.dataset.walkState = "loading";
     setStatus("walking…");
     const request = {
-      footsteps: course.footsteps,
+      ...course, // any other key goes too, for the server to refuse by name (it walked as if it were not there)
       fps: course.fps ?? 60, // (a given 0 is the server's to refuse, not 60 in its place)
       format: "json",
       foot_locking: ui.footLocking.checked,
-      strict: Boolean(course.strict),
-      terrain: course.terrain || null,
     };
     const started = performance.now();
     try {
@@ -823,7 +829,18 @@
     ui.course.addEventListener("change", () => loadCourse(ui.course.value));
     ui.library.addEventListener("change", () => { describeLibrary(); requestWalk(); });
     ui.footLocking.addEventListener("change", () => requestWalk());
-    ui.footsteps.addEventListener("change", () => { try { setCourse(parseCourse()); } catch (e) { setStatus(e.message, "error"); } });
+    ui.footsteps.addEventListener("change", () => {
+      let course;
+      try { course = parseCourse(); } catch (e) { setStatus(e.message, "error"); return; }
+      if (state.walk && JSON.stringify(course) !== JSON.stringify(state.walkCourse)) {
+        // the footprints redrawn, the old walk went on over bare ground under the old walk's figures
+        dropWalk();
+        $("metrics").classList.add("stale");
+        setStatus("footsteps edited: Walk to walk them", "info");
+        document.body.dataset.walkState = "idle";
+      }
+      setCourse(course);
+    });
     ui.clear.addEventListener("click", () => {
       let course = {};
       try { course = parseCourse(); } catch (_) { /* start over from nothing */ }
