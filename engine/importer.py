@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import quat
 from .bvh import BVHWarning, parse_bvh
 from .capture import (SMOOTH_HZ, CaptureError, body_rooted, low_pass, partner_map, proportions_problem, recognise_rig, scaled_motion,
                       sides_problem, smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, up_problem,
@@ -91,6 +92,8 @@ def import_capture(
         stance = "right" if s.swing_foot == "left" else "left"
         s.motion, s.skate = pin_stance_foot(s.motion, rig, stance, ankle_height, flat)
     examples = [Example(s.name, s.swing_foot, s.params.copy(), s.keytimes.copy(), s.motion) for s in kept]
+    if partner is not None:
+        examples = symmetric_posture(examples, rig, partner)
     mirrored = [] if partner is None else _mirrors(examples, rig, ankle_height, partner)
     if not {e.foot for e in examples + mirrored} >= set(FEET):
         raise CaptureError(f"steady steps were found for the {examples[0].foot} foot only, and the skeleton's "
@@ -236,6 +239,34 @@ def _same_skeleton(name_a: str, a: Motion, name_b: str, b: Motion) -> None:
         raise CaptureError(f"{name_b} has other bone lengths than {name_a} (another performer?): import them separately")
     if abs(a.fps - b.fps) > 1e-3 * a.fps:
         raise CaptureError(f"{name_b} runs at {b.fps:g} fps and {name_a} at {a.fps:g}: give clips of one frame rate")
+
+
+def symmetric_posture(examples: list[Example], rig: Mapping[str, str], partner: np.ndarray) -> list[Example]:
+    """The examples with the body above the legs held as its own mirror image holds it, on average: each joint's
+    mean rotation over every frame is turned halfway to its mirror image's. A performer whose head stays turned
+    10 deg to one side gave the mirrored steps the other side, and a walk of captured and mirrored steps turned
+    its head from one side to the other at every step (30 deg at 180 deg/s)."""
+    skeleton = examples[0].motion.skeleton
+    legs = np.zeros(skeleton.joint_count, bool)
+    for foot in FEET:
+        legs[skeleton.index(rig[f"{foot}_hip"])] = True
+    for j in range(1, skeleton.joint_count):  # (parents come first) a leg joint's children are the leg's
+        legs[j] |= legs[skeleton.parents[j]]
+    body = np.flatnonzero(~legs)[1:]  # neither the root (the steps' placing) nor a leg (its foot's contacts)
+    rotations = np.concatenate([e.motion.rotations[:, body] for e in examples])
+    mean = quat.normalize(np.sum(quat.align_hemisphere(rotations, rotations[:1]), axis=0))
+    everything = quat.identity(skeleton.joint_count)
+    everything[body] = mean
+    image = everything[partner] * np.array([1.0, -1.0, -1.0, 1.0])  # (mirror_motion's reflection)
+    halfway = quat.normalize(mean + quat.align_hemisphere(image[body], mean))
+    correction = quat.mul(halfway, quat.inv(mean))
+    out = []
+    for e in examples:
+        rot = e.motion.rotations.copy()
+        rot[:, body] = quat.mul(correction, rot[:, body])
+        motion = Motion(e.motion.skeleton, e.motion.fps, e.motion.root_positions, rot, e.motion.translations)
+        out.append(Example(e.name, e.foot, e.params, e.keytimes, motion))
+    return out
 
 
 def _mirrors(examples: list[Example], rig: Mapping[str, str], ankle_height: float, partner: np.ndarray) -> list[Example]:

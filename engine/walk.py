@@ -201,6 +201,27 @@ def placed_steps(origin: np.ndarray, yaw_q: np.ndarray, raw_root: np.ndarray, ra
     return root, rot
 
 
+def leg_tops(skeleton, rig) -> np.ndarray:
+    """The joints (one per leg) whose parent is the root and that carry a leg (its hip role, or a joint above it)."""
+    tops = []
+    for foot in FEET:
+        j = skeleton.index(rig[f"{foot}_hip"])
+        while skeleton.parents[j] > 0:
+            j = skeleton.parents[j]
+        tops.append(j)
+    return np.array(tops)
+
+
+def turned_body(rot: np.ndarray, turn: np.ndarray, tops: np.ndarray) -> np.ndarray:
+    """Rotations (F, J, 4) with the root joint turned by `turn` (F, 4; about the world's vertical) and the legs'
+    top joints `tops` turned back, so the legs and feet stay where they were: the pelvis and all above it turn."""
+    out = rot.copy()
+    out[:, 0] = quat.mul(turn, rot[:, 0])
+    back = quat.mul(quat.inv(out[:, 0]), rot[:, 0])  # the old root's frame in the new one's
+    out[:, tops] = quat.mul(back[:, None], rot[:, tops])
+    return out
+
+
 def offset_smoothing(root: np.ndarray, rot: np.ndarray, d_root: np.ndarray, d_rot: np.ndarray, fade: np.ndarray,
                      step: np.ndarray, root_fade: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """SEED §6, M'(t) = f(s)·D + M(t), on frames (F,) of steps `step` (F,): each step's offset D (roots (S, 3),
@@ -385,6 +406,8 @@ class WalkSynthesizer:
         self.max_frames = None if max_frames is None else int(max_frames)  # a bound on the answer's size
         self.legs = library_legs(library)
         self._varies_width = any(p.name == "lateral_m" for p in library.parameters)
+        self._varies_turn = any(p.name == "turn_deg" for p in library.parameters)
+        self._leg_tops = leg_tops(self.skeleton, library.rig)
         self.limits = hard_limits(library)
         self.footsteps: list[Footstep] = []
         self._locking = FootLocking(self.skeleton, self.legs, self.fps, self.terrain, self.footsteps)
@@ -595,6 +618,8 @@ class WalkSynthesizer:
         landings = self._landings(batch, rows, feet, raw_rot)
         clamp = None
         if self.foot_locking:
+            if not self._varies_turn:
+                rot = turned_body(rot, self._body_turns(batch, landings)[rows.step], self._leg_tops)
             clamp = self._locking.footprint_offsets(
                 batch, None if self._varies_width else self._landing_across(batch, rows, feet, landings))
         if clamp is not None and clamp.any():
@@ -812,6 +837,18 @@ class WalkSynthesizer:
             for landing in out.values():
                 landing.touchdown, landing.slide = touchdown, slide
         return out
+
+    def _body_turns(self, batch, landings) -> np.ndarray:
+        """(S, 4) how far each step's body (pelvis and up: turned_body) turns from its blend's, in a library that
+        does not vary the turn (its steps turn as its capture's did): half the way its swing foot is turned onto
+        the footprint it lands on, so the body heads between its two footprints as the blend's does between its own
+        feet. Feet captured toeing
+        out 6.5 deg and footprints given straight ahead turned each step's body 6.5 deg one way and the next one's
+        the other: the head swung 30 deg from side to side at 180 deg/s. (Where a library's turn is clamped, the
+        legs take the rest: turned with the body, they crossed closer; and the legs are not turned with it, for the
+        lock to twist them back turned hips and knees up to 15 % faster down tight stairs.)"""
+        swing = np.array([landings[plan.foot].turn[s] for s, plan in enumerate(batch.plans)])
+        return quat.from_yaw(0.5 * np.angle(np.exp(1j * quat.yaw_of(swing))))
 
     def _landing_across(self, batch, rows: BatchRows, feet, landings) -> np.ndarray:
         """(S,) how far each step's landing footprint lies across the step, toward its swing foot's side, from where

@@ -876,3 +876,20 @@ def test_contacts_on_noisy_capture_over_uneven_ground(fps):
     assert len(c.strikes) == len(truth)  # no noise-made contacts, none lost on the high or low ground
     assert np.abs(c.strikes - truth).max() <= max(2, round(0.02 * fps))
     assert len(c.toe_offs) == len(truth)
+
+
+def test_a_capture_walked_on_straight_footprints_keeps_its_head_still(cmu_files):
+    # 35_01's performer keeps the head turned ~10 deg to one side and the feet toe out 6.5 deg. Its mirrored steps
+    # had the head turned to the other side, and each step's body was placed on a standing foot turned 6.5 deg off
+    # the way: on footprints straight ahead the head swung 30 deg from side to side at every step, the pelvis 15.
+    from engine.walk import synthesize_walk
+
+    library, _ = cmu_import(("35_01.bvh",))
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, 0.7 * i],
+              "yaw_deg": 0.0} for i in range(12)]
+    walk = synthesize_walk(library, steps, fps=60)
+    frames = slice(walk.steps[2]["start_frame"], walk.steps[-2]["end_frame"])
+    rotations = walk.motion.global_transforms()[0][frames]
+    swing = {name: np.degrees(np.ptp(quat.yaw_of(rotations[:, library.skeleton.index(name)])))
+             for name in ("Head", library.rig["hips"])}
+    assert swing["Head"] <= 12.0 and swing[library.rig["hips"]] <= 8.0, swing
