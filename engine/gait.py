@@ -241,3 +241,14 @@ class WalkingStepMeasure:
         if self.flat_foot is not None:
             out["flat_foot"] = self.flat_foot.describe()
         return out
+
+
+def leg_tops(skeleton, rig) -> np.ndarray:
+    """The joints (one per leg) whose parent is the root and that carry a leg (its hip role, or a joint above it)."""
+    tops = []
+    for foot in FEET:
+        j = skeleton.index(rig[f"{foot}_hip"])
+        while skeleton.parents[j] > 0:
+            j = skeleton.parents[j]
+        tops.append(j)
+    return np.array(tops)

@@ -14,9 +14,10 @@ from .capture import (SMOOTH_HZ, CaptureError, body_rooted, low_pass, partner_ma
                       sides_problem, smooth_hz_problem, symmetric_motion, trim_glitches, unit_scale, up_problem,
                       with_toe_joints)
 from .contacts import ContactSettings, detect_foot_contacts
-from .gait import FEET, STEP_PARAMETERS, measure_step, rig_indices
+from .gait import FEET, STEP_PARAMETERS, leg_tops, measure_step, rig_indices
 from .library import Example, Library, ParameterSpec, mirror_example
 from .motion import Motion
+from .skeleton import in_subtrees
 from .segment import (SteadySettings, ankle_height_from_contacts, find_steps, flat_poses, foot_points,
                       merge_near_duplicates, pin_stance_foot)
 from .text import not_one_line, quoted
@@ -247,11 +248,7 @@ def symmetric_posture(examples: list[Example], rig: Mapping[str, str], partner: 
     10 deg to one side gave the mirrored steps the other side, and a walk of captured and mirrored steps turned
     its head from one side to the other at every step (30 deg at 180 deg/s)."""
     skeleton = examples[0].motion.skeleton
-    legs = np.zeros(skeleton.joint_count, bool)
-    for foot in FEET:
-        legs[skeleton.index(rig[f"{foot}_hip"])] = True
-    for j in range(1, skeleton.joint_count):  # (parents come first) a leg joint's children are the leg's
-        legs[j] |= legs[skeleton.parents[j]]
+    legs = in_subtrees(skeleton.parents, leg_tops(skeleton, rig))
     body = np.flatnonzero(~legs)[1:]  # neither the root (the steps' placing) nor a leg (its foot's contacts)
     rotations = np.concatenate([e.motion.rotations[:, body] for e in examples])
     mean = quat.normalize(np.sum(quat.align_hemisphere(rotations, rotations[:1]), axis=0))

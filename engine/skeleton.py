@@ -100,3 +100,12 @@ class Skeleton:
                 for n, p, o in zip(self.names, self.parents, self.offsets)
             ]
         }
+
+
+def in_subtrees(parents: np.ndarray, tops: np.ndarray) -> np.ndarray:
+    """(J,) whether each joint is one of `tops` or below one (parents come before their children)."""
+    out = np.zeros(len(parents), bool)
+    out[tops] = True
+    for j in range(1, len(parents)):
+        out[j] |= out[parents[j]]
+    return out

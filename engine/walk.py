@@ -33,10 +33,11 @@ from .feet import library_legs, pitch_deg, plane_tilt, slope_tilt, sole_heel, st
 from .footlock import legs_transforms
 from .footsteps import (Footstep, StepPlan, WalkError, check_sequence, clamp_error, hard_limits, input_error, parse_footstep,
                         obstacle_errors, plan_step, validate_walk, walk_settings)
-from .gait import FEET
+from .gait import FEET, leg_tops
 from .kinematics import rotate_fixed
 from .limits import MAX_FOOTSTEPS, MIN_FOOTSTEPS
 from .motion import Motion
+from .skeleton import in_subtrees
 from .terrain import Terrain
 from .walklock import FootLocking
 from .walkmetrics import walk_metrics
@@ -201,17 +202,6 @@ def placed_steps(origin: np.ndarray, yaw_q: np.ndarray, raw_root: np.ndarray, ra
     return root, rot
 
 
-def leg_tops(skeleton, rig) -> np.ndarray:
-    """The joints (one per leg) whose parent is the root and that carry a leg (its hip role, or a joint above it)."""
-    tops = []
-    for foot in FEET:
-        j = skeleton.index(rig[f"{foot}_hip"])
-        while skeleton.parents[j] > 0:
-            j = skeleton.parents[j]
-        tops.append(j)
-    return np.array(tops)
-
-
 def turned_body(rot: np.ndarray, turn: np.ndarray, tops: np.ndarray) -> np.ndarray:
     """Rotations (F, J, 4) with the root joint turned by `turn` (F, 4; about the world's vertical) and the legs'
     top joints `tops` turned back, so the legs and feet stay where they were: the pelvis and all above it turn."""
@@ -262,8 +252,23 @@ def slope_at_first(t: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def root_velocities(rows: BatchRows, root: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Each step's root velocity (S, 3) as it starts and as it ends, from its pose at K0 (K_last; the rows after the
-    frames) and its second and third frames (its last but one and but two): at up to PARABOLA_FPS the slope there
+    """Each step's root velocity (S, 3) as it starts and as it ends (edge_slopes of the root's positions)."""
+    return edge_slopes(rows, lambda at: root[at], fps, (3,))
+
+
+def spin_velocities(rows: BatchRows, rot: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each step's joints' angular velocities (S, J, 3; rotation vectors a second, in each joint's parent's frame)
+    as it starts and as it ends (edge_slopes of the rotations from the pose at K0, at K_last)."""
+    def turned(at):  # (S, 3, J, 3) rotation vectors from the pose at at[:, 0]
+        q = rot[at]
+        return quat.to_scaled_axis(quat.mul(q, quat.inv(q[:, :1])))
+    return edge_slopes(rows, turned, fps, rot.shape[1:2] + (3,))
+
+
+def edge_slopes(rows: BatchRows, values, fps: float, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Each step's rate of change (S, *shape) of `values` (rows (S, 3) -> (S, 3, *shape)) as it starts and as it
+    ends, from its pose at K0 (K_last; the rows after the frames) and its second and third frames (its last but
+    one and but two): at up to PARABOLA_FPS the slope there
     of the parabola through the three (a chord lags by half its length: at 30 fps the walk's corners sped the
     pelvis up by half as much again), above it the chord to the nearer frame (over frames 17 ms apart or less a
     parabola swings with the kinks of the blend and of the lock: at 60 fps rough walks turned a joint at up to
@@ -271,17 +276,18 @@ def root_velocities(rows: BatchRows, root: np.ndarray, fps: float) -> tuple[np.n
     where a step has fewer than three frames."""
     counts = np.diff(rows.bounds) - (np.arange(len(rows.k0)) == len(rows.k0) - 1) * int(rows.closing)
     has = counts >= 3
-    start, end = np.full((len(counts), 3), np.nan), np.full((len(counts), 3), np.nan)
+    start, end = np.full((len(counts),) + shape, np.nan), np.full((len(counts),) + shape, np.nan)
     if np.any(has):
         first, last = rows.bounds[:-1][has], rows.bounds[:-1][has] + counts[has] - 1
         at_start = np.stack([rows.starts[has], first + 1, first + 2], axis=1)
         at_end = np.stack([rows.ends[has], last - 1, last - 2], axis=1)
         for out, at, key in ((start, at_start, rows.k0), (end, at_end, rows.k3)):
             times = np.concatenate([key[has][:, None], rows.local[at[:, 1:]]], axis=1)
+            f = values(at).reshape(len(at), 3, -1)
             if fps <= PARABOLA_FPS:
-                out[has] = slope_at_first(times, root[at])
+                out[has] = slope_at_first(times, f).reshape((-1,) + shape)
             else:
-                out[has] = (root[at[:, 1]] - root[at[:, 0]]) / (times[:, 1] - times[:, 0])[:, None]
+                out[has] = ((f[:, 1] - f[:, 0]) / (times[:, 1] - times[:, 0])[:, None]).reshape((-1,) + shape)
     return start, end
 
 
@@ -382,6 +388,7 @@ class JoinState:
     drop: float = 0.0
     land_end: dict = field(default_factory=dict)
     end_velocity: np.ndarray | None = None  # the last step's root velocity as it ended (root_velocities), if known
+    end_spin: np.ndarray | None = None  # (J, 3) and its joints' angular velocities (spin_velocities), if known
 
 
 class WalkSynthesizer:
@@ -408,6 +415,7 @@ class WalkSynthesizer:
         self._varies_width = any(p.name == "lateral_m" for p in library.parameters)
         self._varies_turn = any(p.name == "turn_deg" for p in library.parameters)
         self._leg_tops = leg_tops(self.skeleton, library.rig)
+        self._body = np.flatnonzero(~in_subtrees(self.skeleton.parents, self._leg_tops))  # the root and all above the legs
         self.limits = hard_limits(library)
         self.footsteps: list[Footstep] = []
         self._locking = FootLocking(self.skeleton, self.legs, self.fps, self.terrain, self.footsteps)
@@ -637,6 +645,9 @@ class WalkSynthesizer:
             joining = root_join_window(d_root * [1.0, 0.0, 1.0], window, rows.k3 - rows.k0)
             across = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / joining[sidx])
             root_fade = np.stack([across, fade_in, across], axis=-1)  # (up and down as the joints: see MAX_JOIN_SPEED_MS)
+        spin_ends = np.full((len(batch.plans),) + rot.shape[1:2] + (3,), np.nan)
+        if self.foot_locking:  # (from the steps as blended: the smoothing below turns their frames in place)
+            spin_starts, spin_ends = spin_velocities(rows, rot, self.fps)
         root_out, rot_out = offset_smoothing(root[:n], rot[:n], d_root, quat.mul(prev_rot, quat.inv(rot[rows.starts])),
                                              fade_in, sidx, root_fade)
         # With foot locking the root's velocity is made continuous too (a slower step into a faster one had the
@@ -651,6 +662,15 @@ class WalkSynthesizer:
             gap[np.isnan(gap)] = 0.0
             length = np.maximum(rows.k3 - rows.k0, 1e-6)
             root_out += velocity_ease(rows.local - rows.k0[sidx], length[sidx])[:, None] * gap[sidx]
+            # and the turning speed of every joint but the legs' (the lock's), over the blend window: where two
+            # steps of a capture met, the arms' speed jumped by 55-65 deg/s in a frame (joined in place, not in speed)
+            before = np.full(spin_ends.shape[1:], np.nan) if state.end_spin is None else state.end_spin
+            spin_gap = np.concatenate([[before], spin_ends[:-1]]) - spin_starts
+            spin_gap[np.isnan(spin_gap)] = 0.0
+            ease = velocity_ease(rows.local - rows.k0[sidx], window[sidx])
+            easing = np.flatnonzero(ease > 0.0)
+            spin = quat.from_scaled_axis(ease[easing, None, None] * spin_gap[sidx[easing]][:, self._body])
+            rot_out[easing[:, None], self._body] = quat.mul(spin, rot_out[easing[:, None], self._body])
 
         # 0 at K0, 1 from K1 on (ROLL_OFF_MIN_S at the least): the heel strike's roll-down, the other foot's roll-off
         roll_in = smoothstep((rows.local - rows.k0[sidx]) / np.maximum(rows.rolled_off - rows.k0, 1e-6)[sidx])
@@ -667,6 +687,7 @@ class WalkSynthesizer:
             state.drop,
             {**state.land_end, batch.plans[-2].foot: landings[batch.plans[-2].foot].rotation[-2]},
             ends_at[-2],
+            spin_ends[-2],
         )
         drop = np.zeros(n)
         if self.foot_locking and n:
@@ -683,6 +704,7 @@ class WalkSynthesizer:
             float(drop[-1]) if n else state.drop,  # through steps without frames the drop carries on
             {**state.land_end, batch.plans[-1].foot: landings[batch.plans[-1].foot].rotation[-1]},
             ends_at[-1],
+            spin_ends[-1],
         )
         return root_out, rot_out, info, after, before_last
 

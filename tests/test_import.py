@@ -893,3 +893,21 @@ def test_a_capture_walked_on_straight_footprints_keeps_its_head_still(cmu_files)
     swing = {name: np.degrees(np.ptp(quat.yaw_of(rotations[:, library.skeleton.index(name)])))
              for name in ("Head", library.rig["hips"])}
     assert swing["Head"] <= 12.0 and swing[library.rig["hips"]] <= 8.0, swing
+
+
+def test_a_captures_arms_swing_on_through_the_joins_of_its_steps(cmu_files):
+    # Joined in place by the offset smoothing but not in speed: where two steps of 35_01 met, an arm's turning
+    # speed jumped by a median 55-65 deg/s in one frame at 120 fps (109 at most), against 45 inside a step.
+    from engine.walk import synthesize_walk
+
+    library, _ = cmu_import(("35_01.bvh",))
+    steps = [{"foot": "left" if i % 2 == 0 else "right", "position": [0.1 if i % 2 == 0 else -0.1, 0.0, 0.7 * i],
+              "yaw_deg": 0.0} for i in range(12)]
+    walk = synthesize_walk(library, steps, fps=120)
+    for arm in ("LeftArm", "RightArm"):
+        q = walk.motion.rotations[:, library.skeleton.index(arm)]
+        spin = np.degrees(quat.to_scaled_axis(quat.mul(q[1:], quat.inv(q[:-1])))) * walk.motion.fps  # frame t -> t+1
+        jump = np.linalg.norm(np.diff(spin, axis=0), axis=-1)  # around frame t+1
+        joins = np.array([s["start_frame"] for s in walk.steps[1:]])
+        at_joins = np.concatenate([jump[joins - 2], jump[joins - 1]])
+        assert at_joins.max() <= 60.0, (arm, np.round(at_joins))
