@@ -195,6 +195,22 @@ def test_export_replaces_an_earlier_export_whole_and_keeps_other_folders(default
     assert (other / "notes.txt").read_text() == "keep me"
 
 
+def test_export_into_the_library_folder_is_refused_and_the_library_there_kept(default_library, tmp_path, monkeypatch,
+                                                                              capsys):
+    # An export onto an imported library's folder replaced it with the exported one, exit 0: the stored library
+    # was gone, and the server served the export under its id.
+    monkeypatch.setattr(walk_command, "load_library", lambda library_id, settings=None: default_library)
+    monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
+    victim = tmp_path / "libs" / "victim"
+    victim.mkdir(parents=True)
+    (victim / "library.json").write_text('{"title": "mine"}')
+    for target in (victim, tmp_path / "libs" / "fresh", tmp_path / "libs"):
+        assert cli.main(["library", "export", "default", str(target)]) == 2
+        assert "STOPY_LIBRARY_DIR" in capsys.readouterr().err
+    assert (victim / "library.json").read_text() == '{"title": "mine"}'
+    assert sorted(p.name for p in (tmp_path / "libs").iterdir()) == ["victim"]
+
+
 def test_export_of_an_unknown_library_exits_2(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "none"))
     monkeypatch.setenv("STOPY_CACHE_DIR", str(tmp_path / "cache"))

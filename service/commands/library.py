@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from service.commands.output import write_folder
+from service.settings import Settings
 
 
 def register(subparsers) -> None:
@@ -34,7 +35,6 @@ def open_library(ref: str):
     folder = Path(ref)
     if (folder / "library.json").is_file():
         from engine.library import Library
-        from service.settings import Settings
 
         cache = Path(Settings().cache_dir)
         cache.mkdir(parents=True, exist_ok=True)
@@ -132,6 +132,12 @@ def run_export(args: argparse.Namespace) -> int:
     from service.commands.walk import load_library
 
     target = Path(args.folder)
+    library_dir = Path(Settings().library_dir).resolve()
+    if library_dir == target.resolve() or library_dir in target.resolve().parents:
+        # an export there is served as a library, and one in a library's place replaced it (for good, unasked)
+        print(f"stopy library export: {target} lies in the library folder (STOPY_LIBRARY_DIR, {library_dir}), where "
+              "folders are served as libraries; export elsewhere (`stopy import` adds a library)", file=sys.stderr)
+        return 2
     if target.exists() and not (target.is_dir() and (not any(target.iterdir()) or (target / "library.json").is_file())):
         print(f"stopy library export: {target} exists and is not an empty folder or a library; choose another",
               file=sys.stderr)
