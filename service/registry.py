@@ -14,19 +14,17 @@ import re
 import shutil
 import stat
 import threading
-import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from engine.cachefile import TEMP_PREFIX, abandoned, discard_abandoned
 from service.settings import Settings
 
 log = logging.getLogger("stopy.service")
 
 DEFAULT_ID = "default"
-TEMP_PREFIX = ".tmp-"
-STALE_TEMP_S = 86_400  # a temporary folder of a process this module cannot see (on another host) is left this long
 
 
 class PublishedAway(Exception):
@@ -94,6 +92,7 @@ class Registry:
         except OSError as error:  # (the server would not start) libraries load without it, fitted at each start
             log.warning("the interpolator cache folder %s cannot be made (%s): libraries are fitted as they load, "
                         "and not kept", cache_dir, error.strerror or error)
+        discard_abandoned(cache_dir)
         if self.get(DEFAULT_ID) is None:
             try:
                 self._put(DEFAULT_ID, self._default_factory(cache_dir), None)
@@ -104,7 +103,7 @@ class Registry:
             return
         for folder in sorted(library_dir.iterdir()):
             if folder.name.startswith(TEMP_PREFIX):
-                if _abandoned(folder):  # left by a write that never finished
+                if abandoned(folder):  # left by a write that never finished (a server starting took another's)
                     shutil.rmtree(folder, ignore_errors=True)
             elif folder.is_dir() and not folder.name.startswith("."):
                 self.load_folder(folder)
@@ -331,24 +330,6 @@ class Registry:
 def _temp_name() -> str:
     """A temporary folder's name: it says which process writes it, so another one starting does not take it away."""
     return f"{TEMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex}"
-
-
-def _abandoned(folder: Path) -> bool:
-    """Whether a temporary folder is left by a process that has gone (a server or worker starting removed the
-    folder of an import another was writing: a 500), or is older than STALE_TEMP_S (one named without a process,
-    or by a process on another host sharing the folder)."""
-    pid = folder.name[len(TEMP_PREFIX):].partition("-")[0]
-    if pid.isdigit() and int(pid) != os.getpid():
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
-            return True
-        except PermissionError:
-            pass  # alive, another user's
-    try:
-        return time.time() - folder.lstat().st_mtime > STALE_TEMP_S
-    except OSError:
-        return False
 
 
 def squatter_problem(library_dir: Path, library_id: str) -> str | None:

@@ -216,6 +216,11 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
     for folder in (leftover, old, live):
         folder.mkdir()
     os.utime(old, (time.time() - 2 * 86_400,) * 2)
+    # so do the cache's: a fit killed as it was written left 31 MB for good
+    settings.cache_dir.mkdir(parents=True, exist_ok=True)
+    cut, writing = settings.cache_dir / f".tmp-{gone.pid}-x.npz.tmp", settings.cache_dir / f".tmp-{writer.pid}-y.npz.tmp"
+    cut.write_bytes(b"half a fit")
+    writing.write_bytes(b"a fit being written")
     with TestClient(make_app(settings, default_library)) as client:
         health = client.get("/health").json()
         assert health["status"] == "ok"
@@ -244,6 +249,7 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
     writer.kill()
     assert not leftover.exists() and not old.exists() and not broken.exists()
     assert live.is_dir()
+    assert not cut.exists() and writing.exists()
 
 
 def test_a_delete_the_storage_refuses_is_a_507_and_the_library_is_served_on(tmp_path, default_library, saved_library_files,

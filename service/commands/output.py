@@ -12,6 +12,8 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from engine.cachefile import TEMP_PREFIX
+
 
 def write_output(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` to `path`, replacing it only once all of it is written; OSError names what failed
@@ -47,7 +49,9 @@ def write_folder(target: str | os.PathLike, fill: Callable[[Path], None], replac
     at `target` by then (another process put it there meanwhile) stays, and FileExistsError is raised."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    staged = Path(tempfile.mkdtemp(prefix=f".{target.name[:40]}.", dir=target.parent))
+    # named as the server names its own (engine.cachefile.TEMP_PREFIX): one left by a process killed meanwhile goes
+    # when a server next starts
+    staged = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-{target.name[:40]}.", dir=target.parent))
     try:
         fill(staged)
         _usual_mode(staged, 0o777)
