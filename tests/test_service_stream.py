@@ -87,6 +87,7 @@ def test_ndjson_frames_arrive_before_the_walk_is_synthesised(live_server, defaul
 
     kinds = [m["type"] for _, m in arrivals]
     assert kinds[0] == "header" and kinds[-1] == "end" and set(kinds[1:-1]) == {"frame"}
+    assert arrivals[0][1]["frame_count"] == kinds.count("frame")  # told before the frames come (to size buffers)
     # the first frames were on the client before the rest of the walk was blended
     assert gated.blend_calls_at_first_frame is not None and gated.blend_calls_at_first_frame <= 2 < gated.blend_calls
     assert gated.released_at is not None

@@ -1596,7 +1596,10 @@ def test_property_random_valid_courses_never_crash_and_stay_planted(library, see
                       "yaw_deg": float(np.degrees(heading))})
         heading += np.radians(rng.uniform(-15, 15))
         centre = centre + rng.uniform(0.4, 0.8) * np.array([np.sin(heading), np.cos(heading)])
-    walk = synthesize_walk(library, steps, fps=30)
+    fps = float(rng.choice([24.0, 30.0, 59.94, 60.0, 144.0]))
+    planned = plan_walk(library, steps, fps=fps)
+    walk = synthesize_walk(library, planned)
+    assert walk.motion.frame_count == planned.frames  # (an NDJSON header says it before the frames come)
     assert np.all(np.isfinite(walk.motion.rotations)) and np.all(np.isfinite(walk.motion.root_positions))
     m = walk.metrics
     assert m["footprint_horizontal_max_m"] <= 0.01 and m["footprint_vertical_max_m"] <= 0.01

@@ -37,7 +37,8 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
 MOTION_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {
         "model": MotionOut,
-        "description": "`format=json`: the frames; `bvh`: a BVH file; `ndjson`: header, one line per frame, end.",
+        "description": "`format=json`: the frames; `bvh`: a BVH file; `ndjson`: header (with `frame_count`), one line per "
+                       "frame, end.",
         "content": {
             "application/json": {},
             BVH_MEDIA: {"schema": {"type": "string"}},
@@ -59,7 +60,8 @@ def motion_answer(
     if fmt == "bvh":
         return Response(write_bvh(motion), media_type=BVH_MEDIA)
     if fmt == "ndjson":
-        header = {"skeleton": motion.skeleton.to_dict(), "fps": float(motion.fps), "library": library_id}
+        header = {"skeleton": motion.skeleton.to_dict(), "fps": float(motion.fps), "library": library_id,
+                  "frame_count": motion.frame_count}
         chunks = [(motion.root_positions, motion.rotations)]
         lines = payloads.ndjson_lines(header, chunks, lambda: {"steps": steps, "metrics": dict(metrics)})
         return StreamingResponse(lines, media_type=NDJSON_MEDIA)

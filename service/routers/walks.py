@@ -96,7 +96,8 @@ async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, sy
         def stream() -> Iterable:
             return iter_walk(lib, planned, foot_locking=body.foot_locking, first_chunk_soon=True)
 
-        return stream_walk(library_id, lib, await synthesised(synthesis, request, stream), planned.fps, synthesis)
+        return stream_walk(library_id, lib, await synthesised(synthesis, request, stream), planned.fps, synthesis,
+                           planned.frames)
 
     def answer() -> Response:
         result = synthesize_walk(lib, planned, foot_locking=body.foot_locking)
@@ -105,9 +106,11 @@ async def walk(body: WalkRequest, library: LibraryDep, settings: SettingsDep, sy
     return await synthesised(synthesis, request, answer)
 
 
-def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthesis: Synthesis) -> Response:
-    """NDJSON: header, the frames of each chunk as `iter_walk` yields it, then steps and metrics. Each chunk is
-    made and written out on a synthesis thread (which is free again while the client reads it)."""
+def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthesis: Synthesis,
+                frame_count: int) -> Response:
+    """NDJSON: header (with the walk's frame count, known from its plan), the frames of each chunk as `iter_walk`
+    yields it, then steps and metrics. Each chunk is made and written out on a synthesis thread (which is free
+    again while the client reads it)."""
     steps: dict[int, dict] = {}  # by footstep: the closing chunk repeats the last step with its final end_frame
     metrics: dict[str, Any] = {}
     chunks = iter(stream)
@@ -125,7 +128,7 @@ def stream_walk(library_id: str, lib: Any, stream: Iterable, fps: float, synthes
                 return lines, count
         return None
 
-    header = {"skeleton": lib.skeleton.to_dict(), "fps": float(fps), "library": library_id}
+    header = {"skeleton": lib.skeleton.to_dict(), "fps": float(fps), "library": library_id, "frame_count": frame_count}
     end = lambda: {"steps": list(steps.values()), "metrics": metrics}  # noqa: E731
     # (a stream begun goes before the walks waiting their turn: each of its blocks waited behind all of them)
     return StreamingResponse(payloads.ndjson_stream(header, lambda: synthesis.run_async(next_block, urgent=True), end),
