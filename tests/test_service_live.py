@@ -391,3 +391,32 @@ def test_pages_of_other_origins_reach_the_api_and_live_walks_only_when_allowed(t
                     with test_client.websocket_connect("/v1/libraries/default/live", headers=headers):
                         pass
                 assert denied.value.status_code == 403 and "STOPY_CORS_ORIGINS" in denied.value.json()["detail"]
+
+
+def test_a_start_after_its_library_is_deleted_is_refused(tmp_path, default_library, saved_library_files):
+    # A live connection kept walking a library deleted since it opened: its next start got a header and steps.
+    from fastapi.testclient import TestClient
+
+    from service_support import AUTH, straight_course
+
+    settings = make_settings(tmp_path)
+    for name, content in saved_library_files:
+        (settings.library_dir / "mine" / name).parent.mkdir(parents=True, exist_ok=True)
+        (settings.library_dir / "mine" / name).write_bytes(content)
+    with TestClient(make_app(settings, default_library)) as test_client:
+        with test_client.websocket_connect("/v1/libraries/mine/live") as ws:
+            course = straight_course(3)
+            ws.send_json({"type": "start", "footsteps": course[:2]})
+            first = ws.receive_json()
+            assert first["type"] == "header", first
+            ws.receive_json()  # the step landing on the second footstep
+            ws.send_json({"type": "footstep", "footstep": course[2]})
+            assert ws.receive_json()["type"] == "step"
+            ws.send_json({"type": "end"})
+            assert ws.receive_json()["type"] == "end"
+            assert test_client.delete("/v1/libraries/mine", headers=AUTH).status_code == 204
+            ws.send_json({"type": "start", "footsteps": straight_course(2)})
+            reply = ws.receive_json()
+            assert reply["type"] == "error" and "no longer served" in reply["detail"], reply
+            with pytest.raises(WebSocketDisconnect):
+                ws.receive_json()

@@ -240,6 +240,14 @@ async def _live_walk(websocket: WebSocket, id: str, library: Any, settings: Sett
                     problems = settings.walk_problems(body)
                     if problems:
                         raise WalkError([{"footstep": None, "field": f, "message": m} for f, m in problems])
+                    # the library as served now: deleted since the connection opened, it walked on; replaced, the
+                    # old one did
+                    library = await run_in_threadpool(websocket.app.state.registry.get, id)
+                    if library is None:
+                        await _send(websocket, _error(f"library {quoted(id)} is no longer served (deleted since this "
+                                                      f"connection opened)"))
+                        await websocket.close(code=1008, reason="unknown library")
+                        return
                     place.take()  # before the walk is made: two starts at once cannot both pass the limit
                     try:
                         session = await synthesis.run_async(LiveWalk, library, body, settings.max_frames, urgent=True)
