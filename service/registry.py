@@ -2,8 +2,8 @@
 
 # The library dir is the truth: a folder that appears there (imported by `stopy import`, or by another
 # worker or container sharing the dir) is served on its first lookup, one that disappears stops being
-# served, and one replaced under the same id is reloaded. A folder's identity is its inode and its
-# library.json's modification time, so checking costs a stat or two per lookup.
+# served, and one replaced under the same id is reloaded. A folder's identity is its inode, its library.json's
+# and its clips folder's (a clip added, removed or renamed), so checking costs three stats per lookup.
 
 from __future__ import annotations
 
@@ -366,9 +366,11 @@ def _folder_stamp(folder: Path) -> tuple | None:
         return None
     if not stat.S_ISDIR(info.st_mode):
         return None
-    try:
-        doc = (folder / "library.json").stat()
-        inner = (doc.st_ino, doc.st_mtime_ns, doc.st_size)
-    except OSError:
-        inner = None
-    return info.st_dev, info.st_ino, inner
+    inner = []
+    for name in ("library.json", "clips"):  # (clips: one put back, or taken away, by hand)
+        try:
+            entry = (folder / name).stat()
+            inner.append((entry.st_ino, entry.st_mtime_ns, entry.st_size))
+        except OSError:
+            inner.append(None)
+    return info.st_dev, info.st_ino, tuple(inner)

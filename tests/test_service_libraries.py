@@ -287,6 +287,23 @@ def test_a_delete_the_storage_refuses_is_a_507_and_the_library_is_served_on(tmp_
         assert "good" not in served_ids(client) and not (settings.library_dir / "good").exists()
 
 
+def test_a_library_mended_by_hand_is_served_without_a_restart(tmp_path, default_library, saved_library_files):
+    # A clip put back into a library that failed for its want was not noticed (the folder's identity was its
+    # inode and its library.json's): /health said failed and walks were 404 until a restart.
+    settings = make_settings(tmp_path)
+    write_folder(settings.library_dir / "mended", saved_library_files)
+    clip = next((settings.library_dir / "mended" / "clips").iterdir())
+    content = clip.read_bytes()
+    clip.unlink()
+    with TestClient(make_app(settings, default_library)) as client:
+        assert [f["id"] for f in client.get("/health").json()["failed"]] == ["mended"]
+        clip.write_bytes(content)
+        assert client.get("/health").json()["failed"] == [] and "mended" in served_ids(client)
+        assert client.post("/v1/libraries/mended/walk", json={"footsteps": straight_course(3)}).status_code == 200
+        clip.unlink()  # and taken away again: it fails again
+        assert [f["id"] for f in client.get("/health").json()["failed"]] == ["mended"]
+
+
 def test_settings_come_from_the_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("STOPY_LIBRARY_DIR", str(tmp_path / "libs"))
     monkeypatch.setenv("STOPY_API_KEY", API_KEY)
