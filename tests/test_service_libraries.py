@@ -749,30 +749,31 @@ def test_deleting_a_library_linked_into_the_library_dir_removes_the_link_and_lea
     assert sorted(p.name for p in target.iterdir()) == sorted({Path(name).parts[0] for name, _ in saved_library_files})
 
 
-@pytest.mark.parametrize("where", ["temp folder", "saved files", "publish"])
+@pytest.mark.parametrize("where", ["temp folder", "saved files", "too large a file", "publish"])
 def test_a_library_folder_that_cannot_be_written_is_a_507_and_leaves_nothing(fresh, saved_library_files, monkeypatch, where,
                                                                             caplog):
-    """A full or read-only library folder was a 500 (or a 422 blaming the upload's file names)."""
+    """A full or read-only library folder was a 500 (or a 422 blaming the upload's file names; so was a file over
+    the file system's, or the process's, largest)."""
     import errno
 
     from service.registry import Registry
 
     client, settings = fresh
-    code = errno.EROFS if where == "temp folder" else errno.ENOSPC
+    code = {"temp folder": errno.EROFS, "too large a file": errno.EFBIG}.get(where, errno.ENOSPC)
 
     def full(*args, **kwargs):
         raise OSError(code, os.strerror(code))
 
     if where == "temp folder":
         monkeypatch.setattr(Registry, "temp_folder", full)
-    elif where == "saved files":
+    elif where in ("saved files", "too large a file"):
         monkeypatch.setattr(Path, "write_bytes", full)
     else:
         monkeypatch.setattr(os, "rename", full)
     response = upload(client, "mine", saved_library_files)
     assert response.status_code == 507, response.text
     detail = response.json()["detail"]
-    assert "STOPY_LIBRARY_DIR" in detail and ("No space left" in detail or "Read-only" in detail), detail
+    assert "STOPY_LIBRARY_DIR" in detail and os.strerror(code) in detail, detail
     assert str(settings.library_dir) not in detail and str(settings.library_dir) in caplog.text  # (said to the log only)
     monkeypatch.undo()
     assert visible_entries(settings.library_dir) == [] and "mine" not in served_ids(client)

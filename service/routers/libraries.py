@@ -228,7 +228,7 @@ def _import_bvh(registry, staged, library_id, uploads, scale, roles, smooth_hz, 
     return summary
 
 
-STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO}
+STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO}
 
 
 def storage_error(registry: Registry, error: OSError) -> HTTPException:
