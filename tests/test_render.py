@@ -79,6 +79,8 @@ def test_cli_refuses_other_outputs_and_odd_course_files(tmp_path, capsys):
     write_bvh(motion, bvh)
     assert main(["render", str(bvh), "-o", str(tmp_path / "x.jpg")]) == 2
     assert ".png" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "none.json"), "-o", str(tmp_path / "x.png")]) == 2
+    assert capsys.readouterr().err == f"stopy render: {tmp_path / 'none.json'}: No such file or directory\n"  # ("[Errno 2] ...")
     # a title is drawn as written (matplotlib's math text failed on it), a footprint beyond any walk is named
     assert main(["render", str(bvh), "-o", str(tmp_path / "t.png"), "--title", "$$x^_{"]) == 0
     capsys.readouterr()

@@ -42,7 +42,10 @@ def run(args) -> int:
             raise RenderError("--figures must be at least 1")
         out = render_contact_sheet(motion, args.output, footprints=footprints, figures=args.figures,
                                    title=args.title or Path(args.input).name, terrain=terrain)
-    except (RenderError, OSError, json.JSONDecodeError, ValueError) as e:
+    except OSError as e:  # (it printed Python's "[Errno 2] ...")
+        print(f"stopy render: {e.filename or args.input}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except (RenderError, json.JSONDecodeError, ValueError) as e:
         print(f"stopy render: {e}", file=sys.stderr)
         return 2
     print(out)
