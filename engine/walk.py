@@ -268,11 +268,10 @@ def spin_velocities(rows: BatchRows, rot: np.ndarray, fps: float) -> tuple[np.nd
 def edge_slopes(rows: BatchRows, values, fps: float, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Each step's rate of change (S, *shape) of `values` (rows (S, 3) -> (S, 3, *shape)) as it starts and as it
     ends, from its pose at K0 (K_last; the rows after the frames) and its second and third frames (its last but
-    one and but two): at up to PARABOLA_FPS the slope there
-    of the parabola through the three (a chord lags by half its length: at 30 fps the walk's corners sped the
-    pelvis up by half as much again), above it the chord to the nearer frame (over frames 17 ms apart or less a
-    parabola swings with the kinks of the blend and of the lock: at 60 fps rough walks turned a joint at up to
-    845 deg/s, 726 with chords). From frames made the same whatever the batch (the closing frame left out); NaN
+    one and but two): at up to PARABOLA_FPS the slope there of the parabola through the three (a chord lags by
+    half its length: at 30 fps the walk's corners sped the pelvis up by half as much again), above it the chord to
+    the nearer frame (over frames 17 ms apart or less a parabola swings with the kinks of the blend and of the
+    lock: at 60 fps rough walks turned a joint at up to 845 deg/s, 726 with chords). From frames made the same whatever the batch (the closing frame left out); NaN
     where a step has fewer than three frames."""
     counts = np.diff(rows.bounds) - (np.arange(len(rows.k0)) == len(rows.k0) - 1) * int(rows.closing)
     has = counts >= 3
@@ -864,11 +863,10 @@ class WalkSynthesizer:
         """(S, 4) how far each step's body (pelvis and up: turned_body) turns from its blend's, in a library that
         does not vary the turn (its steps turn as its capture's did): half the way its swing foot is turned onto
         the footprint it lands on, so the body heads between its two footprints as the blend's does between its own
-        feet. Feet captured toeing
-        out 6.5 deg and footprints given straight ahead turned each step's body 6.5 deg one way and the next one's
-        the other: the head swung 30 deg from side to side at 180 deg/s. (Where a library's turn is clamped, the
-        legs take the rest: turned with the body, they crossed closer; and the legs are not turned with it, for the
-        lock to twist them back turned hips and knees up to 15 % faster down tight stairs.)"""
+        feet. Feet captured toeing out 6.5 deg and footprints given straight ahead turned each step's body 6.5 deg
+        one way and the next one's the other: the head swung 30 deg from side to side at 180 deg/s. (A library that
+        varies the turn is left as it is: where its turn is clamped, the legs' twist takes the rest, and with the
+        body turned they passed closer.)"""
         swing = np.array([landings[plan.foot].turn[s] for s, plan in enumerate(batch.plans)])
         return quat.from_yaw(0.5 * np.angle(np.exp(1j * quat.yaw_of(swing))))
 
