@@ -208,7 +208,7 @@ class _Style:
             lean=float(np.radians(3.0 + 3.0 * (speed - 1.0) + 13.5 * up)),
             head_pitch=float(np.radians(6.0 + 9.0 * down + 3.0 * up)),
             arm_swing=float(np.radians(18.0) * speed * (1.0 - 0.5 * (up + down))),
-            elbow=float(np.radians(12.0 + 8.0 * speed)),
+            elbow=float(np.radians(20.0 + 10.0 * speed)),  # GAIT.md: 20-40 deg, more at faster speeds
         )
 
 
@@ -517,7 +517,7 @@ def _left_step(p: dict, fps: float) -> tuple[Motion, np.ndarray]:
         for side, flex in ((1.0, arm_flex), (-1.0, -arm_flex)):
             arm = quat.mul(_rot_x(back - flex), _rot_z(np.full_like(t, -side * ARM_DOWN)))
             elbow_axis = quat.mul_vec(_rot_z(side * ARM_DOWN), np.array([1.0, 0.0, 0.0]))
-            bend = style.elbow * (1.0 + 0.5 * flex / max(style.arm_swing, 1e-6))
+            bend = style.elbow * (1.0 + flex / (3.0 * max(style.arm_swing, 1e-6)))  # a third more forward, less back
             prefix = "Left" if side > 0 else "Right"
             rotations[:, J(prefix + "Arm")] = arm
             rotations[:, J(prefix + "ForeArm")] = quat.from_axis_angle(np.broadcast_to(elbow_axis, (t.size, 3)), -bend)

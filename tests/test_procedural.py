@@ -138,6 +138,9 @@ def test_typical_level_walking_is_within_gait_lab_ranges():
         assert 50.0 <= c["knee_max_deg"] <= 70.0, (p, c)  # peak swing knee flexion 60-65°
         if p["forward_m"] <= 0.7:  # pelvis excursion 4-5 cm peak to peak at comfortable steps, less when slow
             assert 0.02 <= np.ptp(motion.root_positions[:, 1]) <= 0.06, (p, np.ptp(motion.root_positions[:, 1]))
+        for side in ("Left", "Right"):  # elbows flexed 20-40 deg, more at faster speeds (they swung 10-30)
+            elbow = np.degrees(quat.angle(motion.rotations[:, motion.skeleton.index(side + "ForeArm")]))
+            assert 15.0 <= elbow.min() and elbow.max() <= 45.0 and 20.0 <= elbow.mean() <= 40.0, (p, side, elbow.min(), elbow.max())
     for p in ({"forward_m": 0.32, "rise_m": 0.17}, {"forward_m": 0.32, "rise_m": -0.17}, {"forward_m": 0.8}):
         motion, keys = generate_step(p, "left", 60)
         c = step_checks(motion, keys, "left", p)
