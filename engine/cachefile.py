@@ -2,23 +2,26 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
+import socket
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-TEMP_PREFIX = ".tmp-"  # a file or folder being written: TEMP_PREFIX, the writing process's id, '-', anything
-STALE_TEMP_S = 86_400  # one of a process this host cannot see (another host sharing the folder) is left this long
+TEMP_PREFIX = ".tmp-"  # a file or folder being written: TEMP_PREFIX, its writer (writer_tag), '-', anything
+STALE_TEMP_S = 86_400  # one of a writer this process cannot see (another host, another container) is left this long
 CACHE_FILE_MODE = 0o644  # as open() makes it under the usual umask: a CLI and a server run by two users share fits
 
 
 def save_npz(path: Path, **arrays: np.ndarray) -> None:
     """Write `arrays` to `path` (.npz) so that a concurrent reader sees the old file or the new one, never half."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    # (mode 0600: opened to its readers below; named by its process, for discard_abandoned)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{TEMP_PREFIX}{os.getpid()}-", suffix=".npz.tmp")
+    # (mode 0600: opened to its readers below; named by its writer, for discard_abandoned)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{TEMP_PREFIX}{writer_tag()}-", suffix=".npz.tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
@@ -29,11 +32,28 @@ def save_npz(path: Path, **arrays: np.ndarray) -> None:
         raise
 
 
+@functools.lru_cache(maxsize=1)
+def _where() -> str:
+    """This host and process namespace: process ids mean something only within one (containers sharing a folder
+    each number their own, and every host's first namespace is numbered alike)."""
+    try:
+        space = os.stat("/proc/self/ns/pid").st_ino
+    except OSError:
+        space = 0
+    return hashlib.sha256(f"{socket.gethostname()}/{space}".encode()).hexdigest()[:12]
+
+
+def writer_tag() -> str:
+    """Who writes a temporary file or folder: this process's id where it runs (abandoned reads it back)."""
+    return f"{os.getpid()}.{_where()}"
+
+
 def abandoned(path: Path) -> bool:
-    """Whether `path`, named TEMP_PREFIX + a process id + '-', is left by a write that never finished: its process
-    has gone, or it is older than STALE_TEMP_S (named without a process, or by one on another host)."""
-    pid = path.name[len(TEMP_PREFIX):].partition("-")[0]
-    if pid.isdigit() and int(pid) != os.getpid():
+    """Whether `path`, named TEMP_PREFIX + writer_tag() + '-', is left by a write that never finished: its writer
+    ran here and has gone, or it is older than STALE_TEMP_S (written elsewhere, or named otherwise). (A writer in
+    another container has an id that no process here has: taken for gone, its import in progress was removed.)"""
+    pid, _, where = path.name[len(TEMP_PREFIX):].partition("-")[0].partition(".")
+    if pid.isdigit() and where == _where() and int(pid) != os.getpid():
         try:
             os.kill(int(pid), 0)
         except ProcessLookupError:

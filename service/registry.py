@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from engine.cachefile import TEMP_PREFIX, abandoned, discard_abandoned
+from engine.cachefile import TEMP_PREFIX, abandoned, discard_abandoned, writer_tag
 from service.settings import Settings
 
 log = logging.getLogger("stopy.service")
@@ -321,6 +321,8 @@ class Registry:
             trash.unlink()
         else:
             shutil.rmtree(trash, ignore_errors=True)
+            if trash.exists():  # (no longer served either way; what is left is said, not left unsaid)
+                log.warning("a removed library's files could not all be deleted: %s is left", trash)
 
     @staticmethod
     def discard_staged(staged: Path) -> None:
@@ -329,7 +331,7 @@ class Registry:
 
 def _temp_name() -> str:
     """A temporary folder's name: it says which process writes it, so another one starting does not take it away."""
-    return f"{TEMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex}"
+    return f"{TEMP_PREFIX}{writer_tag()}-{uuid.uuid4().hex}"
 
 
 def squatter_problem(library_dir: Path, library_id: str) -> str | None:

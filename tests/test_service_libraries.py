@@ -211,14 +211,20 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
     writer = subprocess.Popen(["sleep", "60"])
     gone = subprocess.Popen(["true"])
     gone.wait()
-    leftover, old, live = (settings.library_dir / name for name in (
-        f".tmp-{gone.pid}-interrupted", ".tmp-interrupted", f".tmp-{writer.pid}-writing"))
-    for folder in (leftover, old, live):
+    from engine.cachefile import writer_tag
+
+    here = writer_tag().partition(".")[2]  # (this host and process namespace)
+    # (one from another container or host, whose process ids are not this one's, stays too: its import was removed)
+    leftover, old, live, elsewhere = (settings.library_dir / name for name in (
+        f".tmp-{gone.pid}.{here}-interrupted", ".tmp-interrupted", f".tmp-{writer.pid}.{here}-writing",
+        f".tmp-{gone.pid}.0123456789ab-writing"))
+    for folder in (leftover, old, live, elsewhere):
         folder.mkdir()
     os.utime(old, (time.time() - 2 * 86_400,) * 2)
     # so do the cache's: a fit killed as it was written left 31 MB for good
     settings.cache_dir.mkdir(parents=True, exist_ok=True)
-    cut, writing = settings.cache_dir / f".tmp-{gone.pid}-x.npz.tmp", settings.cache_dir / f".tmp-{writer.pid}-y.npz.tmp"
+    cut, writing = (settings.cache_dir / f".tmp-{gone.pid}.{here}-x.npz.tmp",
+                    settings.cache_dir / f".tmp-{writer.pid}.{here}-y.npz.tmp")
     cut.write_bytes(b"half a fit")
     writing.write_bytes(b"a fit being written")
     with TestClient(make_app(settings, default_library)) as client:
@@ -248,7 +254,7 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
         assert client.get("/health").json()["failed"] == []
     writer.kill()
     assert not leftover.exists() and not old.exists() and not broken.exists()
-    assert live.is_dir()
+    assert live.is_dir() and elsewhere.is_dir()
     assert not cut.exists() and writing.exists()
 
 
