@@ -213,14 +213,18 @@ def test_save_and_load_round_trip_with_cache(tmp_path, monkeypatch):
 
 def test_a_library_file_that_is_no_regular_file_or_too_large_is_refused_at_once(tmp_path):
     # A FIFO as library.json held the loader (and a server's start) for ever; /dev/zero filled the memory.
-    fifo, device, large = (tmp_path / name for name in ("fifo", "device", "large"))
-    for folder in (fifo, device, large):
+    fifo, device, terminal, large = (tmp_path / name for name in ("fifo", "device", "terminal", "large"))
+    for folder in (fifo, device, terminal, large):
         folder.mkdir()
     os.mkfifo(fifo / "library.json")
     (device / "library.json").symlink_to("/dev/zero")
+    (terminal / "library.json").symlink_to("/dev/tty")  # (opened, it failed with ENXIO: "No such device or address")
     with open(large / "library.json", "wb") as f:
         f.truncate(library_module.MAX_LIBRARY_FILE_BYTES + 1)
-    for folder, reason in ((fifo, "not a regular file"), (device, "not a regular file"), (large, "larger than")):
+    cases = [(fifo, "not a regular file"), (device, "not a regular file"), (large, "larger than")]
+    if os.path.exists("/dev/tty"):
+        cases.append((terminal, "not a regular file"))
+    for folder, reason in cases:
         with pytest.raises(LibraryError, match=reason):
             Library.load(folder)
 

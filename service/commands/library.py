@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -33,7 +34,7 @@ def register_info(actions) -> None:
 def open_library(ref: str):
     """A library from a folder path, else by id (the built-in 'default' or one in STOPY_LIBRARY_DIR)."""
     folder = Path(ref)
-    if (folder / "library.json").is_file():
+    if os.path.lexists(folder / "library.json"):  # (one that is no regular file is said so by the load)
         from engine.library import Library
 
         cache = Path(Settings().cache_dir)
