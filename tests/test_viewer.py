@@ -327,4 +327,25 @@ def test_an_edited_course_drops_the_walk_and_a_pasted_courses_keys_are_the_serve
     wait_for_walk(page, n)
     assert not page.is_checked("#foot-locking") and "foot_locking" not in page.input_value("#footsteps")
     assert page.evaluate("window.stopyViewer.walk.metrics.foot_locking") is False
+    # one that is no true or false is the service's to refuse, and a format the page does not show is refused
+    for extra, says in (({"foot_locking": "no"}, "foot_locking"), ({"format": "bvh"}, "format")):
+        n = int(page.evaluate("document.body.dataset.walkId"))
+        page.fill("#footsteps", json.dumps({"footsteps": steps, **extra}))
+        page.click("#walk")
+        page.wait_for_function(f"Number(document.body.dataset.walkId) > {n} && document.body.dataset.walkState === 'error'")
+        assert says in page.inner_text("#status"), page.inner_text("#status")
+    # an edit while a walk is still on its way: that walk is not shown over the edited footprints when it comes
+    held = []
+    page.route("**/v1/libraries/*/walk", held.append)
+    page.fill("#footsteps", json.dumps({"footsteps": steps}))
+    page.click("#walk")
+    deadline = time.monotonic() + 20
+    while not held:
+        assert time.monotonic() < deadline, "the walk was never asked for"
+        page.wait_for_timeout(50)
+    page.fill("#footsteps", json.dumps({"footsteps": moved}))
+    page.locator("#footsteps").dispatch_event("change")
+    held[0].continue_()
+    page.wait_for_timeout(1000)  # the held walk has come back by now
+    assert page.evaluate("window.stopyViewer.walk") is None and page.evaluate("document.body.dataset.walkState") != "ready"
     assert [e for e in page.errors if "422" not in e] == []

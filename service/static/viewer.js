@@ -558,12 +558,17 @@
     };
     let course;
     try { course = parseCourse(); } catch (e) { refuse(e.message); return; }
-    if ("foot_locking" in course) {
-      // the checkbox is the one switch: a pasted course's own goes into it (the checkbox overrode it unsaid)
+    if (typeof course.foot_locking === "boolean") {
+      // the checkbox is the one switch: a pasted course's own goes into it (the checkbox overrode it unsaid);
+      // one that is no true or false goes to the service, which says what is wrong with it
       const { foot_locking: given, ...rest } = course;
-      if (typeof given === "boolean") ui.footLocking.checked = given;
+      ui.footLocking.checked = given;
       course = rest;
       showCourse(course);
+    }
+    if ("format" in course && course.format !== "json") {
+      refuse(`format ${JSON.stringify(course.format)}: the viewer shows walks asked for as "json"; remove it`);
+      return;
     }
     setCourse(course);
     const library = ui.library.value;
@@ -578,7 +583,7 @@
       ...course, // any other key goes too, for the server to refuse by name (it walked as if it were not there)
       fps: course.fps ?? 60, // (a given 0 is the server's to refuse, not 60 in its place)
       format: "json",
-      foot_locking: ui.footLocking.checked,
+      foot_locking: "foot_locking" in course ? course.foot_locking : ui.footLocking.checked,
     };
     const started = performance.now();
     try {
@@ -832,8 +837,11 @@
     ui.footsteps.addEventListener("change", () => {
       let course;
       try { course = parseCourse(); } catch (e) { setStatus(e.message, "error"); return; }
-      if (state.walk && JSON.stringify(course) !== JSON.stringify(state.walkCourse)) {
-        // the footprints redrawn, the old walk went on over bare ground under the old walk's figures
+      const loading = document.body.dataset.walkState === "loading";  // (its course is the one shown now)
+      if ((state.walk || loading) && JSON.stringify(course) !== JSON.stringify(loading ? state.course : state.walkCourse)) {
+        // the footprints redrawn, the old walk went on over bare ground (or came, if still on its way)
+        state.walkToken++;
+        document.body.dataset.walkId = String(state.walkToken);
         dropWalk();
         $("metrics").classList.add("stale");
         setStatus("footsteps edited: Walk to walk them", "info");
