@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 from pydantic import Field, field_validator, model_validator
@@ -101,16 +102,18 @@ class Settings(BaseSettings):
         return self
 
     def allowed_origins(self) -> list[str]:
-        """STOPY_CORS_ORIGINS as a list (without trailing slashes, as browsers send an Origin)."""
-        return [o.strip().rstrip("/") for o in self.cors_origins.split(",") if o.strip()]
+        """STOPY_CORS_ORIGINS as a list, as browsers send an Origin: lower case, no trailing slash (written
+        'http://Game.Example:3000/', it matched no page)."""
+        return [o.strip().rstrip("/").lower() for o in self.cors_origins.split(",") if o.strip()]
 
-    def origin_allowed(self, origin: str | None, host: str | None) -> bool:
-        """Whether a page from `origin` may open a live walk on the server reached as `host`: no Origin (no web
+    def origin_allowed(self, origin: str | None, hosts: Sequence[str | None]) -> bool:
+        """Whether a page from `origin` may open a live walk on the server reached as any of `hosts` (its Host
+        header, and a proxy's X-Forwarded-Host: a page cannot set either on a WebSocket): no Origin (no web
         page), the server's own, or one of allowed_origins."""
         if origin is None:
             return True
-        allowed = self.allowed_origins()
-        return "*" in allowed or origin.rstrip("/") in allowed or origin.partition("://")[2] == host
+        origin, allowed = origin.rstrip("/").lower(), self.allowed_origins()
+        return "*" in allowed or origin in allowed or origin.partition("://")[2] in {h.lower() for h in hosts if h}
 
     def synthesis_threads(self) -> int:
         """Walks/steps one server process synthesises at once: more threads than its share of the cores only adds GIL

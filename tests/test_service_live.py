@@ -362,7 +362,7 @@ def test_a_websocket_to_a_path_that_has_none_is_a_404_naming_the_live_path(clien
     assert client.get("/nowhere").status_code == 404  # (and HTTP's not-found is as it was)
 
 
-@pytest.mark.parametrize("allowed", ["", "http://game.example:5173"])
+@pytest.mark.parametrize("allowed", ["", "http://Game.Example:5173/"])  # (as written by hand: it matched no page)
 def test_pages_of_other_origins_reach_the_api_and_live_walks_only_when_allowed(tmp_path, default_library, allowed):
     # The API sent no CORS headers (a game served from its own dev server could not call it), while any page a
     # user opened could take the live walks.
@@ -380,8 +380,13 @@ def test_pages_of_other_origins_reach_the_api_and_live_walks_only_when_allowed(t
         else:
             assert "access-control-allow-origin" not in listing.headers
         assert "access-control-allow-origin" not in test_client.get("/v1/libraries", headers={"Origin": other}).headers
-        for origin, welcome in ((None, True), ("http://testserver", True), (game, bool(allowed)), (other, False)):
+        # behind a proxy that sets the Host it asks for, a page of the proxy's origin is the server's own
+        proxied = "https://stopy.example.com"
+        for origin, welcome in ((None, True), ("http://testserver", True), (game, bool(allowed)), (other, False),
+                                (proxied, True), (proxied + ".evil", False)):
             headers = {} if origin is None else {"Origin": origin}
+            if origin is not None and origin.startswith(proxied):
+                headers["X-Forwarded-Host"] = "stopy.example.com"
             if welcome:
                 with test_client.websocket_connect("/v1/libraries/default/live", headers=headers) as ws:
                     ws.send_json({"type": "start", "footsteps": curve_course(2)})

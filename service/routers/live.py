@@ -131,7 +131,8 @@ async def live(websocket: WebSocket, id: str) -> None:
     registry = websocket.app.state.registry
     settings: Settings = websocket.app.state.settings
     origin = websocket.headers.get("origin")
-    if not settings.origin_allowed(origin, websocket.headers.get("host")):
+    forwarded = (websocket.headers.get("x-forwarded-host") or "").split(",")[0].strip()  # (the first proxy's)
+    if not settings.origin_allowed(origin, (websocket.headers.get("host"), forwarded)):
         # any page a user opened could take the live walks (browsers let every page open a WebSocket)
         detail = f"pages from {quoted(origin, 120)} may not open live walks here (STOPY_CORS_ORIGINS)"
         if "websocket.http.response" in websocket.scope.get("extensions", {}):
