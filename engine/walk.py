@@ -387,7 +387,7 @@ class JoinState:
     drop: float = 0.0
     land_end: dict = field(default_factory=dict)
     end_velocity: np.ndarray | None = None  # the last step's root velocity as it ended (root_velocities), if known
-    end_spin: np.ndarray | None = None  # (J, 3) and its joints' angular velocities (spin_velocities), if known
+    end_spin: np.ndarray | None = None  # (B, 3) and its body's joints' angular velocities (spin_velocities), if known
 
 
 class WalkSynthesizer:
@@ -644,9 +644,9 @@ class WalkSynthesizer:
             joining = root_join_window(d_root * [1.0, 0.0, 1.0], window, rows.k3 - rows.k0)
             across = 1.0 - smoothstep((rows.local - rows.k0[sidx]) / joining[sidx])
             root_fade = np.stack([across, fade_in, across], axis=-1)  # (up and down as the joints: see MAX_JOIN_SPEED_MS)
-        spin_ends = np.full((len(batch.plans),) + rot.shape[1:2] + (3,), np.nan)
+        spin_ends = np.full((len(batch.plans), len(self._body), 3), np.nan)
         if self.foot_locking:  # (from the steps as blended: the smoothing below turns their frames in place)
-            spin_starts, spin_ends = spin_velocities(rows, rot, self.fps)
+            spin_starts, spin_ends = spin_velocities(rows, rot[:, self._body], self.fps)
         root_out, rot_out = offset_smoothing(root[:n], rot[:n], d_root, quat.mul(prev_rot, quat.inv(rot[rows.starts])),
                                              fade_in, sidx, root_fade)
         # With foot locking the root's velocity is made continuous too (a slower step into a faster one had the
@@ -668,7 +668,7 @@ class WalkSynthesizer:
             spin_gap[np.isnan(spin_gap)] = 0.0
             ease = velocity_ease(rows.local - rows.k0[sidx], window[sidx])
             easing = np.flatnonzero(ease > 0.0)
-            spin = quat.from_scaled_axis(ease[easing, None, None] * spin_gap[sidx[easing]][:, self._body])
+            spin = quat.from_scaled_axis(ease[easing, None, None] * spin_gap[sidx[easing]])
             rot_out[easing[:, None], self._body] = quat.mul(spin, rot_out[easing[:, None], self._body])
 
         # 0 at K0, 1 from K1 on (ROLL_OFF_MIN_S at the least): the heel strike's roll-down, the other foot's roll-off
