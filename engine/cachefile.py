@@ -21,7 +21,7 @@ def save_npz(path: Path, **arrays: np.ndarray) -> None:
     """Write `arrays` to `path` (.npz) so that a concurrent reader sees the old file or the new one, never half."""
     path.parent.mkdir(parents=True, exist_ok=True)
     # (mode 0600: opened to its readers below; named by its writer, for discard_abandoned)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{TEMP_PREFIX}{writer_tag()}-", suffix=".npz.tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(), suffix=".npz.tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
@@ -46,6 +46,11 @@ def _where() -> str:
 def writer_tag() -> str:
     """Who writes a temporary file or folder: this process's id where it runs (abandoned reads it back)."""
     return f"{os.getpid()}.{_where()}"
+
+
+def temp_prefix() -> str:
+    """The start of the name of a temporary file or folder this process writes: TEMP_PREFIX, writer_tag(), '-'."""
+    return f"{TEMP_PREFIX}{writer_tag()}-"
 
 
 def abandoned(path: Path) -> bool:

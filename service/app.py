@@ -71,7 +71,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
         max_upload_bytes=settings.max_upload_bytes,
         upload_paths={"/v1/libraries"},
     )
-    if origins := settings.allowed_origins():  # (browsers send an Origin in lower case)  # pages of other origins (a game on its own dev server) may call the API
+    if origins := settings.allowed_origins():  # pages of other origins (a game on its own dev server) may call the API
         app.add_middleware(CORSMiddleware, allow_origins=origins, allow_methods=["*"], allow_headers=["*"],
                            expose_headers=["*"])
     app.add_middleware(HeadAsGet)  # outermost: a HEAD request is a GET all the way through

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from engine.cachefile import TEMP_PREFIX, abandoned, discard_abandoned, writer_tag
+from engine.cachefile import TEMP_PREFIX, abandoned, discard_abandoned, temp_prefix
 from service.settings import Settings
 
 log = logging.getLogger("stopy.service")
@@ -331,7 +331,7 @@ class Registry:
 
 def _temp_name() -> str:
     """A temporary folder's name: it says which process writes it, so another one starting does not take it away."""
-    return f"{TEMP_PREFIX}{writer_tag()}-{uuid.uuid4().hex}"
+    return f"{temp_prefix()}{uuid.uuid4().hex}"
 
 
 def squatter_problem(library_dir: Path, library_id: str) -> str | None:

@@ -12,7 +12,7 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from engine.cachefile import TEMP_PREFIX, writer_tag
+from engine.cachefile import temp_prefix
 
 
 def write_output(path: str | os.PathLike, data: bytes) -> None:
@@ -49,9 +49,9 @@ def write_folder(target: str | os.PathLike, fill: Callable[[Path], None], replac
     at `target` by then (another process put it there meanwhile) stays, and FileExistsError is raised."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    # named as the server names its own (engine.cachefile.TEMP_PREFIX): one left by a process killed meanwhile goes
+    # named as the server names its own (engine.cachefile.temp_prefix): one left by a process killed meanwhile goes
     # when a server next starts
-    staged = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{writer_tag()}-{target.name[:40]}.", dir=target.parent))
+    staged = Path(tempfile.mkdtemp(prefix=f"{temp_prefix()}{target.name[:40]}.", dir=target.parent))
     try:
         fill(staged)
         _usual_mode(staged, 0o777)
