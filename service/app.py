@@ -7,12 +7,11 @@ from contextlib import asynccontextmanager
 from typing import AsyncIterator
 
 from fastapi import FastAPI
-from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 from threadpoolctl import threadpool_limits
 
-from service.errors import BodyLimits, install_error_handlers
+from service.errors import BodyLimits, JsonCORS, install_error_handlers
 from service.routers.live import websocket_not_found
 from service.head import HeadAsGet
 from service.registry import Registry
@@ -72,7 +71,7 @@ def create_app(settings: Settings | None = None, *, registry: Registry | None = 
         upload_paths={"/v1/libraries"},
     )
     if origins := settings.allowed_origins():  # pages of other origins (a game on its own dev server) may call the API
-        app.add_middleware(CORSMiddleware, allow_origins=origins, allow_methods=["*"], allow_headers=["*"],
+        app.add_middleware(JsonCORS, allow_origins=origins, allow_methods=["*"], allow_headers=["*"],
                            expose_headers=["*"])
     app.add_middleware(HeadAsGet)  # outermost: a HEAD request is a GET all the way through
     return app

@@ -10,6 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import Response
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException
+from starlette.middleware.cors import CORSMiddleware
 from starlette.routing import Match, Mount
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -170,6 +171,19 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _unexpected(request: Request, error: Exception) -> ORJSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return ORJSONResponse({"detail": f"internal error: {type(error).__name__}"}, status_code=500)
+
+
+class JsonCORS(CORSMiddleware):
+    """Starlette's CORS middleware with a refused preflight answered as every other error, `{"detail"}` in JSON
+    naming the setting (it was plain text)."""
+
+    def preflight_response(self, request_headers: Headers) -> Response:
+        response = super().preflight_response(request_headers)
+        if response.status_code != 400:
+            return response
+        headers = {k: v for k, v in response.headers.items() if k not in ("content-length", "content-type")}
+        return ORJSONResponse({"detail": f"{response.body.decode()} (STOPY_CORS_ORIGINS)"}, status_code=400,
+                              headers=headers)
 
 
 class BodyTooLarge(HTTPException):

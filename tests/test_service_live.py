@@ -380,6 +380,10 @@ def test_pages_of_other_origins_reach_the_api_and_live_walks_only_when_allowed(t
         else:
             assert "access-control-allow-origin" not in listing.headers
         assert "access-control-allow-origin" not in test_client.get("/v1/libraries", headers={"Origin": other}).headers
+        if allowed:  # a refused preflight is an error as every other, in JSON (it was plain text)
+            refused = test_client.options("/v1/libraries/default/walk", headers={
+                "Origin": other, "Access-Control-Request-Method": "POST"})
+            assert refused.status_code == 400 and "STOPY_CORS_ORIGINS" in refused.json()["detail"], refused.text
         # behind a proxy that sets the Host it asks for, a page of the proxy's origin is the server's own
         proxied = "https://stopy.example.com"
         for origin, welcome in ((None, True), ("http://testserver", True), (game, bool(allowed)), (other, False),
