@@ -209,6 +209,12 @@ def test_clicking_the_ground_adds_alternating_footsteps_and_walks_them(page, ser
         x, y = page.evaluate(f"window.stopyViewer.screenPoint({sole_centre.tolist()})")
         r, _, b = pixels[int(y - box["y"]) - 1 : int(y - box["y"]) + 2, int(x - box["x"]) - 1 : int(x - box["x"]) + 2].mean((0, 1))
         assert (b - r if step["foot"] == "left" else r - b) > 80, (step["foot"], r, b)
+    # with walk on click off, a footstep laid on the ground drops the walk shown (it stayed over the longer path)
+    page.uncheck("#auto-walk")
+    x, y = page.evaluate("window.stopyViewer.screenPoint([2.4, 0.0, -0.1])")
+    page.mouse.click(x, y)
+    assert len(json.loads(page.input_value("#footsteps"))["footsteps"]) == len(wanted) + 1
+    assert page.evaluate("window.stopyViewer.walk") is None and "Walk" in page.inner_text("#status")
     assert page.errors == []
 
 

@@ -607,6 +607,22 @@
     document.body.dataset.walkId = String(token);
   }
 
+  /** The footsteps are now `course`: a walk shown, or on its way, of other footsteps is dropped (it went on, or
+   *  came, over footprints it did not walk). Returns whether one was. */
+  function dropWalkOf(course) {
+    const loading = document.body.dataset.walkState === "loading";  // (its course is the one shown now)
+    if (!(state.walk || loading) || JSON.stringify(course) === JSON.stringify(loading ? state.course : state.walkCourse)) {
+      return false;
+    }
+    state.walkToken++;
+    document.body.dataset.walkId = String(state.walkToken);
+    dropWalk();
+    $("metrics").classList.add("stale");
+    setStatus("footsteps edited: Walk to walk them", "info");
+    document.body.dataset.walkState = "idle";
+    return true;
+  }
+
   /** No walk on show: its figure goes (the footprints stay), and playback with it. */
   function dropWalk() {
     state.walk = state.fk = null;
@@ -773,9 +789,14 @@
     if (n === 2 && state.freshPath) steps[0].yaw_deg = steps[1].yaw_deg = yaw;
     steps.push({ foot, position: point.map((v) => round(v, 1000)), yaw_deg: yaw });
     state.courseToken++; // (a course still loading would replace this path)
-    showCourse(course);
-    if (ui.autoWalk.checked && steps.length >= 3) requestWalk({ fromFootstep: Math.max(steps.length - 3, 2) });
-    else setStatus(`footstep ${n} (${foot}) added`);
+    if (ui.autoWalk.checked && steps.length >= 3) {
+      showCourse(course);
+      requestWalk({ fromFootstep: Math.max(steps.length - 3, 2) });
+    } else {
+      const dropped = dropWalkOf(course);
+      showCourse(course);
+      if (!dropped) setStatus(`footstep ${n} (${foot}) added`);
+    }
   }
 
   function installControls() {
@@ -837,16 +858,8 @@
     ui.footsteps.addEventListener("change", () => {
       let course;
       try { course = parseCourse(); } catch (e) { setStatus(e.message, "error"); return; }
-      const loading = document.body.dataset.walkState === "loading";  // (its course is the one shown now)
-      if ((state.walk || loading) && JSON.stringify(course) !== JSON.stringify(loading ? state.course : state.walkCourse)) {
-        // the footprints redrawn, the old walk went on over bare ground (or came, if still on its way)
-        state.walkToken++;
-        document.body.dataset.walkId = String(state.walkToken);
-        dropWalk();
-        $("metrics").classList.add("stale");
-        setStatus("footsteps edited: Walk to walk them", "info");
-        document.body.dataset.walkState = "idle";
-      }
+      state.courseToken++; // (a course still loading would replace the edit)
+      dropWalkOf(course);
       setCourse(course);
     });
     ui.clear.addEventListener("click", () => {
