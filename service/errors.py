@@ -175,15 +175,17 @@ def install_error_handlers(app: FastAPI) -> None:
 
 class JsonCORS(CORSMiddleware):
     """Starlette's CORS middleware with a refused preflight answered as every other error, `{"detail"}` in JSON
-    naming the setting (it was plain text)."""
+    (it was plain text), naming the setting where the origin is what it refuses."""
 
     def preflight_response(self, request_headers: Headers) -> Response:
         response = super().preflight_response(request_headers)
         if response.status_code != 400:
             return response
+        detail = response.body.decode()  # "Disallowed CORS origin, method, ..."
+        if not self.is_allowed_origin(request_headers["origin"]):
+            detail += " (STOPY_CORS_ORIGINS)"
         headers = {k: v for k, v in response.headers.items() if k not in ("content-length", "content-type")}
-        return ORJSONResponse({"detail": f"{response.body.decode()} (STOPY_CORS_ORIGINS)"}, status_code=400,
-                              headers=headers)
+        return ORJSONResponse({"detail": detail}, status_code=400, headers=headers)
 
 
 class BodyTooLarge(HTTPException):

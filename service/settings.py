@@ -95,6 +95,17 @@ class Settings(BaseSettings):
             raise ValueError(f"{str(path)!r} is not a folder")
         return path
 
+    @field_validator("cors_origins")
+    @classmethod
+    def _origins(cls, value: str) -> str:
+        for entry in (o.strip() for o in value.split(",")):
+            scheme, _, rest = entry.rstrip("/").partition("://")
+            if entry and entry != "*" and (scheme not in ("http", "https") or not rest or "/" in rest):
+                # (an entry with a path, or no scheme, matched no page and said nothing)
+                raise ValueError(f"{entry!r} is no origin: write scheme://host[:port] (e.g. 'http://localhost:5173'), "
+                                 "or '*'")
+        return value
+
     @model_validator(mode="after")
     def _fps_range(self) -> Settings:
         if self.fps_min > self.fps_max:  # every walk would be refused, "between 100 and 10"

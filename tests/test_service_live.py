@@ -380,10 +380,14 @@ def test_pages_of_other_origins_reach_the_api_and_live_walks_only_when_allowed(t
         else:
             assert "access-control-allow-origin" not in listing.headers
         assert "access-control-allow-origin" not in test_client.get("/v1/libraries", headers={"Origin": other}).headers
-        if allowed:  # a refused preflight is an error as every other, in JSON (it was plain text)
+        if allowed:  # a refused preflight is an error as every other, in JSON (it was plain text), naming the
+            # setting where the origin is what is refused
             refused = test_client.options("/v1/libraries/default/walk", headers={
                 "Origin": other, "Access-Control-Request-Method": "POST"})
             assert refused.status_code == 400 and "STOPY_CORS_ORIGINS" in refused.json()["detail"], refused.text
+            odd = test_client.options("/v1/libraries/default/walk", headers={
+                "Origin": game, "Access-Control-Request-Method": "POST", "Access-Control-Request-Private-Network": "true"})
+            assert odd.status_code == 400 and odd.json()["detail"] == "Disallowed CORS private-network", odd.text
         # behind a proxy that sets the Host it asks for, a page of the proxy's origin is the server's own
         proxied = "https://stopy.example.com"
         for origin, welcome in ((None, True), ("http://testserver", True), (game, bool(allowed)), (other, False),
@@ -429,3 +433,10 @@ def test_a_start_after_its_library_is_deleted_is_refused(tmp_path, default_libra
             assert reply["type"] == "error" and "no longer served" in reply["detail"], reply
             with pytest.raises(WebSocketDisconnect):
                 ws.receive_json()
+
+
+@pytest.mark.parametrize("entry", ["http://a.example/app", "localhost:5173", "ftp://a.example"])
+def test_an_origin_setting_that_is_no_origin_is_refused_at_start(tmp_path, entry):
+    # An entry with a path, or without a scheme, matched no page and said nothing.
+    with pytest.raises(ValueError, match="is no origin"):
+        make_settings(tmp_path, cors_origins=f"http://ok.example, {entry}")
