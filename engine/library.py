@@ -782,7 +782,13 @@ MAX_LIBRARY_FILE_BYTES = 16_000_000  # a library.json larger than this is refuse
 def _read_library_file(path: Path) -> bytes:
     """The bytes of a library.json: a regular file of at most MAX_LIBRARY_FILE_BYTES. Opened without blocking and
     checked before it is read: a FIFO there held the server's start for ever, and /dev/zero filled its memory."""
-    if not stat.S_ISREG(os.stat(path).st_mode):  # (opening some devices fails, or waits, before it can be checked)
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise
+    except OSError as error:  # a link loop, say
+        raise LibraryError(f"{path}: {error.strerror or error}") from None
+    if not stat.S_ISREG(info.st_mode):  # (opening some devices fails, or waits, before it can be checked)
         raise LibraryError(f"{path}: not a regular file")
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     try:

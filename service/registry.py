@@ -104,7 +104,7 @@ class Registry:
         for folder in sorted(library_dir.iterdir()):
             if folder.name.startswith(TEMP_PREFIX):
                 if abandoned(folder):  # left by a write that never finished (a server starting took another's)
-                    shutil.rmtree(folder, ignore_errors=True)
+                    self._delete(folder)
             elif folder.is_dir() and not folder.name.startswith("."):
                 self.load_folder(folder)
 
@@ -317,8 +317,8 @@ class Registry:
 
     @staticmethod
     def _delete(trash: Path) -> None:
-        if trash.is_symlink():  # a library linked in from elsewhere: the link goes, what it points at stays
-            trash.unlink()
+        if trash.is_symlink() or not trash.is_dir():  # a library linked in: the link goes, what it points at stays
+            trash.unlink(missing_ok=True)
         else:
             shutil.rmtree(trash, ignore_errors=True)
             if trash.exists():  # (no longer served either way; what is left is said, not left unsaid)

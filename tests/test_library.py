@@ -221,7 +221,11 @@ def test_a_library_file_that_is_no_regular_file_or_too_large_is_refused_at_once(
     (terminal / "library.json").symlink_to("/dev/tty")  # (opened, it failed with ENXIO: "No such device or address")
     with open(large / "library.json", "wb") as f:
         f.truncate(library_module.MAX_LIBRARY_FILE_BYTES + 1)
-    cases = [(fifo, "not a regular file"), (device, "not a regular file"), (large, "larger than")]
+    loop = tmp_path / "loop"
+    loop.mkdir()
+    (loop / "library.json").symlink_to(loop / "library.json")  # (a raw "[Errno 40] Too many levels ...")
+    cases = [(fifo, "not a regular file"), (device, "not a regular file"), (large, "larger than"),
+             (loop, "library.json: Too many levels of symbolic links")]
     if os.path.exists("/dev/tty"):
         cases.append((terminal, "not a regular file"))
     for folder, reason in cases:

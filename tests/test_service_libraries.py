@@ -220,6 +220,13 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
         f".tmp-{gone.pid}.0123456789ab-writing"))
     for folder in (leftover, old, live, elsewhere):
         folder.mkdir()
+    # a link or a file left so goes too, the link's target staying (rmtree did nothing with either)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "keep.txt").write_text("not the server's")
+    link, stray = settings.library_dir / f".tmp-{gone.pid}.{here}-link", settings.library_dir / f".tmp-{gone.pid}.{here}-x"
+    link.symlink_to(outside)
+    stray.write_text("half a write")
     os.utime(old, (time.time() - 2 * 86_400,) * 2)
     # so do the cache's: a fit killed as it was written left 31 MB for good
     settings.cache_dir.mkdir(parents=True, exist_ok=True)
@@ -255,6 +262,7 @@ def test_a_broken_library_folder_is_reported_and_the_rest_served(tmp_path, defau
     writer.kill()
     assert not leftover.exists() and not old.exists() and not broken.exists()
     assert live.is_dir() and elsewhere.is_dir()
+    assert not os.path.lexists(link) and not stray.exists() and (outside / "keep.txt").read_text() == "not the server's"
     assert not cut.exists() and writing.exists()
 
 
