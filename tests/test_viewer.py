@@ -354,4 +354,18 @@ def test_an_edited_course_drops_the_walk_and_a_pasted_courses_keys_are_the_serve
     held[0].continue_()
     page.wait_for_timeout(1000)  # the held walk has come back by now
     assert page.evaluate("window.stopyViewer.walk") is None and page.evaluate("document.body.dataset.walkState") != "ready"
+    page.unroute("**/v1/libraries/*/walk")
+    # an edit while a course is still on its way is kept (the course came and took its place)
+    held = []
+    page.route(f"**/v1/courses/{course['name']}", held.append)
+    page.select_option("#course", course["name"])
+    deadline = time.monotonic() + 20
+    while not held:
+        assert time.monotonic() < deadline, "the course was never asked for"
+        page.wait_for_timeout(50)
+    page.fill("#footsteps", json.dumps({"footsteps": moved}))
+    page.locator("#footsteps").dispatch_event("change")
+    held[0].continue_()
+    page.wait_for_timeout(1000)  # the held course has come back by now
+    assert json.loads(page.input_value("#footsteps"))["footsteps"] == moved
     assert [e for e in page.errors if "422" not in e] == []
