@@ -294,6 +294,23 @@ def test_a_narrow_window_puts_the_view_over_the_panel_at_the_full_width(browser,
     context.close()
 
 
+def edit_while_held(pg, pattern: str, ask, course: dict) -> None:
+    """`ask()` for something the page fetches at `pattern`, held back until the footsteps text is edited to
+    `course`; then let through, and time given for its answer to come back."""
+    held = []
+    pg.route(pattern, held.append)
+    ask()
+    deadline = time.monotonic() + 20
+    while not held:
+        assert time.monotonic() < deadline, f"{pattern} was never asked for"
+        pg.wait_for_timeout(50)
+    pg.fill("#footsteps", json.dumps(course))
+    pg.locator("#footsteps").dispatch_event("change")
+    held[0].continue_()
+    pg.wait_for_timeout(1000)  # the held answer has come back by now
+    pg.unroute(pattern)
+
+
 def test_an_edited_course_drops_the_walk_and_a_pasted_courses_keys_are_the_servers_to_judge(page, server):
     # Edited footprints were redrawn while the old walk went on over bare ground; a course the page itself refused
     # left the last walk's metrics looking current; unknown keys walked as if they were not there, and a pasted
@@ -341,31 +358,11 @@ def test_an_edited_course_drops_the_walk_and_a_pasted_courses_keys_are_the_serve
         page.wait_for_function(f"Number(document.body.dataset.walkId) > {n} && document.body.dataset.walkState === 'error'")
         assert says in page.inner_text("#status"), page.inner_text("#status")
     # an edit while a walk is still on its way: that walk is not shown over the edited footprints when it comes
-    held = []
-    page.route("**/v1/libraries/*/walk", held.append)
     page.fill("#footsteps", json.dumps({"footsteps": steps}))
-    page.click("#walk")
-    deadline = time.monotonic() + 20
-    while not held:
-        assert time.monotonic() < deadline, "the walk was never asked for"
-        page.wait_for_timeout(50)
-    page.fill("#footsteps", json.dumps({"footsteps": moved}))
-    page.locator("#footsteps").dispatch_event("change")
-    held[0].continue_()
-    page.wait_for_timeout(1000)  # the held walk has come back by now
+    edit_while_held(page, "**/v1/libraries/*/walk", lambda: page.click("#walk"), {"footsteps": moved})
     assert page.evaluate("window.stopyViewer.walk") is None and page.evaluate("document.body.dataset.walkState") != "ready"
-    page.unroute("**/v1/libraries/*/walk")
     # an edit while a course is still on its way is kept (the course came and took its place)
-    held = []
-    page.route(f"**/v1/courses/{course['name']}", held.append)
-    page.select_option("#course", course["name"])
-    deadline = time.monotonic() + 20
-    while not held:
-        assert time.monotonic() < deadline, "the course was never asked for"
-        page.wait_for_timeout(50)
-    page.fill("#footsteps", json.dumps({"footsteps": moved}))
-    page.locator("#footsteps").dispatch_event("change")
-    held[0].continue_()
-    page.wait_for_timeout(1000)  # the held course has come back by now
+    edit_while_held(page, f"**/v1/courses/{course['name']}", lambda: page.select_option("#course", course["name"]),
+                    {"footsteps": moved})
     assert json.loads(page.input_value("#footsteps"))["footsteps"] == moved
     assert [e for e in page.errors if "422" not in e] == []
